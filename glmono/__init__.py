@@ -1,0 +1,1 @@
+"""glmono: georeference oblique photographs against a DEM."""
