@@ -1,0 +1,91 @@
+"""Options shared by the subcommands, defined once, and the error handling wrapper."""
+
+from __future__ import annotations
+
+import functools
+import logging
+import sys
+import traceback
+
+import click
+
+from ..errors import GlmonoError
+
+log = logging.getLogger("glmono")
+
+
+def verbosity(f):
+    """-v / -q: -v shows details and tracebacks; -q hides progress bars and notices."""
+    f = click.option("-q", "--quiet", is_flag=True, help="No progress bars or notices.")(f)
+    f = click.option("-v", "--verbose", is_flag=True,
+                     help="More detail; show tracebacks on errors.")(f)
+    return f
+
+
+def dem_options(f):
+    """--dem, --dem-crs, --no-curvature, --max-distance."""
+    f = click.option("--max-distance", type=float, default=None,
+                     help="Ignore terrain farther than this from the camera (metres).")(f)
+    f = click.option("--no-curvature", is_flag=True,
+                     help="Turn off Earth curvature and refraction for this run.")(f)
+    f = click.option("--dem-crs", default=None,
+                     help="CRS of a DEM file that carries none (e.g. EPSG:32632).")(f)
+    f = click.option("--dem", "dem_path", required=True, type=click.Path(dir_okay=False),
+                     help="Digital elevation model (any GDAL raster).")(f)
+    return f
+
+
+def output_options(f):
+    """-o/--output and --overwrite."""
+    f = click.option("--overwrite", is_flag=True, help="Replace an existing output file.")(f)
+    f = click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+                     help="Output file.")(f)
+    return f
+
+
+def handle_errors(f):
+    """Run a command body: a GlmonoError becomes one line on stderr and exit code 1.
+
+    The command must accept ``verbose`` and ``quiet`` (see :func:`verbosity`). With -v the
+    traceback is printed too. Unexpected exceptions are reported as internal errors.
+    """
+
+    @functools.wraps(f)
+    def wrapper(*args, **kwargs):
+        verbose = kwargs.get("verbose", False)
+        quiet = kwargs.get("quiet", False)
+        logging.basicConfig(format="glmono: %(message)s",
+                            level=logging.DEBUG if verbose else
+                            logging.WARNING if quiet else logging.INFO)
+        try:
+            return f(*args, **kwargs)
+        except GlmonoError as exc:
+            if verbose:
+                traceback.print_exc()
+            click.echo(f"Error: {exc}", err=True)
+            sys.exit(1)
+        except KeyboardInterrupt:
+            click.echo("Interrupted.", err=True)
+            sys.exit(130)
+        except MemoryError:
+            click.echo("Error: out of memory (try --memory-limit, a smaller --res or "
+                       "--max-distance)", err=True)
+            sys.exit(1)
+        except (click.exceptions.Exit, click.ClickException, SystemExit):
+            raise
+        except Exception as exc:  # an internal error: one line unless -v
+            if verbose:
+                traceback.print_exc()
+            click.echo(f"Error: internal error: {type(exc).__name__}: {exc} "
+                       "(run with -v for the traceback and report it)", err=True)
+            sys.exit(2)
+
+    return wrapper
+
+
+def progress(iterable=None, total=None, desc="", quiet=False, unit="it"):
+    """A tqdm progress bar on a terminal (stderr), silent with -q or when not a tty."""
+    from tqdm import tqdm
+
+    disable = quiet or not sys.stderr.isatty()
+    return tqdm(iterable, total=total, desc=desc, disable=disable, unit=unit, leave=False)
