@@ -1,0 +1,65 @@
+"""The ONE place where glmono creates OpenGL contexts.
+
+A headless context through EGL: Mesa's llvmpipe software rasteriser on any machine (no GPU,
+no display), or a GPU when EGL offers one. One context per process is created lazily and
+reused (context creation costs ~0.2 s); :func:`release_context` drops it.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+
+from ..errors import RenderError
+
+log = logging.getLogger("glmono")
+
+_MISSING_LIBS = ("cannot create a headless OpenGL context: EGL or Mesa is missing. On "
+                 "Debian/Ubuntu install them with: apt-get install libegl1 libegl-mesa0 "
+                 "libgl1-mesa-dri")
+_lock = threading.Lock()
+_context = None
+
+
+def create_context():
+    """A new standalone moderngl context (OpenGL 4.5 core) through EGL.
+
+    Raises RenderError with the packages to install when EGL/Mesa cannot be loaded.
+    """
+    try:
+        import moderngl
+    except ImportError as exc:  # pragma: no cover - a broken install
+        raise RenderError(f"moderngl is not installed ({exc}); pip install moderngl") from None
+    try:
+        ctx = moderngl.create_context(standalone=True, backend="egl", require=450)
+    except Exception as exc:
+        text = str(exc).lower()
+        if any(s in text for s in ("libegl", "cannot open shared object", "egl", "mesa")):
+            raise RenderError(_MISSING_LIBS + f" ({str(exc).splitlines()[0]})") from None
+        raise RenderError(f"cannot create an OpenGL 4.5 context through EGL: {exc}") \
+            from None
+    log.debug("OpenGL: %s, %s", ctx.info.get("GL_RENDERER"), ctx.info.get("GL_VERSION"))
+    return ctx
+
+
+def get_context():
+    """The process's shared context, created on first use."""
+    global _context
+    with _lock:
+        if _context is None:
+            _context = create_context()
+        return _context
+
+
+def release_context() -> None:
+    """Release the shared context (a later :func:`get_context` makes a new one)."""
+    global _context
+    with _lock:
+        if _context is not None:
+            _context.release()
+            _context = None
+
+
+def renderer_name() -> str:
+    """The GL renderer string, e.g. 'llvmpipe (LLVM 15.0.6, 256 bits)'."""
+    return str(get_context().info.get("GL_RENDERER"))

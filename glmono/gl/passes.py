@@ -1,0 +1,271 @@
+"""Render passes: the scene on the GL side and the view pass with exact refinement.
+
+Everything sent to OpenGL is relative to a float64 local origin near the camera, so
+float32 on the GL side keeps sub-millimetre precision even with UTM coordinates.
+
+View pass (per photo tile): the DEM mesh is rasterised from the camera in distorted
+photo geometry (the vertex shader applies the full camera model) into a triangle-id
+buffer. The refine compute shader then casts each pixel's true ray in double precision
+and intersects it with the triangles seen at and around that pixel. The result is the
+exact ray–mesh intersection, whatever the distortion.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..camera import Camera
+from ..terrain import Terrain
+from .context import get_context
+from .programs import build_compute, build_program
+
+#: largest render target side we use (GL_MAX_TEXTURE_SIZE of llvmpipe and most GPUs)
+MAX_TILE = 16384
+#: the SSBO of one refine dispatch holds at most this many bytes (llvmpipe's limit)
+MAX_SSBO_BYTES = 128 * 1024 * 1024
+
+
+def _mat3(R) -> tuple:
+    return tuple(float(x) for x in np.asarray(R, dtype=float).T.ravel())  # column-major
+
+
+def _set(prog, name, value):
+    if name in prog:
+        prog[name].value = value
+
+
+def extension_radius(camera: Camera) -> float:
+    """r_lim of shaders/camera.glsl: past it the radial model is continued linearly.
+
+    It lies beyond every ray of the frame (so the frame is rendered with the exact model)
+    and inside the fold of the radial function (so the continuation is one-to-one).
+    """
+    if not camera.has_distortion:
+        return 1e30
+    W, H = camera.image_size
+    n = 65
+    u = np.concatenate([np.linspace(-0.5, W - 0.5, n), np.full(n, W - 0.5),
+                        np.linspace(-0.5, W - 0.5, n), np.full(n, -0.5)])
+    v = np.concatenate([np.full(n, -0.5), np.linspace(-0.5, H - 0.5, n),
+                        np.full(n, H - 0.5), np.linspace(-0.5, H - 0.5, n)])
+    xn, yn = camera.normalized_rays(np.stack([u, v], 1))
+    r = np.hypot(xn, yn)
+    r_frame = float(np.nanmax(r)) if np.isfinite(r).any() else camera.frame_radius()
+    r_lim = 1.25 * r_frame + 0.05
+    if math.isfinite(camera.fold_radius):
+        r_lim = min(r_lim, 0.995 * camera.fold_radius)
+    return r_lim
+
+
+@dataclass
+class Scene:
+    """A terrain uploaded to the GL context, relative to a local origin.
+
+    origin : (3,) float64 world coordinates that GL positions are relative to.
+    heights : R32F texture (cols x rows) of height - origin z, NaN = hole.
+    """
+
+    terrain: Terrain
+    origin: np.ndarray
+    ctx: object
+    heights: object
+
+    @classmethod
+    def create(cls, terrain: Terrain, origin=None, ctx=None) -> Scene:
+        ctx = ctx or get_context()
+        rows, cols = terrain.shape
+        if rows > MAX_TILE or cols > MAX_TILE:
+            from ..errors import DemError
+
+            raise DemError(f"{terrain.source}: the DEM window of {cols}x{rows} cells exceeds "
+                           f"{MAX_TILE} cells a side; use --max-distance or a coarser DEM")
+        if origin is None:
+            xs, ys = terrain.cell_centres()
+            origin = np.array([xs.mean(), ys.mean(), float(np.nanmedian(terrain.heights))])
+        origin = np.round(np.asarray(origin, dtype=float), 0)
+        h = (terrain.heights - origin[2]).astype(np.float32)
+        tex = ctx.texture((cols, rows), 1, data=np.ascontiguousarray(h).tobytes(),
+                          dtype="f4")
+        tex.filter = (ctx.NEAREST if hasattr(ctx, "NEAREST") else 0x2600,) * 2
+        tex.repeat_x = tex.repeat_y = False
+        return cls(terrain, origin, ctx, tex)
+
+    def release(self):
+        self.heights.release()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.release()
+
+    @property
+    def grid_origin(self) -> tuple[float, float]:
+        """Centre of cell (0, 0) relative to the origin."""
+        t = self.terrain
+        return (t.x0 + 0.5 * t.dx - self.origin[0], t.y0 - 0.5 * t.dy - self.origin[1])
+
+    @property
+    def triangle_count(self) -> int:
+        rows, cols = self.terrain.shape
+        return 2 * (rows - 1) * (cols - 1)
+
+    def depth_range(self, camera: Camera) -> tuple[float, float]:
+        """(near, far) in metres along the optical axis covering the whole terrain."""
+        t = self.terrain
+        left, bottom, right, top = t.bounds
+        zmin, zmax = np.nanmin(t.heights), np.nanmax(t.heights)
+        corners = np.array([[x, y, z] for x in (left, right) for y in (bottom, top)
+                            for z in (zmin, zmax)])
+        far = float(np.max(np.linalg.norm(corners - camera.center, axis=1))) * 1.01 + 10.0
+        return 0.01, far
+
+    def set_camera_uniforms(self, prog, camera: Camera):
+        """Upload the float camera (camera.glsl) and the double camera (camera_f64.glsl)."""
+        C = camera.center - self.origin
+        R = camera.R
+        _set(prog, "cam_R", _mat3(R))
+        _set(prog, "cam_C", tuple(C))
+        _set(prog, "cam_K", (camera.f, camera.focal_y, camera.cx, camera.cy))
+        _set(prog, "cam_radial", (camera.k1, camera.k2, camera.k3, extension_radius(camera)))
+        _set(prog, "cam_tangential", (camera.p1, camera.p2))
+        _set(prog, "cam_curv", camera.curvature_coefficient)
+        for i in range(3):
+            _set(prog, f"dcam_R{i}", tuple(float(x) for x in R[i]))
+        _set(prog, "dcam_C", tuple(float(x) for x in C))
+        _set(prog, "dcam_K", (camera.f, camera.focal_y, camera.cx, camera.cy))
+        _set(prog, "dcam_radial", (camera.k1, camera.k2, camera.k3))
+        _set(prog, "dcam_tangential", (camera.p1, camera.p2))
+        rf = camera.fold_radius
+        _set(prog, "dcam_rfold", rf if math.isfinite(rf) else 1e300)
+        _set(prog, "dcam_curv", camera.curvature_coefficient)
+
+    def set_grid_uniforms(self, prog):
+        t = self.terrain
+        go = self.grid_origin
+        _set(prog, "grid_origin", go)
+        _set(prog, "grid_step", (t.dx, -t.dy))
+        _set(prog, "dgrid_origin", go)
+        _set(prog, "dgrid_step", (t.dx, -t.dy))
+        _set(prog, "grid_cols", t.shape[1])
+        _set(prog, "grid_rows", t.shape[0])
+
+
+def photo_tiles(width: int, height: int, tile: int = MAX_TILE - 2):
+    """Tiles (u0, v0, w, h) covering a width x height photo, each at most tile a side."""
+    for v0 in range(0, height, tile):
+        for u0 in range(0, width, tile):
+            yield u0, v0, min(tile, width - u0), min(tile, height - v0)
+
+
+class ViewPass:
+    """Renders triangle ids from a camera and refines them into exact XYZ per pixel.
+
+    Use as a context manager; every GL object is released on exit.
+    """
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        ctx = scene.ctx
+        self.ctx = ctx
+        self.ids_prog = build_program(ctx, "view_ids.glsl")
+        self.refine = build_compute(ctx, "refine.glsl")
+        self.vao = ctx.vertex_array(self.ids_prog, [])
+        self._objects = [self.vao, self.ids_prog, self.refine]
+
+    def release(self):
+        for obj in self._objects:
+            obj.release()
+        self._objects = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.release()
+
+    def render_ids(self, camera: Camera, u0: int, v0: int, w: int, h: int) -> object:
+        """Triangle id + 1 (uint32 texture of (w+2) x (h+2): a 1-pixel margin), 0 = none.
+
+        Texel (i, j) is photo pixel (u0 - 1 + i, v0 - 1 + j): rows run DOWN the photo.
+        """
+        ctx, scene = self.ctx, self.scene
+        tw, th = w + 2, h + 2
+        ids = ctx.texture((tw, th), 1, dtype="u4")
+        ids.filter = (0x2600, 0x2600)  # GL_NEAREST: integer textures need it
+        depth = ctx.depth_renderbuffer((tw, th))
+        fbo = ctx.framebuffer(color_attachments=[ids], depth_attachment=depth)
+        try:
+            fbo.use()
+            ctx.viewport = (0, 0, tw, th)
+            fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+            ctx.enable(ctx.DEPTH_TEST)
+            ctx.disable(ctx.CULL_FACE)
+            prog = self.ids_prog
+            scene.set_camera_uniforms(prog, camera)
+            scene.set_grid_uniforms(prog)
+            near, far = scene.depth_range(camera)
+            prog["near_m"].value = near
+            prog["far_m"].value = far
+            prog["tile"].value = (u0 - 1 - 0.5, v0 - 1 - 0.5, float(tw), float(th))
+            scene.heights.use(0)
+            prog["heights"].value = 0
+            self.vao.render(mode=ctx.TRIANGLES, vertices=3 * scene.triangle_count)
+            ctx.disable(ctx.DEPTH_TEST)
+        finally:
+            fbo.release()
+            depth.release()
+        return ids
+
+    def lookup(self, camera: Camera, out: np.ndarray, progress=None) -> None:
+        """Exact world XYZ and depth of every photo pixel into ``out``.
+
+        out : (H, W, 4) float64 C-contiguous, filled with x, y, z (TRUE height), depth
+        (z_cam in metres) in WORLD coordinates; NaN where the pixel sees no terrain.
+        progress : optional callable(n_pixels_done).
+        """
+        W, H = camera.image_size
+        if out.shape != (H, W, 4) or out.dtype != np.float64:
+            raise ValueError("out must be (H, W, 4) float64")
+        ctx, scene, cs = self.ctx, self.scene, self.refine
+        scene.set_camera_uniforms(cs, camera)
+        scene.set_grid_uniforms(cs)
+        for u0, v0, w, h in photo_tiles(W, H):
+            ids = self.render_ids(camera, u0, v0, w, h)
+            try:
+                ids.use(0)
+                scene.heights.use(1)
+                cs["ids"].value = 0
+                cs["heights"].value = 1
+                cs["tile_origin"].value = (u0, v0)
+                rows_per_strip = max(1, min(h, MAX_SSBO_BYTES // (32 * w)))
+                buf = ctx.buffer(reserve=32 * w * rows_per_strip)
+                try:
+                    buf.bind_to_storage_buffer(0)
+                    for s0 in range(0, h, rows_per_strip):
+                        sh = min(rows_per_strip, h - s0)
+                        cs["strip_origin"].value = (u0, v0 + s0)
+                        cs["strip_size"].value = (w, sh)
+                        cs.run((w + 7) // 8, (sh + 7) // 8)
+                        block = out[v0 + s0:v0 + s0 + sh, u0:u0 + w]
+                        if w == W:
+                            buf.read_into(block, size=32 * w * sh)
+                        else:
+                            tmp = np.empty((sh, w, 4))
+                            buf.read_into(tmp, size=32 * w * sh)
+                            block[...] = tmp
+                        self._to_world(block)
+                        if progress is not None:
+                            progress(w * sh)
+                finally:
+                    buf.release()
+            finally:
+                ids.release()
+
+    def _to_world(self, block: np.ndarray) -> None:
+        miss = block[..., 3] < 0
+        block[..., :3] += self.scene.origin
+        block[miss] = np.nan

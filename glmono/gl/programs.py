@@ -1,0 +1,51 @@
+"""Loads GLSL programs from ``shaders/`` (shipped in the wheel as ``glmono.shaders``).
+
+One file per program; stages are split with ``#if defined VERTEX_SHADER`` /
+``FRAGMENT_SHADER`` / ``COMPUTE_SHADER`` blocks (moderngl-window's convention). A line
+``#include "name.glsl"`` pastes a shared file (the camera model) once.
+"""
+
+from __future__ import annotations
+
+import functools
+import re
+from importlib import resources
+
+from ..errors import RenderError
+
+_INCLUDE = re.compile(r'^\s*#include\s+"([^"]+)"\s*$', re.M)
+VERSION = "#version 450 core\n"
+
+
+@functools.cache
+def shader_source(name: str) -> str:
+    """The text of ``shaders/<name>`` with its #include lines resolved."""
+    try:
+        text = resources.files("glmono.shaders").joinpath(name).read_text()
+    except (FileNotFoundError, ModuleNotFoundError) as exc:
+        raise RenderError(f"shader {name} not found in the glmono installation ({exc})") \
+            from None
+    return _INCLUDE.sub(lambda m: shader_source(m.group(1)), text)
+
+
+def _stage(source: str, define: str) -> str:
+    return f"{VERSION}#define {define}\n#line 1\n{source}"
+
+
+def build_program(ctx, name: str):
+    """Compile a vertex+fragment program from one file."""
+    src = shader_source(name)
+    try:
+        return ctx.program(vertex_shader=_stage(src, "VERTEX_SHADER"),
+                           fragment_shader=_stage(src, "FRAGMENT_SHADER"))
+    except Exception as exc:
+        raise RenderError(f"shader {name} failed to compile: {exc}") from None
+
+
+def build_compute(ctx, name: str):
+    """Compile a compute program from one file."""
+    src = shader_source(name)
+    try:
+        return ctx.compute_shader(_stage(src, "COMPUTE_SHADER"))
+    except Exception as exc:
+        raise RenderError(f"shader {name} failed to compile: {exc}") from None

@@ -1,0 +1,324 @@
+"""DEMs: reading with rasterio (window, nodata, CRS) and the triangulated surface.
+
+The surface (DESIGN.md): a cell's value is the height at the cell's centre; the mesh has a
+vertex at every valid cell centre and two triangles per 2×2 block of valid centres, so it
+ends at the outermost centres. Each block of centres (r, c), (r, c+1), (r+1, c),
+(r+1, c+1) is split along the diagonal (r, c)–(r+1, c+1):
+
+* half 0 = (r, c), (r+1, c), (r+1, c+1)   (lower-left in the map when rows run south)
+* half 1 = (r, c), (r+1, c+1), (r, c+1)   (upper-right)
+
+and its triangle id is ``2 * (r * (cols - 1) + c) + half``. The renderer, the exact CPU
+intersection and the tests all use this one triangulation.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import DemError
+
+log = logging.getLogger("glmono")
+
+
+@dataclass(frozen=True)
+class Terrain:
+    """A north-up DEM grid (or a window of one) in a projected CRS.
+
+    Attributes
+    ----------
+    heights : (rows, cols) float64, metres; NaN = no data (a hole: no triangles).
+    x0, y0 : world coordinates of the grid's top-left CORNER (west and north edges).
+    dx, dy : cell size in metres (both positive; rows run south).
+    crs : pyproj.CRS of the world coordinates.
+    source : where the heights came from (for messages).
+    """
+
+    heights: np.ndarray
+    x0: float
+    y0: float
+    dx: float
+    dy: float
+    crs: object
+    source: str = ""
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.heights.shape
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """Outer bounds of the cells: (left, bottom, right, top)."""
+        rows, cols = self.shape
+        return (self.x0, self.y0 - rows * self.dy, self.x0 + cols * self.dx, self.y0)
+
+    @property
+    def surface_bounds(self) -> tuple[float, float, float, float]:
+        """Bounds of the mesh (outermost cell centres): (left, bottom, right, top)."""
+        rows, cols = self.shape
+        return (self.x0 + 0.5 * self.dx, self.y0 - (rows - 0.5) * self.dy,
+                self.x0 + (cols - 0.5) * self.dx, self.y0 - 0.5 * self.dy)
+
+    def cell_centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """x (cols,) and y (rows,) of the cell centres."""
+        rows, cols = self.shape
+        return (self.x0 + (np.arange(cols) + 0.5) * self.dx,
+                self.y0 - (np.arange(rows) + 0.5) * self.dy)
+
+    @property
+    def transform(self):
+        """The rasterio Affine of the grid."""
+        from rasterio.transform import from_origin
+
+        return from_origin(self.x0, self.y0, self.dx, self.dy)
+
+    def crs_wkt(self) -> str:
+        return self.crs.to_wkt() if self.crs is not None else ""
+
+    # ---------------------------------------------------------------- surface queries
+    def height_at(self, x, y) -> np.ndarray:
+        """Height of the triangulated surface at world (x, y); NaN outside or in holes.
+
+        Arrays of any (equal) shape in, the same shape out, metres.
+        """
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        rows, cols = self.shape
+        fc = (x - self.x0) / self.dx - 0.5  # fractional column of the centre grid
+        fr = (self.y0 - y) / self.dy - 0.5
+        c = np.floor(fc)
+        r = np.floor(fr)
+        # points exactly on the last centre line belong to the last block
+        c = np.where(c == cols - 1, cols - 2, c)
+        r = np.where(r == rows - 1, rows - 2, r)
+        inside = (c >= 0) & (c <= cols - 2) & (r >= 0) & (r <= rows - 2) & np.isfinite(fc) \
+            & np.isfinite(fr)
+        ci = np.where(inside, c, 0).astype(np.intp)
+        ri = np.where(inside, r, 0).astype(np.intp)
+        a = fc - ci  # 0..1 east within the block
+        b = fr - ri  # 0..1 south within the block
+        H = self.heights
+        z00, z01 = H[ri, ci], H[ri, ci + 1]
+        z10, z11 = H[ri + 1, ci], H[ri + 1, ci + 1]
+        # half 0 (below the diagonal, b >= a): (r,c), (r+1,c), (r+1,c+1)
+        lower = z00 + b * (z10 - z00) + a * (z11 - z10)
+        # half 1 (a > b): (r,c), (r+1,c+1), (r,c+1)
+        upper = z00 + a * (z01 - z00) + b * (z11 - z01)
+        z = np.where(b >= a, lower, upper)
+        valid = np.isfinite(z00) & np.isfinite(z01) & np.isfinite(z10) & np.isfinite(z11)
+        return np.where(inside & valid, z, np.nan)
+
+    def mesh(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The triangulated surface for CPU use.
+
+        Returns vertices (rows*cols, 3) float64 world metres (NaN heights kept for holes),
+        faces (m, 3) int64 vertex indices of the valid triangles, and their triangle ids
+        (m,) int64 in the numbering of the module docstring.
+        """
+        rows, cols = self.shape
+        xs, ys = self.cell_centres()
+        X, Y = np.meshgrid(xs, ys)
+        verts = np.stack([X.ravel(), Y.ravel(), self.heights.ravel()], axis=1)
+        r, c = np.mgrid[0:rows - 1, 0:cols - 1]
+        i00 = (r * cols + c).ravel()
+        i01, i10, i11 = i00 + 1, i00 + cols, i00 + cols + 1
+        H = self.heights
+        ok = (np.isfinite(H[:-1, :-1]) & np.isfinite(H[:-1, 1:]) & np.isfinite(H[1:, :-1])
+              & np.isfinite(H[1:, 1:])).ravel()
+        cell = np.arange(ok.size)
+        faces = np.concatenate([np.stack([i00, i10, i11], 1)[ok], np.stack([i00, i11, i01], 1)[ok]])
+        ids = np.concatenate([2 * cell[ok], 2 * cell[ok] + 1])
+        order = np.argsort(ids)
+        return verts, faces[order], ids[order]
+
+    def triangle_vertices(self, ids) -> np.ndarray:
+        """World vertices (n, 3, 3) of triangles by id (heights NaN for holes)."""
+        ids = np.asarray(ids, dtype=np.int64)
+        rows, cols = self.shape
+        half = ids % 2
+        cell = ids // 2
+        r, c = cell // (cols - 1), cell % (cols - 1)
+        xs = self.x0 + (c + 0.5) * self.dx
+        ys = self.y0 - (r + 0.5) * self.dy
+        H = self.heights
+        p00 = np.stack([xs, ys, H[r, c]], -1)
+        p10 = np.stack([xs, ys - self.dy, H[r + 1, c]], -1)
+        p11 = np.stack([xs + self.dx, ys - self.dy, H[r + 1, c + 1]], -1)
+        p01 = np.stack([xs + self.dx, ys, H[r, c + 1]], -1)
+        b = np.where(half[:, None] == 0, p10, p11)
+        cc = np.where(half[:, None] == 0, p11, p01)
+        return np.stack([p00, b, cc], axis=1)
+
+    def window(self, bounds) -> Terrain:
+        """The sub-grid whose cells intersect bounds (left, bottom, right, top)."""
+        left, bottom, right, top = bounds
+        rows, cols = self.shape
+        c0 = max(0, int(math.floor((left - self.x0) / self.dx)))
+        c1 = min(cols, int(math.ceil((right - self.x0) / self.dx)))
+        r0 = max(0, int(math.floor((self.y0 - top) / self.dy)))
+        r1 = min(rows, int(math.ceil((self.y0 - bottom) / self.dy)))
+        if c1 - c0 < 2 or r1 - r0 < 2:
+            raise DemError(f"{self.source}: the requested area holds fewer than 2x2 DEM cells")
+        return Terrain(self.heights[r0:r1, c0:c1], self.x0 + c0 * self.dx,
+                       self.y0 - r0 * self.dy, self.dx, self.dy, self.crs, self.source)
+
+
+def _parse_crs(value, what: str):
+    from pyproj import CRS
+    from pyproj.exceptions import CRSError
+
+    try:
+        return CRS.from_user_input(value)
+    except CRSError:
+        raise DemError(f"{what}: cannot understand the CRS {value!r}") from None
+
+
+def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
+             max_cells: int | None = None) -> Terrain:
+    """Read a DEM (any GDAL raster, band 1) into a :class:`Terrain`.
+
+    dem_crs : CRS to assume when the file carries none (else a DemError).
+    crs : reproject to this projected CRS. A geographic DEM is reprojected to its local
+        UTM zone (pyproj's estimate) when crs is not given, with a notice.
+    bounds : (left, bottom, right, top) in the DEM's own CRS: read only the cells
+        intersecting it (a window read; the rest of the file is never loaded).
+    max_cells : refuse (DemError) when the window holds more cells than this.
+    Nodata cells (the file's nodata value or NaN) become NaN holes.
+    """
+    import rasterio
+    from rasterio.errors import RasterioIOError
+    from rasterio.windows import Window, from_bounds
+
+    name = os.fspath(path)
+    if not os.path.exists(name) and "://" not in name and not name.startswith("/vsi"):
+        raise DemError(f"{name}: DEM file not found")
+    try:
+        src = rasterio.open(name)
+    except RasterioIOError as exc:
+        msg = str(exc).split("\n")[0]
+        raise DemError(f"{name}: not a readable raster ({msg})") from None
+    with src:
+        file_crs = src.crs
+        if file_crs is None:
+            if dem_crs is None:
+                raise DemError(f"{name}: the DEM has no CRS; give it with --dem-crs "
+                               "(e.g. --dem-crs EPSG:32632)")
+            file_crs = _parse_crs(dem_crs, name)
+        else:
+            file_crs = _parse_crs(file_crs.to_wkt(), name)
+            if dem_crs is not None:
+                log.debug("%s: --dem-crs ignored, the file has a CRS", name)
+        t = src.transform
+        if t.b != 0 or t.d != 0:
+            raise DemError(f"{name}: rotated or sheared grids are not supported; warp the DEM "
+                           "to a north-up grid first (gdalwarp)")
+        if t.a <= 0 or t.e >= 0:
+            raise DemError(f"{name}: the DEM must be north-up with positive cell sizes")
+        window = Window(0, 0, src.width, src.height)
+        if bounds is not None:
+            window = from_bounds(*bounds, transform=t).round_offsets("floor").round_lengths(
+                "ceil")
+            window = window.intersection(Window(0, 0, src.width, src.height)) \
+                if _overlaps(window, src) else None
+            if window is None or window.width < 2 or window.height < 2:
+                raise DemError(f"{name}: the requested area lies outside the DEM")
+            # grow by one cell so triangles at the window edge are complete
+            window = Window(max(0, window.col_off - 1), max(0, window.row_off - 1),
+                            window.width + 2, window.height + 2).intersection(
+                Window(0, 0, src.width, src.height))
+        if max_cells is not None and window.width * window.height > max_cells:
+            raise DemError(f"{name}: the area to read holds {window.width * window.height:,} "
+                           f"cells, more than the limit of {max_cells:,} (use --max-distance)")
+        try:
+            data = src.read(1, window=window, masked=True)
+        except RasterioIOError as exc:
+            raise DemError(f"{name}: cannot read the DEM ({str(exc).splitlines()[0]})") \
+                from None
+        heights = np.ma.filled(data.astype(np.float64), np.nan)
+        heights[~np.isfinite(heights)] = np.nan
+        wt = src.window_transform(window)
+        if not np.isfinite(heights).any():
+            raise DemError(f"{name}: the DEM holds no valid heights (all nodata)")
+        terrain = Terrain(heights, wt.c, wt.f, wt.a, -wt.e, file_crs, name)
+    target = _parse_crs(crs, name) if crs is not None else None
+    if target is None and file_crs.is_geographic:
+        from pyproj.aoi import AreaOfInterest
+        from pyproj.database import query_utm_crs_info
+
+        lon0, lat0, lon1, lat1 = (terrain.bounds[0], terrain.bounds[1], terrain.bounds[2],
+                                  terrain.bounds[3])
+        info = query_utm_crs_info(datum_name="WGS 84", area_of_interest=AreaOfInterest(
+            lon0, lat0, lon1, lat1))
+        if not info:
+            raise DemError(f"{name}: cannot choose a UTM zone for this DEM; give --crs")
+        target = _parse_crs(f"{info[0].auth_name}:{info[0].code}", name)
+        log.warning("%s: geographic DEM reprojected to %s (%s:%s)", name, info[0].name,
+                    info[0].auth_name, info[0].code)
+    if target is not None and target != file_crs:
+        terrain = reproject_terrain(terrain, target)
+    return terrain
+
+
+def _overlaps(window, src) -> bool:
+    return (window.col_off < src.width and window.row_off < src.height
+            and window.col_off + window.width > 0 and window.row_off + window.height > 0)
+
+
+def reproject_terrain(terrain: Terrain, crs) -> Terrain:
+    """Warp a terrain grid to another CRS (bilinear, NaN holes kept)."""
+    from rasterio.warp import Resampling, calculate_default_transform, reproject
+
+    rows, cols = terrain.shape
+    transform, width, height = calculate_default_transform(
+        terrain.crs.to_wkt(), crs.to_wkt(), cols, rows, *terrain.bounds)
+    out = np.full((height, width), np.nan)
+    reproject(terrain.heights, out, src_transform=terrain.transform,
+              src_crs=terrain.crs.to_wkt(), src_nodata=np.nan, dst_transform=transform,
+              dst_crs=crs.to_wkt(), dst_nodata=np.nan, resampling=Resampling.bilinear)
+    return Terrain(out, transform.c, transform.f, transform.a, -transform.e, crs,
+                   terrain.source)
+
+
+def camera_view_bounds(camera, dem_bounds, max_distance: float | None = None):
+    """Bounds (left, bottom, right, top) of the DEM area the camera can see.
+
+    The horizontal wedge of the frame's rays (from the camera out to max_distance, or to
+    the far corner of the DEM) intersected with the DEM bounds. When the frame looks
+    steeply down or spans more than 180° of azimuth, the whole disc is used.
+    """
+    left, bottom, right, top = dem_bounds
+    C = camera.center
+    corners = np.array([[left, bottom], [left, top], [right, bottom], [right, top]])
+    far = float(np.max(np.hypot(corners[:, 0] - C[0], corners[:, 1] - C[1])))
+    radius = far if max_distance is None else min(far, float(max_distance))
+    W, H = camera.image_size
+    n = 33
+    u = np.concatenate([np.linspace(-0.5, W - 0.5, n), np.full(n, W - 0.5),
+                        np.linspace(W - 0.5, -0.5, n), np.full(n, -0.5)])
+    v = np.concatenate([np.full(n, -0.5), np.linspace(-0.5, H - 0.5, n),
+                        np.full(n, H - 0.5), np.linspace(H - 0.5, -0.5, n)])
+    # corner pixels of a folded model have no ray: fall back to a pinhole frame
+    rays = camera.rays(np.stack([u, v], 1))
+    if not np.isfinite(rays).all():
+        rays = camera.replace(k1=0.0, k2=0.0, k3=0.0, p1=0.0, p2=0.0).rays(np.stack([u, v], 1))
+    az = np.arctan2(rays[:, 0], rays[:, 1])
+    horiz = np.hypot(rays[:, 0], rays[:, 1])
+    # the azimuth span, unwrapped around the optical axis
+    axis_az = math.atan2(camera.R[2, 0], camera.R[2, 1])
+    rel = (az - axis_az + math.pi) % (2 * math.pi) - math.pi
+    if horiz.min() < 1e-6 or np.ptp(rel) >= math.pi * 0.999:
+        pts = C[:2] + radius * np.stack([np.sin(np.linspace(0, 2 * math.pi, 64)),
+                                         np.cos(np.linspace(0, 2 * math.pi, 64))], 1)
+    else:
+        arc = axis_az + np.linspace(rel.min(), rel.max(), 32)
+        pts = np.vstack([C[:2], C[:2] + radius * np.stack([np.sin(arc), np.cos(arc)], 1)])
+    b = (max(left, pts[:, 0].min()), max(bottom, pts[:, 1].min()),
+         min(right, pts[:, 0].max()), min(top, pts[:, 1].max()))
+    if b[0] >= b[2] or b[1] >= b[3]:
+        return None
+    return b
