@@ -97,6 +97,44 @@ def compute_lut(camera: Camera, terrain: Terrain, progress=None, scene=None) -> 
     return Lut(out, terrain.crs_wkt())
 
 
+def pixel_to_world(camera: Camera, terrain: Terrain, uv, scene=None) -> np.ndarray:
+    """Exact world points of arbitrary photo positions.
+
+    uv : (n, 2) pixel coordinates (sub-pixel allowed, (0, 0) = centre of the top-left
+    pixel). Returns (n, 4) float64: x, y, z (TRUE height), depth (z_cam, m); NaN rows where
+    the ray sees no terrain or the position lies outside the frame.
+    """
+    from .gl.passes import Scene, ViewPass
+
+    own = scene is None
+    scene = scene or Scene.create(terrain, origin=camera.center)
+    try:
+        with ViewPass(scene) as vp:
+            return vp.lookup_points(camera, np.asarray(uv, dtype=float))
+    finally:
+        if own:
+            scene.release()
+
+
+def visible_pixels(camera: Camera, lut: Lut, xyz, rel_tol: float = 2e-3,
+                   abs_tol: float = 0.5):
+    """World points (n, 3) → pixels (n, 2) and a visibility flag (n,).
+
+    A point is visible when it projects inside the frame and its depth agrees with the
+    LUT's depth at the nearest pixel within ``abs_tol + rel_tol * depth`` metres (it is the
+    surface the camera sees there, not something hidden behind it).
+    """
+    uv, depth = camera.project(np.asarray(xyz, dtype=float), return_depth=True)
+    ok = np.all(np.isfinite(uv), axis=1) & camera.in_frame(uv)
+    W, H = camera.image_size
+    ui = np.clip(np.rint(np.nan_to_num(uv[:, 0])), 0, W - 1).astype(int)
+    vi = np.clip(np.rint(np.nan_to_num(uv[:, 1])), 0, H - 1).astype(int)
+    seen = lut.depth[vi, ui]
+    with np.errstate(invalid="ignore"):
+        ok &= np.abs(depth - seen) <= abs_tol + rel_tol * depth
+    return uv, ok
+
+
 def write_lut(lut: Lut, path, overwrite: bool = True) -> None:
     """Write a LUT atomically: .npz (x, y, z, depth, crs) or .tif/.tiff (bands X, Y, Z).
 
@@ -147,9 +185,15 @@ def read_lut(path) -> Lut:
         with np.load(path) as f:
             data = np.stack([f["x"], f["y"], f["z"], f["depth"]], axis=-1)
             return Lut(data, str(f["crs"]))
-    import rasterio
+    import warnings
 
-    with rasterio.open(path) as src:
+    import rasterio
+    from rasterio.errors import NotGeoreferencedWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NotGeoreferencedWarning)
+        src = rasterio.open(path)
+    with src:
         xyz = src.read().astype(np.float64)
         crs = src.tags().get("GLMONO_CRS", "")
     depth = np.full(xyz.shape[1:], np.nan)

@@ -8,7 +8,7 @@
 layout(local_size_x = 8, local_size_y = 8) in;
 
 uniform usampler2D ids;        // view-pass ids of the tile, with a 1-pixel margin
-uniform sampler2D heights;     // R32F: height - origin z; NaN = hole
+uniform sampler2D heights;     // RG32F: height - origin z as hi + lo floats; NaN = hole
 uniform dvec2 dgrid_origin;    // centre of cell (0, 0) relative to the local origin
 uniform dvec2 dgrid_step;      // (dx, -dy)
 uniform int grid_cols;
@@ -17,10 +17,14 @@ uniform ivec2 tile_origin;     // photo pixel of ids texel (1, 1)
 uniform ivec2 strip_origin;    // photo pixel of this dispatch's first output
 uniform ivec2 strip_size;      // width, height of the output strip
 
+uniform int point_count;       // > 0: look up the listed points instead of a pixel grid
+
 layout(std430, binding = 0) buffer Out { dvec4 result[]; };
+layout(std430, binding = 1) readonly buffer Points { dvec2 points[]; };  // (u, v) pixels
 
 dvec3 vertex_at(ivec2 cr) {
-    double h = double(texelFetch(heights, cr, 0).r);
+    vec2 hl = texelFetch(heights, cr, 0).rg;
+    double h = double(hl.x) + double(hl.y);
     dvec2 xy = dgrid_origin + dvec2(cr) * dgrid_step;
     dvec2 d = xy - dcam_C.xy;
     return dvec3(xy, h - dcam_curv * dot(d, d));   // apparent height
@@ -57,10 +61,19 @@ bool hit_triangle(uint id, dvec3 dir, inout double best_t) {
 void main() {
     ivec2 g = ivec2(gl_GlobalInvocationID.xy);
     if (g.x >= strip_size.x || g.y >= strip_size.y) return;
-    ivec2 pix = strip_origin + g;
     int index = g.y * strip_size.x + g.x;
+    dvec2 uv;
+    ivec2 pix;
+    if (point_count > 0) {  // listed points: the ids of the nearest pixel centre
+        if (index >= point_count) return;
+        uv = points[index];
+        pix = ivec2(floor(uv + 0.5LF));
+    } else {
+        pix = strip_origin + g;
+        uv = dvec2(pix);
+    }
     dvec3 dir;
-    if (!dcam_ray(dvec2(pix), dir)) { result[index] = dvec4(0.0LF, 0.0LF, 0.0LF, -1.0LF); return; }
+    if (!dcam_ray(uv, dir)) { result[index] = dvec4(0.0LF, 0.0LF, 0.0LF, -1.0LF); return; }
     ivec2 t0 = pix - tile_origin + ivec2(1, 1);
     uint centre = texelFetch(ids, t0, 0).r;
     double best = 1.0e300LF;

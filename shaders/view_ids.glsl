@@ -5,7 +5,7 @@
 
 #include "camera.glsl"
 
-uniform sampler2D heights;   // R32F (cols x rows): height - origin z; NaN = hole
+uniform sampler2D heights;   // RG32F (cols x rows): height - origin z (.r); NaN = hole
 uniform vec2 grid_origin;    // centre of cell (0, 0) relative to the local origin
 uniform vec2 grid_step;      // (dx, -dy)
 uniform int grid_cols;

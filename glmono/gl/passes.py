@@ -65,7 +65,9 @@ class Scene:
     """A terrain uploaded to the GL context, relative to a local origin.
 
     origin : (3,) float64 world coordinates that GL positions are relative to.
-    heights : R32F texture (cols x rows) of height - origin z, NaN = hole.
+    heights : RG32F texture (cols x rows) of height - origin z as a float pair
+        (hi = float32(h), lo = float32(h - hi)), so shaders can rebuild the float64
+        height exactly (hi + lo); NaN = hole.
     """
 
     terrain: Terrain
@@ -86,9 +88,11 @@ class Scene:
             xs, ys = terrain.cell_centres()
             origin = np.array([xs.mean(), ys.mean(), float(np.nanmedian(terrain.heights))])
         origin = np.round(np.asarray(origin, dtype=float), 0)
-        h = (terrain.heights - origin[2]).astype(np.float32)
-        tex = ctx.texture((cols, rows), 1, data=np.ascontiguousarray(h).tobytes(),
-                          dtype="f4")
+        rel = terrain.heights - origin[2]
+        hi = rel.astype(np.float32)
+        lo = (rel - hi).astype(np.float32)
+        pair = np.ascontiguousarray(np.stack([hi, lo], axis=-1))
+        tex = ctx.texture((cols, rows), 2, data=pair.tobytes(), dtype="f4")
         tex.filter = (ctx.NEAREST if hasattr(ctx, "NEAREST") else 0x2600,) * 2
         tex.repeat_x = tex.repeat_y = False
         return cls(terrain, origin, ctx, tex)
@@ -220,12 +224,14 @@ class ViewPass:
             depth.release()
         return ids
 
-    def lookup(self, camera: Camera, out: np.ndarray, progress=None) -> None:
+    def lookup(self, camera: Camera, out: np.ndarray, progress=None,
+               tile: int = MAX_TILE - 2) -> None:
         """Exact world XYZ and depth of every photo pixel into ``out``.
 
         out : (H, W, 4) float64 C-contiguous, filled with x, y, z (TRUE height), depth
         (z_cam in metres) in WORLD coordinates; NaN where the pixel sees no terrain.
         progress : optional callable(n_pixels_done).
+        tile : largest photo tile side rendered at once (smaller only for tests).
         """
         W, H = camera.image_size
         if out.shape != (H, W, 4) or out.dtype != np.float64:
@@ -233,7 +239,8 @@ class ViewPass:
         ctx, scene, cs = self.ctx, self.scene, self.refine
         scene.set_camera_uniforms(cs, camera)
         scene.set_grid_uniforms(cs)
-        for u0, v0, w, h in photo_tiles(W, H):
+        cs["point_count"].value = 0
+        for u0, v0, w, h in photo_tiles(W, H, tile):
             ids = self.render_ids(camera, u0, v0, w, h)
             try:
                 ids.use(0)
@@ -264,6 +271,59 @@ class ViewPass:
                     buf.release()
             finally:
                 ids.release()
+
+    def lookup_points(self, camera: Camera, uv: np.ndarray) -> np.ndarray:
+        """Exact world x, y, z (TRUE height), depth (z_cam) of arbitrary pixel positions.
+
+        uv : (n, 2) float64 photo pixel coordinates (sub-pixel allowed). Returns (n, 4)
+        float64 in world coordinates, NaN rows where the ray sees no terrain or the
+        position is outside the frame.
+        """
+        uv = np.ascontiguousarray(uv, dtype=np.float64).reshape(-1, 2)
+        out = np.full((len(uv), 4), np.nan)
+        W, H = camera.image_size
+        ctx, scene, cs = self.ctx, self.scene, self.refine
+        scene.set_camera_uniforms(cs, camera)
+        scene.set_grid_uniforms(cs)
+        pix = np.floor(uv + 0.5)
+        inside = np.all(np.isfinite(uv), axis=1) & camera.in_frame(uv)
+        pix = np.where(inside[:, None], np.clip(pix, 0, [W - 1, H - 1]), -1)
+        chunk = MAX_SSBO_BYTES // 32
+        for u0, v0, w, h in photo_tiles(W, H):
+            sel = np.flatnonzero((pix[:, 0] >= u0) & (pix[:, 0] < u0 + w)
+                                 & (pix[:, 1] >= v0) & (pix[:, 1] < v0 + h))
+            if sel.size == 0:
+                continue
+            ids = self.render_ids(camera, u0, v0, w, h)
+            try:
+                ids.use(0)
+                scene.heights.use(1)
+                cs["ids"].value = 0
+                cs["heights"].value = 1
+                cs["tile_origin"].value = (u0, v0)
+                for c0 in range(0, sel.size, chunk):
+                    part = sel[c0:c0 + chunk]
+                    n = part.size
+                    pts = ctx.buffer(np.ascontiguousarray(uv[part]).tobytes())
+                    res = ctx.buffer(reserve=32 * n)
+                    try:
+                        res.bind_to_storage_buffer(0)
+                        pts.bind_to_storage_buffer(1)
+                        gw = min(n, 8 * 4096)
+                        gh = (n + gw - 1) // gw
+                        cs["point_count"].value = n
+                        cs["strip_size"].value = (gw, gh)
+                        cs.run((gw + 7) // 8, (gh + 7) // 8)
+                        block = np.frombuffer(res.read(), dtype=np.float64).reshape(n, 4).copy()
+                    finally:
+                        pts.release()
+                        res.release()
+                        cs["point_count"].value = 0
+                    self._to_world(block)
+                    out[part] = block
+            finally:
+                ids.release()
+        return out
 
     def _to_world(self, block: np.ndarray) -> None:
         miss = block[..., 3] < 0
