@@ -192,7 +192,7 @@ def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
     """
     import rasterio
     from rasterio.errors import RasterioIOError
-    from rasterio.windows import Window, from_bounds
+    from rasterio.windows import Window
 
     name = os.fspath(path)
     if not os.path.exists(name) and "://" not in name and not name.startswith("/vsi"):
@@ -221,16 +221,9 @@ def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
             raise DemError(f"{name}: the DEM must be north-up with positive cell sizes")
         window = Window(0, 0, src.width, src.height)
         if bounds is not None:
-            window = from_bounds(*bounds, transform=t).round_offsets("floor").round_lengths(
-                "ceil")
-            window = window.intersection(Window(0, 0, src.width, src.height)) \
-                if _overlaps(window, src) else None
-            if window is None or window.width < 2 or window.height < 2:
+            window = _cell_window(bounds, t, src.width, src.height)
+            if window is None:
                 raise DemError(f"{name}: the requested area lies outside the DEM")
-            # grow by one cell so triangles at the window edge are complete
-            window = Window(max(0, window.col_off - 1), max(0, window.row_off - 1),
-                            window.width + 2, window.height + 2).intersection(
-                Window(0, 0, src.width, src.height))
         if max_cells is not None and window.width * window.height > max_cells:
             raise DemError(f"{name}: the area to read holds {window.width * window.height:,} "
                            f"cells, more than the limit of {max_cells:,} (use --max-distance)")
@@ -264,9 +257,81 @@ def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
     return terrain
 
 
-def _overlaps(window, src) -> bool:
-    return (window.col_off < src.width and window.row_off < src.height
-            and window.col_off + window.width > 0 and window.row_off + window.height > 0)
+def dem_extent(path: str | os.PathLike, dem_crs=None):
+    """(pyproj CRS, bounds (left, bottom, right, top)) of a DEM file, reading no cells."""
+    import rasterio
+    from rasterio.errors import RasterioIOError
+
+    name = os.fspath(path)
+    if not os.path.exists(name) and "://" not in name and not name.startswith("/vsi"):
+        raise DemError(f"{name}: DEM file not found")
+    try:
+        with rasterio.open(name) as src:
+            crs = src.crs
+            bounds = tuple(src.bounds)
+    except RasterioIOError as exc:
+        raise DemError(f"{name}: not a readable raster ({str(exc).splitlines()[0]})") \
+            from None
+    if crs is None:
+        if dem_crs is None:
+            raise DemError(f"{name}: the DEM has no CRS; give it with --dem-crs "
+                           "(e.g. --dem-crs EPSG:32632)")
+        return _parse_crs(dem_crs, name), bounds
+    return _parse_crs(crs.to_wkt(), name), bounds
+
+
+def load_dem_for_camera(path: str | os.PathLike, camera, dem_crs=None,
+                        max_distance: float | None = None,
+                        max_cells: int | None = None) -> Terrain:
+    """Read only the window of a DEM that the camera can see (see camera_view_bounds).
+
+    A projected DEM is read by window; a geographic one is read whole and reprojected to
+    the camera's CRS (or its UTM zone). Raises DemError when the camera sees none of it.
+    """
+    from pyproj import CRS
+
+    crs, bounds = dem_extent(path, dem_crs)
+    target = None
+    if camera.crs:
+        try:
+            target = CRS.from_user_input(camera.crs)
+        except Exception:
+            target = None
+    if crs.is_geographic or (target is not None and target != crs and not target.is_geographic
+                             and _crs_differs(target, crs)):
+        terrain = load_dem(path, dem_crs=dem_crs, crs=target)
+        view = camera_view_bounds(camera, terrain.bounds, max_distance)
+        if view is None:
+            raise DemError(f"{os.fspath(path)}: the camera does not look at this DEM")
+        return terrain.window(view)
+    view = camera_view_bounds(camera, bounds, max_distance)
+    if view is None:
+        raise DemError(f"{os.fspath(path)}: the camera does not look at this DEM (its view "
+                       "lies outside the DEM's bounds: check the CRS of the camera and DEM)")
+    return load_dem(path, dem_crs=dem_crs, bounds=view, max_cells=max_cells)
+
+
+def _crs_differs(a, b) -> bool:
+    try:
+        return not a.equals(b, ignore_axis_order=True)
+    except TypeError:  # older pyproj
+        return a != b
+
+
+def _cell_window(bounds, transform, width: int, height: int, margin: int = 1):
+    """The rasterio Window of the cells meeting bounds, grown by ``margin`` cells (so the
+    triangles at its edge are complete), clipped to the raster; None when it is < 2x2."""
+    from rasterio.windows import Window
+
+    left, bottom, right, top = bounds
+    x0, y0, dx, dy = transform.c, transform.f, transform.a, -transform.e
+    c0 = max(0, int(math.floor((left - x0) / dx)) - margin)
+    c1 = min(width, int(math.ceil((right - x0) / dx)) + margin)
+    r0 = max(0, int(math.floor((y0 - top) / dy)) - margin)
+    r1 = min(height, int(math.ceil((y0 - bottom) / dy)) + margin)
+    if c1 - c0 < 2 or r1 - r0 < 2:
+        return None
+    return Window(c0, r0, c1 - c0, r1 - r0)
 
 
 def reproject_terrain(terrain: Terrain, crs) -> Terrain:

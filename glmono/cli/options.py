@@ -43,6 +43,24 @@ def output_options(f):
     return f
 
 
+class _ClickHandler(logging.Handler):
+    """Log records to stderr through click (so CliRunner and pipes see them)."""
+
+    def emit(self, record):
+        try:
+            prefix = "Warning: " if record.levelno >= logging.WARNING else ""
+            click.echo(prefix + self.format(record), err=True)
+        except Exception:  # pragma: no cover - logging must never raise
+            self.handleError(record)
+
+
+def setup_logging(verbose: bool = False, quiet: bool = False) -> None:
+    """glmono's log: INFO by default, DEBUG with -v, warnings only with -q."""
+    log.handlers[:] = [_ClickHandler()]
+    log.propagate = False
+    log.setLevel(logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO)
+
+
 def handle_errors(f):
     """Run a command body: a GlmonoError becomes one line on stderr and exit code 1.
 
@@ -54,9 +72,7 @@ def handle_errors(f):
     def wrapper(*args, **kwargs):
         verbose = kwargs.get("verbose", False)
         quiet = kwargs.get("quiet", False)
-        logging.basicConfig(format="glmono: %(message)s",
-                            level=logging.DEBUG if verbose else
-                            logging.WARNING if quiet else logging.INFO)
+        setup_logging(verbose, quiet)
         try:
             return f(*args, **kwargs)
         except GlmonoError as exc:

@@ -1,0 +1,71 @@
+"""glmono render: a synthetic view of the DEM from the camera, to check alignment."""
+
+from __future__ import annotations
+
+import click
+
+from .options import dem_options, handle_errors, output_options, progress, verbosity
+
+
+@click.command("render")
+@click.argument("camera_path", metavar="CAMERA", type=click.Path(dir_okay=False))
+@dem_options
+@click.option("--photo", type=click.Path(dir_okay=False), default=None,
+              help="Blend the synthetic view with this photo.")
+@click.option("--blend", type=click.FloatRange(0, 1), default=0.5, show_default=True,
+              help="Weight of the synthetic view when blending with --photo.")
+@click.option("--drape", type=click.Path(dir_okay=False), default=None,
+              help="Drape this georeferenced raster (ortho, scanned map) on the terrain.")
+@click.option("--gcps", "gcps_path", type=click.Path(dir_okay=False), default=None,
+              help="Mark these GCPs: observed pixel (ring) and where the camera projects "
+                   "their world position (cross).")
+@click.option("--columns", default=None, help="GCP column mapping, e.g. name=id,x_img=u.")
+@click.option("--no-edges", is_flag=True, help="Do not draw silhouettes and skyline.")
+@output_options
+@verbosity
+@handle_errors
+def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, photo, blend, drape,
+            gcps_path, columns, no_edges, output, overwrite, verbose, quiet):
+    """Render the DEM as CAMERA sees it (photo size, distortion, occlusion) to a PNG.
+
+    Hillshaded by default; --drape colours it with any georeferenced raster (the
+    map → photo direction); --photo blends it with the photo; silhouettes and the
+    skyline are drawn in red unless --no-edges.
+    """
+    import logging
+
+    from PIL import Image
+
+    from ..errors import InputError
+    from ..io import atomic_path, check_output
+    from ..lookup import compute_lut
+    from ..render import draw_gcps, read_drape, synthetic_view
+    from .common import load_camera, load_terrain
+
+    log = logging.getLogger("glmono")
+    check_output(output, overwrite)
+    if not str(output).lower().endswith((".png", ".jpg", ".jpeg", ".tif", ".tiff")):
+        raise InputError(f"{output}: the view must be written as .png, .jpg or .tif")
+    cam = load_camera(camera_path, no_curvature)
+    photo_rgb = None
+    if photo is not None:
+        from ..photo import read_photo
+
+        photo_rgb = read_photo(photo, expected_size=cam.image_size).as_rgb8()
+    terrain = load_terrain(cam, camera_path, dem_path, dem_crs, max_distance)
+    W, H = cam.image_size
+    with progress(total=W * H, desc="render", quiet=quiet, unit="px") as bar:
+        lut = compute_lut(cam, terrain, progress=bar.update)
+    if not lut.hit.any():
+        log.warning("no pixel of the photo sees the terrain")
+    colours = read_drape(drape, lut, terrain.crs_wkt()) if drape else None
+    view = synthetic_view(lut, terrain, drape=colours, photo=photo_rgb, blend=blend,
+                          edges=not no_edges)
+    if gcps_path:
+        from ..gcps import read_gcps
+
+        table = read_gcps(gcps_path, columns=columns)
+        view = draw_gcps(view, table.uv, cam.project(table.xyz), labels=table.ids)
+    with atomic_path(output, overwrite=overwrite) as tmp:
+        Image.fromarray(view).save(tmp)
+    log.info("wrote %s", output)
