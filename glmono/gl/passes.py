@@ -191,16 +191,18 @@ class ViewPass:
     def __exit__(self, *exc):
         self.release()
 
-    def render_ids(self, camera: Camera, u0: int, v0: int, w: int, h: int) -> object:
-        """Triangle id + 1 (uint32 texture of (w+2) x (h+2): a 1-pixel margin), 0 = none.
+    def render_ids(self, camera: Camera, u0: int, v0: int, w: int, h: int):
+        """Triangle ids and depths of a photo tile, with a 1-pixel margin.
 
-        Texel (i, j) is photo pixel (u0 - 1 + i, v0 - 1 + j): rows run DOWN the photo.
+        Returns (ids, depth): textures of (w+2) x (h+2) texels; ids holds triangle id + 1
+        (uint32, 0 = nothing), depth holds z_cam / far (24-bit). Texel (i, j) is photo pixel
+        (u0 - 1 + i, v0 - 1 + j): rows run DOWN the photo. The caller releases both.
         """
         ctx, scene = self.ctx, self.scene
         tw, th = w + 2, h + 2
         ids = ctx.texture((tw, th), 1, dtype="u4")
         ids.filter = (0x2600, 0x2600)  # GL_NEAREST: integer textures need it
-        depth = ctx.depth_renderbuffer((tw, th))
+        depth = ctx.depth_texture((tw, th))
         fbo = ctx.framebuffer(color_attachments=[ids], depth_attachment=depth)
         try:
             fbo.use()
@@ -221,8 +223,7 @@ class ViewPass:
             ctx.disable(ctx.DEPTH_TEST)
         finally:
             fbo.release()
-            depth.release()
-        return ids
+        return ids, depth
 
     def lookup(self, camera: Camera, out: np.ndarray, progress=None,
                tile: int = MAX_TILE - 2) -> None:
@@ -241,13 +242,9 @@ class ViewPass:
         scene.set_grid_uniforms(cs)
         cs["point_count"].value = 0
         for u0, v0, w, h in photo_tiles(W, H, tile):
-            ids = self.render_ids(camera, u0, v0, w, h)
+            ids, depth = self.render_ids(camera, u0, v0, w, h)
             try:
-                ids.use(0)
-                scene.heights.use(1)
-                cs["ids"].value = 0
-                cs["heights"].value = 1
-                cs["tile_origin"].value = (u0, v0)
+                self._bind_tile(ids, depth, u0, v0)
                 rows_per_strip = max(1, min(h, MAX_SSBO_BYTES // (32 * w)))
                 buf = ctx.buffer(reserve=32 * w * rows_per_strip)
                 try:
@@ -271,6 +268,15 @@ class ViewPass:
                     buf.release()
             finally:
                 ids.release()
+                depth.release()
+
+    def _bind_tile(self, ids, depth, u0: int, v0: int) -> None:  # noqa: ARG002
+        cs = self.refine
+        ids.use(0)
+        self.scene.heights.use(1)
+        cs["ids"].value = 0
+        cs["heights"].value = 1
+        cs["tile_origin"].value = (u0, v0)
 
     def lookup_points(self, camera: Camera, uv: np.ndarray) -> np.ndarray:
         """Exact world x, y, z (TRUE height), depth (z_cam) of arbitrary pixel positions.
@@ -294,13 +300,9 @@ class ViewPass:
                                  & (pix[:, 1] >= v0) & (pix[:, 1] < v0 + h))
             if sel.size == 0:
                 continue
-            ids = self.render_ids(camera, u0, v0, w, h)
+            ids, depth = self.render_ids(camera, u0, v0, w, h)
             try:
-                ids.use(0)
-                scene.heights.use(1)
-                cs["ids"].value = 0
-                cs["heights"].value = 1
-                cs["tile_origin"].value = (u0, v0)
+                self._bind_tile(ids, depth, u0, v0)
                 for c0 in range(0, sel.size, chunk):
                     part = sel[c0:c0 + chunk]
                     n = part.size
@@ -323,6 +325,7 @@ class ViewPass:
                     out[part] = block
             finally:
                 ids.release()
+                depth.release()
         return out
 
     def _to_world(self, block: np.ndarray) -> None:
