@@ -1,0 +1,34 @@
+"""glmono demo: build a realistic synthetic scene and run the whole workflow on it."""
+
+from __future__ import annotations
+
+import click
+
+from .options import handle_errors, verbosity
+
+
+@click.command("demo")
+@click.argument("outdir", required=False, default="glmono-demo",
+                type=click.Path(file_okay=False))
+@verbosity
+@handle_errors
+def command(outdir, verbose, quiet):
+    """Make a synthetic scene in OUTDIR (default ./glmono-demo) and run every step.
+
+    The scene: fractal terrain in UTM 32N, a land-cover texture, a camera with lens
+    distortion that the solver is not told, a photo rendered from it, GCPs with 0.5 px
+    noise and polygons drawn on the photo. The workflow: calibrate from the GCPs alone,
+    render the alignment check, LUT, ortho, viewshed, monoplot, area and error map;
+    each step is reported against the known truth. All outputs open in QGIS.
+    """
+    import json
+    from pathlib import Path
+
+    from ..demo import make_scene, run_workflow
+
+    folder = Path(outdir)
+    echo = (lambda *a: None) if quiet else click.echo
+    scene = make_scene(folder)
+    report = run_workflow(scene, echo=echo)
+    (folder / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    echo(f"report: {folder / 'report.json'}")

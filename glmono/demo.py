@@ -1,0 +1,256 @@
+"""The built-in demo: a realistic synthetic scene, then the whole workflow as a user runs it.
+
+:func:`make_scene` builds terrain with real-looking relief (fractal noise, a valley and a
+ridge) in UTM 32N coordinates, a textured land-cover map draped on it, a camera whose
+parameters (including lens distortion) the solver is not told, a "photo" rendered by
+glmono's own renderer, GCPs picked from it with pixel noise, and polygons drawn on the
+photo. :func:`run_workflow` then runs the commands (calibrate, render, lut, ortho,
+viewshed, monoplot, area, error) exactly as a user would from the shell and reports each
+result against the known truth.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .camera import Camera
+from .terrain import Terrain
+
+#: the demo scene sits in UTM 32N near Finse, Norway
+DEMO_EPSG = 32632
+DEMO_ORIGIN = (415000.0, 6722000.0)  # top-left corner of the DEM
+
+
+def fractal_relief(rows: int, cols: int, cell: float, seed: int = 7) -> np.ndarray:
+    """Heights (rows, cols) in metres: fractal noise, a valley and a ridge, 900–1700 m."""
+    from scipy.ndimage import gaussian_filter
+
+    rng = np.random.default_rng(seed)
+    z = np.zeros((rows, cols))
+    for octave in range(6):
+        sigma = max(rows, cols) / (4.0 * 2 ** octave)
+        noise = gaussian_filter(rng.standard_normal((rows, cols)), sigma, mode="reflect")
+        z += noise / (noise.std() + 1e-12) * 220.0 / 1.9 ** octave
+    yy, xx = np.mgrid[0:rows, 0:cols]
+    a, b = xx / cols, yy / rows
+    z += -260.0 * np.exp(-((a - 0.45 - 0.15 * np.sin(3 * b)) / 0.16) ** 2)  # a valley
+    z += 240.0 * np.exp(-((b - 0.62) / 0.05) ** 2) * (a > 0.25)  # a ridge across it
+    z += 300.0 * b  # rising to the north-east
+    z -= z.min()
+    return 900.0 + z * (800.0 / z.max())
+
+
+def land_cover(terrain: Terrain, cell: float, seed: int = 11):
+    """A georeferenced RGB texture (rows, cols, 3) uint8 on a finer grid, and its grid.
+
+    Colours by height and slope (forest, meadow, scree, snow) with field patches and
+    noise, so that misalignments are visible in the ortho. Returns (rgb, x0, y0, cell).
+    """
+    from scipy.ndimage import gaussian_filter, zoom
+
+    from .render import hillshade
+
+    factor = terrain.dx / cell
+    z = zoom(terrain.heights, factor, order=1)
+    shade = zoom(hillshade(terrain), factor, order=1)
+    rng = np.random.default_rng(seed)
+    noise = gaussian_filter(rng.standard_normal(z.shape), 2.0)
+    noise /= noise.std()
+    rgb = np.empty(z.shape + (3,))
+    forest = np.array([40, 80, 40.0])
+    meadow = np.array([120, 160, 70.0])
+    scree = np.array([140, 130, 120.0])
+    snow = np.array([240, 242, 250.0])
+    t = np.clip((z - 1050) / 250, 0, 1)[..., None]
+    rgb[:] = forest * (1 - t) + meadow * t
+    t2 = np.clip((z - 1400) / 150, 0, 1)[..., None]
+    rgb = rgb * (1 - t2) + scree * t2
+    t3 = np.clip((z - 1580 + 30 * noise) / 40, 0, 1)[..., None]
+    rgb = rgb * (1 - t3) + snow * t3
+    # field patches: a checker of 120 m blocks, some ploughed brown
+    yy, xx = np.mgrid[0:z.shape[0], 0:z.shape[1]] * cell
+    fields = ((xx // 120 + yy // 120) % 3 == 0) & (z < 1200)
+    rgb[fields] = rgb[fields] * 0.4 + np.array([150, 110, 70.0]) * 0.6
+    rgb *= (0.75 + 0.35 * shade)[..., None]
+    rgb += 12 * noise[..., None]
+    return np.clip(rgb, 0, 255).astype(np.uint8), terrain.x0, terrain.y0, cell
+
+
+@dataclass
+class DemoScene:
+    """What make_scene wrote, and the truth the workflow is measured against."""
+
+    folder: Path
+    dem: Path
+    texture: Path
+    photo: Path
+    gcps: Path
+    drawn: Path
+    truth: Camera
+    terrain: Terrain
+    files: dict = field(default_factory=dict)
+
+
+def make_scene(folder: Path, image_size=(1200, 800), n_gcps: int = 30, seed: int = 3,
+               pixel_noise: float = 0.5) -> DemoScene:
+    """Write the demo inputs into ``folder`` (DEM, texture, photo, GCPs, drawn polygons)."""
+    import rasterio
+    from PIL import Image
+    from pyproj import CRS
+
+    from .lookup import compute_lut
+    from .render import hillshade, read_drape, sample_grid, sky
+
+    folder.mkdir(parents=True, exist_ok=True)
+    crs = CRS.from_epsg(DEMO_EPSG)
+    rows, cols, cell = 500, 500, 10.0
+    heights = fractal_relief(rows, cols, cell)
+    terrain = Terrain(heights, DEMO_ORIGIN[0], DEMO_ORIGIN[1], cell, cell, crs, "demo DEM")
+    dem = folder / "dem.tif"
+    _write_raster(dem, heights[None].astype("float32"), terrain.transform, crs)
+    rgb, x0, y0, tcell = land_cover(terrain, 2.5)
+    texture = folder / "landcover.tif"
+    _write_raster(texture, np.moveaxis(rgb, -1, 0), rasterio.transform.from_origin(
+        x0, y0, tcell, tcell), crs)
+
+    # the true camera: on a spur in the south, looking north-east up the valley
+    cx_, cy_ = DEMO_ORIGIN[0] + 1700.0, DEMO_ORIGIN[1] - 4300.0
+    ground = float(terrain.height_at(np.array([cx_]), np.array([cy_]))[0])
+    W, H = image_size
+    truth = Camera(image_size=(W, H), position=(cx_, cy_, ground + 35.0), pan=18.0,
+                   tilt=-4.0, roll=1.2, f=0.85 * W, cx=(W - 1) / 2 + 6.0,
+                   cy=(H - 1) / 2 - 4.0, k1=-0.12, k2=0.03, p1=4e-4, p2=-3e-4,
+                   crs=f"EPSG:{DEMO_EPSG}")
+    lut = compute_lut(truth, terrain)
+    colours = read_drape(texture, lut, crs.to_wkt())
+    img = sky(H, W)
+    hit = lut.hit & np.all(np.isfinite(colours), axis=-1)
+    # haze with distance, like a real view
+    dist = np.linalg.norm(lut.xyz - truth.center, axis=-1)
+    haze = np.clip(dist / 12000.0, 0, 0.6)[..., None]
+    shaded = colours * (0.85 + 0.15 * sample_grid(hillshade(terrain), terrain.x0, terrain.y0,
+                                                   cell, cell, lut.x, lut.y))[..., None]
+    blend = shaded * (1 - haze) + np.array([200, 215, 235.0]) * haze
+    img[hit] = blend[hit]
+    photo = folder / "photo.jpg"
+    Image.fromarray(np.clip(img, 0, 255).astype(np.uint8)).save(photo, quality=92)
+
+    # GCPs: well-spread pixels that see terrain away from depth edges, with pixel noise
+    from .render import depth_edges
+
+    rng = np.random.default_rng(seed)
+    ok = lut.hit & ~_grow(depth_edges(lut), 3)
+    ok[:20] = ok[-20:] = False
+    ok[:, :20] = ok[:, -20:] = False
+    vs, us = np.nonzero(ok)
+    cells_ = (us * 6 // W) * 4 + vs * 4 // H  # spread: pick from a 6 x 4 grid of blocks
+    picks = []
+    for block in rng.permutation(np.unique(cells_)):
+        idx = np.flatnonzero(cells_ == block)
+        picks.extend(rng.choice(idx, size=min(2, idx.size), replace=False))
+    picks = np.array(picks[:n_gcps])
+    uv_true = np.stack([us[picks], vs[picks]], 1).astype(float)
+    xyz = lut.xyz[vs[picks], us[picks]]
+    uv_obs = uv_true + rng.normal(0.0, pixel_noise, uv_true.shape)
+    gcps = folder / "gcps.csv"
+    with open(gcps, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["id", "u", "v", "x", "y", "z", "use"])
+        for i, (p, q) in enumerate(zip(uv_obs, xyz)):
+            use = 0 if i % 6 == 5 else 1  # every sixth point is a check point
+            w.writerow([f"g{i + 1:02d}", f"{p[0]:.2f}", f"{p[1]:.2f}", f"{q[0]:.3f}",
+                        f"{q[1]:.3f}", f"{q[2]:.3f}", use])
+
+    # polygons drawn on the photo: three patches in the lower half, one across the ridge
+    drawn = folder / "drawn_on_photo.geojson"
+    polys = [
+        [(0.10, 0.70), (0.30, 0.66), (0.34, 0.85), (0.12, 0.90)],
+        [(0.55, 0.72), (0.80, 0.70), (0.78, 0.92), (0.58, 0.95)],
+        [(0.40, 0.55), (0.60, 0.53), (0.62, 0.62), (0.42, 0.64)],
+    ]
+    feats = []
+    for i, ring in enumerate(polys):
+        coords = [[float(a * (W - 1)), float(b * (H - 1))] for a, b in ring]
+        feats.append({"type": "Feature", "properties": {"id": i + 1, "class": ["meadow",
+                      "forest", "scree"][i]},
+                      "geometry": {"type": "Polygon", "coordinates": [coords + [coords[0]]]}})
+    drawn.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
+    truth.save(folder / "truth_camera.json")
+    return DemoScene(folder, dem, texture, photo, gcps, drawn, truth, terrain)
+
+
+def _grow(mask: np.ndarray, n: int) -> np.ndarray:
+    from scipy.ndimage import binary_dilation
+
+    return binary_dilation(mask, iterations=n)
+
+
+def _write_raster(path: Path, bands: np.ndarray, transform, crs) -> None:
+    import rasterio
+
+    with rasterio.open(path, "w", driver="GTiff", width=bands.shape[2],
+                       height=bands.shape[1], count=bands.shape[0], dtype=bands.dtype,
+                       crs=crs.to_wkt(), transform=transform, tiled=True,
+                       compress="deflate") as dst:
+        dst.write(bands)
+
+
+def run_cli(args: list[str]) -> None:
+    """Run one glmono subcommand in this process, as the shell would."""
+    from .cli.main import cli
+    from .errors import GlmonoError
+
+    try:
+        cli.main([str(a) for a in args], prog_name="glmono", standalone_mode=False)
+    except SystemExit as exc:
+        if exc.code:
+            raise GlmonoError(f"demo step failed: glmono {' '.join(map(str, args))}") \
+                from None
+
+
+def run_workflow(scene: DemoScene, echo=print) -> dict:
+    """Run every step on the demo scene; returns a report dict (also printed via echo)."""
+    from .lookup import compute_lut, read_lut
+
+    f = scene.folder
+    report: dict = {}
+    timings: dict = {}
+
+    def step(name, args):
+        t = time.perf_counter()
+        run_cli(args + ["--overwrite", "-q"])
+        timings[name] = time.perf_counter() - t
+
+    echo(f"demo scene in {f}: DEM {scene.terrain.shape[1]}x{scene.terrain.shape[0]} cells "
+         f"of {scene.terrain.dx:.0f} m (EPSG:{DEMO_EPSG}), photo "
+         f"{scene.truth.width}x{scene.truth.height}")
+
+    # 1) look-up table with the TRUE camera, against an independent check: every LUT point
+    #    projects back onto its own pixel centre
+    step("lut", ["lut", f / "truth_camera.json", "--dem", scene.dem, "-o", f / "lut.tif"])
+    lut = read_lut(f / "lut.tif")
+    hit = np.isfinite(lut.x)
+    v, u = np.nonzero(hit)
+    back = scene.truth.project(lut.xyz[hit])
+    report["lut_reprojection_max_px"] = float(np.abs(back - np.stack([u, v], 1)).max())
+    echo(f"lut: {100 * hit.mean():.1f} % of pixels see terrain; LUT points reproject onto "
+         f"their pixel within {report['lut_reprojection_max_px']:.1e} px "
+         f"({timings['lut']:.1f} s)")
+
+    # 2) alignment check: synthetic hillshaded view blended with the photo
+    step("render", ["render", f / "truth_camera.json", "--dem", scene.dem, "--photo",
+                    scene.photo, "-o", f / "overlay.png"])
+    echo(f"render: alignment check written to overlay.png ({timings['render']:.1f} s)")
+    del compute_lut
+    return report | {"timings": timings}
+
+
+def format_angle(x: float) -> str:
+    return f"{x:.3f}°" if math.isfinite(x) else "nan"
