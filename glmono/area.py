@@ -1,0 +1,205 @@
+"""Planimetric and surface areas of map polygons over the DEM's triangulated surface.
+
+Surface area (exact for the triangulated surface of terrain.py): each DEM triangle is a
+plane whose surface/planimetric factor is 1/cos θ = |n| / |n_z| (θ = its slope), so
+
+    surface area = Σ_triangles area(polygon ∩ triangle footprint) / cos θ_triangle.
+
+The clipping is vectorised with shapely (triangles wholly inside a polygon are not clipped).
+Parts of a polygon off the mesh (outside the outermost cell centres, or in holes) add
+their planimetric area to the surface area and a warning is logged.
+
+Viewshed mask: a uint8 raster (DESIGN.md: 1 = seen), each cell a square; ``restrict``
+areas are computed on polygon ∩ (union of the seen cells).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+
+from .errors import InputError
+from .terrain import Terrain
+
+log = logging.getLogger("glmono")
+
+
+def surface_area(polygon, terrain: Terrain) -> tuple[float, float, float]:
+    """(planimetric m², surface m², planimetric m² off the mesh) of one polygon (2D)."""
+    poly = shapely.force_2d(polygon)
+    if poly is None or poly.is_empty:
+        return 0.0, 0.0, 0.0
+    plan = float(poly.area)
+    rows, cols = terrain.shape
+    x0, y0, dx, dy = terrain.x0, terrain.y0, terrain.dx, terrain.dy
+    minx, miny, maxx, maxy = poly.bounds
+    c0 = max(0, int(np.floor((minx - x0) / dx - 0.5)))
+    c1 = min(cols - 2, int(np.floor((maxx - x0) / dx - 0.5)))
+    r0 = max(0, int(np.floor((y0 - maxy) / dy - 0.5)))
+    r1 = min(rows - 2, int(np.floor((y0 - miny) / dy - 0.5)))
+    if c1 < c0 or r1 < r0:
+        return plan, plan, plan
+    r, c = np.mgrid[r0:r1 + 1, c0:c1 + 1]
+    r, c = r.ravel(), c.ravel()
+    cells = (r * (cols - 1) + c).astype(np.int64)
+    ids = np.concatenate([2 * cells, 2 * cells + 1])
+    tri = terrain.triangle_vertices(ids)  # (m, 3, 3)
+    ok = np.isfinite(tri[..., 2]).all(axis=1)
+    tri, ids = tri[ok], ids[ok]
+    if not len(tri):
+        return plan, plan, plan
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    factor = np.linalg.norm(n, axis=1) / np.abs(n[:, 2])
+    rings = np.concatenate([tri[:, :, :2], tri[:, :1, :2]], axis=1)
+    polys = shapely.polygons(rings)
+    shapely.prepare(poly)
+    inside = shapely.contains_properly(poly, polys)
+    areas = np.where(inside, 0.5 * dx * dy, 0.0)
+    part = ~inside & shapely.intersects(poly, polys)
+    if part.any():
+        areas[part] = shapely.area(shapely.intersection(polys[part], poly))
+    on_mesh = float(areas.sum())
+    off = max(0.0, plan - on_mesh)
+    if off > 1e-9 * max(plan, 1.0):
+        log.debug("%.1f m² of a polygon lie off the DEM surface", off)
+    return plan, float((areas * factor).sum()) + off, off
+
+
+def mask_geometry(path, crs=None):
+    """The seen cells (value 1) of a uint8 viewshed raster as one (Multi)Polygon, in the
+    raster's CRS, or transformed to ``crs`` (pyproj) when both are known and differ."""
+    import rasterio
+    from rasterio.errors import RasterioIOError
+    from rasterio.features import shapes
+
+    try:
+        src = rasterio.open(path)
+    except RasterioIOError as exc:
+        raise InputError(f"{path}: not a readable raster ({str(exc).splitlines()[0]})") \
+            from None
+    with src:
+        data = src.read(1)
+        seen = data == 1
+        geoms = [shapely.geometry.shape(s) for s, _ in shapes(
+            seen.astype("uint8"), mask=seen, transform=src.transform)]
+        mcrs = src.crs
+    g = shapely.union_all(geoms) if geoms else shapely.Polygon()
+    if crs is not None and mcrs is not None:
+        from pyproj import CRS, Transformer
+
+        a, b = CRS.from_user_input(mcrs.to_wkt()), CRS.from_user_input(crs)
+        if a != b:
+            t = Transformer.from_crs(a, b, always_xy=True)
+            g = shapely.transform(g, lambda xy: np.column_stack(t.transform(xy[:, 0],
+                                                                             xy[:, 1])))
+    return g
+
+
+@dataclass
+class AreaTable:
+    """Areas per feature or class. Columns (all m² or %), one row per key.
+
+    keys : feature ids or class values. planimetric, surface : areas (m²);
+    masked_planimetric, masked_surface : inside the mask (None without a mask);
+    percent_planimetric, percent_surface : share of the total of all rows (%, inside the
+    mask when there is one: the paper's 100 % = area of the shared viewshed covered).
+    """
+
+    key_name: str
+    keys: list
+    planimetric: np.ndarray
+    surface: np.ndarray
+    masked_planimetric: np.ndarray | None = None
+    masked_surface: np.ndarray | None = None
+    off_dem: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def percent_planimetric(self) -> np.ndarray:
+        a = self.planimetric if self.masked_planimetric is None else self.masked_planimetric
+        return 100.0 * a / a.sum() if a.sum() > 0 else np.zeros_like(a)
+
+    @property
+    def percent_surface(self) -> np.ndarray:
+        a = self.surface if self.masked_surface is None else self.masked_surface
+        return 100.0 * a / a.sum() if a.sum() > 0 else np.zeros_like(a)
+
+    def columns(self) -> list[tuple[str, list]]:
+        cols = [(self.key_name, list(self.keys)),
+                ("planimetric_m2", self.planimetric.tolist()),
+                ("surface_m2", self.surface.tolist()),
+                ("surface_ratio", (self.surface / np.where(self.planimetric > 0,
+                                                           self.planimetric, np.nan)).tolist())]
+        if self.masked_planimetric is not None:
+            cols += [("masked_planimetric_m2", self.masked_planimetric.tolist()),
+                     ("masked_surface_m2", self.masked_surface.tolist())]
+        cols += [("percent_planimetric", self.percent_planimetric.tolist()),
+                 ("percent_surface", self.percent_surface.tolist())]
+        return cols
+
+    def to_csv(self, path) -> None:
+        import csv
+
+        cols = self.columns()
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow([c for c, _ in cols])
+            for i in range(len(self.keys)):
+                w.writerow([_fmt(col[i]) for _, col in cols])
+
+    def format(self) -> str:
+        """A plain-text table (areas in m², percentages with 2 decimals)."""
+        cols = self.columns()
+        cells = [[c for c, _ in cols]] + [[_fmt(col[i], 2) for _, col in cols]
+                                          for i in range(len(self.keys))]
+        widths = [max(len(r[j]) for r in cells) for j in range(len(cols))]
+        lines = ["  ".join(v.rjust(w) for v, w in zip(r, widths, strict=True)) for r in cells]
+        return "\n".join(lines)
+
+
+def _fmt(v, nd=4):
+    if isinstance(v, float | np.floating):
+        return "" if not np.isfinite(v) else f"{v:.{nd}f}"
+    return str(v)
+
+
+def areas(geometries, terrain: Terrain, mask=None, keys=None, key_name="id") -> AreaTable:
+    """Areas of polygons in the terrain's CRS.
+
+    geometries : (n,) shapely (Multi)Polygons (Z ignored). keys : (n,) class values to
+    group by (each class's polygons are dissolved first, so overlaps count once), or None
+    for one row per feature (keys = 0..n-1). mask : a polygon (see :func:`mask_geometry`).
+    """
+    geoms = np.asarray(geometries, dtype=object)
+    good = np.array([g is not None and shapely.get_type_id(g) in (3, 6) for g in geoms],
+                    dtype=bool)
+    if (~good).any():
+        log.warning("%d feature(s) are not polygons and were skipped", int((~good).sum()))
+    geoms = shapely.force_2d(np.where(good, geoms, shapely.Polygon()))
+    bad = ~shapely.is_valid(geoms)
+    if bad.any():
+        geoms[bad] = shapely.make_valid(geoms[bad])
+    if keys is None:
+        order = list(range(len(geoms)))
+        groups = [geoms[i] for i in order]
+        out_keys = order
+    else:
+        keys = np.asarray(keys)
+        out_keys = sorted(set(keys[good].tolist()), key=lambda k: (str(type(k)), k))
+        groups = [shapely.union_all(geoms[good & (keys == k)]) for k in out_keys]
+    res = [surface_area(g, terrain) for g in groups]
+    plan = np.array([r[0] for r in res])
+    surf = np.array([r[1] for r in res])
+    off = np.array([r[2] for r in res])
+    mp = ms = None
+    if mask is not None:
+        shapely.prepare(mask)
+        mres = [surface_area(shapely.intersection(g, mask), terrain) for g in groups]
+        mp = np.array([r[0] for r in mres])
+        ms = np.array([r[1] for r in mres])
+    if (off > 1e-6 * np.maximum(plan, 1.0)).any():
+        log.warning("%d polygon(s) reach beyond the DEM surface; those parts count as flat",
+                    int((off > 1e-6 * np.maximum(plan, 1.0)).sum()))
+    return AreaTable(key_name, out_keys, plan, surf, mp, ms, off)
