@@ -221,8 +221,9 @@ def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
             raise DemError(f"{name}: the DEM must be north-up with positive cell sizes")
         window = Window(0, 0, src.width, src.height)
         if bounds is not None:
-            window = from_bounds(*bounds, transform=t).round_offsets("floor").round_lengths(
-                "ceil")
+            # rasterio >= 1.4 takes no rounding op (offsets floor, lengths round); the
+            # window grows by one cell below anyway
+            window = from_bounds(*bounds, transform=t).round_offsets().round_lengths()
             window = window.intersection(Window(0, 0, src.width, src.height)) \
                 if _overlaps(window, src) else None
             if window is None or window.width < 2 or window.height < 2:

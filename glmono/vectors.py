@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import logging
 import os
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -157,9 +158,13 @@ def write_vectors(path, layer: Layer, overwrite: bool = True, qgis_y: bool = Fal
     if ext == ".shp" and gtype.startswith("Multi"):
         gtype = gtype[5:]  # shapefiles do not tell single and multi apart
     with atomic_path(name, overwrite=overwrite) as tmp:
-        pyogrio.raw.write(os.fspath(tmp), wkb, list(layer.columns), list(layer.fields),
-                          driver=VECTOR_EXTENSIONS[ext], geometry_type=gtype,
-                          crs=layer.crs, promote_to_multi=gtype.startswith("Multi") or None)
+        with warnings.catch_warnings():  # photo-space layers have no CRS on purpose
+            warnings.filterwarnings("ignore", message=".*'crs' was not provided")
+            pyogrio.raw.write(os.fspath(tmp), wkb, list(layer.columns), list(layer.fields),
+                              layer=os.path.splitext(os.path.basename(name))[0],
+                              driver=VECTOR_EXTENSIONS[ext], geometry_type=gtype,
+                              crs=layer.crs,
+                              promote_to_multi=gtype.startswith("Multi") or None)
         if ext == ".shp":  # move the sidecars (.dbf, .shx, .prj, .cpg) along
             dest = os.path.splitext(name)[0]
             for side in (".dbf", ".shx", ".prj", ".cpg"):
@@ -522,15 +527,27 @@ def drape(geometry, terrain: Terrain):
 
 # ============================================================================ project
 def _visible(camera, lut, xyz, rel_tol=2e-3, abs_tol=0.5):
-    """Pixels (n, 2) and visibility (n,): in the frame and not behind the seen surface."""
+    """Pixels (n, 2) and visibility (n,): in the frame and not behind the seen surface.
+
+    A point is hidden when its depth exceeds the LUT depth of all four pixel centres
+    around it by more than ``abs_tol + rel_tol * depth`` metres (sky counts as infinitely
+    far). Using the four neighbours, not the nearest pixel, keeps points on a steep
+    continuous surface visible although their depth differs from the nearest centre's.
+    """
     uv, depth = camera.project(xyz, return_depth=True)
     ok = np.all(np.isfinite(uv), axis=1) & camera.in_frame(uv)
     W, H = camera.image_size
-    ui = np.clip(np.rint(np.nan_to_num(uv[:, 0])), 0, W - 1).astype(int)
-    vi = np.clip(np.rint(np.nan_to_num(uv[:, 1])), 0, H - 1).astype(int)
-    seen = lut.depth[vi, ui]
+    u0 = np.floor(np.nan_to_num(uv[:, 0]))
+    v0 = np.floor(np.nan_to_num(uv[:, 1]))
+    far = np.full(len(uv), -np.inf)
+    for du in (0, 1):
+        for dv in (0, 1):
+            ui = np.clip(u0 + du, 0, W - 1).astype(int)
+            vi = np.clip(v0 + dv, 0, H - 1).astype(int)
+            seen = lut.depth[vi, ui]
+            far = np.maximum(far, np.where(np.isnan(seen), np.inf, seen))
     with np.errstate(invalid="ignore"):
-        ok &= np.isnan(seen) | (depth <= seen + abs_tol + rel_tol * depth)
+        ok &= depth <= far + abs_tol + rel_tol * depth
     return uv, ok
 
 
