@@ -155,6 +155,9 @@ def write_vectors(path, layer: Layer, overwrite: bool = True, qgis_y: bool = Fal
     if not len(geoms):
         log.warning("%s: no features to write; the output is an empty layer", name)
     wkb = np.asarray(shapely.to_wkb(geoms, output_dimension=3 if z else 2), dtype=object)
+    if ext == ".shp" and gtype == "Unknown" and present:
+        raise InputError(f"{name}: a shapefile holds one geometry type but the layer mixes "
+                         "points, lines and polygons; write .gpkg or .geojson instead")
     if ext == ".shp" and gtype.startswith("Multi"):
         gtype = gtype[5:]  # shapefiles do not tell single and multi apart
     with atomic_path(name, overwrite=overwrite) as tmp:
