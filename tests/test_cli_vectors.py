@@ -34,12 +34,12 @@ def run(*args):
     return CliRunner().invoke(cli, [str(a) for a in args])
 
 
-def test_monoplot_project_transfer_area(files, caplog):
+def test_monoplot_project_transfer_area(files):
     tmp, dem, cam, photo = files
     out = tmp / "ground.gpkg"
     r = run("monoplot", cam, photo, "--dem", dem, "--dem-crs", "EPSG:32632", "-o", out)
     assert r.exit_code == 0, r.output
-    assert "split" in caplog.text  # the line crosses the ridge
+    assert "split" in r.output  # the line crosses the ridge
     g = read_vectors(out)
     assert "32632" in g.crs and all(shapely.has_z(g.geometry))
     assert list(g.column("cls")) == ["meadow", "path"]
@@ -104,12 +104,12 @@ def test_bad_input_is_one_line(files, case):
         assert not (tmp / "o.gpkg").exists() and not (tmp / "o.csv").exists()
 
 
-def test_empty_input_gives_empty_output_and_notice(files, caplog):
+def test_empty_input_gives_empty_output_and_notice(files):
     tmp, dem, cam, _ = files
     empty = tmp / "empty.geojson"
     write_vectors(empty, Layer(np.array([], dtype=object), geometry_type="Polygon"))
     r = run("monoplot", cam, empty, "--dem", dem, "--dem-crs", "EPSG:32632",
             "-o", tmp / "e.gpkg")
     assert r.exit_code == 0, r.output
-    assert "empty" in caplog.text and len(read_vectors(tmp / "e.gpkg")) == 0
+    assert "empty" in r.output and len(read_vectors(tmp / "e.gpkg")) == 0
 
