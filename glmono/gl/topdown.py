@@ -1,0 +1,237 @@
+"""The top-down pass: orthographic renders of the DEM mesh textured from the photo.
+
+:class:`DepthView` rasterises the mesh from the camera (the view pass's program,
+``view_ids.glsl``, with the full camera model in the vertex shader) into a photo-sized
+depth map of z_cam. :class:`TopDownPass` renders the mesh from above over an output grid
+(``topdown.glsl``): every output cell centre becomes the exact mesh point there, which is
+projected into the photo with distortion and curvature, kept when its z_cam is within the
+visibility tolerance of the depth map, and sampled from the photo texture.
+
+All positions sent to GL are relative to the scene's local origin (see passes.Scene).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..camera import Camera
+from ..errors import InputError
+from ..grids import OutputGrid
+from .passes import MAX_TILE, Scene
+from .programs import build_program
+
+GL_NEAREST = 0x2600
+GL_LINEAR = 0x2601
+GL_LINEAR_MIPMAP_LINEAR = 0x2703
+
+RESAMPLING = {"nearest": 0, "bilinear": 1, "area": 2}
+_TEXTURE_DTYPES = {np.dtype(np.uint8): "f1", np.dtype(np.uint16): "nu2",
+                   np.dtype(np.float32): "f4"}
+
+#: visibility tolerance: a point is seen when its z_cam <= the depth map's z_cam + tol,
+#: tol = CELL_FACTOR * DEM cell size + RELATIVE * z_cam (metres)
+TOLERANCE_CELL_FACTOR = 0.5
+TOLERANCE_RELATIVE = 0.002
+
+
+def visibility_tolerance(cell_size: float, depth):
+    """The visibility tolerance in metres at z_cam ``depth`` (array or scalar, metres)."""
+    return TOLERANCE_CELL_FACTOR * cell_size + TOLERANCE_RELATIVE * np.asarray(depth)
+
+
+@dataclass(frozen=True)
+class TopDownTile:
+    """One rendered tile of the output grid (rows north to south).
+
+    color : (h, w, 4) float32 photo sample, normalized to [0, 1] for integer photos
+        (photo value / dtype max), 0 where not seen.
+    info : (h, w, 4) float32 = seen (1/0), distance to the camera (m), incidence angle
+        (degrees from the surface normal), ground size of a photo pixel (m: square root of
+        the map area one photo pixel covers). All 0 where there is no DEM.
+    """
+
+    color: np.ndarray
+    info: np.ndarray
+
+
+class DepthView:
+    """The camera's photo-sized depth map of the mesh (a depth texture, z_cam / far).
+
+    Use as a context manager; the texture is released on exit.
+    """
+
+    def __init__(self, scene: Scene, camera: Camera):
+        ctx = scene.ctx
+        W, H = camera.image_size
+        if W > MAX_TILE or H > MAX_TILE:
+            raise InputError(f"photo of {W}x{H} pixels exceeds {MAX_TILE} pixels a side")
+        self.near, self.far = scene.depth_range(camera)
+        self.texture = ctx.depth_texture((W, H))
+        self.texture.compare_func = ""
+        self.texture.filter = (GL_NEAREST, GL_NEAREST)
+        prog = build_program(ctx, "view_ids.glsl")
+        vao = ctx.vertex_array(prog, [])
+        ids = ctx.texture((W, H), 1, dtype="u4")
+        ids.filter = (GL_NEAREST, GL_NEAREST)
+        fbo = ctx.framebuffer(color_attachments=[ids], depth_attachment=self.texture)
+        try:
+            fbo.use()
+            ctx.viewport = (0, 0, W, H)
+            fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+            ctx.enable(ctx.DEPTH_TEST)
+            ctx.disable(ctx.CULL_FACE)
+            scene.set_camera_uniforms(prog, camera)
+            scene.set_grid_uniforms(prog)
+            prog["near_m"].value = self.near
+            prog["far_m"].value = self.far
+            prog["tile"].value = (-0.5, -0.5, float(W), float(H))
+            scene.heights.use(0)
+            prog["heights"].value = 0
+            vao.render(mode=ctx.TRIANGLES, vertices=3 * scene.triangle_count)
+            ctx.finish()
+        finally:
+            ctx.disable(ctx.DEPTH_TEST)
+            for obj in (fbo, ids, vao, prog):
+                obj.release()
+
+    def read(self) -> np.ndarray:
+        """The depth map (H, W) float64 of z_cam in metres, NaN where no terrain."""
+        W, H = self.texture.size
+        d = np.frombuffer(self.texture.read(), dtype=np.float32).reshape(H, W)
+        return np.where(d < 1.0, d.astype(np.float64) * self.far, np.nan)
+
+    def release(self):
+        self.texture.release()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.release()
+
+
+def photo_texture(ctx, array: np.ndarray, mipmaps: bool = True):
+    """Upload a photo (H, W, bands) uint8/uint16/float32 as a (mipmapped) texture."""
+    H, W, bands = array.shape
+    dtype = _TEXTURE_DTYPES.get(array.dtype)
+    if dtype is None:
+        raise InputError(f"photos of type {array.dtype} are not supported (uint8, uint16, "
+                         "float32)")
+    if W > MAX_TILE or H > MAX_TILE:
+        raise InputError(f"photo of {W}x{H} pixels exceeds {MAX_TILE} pixels a side")
+    tex = ctx.texture((W, H), bands, data=np.ascontiguousarray(array).tobytes(), dtype=dtype,
+                      alignment=1)
+    tex.repeat_x = tex.repeat_y = False
+    if mipmaps:
+        tex.build_mipmaps()
+        tex.filter = (GL_LINEAR_MIPMAP_LINEAR, GL_LINEAR)
+        tex.anisotropy = 16.0
+    else:
+        tex.filter = (GL_LINEAR, GL_LINEAR)
+    return tex
+
+
+class TopDownPass:
+    """Renders output-grid tiles of the orthophoto (or the visibility alone).
+
+    scene : the terrain on the GL side; camera : the camera; depth : its DepthView.
+    photo : (H, W, bands) array or None (visibility only). resampling : nearest,
+    bilinear or area. max_distance : horizontal distance limit (m) or None.
+    Use as a context manager; every GL object is released on exit.
+    """
+
+    def __init__(self, scene: Scene, camera: Camera, depth: DepthView, photo=None,
+                 resampling: str = "bilinear", max_distance: float | None = None):
+        if resampling not in RESAMPLING:
+            raise InputError(f"--resampling: unknown method {resampling!r} "
+                             f"(choose {', '.join(RESAMPLING)})")
+        ctx = scene.ctx
+        self.ctx, self.scene, self.camera, self.depth = ctx, scene, camera, depth
+        self.prog = build_program(ctx, "topdown.glsl")
+        self.vao = ctx.vertex_array(self.prog, [])
+        if photo is None:
+            photo = np.zeros((1, 1, 1), np.uint8)
+        self.photo = photo_texture(ctx, photo, mipmaps=resampling == "area")
+        self._objects = [self.photo, self.vao, self.prog]
+        prog = self.prog
+        scene.set_camera_uniforms(prog, camera)
+        scene.set_grid_uniforms(prog)
+        t = scene.terrain
+        cell = max(t.dx, t.dy)
+        prog["vis_tol"].value = (TOLERANCE_CELL_FACTOR * cell, TOLERANCE_RELATIVE)
+        prog["far_m"].value = depth.far
+        prog["photo_size"].value = tuple(float(v) for v in camera.image_size)
+        prog["resampling"].value = RESAMPLING[resampling]
+        prog["max_dist"].value = float(max_distance) if max_distance else -1.0
+        prog["heights"].value = 0
+        prog["depth_map"].value = 1
+        prog["photo"].value = 2
+
+    def release(self):
+        for obj in self._objects:
+            obj.release()
+        self._objects = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.release()
+
+    def _row_range(self, grid: OutputGrid, r0: int, h: int) -> tuple[int, int]:
+        """DEM centre rows [lo, hi] whose blocks can cover output rows r0 .. r0 + h."""
+        t = self.scene.terrain
+        rows = t.shape[0]
+        top = grid.top - r0 * grid.res_y
+        bottom = grid.top - (r0 + h) * grid.res_y
+        lo = int(math.floor((t.y0 - top) / t.dy - 0.5)) - 1
+        hi = int(math.ceil((t.y0 - bottom) / t.dy - 0.5)) + 1
+        return max(0, lo), min(rows - 1, hi)
+
+    def render(self, grid: OutputGrid, window, points: bool = False) -> TopDownTile:
+        """Render window (col0, row0, w, h) of ``grid`` (w, h <= 16384).
+
+        points : rasterise mesh vertices instead of triangles (for a grid equal to the
+        DEM's own, whose cell centres are the vertices: exact, no edge rules).
+        """
+        c0, r0, w, h = window
+        if w > MAX_TILE or h > MAX_TILE:
+            raise ValueError("tile larger than the GL limit")
+        ctx, scene, prog = self.ctx, self.scene, self.prog
+        origin = scene.origin
+        prog["out_origin"].value = (grid.left - origin[0], grid.top - origin[1])
+        prog["out_res"].value = (grid.res_x, grid.res_y)
+        prog["tile_offset"].value = (c0, r0)
+        prog["tile_size"].value = (w, h)
+        prog["points_mode"].value = points
+        color = ctx.texture((w, h), 4, dtype="f4")
+        info = ctx.texture((w, h), 4, dtype="f4")
+        fbo = ctx.framebuffer(color_attachments=[color, info])
+        try:
+            fbo.use()
+            ctx.viewport = (0, 0, w, h)
+            fbo.clear(0.0, 0.0, 0.0, 0.0)
+            ctx.disable(ctx.DEPTH_TEST)
+            ctx.disable(ctx.CULL_FACE)
+            scene.heights.use(0)
+            self.depth.texture.use(1)
+            self.photo.use(2)
+            lo, hi = self._row_range(grid, r0, h)
+            cols = scene.terrain.shape[1]
+            if points:
+                first, count, mode = lo * cols, (hi - lo + 1) * cols, ctx.POINTS
+                ctx.point_size = 1.0
+            else:
+                first, count, mode = 6 * (cols - 1) * lo, 6 * (cols - 1) * (hi - lo), \
+                    ctx.TRIANGLES
+            if count > 0:
+                self.vao.render(mode=mode, vertices=count, first=first)
+            out_c = np.frombuffer(color.read(), dtype=np.float32).reshape(h, w, 4)
+            out_i = np.frombuffer(info.read(), dtype=np.float32).reshape(h, w, 4)
+        finally:
+            for obj in (fbo, color, info):
+                obj.release()
+        return TopDownTile(out_c, out_i)

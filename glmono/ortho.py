@@ -1,0 +1,238 @@
+"""Orthophotos: the oblique photo resampled onto a map grid, only where the camera saw.
+
+For every output cell the top-down pass (gl/topdown.py) takes the exact DEM surface point
+at the cell centre, projects it into the photo with the full camera model, keeps it when
+it is inside the frame and not occluded (its z_cam within the visibility tolerance of
+the camera's depth map), and samples the photo there (nearest, bilinear, or area:
+mipmaps with the cell's footprint in the photo, so distant terrain is averaged).
+
+Output: a GeoTIFF in the DEM's CRS with the photo's colour bands in its sample type plus
+an alpha band (0 = not seen: occluded, outside the frame, beyond --max-distance or no
+DEM; the dtype's maximum = seen). Large grids are rendered tile by tile and written
+window by window; every cell is computed from its global index, so tiles have no seams.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import Camera
+from .errors import InputError
+from .grids import OutputGrid, aligned_grid
+from .photo import Photo
+from .terrain import Terrain, camera_view_bounds
+
+log = logging.getLogger("glmono")
+
+#: bytes of GL targets and read-back buffers per output cell of a tile
+BYTES_PER_CELL = 64
+DEFAULT_MEMORY = 256 * 1024 * 1024
+QUALITY_BANDS = ("distance_m", "incidence_deg", "pixel_ground_size_m")
+
+
+@dataclass(frozen=True)
+class Ortho:
+    """An orthophoto in memory.
+
+    data : (bands, rows, cols) in the photo's sample type (colour bands, no alpha).
+    alpha : (rows, cols) bool, True = seen.
+    grid : the OutputGrid; crs : pyproj CRS; band_names : names of the colour bands.
+    quality : (3, rows, cols) float32 distance (m), incidence (deg), pixel ground size
+        (m), NaN where not seen; or None.
+    """
+
+    data: np.ndarray
+    alpha: np.ndarray
+    grid: OutputGrid
+    crs: object
+    band_names: tuple[str, ...]
+    quality: np.ndarray | None = None
+
+
+def ortho_grid(camera: Camera, terrain: Terrain, res=None, bounds=None,
+               max_distance: float | None = None, seen=None) -> OutputGrid:
+    """The output grid: ``bounds`` or the bounding box of the DEM cells the camera sees.
+
+    res : cell size (m), default the DEM's (then aligned to the DEM's grid).
+    seen : (rows, cols) bool cells seen (viewshed.visible_cells), computed when None.
+    Camera seeing nothing and no bounds: the wedge camera_view_bounds (empty output).
+    """
+    dem_grid = (terrain.x0, terrain.y0, terrain.dx, terrain.dy)
+    res = (terrain.dx, terrain.dy) if res is None else res
+    if bounds is None:
+        if seen is None:
+            from .viewshed import visible_cells
+
+            seen = visible_cells(camera, terrain, max_distance)
+        rr, cc = np.nonzero(seen)
+        if rr.size:
+            xs, ys = terrain.cell_centres()
+            bounds = (xs[cc.min()] - terrain.dx, ys[rr.max()] - terrain.dy,
+                      xs[cc.max()] + terrain.dx, ys[rr.min()] + terrain.dy)
+        else:
+            log.warning("the camera sees no terrain (sky, or the DEM is not in view): the "
+                        "orthophoto is empty (all transparent)")
+            bounds = camera_view_bounds(camera, terrain.bounds, max_distance) or \
+                terrain.bounds
+    return aligned_grid(bounds, res, dem_grid)
+
+
+def tile_size_for(memory_limit: int = DEFAULT_MEMORY) -> int:
+    """Tile side in cells keeping a tile's GL targets and buffers under memory_limit."""
+    from .gl.passes import MAX_TILE
+
+    side = int(math.sqrt(max(1, memory_limit) / BYTES_PER_CELL))
+    return max(2, min(MAX_TILE, side) // 2 * 2)
+
+
+def _scale(values: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    if dtype.kind == "u":
+        top = np.iinfo(dtype).max
+        return np.clip(np.rint(values * top), 0, top).astype(dtype)
+    return values.astype(dtype)
+
+
+def iter_ortho(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
+               resampling: str = "bilinear", max_distance: float | None = None,
+               quality: bool = False, tile_size: int | None = None, progress=None):
+    """Render ``grid`` tile by tile; yields (window, data, alpha, quality).
+
+    window : (col0, row0, w, h); data : (bands, h, w) photo dtype; alpha : (h, w) in the
+    photo dtype (0 or its maximum: 1.0 for float photos; times the photo's own alpha
+    when it has one); quality : (3, h, w) float32 or None.
+    """
+    from .gl.passes import Scene
+    from .gl.topdown import DepthView, TopDownPass
+
+    if photo.size != camera.image_size:
+        raise InputError(f"{photo.path}: the photo is {photo.size[0]}x{photo.size[1]} pixels "
+                         f"but the camera's image_size is {camera.image_size[0]}x"
+                         f"{camera.image_size[1]}")
+    tile_size = tile_size or tile_size_for()
+    n = photo.color_bands
+    dtype = photo.dtype
+    amax = np.iinfo(dtype).max if dtype.kind == "u" else 1.0
+    tiles = list(grid.tiles(tile_size))
+    with Scene.create(terrain, origin=camera.center) as scene, \
+            DepthView(scene, camera) as depth, \
+            TopDownPass(scene, camera, depth, photo.array, resampling, max_distance) as td:
+        for window in tiles:
+            tile = td.render(grid, window)
+            seen = tile.info[..., 0] > 0.5
+            data = _scale(tile.color[..., :n], dtype).transpose(2, 0, 1)
+            if photo.has_alpha:
+                alpha = np.where(seen, _scale(tile.color[..., n], dtype), 0).astype(dtype)
+            else:
+                alpha = np.where(seen, amax, 0).astype(dtype)
+            q = None
+            if quality:
+                q = np.where(seen[None], tile.info[..., 1:].transpose(2, 0, 1),
+                             np.nan).astype(np.float32)
+            if progress is not None:
+                progress(1)
+            yield window, np.ascontiguousarray(data), alpha, q
+
+
+def orthorectify(photo: Photo, camera: Camera, terrain: Terrain, res=None, bounds=None,
+                 max_distance: float | None = None, resampling: str = "bilinear",
+                 quality: bool = False, tile_size: int | None = None) -> Ortho:
+    """The orthophoto of ``photo`` in memory (see module docstring and :class:`Ortho`)."""
+    grid = ortho_grid(camera, terrain, res, bounds, max_distance)
+    data = np.zeros((photo.color_bands, grid.height, grid.width), photo.dtype)
+    alpha = np.zeros((grid.height, grid.width), bool)
+    qual = np.full((3, grid.height, grid.width), np.nan, np.float32) if quality else None
+    for (c0, r0, w, h), d, a, q in iter_ortho(photo, camera, terrain, grid, resampling,
+                                              max_distance, quality, tile_size):
+        data[:, r0:r0 + h, c0:c0 + w] = d
+        alpha[r0:r0 + h, c0:c0 + w] = a > 0
+        if q is not None:
+            qual[:, r0:r0 + h, c0:c0 + w] = q
+    return Ortho(data, alpha, grid, terrain.crs, photo.band_names[:photo.color_bands], qual)
+
+
+def _profile(grid: OutputGrid, crs, count: int, dtype) -> dict:
+    from rasterio.crs import CRS as RioCRS
+
+    dtype = np.dtype(dtype)
+    return dict(driver="GTiff", width=grid.width, height=grid.height, count=count,
+                dtype=dtype.name, crs=RioCRS.from_wkt(crs.to_wkt()) if crs else None,
+                transform=grid.transform, tiled=True, blockxsize=256, blockysize=256,
+                compress="deflate", predictor=3 if dtype.kind == "f" else 2,
+                BIGTIFF="IF_SAFER", NUM_THREADS="ALL_CPUS")
+
+
+def write_ortho(path, photo: Photo, camera: Camera, terrain: Terrain, res=None,
+                bounds=None, max_distance: float | None = None,
+                resampling: str = "bilinear", quality_path=None, cog: bool = False,
+                overwrite: bool = False, tile_size: int | None = None,
+                progress_factory=None) -> OutputGrid:
+    """Render and write the orthophoto (and the quality raster) window by window.
+
+    Both files are written to temporary names and renamed at the end (nothing is left
+    behind on error). cog : write a Cloud Optimized GeoTIFF (GDAL's COG driver, with
+    overviews). progress_factory : callable(total) returning a context-managed bar with
+    ``update(n)`` (glmono.cli.options.progress), or None. Returns the grid.
+    """
+    import contextlib
+
+    import rasterio
+    from rasterio.enums import ColorInterp
+
+    from .io import atomic_path, check_output
+
+    check_output(path, overwrite)
+    if quality_path is not None:
+        check_output(quality_path, overwrite)
+    grid = ortho_grid(camera, terrain, res, bounds, max_distance)
+    n = photo.color_bands
+    names = photo.band_names[:n]
+    ci = [getattr(ColorInterp, b) for b in names] + [ColorInterp.alpha]
+    tiles = len(list(grid.tiles(tile_size or tile_size_for())))
+    with contextlib.ExitStack() as stack:
+        tmp = stack.enter_context(atomic_path(path, overwrite=overwrite))
+        plain = tmp.with_name(tmp.stem + ".plain.tif") if cog else tmp
+        if cog:
+            stack.callback(lambda: plain.unlink(missing_ok=True))
+        qtmp = None
+        if quality_path is not None:
+            qtmp = stack.enter_context(atomic_path(quality_path, overwrite=overwrite))
+        profile = _profile(grid, terrain.crs, n + 1, photo.dtype)
+        if n == 3:
+            profile["photometric"] = "RGB"
+        with rasterio.open(plain, "w", **profile) as dst:
+            dst.colorinterp = ci
+            for i, b in enumerate(names + ("alpha",)):
+                dst.set_band_description(i + 1, b)
+            dst.update_tags(GLMONO_PRODUCT="ortho", GLMONO_RESAMPLING=resampling)
+            qdst = None
+            if qtmp is not None:
+                qdst = stack.enter_context(rasterio.open(
+                    qtmp, "w", nodata=np.nan, **_profile(grid, terrain.crs, 3, np.float32)))
+                for i, b in enumerate(QUALITY_BANDS):
+                    qdst.set_band_description(i + 1, b)
+                qdst.update_tags(GLMONO_PRODUCT="ortho-quality")
+            bar = stack.enter_context(progress_factory(tiles)) if progress_factory else None
+            seen_any = False
+            for (c0, r0, w, h), d, a, q in iter_ortho(
+                    photo, camera, terrain, grid, resampling, max_distance,
+                    qdst is not None, tile_size, bar.update if bar is not None else None):
+                win = rasterio.windows.Window(c0, r0, w, h)
+                dst.write(d, indexes=list(range(1, n + 1)), window=win)
+                dst.write(a, indexes=n + 1, window=win)
+                seen_any = seen_any or bool(a.any())
+                if qdst is not None:
+                    qdst.write(q, window=win)
+            if qdst is not None:
+                qdst.close()
+        if not seen_any and bounds is not None:
+            log.warning("%s: no cell of the orthophoto is seen by the camera", path)
+        if cog:
+            from rasterio.shutil import copy as rio_copy
+
+            rio_copy(plain, tmp, driver="COG", COMPRESS="DEFLATE", BIGTIFF="IF_SAFER",
+                     NUM_THREADS="ALL_CPUS")
+    return grid

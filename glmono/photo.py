@@ -1,0 +1,155 @@
+"""Reading photographs for sampling (orthophotos, draped renders).
+
+Pillow reads the common formats (JPEG, PNG, TIFF, ...) and honours the EXIF orientation
+tag; rasterio (GDAL) reads what Pillow cannot, e.g. 16-bit RGB TIFF scans. The sample
+type is kept: uint8 and uint16 (8- and 16-bit scans), float32 for float rasters.
+Pillow's decompression-bomb limit is lifted: huge scans are passed on purpose.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+
+log = logging.getLogger("glmono")
+
+_EXIF_ORIENTATION = 0x0112
+
+
+@dataclass(frozen=True)
+class Photo:
+    """A photo as an array.
+
+    array : (H, W, bands) in the file's sample type (uint8, uint16 or float32); row 0 is
+        the top of the image as displayed (EXIF orientation applied); pixel (u, v) is
+        ``array[v, u]``.
+    band_names : one name per band, e.g. ('red', 'green', 'blue') or ('gray',); an alpha
+        band of the file, when present, is last and named 'alpha'.
+    path : where it was read from.
+    """
+
+    array: np.ndarray
+    band_names: tuple[str, ...]
+    path: str = ""
+
+    @property
+    def dtype(self) -> np.dtype:
+        return self.array.dtype
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(W, H) in pixels."""
+        return (self.array.shape[1], self.array.shape[0])
+
+    @property
+    def has_alpha(self) -> bool:
+        return self.band_names[-1] == "alpha"
+
+    @property
+    def color_bands(self) -> int:
+        """Number of bands without the alpha band."""
+        return len(self.band_names) - (1 if self.has_alpha else 0)
+
+
+_NAMES = {1: ("gray",), 2: ("gray", "alpha"), 3: ("red", "green", "blue"),
+          4: ("red", "green", "blue", "alpha")}
+
+
+def _from_pillow(img, name: str) -> np.ndarray:
+    mode = img.mode
+    if mode in ("1", "P", "PA", "CMYK", "YCbCr", "LAB", "HSV", "La", "RGBa", "RGBX"):
+        img = img.convert("RGBA" if "A" in mode or "transparency" in img.info else
+                          "L" if mode == "1" else "RGB")
+        mode = img.mode
+    if mode in ("L", "LA", "RGB", "RGBA"):
+        arr = np.asarray(img, dtype=np.uint8)
+    elif mode.startswith("I;16"):
+        arr = np.asarray(img).astype(np.uint16)
+    elif mode == "I":
+        arr = np.asarray(img, dtype=np.int32)
+        if arr.min() < 0 or arr.max() > 65535:
+            raise InputError(f"{name}: 32-bit integer photos are not supported")
+        arr = arr.astype(np.uint16)
+    elif mode == "F":
+        arr = np.asarray(img, dtype=np.float32)
+    else:
+        raise InputError(f"{name}: unsupported image mode {mode!r}")
+    return arr if arr.ndim == 3 else arr[..., None]
+
+
+def _from_rasterio(name: str) -> np.ndarray | None:
+    import warnings
+
+    import rasterio
+    from rasterio.errors import NotGeoreferencedWarning, RasterioIOError
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NotGeoreferencedWarning)
+            with rasterio.open(name) as src:
+                if src.count > 4:
+                    raise InputError(f"{name}: photos with {src.count} bands are not "
+                                     "supported (1 to 4)")
+                arr = src.read()
+    except RasterioIOError:
+        return None
+    if arr.dtype == np.uint8 or arr.dtype == np.uint16:
+        pass
+    elif arr.dtype in (np.int16, np.int32, np.uint32) and arr.min() >= 0 and \
+            arr.max() <= 65535:
+        arr = arr.astype(np.uint16)
+    elif arr.dtype.kind == "f":
+        arr = arr.astype(np.float32)
+    else:
+        raise InputError(f"{name}: photos of sample type {arr.dtype} are not supported")
+    return np.ascontiguousarray(arr.transpose(1, 2, 0))
+
+
+def read_photo(path: str | os.PathLike, expected_size: tuple[int, int] | None = None) -> Photo:
+    """Read a photo (any Pillow or GDAL raster) as a :class:`Photo`.
+
+    expected_size : (W, H) the camera's image_size; a photo of another size (after EXIF
+        orientation) is an InputError.
+    Raises InputError naming the file when it is missing or not an image.
+    """
+    from PIL import Image, ImageOps, UnidentifiedImageError
+
+    Image.MAX_IMAGE_PIXELS = None
+    name = os.fspath(path)
+    if not os.path.isfile(name):
+        raise InputError(f"{name}: photo file not found")
+    arr = None
+    try:
+        with Image.open(name) as img:
+            orientation = img.getexif().get(_EXIF_ORIENTATION, 1)
+            # TIFF scans (16-bit RGB among them) are read by GDAL, which keeps the depth
+            if img.format != "TIFF":
+                if orientation not in (1, None):
+                    log.info("%s: EXIF orientation %s applied (the photo is rotated/flipped "
+                             "as a viewer shows it)", name, orientation)
+                    img = ImageOps.exif_transpose(img)
+                arr = _from_pillow(img, name)
+    except UnidentifiedImageError:
+        arr = None
+    except (OSError, ValueError) as exc:
+        if isinstance(exc, InputError):
+            raise
+        arr = None
+    if arr is None:
+        arr = _from_rasterio(name)
+    if arr is None:
+        raise InputError(f"{name}: not an image (neither Pillow nor GDAL can read it)")
+    bands = arr.shape[2]
+    if bands not in _NAMES:
+        raise InputError(f"{name}: photos with {bands} bands are not supported (1 to 4)")
+    photo = Photo(np.ascontiguousarray(arr), _NAMES[bands], name)
+    if expected_size is not None and tuple(expected_size) != photo.size:
+        W, H = photo.size
+        raise InputError(f"{name}: the photo is {W}x{H} pixels but the camera's image_size "
+                         f"is {expected_size[0]}x{expected_size[1]}")
+    return photo

@@ -1,0 +1,130 @@
+"""Viewsheds: which DEM cells a camera sees inside its photo frame.
+
+A cell is seen when its centre (a vertex of the DEM surface, at the cell's own height)
+projects inside the photo frame and its z_cam is within the visibility tolerance of the
+camera's depth map (gl/topdown.py). Output on the DEM grid: uint8, 1 = seen, 0 = not,
+255 = no DEM (the nodata value).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+
+import numpy as np
+
+from .camera import Camera
+from .grids import OutputGrid
+from .terrain import Terrain
+
+log = logging.getLogger("glmono")
+
+NODATA = 255
+
+
+def visible_cells(camera: Camera, terrain: Terrain, max_distance: float | None = None,
+                  scene=None, depth=None, tile_size: int = 4096) -> np.ndarray:
+    """(rows, cols) bool on the terrain grid: cell centre seen inside the photo frame.
+
+    scene, depth : an existing passes.Scene of ``terrain`` and topdown.DepthView of the
+    camera (reused when given).
+    """
+    from .gl.passes import Scene
+    from .gl.topdown import DepthView, TopDownPass
+
+    rows, cols = terrain.shape
+    grid = OutputGrid(terrain.x0, terrain.y0, terrain.dx, terrain.dy, cols, rows)
+    own_scene = scene is None
+    scene = scene or Scene.create(terrain, origin=camera.center)
+    own_depth = depth is None
+    try:
+        depth = depth or DepthView(scene, camera)
+        out = np.zeros((rows, cols), bool)
+        try:
+            with TopDownPass(scene, camera, depth, max_distance=max_distance) as td:
+                for c0, r0, w, h in grid.tiles(tile_size):
+                    tile = td.render(grid, (c0, r0, w, h), points=True)
+                    out[r0:r0 + h, c0:c0 + w] = tile.info[..., 0] > 0.5
+        finally:
+            if own_depth:
+                depth.release()
+    finally:
+        if own_scene:
+            scene.release()
+    return out
+
+
+def viewshed(camera: Camera, terrain: Terrain, max_distance: float | None = None) -> np.ndarray:
+    """uint8 (rows, cols) on the terrain grid: 1 seen, 0 not, 255 no DEM."""
+    out = visible_cells(camera, terrain, max_distance).astype(np.uint8)
+    out[~np.isfinite(terrain.heights)] = NODATA
+    return out
+
+
+def write_viewshed(path, cameras: list[Camera], dem_path, dem_crs=None,
+                   max_distance: float | None = None, overwrite: bool = False,
+                   progress=None) -> np.ndarray:
+    """Write the (shared) viewshed of ``cameras`` on the DEM's grid; returns it.
+
+    With several cameras a cell is 1 when every camera sees it. The output covers the
+    whole DEM grid (each camera's DEM window is read around what it can see); cells
+    outside every window are 0, DEM nodata is 255. A DEM in a geographic CRS is
+    reprojected (terrain.load_dem) and the output is on the reprojected grid.
+    """
+    import rasterio
+
+    from .io import atomic_path, check_output
+    from .terrain import load_dem_for_camera
+
+    check_output(path, overwrite)
+    name = os.fspath(dem_path)
+    terrains = [load_dem_for_camera(name, cam, dem_crs, max_distance) for cam in cameras]
+    with rasterio.open(name) as src:
+        projected = terrains[0].crs.is_projected and (src.crs is None or
+                                                      not src.crs.is_geographic)
+        if projected:
+            t = src.transform
+            x0, y0, dx, dy = t.c, t.f, t.a, -t.e
+            rows, cols = src.height, src.width
+            valid = np.zeros((rows, cols), bool)
+            for r0 in range(0, rows, 1024):
+                win = rasterio.windows.Window(0, r0, cols, min(1024, rows - r0))
+                block = src.read(1, window=win, masked=True)
+                valid[r0:r0 + win.height] = ~np.ma.getmaskarray(block) & np.isfinite(
+                    np.ma.filled(block.astype(float), np.nan))
+    if not projected:
+        t0 = terrains[0]
+        x0, y0, dx, dy = t0.x0, t0.y0, t0.dx, t0.dy
+        rows, cols = t0.shape
+        valid = np.isfinite(t0.heights)
+    seen = np.ones((rows, cols), bool)
+    for i, (cam, ter) in enumerate(zip(cameras, terrains, strict=True)):
+        mask = visible_cells(cam, ter, max_distance)
+        c0 = int(round((ter.x0 - x0) / dx))
+        r0 = int(round((y0 - ter.y0) / dy))
+        full = np.zeros((rows, cols), bool)
+        tr, tc = ter.shape
+        rs, cs = slice(max(0, r0), min(rows, r0 + tr)), slice(max(0, c0), min(cols, c0 + tc))
+        full[rs, cs] = mask[rs.start - r0:rs.stop - r0, cs.start - c0:cs.stop - c0]
+        seen &= full
+        log.debug("camera %d sees %d cells", i + 1, int(mask.sum()))
+        if progress is not None:
+            progress(1)
+    out = seen.astype(np.uint8)
+    out[~valid] = NODATA
+    if not (out == 1).any():
+        log.warning("%s: no DEM cell is seen by %s", name,
+                    "the camera" if len(cameras) == 1 else "all the cameras")
+    from rasterio.crs import CRS as RioCRS
+    from rasterio.transform import from_origin
+
+    profile = dict(driver="GTiff", width=cols, height=rows, count=1, dtype="uint8",
+                   nodata=NODATA, crs=RioCRS.from_wkt(terrains[0].crs.to_wkt()),
+                   transform=from_origin(x0, y0, dx, dy), tiled=True, blockxsize=256,
+                   blockysize=256, compress="deflate", BIGTIFF="IF_SAFER")
+    with atomic_path(path, overwrite=overwrite) as tmp, rasterio.open(tmp, "w", **profile) \
+            as dst:
+        dst.write(out, 1)
+        dst.set_band_description(1, "seen (1), not seen (0), no DEM (255)")
+        dst.update_tags(GLMONO_PRODUCT="viewshed", GLMONO_CAMERAS=str(len(cameras)))
+    return out
