@@ -153,6 +153,9 @@ void main() {
             c = texelFetch(photo, q, 0);
         } else if (resampling == 1) {
             c = textureLod(photo, st, 0.0);
+        } else if (any(isnan(vec4(st_dx, st_dy))) || any(isinf(vec4(st_dx, st_dy)))) {
+            // a helper fragment of the quad fell behind the camera: no footprint
+            c = textureLod(photo, st, 0.0);
         } else {
             c = textureGrad(photo, st, st_dx, st_dy);
         }
@@ -160,7 +163,7 @@ void main() {
     vec3 ray = p - vec3(cam_C.xy, cam_C.z);
     float dist = length(ray);
     float cosi = clamp(dot(-ray / dist, v_normal), -1.0, 1.0);
-    float ground = px_per_cell > 0.0 ? sqrt(out_res.x * out_res.y / px_per_cell) : 0.0;
+    float ground = px_per_cell > 0.0 && !isinf(px_per_cell) ? sqrt(out_res.x * out_res.y / px_per_cell) : 0.0;
     color = c;
     info = vec4(seen ? 1.0 : 0.0, dist, degrees(acos(cosi)), ground);
 }

@@ -128,7 +128,7 @@ def photo_texture(ctx, array: np.ndarray, mipmaps: bool = True):
     if mipmaps:
         tex.build_mipmaps()
         tex.filter = (GL_LINEAR_MIPMAP_LINEAR, GL_LINEAR)
-        tex.anisotropy = 16.0
+        # no anisotropic filtering: llvmpipe's depends on the tile layout (seams)
     else:
         tex.filter = (GL_LINEAR, GL_LINEAR)
     return tex

@@ -1,0 +1,205 @@
+"""Orthophotos against synthetic truth (Embree-rendered photo of a known texture) and Finse."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from ortho_truth import (
+    X0,
+    Y0,
+    camera,
+    cell_points,
+    exact_visibility,
+    phase_shift,
+    render_photo,
+    ridge_valley,
+    texture,
+)
+from scenes import FINSE
+
+from glmono.ortho import orthorectify
+from glmono.photo import Photo
+
+
+@pytest.fixture(scope="module")
+def scene():
+    ter, cam = ridge_valley(), camera()
+    assert cam.is_one_to_one()
+    return ter, cam, render_photo(cam, ter)
+
+
+@pytest.fixture(scope="module")
+def ortho5(scene):
+    ter, cam, photo = scene
+    o = orthorectify(photo, cam, ter, resampling="bilinear", quality=True)
+    pts = cell_points(ter, o.grid)
+    vis = exact_visibility(cam, ter, pts, ter.dx).reshape(o.grid.height, o.grid.width)
+    truth = texture(pts[:, 0], pts[:, 1]).reshape(vis.shape) * 255
+    has_dem = np.isfinite(pts[:, 2]).reshape(vis.shape)
+    return o, vis, truth, has_dem
+
+
+def test_grid_on_the_dem_grid(scene, ortho5):
+    ter = scene[0]
+    g = ortho5[0].grid
+    assert (g.res_x, g.res_y) == (ter.dx, ter.dy)
+    assert ((g.left - ter.x0) / ter.dx) % 1 == 0 and ((ter.y0 - g.top) / ter.dy) % 1 == 0
+
+
+def test_values_match_the_texture(ortho5):
+    o, vis, truth, _ = ortho5
+    both = o.alpha & vis
+    assert both.sum() > 3000
+    err = np.abs(o.data[0].astype(float) - truth)[both]
+    assert (err <= 10).mean() >= 0.95, np.percentile(err, [50, 95, 99])
+
+
+def test_alpha_agrees_with_exact_visibility(ortho5):
+    o, vis, _, has_dem = ortho5
+    agree = (o.alpha == vis)[has_dem].mean()
+    assert agree >= 0.98, agree
+    assert not (o.alpha & ~has_dem).any()
+
+
+def test_ridge_hides_the_valley(scene, ortho5):
+    ter, cam, _ = scene
+    o, vis, _, _ = ortho5
+    g = o.grid
+    ys = g.top - (np.arange(g.height) + 0.5) * g.res_y
+    n = 1 - (Y0 - ys) / (ter.shape[0] * ter.dx)
+    valley = (n > 0.45) & (n < 0.60)   # the floor behind the ridge
+    assert valley.sum() > 10
+    assert not o.alpha[valley].any()
+    ridge_front = (n > 0.30) & (n < 0.36)
+    assert o.alpha[ridge_front].any()
+
+
+def test_alignment_by_phase_correlation(scene):
+    ter, cam, photo = scene
+    bounds = (X0 + 320, Y0 - 680, X0 + 480, Y0 - 540)
+    o = orthorectify(photo, cam, ter, res=2.0, bounds=bounds, resampling="bilinear")
+    pts = cell_points(ter, o.grid)
+    truth = texture(pts[:, 0], pts[:, 1]).reshape(o.alpha.shape) * 255
+    assert o.alpha.mean() > 0.99
+    img = np.where(o.alpha, o.data[0].astype(float), truth)
+    # the estimator itself: the truth moved by half a cell east is found
+    moved = texture(pts[:, 0] - 0.5 * o.grid.res_x, pts[:, 1]).reshape(truth.shape) * 255
+    s = phase_shift(moved, truth)
+    assert abs(s[1] - 0.5) < 0.1 and abs(s[0]) < 0.1, s
+    dr, dc = phase_shift(img, truth)
+    assert abs(dr) <= 0.25 and abs(dc) <= 0.25, (dr, dc)
+
+
+def test_tiled_equals_untiled(scene):
+    ter, cam, photo = scene
+    for method in ("bilinear", "area"):
+        a = orthorectify(photo, cam, ter, res=3.0, resampling=method, quality=True)
+        b = orthorectify(photo, cam, ter, res=3.0, resampling=method, quality=True,
+                         tile_size=50)
+        assert a.grid == b.grid
+        assert np.array_equal(a.alpha, b.alpha)
+        assert np.array_equal(a.data, b.data)
+
+
+def test_area_averages_fine_detail(scene):
+    """A one-pixel checkerboard photo: area gives its mean far away, nearest aliases."""
+    ter, cam, _ = scene
+    W, H = cam.image_size
+    v, u = np.mgrid[0:H, 0:W]
+    checker = Photo((((u + v) % 2) * 255).astype(np.uint8)[..., None], ("gray",))
+    out = {m: orthorectify(checker, cam, ter, res=10.0, resampling=m, quality=True)
+           for m in ("nearest", "area")}
+    q = out["area"].quality
+    far = out["area"].alpha & (q[2] > 0) & (10.0 / q[2] > 6)  # >= 6 photo px per cell
+    assert far.sum() > 50
+    area = out["area"].data[0][far].astype(float)
+    nearest = out["nearest"].data[0][far].astype(float)
+    assert abs(area.mean() - 127.5) < 12 and area.std() < 25
+    assert nearest.std() > 80
+
+
+def test_16bit_and_rgb_keep_their_type(scene):
+    ter, cam, photo = scene
+    g8 = photo.array[..., 0]
+    p16 = Photo((g8.astype(np.uint16) * 257)[..., None], ("gray",))
+    rgb = Photo(np.stack([g8, 255 - g8, g8 // 2], -1), ("red", "green", "blue"))
+    o8 = orthorectify(photo, cam, ter, resampling="nearest")
+    o16 = orthorectify(p16, cam, ter, resampling="nearest")
+    orgb = orthorectify(rgb, cam, ter, resampling="nearest")
+    assert o16.data.dtype == np.uint16 and orgb.data.shape[0] == 3
+    assert np.array_equal(o16.data[0], o8.data[0].astype(np.uint16) * 257)
+    assert np.array_equal(orgb.data[1][o8.alpha], 255 - o8.data[0][o8.alpha])
+
+
+def test_quality_bands(scene, ortho5):
+    ter, cam, _ = scene
+    o = ortho5[0]
+    q = o.quality
+    pts = cell_points(ter, o.grid).reshape(o.grid.height, o.grid.width, 3)
+    d = np.linalg.norm(pts - cam.center, axis=-1)
+    assert np.nanmax(np.abs(q[0] - d)[o.alpha]) < 0.05
+    assert np.all(np.isnan(q[0][~o.alpha]))
+    inc = q[1][o.alpha]
+    assert inc.min() >= 0 and np.percentile(inc, 99) < 90.5
+    # ground size ~ distance / f near the image centre for a flattish surface seen obliquely
+    assert np.nanmedian(q[2][o.alpha]) > np.nanmedian(q[0][o.alpha]) / cam.f
+
+
+# ------------------------------------------------------------------ Finse (real data)
+def fitted_finse_camera():
+    import csv
+
+    from scipy.optimize import least_squares
+
+    from glmono.camera import Camera
+
+    rows = list(csv.DictReader(open(FINSE / "GCPs_pointagev4.csv")))
+    xyz = np.array([[float(r["x_world"]), float(r["y_world"]), float(r["z_world"])]
+                    for r in rows])
+    uv = np.array([[float(r["x_img"]), float(r["y_img"])] for r in rows])
+    use = np.array([r["lstsq_IO"] == "1" for r in rows])
+
+    def cam(p):
+        return Camera(image_size=(1920, 1080), position=tuple(p[:3]), pan=p[3], tilt=p[4],
+                      roll=p[5], f=p[6], k1=p[7], k2=p[8], crs="EPSG:32632")
+
+    def res(p):
+        return (cam(p).project(xyz[use]) - uv[use]).ravel()
+
+    p0 = np.array([419169.2, 6718421.3, 1214.5, 62.3, -7.2, 0.6, 1428.0, -0.27, 0.06])
+    fit = least_squares(res, p0, x_scale=[1, 1, 1, 0.1, 0.1, 0.1, 10, 0.01, 0.01])
+    c = cam(fit.x)
+    if not c.is_one_to_one():
+        c = c.replace(k2=max(c.k2, 0.06))
+    rms = float(np.sqrt(np.mean(res(fit.x) ** 2)))
+    return c, rms
+
+
+@pytest.mark.finse
+def test_finse_against_the_peer_orthophoto():
+    if not (FINSE / "FinseRoof_2019-05-24_12-00.tif").exists():
+        pytest.skip(f"Finse data not found in {FINSE}")
+    import rasterio
+
+    from glmono.photo import read_photo
+    from glmono.terrain import load_dem
+
+    cam, rms = fitted_finse_camera()
+    assert cam.is_one_to_one() and rms < 10
+    ter = load_dem(FINSE / "time_lapse_finse_DSM_midfilled.tif", dem_crs="EPSG:32632")
+    photo = read_photo(FINSE / "2019-05-24_12-00_ori.jpg", cam.image_size)
+    o = orthorectify(photo, cam, ter, bounds=ter.bounds, resampling="bilinear")
+    with rasterio.open(FINSE / "FinseRoof_2019-05-24_12-00.tif") as src:
+        peer = src.read()
+        assert src.transform.c == o.grid.left and src.transform.f == o.grid.top
+    assert peer.shape[1:] == o.alpha.shape
+    peer_has = peer.any(axis=0)
+    both = peer_has & o.alpha
+    overlap_of_ours = both.sum() / o.alpha.sum()
+    overlap_of_peer = both.sum() / peer_has.sum()
+    diff = np.abs(o.data.astype(float) - peer.astype(float))[:, both].mean()
+    print(f"\nFinse: fit rms {rms:.2f} px; ours {o.alpha.sum()} cells, peer {peer_has.sum()}, "
+          f"both {both.sum()} ({overlap_of_ours:.1%} of ours, {overlap_of_peer:.1%} of the "
+          f"peer's); mean |colour difference| {diff:.1f} DN")
+    assert overlap_of_ours > 0.5
+    assert diff < 60
