@@ -1,0 +1,91 @@
+"""glmono ortho: orthophoto of a photo on the DEM, only where the camera saw."""
+
+from __future__ import annotations
+
+import click
+
+from .options import dem_options, handle_errors, output_options, progress, verbosity
+
+
+def curvature_override(cam, camera_path, no_curvature: bool):
+    """--no-curvature: turn curvature off for this run, warning when the camera had it."""
+    import logging
+
+    if no_curvature and cam.curvature:
+        logging.getLogger("glmono").warning(
+            "%s: the camera has Earth curvature on; --no-curvature turns it off for this "
+            "run", camera_path)
+        cam = cam.replace(curvature=False)
+    return cam
+
+
+@click.command("ortho")
+@click.argument("photo_path", metavar="PHOTO", type=click.Path(dir_okay=False))
+@click.argument("camera_path", metavar="CAMERA", type=click.Path(dir_okay=False))
+@dem_options
+@output_options
+@click.option("--res", type=float, default=None,
+              help="Cell size in metres (default: the DEM's; finer is allowed).")
+@click.option("--bounds", nargs=4, type=float, default=None,
+              metavar="LEFT BOTTOM RIGHT TOP",
+              help="Extent in the DEM's CRS (default: the part of the DEM the camera sees).")
+@click.option("--resampling", type=click.Choice(["nearest", "bilinear", "area"]),
+              default="bilinear", show_default=True,
+              help="Photo sampling; area averages the photo over each cell's footprint.")
+@click.option("--quality", "quality_path", type=click.Path(dir_okay=False), default=None,
+              help="Also write a float32 GeoTIFF: distance (m), incidence angle (deg), "
+                   "ground size of a photo pixel (m).")
+@click.option("--cog", is_flag=True, help="Write a Cloud Optimized GeoTIFF.")
+@click.option("--memory-limit", type=float, default=256.0, show_default=True,
+              help="Memory for one rendered tile, MiB (larger outputs are tiled).")
+@verbosity
+@handle_errors
+def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distance, output,
+            overwrite, res, bounds, resampling, quality_path, cog, memory_limit, verbose,
+            quiet):
+    """Orthophoto of PHOTO taken by CAMERA, on the DEM, into OUTPUT (GeoTIFF).
+
+    The photo's bands and sample type (8/16-bit, gray or RGB) plus an alpha band:
+    0 = not seen (occluded, outside the frame, beyond --max-distance, or no DEM).
+    In the DEM's CRS, aligned to the DEM's grid (or to multiples of --res).
+    """
+    import logging
+
+    from ..errors import InputError
+    from ..io import check_output
+    from ..ortho import tile_size_for, write_ortho
+    from ..photo import read_photo
+    from ..terrain import dem_extent
+    from .common import load_camera, load_terrain
+
+    log = logging.getLogger("glmono")
+    check_output(output, overwrite)
+    if quality_path is not None:
+        check_output(quality_path, overwrite)
+    if res is not None and not res > 0:
+        raise InputError(f"--res: the cell size must be a positive number of metres, got {res}")
+    if max_distance is not None and not max_distance > 0:
+        raise InputError(f"--max-distance: must be positive, got {max_distance}")
+    if not memory_limit > 0:
+        raise InputError(f"--memory-limit: must be positive, got {memory_limit}")
+    if bounds:
+        left, bottom, right, top = bounds
+        if not (right > left and top > bottom):
+            raise InputError(f"--bounds: need LEFT < RIGHT and BOTTOM < TOP, got {bounds}")
+        _, (dl, db, dr, dt) = dem_extent(dem_path, dem_crs)
+        if right <= dl or left >= dr or top <= db or bottom >= dt:
+            raise InputError(f"{dem_path}: --bounds {left} {bottom} {right} {top} lie outside "
+                             f"the DEM ({dl} {db} {dr} {dt})")
+    cam = curvature_override(load_camera(camera_path), camera_path, no_curvature)
+    photo = read_photo(photo_path, expected_size=cam.image_size)
+    terrain = load_terrain(cam, camera_path, dem_path, dem_crs, max_distance)
+
+    def bar(total):
+        return progress(total=total, desc="ortho", quiet=quiet, unit="tile")
+
+    grid = write_ortho(output, photo, cam, terrain, res=res, bounds=bounds or None,
+                       max_distance=max_distance, resampling=resampling,
+                       quality_path=quality_path, cog=cog, overwrite=overwrite,
+                       tile_size=tile_size_for(int(memory_limit * 2 ** 20)),
+                       progress_factory=bar)
+    log.info("wrote %s: %d x %d cells of %g m", output, grid.width, grid.height, grid.res_x)

@@ -1,0 +1,42 @@
+"""glmono viewshed: the DEM cells a camera (or all of several cameras) sees."""
+
+from __future__ import annotations
+
+import click
+
+from .options import dem_options, handle_errors, output_options, progress, verbosity
+
+
+@click.command("viewshed")
+@click.argument("camera_path", metavar="CAMERA", type=click.Path(dir_okay=False))
+@dem_options
+@output_options
+@click.option("--intersect", "others", multiple=True, type=click.Path(dir_okay=False),
+              metavar="CAMERA2", help="Another camera: keep the cells seen by all of them "
+                                      "(repeat the option for more).")
+@verbosity
+@handle_errors
+def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, overwrite,
+            others, verbose, quiet):
+    """Viewshed of CAMERA on the DEM's grid into OUTPUT (uint8 GeoTIFF).
+
+    1 = seen inside the photo frame, 0 = not seen, 255 = no DEM (nodata).
+    """
+    import logging
+
+    from ..errors import InputError
+    from ..io import check_output
+    from ..viewshed import write_viewshed
+    from .common import load_camera
+    from .ortho import curvature_override
+
+    log = logging.getLogger("glmono")
+    check_output(output, overwrite)
+    if max_distance is not None and not max_distance > 0:
+        raise InputError(f"--max-distance: must be positive, got {max_distance}")
+    paths = [camera_path, *others]
+    cams = [curvature_override(load_camera(p), p, no_curvature) for p in paths]
+    with progress(total=len(cams), desc="viewshed", quiet=quiet, unit="camera") as bar:
+        out = write_viewshed(output, cams, dem_path, dem_crs, max_distance, overwrite,
+                             progress=bar.update)
+    log.info("wrote %s: %d cells seen", output, int((out == 1).sum()))
