@@ -129,26 +129,26 @@ void main() {
     vec2 dxy = p.xy - cam_C.xy;
     bool near_enough = max_dist <= 0.0 || dot(dxy, dxy) <= max_dist * max_dist;
     bool seen = false;
+    bool skyline = false;   // a 2x2 neighbour sees no terrain: do not blend the sky in
     if (inframe && near_enough) {
         // reference depth: the nearest pixel's, or the bilinear one when larger (smooth
-        // surfaces at grazing angles); pixels that see nothing do not count
+        // surfaces at grazing angles). A nearest pixel that sees no terrain has nothing
+        // in front of the point (it lies on a skyline or in a sub-pixel sliver): seen.
         ivec2 i0 = ivec2(floor(uv));
         vec2 fr = uv - vec2(i0);
         float d00 = depth_at(i0), d10 = depth_at(i0 + ivec2(1, 0));
         float d01 = depth_at(i0 + ivec2(0, 1)), d11 = depth_at(i0 + ivec2(1, 1));
-        float dn = depth_at(ivec2(floor(uv + 0.5)));
-        float ref = dn;
+        float ref = depth_at(ivec2(floor(uv + 0.5)));
         if (min(min(d00, d10), min(d01, d11)) >= 0.0) {
-            float bil = mix(mix(d00, d10, fr.x), mix(d01, d11, fr.x), fr.y);
-            ref = max(ref, bil);
-        } else if (dn < 0.0) {
-            ref = max(max(d00, d10), max(d01, d11));
+            ref = max(ref, mix(mix(d00, d10, fr.x), mix(d01, d11, fr.x), fr.y));
+        } else {
+            skyline = true;
         }
-        seen = ref >= 0.0 && pc.z <= ref + vis_tol.x + vis_tol.y * pc.z;
+        seen = ref < 0.0 || pc.z <= ref + vis_tol.x + vis_tol.y * pc.z;
     }
     vec4 c = vec4(0.0);
     if (seen) {
-        if (resampling == 0) {
+        if (resampling == 0 || skyline) {
             ivec2 q = clamp(ivec2(floor(uv + 0.5)), ivec2(0), ivec2(photo_size) - 1);
             c = texelFetch(photo, q, 0);
         } else if (resampling == 1) {
