@@ -163,7 +163,7 @@ def make_scene(folder: Path, image_size=(1200, 800), n_gcps: int = 30, seed: int
     with open(gcps, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["id", "u", "v", "x", "y", "z", "use"])
-        for i, (p, q) in enumerate(zip(uv_obs, xyz)):
+        for i, (p, q) in enumerate(zip(uv_obs, xyz, strict=True)):
             use = 0 if i % 6 == 5 else 1  # every sixth point is a check point
             w.writerow([f"g{i + 1:02d}", f"{p[0]:.2f}", f"{p[1]:.2f}", f"{q[0]:.3f}",
                         f"{q[1]:.3f}", f"{q[2]:.3f}", use])

@@ -7,6 +7,8 @@
 
 layout(local_size_x = 8, local_size_y = 8) in;
 
+const uint ID_MASK = 0x7FFFFFFFu;  // view-pass ids: bit 31 flags large triangles
+
 uniform usampler2D ids;        // view-pass ids of the tile, with a 1-pixel margin
 uniform sampler2D heights;     // RG32F: height - origin z as hi + lo floats; NaN = hole
 uniform dvec2 dgrid_origin;    // centre of cell (0, 0) relative to the local origin
@@ -22,6 +24,18 @@ uniform int point_count;       // > 0: look up the listed points instead of a pi
 layout(std430, binding = 0) buffer Out { dvec4 result[]; };
 layout(std430, binding = 1) readonly buffer Points { dvec2 points[]; };  // (u, v) pixels
 
+// (column, row) of the grid cell of a view-pass id (code + 1; 0 gives (-1, -1))
+ivec2 cell_of(uint id) {
+    if (id == 0u) return ivec2(-1, -1);
+    uint code = id - 1u;
+    return ivec2(int((code >> 1) & 0x7FFFu), int(code >> 16));
+}
+
+// the view-pass code of the triangle `half_` of cell (col, row)
+uint code_of(ivec2 rc, int half_) {
+    return uint(rc.y) << 16 | uint(rc.x) << 1 | uint(half_);
+}
+
 dvec3 vertex_at(ivec2 cr) {
     vec2 hl = texelFetch(heights, cr, 0).rg;
     double h = double(hl.x) + double(hl.y);
@@ -31,10 +45,10 @@ dvec3 vertex_at(ivec2 cr) {
 }
 
 // Moller-Trumbore in double; t is the ray parameter (z_cam for our ray directions).
-bool hit_triangle(uint id, dvec3 dir, inout double best_t) {
-    int cell = int(id / 2u);
-    int half_ = int(id) - 2 * cell;
-    ivec2 rc = ivec2(cell % (grid_cols - 1), cell / (grid_cols - 1));
+// code: the view-pass triangle code (row << 16 | col << 1 | half).
+bool hit_triangle(uint code, dvec3 dir, inout double best_t) {
+    int half_ = int(code & 1u);
+    ivec2 rc = ivec2(int((code >> 1) & 0x7FFFu), int(code >> 16));
     if (rc.x < 0 || rc.y < 0 || rc.x >= grid_cols - 1 || rc.y >= grid_rows - 1) return false;
     dvec3 a = vertex_at(rc);
     dvec3 b = half_ == 0 ? vertex_at(rc + ivec2(0, 1)) : vertex_at(rc + ivec2(1, 1));
@@ -75,40 +89,48 @@ void main() {
     dvec3 dir;
     if (!dcam_ray(uv, dir)) { result[index] = dvec4(0.0LF, 0.0LF, 0.0LF, -1.0LF); return; }
     ivec2 t0 = pix - tile_origin + ivec2(1, 1);
-    uint centre = texelFetch(ids, t0, 0).r;
+    uint raw = texelFetch(ids, t0, 0).r;
+    uint centre = raw & ID_MASK;
+    bool large = raw > ID_MASK;
     double best = 1.0e300LF;
     bool found = false;
     if (centre != 0u) found = hit_triangle(centre - 1u, dir, best);
-    // the triangles seen by the 8 neighbouring pixels (silhouettes, sub-pixel triangles)
-    uint seen[9];
-    seen[0] = centre;
-    int nseen = 1;
+    // The triangles seen by the 8 neighbouring pixels: tested where the centre missed,
+    // and next to large triangles where a neighbour shows another part of the surface (a
+    // silhouette): there the rasterised straight edges may be off the true, distorted
+    // edges by a fraction of a pixel, and the neighbour's triangle may hide this ray.
+    // Elsewhere rasterisation put the pixel centre in the right triangle (the view pass
+    // samples the distorted photo at the pixel centres).
+    // (Candidates are collected first and tested in loops: llvmpipe runs both sides of a
+    // divergent `if` for every lane, but leaves a loop once no lane needs it.)
+    ivec2 rc0 = cell_of(centre);
+    uint first = centre;
+    uint cand[8];
+    int ncand = 0;
     for (int dy = -1; dy <= 1; dy++) {
         for (int dx = -1; dx <= 1; dx++) {
             if (dx == 0 && dy == 0) continue;
-            uint id = texelFetch(ids, t0 + ivec2(dx, dy), 0).r;
-            bool dup = id == 0u;
-            for (int k = 0; k < nseen; k++) dup = dup || seen[k] == id;
-            if (dup) continue;
-            seen[nseen++] = id;
-            found = hit_triangle(id - 1u, dir, best) || found;
+            uint r = texelFetch(ids, t0 + ivec2(dx, dy), 0).r;
+            uint id = r & ID_MASK;
+            if (id == 0u || id == centre) continue;
+            if (first == 0u) first = id;
+            ivec2 d = abs(cell_of(id) - rc0);
+            bool needed = !found || ((large || r > ID_MASK) && max(d.x, d.y) > 1);
+            bool dup = false;
+            for (int j = 0; j < ncand; j++) dup = dup || cand[j] == id;
+            if (needed && !dup) cand[ncand++] = id;
         }
     }
+    for (int i = 0; i < ncand; i++) found = hit_triangle(cand[i] - 1u, dir, best) || found;
     // nothing yet: the 3x3 block of cells around the first triangle seen (edge sag of
     // large triangles under strong distortion)
-    if (!found && (centre != 0u || nseen > 1)) {
-        uint base = centre != 0u ? centre - 1u : seen[1] - 1u;
-        int cell = int(base / 2u);
-        ivec2 rc = ivec2(cell % (grid_cols - 1), cell / (grid_cols - 1));
-        for (int dr = -1; dr <= 1; dr++) {
-            for (int dc = -1; dc <= 1; dc++) {
-                ivec2 n = rc + ivec2(dc, dr);
-                if (n.x < 0 || n.y < 0 || n.x >= grid_cols - 1 || n.y >= grid_rows - 1) continue;
-                uint id0 = uint(2 * (n.y * (grid_cols - 1) + n.x));
-                found = hit_triangle(id0, dir, best) || found;
-                found = hit_triangle(id0 + 1u, dir, best) || found;
-            }
-        }
+    int nblock = (!found && first != 0u) ? 18 : 0;
+    ivec2 rcb = cell_of(first);
+    for (int i = 0; i < nblock; i++) {
+        int j = i >> 1;
+        ivec2 n = rcb + ivec2(j - 3 * (j / 3) - 1, j / 3 - 1);
+        if (n.x < 0 || n.y < 0 || n.x >= grid_cols - 1 || n.y >= grid_rows - 1) continue;
+        found = hit_triangle(code_of(n, i & 1), dir, best) || found;
     }
     if (!found) { result[index] = dvec4(0.0LF, 0.0LF, 0.0LF, -1.0LF); return; }
     dvec3 hit = dcam_C + best * dir;

@@ -117,6 +117,12 @@ class Scene:
         rows, cols = self.terrain.shape
         return 2 * (rows - 1) * (cols - 1)
 
+    def draw_mesh(self, vao) -> None:
+        """Draw the whole mesh with a buffer-less program of view_ids.glsl's layout:
+        one instance per row of cells, 6 vertices per cell."""
+        rows, cols = self.terrain.shape
+        vao.render(mode=self.ctx.TRIANGLES, vertices=6 * (cols - 1), instances=rows - 1)
+
     def depth_range(self, camera: Camera) -> tuple[float, float]:
         """(near, far) in metres along the optical axis covering the whole terrain."""
         t = self.terrain
@@ -176,9 +182,17 @@ class ViewPass:
         ctx = scene.ctx
         self.ctx = ctx
         self.ids_prog = build_program(ctx, "view_ids.glsl")
-        self.refine = build_compute(ctx, "refine.glsl")
         self.vao = ctx.vertex_array(self.ids_prog, [])
-        self._objects = [self.vao, self.ids_prog, self.refine]
+        self._objects = [self.vao, self.ids_prog]
+        self._refine = None
+
+    @property
+    def refine(self):
+        """The refine compute program, compiled on first use."""
+        if self._refine is None:
+            self._refine = build_compute(self.ctx, "refine.glsl")
+            self._objects.append(self._refine)
+        return self._refine
 
     def release(self):
         for obj in self._objects:
@@ -191,15 +205,17 @@ class ViewPass:
     def __exit__(self, *exc):
         self.release()
 
-    def render_ids(self, camera: Camera, u0: int, v0: int, w: int, h: int):
-        """Triangle ids and depths of a photo tile, with a 1-pixel margin.
+    def render_ids(self, camera: Camera, u0: int, v0: int, w: int, h: int,
+                   margin: int = 1):
+        """Triangle codes and depths of a photo tile, with a margin of ``margin`` pixels.
 
-        Returns (ids, depth): textures of (w+2) x (h+2) texels; ids holds triangle id + 1
-        (uint32, 0 = nothing), depth holds z_cam / far (24-bit). Texel (i, j) is photo pixel
-        (u0 - 1 + i, v0 - 1 + j): rows run DOWN the photo. The caller releases both.
+        Returns (ids, depth): textures of (w + 2 margin) x (h + 2 margin) texels; ids holds
+        the view-pass triangle code + 1 (uint32, 0 = nothing; see view_ids.glsl), depth
+        holds z_cam / far (24-bit). Texel (i, j) is photo pixel (u0 - margin + i,
+        v0 - margin + j): rows run DOWN the photo. The caller releases both.
         """
         ctx, scene = self.ctx, self.scene
-        tw, th = w + 2, h + 2
+        tw, th = w + 2 * margin, h + 2 * margin
         ids = ctx.texture((tw, th), 1, dtype="u4")
         ids.filter = (0x2600, 0x2600)  # GL_NEAREST: integer textures need it
         depth = ctx.depth_texture((tw, th))
@@ -216,10 +232,10 @@ class ViewPass:
             near, far = scene.depth_range(camera)
             prog["near_m"].value = near
             prog["far_m"].value = far
-            prog["tile"].value = (u0 - 1 - 0.5, v0 - 1 - 0.5, float(tw), float(th))
+            prog["tile"].value = (u0 - margin - 0.5, v0 - margin - 0.5, float(tw), float(th))
             scene.heights.use(0)
             prog["heights"].value = 0
-            self.vao.render(mode=ctx.TRIANGLES, vertices=3 * scene.triangle_count)
+            scene.draw_mesh(self.vao)
             ctx.disable(ctx.DEPTH_TEST)
         finally:
             fbo.release()

@@ -20,7 +20,7 @@ import numpy as np
 from ..camera import Camera
 from ..errors import InputError
 from ..grids import OutputGrid
-from .passes import MAX_TILE, Scene
+from .passes import MAX_TILE, Scene, ViewPass
 from .programs import build_program
 
 GL_NEAREST = 0x2600
@@ -64,38 +64,15 @@ class DepthView:
     """
 
     def __init__(self, scene: Scene, camera: Camera):
-        ctx = scene.ctx
         W, H = camera.image_size
         if W > MAX_TILE or H > MAX_TILE:
             raise InputError(f"photo of {W}x{H} pixels exceeds {MAX_TILE} pixels a side")
         self.near, self.far = scene.depth_range(camera)
-        self.texture = ctx.depth_texture((W, H))
+        with ViewPass(scene) as vp:
+            ids, self.texture = vp.render_ids(camera, 0, 0, W, H, margin=0)
+        ids.release()
         self.texture.compare_func = ""
         self.texture.filter = (GL_NEAREST, GL_NEAREST)
-        prog = build_program(ctx, "view_ids.glsl")
-        vao = ctx.vertex_array(prog, [])
-        ids = ctx.texture((W, H), 1, dtype="u4")
-        ids.filter = (GL_NEAREST, GL_NEAREST)
-        fbo = ctx.framebuffer(color_attachments=[ids], depth_attachment=self.texture)
-        try:
-            fbo.use()
-            ctx.viewport = (0, 0, W, H)
-            fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
-            ctx.enable(ctx.DEPTH_TEST)
-            ctx.disable(ctx.CULL_FACE)
-            scene.set_camera_uniforms(prog, camera)
-            scene.set_grid_uniforms(prog)
-            prog["near_m"].value = self.near
-            prog["far_m"].value = self.far
-            prog["tile"].value = (-0.5, -0.5, float(W), float(H))
-            scene.heights.use(0)
-            prog["heights"].value = 0
-            vao.render(mode=ctx.TRIANGLES, vertices=3 * scene.triangle_count)
-            ctx.finish()
-        finally:
-            ctx.disable(ctx.DEPTH_TEST)
-            for obj in (fbo, ids, vao, prog):
-                obj.release()
 
     def read(self) -> np.ndarray:
         """The depth map (H, W) float64 of z_cam in metres, NaN where no terrain."""
