@@ -1,0 +1,607 @@
+"""Camera calibration from GCPs: least squares on the collinearity equations.
+
+The observation equations are the camera model's projection (:meth:`Camera.project`,
+curvature and refraction included when on): for each used GCP i,
+
+    r_i = (project(X_i) - uv_i) / sigma_px_i          (two rows, unitless)
+
+plus one row (p - p_prior) / sigma_prior for each prior. Any of the 14 parameters
+(:data:`~glmono.camera.PARAMETER_NAMES`: x, y, z in metres, pan, tilt, roll in degrees,
+f, cx, cy in pixels, k1, k2, k3, p1, p2 unitless) may be free or fixed. The optimiser
+(:func:`scipy.optimize.least_squares`) works on scaled parameters
+(p - p_start) / scale, so every unknown is of order one; its Jacobian is a forward
+difference on those scaled values.
+
+Without initial values the start is found automatically (:mod:`glmono.initial`): the DLT
+when there are 6 or more non-coplanar GCPs, and P3P poses over a sweep of focal lengths
+(horizontal field of view 5°–120°), which include both members of mirrored pose pairs.
+Candidates are refined in stages (pose, then f, then the rest of the free set) and the
+one with the lowest cost wins among those that put every GCP in front of the camera and,
+with a DEM, the camera not far under the terrain around it.
+
+The distortion is kept one-to-one over the frame by a penalty row that grows when the
+radial function's maximum r·s(r) (at the fold radius) comes within 1 % of the frame's
+farthest corner.
+
+Uncertainty: cov = sigma0² (JᵀJ)⁻¹ over the free parameters, J the Jacobian of the
+weighted rows (GCPs + priors) in the parameters' own units, sigma0² = weighted sum of
+squared residuals / redundancy (redundancy = rows - free parameters).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from . import initial as init
+from .camera import DEFAULT_REFRACTION, PARAMETER_NAMES, Camera, angles_from_rotation
+from .errors import CalibrationError, CameraError, GcpError
+from .gcps import GcpTable, check_geometry, check_in_frame, spread_ratio
+
+POSE = ("x", "y", "z", "pan", "tilt", "roll")
+#: aliases accepted wherever parameter names are
+GROUPS = {"position": ("x", "y", "z"), "orientation": ("pan", "tilt", "roll"),
+          "pose": POSE, "principal_point": ("cx", "cy"),
+          "distortion": ("k1", "k2", "k3", "p1", "p2"), "all": PARAMETER_NAMES}
+INDEX = {n: i for i, n in enumerate(PARAMETER_NAMES)}
+
+#: used-GCP counts at which more parameters are freed by default (see default_free)
+DEFAULT_FREE_STEPS = ((4, POSE + ("f",)), (8, ("k1",)), (12, ("k2",)), (20, ("cx", "cy")))
+#: a camera this far (m) under the lowest terrain within UNDERGROUND_RADIUS is rejected
+UNDERGROUND_TOLERANCE_M = 5.0
+UNDERGROUND_RADIUS_M = 25.0
+#: correlation above which a warning is given
+CORRELATION_WARNING = 0.95
+#: GCPs whose robust residual exceeds this many sigma0 are flagged as outliers
+OUTLIER_SIGMAS = 3.0
+#: horizontal field of view range (degrees) swept for the automatic start
+FOV_RANGE_DEG = (5.0, 120.0)
+FOV_STEPS = 14
+#: penalty weight (in sigma units per unit of normalized radius) for a folding lens
+FOLD_WEIGHT = 1e4
+FOLD_MARGIN = 0.01
+#: residual (sigma units) given to a GCP behind the camera during the iterations
+BEHIND_RESIDUAL = 1e3
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """Outcome of :func:`calibrate`.
+
+    camera : the fitted Camera; its ``calibration`` dict holds the record of DESIGN.md.
+    gcps : the table as fitted (``use`` = True for the GCPs in the adjustment).
+    residuals_px : (n, 2) projected minus measured pixel position (du, dv), all GCPs.
+    residuals_m : (n,) metres: distance between the GCP and the point at the GCP's range
+        on the ray of its measured pixel (a cross-range error, not the along-ground one).
+    outlier : (n,) bool, flagged by the robust step (never fitted).
+    check : (n,) bool, check points (use = 0 in the table).
+    free : names of the free parameters, in covariance order.
+    covariance : (k, k) in metres, degrees, pixels, unitless (PARAMETER_NAMES units).
+    sigma : standard deviation of each free parameter.
+    sigma0 : a-posteriori standard deviation of unit weight (1 = sigma_px right).
+    rmse_px, check_rmse_px, loo_rmse_px : root mean square of |r| in pixels over the
+        fitted GCPs, the check points (None if none), and the leave-one-out predictions
+        (None when not computed).
+    warnings : human-readable warnings.
+    """
+
+    camera: Camera
+    gcps: GcpTable
+    residuals_px: np.ndarray
+    residuals_m: np.ndarray
+    outlier: np.ndarray
+    check: np.ndarray
+    free: tuple[str, ...]
+    covariance: np.ndarray
+    sigma: dict
+    sigma0: float
+    rmse_px: float
+    check_rmse_px: float | None
+    loo_rmse_px: float | None
+    redundancy: int
+    start_method: str
+    warnings: list = field(default_factory=list)
+
+
+# ---------------------------------------------------------------------- names
+def expand_names(names: Iterable[str] | str | None) -> tuple[str, ...]:
+    """Parameter names and group aliases ("position", "distortion", ...) → names."""
+    if names is None:
+        return ()
+    if isinstance(names, str):
+        names = [s for s in names.replace(" ", ",").split(",") if s]
+    out: list[str] = []
+    for name in names:
+        for n in GROUPS.get(name, (name,)):
+            if n not in INDEX:
+                raise GcpError(f"unknown parameter '{name}' (parameters: "
+                               f"{', '.join(PARAMETER_NAMES)}; groups: {', '.join(GROUPS)})")
+            if n not in out:
+                out.append(n)
+    return tuple(sorted(out, key=INDEX.get))
+
+
+def default_free(n_used: int) -> tuple[str, ...]:
+    """Default free set from the number of used GCPs.
+
+    pose + f from 4 GCPs; + k1 from 8; + k2 from 12 (so k1 can be strong without the
+    lens folding); + principal point (cx, cy) from 20. Fewer than 4: pose only.
+    """
+    free: list[str] = list(POSE)
+    for n_min, names in DEFAULT_FREE_STEPS:
+        if n_used >= n_min:
+            free += [n for n in names if n not in free]
+    return tuple(free)
+
+
+def _group_label(names: Iterable[str]) -> list[str]:
+    names = list(names)
+    if all(n in names for n in GROUPS["position"]):
+        i = names.index("x")
+        names = [n for n in names if n not in GROUPS["position"]]
+        names.insert(i, "position")
+    return names
+
+
+# ---------------------------------------------------------------------- the problem
+class _Problem:
+    """Weighted residual rows for a set of free parameters around a start vector."""
+
+    def __init__(self, base: Camera, free_idx: np.ndarray, uv, xyz, sigma_px,
+                 priors: dict[int, tuple[float, float]], constrain_fold: bool):
+        self.base = base
+        self.v0 = base.to_vector()
+        self.idx = np.asarray(free_idx, int)
+        self.uv, self.xyz, self.w = uv, xyz, 1.0 / np.repeat(sigma_px, 2)
+        self.priors = priors
+        self.constrain_fold = constrain_fold
+        dist = float(np.mean(np.linalg.norm(xyz - base.center, axis=1))) if len(xyz) else 1.0
+        scale = np.array([0.01 * dist] * 3 + [1.0] * 3 + [0.01 * base.f]
+                         + [0.01 * base.width] * 2 + [0.01] * 3 + [0.001] * 2)
+        self.scale = np.maximum(scale, 1e-6)[self.idx]
+
+    def vector(self, p) -> np.ndarray:
+        v = self.v0.copy()
+        v[self.idx] += np.asarray(p) * self.scale
+        return v
+
+    def camera(self, p) -> Camera:
+        return self.base.with_vector(self.vector(p))
+
+    def gcp_rows(self, cam: Camera) -> np.ndarray:
+        r = (cam.project(self.xyz) - self.uv).ravel() * self.w
+        return np.where(np.isfinite(r), r, BEHIND_RESIDUAL)
+
+    def prior_rows(self, v) -> np.ndarray:
+        rows = []
+        for i, (value, sigma) in self.priors.items():
+            d = v[i] - value
+            if i == INDEX["pan"]:
+                d = (d + 180.0) % 360.0 - 180.0
+            rows.append(d / sigma)
+        return np.array(rows)
+
+    def fold_row(self, cam: Camera) -> np.ndarray:
+        if not self.constrain_fold:
+            return np.zeros(0)
+        rf = cam.fold_radius
+        if not math.isfinite(rf):
+            return np.zeros(1)
+        reach = rf * (1.0 + rf * rf * (cam.k1 + rf * rf * (cam.k2 + rf * rf * cam.k3)))
+        gap = (1.0 + FOLD_MARGIN) * cam.frame_radius() - reach
+        return np.array([FOLD_WEIGHT * max(gap, 0.0)])
+
+    def rows(self, p) -> np.ndarray:
+        v = self.vector(p)
+        try:
+            cam = self.base.with_vector(v)
+        except CameraError:  # f <= 0: far from any solution
+            n = 2 * len(self.uv) + len(self.priors) + int(self.constrain_fold)
+            return np.full(n, BEHIND_RESIDUAL)
+        return np.concatenate([self.gcp_rows(cam), self.prior_rows(v), self.fold_row(cam)])
+
+    def solve(self, loss="linear", max_nfev=None, tol=1e-12):
+        p0 = np.zeros(len(self.idx))
+        if loss == "linear" and len(self.rows(p0)) >= len(p0):
+            sol = least_squares(self.rows, p0, method="lm", xtol=tol, ftol=tol, gtol=tol,
+                                max_nfev=max_nfev)
+        else:
+            sol = least_squares(self.rows, p0, method="trf", loss=loss, f_scale=2.0,
+                                xtol=tol, ftol=tol, gtol=tol, max_nfev=max_nfev)
+        cam = self.camera(sol.x)
+        return cam, float(np.sum(self.rows(sol.x) ** 2))
+
+    def jacobian(self, cam: Camera) -> np.ndarray:
+        """Central-difference Jacobian of GCP and prior rows in parameter units."""
+        base = _Problem(cam, self.idx, self.uv, self.xyz, 1.0 / self.w[::2], self.priors,
+                        False)
+        cols = []
+        for j in range(len(self.idx)):
+            h = np.zeros(len(self.idx))
+            h[j] = 1e-4
+            cols.append((base.rows(h) - base.rows(-h)) / (2e-4 * base.scale[j]))
+        return np.column_stack(cols) if cols else np.zeros((len(base.rows([])), 0))
+
+
+# ---------------------------------------------------------------------- public entry
+def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
+              initial: Mapping | Camera | None = None, priors: Mapping | None = None,
+              robust: bool = False, terrain=None, curvature: bool = True,
+              refraction: float = DEFAULT_REFRACTION, crs: str | None = None,
+              loo: bool = True) -> CalibrationResult:
+    """Fit a camera to GCPs.
+
+    Parameters
+    ----------
+    gcps : the table; its z must be filled (see :func:`glmono.gcps.fill_heights`).
+    image_size : (W, H) pixels.
+    free, fixed : parameter names or groups (position, orientation, pose,
+        principal_point, distortion, all). Default free set: :func:`default_free`;
+        ``fixed`` removes names from it (or from ``free``).
+    initial : start (and fixed) values, a Camera or a dict of parameter names (and
+        "position": (x, y, z)). Fixed parameters not given take f -> required, cx, cy ->
+        the image centre, distortion -> 0; fixed pose parameters must be given.
+    priors : {name: (value, sigma)}, and "position": (x, y, z, sigma); units as
+        PARAMETER_NAMES. Each enters as a weighted pseudo-observation.
+    robust : fit with a soft-L1 loss, flag GCPs whose residual exceeds 3 sigma0
+        (sigma0 from the median residual), refit without them.
+    terrain : object with ``height_at(x, y)``; rejects starts far under the terrain.
+    curvature, refraction : Earth curvature and refraction in the projection.
+    crs : the world CRS recorded in the camera.
+    loo : compute the leave-one-out RMSE (one refit per used GCP).
+    """
+    W, H = (int(s) for s in image_size)
+    check_in_frame(gcps, (W, H))
+    if not np.all(np.isfinite(gcps.xyz)):
+        bad = gcps.ids[~np.all(np.isfinite(gcps.xyz), axis=1)]
+        raise GcpError(f"{gcps.source}: GCP(s) {', '.join(bad)} have no z (give a DEM)")
+    start = _initial_values(initial)
+    prior_idx = _prior_values(priors)
+    free_names = expand_names(free) if free is not None else default_free(gcps.n_used)
+    fixed_names = expand_names(fixed)
+    free_names = tuple(n for n in free_names if n not in fixed_names)
+    check_geometry(gcps, len(free_names), len(prior_idx), free_names)
+    for n in PARAMETER_NAMES:
+        if n not in free_names and n not in start and n in POSE + ("f",):
+            raise GcpError(f"{gcps.source}: '{n}' is fixed but has no value: give it "
+                           "(e.g. --position, --pan, --f or --init) or free it")
+    template = Camera(image_size=(W, H), position=(0.0, 0.0, 0.0), pan=0.0, tilt=0.0,
+                      roll=0.0, f=float(max(W, H)), curvature=curvature,
+                      refraction=refraction, crs=crs)
+    vec = template.to_vector()
+    for n, value in start.items():
+        vec[INDEX[n]] = value
+    template = template.with_vector(vec)
+
+    fitter = _Fitter(gcps, template, free_names, start, prior_idx, terrain)
+    use = gcps.use.copy()
+    cam, method = fitter.best_start(use, loss="soft_l1" if robust else "linear")
+    outlier = np.zeros(len(gcps), bool)
+    if robust:
+        cam, outlier = fitter.robust(cam, use)
+        use &= ~outlier
+    cam, _ = fitter.fit(cam, use, free_names)
+    if not cam.is_one_to_one():
+        raise CalibrationError(f"{gcps.source}: the fitted distortion folds inside the "
+                               "frame; fix k1/k2 or add GCPs near the image corners")
+    return _result(fitter, cam, use, outlier, method, loo)
+
+
+# ---------------------------------------------------------------------- inputs
+def _initial_values(initial) -> dict[str, float]:
+    if initial is None:
+        return {}
+    if isinstance(initial, Camera):
+        return dict(zip(PARAMETER_NAMES, initial.to_vector().tolist(), strict=True))
+    out = {}
+    for key, value in initial.items():
+        if value is None:
+            continue
+        if key == "position":
+            out.update(zip("xyz", (float(v) for v in value), strict=True))
+        elif key in INDEX:
+            out[key] = float(value)
+        else:
+            raise GcpError(f"initial values: unknown parameter '{key}'")
+    return out
+
+
+def _prior_values(priors) -> dict[int, tuple[float, float]]:
+    out: dict[int, tuple[float, float]] = {}
+    for key, value in (priors or {}).items():
+        if key == "position":
+            x, y, z, s = (float(v) for v in value)
+            items = [("x", x, s), ("y", y, s), ("z", z, s)]
+        elif key in INDEX:
+            v, s = (float(t) for t in value)
+            items = [(key, v, s)]
+        else:
+            raise GcpError(f"priors: unknown parameter '{key}'")
+        for name, v, s in items:
+            if not s > 0:
+                raise GcpError(f"priors: sigma of '{name}' must be positive, got {s}")
+            out[INDEX[name]] = (v, s)
+    return out
+
+
+# ---------------------------------------------------------------------- fitting
+class _Fitter:
+    """Holds the data and the choices of one calibration; fits subsets of it."""
+
+    def __init__(self, gcps, template, free_names, start, prior_idx, terrain):
+        self.gcps, self.template, self.free = gcps, template, tuple(free_names)
+        self.start, self.prior_idx, self.terrain = start, prior_idx, terrain
+
+    def problem(self, cam: Camera, use, names, constrain_fold=False) -> _Problem:
+        idx = np.array([INDEX[n] for n in names if n in self.free], int)
+        g = self.gcps
+        priors = {i: p for i, p in self.prior_idx.items() if i in idx}
+        return _Problem(cam, idx, g.uv[use], g.xyz[use], g.sigma_px[use], priors,
+                        constrain_fold)
+
+    def fit(self, cam, use, names, loss="linear", max_nfev=None):
+        """Fit ``names`` (those free) from ``cam``; (camera, cost).
+
+        The fit runs without the fold penalty first; only when its lens folds inside
+        the frame is it refitted from there with the penalty, which pulls the
+        distortion back to the one-to-one limit.
+        """
+        new, cost = self.problem(cam, use, names).solve(loss, max_nfev)
+        radial = {"k1", "k2", "k3"} & set(names) & set(self.free)
+        if radial and not new.is_one_to_one():
+            back = cam if cam.is_one_to_one() else new
+            new, cost = self.problem(back, use, names, True).solve(loss, max_nfev)
+        return _tidy(new), cost
+
+    def valid(self, cam: Camera, use) -> bool:
+        _, depth = cam.project(self.gcps.xyz[use], return_depth=True)
+        if not np.all(depth > 0):
+            return False
+        return not _under_terrain(cam, self.terrain)
+
+    # -- the automatic start
+    def pinhole_starts(self, use) -> list[init.Pose]:
+        """Pinhole candidates: user values, Wahba (known position), DLT and P3P sweep."""
+        uv, xyz = self.gcps.uv[use], self.gcps.xyz[use]
+        t = self.template
+        W = t.width
+        s, cx, cy = self.start, t.cx, t.cy
+        if "f" in s:
+            fs = np.array([s["f"]])
+        else:
+            fov = np.radians(np.geomspace(*FOV_RANGE_DEG, FOV_STEPS))
+            fs = (W / 2.0) / np.tan(fov / 2.0)
+        poses: list[init.Pose] = []
+        if all(n in s for n in POSE + ("f",)):
+            poses.append(init.Pose(t.center, t.R, t.f, cx, cy, "initial values"))
+        if all(n in s for n in "xyz"):
+            for f in fs:
+                R = init.rotation_from_bearings(uv, xyz, t.center, f, cx, cy)
+                poses.append(init.Pose(t.center, R, f, cx, cy, "known position"))
+        if len(uv) >= 6 and _noncoplanar(xyz):
+            sol = init.dlt(uv, xyz)
+            if sol is not None:
+                C, R, K = sol
+                f = float(np.sqrt(abs(K[0, 0] * K[1, 1])))
+                poses.append(init.Pose(C, R, f if "f" not in s else s["f"], cx, cy, "DLT"))
+        rng = np.random.default_rng(0)
+        triplets = init.spread_triplets(uv, 4, rng)
+        sweep = []
+        for f in fs:
+            b = init.bearings(uv, f, cx, cy)
+            for tri in triplets:
+                for C, R in init.p3p(b[list(tri)], xyz[list(tri)], samples=1000):
+                    sweep.append(init.Pose(C, R, f, cx, cy, "P3P sweep"))
+        if sweep:
+            Cs = np.array([p.C for p in sweep])
+            Rs = np.array([p.R for p in sweep])
+            fv = np.array([p.f for p in sweep])
+            err = init.pinhole_project(Cs, Rs, fv, cx, cy, xyz) - uv
+            cost = np.nanmedian(np.where(np.isfinite(err), err, 1e6) ** 2, axis=(1, 2))
+            for i in np.argsort(cost)[:8]:
+                poses.append(sweep[i])
+        return poses
+
+    def camera_from_pose(self, pose: init.Pose) -> Camera:
+        pan, tilt, roll = angles_from_rotation(pose.R)
+        vec = self.template.to_vector()
+        new = dict(zip(POSE, [*pose.C, pan, tilt, roll], strict=True))
+        new["f"] = pose.f
+        for n, value in new.items():
+            if n in self.free or n not in self.start:
+                vec[INDEX[n]] = value
+        return self.template.with_vector(vec)
+
+    def best_start(self, use, loss="linear") -> tuple[Camera, str]:
+        """Refine all candidates in stages; the lowest-cost valid one, with its method."""
+        stages = [POSE, POSE + ("f",)]
+        refined = []
+        for pose in self.pinhole_starts(use):
+            cam = self.camera_from_pose(pose)
+            try:
+                for names in stages:
+                    cam, cost = self.fit(cam, use, names, loss, max_nfev=200)
+            except (CameraError, ValueError, np.linalg.LinAlgError):
+                continue
+            if self.valid(cam, use):
+                refined.append((cost, pose.method, cam))
+        if not refined:
+            raise CalibrationError(f"{self.gcps.source}: no camera found that sees all GCPs "
+                                   "in front of it (check the GCPs, or give --position and "
+                                   "--f)")
+        refined.sort(key=lambda t: t[0])
+        best = None
+        for cost, method, cam in refined[:3]:
+            cam, cost = self.fit(cam, use, self.free, loss, max_nfev=2000)
+            if self.valid(cam, use) and (best is None or cost < best[0]):
+                best = (cost, method, cam)
+        if best is None:
+            raise CalibrationError(f"{self.gcps.source}: the adjustment left GCPs behind the "
+                                   "camera or the camera under the terrain")
+        return best[2], best[1]
+
+    def robust(self, cam, use) -> tuple[Camera, np.ndarray]:
+        """Flag GCPs with |r| > 3 sigma0 (robust sigma0) and refit without them."""
+        outlier = np.zeros(len(self.gcps), bool)
+        for _ in range(3):
+            fit_use = use & ~outlier
+            cam, _ = self.fit(cam, fit_use, self.free, "soft_l1")
+            r = np.linalg.norm((cam.project(self.gcps.xyz) - self.gcps.uv)
+                               / self.gcps.sigma_px[:, None], axis=1)
+            # |r| of a 2-D normal error has a Rayleigh law: median = sigma sqrt(2 ln 2)
+            sigma0 = np.median(r[use]) / math.sqrt(2 * math.log(2))
+            new = use & (r > OUTLIER_SIGMAS * sigma0)
+            if np.array_equal(new, outlier):
+                break
+            outlier = new
+        if np.count_nonzero(use & ~outlier) < np.count_nonzero(use) / 2:
+            raise CalibrationError(f"{self.gcps.source}: the robust fit rejects more than "
+                                   "half the GCPs; the data do not fit one camera")
+        return cam, outlier
+
+
+def _tidy(cam: Camera) -> Camera:
+    """Pan in [0, 360), roll in (-180, 180]."""
+    roll = (cam.roll + 180.0) % 360.0 - 180.0
+    return cam.replace(pan=cam.pan % 360.0, roll=roll if roll != -180.0 else 180.0)
+
+
+def _noncoplanar(xyz) -> bool:
+    p = np.asarray(xyz, float)
+    s = np.linalg.svd(p - p.mean(0), compute_uv=False)
+    return bool(s[0] > 0 and s[2] / s[0] > 0.01)
+
+
+def _under_terrain(cam: Camera, terrain) -> bool:
+    """True when the camera is far (tolerance) under the lowest terrain around it."""
+    if terrain is None:
+        return False
+    r = UNDERGROUND_RADIUS_M
+    g = np.linspace(-r, r, 11)
+    dx, dy = np.meshgrid(g, g)
+    h = np.asarray(terrain.height_at(cam.center[0] + dx.ravel(), cam.center[1] + dy.ravel()),
+                   dtype=float)
+    h = h[np.isfinite(h)]
+    return bool(len(h) and cam.center[2] < h.min() - UNDERGROUND_TOLERANCE_M)
+
+
+# ---------------------------------------------------------------------- diagnostics
+def residuals_m(cam: Camera, uv, xyz) -> np.ndarray:
+    """(n,) metres between each GCP and the point at its range on its pixel's ray.
+
+    Computed in the camera's apparent space (curvature applied to the GCP), so it is
+    the error across the line of sight at the GCP's distance.
+    """
+    app = np.column_stack([xyz[:, 0], xyz[:, 1], cam.apparent_height(xyz)])
+    rel = app - cam.center
+    rng = np.linalg.norm(rel, axis=1)
+    return np.linalg.norm(cam.center + rng[:, None] * cam.rays(uv) - app, axis=1)
+
+
+def _rms(r) -> float | None:
+    r = np.asarray(r)
+    return float(np.sqrt(np.mean(np.sum(r * r, axis=-1)))) if len(r) else None
+
+
+def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo) -> CalibrationResult:
+    g = fitter.gcps
+    free = fitter.free
+    warnings: list[str] = []
+    prob = fitter.problem(cam, use, free, constrain_fold=True)
+    J = prob.jacobian(cam)
+    rows = prob.rows(np.zeros(len(free)))[:J.shape[0]]
+    redundancy = J.shape[0] - len(free)
+    ssr = float(rows @ rows)
+    sigma0 = math.sqrt(ssr / redundancy) if redundancy > 0 else math.nan
+    try:
+        cov = np.linalg.inv(J.T @ J) * (sigma0 ** 2)
+    except np.linalg.LinAlgError:
+        cov = np.full((len(free), len(free)), np.nan)
+        warnings.append("the normal matrix is singular: some free parameters are not "
+                        "determined by these GCPs (fix them)")
+    if redundancy <= 0:
+        warnings.append(f"no redundancy ({J.shape[0]} observations for {len(free)} free "
+                        "parameters): uncertainties cannot be estimated; add GCPs")
+    elif redundancy < 6:
+        warnings.append(f"few GCPs: redundancy {redundancy}; residuals and sigmas are "
+                        "weak guides to the true accuracy")
+    sig = np.sqrt(np.abs(np.diag(cov)))
+    sigma = {n: float(s) for n, s in zip(free, sig, strict=True)}
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(sig, sig)
+    for i in range(len(free)):
+        for j in range(i + 1, len(free)):
+            if abs(corr[i, j]) > CORRELATION_WARNING:
+                warnings.append(f"{free[i]} and {free[j]} are strongly correlated "
+                                f"(rho = {corr[i, j]:+.3f}): the GCPs hardly separate them")
+    warnings += _spread_warnings(g.subset(use), cam)
+    if prob.constrain_fold and prob.fold_row(cam)[0] > 0:
+        warnings.append("the distortion is held at the one-to-one limit of the frame")
+
+    res_px = cam.project(g.xyz) - g.uv
+    res_m = residuals_m(cam, g.uv, g.xyz)
+    check = ~g.use
+    loo_rmse = _leave_one_out(fitter, cam, use) if loo else None
+    rmse = _rms(res_px[use])
+    check_rmse = _rms(res_px[check]) if check.any() else None
+    record = {
+        "rmse_px": rmse, "check_rmse_px": check_rmse, "loo_rmse_px": loo_rmse,
+        "sigma0": sigma0, "redundancy": redundancy, "start": method,
+        "n_used": int(np.count_nonzero(use)), "n_check": int(np.count_nonzero(check)),
+        "gcps": [{"id": str(i), "residual_px": [float(a), float(b)],
+                  "residual_m": float(m), "used": bool(u), "outlier": bool(o),
+                  "check": bool(c)}
+                 for i, (a, b), m, u, o, c in zip(g.ids, res_px, res_m, use, outlier, check,
+                                                   strict=True)],
+        "free": _group_label(free), "sigma": sigma, "covariance": cov.tolist(),
+        "covariance_params": list(free), "warnings": warnings,
+    }
+    return CalibrationResult(camera=cam.replace(calibration=record), gcps=g.with_use(use),
+                             residuals_px=res_px, residuals_m=res_m, outlier=outlier,
+                             check=check, free=free, covariance=cov, sigma=sigma,
+                             sigma0=sigma0, rmse_px=rmse, check_rmse_px=check_rmse,
+                             loo_rmse_px=loo_rmse, redundancy=redundancy,
+                             start_method=method, warnings=warnings)
+
+
+def _spread_warnings(used: GcpTable, cam: Camera) -> list[str]:
+    out = []
+    W, H = cam.image_size
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        area = ConvexHull(used.uv).volume / (W * H)
+    except (QhullError, ValueError):
+        area = 0.0
+    if area < 0.15:
+        out.append(f"the GCPs cover only {100 * area:.0f} % of the frame (convex hull): "
+                   "the lens parameters and the fit away from them are poorly constrained")
+    if spread_ratio(used.xyz) < 0.05:
+        out.append("the GCPs lie close to one line in the world")
+    depth = np.linalg.norm(used.xyz - cam.center, axis=1)
+    if len(depth) and depth.max() < 1.2 * depth.min():
+        out.append("the GCPs are all at about the same distance: f and the distance to "
+                   "them are hard to separate")
+    return out
+
+
+def _leave_one_out(fitter: _Fitter, cam: Camera, use) -> float | None:
+    """RMS of each used GCP's residual when the camera is fitted without it."""
+    idx = np.nonzero(use)[0]
+    try:
+        check_geometry(fitter.gcps.subset(np.setdiff1d(idx, idx[:1])), len(fitter.free),
+                       len(fitter.prior_idx))
+    except GcpError:
+        return None
+    g = fitter.gcps
+    preds = []
+    for i in idx:
+        sub = use.copy()
+        sub[i] = False
+        c, _ = fitter.fit(cam, sub, fitter.free, max_nfev=200)
+        preds.append(c.project(g.xyz[i:i + 1])[0] - g.uv[i])
+    return _rms(np.array(preds))

@@ -1,0 +1,342 @@
+"""Ground control point (GCP) tables: reading, CRS transform, heights from a DEM, checks.
+
+A GCP ties a photo pixel (u, v) to a world point (x, y, z). Pixels follow DESIGN.md:
+u right, v down, (0, 0) = centre of the top-left pixel. World coordinates are metres in
+the target CRS (the DEM's); z is the true height (curvature is the camera model's job).
+
+Files:
+
+* CSV with a header ``id,u,v,x,y,z`` plus optional ``use`` (1/0; 0 = check point,
+  reported but not fitted) and ``sigma_px`` (pixel standard deviation, default 1).
+  Other names through a mapping ``"name=id,x_img=u,..."``; the Finse naming
+  (name, x_img, y_img, x_world, y_world, z_world, lstsq_IO) is recognised by itself.
+  An empty z cell or a missing z column means "take z from the DEM".
+* GeoJSON: Point features, the point's coordinates give x, y (and z if present);
+  properties give id, u, v and optionally use and sigma_px (the same mapping applies).
+
+Every problem is a :class:`~glmono.errors.GcpError` whose message names the file.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .errors import GcpError
+
+REQUIRED = ("id", "u", "v", "x", "y")
+OPTIONAL = ("z", "use", "sigma_px")
+
+#: column names of the Finse file (projimdem's GCP tables), recognised without a mapping
+FINSE_COLUMNS = {"name": "id", "x_img": "u", "y_img": "v", "x_world": "x",
+                 "y_world": "y", "z_world": "z", "lstsq_IO": "use"}
+
+
+@dataclass(frozen=True)
+class GcpTable:
+    """A table of n ground control points.
+
+    Attributes
+    ----------
+    ids : (n,) str array, unique names.
+    uv : (n, 2) float64 pixels (u right, v down, (0, 0) = centre of the top-left pixel).
+    xyz : (n, 3) float64 world metres (x easting, y northing, z true height); z is NaN
+        until filled from a DEM (:func:`fill_heights`).
+    use : (n,) bool, True = fitted, False = check point.
+    sigma_px : (n,) float64, standard deviation of the pixel measurement (px, > 0).
+    source : file name (or a label) used in error messages.
+    crs : CRS of xyz as a string, or None when unknown (taken to be the target CRS).
+    """
+
+    ids: np.ndarray
+    uv: np.ndarray
+    xyz: np.ndarray
+    use: np.ndarray
+    sigma_px: np.ndarray
+    source: str = "GCPs"
+    crs: str | None = None
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    @property
+    def n_used(self) -> int:
+        return int(np.count_nonzero(self.use))
+
+    def subset(self, mask) -> GcpTable:
+        """The rows where ``mask`` (bool (n,) or indices) selects."""
+        return replace(self, ids=self.ids[mask], uv=self.uv[mask], xyz=self.xyz[mask],
+                       use=self.use[mask], sigma_px=self.sigma_px[mask])
+
+    def with_use(self, use) -> GcpTable:
+        """A copy with the ``use`` flags replaced (bool (n,))."""
+        return replace(self, use=np.asarray(use, dtype=bool).copy())
+
+    @classmethod
+    def from_arrays(cls, uv, xyz, ids=None, use=None, sigma_px=None, source="GCPs",
+                    crs=None) -> GcpTable:
+        """Build a table from arrays (ids default to "1".."n", all used, sigma 1 px)."""
+        uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+        xyz = np.asarray(xyz, dtype=float).reshape(-1, 3)
+        n = len(uv)
+        if len(xyz) != n:
+            raise GcpError(f"{source}: {n} pixel positions but {len(xyz)} world points")
+        ids = np.array([str(i + 1) for i in range(n)] if ids is None else
+                       [str(i) for i in ids])
+        use = np.ones(n, bool) if use is None else np.asarray(use, dtype=bool)
+        sigma = np.ones(n) if sigma_px is None else np.asarray(sigma_px, dtype=float)
+        table = cls(ids=ids, uv=uv, xyz=xyz, use=use.copy(), sigma_px=sigma.copy(),
+                    source=source, crs=crs)
+        check_table(table)
+        return table
+
+
+# ---------------------------------------------------------------------- reading
+def parse_column_mapping(text: str | None) -> dict[str, str]:
+    """``"name=id,x_img=u"`` → ``{"name": "id", "x_img": "u"}`` (file column → field)."""
+    if not text:
+        return {}
+    mapping = {}
+    for item in text.split(","):
+        item = item.strip()
+        if not item:
+            continue
+        if "=" not in item:
+            raise GcpError(f"--columns: '{item}' is not of the form file_column=field")
+        src, dst = (s.strip() for s in item.split("=", 1))
+        if dst not in REQUIRED + OPTIONAL:
+            raise GcpError(f"--columns: unknown field '{dst}' (fields: "
+                           f"{', '.join(REQUIRED + OPTIONAL)})")
+        mapping[src] = dst
+    return mapping
+
+
+def read_gcps(path: str | os.PathLike, columns: str | dict | None = None) -> GcpTable:
+    """Read a GCP table from CSV or GeoJSON (by extension: .json/.geojson = GeoJSON).
+
+    ``columns`` maps file column names to the fields id, u, v, x, y, z, use, sigma_px
+    (a dict or the ``"a=b,c=d"`` text of ``--columns``). Without it, the Finse naming is
+    recognised automatically. The table is checked (:func:`check_table`); heights may
+    still be NaN (see :func:`fill_heights`).
+    """
+    name = os.fspath(path)
+    mapping = parse_column_mapping(columns) if isinstance(columns, str) or columns is None \
+        else dict(columns)
+    if not os.path.isfile(name):
+        raise GcpError(f"{name}: GCP file not found")
+    try:
+        if name.lower().endswith((".json", ".geojson")):
+            header, rows = _geojson_rows(name)
+        else:
+            with open(name, newline="", encoding="utf-8-sig") as fh:
+                sample = fh.read(4096)
+                fh.seek(0)
+                try:
+                    dialect = csv.Sniffer().sniff(sample, delimiters=",;\t")
+                except csv.Error:
+                    dialect = csv.excel
+                reader = csv.reader(fh, dialect)
+                header = [h.strip() for h in next(reader, [])]
+                rows = [(i + 2, r) for i, r in enumerate(reader) if any(c.strip() for c in r)]
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise GcpError(f"{name}: cannot read GCP file ({exc})") from None
+    return _table_from_rows(name, header, rows, mapping)
+
+
+def _geojson_rows(name: str):
+    with open(name, encoding="utf-8") as fh:
+        doc = json.load(fh)
+    feats = doc.get("features") if isinstance(doc, dict) else None
+    if not isinstance(feats, list):
+        raise GcpError(f"{name}: not a GeoJSON FeatureCollection")
+    header: list[str] = ["x", "y", "z"]
+    records = []
+    for i, feat in enumerate(feats):
+        geom = (feat or {}).get("geometry") or {}
+        if geom.get("type") != "Point":
+            raise GcpError(f"{name}: feature {i} is not a Point")
+        coords = list(geom.get("coordinates") or []) + [""] * 3
+        props = dict(feat.get("properties") or {})
+        for key in props:
+            if key not in header:
+                header.append(key)
+        records.append((i, {"x": coords[0], "y": coords[1], "z": coords[2], **props}))
+    rows = [(f"feature {i}", ["" if rec.get(h) is None else str(rec.get(h, ""))
+                              for h in header]) for i, rec in records]
+    return header, rows
+
+
+def _table_from_rows(name, header, rows, mapping) -> GcpTable:
+    if not mapping and set(FINSE_COLUMNS) <= set(header):
+        mapping = dict(FINSE_COLUMNS)
+    unknown = [c for c in mapping if c not in header]
+    if unknown:
+        raise GcpError(f"{name}: mapped column(s) {', '.join(unknown)} not in the header "
+                       f"({', '.join(header)})")
+    field_of = {h: mapping.get(h, h) for h in header}
+    index = {}
+    for i, h in enumerate(header):
+        fld = field_of[h]
+        if fld in REQUIRED + OPTIONAL:
+            if fld in index:
+                raise GcpError(f"{name}: two columns give the field '{fld}'")
+            index[fld] = i
+    missing = [f for f in REQUIRED if f not in index]
+    if missing:
+        raise GcpError(f"{name}: missing column(s) {', '.join(missing)} (the header has "
+                       f"{', '.join(header) or 'nothing'}; map names with --columns, e.g. "
+                       f"'name=id,x_img=u')")
+    if not rows:
+        raise GcpError(f"{name}: no GCP rows")
+
+    def cell(row, fld):
+        i = index.get(fld)
+        return row[i].strip() if i is not None and i < len(row) else ""
+
+    def number(where, row, fld, default=None):
+        text = cell(row, fld)
+        if text == "" and default is not None:
+            return default
+        try:
+            value = float(text)
+        except ValueError:
+            raise GcpError(f"{name}: row {where}, column '{header[index[fld]]}': "
+                           f"{text!r} is not a number") from None
+        if not math.isfinite(value):
+            raise GcpError(f"{name}: row {where}, column '{header[index[fld]]}': "
+                           f"{text!r} is not a finite number")
+        return value
+
+    ids, uv, xyz, use, sigma = [], [], [], [], []
+    for where, row in rows:
+        ident = cell(row, "id")
+        if not ident:
+            raise GcpError(f"{name}: row {where}: empty id")
+        ids.append(ident)
+        uv.append([number(where, row, "u"), number(where, row, "v")])
+        xyz.append([number(where, row, "x"), number(where, row, "y"),
+                    number(where, row, "z", default=math.nan)])
+        flag = number(where, row, "use", default=1.0)
+        if flag not in (0.0, 1.0):
+            raise GcpError(f"{name}: row {where}, column '{header[index['use']]}': use "
+                           f"must be 1 or 0, got {cell(row, 'use')!r}")
+        use.append(flag == 1.0)
+        sigma.append(number(where, row, "sigma_px", default=1.0))
+    return GcpTable.from_arrays(uv, xyz, ids=ids, use=use, sigma_px=sigma, source=name)
+
+
+# ---------------------------------------------------------------------- checks
+def check_table(table: GcpTable) -> None:
+    """Unique ids, positive finite sigma_px; raises GcpError naming the file."""
+    ids, counts = np.unique(table.ids, return_counts=True)
+    dup = ids[counts > 1]
+    if len(dup):
+        raise GcpError(f"{table.source}: duplicate GCP id(s) {', '.join(map(str, dup))}")
+    bad = ~(np.isfinite(table.sigma_px) & (table.sigma_px > 0))
+    if bad.any():
+        raise GcpError(f"{table.source}: sigma_px must be positive, see GCP(s) "
+                       f"{', '.join(table.ids[bad])}")
+
+
+def check_in_frame(table: GcpTable, image_size) -> None:
+    """All pixels inside the frame u in [-0.5, W-0.5], v in [-0.5, H-0.5]."""
+    W, H = image_size
+    u, v = table.uv[:, 0], table.uv[:, 1]
+    out = (u < -0.5) | (u > W - 0.5) | (v < -0.5) | (v > H - 0.5)
+    if out.any():
+        names = ", ".join(f"{i} ({a:g}, {b:g})" for i, a, b in
+                          zip(table.ids[out], u[out], v[out], strict=True))
+        raise GcpError(f"{table.source}: pixel position(s) outside the {W}x{H} image "
+                       f"frame: {names}")
+
+
+def spread_ratio(points) -> float:
+    """Second over first singular value of the centred points (0 = all on a line)."""
+    p = np.asarray(points, dtype=float)
+    if len(p) < 2:
+        return 0.0
+    s = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
+    return float(s[1] / s[0]) if s[0] > 0 else 0.0
+
+
+#: spread ratio below which points count as (nearly) on one line
+COLLINEAR_RATIO = 1e-3
+
+
+def check_geometry(table: GcpTable, n_free: int, n_prior: int = 0,
+                   free_names=None) -> None:
+    """Enough used GCPs for ``n_free`` parameters, not all on one line.
+
+    Each used GCP gives two observations, each prior one. The adjustment needs at least
+    as many observations as free parameters and at least 3 GCPs (2 when the position is
+    fixed or has a prior).
+    """
+    used = table.subset(table.use)
+    n = len(used)
+    free_txt = f" ({', '.join(free_names)})" if free_names else ""
+    need = max(3 if n_prior < 3 else 2, math.ceil(max(n_free - n_prior, 0) / 2))
+    if n < need:
+        raise GcpError(f"{table.source}: {n} GCP(s) with use=1 for {n_free} free "
+                       f"parameters{free_txt}: need at least {need} GCPs, or fix "
+                       "parameters (--fix) or give priors")
+    if spread_ratio(used.uv) < COLLINEAR_RATIO:
+        raise GcpError(f"{table.source}: the GCPs lie (nearly) on one line in the image; "
+                       "add points off that line")
+    if spread_ratio(used.xyz) < COLLINEAR_RATIO:
+        raise GcpError(f"{table.source}: the GCPs lie (nearly) on one line in the world; "
+                       "add points off that line")
+
+
+# ---------------------------------------------------------------------- CRS and heights
+def transform_gcps(table: GcpTable, src_crs, dst_crs) -> GcpTable:
+    """World coordinates from ``src_crs`` to ``dst_crs`` (pyproj, one Transformer).
+
+    x, y are transformed (always_xy: easting/longitude first); z is kept as it is
+    (heights are taken to be in the DEM's vertical datum already).
+    """
+    from pyproj import CRS, Transformer
+    from pyproj.exceptions import CRSError
+
+    try:
+        src, dst = CRS.from_user_input(src_crs), CRS.from_user_input(dst_crs)
+    except CRSError as exc:
+        raise GcpError(f"{table.source}: unknown CRS ({exc})") from None
+    if src == dst:
+        return replace(table, crs=dst.to_string())
+    transformer = Transformer.from_crs(src, dst, always_xy=True)
+    x, y = transformer.transform(table.xyz[:, 0], table.xyz[:, 1])
+    xyz = np.column_stack([x, y, table.xyz[:, 2]])
+    if not np.all(np.isfinite(xyz[:, :2])):
+        bad = ~np.all(np.isfinite(xyz[:, :2]), axis=1)
+        raise GcpError(f"{table.source}: GCP(s) {', '.join(table.ids[bad])} cannot be "
+                       f"transformed from {src_crs} to {dst_crs}")
+    return replace(table, xyz=xyz, crs=dst.to_string())
+
+
+def fill_heights(table: GcpTable, terrain) -> GcpTable:
+    """GCPs without z take the DEM height at (x, y).
+
+    ``terrain`` is anything with ``height_at(x, y) -> (n,)`` (NaN outside or in holes),
+    e.g. :func:`glmono.terrain.load_dem`'s Terrain. Raises GcpError when a GCP without z
+    falls off the DEM, or when heights are missing and no DEM is given.
+    """
+    missing = ~np.isfinite(table.xyz[:, 2])
+    if not missing.any():
+        return table
+    if terrain is None:
+        raise GcpError(f"{table.source}: GCP(s) {', '.join(table.ids[missing])} have no z; "
+                       "give --dem to take heights from the DEM")
+    z = np.asarray(terrain.height_at(table.xyz[missing, 0], table.xyz[missing, 1]),
+                   dtype=float)
+    if not np.all(np.isfinite(z)):
+        off = table.ids[missing][~np.isfinite(z)]
+        raise GcpError(f"{table.source}: GCP(s) {', '.join(off)} have no z and lie off the "
+                       "DEM (or in a hole)")
+    xyz = table.xyz.copy()
+    xyz[missing, 2] = z
+    return replace(table, xyz=xyz)
