@@ -50,14 +50,16 @@ GROUPS = {"position": ("x", "y", "z"), "orientation": ("pan", "tilt", "roll"),
 INDEX = {n: i for i, n in enumerate(PARAMETER_NAMES)}
 
 #: used-GCP counts at which more parameters are freed by default (see default_free)
-DEFAULT_FREE_STEPS = ((4, POSE + ("f",)), (8, ("k1",)), (12, ("k2",)), (20, ("cx", "cy")))
+DEFAULT_FREE_STEPS = ((4, POSE + ("f",)), (8, ("k1",)), (12, ("k2",)))
+PRINCIPAL_POINT_MIN_GCPS = 20
+PRINCIPAL_POINT_MIN_FOV_DEG = 40.0
 #: a camera this far (m) under the lowest terrain within UNDERGROUND_RADIUS is rejected
 UNDERGROUND_TOLERANCE_M = 5.0
 UNDERGROUND_RADIUS_M = 25.0
 #: correlation above which a warning is given
 CORRELATION_WARNING = 0.95
-#: GCPs whose robust residual exceeds this many sigma0 are flagged as outliers
-OUTLIER_SIGMAS = 3.0
+#: family-wise false-alarm rate of the outlier test (see _Fitter.robust)
+OUTLIER_ALPHA = 0.05
 #: horizontal field of view range (degrees) swept for the automatic start
 FOV_RANGE_DEG = (5.0, 120.0)
 FOV_STEPS = 14
@@ -125,17 +127,23 @@ def expand_names(names: Iterable[str] | str | None) -> tuple[str, ...]:
     return tuple(sorted(out, key=INDEX.get))
 
 
-def default_free(n_used: int) -> tuple[str, ...]:
-    """Default free set from the number of used GCPs.
+def default_free(n_used: int, fov_deg: float | None = None) -> tuple[str, ...]:
+    """Default free set from the number of used GCPs (and the horizontal field of view).
 
     pose + f from 4 GCPs; + k1 from 8; + k2 from 12 (so k1 can be strong without the
-    lens folding); + principal point (cx, cy) from 20. Fewer than 4: pose only.
+    lens folding); + principal point (cx, cy) from 20 GCPs when the horizontal field of
+    view is at least PRINCIPAL_POINT_MIN_FOV_DEG (with narrower lenses the principal
+    point is all but inseparable from pan and tilt and only spoils the position). Fewer
+    than 4 GCPs: pose only.
     """
     free: list[str] = list(POSE)
     for n_min, names in DEFAULT_FREE_STEPS:
         if n_used >= n_min:
             free += [n for n in names if n not in free]
-    return tuple(free)
+    if n_used >= PRINCIPAL_POINT_MIN_GCPS and fov_deg is not None \
+            and fov_deg >= PRINCIPAL_POINT_MIN_FOV_DEG:
+        free += ["cx", "cy"]
+    return tuple(sorted(free, key=INDEX.get))
 
 
 def _group_label(names: Iterable[str]) -> list[str]:
@@ -247,8 +255,9 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
         the image centre, distortion -> 0; fixed pose parameters must be given.
     priors : {name: (value, sigma)}, and "position": (x, y, z, sigma); units as
         PARAMETER_NAMES. Each enters as a weighted pseudo-observation.
-    robust : fit with a soft-L1 loss, flag GCPs whose residual exceeds 3 sigma0
-        (sigma0 from the median residual), refit without them.
+    robust : start from a soft-L1 fit, then flag outlier GCPs one at a time (worst
+        |r| / sigma0 above sqrt(2 ln(n / 0.05)), about 3.7 for 45 GCPs; sigma0 from the
+        remaining GCPs) and refit without them.
     terrain : object with ``height_at(x, y)``; rejects starts far under the terrain.
     curvature, refraction : Earth curvature and refraction in the projection.
     crs : the world CRS recorded in the camera.
@@ -279,7 +288,14 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
 
     fitter = _Fitter(gcps, template, free_names, start, prior_idx, terrain)
     use = gcps.use.copy()
-    cam, method = fitter.best_start(use, loss="soft_l1" if robust else "linear")
+    loss = "soft_l1" if robust else "linear"
+    cam, method = fitter.best_start(use, loss)
+    if free is None:
+        fov = math.degrees(2.0 * math.atan(W / (2.0 * cam.f)))
+        wider = tuple(n for n in default_free(gcps.n_used, fov) if n not in fixed_names)
+        if wider != fitter.free:
+            fitter.free = wider
+            cam, _ = fitter.fit(cam, use, wider, loss)
     outlier = np.zeros(len(gcps), bool)
     if robust:
         cam, outlier = fitter.robust(cam, use)
@@ -376,8 +392,11 @@ class _Fitter:
             fov = np.radians(np.geomspace(*FOV_RANGE_DEG, FOV_STEPS))
             fs = (W / 2.0) / np.tan(fov / 2.0)
         poses: list[init.Pose] = []
-        if all(n in s for n in POSE + ("f",)):
+        if all(n in s for n in POSE + ("f",)):  # a full start: trust it (and the DLT)
             poses.append(init.Pose(t.center, t.R, t.f, cx, cy, "initial values"))
+            sweep_needed = False
+        else:
+            sweep_needed = True
         if all(n in s for n in "xyz"):
             for f in fs:
                 R = init.rotation_from_bearings(uv, xyz, t.center, f, cx, cy)
@@ -389,7 +408,7 @@ class _Fitter:
                 f = float(np.sqrt(abs(K[0, 0] * K[1, 1])))
                 poses.append(init.Pose(C, R, f if "f" not in s else s["f"], cx, cy, "DLT"))
         rng = np.random.default_rng(0)
-        triplets = init.spread_triplets(uv, 4, rng)
+        triplets = init.spread_triplets(uv, 4, rng) if sweep_needed else []
         sweep = []
         for f in fs:
             b = init.bearings(uv, f, cx, cy)
@@ -445,22 +464,33 @@ class _Fitter:
         return best[2], best[1]
 
     def robust(self, cam, use) -> tuple[Camera, np.ndarray]:
-        """Flag GCPs with |r| > 3 sigma0 (robust sigma0) and refit without them."""
+        """Flag outlier GCPs one at a time (data snooping) after a soft-L1 fit.
+
+        From the soft-L1 solution, refit plainly on the inliers, estimate sigma0 from
+        them, and flag the worst GCP when |r_i| / (sigma_px_i sigma0) exceeds
+        sqrt(2 ln(n / alpha)) (the Rayleigh law of a 2-D normal residual's length with a
+        Bonferroni correction over the n GCPs, alpha = OUTLIER_ALPHA); repeat.
+        """
         outlier = np.zeros(len(self.gcps), bool)
-        for _ in range(3):
-            fit_use = use & ~outlier
-            cam, _ = self.fit(cam, fit_use, self.free, "soft_l1")
-            r = np.linalg.norm((cam.project(self.gcps.xyz) - self.gcps.uv)
-                               / self.gcps.sigma_px[:, None], axis=1)
-            # |r| of a 2-D normal error has a Rayleigh law: median = sigma sqrt(2 ln 2)
-            sigma0 = np.median(r[use]) / math.sqrt(2 * math.log(2))
-            new = use & (r > OUTLIER_SIGMAS * sigma0)
-            if np.array_equal(new, outlier):
+        cam, _ = self.fit(cam, use, self.free, "soft_l1")
+        g = self.gcps
+        while True:
+            inl = use & ~outlier
+            n = int(np.count_nonzero(inl))
+            cam, cost = self.fit(cam, inl, self.free)
+            redundancy = 2 * n + len(self.prior_idx) - len(self.free)
+            if redundancy < 4 or n - 1 < max(3, (len(self.free) + 1) / 2):
                 break
-            outlier = new
+            sigma0 = math.sqrt(cost / redundancy)
+            r = np.linalg.norm((cam.project(g.xyz) - g.uv) / g.sigma_px[:, None], axis=1)
+            r = np.where(inl, r / sigma0, -np.inf)
+            worst = int(np.argmax(r))
+            if r[worst] <= math.sqrt(2.0 * math.log(n / OUTLIER_ALPHA)):
+                break
+            outlier[worst] = True
         if np.count_nonzero(use & ~outlier) < np.count_nonzero(use) / 2:
-            raise CalibrationError(f"{self.gcps.source}: the robust fit rejects more than "
-                                   "half the GCPs; the data do not fit one camera")
+            raise CalibrationError(f"{g.source}: the robust fit rejects more than half the "
+                                   "GCPs; the data do not fit one camera")
         return cam, outlier
 
 
