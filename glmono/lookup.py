@@ -1,0 +1,200 @@
+"""Exact pixel → world lookup tables, and world → pixel with visibility.
+
+:func:`compute_lut` gives, for every photo pixel centre, the first intersection of its
+ray with the triangulated DEM surface (terrain.py), exact in float64: the renderer finds
+which triangle each pixel sees and the refine shader intersects the pixel's true ray
+(distortion inverted exactly, curvature applied) with it in double precision.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import Camera
+from .errors import InputError
+from .terrain import Terrain
+
+log = logging.getLogger("glmono")
+
+
+@dataclass(frozen=True)
+class Lut:
+    """Per-pixel lookup table in photo geometry.
+
+    data : (H, W, 4) float64 — x, y, z (TRUE heights, the DEM's datum) in the camera's
+        CRS and depth (z_cam: distance along the optical axis, metres). NaN where the
+        pixel sees no terrain (sky, off the DEM, or no ray past a folded distortion).
+    crs_wkt : WKT of the world CRS ('' if unknown).
+    """
+
+    data: np.ndarray
+    crs_wkt: str = ""
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.data[..., 0]
+
+    @property
+    def y(self) -> np.ndarray:
+        return self.data[..., 1]
+
+    @property
+    def z(self) -> np.ndarray:
+        return self.data[..., 2]
+
+    @property
+    def depth(self) -> np.ndarray:
+        return self.data[..., 3]
+
+    @property
+    def xyz(self) -> np.ndarray:
+        """(H, W, 3) view of the world coordinates."""
+        return self.data[..., :3]
+
+    @property
+    def hit(self) -> np.ndarray:
+        """(H, W) bool: the pixel sees terrain."""
+        return np.isfinite(self.data[..., 3])
+
+    def world_at(self, u, v) -> np.ndarray:
+        """World XYZ (n, 3) at integer pixel positions (nearest pixel centre)."""
+        W = self.data.shape[1]
+        H = self.data.shape[0]
+        ui = np.clip(np.rint(np.asarray(u, dtype=float)), 0, W - 1).astype(int)
+        vi = np.clip(np.rint(np.asarray(v, dtype=float)), 0, H - 1).astype(int)
+        return self.data[vi, ui, :3]
+
+    def save(self, path, overwrite: bool = True) -> None:
+        """Write as .npz (keys x, y, z, depth, crs) or 3-band float64 GeoTIFF (.tif)."""
+        write_lut(self, path, overwrite=overwrite)
+
+
+def compute_lut(camera: Camera, terrain: Terrain, progress=None, scene=None) -> Lut:
+    """The exact per-pixel LUT of ``camera`` over ``terrain`` (see :class:`Lut`).
+
+    progress : optional callable(n_pixels_done) for progress bars.
+    scene : an existing :class:`glmono.gl.passes.Scene` of this terrain (reused).
+    """
+    from .gl.passes import Scene, ViewPass
+
+    W, H = camera.image_size
+    out = np.empty((H, W, 4), dtype=np.float64)
+    own = scene is None
+    scene = scene or Scene.create(terrain, origin=camera.center)
+    try:
+        with ViewPass(scene) as vp:
+            vp.lookup(camera, out, progress=progress)
+    finally:
+        if own:
+            scene.release()
+    if not camera.is_one_to_one():
+        log.warning("the camera's distortion folds inside the frame: pixels past the fold "
+                    "have no ray and are NaN")
+    return Lut(out, terrain.crs_wkt())
+
+
+def pixel_to_world(camera: Camera, terrain: Terrain, uv, scene=None) -> np.ndarray:
+    """Exact world points of arbitrary photo positions.
+
+    uv : (n, 2) pixel coordinates (sub-pixel allowed, (0, 0) = centre of the top-left
+    pixel). Returns (n, 4) float64: x, y, z (TRUE height), depth (z_cam, m); NaN rows where
+    the ray sees no terrain or the position lies outside the frame.
+    """
+    from .gl.passes import Scene, ViewPass
+
+    own = scene is None
+    scene = scene or Scene.create(terrain, origin=camera.center)
+    try:
+        with ViewPass(scene) as vp:
+            return vp.lookup_points(camera, np.asarray(uv, dtype=float))
+    finally:
+        if own:
+            scene.release()
+
+
+def visible_pixels(camera: Camera, lut: Lut, xyz, rel_tol: float = 2e-3,
+                   abs_tol: float = 0.5):
+    """World points (n, 3) → pixels (n, 2) and a visibility flag (n,).
+
+    A point is visible when it projects inside the frame and its depth agrees with the
+    LUT's depth at the nearest pixel within ``abs_tol + rel_tol * depth`` metres (it is the
+    surface the camera sees there, not something hidden behind it).
+    """
+    uv, depth = camera.project(np.asarray(xyz, dtype=float), return_depth=True)
+    ok = np.all(np.isfinite(uv), axis=1) & camera.in_frame(uv)
+    W, H = camera.image_size
+    ui = np.clip(np.rint(np.nan_to_num(uv[:, 0])), 0, W - 1).astype(int)
+    vi = np.clip(np.rint(np.nan_to_num(uv[:, 1])), 0, H - 1).astype(int)
+    seen = lut.depth[vi, ui]
+    with np.errstate(invalid="ignore"):
+        ok &= np.abs(depth - seen) <= abs_tol + rel_tol * depth
+    return uv, ok
+
+
+def write_lut(lut: Lut, path, overwrite: bool = True) -> None:
+    """Write a LUT atomically: .npz (x, y, z, depth, crs) or .tif/.tiff (bands X, Y, Z).
+
+    The TIFF has no geotransform (it is in photo geometry); the CRS WKT is stored in the
+    metadata tag GLMONO_CRS, NaN marks pixels without terrain.
+    """
+    from .io import atomic_path
+
+    ext = os.path.splitext(os.fspath(path))[1].lower()
+    if ext not in (".npz", ".tif", ".tiff"):
+        raise InputError(f"{path}: LUT output must end in .tif, .tiff or .npz")
+    with atomic_path(path, overwrite=overwrite) as tmp:
+        if ext == ".npz":
+            with open(tmp, "wb") as fh:
+                np.savez(fh, x=lut.x, y=lut.y, z=lut.z, depth=lut.depth,
+                         crs=np.array(lut.crs_wkt))
+        else:
+            _write_lut_tiff(lut, tmp)
+
+
+def _write_lut_tiff(lut: Lut, path) -> None:
+    import warnings
+
+    import rasterio
+    from rasterio.errors import NotGeoreferencedWarning
+
+    H, W = lut.data.shape[:2]
+    profile = dict(driver="GTiff", width=W, height=H, count=3, dtype="float64",
+                   nodata=np.nan, tiled=True, blockxsize=256, blockysize=256,
+                   compress="deflate", predictor=3, BIGTIFF="IF_SAFER")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NotGeoreferencedWarning)
+        with rasterio.open(path, "w", **profile) as dst:
+            dst.update_tags(GLMONO_CRS=lut.crs_wkt, GLMONO_PRODUCT="lut")
+            for i, name in enumerate(("X", "Y", "Z")):
+                dst.set_band_description(i + 1, name)
+            step = 1024
+            for r0 in range(0, H, step):
+                block = lut.data[r0:r0 + step, :, :3]
+                window = rasterio.windows.Window(0, r0, W, block.shape[0])
+                dst.write(np.ascontiguousarray(block.transpose(2, 0, 1)), window=window)
+
+
+def read_lut(path) -> Lut:
+    """Read a LUT written by :func:`write_lut` (.npz or .tif)."""
+    ext = os.path.splitext(os.fspath(path))[1].lower()
+    if ext == ".npz":
+        with np.load(path) as f:
+            data = np.stack([f["x"], f["y"], f["z"], f["depth"]], axis=-1)
+            return Lut(data, str(f["crs"]))
+    import warnings
+
+    import rasterio
+    from rasterio.errors import NotGeoreferencedWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NotGeoreferencedWarning)
+        src = rasterio.open(path)
+    with src:
+        xyz = src.read().astype(np.float64)
+        crs = src.tags().get("GLMONO_CRS", "")
+    depth = np.full(xyz.shape[1:], np.nan)
+    return Lut(np.concatenate([xyz.transpose(1, 2, 0), depth[..., None]], axis=-1), crs)
