@@ -1,0 +1,131 @@
+"""Calibration reports: the residual table (text) and the residual plot over the photo."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from .calibrate import CalibrationResult
+
+UNITS = {"x": "m", "y": "m", "z": "m", "pan": "deg", "tilt": "deg", "roll": "deg",
+         "f": "px", "cx": "px", "cy": "px", "k1": "", "k2": "", "k3": "", "p1": "",
+         "p2": ""}
+
+
+def residual_table(result: CalibrationResult) -> str:
+    """The per-GCP table, RMSEs, parameters with sigma, and warnings, as text lines.
+
+    du, dv: projected minus measured pixel position; |r| its length; m: the cross-range
+    error at the GCP's distance (see :func:`glmono.calibrate.residuals_m`).
+    """
+    g = result.gcps
+    width = max([2] + [len(i) for i in g.ids])
+    lines = [f"{'id':<{width}}  role     du px    dv px   |r| px  ground m  flag"]
+    for i, (du, dv), m, used, chk, out in zip(g.ids, result.residuals_px, result.residuals_m,
+                                              g.use, result.check, result.outlier,
+                                              strict=True):
+        role = "check" if chk and not used else "used" if used else "unused"
+        flag = "OUTLIER" if out else ""
+        lines.append(f"{i:<{width}}  {role:<6} {du:8.2f} {dv:8.2f} {math.hypot(du, dv):8.2f}"
+                     f" {m:9.3f}  {flag}")
+    lines.append("")
+    lines.append(f"RMSE {result.rmse_px:.3f} px over {g.n_used} GCPs"
+                 + (f"; check points {result.check_rmse_px:.3f} px"
+                    if result.check_rmse_px is not None else "")
+                 + (f"; leave-one-out {result.loo_rmse_px:.3f} px"
+                    if result.loo_rmse_px is not None else ""))
+    lines.append(f"sigma0 {result.sigma0:.3f} (unit weight), redundancy {result.redundancy},"
+                 f" start: {result.start_method}")
+    if result.outlier.any():
+        lines.append("outliers (not fitted): " + ", ".join(g.ids[result.outlier]))
+    cam = result.camera
+    values = dict(zip(("x", "y", "z"), cam.position, strict=True))
+    values.update(pan=cam.pan, tilt=cam.tilt, roll=cam.roll, f=cam.f, cx=cam.cx, cy=cam.cy,
+                  k1=cam.k1, k2=cam.k2, k3=cam.k3, p1=cam.p1, p2=cam.p2)
+    lines.append("parameters (free ones with sigma):")
+    for name, value in values.items():
+        sig = result.sigma.get(name)
+        tail = f" +- {sig:.4g}" if sig is not None else " (fixed)"
+        lines.append(f"  {name:<4} {value:16.6f}{tail} {UNITS[name]}")
+    for w in result.warnings:
+        lines.append(f"warning: {w}")
+    return "\n".join(lines)
+
+
+def _nice_scale(raw: float) -> float:
+    """The 1, 2, 5 × 10^k value nearest below ``raw`` (>= 1)."""
+    if not raw > 1:
+        return 1.0
+    k = math.floor(math.log10(raw))
+    for m in (5, 2, 1):
+        if m * 10 ** k <= raw:
+            return float(m * 10 ** k)
+    return float(10 ** k)
+
+
+def plot_residuals(result: CalibrationResult, path: str | os.PathLike, photo=None,
+                   overwrite: bool = True) -> None:
+    """Write a PNG: the photo (or a blank frame), GCPs and magnified residual vectors.
+
+    Fitted GCPs in blue, check points in orange, outliers as red crosses; each arrow goes
+    from the measured pixel towards the projected one, magnified by the factor in the
+    legend (chosen so the largest arrow spans about a tenth of the frame).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .io import atomic_path
+
+    W, H = result.camera.image_size
+    g = result.gcps
+    fig, ax = plt.subplots(figsize=(12, 12 * H / W + 0.8), dpi=100)
+    try:
+        if photo is not None:
+            from PIL import Image
+
+            Image.MAX_IMAGE_PIXELS = None
+            with Image.open(photo) as im:
+                im.thumbnail((2400, 2400))
+                ax.imshow(np.asarray(im.convert("RGB")), extent=(-0.5, W - 0.5, H - 0.5, -0.5))
+        else:
+            ax.add_patch(plt.Rectangle((-0.5, -0.5), W, H, color="0.92"))
+        r = result.residuals_px
+        longest = float(np.nanmax(np.hypot(r[:, 0], r[:, 1]))) if len(r) else 0.0
+        scale = _nice_scale(0.1 * max(W, H) / longest) if longest > 0 else 1.0
+        groups = [(g.use, "tab:blue", "fitted GCP"),
+                  (result.check & ~g.use & ~result.outlier, "tab:orange", "check point"),
+                  (result.outlier, "red", "outlier (not fitted)")]
+        for mask, colour, label in groups:
+            if not mask.any():
+                continue
+            uv = g.uv[mask]
+            ax.quiver(uv[:, 0], uv[:, 1], r[mask, 0] * scale, r[mask, 1] * scale,
+                      color=colour, angles="xy", scale_units="xy", scale=1, width=0.003)
+            marker = "x" if colour == "red" else "o"
+            ax.scatter(uv[:, 0], uv[:, 1], s=28, marker=marker, color=colour,
+                       edgecolors="white" if marker == "o" else None, linewidths=0.6,
+                       label=f"{label} ({int(mask.sum())})", zorder=3)
+            for (u, v), name in zip(uv, g.ids[mask], strict=True):
+                ax.annotate(name, (u, v), xytext=(4, -4), textcoords="offset points",
+                            fontsize=7, color="white" if photo is not None else "black")
+        ax.plot([], [], " ", label=f"arrows: residual x {scale:g} (measured -> model)")
+        ax.set_xlim(-0.5, W - 0.5)
+        ax.set_ylim(H - 0.5, -0.5)
+        ax.set_xlabel("u (px)")
+        ax.set_ylabel("v (px)")
+        title = f"RMSE {result.rmse_px:.2f} px ({g.n_used} GCPs)"
+        if result.check_rmse_px is not None:
+            title += f", check points {result.check_rmse_px:.2f} px"
+        if result.loo_rmse_px is not None:
+            title += f", leave-one-out {result.loo_rmse_px:.2f} px"
+        ax.set_title(title)
+        ax.legend(loc="lower right", fontsize=8, framealpha=0.85)
+        fig.tight_layout()
+        with atomic_path(path, overwrite) as tmp:
+            fig.savefig(tmp, format="png")
+    finally:
+        plt.close(fig)
