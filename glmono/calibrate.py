@@ -380,7 +380,7 @@ class _Fitter:
         return not _under_terrain(cam, self.terrain)
 
     # -- the automatic start
-    def pinhole_starts(self, use) -> list[init.Pose]:
+    def pinhole_starts(self, use, sweep=None) -> list[init.Pose]:
         """Pinhole candidates: user values, Wahba (known position), DLT and P3P sweep."""
         uv, xyz = self.gcps.uv[use], self.gcps.xyz[use]
         t = self.template
@@ -394,9 +394,9 @@ class _Fitter:
         poses: list[init.Pose] = []
         if all(n in s for n in POSE + ("f",)):  # a full start: trust it (and the DLT)
             poses.append(init.Pose(t.center, t.R, t.f, cx, cy, "initial values"))
-            sweep_needed = False
+            sweep_needed = bool(sweep)
         else:
-            sweep_needed = True
+            sweep_needed = sweep is not False
         if all(n in s for n in "xyz"):
             for f in fs:
                 R = init.rotation_from_bearings(uv, xyz, t.center, f, cx, cy)
@@ -435,11 +435,11 @@ class _Fitter:
                 vec[INDEX[n]] = value
         return self.template.with_vector(vec)
 
-    def best_start(self, use, loss="linear") -> tuple[Camera, str]:
-        """Refine all candidates in stages; the lowest-cost valid one, with its method."""
+    def refine_starts(self, starts, use, loss) -> list:
+        """(cost, method, camera) of each start refined in stages (pose, then + f)."""
         stages = [POSE, POSE + ("f",)]
         refined = []
-        for pose in self.pinhole_starts(use):
+        for pose in starts:
             cam = self.camera_from_pose(pose)
             try:
                 for names in stages:
@@ -448,6 +448,15 @@ class _Fitter:
                 continue
             if self.valid(cam, use):
                 refined.append((cost, pose.method, cam))
+        return refined
+
+    def best_start(self, use, loss="linear") -> tuple[Camera, str]:
+        """Refine all candidates in stages; the lowest-cost valid one, with its method."""
+        starts = self.pinhole_starts(use)
+        refined = self.refine_starts(starts, use, loss)
+        if not refined and starts and starts[0].method == "initial values":
+            # the given start was rejected (GCPs behind it, under the terrain): search
+            refined = self.refine_starts(self.pinhole_starts(use, sweep=True)[1:], use, loss)
         if not refined:
             raise CalibrationError(f"{self.gcps.source}: no camera found that sees all GCPs "
                                    "in front of it (check the GCPs, or give --position and "

@@ -1,0 +1,196 @@
+"""Calibration: synthetic recovery, sigma coverage, robustness, mirrored views, Finse."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from synthetic import HillTerrain, random_terrain_scene, scene, true_camera
+
+from glmono.calibrate import _under_terrain, calibrate, default_free
+from glmono.camera import PARAMETER_NAMES, Camera
+from glmono.errors import GcpError
+from glmono.gcps import GcpTable, read_gcps
+
+FINSE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "finse"
+MEASURED = np.array([419169.2, 6718421.3, 1212.47])
+
+
+def assert_recovered(cam: Camera, truth: Camera, tol=1e-6):
+    """Every parameter within tol relative to max(|true value|, 1)."""
+    for name, got, want in zip(PARAMETER_NAMES, cam.to_vector(), truth.to_vector(),
+                               strict=True):
+        d = got - want
+        if name in ("pan", "roll"):
+            d = (d + 180.0) % 360.0 - 180.0
+        assert abs(d) <= tol * max(abs(want), 1.0), (name, got, want)
+
+
+@pytest.mark.parametrize("kw", [
+    {},  # Finse-like: all 14 parameters away from defaults
+    # upside-down (roll ~ 180), looking just west of north (pan wraps at 360), looking up
+    dict(pan=357.0, tilt=4.0, roll=179.0, f=900.0, k1=-0.05, k2=0.01, k3=0.0),
+    dict(pan=181.0, tilt=-25.0, roll=-8.0, f=4200.0, cx=940.0, cy=560.0),
+])
+def test_noise_free_recovery_of_all_14_parameters(kw):
+    truth = true_camera(**kw)
+    gcps = scene(truth, 60, np.random.default_rng(0))
+    res = calibrate(gcps, truth.image_size, free="all", loo=False)
+    assert_recovered(res.camera, truth)
+    assert res.rmse_px < 1e-6
+    assert res.camera.is_one_to_one()
+
+
+def test_reported_sigma_covers_the_errors_under_noise():
+    """0.5 px noise, 40 trials: |error| <= 3 sigma in >= 95 % of (trial, parameter).
+
+    For a correct covariance the rate is 99.7 %; 95 % leaves room for the sampling
+    spread of sigma0 and for non-linearity.
+    """
+    truth = true_camera()
+    rng = np.random.default_rng(42)
+    inside = []
+    for _ in range(40):
+        gcps = scene(truth, 50, rng, noise_px=0.5)
+        res = calibrate(gcps, truth.image_size, free="all", initial=truth, loo=False)
+        err = res.camera.to_vector() - truth.to_vector()
+        for name in res.free:
+            i = PARAMETER_NAMES.index(name)
+            inside.append(abs(err[i]) <= 3.0 * res.sigma[name])
+        assert 0.3 < res.sigma0 < 0.7  # sigma_px = 1 given, true noise 0.5 px
+    assert np.mean(inside) >= 0.95, np.mean(inside)
+
+
+def test_random_scenes_converge_without_initial_values():
+    """60 random terrain views (f 800-6000 px, k1 -0.3..0.1, 8-40 GCPs, 0.5 px noise):
+    >= 97 % with position error < 1 % of the mean range and check RMSE < 2 px."""
+    rng = np.random.default_rng(7)
+    ok, total = 0, 0
+    while total < 60:
+        sc = random_terrain_scene(rng, int(rng.integers(8, 41)))
+        if sc is None:
+            continue
+        cam, _, gcps = sc
+        total += 1
+        res = calibrate(gcps, cam.image_size, loo=False)
+        dist = np.mean(np.linalg.norm(gcps.xyz[gcps.use] - cam.center, axis=1))
+        err = np.linalg.norm(res.camera.center - cam.center) / dist
+        ok += err < 0.01 and res.check_rmse_px < 2.0
+    assert ok / total >= 0.97, (ok, total)
+
+
+def test_default_free_set_grows_with_the_gcps():
+    assert default_free(3) == ("x", "y", "z", "pan", "tilt", "roll")
+    assert default_free(6)[-1] == "f"
+    assert "k1" in default_free(8) and "k2" not in default_free(8)
+    assert "k2" in default_free(12)
+    assert "cx" not in default_free(30, fov_deg=20.0)
+    assert "cx" in default_free(30, fov_deg=60.0)
+
+
+def test_fixed_parameters_priors_and_partial_initial_values():
+    truth = true_camera(k2=0.0, k3=0.0, p1=0.0, p2=0.0, cx=None, cy=None)
+    gcps = scene(truth, 30, np.random.default_rng(3), noise_px=0.5)
+    fixed = calibrate(gcps, truth.image_size, free="pose,f", initial={"f": 1400.0},
+                      fixed="f", loo=False)
+    assert fixed.camera.f == 1400.0 and "f" not in fixed.free
+    # a tight prior on the position holds it; the fit is still decent elsewhere
+    target = truth.center + [3.0, -2.0, 1.0]
+    held = calibrate(gcps, truth.image_size, priors={"position": (*target, 0.01)},
+                     loo=False)
+    np.testing.assert_allclose(held.camera.center, target, atol=0.05)
+    # the position alone as an initial value
+    pos = calibrate(gcps, truth.image_size, initial={"position": truth.position}, loo=False)
+    assert np.linalg.norm(pos.camera.center - truth.center) < 1.0
+    with pytest.raises(GcpError, match="'f' is fixed but has no value"):
+        calibrate(gcps, truth.image_size, free="pose", loo=False)
+
+
+def test_a_wrong_initial_camera_behind_the_gcps_is_replaced_by_the_search():
+    truth = true_camera()
+    gcps = scene(truth, 40, np.random.default_rng(5))
+    mirrored = truth.replace(pan=(truth.pan + 180.0) % 360.0)  # looking away
+    res = calibrate(gcps, truth.image_size, initial=mirrored, free="all", loo=False)
+    assert res.start_method != "initial values"
+    assert_recovered(res.camera, truth)
+
+
+def test_camera_under_the_terrain_is_rejected_but_not_one_on_a_roof():
+    class Roof(HillTerrain):  # a 12 m building around the origin
+        def height_at(self, x, y):
+            z = super().height_at(x, y)
+            on = (np.abs(np.asarray(x)) < 8) & (np.abs(np.asarray(y)) < 8)
+            return np.where(on, z + 12.0, z)
+
+    ter = Roof(seed=1)
+    roof = float(ter.height_at(0.0, 0.0))
+    cam = Camera((100, 100), (0.0, 0.0, roof - 1.8), 0, 0, 0, 100)
+    assert not _under_terrain(cam, ter)  # 1.8 m below the roof cell
+    assert _under_terrain(cam.replace(position=(0.0, 0.0, roof - 40.0)), ter)
+    assert not _under_terrain(cam.replace(position=(1e6, 0, 0)), ter)  # off the DEM
+
+
+def test_too_few_gcps_and_collinear_gcps_fail_clearly():
+    truth = true_camera()
+    gcps = scene(truth, 3, np.random.default_rng(1))
+    with pytest.raises(GcpError, match="need at least 4 GCPs"):
+        calibrate(gcps, truth.image_size, free="pose,f")
+    xyz = np.column_stack([np.linspace(0, 100, 8), np.linspace(0, 50, 8), np.zeros(8)])
+    line = GcpTable.from_arrays(np.column_stack([np.arange(8) * 10.0, np.arange(8) * 5.0]),
+                                xyz + truth.center + [0, 500, -20])
+    with pytest.raises(GcpError, match="one line"):
+        calibrate(line, truth.image_size)
+
+
+# ---------------------------------------------------------------------- Finse (real data)
+@pytest.fixture(scope="module")
+def finse_gcps():
+    path = FINSE / "GCPs_pointagev4.csv"
+    if not path.exists():
+        pytest.skip(f"Finse data not found at {FINSE} (../shared/data/finse)")
+    return read_gcps(path)
+
+
+@pytest.fixture(scope="module")
+def finse_fit(finse_gcps):
+    return calibrate(finse_gcps, (1920, 1080), crs="EPSG:32632")
+
+
+@pytest.mark.finse
+def test_finse_default_fit(finse_fit):
+    """Baselines from a plain scipy fit: RMS 3.7 px, leave-one-out 4.3 px."""
+    res = finse_fit
+    assert res.gcps.n_used == 42
+    assert res.rmse_px < 3.7
+    assert res.loo_rmse_px < 4.3
+    assert res.camera.is_one_to_one()
+    # measured: 2.9 m from the surveyed position, 2.8 m above it (the original tool's
+    # solutions were ~3 m above too); bound with a margin
+    d = res.camera.center - MEASURED
+    assert np.linalg.norm(d) < 5.0 and abs(d[2]) < 4.0
+    assert 1380 < res.camera.f < 1500 and res.camera.k1 < -0.2
+    assert 50 < res.camera.pan < 75 and -12 < res.camera.tilt < -3
+    cal = res.camera.calibration
+    assert len(cal["covariance"]) == len(cal["covariance_params"]) == len(res.free)
+    assert {g["id"] for g in cal["gcps"] if g["check"]} == {"p11", "p17", "s28"}
+    assert cal["check_rmse_px"] == pytest.approx(res.check_rmse_px)
+
+
+@pytest.mark.finse
+def test_finse_robust_flags_p11_and_s28(finse_gcps):
+    every = finse_gcps.with_use(np.ones(len(finse_gcps), bool))
+    res = calibrate(every, (1920, 1080), robust=True, loo=False)
+    assert set(every.ids[res.outlier]) == {"p11", "s28"}
+    assert not res.gcps.use[res.outlier].any()
+    assert res.rmse_px < 4.0
+
+
+@pytest.mark.finse
+def test_finse_dsm_keeps_the_camera_on_the_roof(finse_gcps, finse_fit):
+    from glmono.terrain import load_dem
+
+    ter = load_dem(FINSE / "time_lapse_finse_DSM_midfilled.tif", dem_crs="EPSG:32632")
+    res = calibrate(finse_gcps, (1920, 1080), terrain=ter, loo=False)
+    np.testing.assert_allclose(res.camera.center, finse_fit.camera.center, atol=1e-3)
+    roof = float(ter.height_at(MEASURED[0], MEASURED[1]))
+    assert math.isfinite(roof)
