@@ -1,0 +1,133 @@
+"""glmono calibrate from the command line: outputs, report, Finse, bad input."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from synthetic import scene, true_camera
+
+from glmono.camera import Camera
+from glmono.cli.main import cli
+
+FINSE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "finse"
+
+
+def run(*args):
+    return CliRunner().invoke(cli, [str(a) for a in args])
+
+
+def write_csv(path, gcps, extra=""):
+    lines = ["id,u,v,x,y,z,use" + extra]
+    for i, (u, v), (x, y, z), use in zip(gcps.ids, gcps.uv, gcps.xyz, gcps.use, strict=True):
+        lines.append(f"{i},{float(u)!r},{float(v)!r},{float(x)!r},{float(y)!r},{float(z)!r},{int(use)}")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+@pytest.fixture
+def synthetic_csv(tmp_path):
+    truth = true_camera(k3=0.0, p1=0.0, p2=0.0)
+    gcps = scene(truth, 30, np.random.default_rng(11), noise_px=0.3)
+    gcps = gcps.with_use(np.arange(30) >= 4)  # four check points
+    return truth, write_csv(tmp_path / "gcps.csv", gcps)
+
+
+def test_calibrate_writes_camera_and_report(tmp_path, synthetic_csv):
+    truth, csv = synthetic_csv
+    out, rep = tmp_path / "camera.json", tmp_path / "report.png"
+    r = run("calibrate", csv, "--image-size", 1920, 1080, "--crs", "EPSG:32632",
+            "--report", rep, "-o", out)
+    assert r.exit_code == 0, r.output
+    assert "RMSE" in r.output and "check points" in r.output and "check " in r.output
+    cam = Camera.load(out)
+    assert np.linalg.norm(cam.center - truth.center) < 1.0
+    assert cam.crs == "EPSG:32632"
+    doc = json.loads(out.read_text())["calibration"]
+    for key in ("rmse_px", "gcps", "free", "sigma", "covariance", "covariance_params",
+                "check_rmse_px", "loo_rmse_px"):
+        assert key in doc
+    assert sum(not g["used"] for g in doc["gcps"]) == 4
+    assert rep.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # no overwrite without --overwrite; nothing changes
+    before = out.read_bytes()
+    r = run("calibrate", csv, "--image-size", 1920, 1080, "-o", out)
+    assert r.exit_code != 0 and "--overwrite" in r.output and out.read_bytes() == before
+
+
+def test_fixed_and_initial_options(tmp_path, synthetic_csv):
+    truth, csv = synthetic_csv
+    out = tmp_path / "c.json"
+    r = run("calibrate", csv, "--image-size", 1920, 1080, "--f", 1430, "--fix", "f",
+            "--position", *truth.position, "--no-loo", "-o", out)
+    assert r.exit_code == 0, r.output
+    cam = Camera.load(out)
+    assert cam.f == 1430.0 and "f" not in cam.calibration["covariance_params"]
+
+
+def test_finse_from_the_command_line(tmp_path):
+    if not (FINSE / "GCPs_pointagev4.csv").exists():
+        pytest.skip(f"Finse data not found at {FINSE} (../shared/data/finse)")
+    out = tmp_path / "finse.json"
+    r = run("calibrate", FINSE / "GCPs_pointagev4.csv", "--photo",
+            FINSE / "2019-05-24_12-00_ori.jpg", "--dem",
+            FINSE / "time_lapse_finse_DSM_midfilled.tif", "--dem-crs", "EPSG:32632",
+            "--use-all", "--robust", "--no-loo", "-o", out)
+    assert r.exit_code == 0, r.output
+    flagged = {line.split()[0] for line in r.output.splitlines() if "OUTLIER" in line}
+    assert flagged == {"p11", "s28"}
+    cam = Camera.load(out)
+    assert cam.image_size == (1920, 1080) and "32632" in cam.crs
+
+
+BAD = {
+    "missing column": ("id,u,x,y,z\na,1,3,4,5\n", "missing column(s) v"),
+    "non-numeric": ("id,u,v,x,y,z\na,1,2,3,4,5\nb,1,two,3,4,5\n", "is not a number"),
+    "duplicate": ("id,u,v,x,y,z\na,1,2,3,4,5\na,5,6,7,8,9\n", "duplicate GCP id"),
+    "outside": ("id,u,v,x,y,z\na,1,2,3,4,5\nb,2000,6,7,8,9\n", "outside the 1920x1080"),
+}
+
+
+def assert_clean_failure(r, out, words):
+    assert r.exit_code != 0
+    assert "Traceback" not in r.output
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("Error: "), r.output
+    assert words in lines[0]
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_tables(tmp_path, case):
+    text, words = BAD[case]
+    csv = tmp_path / "bad.csv"
+    csv.write_text(text)
+    out = tmp_path / "camera.json"
+    r = run("calibrate", csv, "--image-size", 1920, 1080, "-o", out)
+    assert_clean_failure(r, out, words)
+    assert str(csv) in r.output
+
+
+def test_too_few_and_collinear_gcps(tmp_path, synthetic_csv):
+    truth, _ = synthetic_csv
+    gcps = scene(truth, 3, np.random.default_rng(2))
+    csv = write_csv(tmp_path / "three.csv", gcps)
+    out = tmp_path / "camera.json"
+    r = run("calibrate", csv, "--image-size", 1920, 1080, "--free", "pose,f", "-o", out)
+    assert_clean_failure(r, out, "need at least 4 GCPs")
+    rows = "".join(f"p{i},{100 + 50 * i},{200 + 20 * i},{1000 + 10 * i},{2000 + 5 * i},100\n"
+                   for i in range(8))
+    (tmp_path / "line.csv").write_text("id,u,v,x,y,z\n" + rows)
+    r = run("calibrate", tmp_path / "line.csv", "--image-size", 1920, 1080, "-o", out)
+    assert_clean_failure(r, out, "one line")
+
+
+def test_missing_image_size_and_bad_photo(tmp_path, synthetic_csv):
+    _, csv = synthetic_csv
+    out = tmp_path / "camera.json"
+    assert_clean_failure(run("calibrate", csv, "-o", out), out, "--image-size")
+    bad = tmp_path / "photo.jpg"
+    bad.write_text("not an image")
+    assert_clean_failure(run("calibrate", csv, "--photo", bad, "-o", out), out,
+                         "not a readable image")
