@@ -118,7 +118,7 @@ def random_terrain_scene(rng, n_gcps: int, n_check: int = 10, noise_px: float = 
                       roll=float(rng.uniform(-10, 10)))
     W, H = cam.image_size
     m = 20 * (n_gcps + n_check)
-    uv = np.column_stack([rng.uniform(0, W - 1, m), rng.uniform(0, H - 1, m)])
+    uv = np.column_stack([rng.uniform(3, W - 4, m), rng.uniform(3, H - 4, m)])  # noise stays in
     xyz = terrain.intersect(cam, uv)
     ok = np.all(np.isfinite(xyz), axis=1)
     if ok.sum() < n_gcps + n_check:
