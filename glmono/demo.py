@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -120,12 +119,13 @@ def make_scene(folder: Path, image_size=(1200, 800), n_gcps: int = 30, seed: int
     _write_raster(texture, np.moveaxis(rgb, -1, 0), rasterio.transform.from_origin(
         x0, y0, tcell, tcell), crs)
 
-    # the true camera: on a spur in the south, looking north-east up the valley
-    cx_, cy_ = DEMO_ORIGIN[0] + 1700.0, DEMO_ORIGIN[1] - 4300.0
+    # the true camera: 60 m above a shoulder in the north-west, looking east over the
+    # valley (of 72 candidate viewpoints this one sees the most terrain)
+    cx_, cy_ = DEMO_ORIGIN[0] + 1000.0, DEMO_ORIGIN[1] - 750.0
     ground = float(terrain.height_at(np.array([cx_]), np.array([cy_]))[0])
     W, H = image_size
-    truth = Camera(image_size=(W, H), position=(cx_, cy_, ground + 35.0), pan=18.0,
-                   tilt=-4.0, roll=1.2, f=0.85 * W, cx=(W - 1) / 2 + 6.0,
+    truth = Camera(image_size=(W, H), position=(cx_, cy_, ground + 60.0), pan=95.0,
+                   tilt=-6.0, roll=1.2, f=0.85 * W, cx=(W - 1) / 2 + 6.0,
                    cy=(H - 1) / 2 - 4.0, k1=-0.12, k2=0.03, p1=4e-4, p2=-3e-4,
                    crs=f"EPSG:{DEMO_EPSG}")
     lut = compute_lut(truth, terrain)
@@ -203,12 +203,17 @@ def _write_raster(path: Path, bands: np.ndarray, transform, crs) -> None:
 
 
 def run_cli(args: list[str]) -> None:
-    """Run one glmono subcommand in this process, as the shell would."""
+    """Run one glmono subcommand in this process, as the shell would (its stdout hidden;
+    warnings and errors still reach stderr)."""
+    import contextlib
+    import io
+
     from .cli.main import cli
     from .errors import GlmonoError
 
     try:
-        cli.main([str(a) for a in args], prog_name="glmono", standalone_mode=False)
+        with contextlib.redirect_stdout(io.StringIO()):
+            cli.main([str(a) for a in args], prog_name="glmono", standalone_mode=False)
     except SystemExit as exc:
         if exc.code:
             raise GlmonoError(f"demo step failed: glmono {' '.join(map(str, args))}") \
@@ -216,41 +221,157 @@ def run_cli(args: list[str]) -> None:
 
 
 def run_workflow(scene: DemoScene, echo=print) -> dict:
-    """Run every step on the demo scene; returns a report dict (also printed via echo)."""
+    """Run every step on the demo scene; returns a report dict (also printed via echo).
+
+    Each product is made by the glmono command a user would type; the checks against the
+    truth use the library directly (the true camera, the same DEM).
+    """
+    from .camera import PARAMETER_NAMES
     from .lookup import compute_lut, read_lut
+    from .vectors import monoplot, read_vectors
+    from .viewshed import viewshed
 
     f = scene.folder
+    truth = scene.truth
     report: dict = {}
     timings: dict = {}
 
     def step(name, args):
         t = time.perf_counter()
         run_cli(args + ["--overwrite", "-q"])
-        timings[name] = time.perf_counter() - t
+        timings[name] = round(time.perf_counter() - t, 2)
 
     echo(f"demo scene in {f}: DEM {scene.terrain.shape[1]}x{scene.terrain.shape[0]} cells "
          f"of {scene.terrain.dx:.0f} m (EPSG:{DEMO_EPSG}), photo "
-         f"{scene.truth.width}x{scene.truth.height}")
+         f"{truth.width}x{truth.height}, {_count_rows(scene.gcps)} GCPs with 0.5 px noise")
 
-    # 1) look-up table with the TRUE camera, against an independent check: every LUT point
-    #    projects back onto its own pixel centre
-    step("lut", ["lut", f / "truth_camera.json", "--dem", scene.dem, "-o", f / "lut.tif"])
+    # 1) calibrate from the GCPs alone (no initial values)
+    step("calibrate", ["calibrate", scene.gcps, "--photo", scene.photo, "--dem", scene.dem,
+                       "--report", f / "calibration.png", "-o", f / "camera.json"])
+    cam = Camera.load(f / "camera.json")
+    cal = cam.calibration or {}
+    sigma = cal.get("sigma", {})
+    est, tru = cam.to_vector(), truth.to_vector()
+    zscores = {}
+    for i, name in enumerate(PARAMETER_NAMES):
+        if name in sigma and sigma[name] > 0:
+            zscores[name] = abs(est[i] - tru[i]) / sigma[name]
+    pos_err = float(np.linalg.norm(cam.center - truth.center))
+    report["calibration"] = {"rmse_px": cal.get("rmse_px"),
+                             "check_rmse_px": cal.get("check_rmse_px"),
+                             "position_error_m": pos_err,
+                             "f_error_px": float(cam.f - truth.f),
+                             "max_error_in_sigma": max(zscores.values()) if zscores else None,
+                             "free": cal.get("free")}
+    worst = max(zscores, key=zscores.get) if zscores else "-"
+    echo(f"calibrate: RMSE {cal.get('rmse_px', float('nan')):.2f} px, check points "
+         f"{cal.get('check_rmse_px') or float('nan'):.2f} px; position off by {pos_err:.2f} m, "
+         f"f by {cam.f - truth.f:+.1f} px; every free parameter within "
+         f"{report['calibration']['max_error_in_sigma'] or float('nan'):.1f} sigma of the "
+         f"truth (worst: {worst}) ({timings['calibrate']:.1f} s)")
+
+    # 2) alignment check: synthetic view blended with the photo, GCPs marked
+    step("render", ["render", f / "camera.json", "--dem", scene.dem, "--photo", scene.photo,
+                    "--gcps", scene.gcps, "-o", f / "overlay.png"])
+    echo(f"render: alignment check overlay.png ({timings['render']:.1f} s)")
+
+    # 3) look-up table, against the LUT of the true camera
+    step("lut", ["lut", f / "camera.json", "--dem", scene.dem, "-o", f / "lut.tif"])
     lut = read_lut(f / "lut.tif")
-    hit = np.isfinite(lut.x)
-    v, u = np.nonzero(hit)
-    back = scene.truth.project(lut.xyz[hit])
-    report["lut_reprojection_max_px"] = float(np.abs(back - np.stack([u, v], 1)).max())
-    echo(f"lut: {100 * hit.mean():.1f} % of pixels see terrain; LUT points reproject onto "
-         f"their pixel within {report['lut_reprojection_max_px']:.1e} px "
+    true_lut = compute_lut(truth, scene.terrain)
+    both = np.isfinite(lut.x) & true_lut.hit
+    gap = np.linalg.norm(lut.xyz[both] - true_lut.xyz[both], axis=1)
+    dist = np.linalg.norm(true_lut.xyz[both] - truth.center, axis=1)
+    near = dist < np.percentile(dist, 80)
+    report["lut"] = {"seen_fraction": float(np.isfinite(lut.x).mean()),
+                     "ground_error_median_m": float(np.median(gap)),
+                     "ground_error_p90_m": float(np.percentile(gap, 90)),
+                     "ground_error_p90_nearest80pct_m": float(np.percentile(gap[near], 90))}
+    echo(f"lut: {100 * np.isfinite(lut.x).mean():.1f} % of pixels see terrain; ground "
+         f"position vs the true camera's: median {np.median(gap):.2f} m, 90th pct "
+         f"{np.percentile(gap, 90):.2f} m at {dist.min():.0f}-{dist.max():.0f} m "
          f"({timings['lut']:.1f} s)")
 
-    # 2) alignment check: synthetic hillshaded view blended with the photo
-    step("render", ["render", f / "truth_camera.json", "--dem", scene.dem, "--photo",
-                    scene.photo, "-o", f / "overlay.png"])
-    echo(f"render: alignment check written to overlay.png ({timings['render']:.1f} s)")
-    del compute_lut
-    return report | {"timings": timings}
+    # 4) orthophoto at 5 m with quality bands
+    step("ortho", ["ortho", scene.photo, f / "camera.json", "--dem", scene.dem, "--res", "5",
+                   "--quality", f / "ortho_quality.tif", "-o", f / "ortho.tif"])
+    import rasterio
+
+    with rasterio.open(f / "ortho.tif") as src:
+        alpha = src.read(src.count)
+        report["ortho"] = {"size": [src.width, src.height], "crs": str(src.crs),
+                           "seen_cells": int((alpha > 0).sum()),
+                           "seen_km2": float((alpha > 0).sum() * 25.0 / 1e6)}
+    echo(f"ortho: {report['ortho']['size'][0]}x{report['ortho']['size'][1]} cells of 5 m in "
+         f"{report['ortho']['crs']}, {report['ortho']['seen_km2']:.2f} km² seen "
+         f"({timings['ortho']:.1f} s)")
+
+    # 5) viewshed, against the true camera's
+    step("viewshed", ["viewshed", f / "camera.json", "--dem", scene.dem, "-o",
+                      f / "viewshed.tif"])
+    with rasterio.open(f / "viewshed.tif") as src:
+        vs = src.read(1)
+    vs_true = viewshed(truth, scene.terrain)
+    valid = vs != 255
+    agree = float(np.mean((vs[valid] == 1) == (np.asarray(vs_true)[valid] == 1)))
+    report["viewshed"] = {"seen_cells": int((vs == 1).sum()), "agreement_with_truth": agree}
+    echo(f"viewshed: {(vs == 1).sum()} DEM cells seen; {100 * agree:.2f} % of cells agree "
+         f"with the true camera's viewshed ({timings['viewshed']:.1f} s)")
+
+    # 6) monoplot the polygons drawn on the photo; 7) their areas inside the viewshed
+    step("monoplot", ["monoplot", f / "camera.json", scene.drawn, "--dem", scene.dem,
+                      "-o", f / "drawn_on_map.gpkg"])
+    mapped = read_vectors(f / "drawn_on_map.gpkg")
+    drawn = read_vectors(scene.drawn)
+    ref = monoplot(truth, scene.terrain, drawn.geometry)
+    import shapely
+
+    est_area = shapely.area(mapped.geometry)
+    ref_area = shapely.area(ref.geometry)
+    rel = np.abs(est_area - ref_area) / ref_area
+    report["monoplot"] = {"features": len(mapped), "crs": mapped.crs,
+                          "area_rel_error_max": float(np.max(rel))}
+    echo(f"monoplot: {len(mapped)} polygons drawn on the photo mapped to drawn_on_map.gpkg; "
+         f"planimetric areas within {100 * np.max(rel):.2f} % of the true camera's "
+         f"({timings['monoplot']:.1f} s)")
+    step("area", ["area", f / "drawn_on_map.gpkg", "--dem", scene.dem, "--mask",
+                  f / "viewshed.tif", "--by", "class", "-o", f / "areas.csv"])
+    report["area"] = _read_csv(f / "areas.csv")
+    echo(f"area: planimetric and surface areas per class in areas.csv "
+         f"({timings['area']:.1f} s)")
+    _error_step(scene, step, report, timings, echo)
+    report["timings_s"] = timings
+    return report
 
 
-def format_angle(x: float) -> str:
-    return f"{x:.3f}°" if math.isfinite(x) else "nan"
+def _error_step(scene, step, report, timings, echo) -> None:
+    """8) the per-pixel error map, when the error command is installed."""
+    from .cli.main import cli
+
+    if cli.get_command(None, "error") is None:
+        return
+    f = scene.folder
+    step("error", ["error", f / "camera.json", "--dem", scene.dem, "--preview",
+                   f / "error.png", "-o", f / "error.tif"])
+    import rasterio
+
+    with rasterio.open(f / "error.tif") as src:
+        band = src.read(1)
+    ok = np.isfinite(band)
+    report["error"] = {"horizontal_sigma_median_m": float(np.median(band[ok])),
+                       "horizontal_sigma_p90_m": float(np.percentile(band[ok], 90))}
+    echo(f"error: per-pixel 1-sigma ground error map error.tif: median "
+         f"{np.median(band[ok]):.2f} m, 90th pct {np.percentile(band[ok], 90):.2f} m "
+         f"({timings['error']:.1f} s)")
+
+
+def _count_rows(path: Path) -> int:
+    with open(path) as fh:
+        return sum(1 for _ in fh) - 1
+
+
+def _read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+

@@ -55,6 +55,19 @@ class Photo:
         """Number of bands without the alpha band."""
         return len(self.band_names) - (1 if self.has_alpha else 0)
 
+    def as_rgb8(self) -> np.ndarray:
+        """(H, W, 3) uint8 for display: grey repeated, 16-bit and float scaled to 0..255."""
+        a = self.array[..., :self.color_bands]
+        if a.dtype == np.uint16:
+            a = (a.astype(np.float32) / 257.0)
+        elif a.dtype.kind == "f":
+            hi = float(np.nanmax(a)) if a.size else 1.0
+            a = a * (255.0 / hi if hi > 1.0 else 255.0)
+        a = np.clip(a, 0, 255).astype(np.uint8)
+        if a.shape[2] == 1:
+            a = np.repeat(a, 3, axis=2)
+        return a[..., :3]
+
 
 _NAMES = {1: ("gray",), 2: ("gray", "alpha"), 3: ("red", "green", "blue"),
           4: ("red", "green", "blue", "alpha")}

@@ -69,13 +69,39 @@ def sky(height: int, width: int) -> np.ndarray:
 
 
 def depth_edges(lut: Lut, rel: float = 0.03) -> np.ndarray:
-    """(H, W) bool: silhouettes and skyline (depth jumps and terrain/sky borders)."""
-    from scipy.ndimage import maximum_filter, minimum_filter
+    """(H, W) bool: silhouettes and the skyline.
 
-    d = np.where(lut.hit, lut.depth, np.inf)
-    hi = maximum_filter(d, size=3)
-    lo = minimum_filter(d, size=3)
-    return lut.hit & ((hi - lo) > rel * lo)
+    A depth discontinuity between two neighbouring pixels is a jump of more than ``rel``
+    of the depth that is also 4x larger than the steps on either side of it (so terrain
+    seen at a grazing angle, whose depth grows fast but smoothly, is not an edge). Pixels
+    that see terrain next to pixels that do not are edges too.
+    """
+    d = np.where(lut.hit, lut.depth, np.nan)
+    edges = np.zeros(d.shape, dtype=bool)
+    for axis in (0, 1):
+        step = np.abs(np.diff(d, axis=axis))
+        pad = [(0, 0), (0, 0)]
+        pad[axis] = (1, 1)
+        padded = np.pad(step, pad, constant_values=0.0)
+        sl = [slice(None), slice(None)]
+        sl[axis] = slice(0, -2)
+        before = padded[tuple(sl)]
+        sl[axis] = slice(2, None)
+        after = padded[tuple(sl)]
+        near = np.fmin(np.take(d, range(d.shape[axis] - 1), axis=axis),
+                       np.take(d, range(1, d.shape[axis]), axis=axis))
+        with np.errstate(invalid="ignore"):
+            jump = (step > rel * near) & (step > 4 * np.fmax(before, after))
+        jump |= np.isnan(step) & ~(np.isnan(np.take(d, range(d.shape[axis] - 1), axis=axis))
+                                   & np.isnan(np.take(d, range(1, d.shape[axis]),
+                                                      axis=axis)))
+        lo = [slice(None), slice(None)]
+        hi = [slice(None), slice(None)]
+        lo[axis] = slice(0, -1)
+        hi[axis] = slice(1, None)
+        edges[tuple(lo)] |= jump
+        edges[tuple(hi)] |= jump
+    return edges & lut.hit
 
 
 def read_drape(path, lut: Lut, dem_crs_wkt: str) -> np.ndarray:
