@@ -340,8 +340,67 @@ def run_workflow(scene: DemoScene, echo=print) -> dict:
     echo(f"area: planimetric and surface areas per class in areas.csv "
          f"({timings['area']:.1f} s)")
     _error_step(scene, step, report, timings, echo)
+    summary_figure(scene.photo, f / "overlay.png", f / "ortho.tif", f / "drawn_on_map.gpkg",
+                   f / "summary.png", drawn=scene.drawn)
+    echo("summary: photo, alignment check and ortho side by side in summary.png")
     report["timings_s"] = timings
     return report
+
+
+def summary_figure(photo: Path, overlay: Path, ortho: Path, vectors: Path | None,
+                   out: Path, drawn: Path | None = None) -> None:
+    """Photo (with the vectors drawn on it), synthetic overlay and orthophoto (with the
+    monoplotted vectors) side by side, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import rasterio
+    from PIL import Image
+
+    with rasterio.open(ortho) as src:
+        bands = src.read()
+        b = src.bounds
+    rgb = np.moveaxis(bands[:3], 0, -1)
+    rgba = np.dstack([rgb, bands[-1]])
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2), gridspec_kw={"width_ratios": [1, 1, 0.8]})
+    axes[0].imshow(Image.open(photo))
+    axes[0].set_title("photo, with polygons drawn on it")
+    axes[1].imshow(Image.open(overlay))
+    axes[1].set_title("calibrated camera's view of the DEM")
+    if drawn is not None:
+        from .vectors import read_vectors
+
+        for geom in read_vectors(drawn).geometry:
+            x, y = np.asarray(geom.exterior.coords if hasattr(geom, "exterior")
+                              else geom.coords)[:, :2].T
+            axes[0].plot(x, y, color="yellow", lw=1.2)
+    for ax in axes[:2]:
+        ax.set_axis_off()
+    ax = axes[2]
+    ax.imshow(rgba, extent=(b.left, b.right, b.bottom, b.top))
+    if vectors is not None and Path(vectors).exists():
+        from .vectors import read_vectors
+
+        layer = read_vectors(vectors)
+        import shapely
+
+        for geom in layer.geometry:
+            for poly in getattr(geom, "geoms", [geom]):
+                if isinstance(poly, shapely.Polygon):
+                    x, y = poly.exterior.xy
+                    ax.plot(x, y, color="yellow", lw=1.2)
+                else:
+                    x, y = np.asarray(poly.coords)[:, :2].T
+                    ax.plot(x, y, color="yellow", lw=1.2)
+    ax.set_title("orthophoto and the polygons on the map")
+    ax.ticklabel_format(style="plain", useOffset=False)
+    ax.tick_params(labelsize=7)
+    ax.set_xlabel("easting (m)")
+    ax.set_ylabel("northing (m)")
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
 
 
 def _error_step(scene, step, report, timings, echo) -> None:
