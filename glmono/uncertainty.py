@@ -82,10 +82,14 @@ for _c in COMPONENTS:
     BAND_DESCRIPTIONS[f"sigma_ray_{_c}"] = f"1-sigma along the ray, {_c} only (m)"
 
 
-def component_bands() -> tuple[str, ...]:
-    """Names of the per-source bands (``--components``)."""
-    return tuple(f"sigma_h_{c}" for c in COMPONENTS) + tuple(f"sigma_ray_{c}"
-                                                            for c in COMPONENTS)
+def component_bands(sources=COMPONENTS) -> tuple[str, ...]:
+    """Names of the per-source bands (``--components``) of the given sources."""
+    bad = [c for c in sources if c not in COMPONENTS]
+    if bad:
+        raise InputError(f"unknown error component(s) {bad}; choose from "
+                         f"{', '.join(COMPONENTS)}")
+    sources = [c for c in COMPONENTS if c in sources]
+    return tuple(f"sigma_h_{c}" for c in sources) + tuple(f"sigma_ray_{c}" for c in sources)
 
 
 # --------------------------------------------------------------------------- covariance
@@ -599,6 +603,31 @@ def hit_mask(camera: Camera, scene) -> np.ndarray:
     return out
 
 
+def _full_hit(camera, terrain, scene, coarse_hit, stride):
+    """Full-resolution hit mask: the id pass, made exact near terrain edges.
+
+    Where all four samples around a pixel see terrain the id pass decides; elsewhere (at
+    the horizon, the DEM's border, holes) the pixel is looked up exactly, so the mask is
+    the LUT's own.
+    """
+    from .lookup import pixel_to_world
+
+    mask = hit_mask(camera, scene)
+    H, W = mask.shape
+    nv, nu = coarse_hit.shape
+    allv = coarse_hit[:-1, :-1] & coarse_hit[1:, :-1] & coarse_hit[:-1, 1:] & coarse_hit[1:, 1:]
+    if allv.size == 0:
+        allv = np.zeros((1, 1), dtype=bool)
+    jr = np.minimum(np.arange(H) // stride, allv.shape[0] - 1)
+    ic = np.minimum(np.arange(W) // stride, allv.shape[1] - 1)
+    check = mask & ~allv[jr][:, ic]
+    v, u = np.nonzero(check)
+    if v.size:
+        pts = pixel_to_world(camera, terrain, np.stack([u, v], 1).astype(float), scene=scene)
+        mask[v, u] = np.isfinite(pts[:, 3])
+    return mask
+
+
 def error_map(camera: Camera, terrain: Terrain, *, pixel_sigma: float = 1.0,
               dem_sigma: float = 0.5, stride: int = 4, components: bool = False,
               covariance="camera", scene=None, chunk: int = 250_000,
@@ -607,7 +636,8 @@ def error_map(camera: Camera, terrain: Terrain, *, pixel_sigma: float = 1.0,
 
     pixel_sigma : pointing σ in pixels. dem_sigma : DEM vertical σ in metres.
     stride : propagate at every stride-th pixel (exact ground points of those pixels),
-        interpolate the rest. components : add the per-source bands.
+        interpolate the rest. components : True (all sources), False, or a sequence of
+        source names from :data:`COMPONENTS`: add those per-source bands.
     covariance : as in :func:`propagate`. When "camera" and the camera has none, the camera
         component is zero and a notice is logged.
     progress : optional callable(n_samples_done).
@@ -625,13 +655,15 @@ def error_map(camera: Camera, terrain: Terrain, *, pixel_sigma: float = 1.0,
         log.info("the camera carries no calibration covariance: the camera component of the "
                  "error is zero")
     cov = (names, sig_t) if len(names) else None
-    band_names = BANDS + (component_bands() if components else ())
+    if components is True:
+        components = COMPONENTS
+    band_names = BANDS + (component_bands(components) if components else ())
     small = sample_camera(camera, stride)
     own = scene is None
     scene = scene or Scene.create(terrain, origin=camera.center)
     try:
         lut = compute_lut(small, terrain, scene=scene)
-        hit = lut.hit if stride == 1 else hit_mask(camera, scene)
+        hit = lut.hit if stride == 1 else _full_hit(camera, terrain, scene, lut.hit, stride)
     finally:
         if own:
             scene.release()
