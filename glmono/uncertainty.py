@@ -512,9 +512,13 @@ class ErrorMap:
         """Full-resolution values of photo rows r0..r1−1: (nb, r1 − r0, W) float32."""
         W, _ = self.image_size
         s = self.stride
-        valid = np.isfinite(self.samples[0]).astype(np.float32)
-        vals = np.nan_to_num(self.samples) * valid
-        fv = np.arange(r0, r1) / s
+        nv = self.samples.shape[1]
+        j0 = min(r0 // s, max(0, nv - 2))  # only the sample rows these photo rows need
+        j1 = min(nv, (r1 - 1) // s + 2)
+        part = self.samples[:, j0:j1]
+        valid = np.isfinite(part[0]).astype(np.float32)
+        vals = np.nan_to_num(part) * valid
+        fv = np.arange(r0, r1) / s - j0
         fu = np.arange(W) / s
         num = self._interp_axis(self._interp_axis(vals, fv, 1), fu, 2)
         den = self._interp_axis(self._interp_axis(valid[None], fv, 1), fu, 2)
