@@ -260,6 +260,27 @@ def _jacobians_fd(camera, xyz, names):
     return JX, Jt
 
 
+def smoothed_normals(terrain: Terrain, xyz, scale) -> np.ndarray:
+    """Upward unit normals (n, 3) of the DEM slope over ±scale metres around (x, y).
+
+    Central differences of :meth:`Terrain.height_at` at x ± scale and y ± scale (scale
+    scalar or (n,), at least half a cell): the mean slope over the footprint, not the
+    single triangle's. Falls back to the triangle normal where a difference has no DEM.
+    """
+    xyz = np.asarray(xyz, dtype=float).reshape(-1, 3)
+    r = np.maximum(np.broadcast_to(np.asarray(scale, dtype=float), (len(xyz),)),
+                   0.5 * max(terrain.dx, terrain.dy))
+    x, y = xyz[:, 0], xyz[:, 1]
+    zx = (terrain.height_at(x + r, y) - terrain.height_at(x - r, y)) / (2 * r)
+    zy = (terrain.height_at(x, y + r) - terrain.height_at(x, y - r)) / (2 * r)
+    nrm = np.stack([-zx, -zy, np.ones_like(zx)], 1)
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    bad = ~np.all(np.isfinite(nrm), axis=1)
+    if bad.any():
+        nrm[bad] = triangle_normals(terrain, xyz[bad])
+    return nrm
+
+
 def triangle_normals(terrain: Terrain, xyz) -> np.ndarray:
     """Upward unit normals (n, 3) of the DEM triangles under world points (n, 3).
 
@@ -389,7 +410,8 @@ class GroundUncertainty:
 
 
 def propagate(camera: Camera, terrain: Terrain, xyz, covariance="camera",
-              pixel_sigma=1.0, dem_sigma=0.0, method: str = "analytic") -> GroundUncertainty:
+              pixel_sigma=1.0, dem_sigma=0.0, method: str = "analytic",
+              normal_scale=None) -> GroundUncertainty:
     """Linearised ground covariance of ground points seen by ``camera``.
 
     xyz : (n, 3) points ON the DEM surface (as :func:`glmono.lookup.pixel_to_world`
@@ -398,12 +420,25 @@ def propagate(camera: Camera, terrain: Terrain, xyz, covariance="camera",
         component is zero), None (no camera component) or (names, Σ (k, k)).
     pixel_sigma : σ_px in pixels, scalar or (n,). dem_sigma : σ_z in metres, scalar or (n,).
     method : how ∂P/∂θ is computed (see :func:`projection_jacobians`).
+    normal_scale : None: the tangent plane is the DEM triangle's (the exact local
+        linearisation). A number (metres, scalar or (n,)): the plane's slope is the mean
+        slope over ±normal_scale (:func:`smoothed_normals`), for rough DEMs whose error
+        footprint spans many cells. "auto": the footprint itself — a first pass with the
+        triangle normal gives σ_h, then the slope is taken over ±σ_h.
     """
     xyz = np.asarray(xyz, dtype=float).reshape(-1, 3)
     names, sig_t = _resolve_covariance(camera, covariance)
     n = len(xyz)
+    if isinstance(normal_scale, str):
+        if normal_scale != "auto":
+            raise InputError(f"normal_scale must be None, metres or 'auto', got "
+                             f"{normal_scale!r}")
+        first = propagate(camera, terrain, xyz, (names, sig_t) if len(names) else None,
+                          pixel_sigma, dem_sigma, method)
+        normal_scale = np.nan_to_num(first.sigma_h)
     JX, Jt = projection_jacobians(camera, xyz, names, method=method)
-    nrm = triangle_normals(terrain, xyz)
+    nrm = (triangle_normals(terrain, xyz) if normal_scale is None
+           else smoothed_normals(terrain, xyz, normal_scale))
     M = np.concatenate([JX, nrm[:, None, :]], axis=1)  # (n, 3, 3)
     ok = np.all(np.isfinite(M.reshape(n, -1)), axis=1)
     ok[ok] = np.abs(np.linalg.det(M[ok])) > 0
