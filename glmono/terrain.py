@@ -280,34 +280,39 @@ def dem_extent(path: str | os.PathLike, dem_crs=None):
     return _parse_crs(crs.to_wkt(), name), bounds
 
 
-def load_dem_for_camera(path: str | os.PathLike, camera, dem_crs=None,
-                        max_distance: float | None = None,
-                        max_cells: int | None = None) -> Terrain:
-    """Read only the window of a DEM that the camera can see (see camera_view_bounds).
+def load_dem_for_cameras(path: str | os.PathLike, cameras, dem_crs=None,
+                         max_distance: float | None = None,
+                         max_cells: int | None = None) -> Terrain:
+    """Read only the window of a DEM that the cameras can see (see camera_view_bounds).
 
+    cameras : one Camera or a list of them (the window covers what any of them sees).
     A projected DEM is read by window; a geographic one is read whole and reprojected to
-    the camera's CRS (or its UTM zone). Raises DemError when the camera sees none of it.
+    the first camera's CRS (or its UTM zone). DemError when no camera sees any of it.
     """
     from pyproj import CRS
 
+    cameras = list(cameras) if isinstance(cameras, (list, tuple)) else [cameras]
+    name = os.fspath(path)
     crs, bounds = dem_extent(path, dem_crs)
     target = None
-    if camera.crs:
+    if cameras and cameras[0].crs:
         try:
-            target = CRS.from_user_input(camera.crs)
+            target = CRS.from_user_input(cameras[0].crs)
         except Exception:
             target = None
-    if crs.is_geographic or (target is not None and target != crs and not target.is_geographic
-                             and _crs_differs(target, crs)):
-        terrain = load_dem(path, dem_crs=dem_crs, crs=target)
-        view = camera_view_bounds(camera, terrain.bounds, max_distance)
-        if view is None:
-            raise DemError(f"{os.fspath(path)}: the camera does not look at this DEM")
+    reproject_first = crs.is_geographic or (target is not None and not target.is_geographic
+                                            and _crs_differs(target, crs))
+    terrain = load_dem(path, dem_crs=dem_crs, crs=target) if reproject_first else None
+    full = terrain.bounds if terrain is not None else bounds
+    views = [camera_view_bounds(c, full, max_distance) for c in cameras]
+    views = [v for v in views if v is not None]
+    if not views:
+        raise DemError(f"{name}: the camera does not look at this DEM (its view lies outside "
+                       "the DEM's bounds: check the CRS of the camera and DEM)")
+    view = (min(v[0] for v in views), min(v[1] for v in views), max(v[2] for v in views),
+            max(v[3] for v in views))
+    if terrain is not None:
         return terrain.window(view)
-    view = camera_view_bounds(camera, bounds, max_distance)
-    if view is None:
-        raise DemError(f"{os.fspath(path)}: the camera does not look at this DEM (its view "
-                       "lies outside the DEM's bounds: check the CRS of the camera and DEM)")
     return load_dem(path, dem_crs=dem_crs, bounds=view, max_cells=max_cells)
 
 

@@ -633,11 +633,12 @@ def hit_mask(camera: Camera, scene) -> np.ndarray:
     out = np.zeros((H, W), dtype=bool)
     with ViewPass(scene) as vp:
         for u0, v0, w, h in photo_tiles(W, H):
-            ids = vp.render_ids(camera, u0, v0, w, h)
+            ids, depth = vp.render_ids(camera, u0, v0, w, h)
             try:
                 a = np.frombuffer(ids.read(), dtype=np.uint32).reshape(h + 2, w + 2)
             finally:
                 ids.release()
+                depth.release()
             out[v0:v0 + h, u0:u0 + w] = a[1:-1, 1:-1] > 0
     return out
 

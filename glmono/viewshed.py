@@ -74,11 +74,11 @@ def write_viewshed(path, cameras: list[Camera], dem_path, dem_crs=None,
     import rasterio
 
     from .io import atomic_path, check_output
-    from .terrain import load_dem_for_camera
+    from .terrain import load_dem_for_cameras
 
     check_output(path, overwrite)
     name = os.fspath(dem_path)
-    terrains = [load_dem_for_camera(name, cam, dem_crs, max_distance) for cam in cameras]
+    terrains = [load_dem_for_cameras(name, cam, dem_crs, max_distance) for cam in cameras]
     with rasterio.open(name) as src:
         projected = terrains[0].crs.is_projected and (src.crs is None or
                                                       not src.crs.is_geographic)

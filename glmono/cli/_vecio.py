@@ -7,43 +7,6 @@ import logging
 log = logging.getLogger("glmono")
 
 
-def load_camera(path, no_curvature: bool):
-    """Camera from JSON; --no-curvature turns curvature off (warning if it was on)."""
-    from ..camera import Camera
-
-    cam = Camera.load(path)
-    if no_curvature and cam.curvature:
-        if cam.calibration:
-            log.warning("%s: calibrated with Earth curvature on; --no-curvature overrides it",
-                        path)
-        cam = cam.replace(curvature=False)
-    return cam
-
-
-def load_terrain(dem_path, dem_crs, cameras=(), max_distance=None):
-    """The DEM, read only around what the cameras see (a window per DESIGN.md)."""
-    import rasterio
-
-    from ..errors import DemError
-    from ..terrain import camera_view_bounds, load_dem
-
-    bounds = None
-    try:
-        with rasterio.open(dem_path) as src:
-            b = tuple(src.bounds)
-            geographic = src.crs is not None and src.crs.is_geographic
-    except Exception:  # load_dem gives the proper one-line error
-        b, geographic = None, True
-    if b is not None and not geographic and cameras:
-        boxes = [camera_view_bounds(c, b, max_distance) for c in cameras]
-        boxes = [x for x in boxes if x is not None]
-        if not boxes:
-            raise DemError(f"{dem_path}: the camera sees none of the DEM")
-        bounds = (min(x[0] for x in boxes), min(x[1] for x in boxes),
-                  max(x[2] for x in boxes), max(x[3] for x in boxes))
-    return load_dem(dem_path, dem_crs=dem_crs, bounds=bounds)
-
-
 def check_output_path(path, overwrite):
     import os
 

@@ -17,25 +17,34 @@ UNDER_TERRAIN_TOLERANCE_M = 10.0
 
 
 def load_camera(path, no_curvature: bool = False) -> Camera:
-    """Camera.load, with --no-curvature applied (warning if it was calibrated with it)."""
+    """Camera.load, with --no-curvature applied (and a warning when it had curvature on)."""
     cam = Camera.load(path)
     if no_curvature and cam.curvature:
-        if cam.calibration:
-            log.warning("%s: the camera was calibrated with Earth curvature on; "
-                        "--no-curvature turns it off for this run", path)
+        how = "was calibrated" if cam.calibration else "is set"
+        log.warning("%s: the camera %s with Earth curvature on; --no-curvature turns it off "
+                    "for this run", path, how)
         cam = cam.replace(curvature=False)
     return cam
 
 
-def load_terrain(camera: Camera, camera_path, dem_path, dem_crs=None, max_distance=None):
-    """The DEM window the camera sees; rejects a camera far under the terrain."""
-    from ..terrain import load_dem_for_camera
+def load_terrain(dem_path, cameras, camera_paths=None, dem_crs=None, max_distance=None):
+    """The DEM window that the camera(s) see; rejects a camera far under the terrain.
 
-    terrain = load_dem_for_camera(dem_path, camera, dem_crs=dem_crs,
-                                  max_distance=max_distance)
-    ground = float(terrain.height_at(np.array([camera.position[0]]),
-                                     np.array([camera.position[1]]))[0])
-    if np.isfinite(ground) and camera.position[2] < ground - UNDER_TERRAIN_TOLERANCE_M:
-        raise CameraError(f"{camera_path}: the camera is {ground - camera.position[2]:.1f} m "
-                          f"under the terrain of {dem_path} (check its height and CRS)")
+    cameras : a Camera or a list; camera_paths : their files, for messages.
+    """
+    from ..terrain import load_dem_for_cameras
+
+    cameras = list(cameras) if isinstance(cameras, (list, tuple)) else [cameras]
+    if camera_paths is None:
+        camera_paths = ["camera"] * len(cameras)
+    elif not isinstance(camera_paths, (list, tuple)):
+        camera_paths = [camera_paths]
+    terrain = load_dem_for_cameras(dem_path, cameras, dem_crs=dem_crs,
+                                   max_distance=max_distance)
+    for camera, path in zip(cameras, camera_paths, strict=True):
+        ground = float(terrain.height_at(np.array([camera.position[0]]),
+                                         np.array([camera.position[1]]))[0])
+        if np.isfinite(ground) and camera.position[2] < ground - UNDER_TERRAIN_TOLERANCE_M:
+            raise CameraError(f"{path}: the camera is {ground - camera.position[2]:.1f} m "
+                              f"under the terrain of {dem_path} (check its height and CRS)")
     return terrain

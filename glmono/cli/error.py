@@ -50,6 +50,7 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, 
     from ..errors import CameraError, InputError
     from ..io import check_output
     from ..uncertainty import COMPONENTS, covariance_from_camera, error_map
+    from .common import load_camera, load_terrain
 
     log = logging.getLogger("glmono")
     check_output(output, overwrite)
@@ -71,7 +72,7 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, 
         if bad or not sources:
             raise InputError(f"--components: unknown source(s) {bad or components!r}; choose "
                              f"from {','.join(COMPONENTS)}")
-    cam = _load_camera(camera_path, no_curvature)
+    cam = load_camera(camera_path, no_curvature)
     names, _ = covariance_from_camera(cam)
     if not names:
         if sources and set(sources) <= {"camera"}:
@@ -79,7 +80,7 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, 
                               "(calibration.covariance); --components camera needs one")
         log.warning("%s: no calibration covariance in the camera: its component of the "
                     "error is zero (run glmono calibrate to get one)", camera_path)
-    terrain = _load_terrain(cam, dem_path, dem_crs, max_distance)
+    terrain = load_terrain(dem_path, cam, camera_path, dem_crs, max_distance)
     from ..gl.passes import Scene
 
     with Scene.create(terrain, origin=cam.center) as scene:
@@ -103,32 +104,6 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, 
         write_preview(emap, preview, overwrite)
         log.info("wrote %s", preview)
     log.info("wrote %s", output)
-
-
-def _load_camera(path, no_curvature):
-    import logging
-
-    from ..camera import Camera
-
-    cam = Camera.load(path)
-    if no_curvature and cam.curvature:
-        if cam.calibration:
-            logging.getLogger("glmono").warning(
-                "%s: the camera was calibrated with Earth curvature on; --no-curvature turns "
-                "it off for this run", path)
-        cam = cam.replace(curvature=False)
-    return cam
-
-
-def _load_terrain(cam, dem_path, dem_crs, max_distance):
-    from ..errors import DemError
-    from ..terrain import camera_view_bounds, load_dem
-
-    terrain = load_dem(dem_path, dem_crs=dem_crs)
-    bounds = camera_view_bounds(cam, terrain.bounds, max_distance)
-    if bounds is None:
-        raise DemError(f"{dem_path}: the camera does not look at the DEM")
-    return terrain.window(bounds)
 
 
 def _tags(emap, product):

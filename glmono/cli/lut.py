@@ -36,7 +36,7 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, 
 
         raise InputError(f"{output}: the LUT must be written as .tif, .tiff or .npz")
     cam = load_camera(camera_path, no_curvature)
-    terrain = load_terrain(cam, camera_path, dem_path, dem_crs, max_distance)
+    terrain = load_terrain(dem_path, cam, camera_path, dem_crs, max_distance)
     W, H = cam.image_size
     with progress(total=W * H, desc="lut", quiet=quiet, unit="px") as bar:
         lut = compute_lut(cam, terrain, progress=bar.update)

@@ -27,12 +27,13 @@ def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, outp
     import numpy as np
 
     from ..vectors import monoplot, read_vectors, write_vectors
-    from ._vecio import check_output_path, load_camera, load_terrain, report
+    from ._vecio import check_output_path, report
+    from .common import load_camera, load_terrain
 
     check_output_path(output, overwrite)
     cam = load_camera(camera, no_curvature)
     layer = read_vectors(vectors, qgis_y=qgis_y)
-    terrain = load_terrain(dem_path, dem_crs, [cam], max_distance)
+    terrain = load_terrain(dem_path, cam, camera, dem_crs, max_distance)
     res = monoplot(cam, terrain, layer.geometry, depth_jump=depth_jump)
     report(res, "see no terrain", len(layer))
     keep = np.array([g is not None for g in res.geometry], dtype=bool)

@@ -7,18 +7,6 @@ import click
 from .options import dem_options, handle_errors, output_options, progress, verbosity
 
 
-def curvature_override(cam, camera_path, no_curvature: bool):
-    """--no-curvature: turn curvature off for this run, warning when the camera had it."""
-    import logging
-
-    if no_curvature and cam.curvature:
-        logging.getLogger("glmono").warning(
-            "%s: the camera has Earth curvature on; --no-curvature turns it off for this "
-            "run", camera_path)
-        cam = cam.replace(curvature=False)
-    return cam
-
-
 @click.command("ortho")
 @click.argument("photo_path", metavar="PHOTO", type=click.Path(dir_okay=False))
 @click.argument("camera_path", metavar="CAMERA", type=click.Path(dir_okay=False))
@@ -76,9 +64,9 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
         if right <= dl or left >= dr or top <= db or bottom >= dt:
             raise InputError(f"{dem_path}: --bounds {left} {bottom} {right} {top} lie outside "
                              f"the DEM ({dl} {db} {dr} {dt})")
-    cam = curvature_override(load_camera(camera_path), camera_path, no_curvature)
+    cam = load_camera(camera_path, no_curvature)
     photo = read_photo(photo_path, expected_size=cam.image_size)
-    terrain = load_terrain(cam, camera_path, dem_path, dem_crs, max_distance)
+    terrain = load_terrain(dem_path, cam, camera_path, dem_crs, max_distance)
 
     def bar(total):
         return progress(total=total, desc="ortho", quiet=quiet, unit="tile")

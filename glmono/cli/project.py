@@ -33,7 +33,8 @@ def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, outp
     from ..io import check_output
     from ..overlay import draw_overlay
     from ..vectors import project, read_vectors, write_vectors
-    from ._vecio import check_output_path, load_camera, load_terrain, report, to_crs
+    from ._vecio import check_output_path, report, to_crs
+    from .common import load_camera, load_terrain
 
     check_output_path(output, overwrite)
     if by is not None and photo is None:
@@ -47,7 +48,7 @@ def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, outp
     layer = read_vectors(vectors)
     if by is not None:
         layer.column(by, vectors)
-    terrain = load_terrain(dem_path, dem_crs, [cam], max_distance)
+    terrain = load_terrain(dem_path, cam, camera, dem_crs, max_distance)
     layer = to_crs(layer, terrain.crs, vectors)
     res = project(cam, terrain, layer.geometry)
     report(res, "are not visible from the camera", len(layer))

@@ -52,7 +52,7 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, photo, b
         from ..photo import read_photo
 
         photo_rgb = read_photo(photo, expected_size=cam.image_size).as_rgb8()
-    terrain = load_terrain(cam, camera_path, dem_path, dem_crs, max_distance)
+    terrain = load_terrain(dem_path, cam, camera_path, dem_crs, max_distance)
     W, H = cam.image_size
     with progress(total=W * H, desc="render", quiet=quiet, unit="px") as bar:
         lut = compute_lut(cam, terrain, progress=bar.update)

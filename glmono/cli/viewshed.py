@@ -28,14 +28,13 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, 
     from ..io import check_output
     from ..viewshed import write_viewshed
     from .common import load_camera
-    from .ortho import curvature_override
 
     log = logging.getLogger("glmono")
     check_output(output, overwrite)
     if max_distance is not None and not max_distance > 0:
         raise InputError(f"--max-distance: must be positive, got {max_distance}")
     paths = [camera_path, *others]
-    cams = [curvature_override(load_camera(p), p, no_curvature) for p in paths]
+    cams = [load_camera(p, no_curvature) for p in paths]
     with progress(total=len(cams), desc="viewshed", quiet=quiet, unit="camera") as bar:
         out = write_viewshed(output, cams, dem_path, dem_crs, max_distance, overwrite,
                              progress=bar.update)
