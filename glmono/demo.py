@@ -414,8 +414,14 @@ def _error_step(scene, step, report, timings, echo) -> None:
                    f / "error.png", "-o", f / "error.tif"])
     import rasterio
 
-    with rasterio.open(f / "error.tif") as src:
-        band = src.read(1)
+    import warnings
+
+    from rasterio.errors import NotGeoreferencedWarning
+
+    with warnings.catch_warnings():  # photo geometry: no geotransform, on purpose
+        warnings.simplefilter("ignore", NotGeoreferencedWarning)
+        with rasterio.open(f / "error.tif") as src:
+            band = src.read(1)
     ok = np.isfinite(band)
     report["error"] = {"horizontal_sigma_median_m": float(np.median(band[ok])),
                        "horizontal_sigma_p90_m": float(np.percentile(band[ok], 90))}

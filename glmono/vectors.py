@@ -213,6 +213,15 @@ def _runs(points: np.ndarray, owner: np.ndarray, good: np.ndarray, brk: np.ndarr
     return out
 
 
+def _add_line_runs(runs, owners: np.ndarray, pieces: list) -> tuple[int, int]:
+    """Append each run (line index, coords) as a line piece of its feature; returns how
+    many lines were split and into how many pieces in all."""
+    counts = np.bincount([r[0] for r in runs], minlength=len(owners))
+    for j, coords in runs:
+        pieces.append((int(owners[j]), shapely.linestrings(coords), "line"))
+    return int((counts > 1).sum()), int(counts[counts > 1].sum())
+
+
 def _assemble(n_features: int, kind: str, pieces: list[tuple[int, object]]) -> np.ndarray:
     """One geometry per feature from (feature index, part) pairs: a single part as is,
     several as a Multi*; None where a feature got nothing."""
@@ -341,11 +350,8 @@ def monoplot(camera: Camera, terrain: Terrain, geometries, lut=None, scene=None,
             brk = np.zeros(len(w), dtype=bool)
             brk[1:] = _jumps(w[:-1, 3], w[1:, 3], depth_jump)
             runs = _runs(w[:, :3], li, good, brk)
-            counts = np.bincount([r[0] for r in runs], minlength=sel.size)
-            split += int((counts > 1).sum())
-            npieces += int(counts[counts > 1].sum())
-            for j, coords in runs:
-                pieces.append((int(owner[sel[j]]), shapely.linestrings(coords), "line"))
+            s_, n_ = _add_line_runs(runs, owner[sel], pieces)
+            split, npieces = split + s_, npieces + n_
         # ---- polygons
         sel = np.flatnonzero(kinds == "polygon")
         if sel.size:
@@ -615,11 +621,8 @@ def project(camera: Camera, terrain: Terrain, geometries, lut=None, scene=None
         uv, ok = _visible(camera, lut, xyz)
         ok &= np.isfinite(xyz[:, 2])
         runs = _runs(uv, li, ok, np.zeros(len(uv), dtype=bool))
-        counts = np.bincount([r[0] for r in runs], minlength=sel.size)
-        split += int((counts > 1).sum())
-        npieces += int(counts[counts > 1].sum())
-        for j, coords in runs:
-            pieces.append((int(owner[sel[j]]), shapely.linestrings(coords), "line"))
+        s_, n_ = _add_line_runs(runs, owner[sel], pieces)
+        split, npieces = split + s_, npieces + n_
     sel = np.flatnonzero(kinds == "polygon")
     if sel.size:
         for j, g in _project_polygons(camera, terrain, parts[sel], lut):

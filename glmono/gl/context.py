@@ -63,3 +63,21 @@ def release_context() -> None:
 def renderer_name() -> str:
     """The GL renderer string, e.g. 'llvmpipe (LLVM 15.0.6, 256 bits)'."""
     return str(get_context().info.get("GL_RENDERER"))
+
+
+class GLResources:
+    """Mixin for objects that own GL objects: keep them in ``self._objects``; ``release``
+    (or leaving the ``with`` block) releases every one of them once."""
+
+    _objects: list
+
+    def release(self) -> None:
+        for obj in getattr(self, "_objects", []):
+            obj.release()
+        self._objects = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.release()

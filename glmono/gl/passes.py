@@ -19,7 +19,7 @@ import numpy as np
 
 from ..camera import Camera
 from ..terrain import Terrain
-from .context import get_context
+from .context import GLResources, get_context
 from .programs import build_compute, build_program
 
 #: largest render target side we use (GL_MAX_TEXTURE_SIZE of llvmpipe and most GPUs)
@@ -61,7 +61,7 @@ def extension_radius(camera: Camera) -> float:
 
 
 @dataclass
-class Scene:
+class Scene(GLResources):
     """A terrain uploaded to the GL context, relative to a local origin.
 
     origin : (3,) float64 world coordinates that GL positions are relative to.
@@ -97,14 +97,8 @@ class Scene:
         tex.repeat_x = tex.repeat_y = False
         return cls(terrain, origin, ctx, tex)
 
-    def release(self):
-        self.heights.release()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.release()
+    def __post_init__(self):
+        self._objects = [self.heights]
 
     @property
     def grid_origin(self) -> tuple[float, float]:
@@ -171,7 +165,7 @@ def photo_tiles(width: int, height: int, tile: int = MAX_TILE - 2):
             yield u0, v0, min(tile, width - u0), min(tile, height - v0)
 
 
-class ViewPass:
+class ViewPass(GLResources):
     """Renders triangle ids from a camera and refines them into exact XYZ per pixel.
 
     Use as a context manager; every GL object is released on exit.
@@ -193,17 +187,6 @@ class ViewPass:
             self._refine = build_compute(self.ctx, "refine.glsl")
             self._objects.append(self._refine)
         return self._refine
-
-    def release(self):
-        for obj in self._objects:
-            obj.release()
-        self._objects = []
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.release()
 
     def render_ids(self, camera: Camera, u0: int, v0: int, w: int, h: int,
                    margin: int = 1):

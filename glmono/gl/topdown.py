@@ -20,6 +20,7 @@ import numpy as np
 from ..camera import Camera
 from ..errors import InputError
 from ..grids import OutputGrid
+from .context import GLResources
 from .passes import MAX_TILE, Scene, ViewPass
 from .programs import build_program
 
@@ -57,7 +58,7 @@ class TopDownTile:
     info: np.ndarray
 
 
-class DepthView:
+class DepthView(GLResources):
     """The camera's photo-sized depth map of the mesh (a depth texture, z_cam / far).
 
     Use as a context manager; the texture is released on exit.
@@ -73,21 +74,13 @@ class DepthView:
         ids.release()
         self.texture.compare_func = ""
         self.texture.filter = (GL_NEAREST, GL_NEAREST)
+        self._objects = [self.texture]
 
     def read(self) -> np.ndarray:
         """The depth map (H, W) float64 of z_cam in metres, NaN where no terrain."""
         W, H = self.texture.size
         d = np.frombuffer(self.texture.read(), dtype=np.float32).reshape(H, W)
         return np.where(d < 1.0, d.astype(np.float64) * self.far, np.nan)
-
-    def release(self):
-        self.texture.release()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.release()
 
 
 def photo_texture(ctx, array: np.ndarray, mipmaps: bool = True):
@@ -111,7 +104,7 @@ def photo_texture(ctx, array: np.ndarray, mipmaps: bool = True):
     return tex
 
 
-class TopDownPass:
+class TopDownPass(GLResources):
     """Renders output-grid tiles of the orthophoto (or the visibility alone).
 
     scene : the terrain on the GL side; camera : the camera; depth : its DepthView.
@@ -147,16 +140,6 @@ class TopDownPass:
         prog["depth_map"].value = 1
         prog["photo"].value = 2
 
-    def release(self):
-        for obj in self._objects:
-            obj.release()
-        self._objects = []
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.release()
 
     def _row_range(self, grid: OutputGrid, r0: int, h: int) -> tuple[int, int]:
         """DEM centre rows [lo, hi] whose blocks can cover output rows r0 .. r0 + h."""
