@@ -1,1 +1,56 @@
-"""glmono: georeference oblique photographs against a DEM."""
+"""glmono: georeference single oblique photographs against a DEM.
+
+A small public API for notebooks and scripts (every name is documented with units,
+shapes and conventions; see ``help(glmono.Camera)`` for pan, tilt and roll)::
+
+    import glmono
+    terrain = glmono.load_dem("dem.tif", dem_crs="EPSG:32632")
+    gcps = glmono.read_gcps("gcps.csv")
+    result = glmono.calibrate(gcps, (1920, 1080), terrain=terrain)
+    camera = result.camera
+    lut = glmono.compute_lut(camera, terrain)        # (H, W) world X, Y, Z, depth
+    x, y, z, depth = lut.data[540, 960]              # the ground seen by pixel (960, 540)
+
+Names are imported on first use, so ``import glmono`` is quick; ``calibrate`` and
+``viewshed`` share their names with their modules and are bound at import.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+__version__ = "0.1.0"
+
+_NAMES = {
+    "Camera": "camera", "PARAMETER_NAMES": "camera",
+    "Terrain": "terrain", "load_dem": "terrain",
+    "GcpTable": "gcps", "read_gcps": "gcps",
+    "calibrate": "calibrate", "CalibrationResult": "calibrate",
+    "Lut": "lookup", "compute_lut": "lookup", "pixel_to_world": "lookup",
+    "visible_pixels": "lookup", "read_lut": "lookup", "write_lut": "lookup",
+    "read_photo": "photo", "orthorectify": "ortho", "write_ortho": "ortho",
+    "viewshed": "viewshed",
+    "monoplot": "vectors", "project": "vectors", "transfer": "vectors",
+    "read_vectors": "vectors", "write_vectors": "vectors",
+    "areas": "area", "error_map": "uncertainty", "ground_sigma_at": "uncertainty",
+    "GlmonoError": "errors",
+}
+
+__all__ = sorted(_NAMES)
+
+# the functions, not the submodules of the same name, are the package's attributes
+from .calibrate import calibrate  # noqa: E402
+from .viewshed import viewshed  # noqa: E402
+
+
+def __getattr__(name: str):
+    if name in _NAMES:
+        module = importlib.import_module(f".{_NAMES[name]}", __name__)
+        value = getattr(module, name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'glmono' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_NAMES))

@@ -35,7 +35,6 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from . import initial as init
 from .camera import DEFAULT_REFRACTION, PARAMETER_NAMES, Camera, angles_from_rotation
@@ -213,6 +212,8 @@ class _Problem:
         return np.concatenate([self.gcp_rows(cam), self.prior_rows(v), self.fold_row(cam)])
 
     def solve(self, loss="linear", max_nfev=None, tol=1e-12):
+        from scipy.optimize import least_squares  # imported here: a slow import
+
         p0 = np.zeros(len(self.idx))
         if loss == "linear" and len(self.rows(p0)) >= len(p0):
             sol = least_squares(self.rows, p0, method="lm", xtol=tol, ftol=tol, gtol=tol,

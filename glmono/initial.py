@@ -18,7 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 
 @dataclass(frozen=True)
@@ -94,6 +93,8 @@ def dlt(uv, xyz) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         return None
     if np.linalg.det(M) < 0:
         P, M = -P, -M
+    import scipy.linalg
+
     K, R = scipy.linalg.rq(M)
     S = np.diag(np.sign(np.diag(K)))
     K, R = K @ S, S @ R
