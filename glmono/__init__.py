@@ -39,8 +39,8 @@ _NAMES = {
 __all__ = sorted(_NAMES)
 
 # the functions, not the submodules of the same name, are the package's attributes
-from .calibrate import calibrate  # noqa: E402
-from .viewshed import viewshed  # noqa: E402
+from .calibrate import calibrate  # noqa: E402, F401
+from .viewshed import viewshed  # noqa: E402, F401
 
 
 def __getattr__(name: str):

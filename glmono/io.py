@@ -49,3 +49,12 @@ def atomic_path(path: str | os.PathLike, overwrite: bool = True):
             with contextlib.suppress(OSError):
                 sidecar.unlink()
         raise
+
+
+#: GeoTIFF creation options of every raster glmono writes: tiled, deflate at a fast
+#: level with horizontal differencing (lossless for any sample type; about 4x faster
+#: than the floating-point predictor on float64 LUTs at a smaller size), compressed on
+#: all cores, BigTIFF when needed.
+GTIFF_OPTIONS = dict(driver="GTiff", tiled=True, blockxsize=256, blockysize=256,
+                     compress="deflate", zlevel=1, predictor=2, num_threads="all_cpus",
+                     BIGTIFF="IF_SAFER")

@@ -162,9 +162,9 @@ def _write_lut_tiff(lut: Lut, path) -> None:
     from rasterio.errors import NotGeoreferencedWarning
 
     H, W = lut.data.shape[:2]
-    profile = dict(driver="GTiff", width=W, height=H, count=3, dtype="float64",
-                   nodata=np.nan, tiled=True, blockxsize=256, blockysize=256,
-                   compress="deflate", predictor=3, BIGTIFF="IF_SAFER")
+    from .io import GTIFF_OPTIONS
+
+    profile = dict(GTIFF_OPTIONS, width=W, height=H, count=3, dtype="float64", nodata=np.nan)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NotGeoreferencedWarning)
         with rasterio.open(path, "w", **profile) as dst:

@@ -157,12 +157,12 @@ def orthorectify(photo: Photo, camera: Camera, terrain: Terrain, res=None, bound
 def _profile(grid: OutputGrid, crs, count: int, dtype) -> dict:
     from rasterio.crs import CRS as RioCRS
 
+    from .io import GTIFF_OPTIONS
+
     dtype = np.dtype(dtype)
-    return dict(driver="GTiff", width=grid.width, height=grid.height, count=count,
+    return dict(GTIFF_OPTIONS, width=grid.width, height=grid.height, count=count,
                 dtype=dtype.name, crs=RioCRS.from_wkt(crs.to_wkt()) if crs else None,
-                transform=grid.transform, tiled=True, blockxsize=256, blockysize=256,
-                compress="deflate", predictor=3 if dtype.kind == "f" else 2,
-                BIGTIFF="IF_SAFER", NUM_THREADS="ALL_CPUS")
+                transform=grid.transform)
 
 
 def write_ortho(path, photo: Photo, camera: Camera, terrain: Terrain, res=None,

@@ -118,10 +118,11 @@ def write_viewshed(path, cameras: list[Camera], dem_path, dem_crs=None,
     from rasterio.crs import CRS as RioCRS
     from rasterio.transform import from_origin
 
-    profile = dict(driver="GTiff", width=cols, height=rows, count=1, dtype="uint8",
+    from .io import GTIFF_OPTIONS
+
+    profile = dict(GTIFF_OPTIONS, width=cols, height=rows, count=1, dtype="uint8",
                    nodata=NODATA, crs=RioCRS.from_wkt(terrains[0].crs.to_wkt()),
-                   transform=from_origin(x0, y0, dx, dy), tiled=True, blockxsize=256,
-                   blockysize=256, compress="deflate", BIGTIFF="IF_SAFER")
+                   transform=from_origin(x0, y0, dx, dy))
     with atomic_path(path, overwrite=overwrite) as tmp, rasterio.open(tmp, "w", **profile) \
             as dst:
         dst.write(out, 1)

@@ -1,7 +1,7 @@
 // Exact per-pixel lookup: each photo pixel's true ray (double precision, distortion
 // inverted exactly) is intersected with the triangles the view pass saw at and around
-// that pixel; the nearest hit wins. Output per pixel: x, y, z (TRUE height), depth
-// (z_cam, metres), relative to the local origin; depth = -1 where the ray hits nothing.
+// that pixel; the nearest hit wins. Output per pixel: world x, y, z (TRUE height) and
+// depth (z_cam, metres) in double precision; NaN where the ray hits nothing.
 
 #include "camera_f64.glsl"
 
@@ -19,6 +19,7 @@ uniform ivec2 tile_origin;     // photo pixel of ids texel (1, 1)
 uniform ivec2 strip_origin;    // photo pixel of this dispatch's first output
 uniform ivec2 strip_size;      // width, height of the output strip
 
+uniform dvec3 world_origin;    // the local origin in world coordinates
 uniform int point_count;       // > 0: look up the listed points instead of a pixel grid
 
 layout(std430, binding = 0) buffer Out { dvec4 result[]; };
@@ -72,6 +73,8 @@ bool hit_triangle(uint code, dvec3 dir, inout double best_t) {
     return true;
 }
 
+const double NAN64 = packDouble2x32(uvec2(0u, 0x7FF80000u));
+
 void main() {
     ivec2 g = ivec2(gl_GlobalInvocationID.xy);
     if (g.x >= strip_size.x || g.y >= strip_size.y) return;
@@ -87,7 +90,7 @@ void main() {
         uv = dvec2(pix);
     }
     dvec3 dir;
-    if (!dcam_ray(uv, dir)) { result[index] = dvec4(0.0LF, 0.0LF, 0.0LF, -1.0LF); return; }
+    if (!dcam_ray(uv, dir)) { result[index] = dvec4(NAN64); return; }
     ivec2 t0 = pix - tile_origin + ivec2(1, 1);
     uint raw = texelFetch(ids, t0, 0).r;
     uint centre = raw & ID_MASK;
@@ -132,8 +135,9 @@ void main() {
         if (n.x < 0 || n.y < 0 || n.x >= grid_cols - 1 || n.y >= grid_rows - 1) continue;
         found = hit_triangle(code_of(n, i & 1), dir, best) || found;
     }
-    if (!found) { result[index] = dvec4(0.0LF, 0.0LF, 0.0LF, -1.0LF); return; }
+    if (!found) { result[index] = dvec4(NAN64); return; }
     dvec3 hit = dcam_C + best * dir;
     dvec2 d = hit.xy - dcam_C.xy;
-    result[index] = dvec4(hit.xy, hit.z + dcam_curv * dot(d, d), best);
+    result[index] = dvec4(hit.xy + world_origin.xy,
+                          hit.z + dcam_curv * dot(d, d) + world_origin.z, best);
 }

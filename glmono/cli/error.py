@@ -126,9 +126,9 @@ def _write_photo(emap, path, overwrite):
 
     W, H = emap.image_size
     nb = len(emap.band_names)
-    profile = dict(driver="GTiff", width=W, height=H, count=nb, dtype="float32",
-                   nodata=np.nan, tiled=True, blockxsize=256, blockysize=256,
-                   compress="deflate", predictor=3, BIGTIFF="IF_SAFER")
+    from ..io import GTIFF_OPTIONS
+
+    profile = dict(GTIFF_OPTIONS, width=W, height=H, count=nb, dtype="float32", nodata=np.nan)
     with atomic_path(path, overwrite=overwrite) as tmp:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", NotGeoreferencedWarning)
@@ -182,10 +182,11 @@ def _write_ortho(cam, terrain, emap, path, overwrite, scene):
 
     data = ortho_values(cam, terrain, emap, scene)
     rows, cols = terrain.shape
-    profile = dict(driver="GTiff", width=cols, height=rows, count=data.shape[0],
+    from ..io import GTIFF_OPTIONS
+
+    profile = dict(GTIFF_OPTIONS, width=cols, height=rows, count=data.shape[0],
                    dtype="float32", nodata=np.nan, crs=terrain.crs_wkt(),
-                   transform=terrain.transform, tiled=True, blockxsize=256, blockysize=256,
-                   compress="deflate", predictor=3)
+                   transform=terrain.transform)
     with atomic_path(path, overwrite=overwrite) as tmp:
         with rasterio.open(tmp, "w", **profile) as dst:
             dst.update_tags(**_tags(emap, "error-ortho"))

@@ -146,6 +146,7 @@ class Scene(GLResources):
         rf = camera.fold_radius
         _set(prog, "dcam_rfold", rf if math.isfinite(rf) else 1e300)
         _set(prog, "dcam_curv", camera.curvature_coefficient)
+        _set(prog, "world_origin", tuple(float(x) for x in self.origin))
 
     def set_grid_uniforms(self, prog):
         t = self.terrain
@@ -260,7 +261,6 @@ class ViewPass(GLResources):
                             tmp = np.empty((sh, w, 4))
                             buf.read_into(tmp, size=32 * w * sh)
                             block[...] = tmp
-                        self._to_world(block)
                         if progress is not None:
                             progress(w * sh)
                 finally:
@@ -315,19 +315,14 @@ class ViewPass(GLResources):
                         cs["point_count"].value = n
                         cs["strip_size"].value = (gw, gh)
                         cs.run((gw + 7) // 8, (gh + 7) // 8)
-                        block = np.frombuffer(res.read(), dtype=np.float64).reshape(n, 4).copy()
+                        block = np.frombuffer(res.read(), dtype=np.float64).reshape(n, 4)
                     finally:
                         pts.release()
                         res.release()
                         cs["point_count"].value = 0
-                    self._to_world(block)
                     out[part] = block
             finally:
                 ids.release()
                 depth.release()
         return out
 
-    def _to_world(self, block: np.ndarray) -> None:
-        miss = block[..., 3] < 0
-        block[..., :3] += self.scene.origin
-        block[miss] = np.nan
