@@ -40,12 +40,14 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, 
     W, H = cam.image_size
     with progress(total=W * H, desc="lut", quiet=quiet, unit="px") as bar:
         lut = compute_lut(cam, terrain, progress=bar.update)
-    hit = lut.hit
-    if not hit.any():
+    # the summary from every 4th pixel each way: cheap next to the LUT itself
+    sample = lut.data[::4, ::4]
+    hit = np.isfinite(sample[..., 3])
+    if not hit.any() and not np.isfinite(lut.data[..., 3]).any():
         log.warning("no pixel of the photo sees the terrain (sky, or the DEM is out of view)")
-    else:
-        d = np.linalg.norm(lut.xyz[hit] - cam.center, axis=1)
-        log.info("%d x %d pixels, %.1f %% see terrain at %.0f to %.0f m", W, H,
+    elif hit.any():
+        d = np.linalg.norm(sample[hit][:, :3] - cam.center, axis=1)
+        log.info("%d x %d pixels, about %.1f %% see terrain at %.0f to %.0f m", W, H,
                  100 * hit.mean(), d.min(), d.max())
     write_lut(lut, output, overwrite=overwrite)
     log.info("wrote %s", output)
