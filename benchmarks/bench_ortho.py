@@ -24,7 +24,7 @@ from glmono.gl.topdown import visibility_tolerance  # noqa: E402
 from glmono.lookup import compute_lut  # noqa: E402
 from glmono.ortho import ortho_grid, orthorectify, write_ortho  # noqa: E402
 from glmono.photo import Photo, read_photo  # noqa: E402
-from glmono.terrain import Terrain, load_dem_for_camera  # noqa: E402
+from glmono.terrain import Terrain, load_dem_for_cameras  # noqa: E402
 
 FINSE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "finse"
 
@@ -86,7 +86,7 @@ def main():
                      crs="EPSG:32632")
         t0 = time.perf_counter()
         photo = read_photo(FINSE / "2019-05-24_12-00_ori.jpg", cam.image_size)
-        ter = load_dem_for_camera(FINSE / "time_lapse_finse_DSM_midfilled.tif", cam,
+        ter = load_dem_for_cameras(FINSE / "time_lapse_finse_DSM_midfilled.tif", cam,
                                   dem_crs="EPSG:32632")
         print(f"Finse photo + DEM read: {time.perf_counter() - t0:.2f} s")
         case("Finse 4 m", photo, cam, ter, 4.0)

@@ -90,6 +90,8 @@ def tile_size_for(memory_limit: int = DEFAULT_MEMORY) -> int:
 
 
 def _scale(values: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    if values.dtype == dtype:  # rendered in the photo's own type already (8-bit)
+        return values
     if dtype.kind == "u":
         top = np.iinfo(dtype).max
         return np.clip(np.rint(values * top), 0, top).astype(dtype)
@@ -119,7 +121,8 @@ def iter_ortho(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
     tiles = list(grid.tiles(tile_size))
     with Scene.create(terrain, origin=camera.center) as scene, \
             DepthView(scene, camera) as depth, \
-            TopDownPass(scene, camera, depth, photo.array, resampling, max_distance) as td:
+            TopDownPass(scene, camera, depth, photo.array, resampling, max_distance,
+                        quality=quality) as td:
         for window in tiles:
             tile = td.render(grid, window)
             seen = tile.info[..., 0] > 0.5

@@ -43,7 +43,7 @@ def visible_cells(camera: Camera, terrain: Terrain, max_distance: float | None =
         try:
             with TopDownPass(scene, camera, depth, max_distance=max_distance) as td:
                 for c0, r0, w, h in grid.tiles(tile_size):
-                    tile = td.render(grid, (c0, r0, w, h), points=True)
+                    tile = td.render(grid, (c0, r0, w, h))
                     out[r0:r0 + h, c0:c0 + w] = tile.info[..., 0] > 0.5
         finally:
             if own_depth:

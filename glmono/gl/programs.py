@@ -28,16 +28,22 @@ def shader_source(name: str) -> str:
     return _INCLUDE.sub(lambda m: shader_source(m.group(1)), text)
 
 
-def _stage(source: str, define: str) -> str:
-    return f"{VERSION}#define {define}\n#line 1\n{source}"
+def _stage(source: str, define: str, defines: dict | None = None) -> str:
+    extra = "".join(f"#define {k} {v}\n" for k, v in (defines or {}).items())
+    return f"{VERSION}#define {define}\n{extra}#line 1\n{source}"
 
 
-def build_program(ctx, name: str):
-    """Compile a vertex+fragment program from one file."""
+def build_program(ctx, name: str, defines: dict | None = None):
+    """Compile a vertex+fragment program from one file.
+
+    defines : compile-time constants ({"NAME": value} → ``#define NAME value``), for
+    variants: llvmpipe runs every side of a run-time branch, so choices that are fixed for
+    a whole pass are better made when compiling.
+    """
     src = shader_source(name)
     try:
-        return ctx.program(vertex_shader=_stage(src, "VERTEX_SHADER"),
-                           fragment_shader=_stage(src, "FRAGMENT_SHADER"))
+        return ctx.program(vertex_shader=_stage(src, "VERTEX_SHADER", defines),
+                           fragment_shader=_stage(src, "FRAGMENT_SHADER", defines))
     except Exception as exc:
         raise RenderError(f"shader {name} failed to compile: {exc}") from None
 

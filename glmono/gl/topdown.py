@@ -12,7 +12,6 @@ All positions sent to GL are relative to the scene's local origin (see passes.Sc
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,11 +46,13 @@ def visibility_tolerance(cell_size: float, depth):
 class TopDownTile:
     """One rendered tile of the output grid (rows north to south).
 
-    color : (h, w, 4) float32 photo sample, normalized to [0, 1] for integer photos
-        (photo value / dtype max), 0 where not seen.
-    info : (h, w, 4) float32 = seen (1/0), distance to the camera (m), incidence angle
-        (degrees from the surface normal), ground size of a photo pixel (m: square root of
-        the map area one photo pixel covers). All 0 where there is no DEM.
+    color : (h, w, 4) photo sample, 0 where not seen: uint8 for 8-bit photos (the
+        sample itself), else float32 normalized to [0, 1] for integer photos (value /
+        dtype max) or the float value.
+    info : (h, w, 4) float32 with quality (else (h, w, 1)) = seen (1/0), distance to the
+        camera (m), incidence angle (degrees from the surface normal), ground size of a
+        photo pixel (m: square root of the map area one photo pixel covers). All 0 where
+        there is no DEM.
     """
 
     color: np.ndarray
@@ -114,16 +115,21 @@ class TopDownPass(GLResources):
     """
 
     def __init__(self, scene: Scene, camera: Camera, depth: DepthView, photo=None,
-                 resampling: str = "bilinear", max_distance: float | None = None):
+                 resampling: str = "bilinear", max_distance: float | None = None,
+                 quality: bool = False):
         if resampling not in RESAMPLING:
             raise InputError(f"--resampling: unknown method {resampling!r} "
                              f"(choose {', '.join(RESAMPLING)})")
         ctx = scene.ctx
         self.ctx, self.scene, self.camera, self.depth = ctx, scene, camera, depth
-        self.prog = build_program(ctx, "topdown.glsl")
+        self.quality = quality
+        self.prog = build_program(ctx, "topdown.glsl", {"RESAMPLING": RESAMPLING[resampling],
+                                                        "QUALITY": int(quality)})
         self.vao = ctx.vertex_array(self.prog, [])
         if photo is None:
             photo = np.zeros((1, 1, 1), np.uint8)
+        # 8-bit photos render into an 8-bit target (a quarter of the read-back)
+        self.color_dtype = "f1" if photo.dtype == np.uint8 else "f4"
         self.photo = photo_texture(ctx, photo, mipmaps=resampling == "area")
         self._objects = [self.photo, self.vao, self.prog]
         prog = self.prog
@@ -134,28 +140,17 @@ class TopDownPass(GLResources):
         prog["vis_tol"].value = (TOLERANCE_CELL_FACTOR * cell, TOLERANCE_RELATIVE)
         prog["far_m"].value = depth.far
         prog["photo_size"].value = tuple(float(v) for v in camera.image_size)
-        prog["resampling"].value = RESAMPLING[resampling]
         prog["max_dist"].value = float(max_distance) if max_distance else -1.0
         prog["heights"].value = 0
         prog["depth_map"].value = 1
         prog["photo"].value = 2
 
 
-    def _row_range(self, grid: OutputGrid, r0: int, h: int) -> tuple[int, int]:
-        """DEM centre rows [lo, hi] whose blocks can cover output rows r0 .. r0 + h."""
-        t = self.scene.terrain
-        rows = t.shape[0]
-        top = grid.top - r0 * grid.res_y
-        bottom = grid.top - (r0 + h) * grid.res_y
-        lo = int(math.floor((t.y0 - top) / t.dy - 0.5)) - 1
-        hi = int(math.ceil((t.y0 - bottom) / t.dy - 0.5)) + 1
-        return max(0, lo), min(rows - 1, hi)
-
-    def render(self, grid: OutputGrid, window, points: bool = False) -> TopDownTile:
+    def render(self, grid: OutputGrid, window) -> TopDownTile:
         """Render window (col0, row0, w, h) of ``grid`` (w, h <= 16384).
 
-        points : rasterise mesh vertices instead of triangles (for a grid equal to the
-        DEM's own, whose cell centres are the vertices: exact, no edge rules).
+        Each output cell centre takes the exact mesh point under it (on the DEM's own
+        grid: the cell's height itself).
         """
         c0, r0, w, h = window
         if w > MAX_TILE or h > MAX_TILE:
@@ -165,10 +160,8 @@ class TopDownPass(GLResources):
         prog["out_origin"].value = (grid.left - origin[0], grid.top - origin[1])
         prog["out_res"].value = (grid.res_x, grid.res_y)
         prog["tile_offset"].value = (c0, r0)
-        prog["tile_size"].value = (w, h)
-        prog["points_mode"].value = points
-        color = ctx.texture((w, h), 4, dtype="f4")
-        info = ctx.texture((w, h), 4, dtype="f4")
+        color = ctx.texture((w, h), 4, dtype=self.color_dtype)
+        info = ctx.texture((w, h), 4 if self.quality else 1, dtype="f4")
         fbo = ctx.framebuffer(color_attachments=[color, info])
         try:
             fbo.use()
@@ -179,18 +172,10 @@ class TopDownPass(GLResources):
             scene.heights.use(0)
             self.depth.texture.use(1)
             self.photo.use(2)
-            lo, hi = self._row_range(grid, r0, h)
-            cols = scene.terrain.shape[1]
-            if points:
-                first, count, mode = lo * cols, (hi - lo + 1) * cols, ctx.POINTS
-                ctx.point_size = 1.0
-            else:
-                first, count, mode = 6 * (cols - 1) * lo, 6 * (cols - 1) * (hi - lo), \
-                    ctx.TRIANGLES
-            if count > 0:
-                self.vao.render(mode=mode, vertices=count, first=first)
-            out_c = np.frombuffer(color.read(), dtype=np.float32).reshape(h, w, 4)
-            out_i = np.frombuffer(info.read(), dtype=np.float32).reshape(h, w, 4)
+            self.vao.render(mode=ctx.TRIANGLES, vertices=3)
+            out_c = np.frombuffer(color.read(), dtype=np.uint8 if self.color_dtype == "f1"
+                                  else np.float32).reshape(h, w, 4)
+            out_i = np.frombuffer(info.read(), dtype=np.float32).reshape(h, w, -1)
         finally:
             for obj in (fbo, color, info):
                 obj.release()
