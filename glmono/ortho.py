@@ -54,11 +54,12 @@ class Ortho:
 
 
 def ortho_grid(camera: Camera, terrain: Terrain, res=None, bounds=None,
-               max_distance: float | None = None, seen=None) -> OutputGrid:
+               max_distance: float | None = None, seen=None, scene=None) -> OutputGrid:
     """The output grid: ``bounds`` or the bounding box of the DEM cells the camera sees.
 
     res : cell size (m), default the DEM's (then aligned to the DEM's grid).
     seen : (rows, cols) bool cells seen (viewshed.visible_cells), computed when None.
+    scene : an existing passes.Scene of ``terrain`` to compute ``seen`` with (reused).
     Camera seeing nothing and no bounds: the wedge camera_view_bounds (empty output).
     """
     dem_grid = (terrain.x0, terrain.y0, terrain.dx, terrain.dy)
@@ -67,7 +68,7 @@ def ortho_grid(camera: Camera, terrain: Terrain, res=None, bounds=None,
         if seen is None:
             from .viewshed import visible_cells
 
-            seen = visible_cells(camera, terrain, max_distance)
+            seen = visible_cells(camera, terrain, max_distance, scene=scene)
         rr, cc = np.nonzero(seen)
         if rr.size:
             xs, ys = terrain.cell_centres()
@@ -98,13 +99,19 @@ def _scale(values: np.ndarray, dtype: np.dtype) -> np.ndarray:
 
 def iter_ortho(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
                resampling: str = "bilinear", max_distance: float | None = None,
-               quality: bool = False, tile_size: int | None = None, progress=None):
+               quality: bool = False, tile_size: int | None = None, progress=None,
+               scene=None):
     """Render ``grid`` tile by tile; yields (window, data, alpha, quality).
+
+    scene : an existing passes.Scene of ``terrain`` made with the camera's centre as its
+    origin (``Scene.create(terrain, origin=camera.center)``); reused, not released.
 
     window : (col0, row0, w, h); data : (bands, h, w) photo dtype; alpha : (h, w) in the
     photo dtype (0 or its maximum: 1.0 for float photos; times the photo's own alpha
     when it has one); quality : (3, h, w) float32 or None.
     """
+    import contextlib
+
     from .gl.passes import Scene
     from .gl.topdown import DepthView, TopDownPass
 
@@ -117,9 +124,9 @@ def iter_ortho(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
     dtype = photo.dtype
     amax = np.iinfo(dtype).max if dtype.kind == "u" else 1.0
     tiles = list(grid.tiles(tile_size))
-    with Scene.create(terrain, origin=camera.center) as scene, \
-            DepthView(scene, camera) as depth, \
-            TopDownPass(scene, camera, depth, photo.array, resampling, max_distance) as td:
+    own = Scene.create(terrain, origin=camera.center) if scene is None else None
+    with own or contextlib.nullcontext(), DepthView(own or scene, camera) as depth, \
+            TopDownPass(own or scene, camera, depth, photo.array, resampling, max_distance) as td:
         for window in tiles:
             tile = td.render(grid, window)
             seen = tile.info[..., 0] > 0.5
@@ -169,13 +176,17 @@ def write_ortho(path, photo: Photo, camera: Camera, terrain: Terrain, res=None,
                 bounds=None, max_distance: float | None = None,
                 resampling: str = "bilinear", quality_path=None, cog: bool = False,
                 overwrite: bool = False, tile_size: int | None = None,
-                progress_factory=None) -> OutputGrid:
+                progress_factory=None, *, grid: OutputGrid | None = None, scene=None,
+                source=None) -> OutputGrid:
     """Render and write the orthophoto (and the quality raster) window by window.
 
     Both files are written to temporary names and renamed at the end (nothing is left
     behind on error). cog : write a Cloud Optimized GeoTIFF (GDAL's COG driver, with
     overviews). progress_factory : callable(total) returning a context-managed bar with
     ``update(n)`` (glmono.cli.options.progress), or None. Returns the grid.
+    grid : the output grid when already known (else :func:`ortho_grid`); scene : a Scene
+    to reuse (see :func:`iter_ortho`); source : callable(grid, quality, progress) yielding
+    what :func:`iter_ortho` yields, in its place (the batch time-lapse path).
     """
     import contextlib
 
@@ -187,7 +198,11 @@ def write_ortho(path, photo: Photo, camera: Camera, terrain: Terrain, res=None,
     check_output(path, overwrite)
     if quality_path is not None:
         check_output(quality_path, overwrite)
-    grid = ortho_grid(camera, terrain, res, bounds, max_distance)
+    grid = grid or ortho_grid(camera, terrain, res, bounds, max_distance, scene=scene)
+    if source is None:
+        def source(grid, quality, progress):
+            return iter_ortho(photo, camera, terrain, grid, resampling, max_distance,
+                              quality, tile_size, progress, scene=scene)
     n = photo.color_bands
     names = photo.band_names[:n]
     ci = [getattr(ColorInterp, b) for b in names] + [ColorInterp.alpha]
@@ -217,9 +232,8 @@ def write_ortho(path, photo: Photo, camera: Camera, terrain: Terrain, res=None,
                 qdst.update_tags(GLMONO_PRODUCT="ortho-quality")
             bar = stack.enter_context(progress_factory(tiles)) if progress_factory else None
             seen_any = False
-            for (c0, r0, w, h), d, a, q in iter_ortho(
-                    photo, camera, terrain, grid, resampling, max_distance,
-                    qdst is not None, tile_size, bar.update if bar is not None else None):
+            for (c0, r0, w, h), d, a, q in source(
+                    grid, qdst is not None, bar.update if bar is not None else None):
                 win = rasterio.windows.Window(c0, r0, w, h)
                 dst.write(d, indexes=list(range(1, n + 1)), window=win)
                 dst.write(a, indexes=n + 1, window=win)

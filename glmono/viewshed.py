@@ -63,13 +63,15 @@ def viewshed(camera: Camera, terrain: Terrain, max_distance: float | None = None
 
 def write_viewshed(path, cameras: list[Camera], dem_path, dem_crs=None,
                    max_distance: float | None = None, overwrite: bool = False,
-                   progress=None) -> np.ndarray:
+                   progress=None, scenes=None) -> np.ndarray:
     """Write the (shared) viewshed of ``cameras`` on the DEM's grid; returns it.
 
     With several cameras a cell is 1 when every camera sees it. The output covers the
     whole DEM grid (each camera's DEM window is read around what it can see); cells
     outside every window are 0, DEM nodata is 255. A DEM in a geographic CRS is
     reprojected (terrain.load_dem) and the output is on the reprojected grid.
+    scenes : optional passes.Scene per camera (its terrain is that camera's DEM window,
+    as load_dem_for_cameras reads it); reused instead of reading the DEM again.
     """
     import rasterio
 
@@ -78,7 +80,11 @@ def write_viewshed(path, cameras: list[Camera], dem_path, dem_crs=None,
 
     check_output(path, overwrite)
     name = os.fspath(dem_path)
-    terrains = [load_dem_for_cameras(name, cam, dem_crs, max_distance) for cam in cameras]
+    if scenes is None:
+        scenes = [None] * len(cameras)
+        terrains = [load_dem_for_cameras(name, cam, dem_crs, max_distance) for cam in cameras]
+    else:
+        terrains = [s.terrain for s in scenes]
     with rasterio.open(name) as src:
         projected = terrains[0].crs.is_projected and (src.crs is None or
                                                       not src.crs.is_geographic)
@@ -98,8 +104,8 @@ def write_viewshed(path, cameras: list[Camera], dem_path, dem_crs=None,
         rows, cols = t0.shape
         valid = np.isfinite(t0.heights)
     seen = np.ones((rows, cols), bool)
-    for i, (cam, ter) in enumerate(zip(cameras, terrains, strict=True)):
-        mask = visible_cells(cam, ter, max_distance)
+    for i, (cam, ter, scene) in enumerate(zip(cameras, terrains, scenes, strict=True)):
+        mask = visible_cells(cam, ter, max_distance, scene=scene)
         c0 = int(round((ter.x0 - x0) / dx))
         r0 = int(round((y0 - ter.y0) / dy))
         full = np.zeros((rows, cols), bool)
