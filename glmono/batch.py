@@ -87,7 +87,7 @@ KEYS = {
     "lut_format": str, "vectors": "paths", "qgis_y": bool, "depth_jump": float,
     "pixel_sigma": float, "dem_sigma": float, "stride": int, "error_ortho_grid": bool,
     "gcp_columns": str, "gcp_crs": str, "robust": bool, "free": str, "fix": str,
-    "loo": bool, "timelapse": str, "_crash_once": "path",
+    "loo": bool, "timelapse": str, "_crash_once": str,
 }
 DEFAULTS = {"resampling": "bilinear", "lut_format": "tif", "depth_jump": 0.05,
             "pixel_sigma": 1.0, "dem_sigma": 0.5, "stride": 4, "no_curvature": False,
@@ -307,10 +307,14 @@ def is_complete(path) -> bool:
     try:
         ext = p.suffix.lower()
         if ext in (".tif", ".tiff"):
+            import warnings
+
             import rasterio
 
-            with rasterio.open(p) as src:
-                src.read(1, window=((src.height - 1, src.height), (0, src.width)))
+            with warnings.catch_warnings():  # LUTs and error maps: photo geometry
+                warnings.simplefilter("ignore")
+                with rasterio.open(p) as src:
+                    src.read(1, window=((src.height - 1, src.height), (0, src.width)))
         elif ext == ".npz":
             with np.load(p) as f:
                 f["depth"]
