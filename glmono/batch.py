@@ -60,6 +60,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import csv
+import functools
 import json
 import logging
 import math
@@ -332,7 +333,7 @@ def is_complete(path) -> bool:
 # --------------------------------------------------------------- per-worker state (caches)
 
 _LOCK = threading.RLock()  # one GL context per process: GL work of threads is serialised
-_CACHE_SIZE = {"terrain": 4, "scene": 4, "sampling": 2}
+_CACHE_SIZE = {"terrain": 4, "scene": 4, "sampling": 2, "grid": 16}
 _caches: dict[str, collections.OrderedDict] = {k: collections.OrderedDict()
                                                for k in _CACHE_SIZE}
 
@@ -446,6 +447,26 @@ class SamplingMap:
         return cls(grid, np.concatenate(cells), np.concatenate(us), np.concatenate(vs),
                    resampling, (W, H))
 
+    @functools.cached_property
+    def _nearest(self):
+        W = self.image_size[0]
+        return self.v.astype(np.intp) * W + self.u.astype(np.intp)
+
+    @functools.cached_property
+    def _bilinear(self):
+        """Flat indices of the 4 neighbours and the weights (n, 1) along u and v."""
+        W, H = self.image_size
+        u0, v0 = np.floor(self.u), np.floor(self.v)
+        i0, j0 = u0.astype(np.intp), v0.astype(np.intp)
+        i1, j1 = np.minimum(i0 + 1, W - 1), np.minimum(j0 + 1, H - 1)
+        keys = (j0 * W + i0, j0 * W + i1, j1 * W + i0, j1 * W + i1)
+        return keys, (self.u - u0)[:, None], (self.v - v0)[:, None]
+
+    @functools.cached_property
+    def _weights8(self):
+        _, a, b = self._bilinear
+        return np.rint(a * 256).astype(np.int32), np.rint(b * 256).astype(np.int32)
+
     @property
     def nbytes(self) -> int:
         return self.cells.nbytes + self.u.nbytes + self.v.nbytes
@@ -459,26 +480,17 @@ class SamplingMap:
                              f"image_size is {self.image_size[0]}x{self.image_size[1]}")
         flat = array.reshape(H * W, -1)
         if self.resampling == "nearest":
-            return flat[self.v.astype(np.int64) * W + self.u.astype(np.int64)]
-        u0 = np.floor(self.u)
-        v0 = np.floor(self.v)
-        a = (self.u - u0)[:, None]
-        b = (self.v - v0)[:, None]
-        i0 = u0.astype(np.int64)
-        j0 = v0.astype(np.int64)
-        i1 = np.minimum(i0 + 1, W - 1)
-        j1 = np.minimum(j0 + 1, H - 1)
-        p00, p01 = flat[j0 * W + i0], flat[j0 * W + i1]
-        p10, p11 = flat[j1 * W + i0], flat[j1 * W + i1]
+            return flat[self._nearest]
+        (k00, k01, k10, k11), a, b = self._bilinear
+        p00, p01, p10, p11 = flat[k00], flat[k01], flat[k10], flat[k11]
         if array.dtype == np.uint8:
             # the renderer's 8-bit filter (llvmpipe; GPUs alike): weights rounded to
             # 1/256, fixed-point lerps x0 + ((x1 - x0) w + 128) >> 8
-            wa = np.rint(a * 256).astype(np.int32)
-            wb = np.rint(b * 256).astype(np.int32)
+            wa, wb = self._weights8
 
             def lerp(x0, x1, w):
-                x0 = x0.astype(np.int32)
-                return x0 + (((x1.astype(np.int32) - x0) * w + 128) >> 8)
+                x0 = x0.astype(np.int16)
+                return x0 + (((x1.astype(np.int16) - x0).astype(np.int32) * w + 128) >> 8)
 
             return lerp(lerp(p00, p01, wa), lerp(p10, p11, wa), wb).astype(np.uint8)
         top = p00 * (1 - a) + p01 * a
@@ -511,11 +523,18 @@ class SamplingMap:
                    np.ascontiguousarray(alpha[r0:r0 + h, c0:c0 + w]), None)
 
 
+def _timelapse_key(job: Job, terrain) -> tuple:
+    """What a time-lapse group's grid and sampling map depend on."""
+    cam = job.get("camera")
+    return (job.get("timelapse"), os.path.abspath(cam), os.stat(cam).st_mtime_ns,
+            job.get("no_curvature"), terrain.source, os.stat(job.get("dem")).st_mtime_ns,
+            terrain.x0, terrain.y0, terrain.dx, terrain.dy, terrain.shape, job.get("res"),
+            job.get("bounds"),
+            job.get("resampling"), job.get("max_distance"))
+
+
 def _sampling_map(job: Job, camera, terrain, scene, grid):
-    key = (job.get("timelapse"), os.path.abspath(job.get("camera")),
-           os.stat(job.get("camera")).st_mtime_ns, job.get("dem"), job.get("res"),
-           job.get("bounds"), job.get("resampling"), job.get("max_distance"),
-           grid)
+    key = _timelapse_key(job, terrain) + (grid,)
     return _cached("sampling", key, lambda: SamplingMap.render(
         camera, scene, grid, job.get("resampling"), job.get("max_distance")))
 
@@ -554,7 +573,8 @@ def _make(job: Job, product: str, camera_path: str, paths: list[Path]) -> None:
         with _LOCK:
             terrain = _terrain(job, cam)
             scene = _scene(terrain, cam)
-            grid = _ortho_grid(job, cam, terrain, scene)
+            grid = _cached("grid", _timelapse_key(job, terrain),
+                           lambda: _ortho_grid(job, cam, terrain, scene))
             smap = _sampling_map(job, cam, terrain, scene, grid)
         from .ortho import write_ortho
 
