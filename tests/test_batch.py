@@ -341,3 +341,14 @@ def test_manifest_csv_defaults_and_timelapse_checks(scene, tmp_path):
     with pytest.raises(ManifestError, match="row 2: job id 'frame0' repeats row 1"):
         read_manifest(tmp_path / "m.csv")
     assert os.path.isabs(job.get("photo"))
+
+
+def test_cli_bad_manifest_is_one_line_before_any_cluster(tmp_path):
+    (tmp_path / "m.csv").write_text("photo,camera,dem,products\nx.jpg,c.json,d.tif,ortho\n")
+    r = CliRunner().invoke(cli, ["batch", str(tmp_path / "m.csv"), "-o", str(tmp_path / "o")])
+    assert r.exit_code == 1
+    assert r.output.strip().splitlines() == [
+        f"Error: m.csv row 1: photo {tmp_path / 'x.jpg'} not found"]
+    r = CliRunner().invoke(cli, ["batch", str(tmp_path / "m.csv"), "-o", str(tmp_path / "o"),
+                                 "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"])
+    assert r.exit_code == 1 and "either --scheduler or --workers" in r.output

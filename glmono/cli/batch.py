@@ -53,7 +53,12 @@ def command(manifest, outdir, scheduler, workers, resume, retries, verbose, quie
     log.info("%s: %d jobs, %d products", manifest, len(jobs), n_products)
     with dask_client(scheduler, workers, dashboard=verbose) as client:
         if verbose:
-            log.info("Dask dashboard: %s", client.dashboard_link)
+            import importlib.util
+
+            if scheduler or importlib.util.find_spec("bokeh") is not None:
+                log.info("Dask dashboard: %s", client.dashboard_link)
+            else:
+                log.info("Dask dashboard: not served (pip install bokeh to get one)")
         with progress(total=n_products, desc="batch", quiet=quiet, unit="product") as bar:
             report = run_batch(jobs, outdir, client, resume=resume, retries=retries,
                                progress=bar)
