@@ -26,6 +26,7 @@ from .programs import build_compute, build_program
 MAX_TILE = 16384
 #: the SSBO of one refine dispatch holds at most this many bytes (llvmpipe's limit)
 MAX_SSBO_BYTES = 128 * 1024 * 1024
+GL_CLIP_DISTANCE0 = 0x3000
 
 
 def _mat3(R) -> tuple:
@@ -74,6 +75,7 @@ class Scene(GLResources):
     origin: np.ndarray
     ctx: object
     heights: object
+    row_indices: object = None
 
     @classmethod
     def create(cls, terrain: Terrain, origin=None, ctx=None) -> Scene:
@@ -95,10 +97,10 @@ class Scene(GLResources):
         tex = ctx.texture((cols, rows), 2, data=pair.tobytes(), dtype="f4")
         tex.filter = (ctx.NEAREST if hasattr(ctx, "NEAREST") else 0x2600,) * 2
         tex.repeat_x = tex.repeat_y = False
-        return cls(terrain, origin, ctx, tex)
+        return cls(terrain, origin, ctx, tex, ctx.buffer(row_indices(cols).tobytes()))
 
     def __post_init__(self):
-        self._objects = [self.heights]
+        self._objects = [self.heights] + ([self.row_indices] if self.row_indices else [])
 
     @property
     def grid_origin(self) -> tuple[float, float]:
@@ -111,11 +113,21 @@ class Scene(GLResources):
         rows, cols = self.terrain.shape
         return 2 * (rows - 1) * (cols - 1)
 
+    def mesh_vertex_array(self, prog):
+        """A vertex array for view_ids.glsl's layout: no attributes, the shared row
+        index buffer (see :func:`row_indices`)."""
+        return self.ctx.vertex_array(prog, [], index_buffer=self.row_indices,
+                                     index_element_size=4)
+
     def draw_mesh(self, vao) -> None:
-        """Draw the whole mesh with a buffer-less program of view_ids.glsl's layout:
-        one instance per row of cells, 6 vertices per cell."""
+        """Draw the whole mesh: one instance per row of cells, 6 indices per cell, with
+        holes clipped away (GL_CLIP_DISTANCE0 on while drawing)."""
         rows, cols = self.terrain.shape
-        vao.render(mode=self.ctx.TRIANGLES, vertices=6 * (cols - 1), instances=rows - 1)
+        self.ctx.enable_direct(GL_CLIP_DISTANCE0)
+        try:
+            vao.render(mode=self.ctx.TRIANGLES, vertices=6 * (cols - 1), instances=rows - 1)
+        finally:
+            self.ctx.disable_direct(GL_CLIP_DISTANCE0)
 
     def depth_range(self, camera: Camera) -> tuple[float, float]:
         """(near, far) in metres along the optical axis covering the whole terrain."""
@@ -159,6 +171,19 @@ class Scene(GLResources):
         _set(prog, "grid_rows", t.shape[0])
 
 
+def row_indices(cols: int) -> np.ndarray:
+    """Index buffer of one row of cells, shared by every row (view_ids.glsl).
+
+    Index c < cols is the centre (row, c), cols + c the centre (row + 1, c); for each
+    cell c the triangles half 0 = (r,c), (r+1,c), (r+1,c+1) and half 1 = (r,c),
+    (r+1,c+1), (r,c+1) of glmono/terrain.py, in that order (triangle 2 c + half).
+    """
+    c = np.arange(cols - 1, dtype=np.uint32)
+    top, bottom = c, cols + c
+    tris = np.stack([top, bottom, bottom + 1, top, bottom + 1, top + 1], axis=1)
+    return np.ascontiguousarray(tris.ravel(), dtype=np.uint32)
+
+
 def photo_tiles(width: int, height: int, tile: int = MAX_TILE - 2):
     """Tiles (u0, v0, w, h) covering a width x height photo, each at most tile a side."""
     for v0 in range(0, height, tile):
@@ -177,7 +202,7 @@ class ViewPass(GLResources):
         ctx = scene.ctx
         self.ctx = ctx
         self.ids_prog = build_program(ctx, "view_ids.glsl")
-        self.vao = ctx.vertex_array(self.ids_prog, [])
+        self.vao = scene.mesh_vertex_array(self.ids_prog)
         self._objects = [self.vao, self.ids_prog]
         self._refine = None
 
