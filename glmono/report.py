@@ -14,22 +14,28 @@ UNITS = {"x": "m", "y": "m", "z": "m", "pan": "deg", "tilt": "deg", "roll": "deg
          "p2": ""}
 
 
-def residual_table(result: CalibrationResult) -> str:
+def residual_table(result: CalibrationResult, on_dem=None) -> str:
     """The per-GCP table, RMSEs, parameters with sigma, and warnings, as text lines.
 
-    du, dv: projected minus measured pixel position; |r| its length; m: the cross-range
-    error at the GCP's distance (see :func:`glmono.calibrate.residuals_m`).
+    du, dv: projected minus measured pixel position; |r| its length; ground m: the
+    cross-range error at the GCP's distance (see :func:`glmono.calibrate.residuals_m`).
+    on_dem : optional (landing_m, sigma_m) arrays from a DEM (:func:`gcp_ground_checks`):
+    the distance from the GCP to where its measured pixel lands on the DEM, and the
+    expected 1-sigma ground error there (sqrt(trace) of the horizontal covariance).
     """
     g = result.gcps
     width = max([2] + [len(i) for i in g.ids])
-    lines = [f"{'id':<{width}}  role     du px    dv px   |r| px  ground m  flag"]
-    for i, (du, dv), m, used, chk, out in zip(g.ids, result.residuals_px, result.residuals_m,
-                                              g.use, result.check, result.outlier,
-                                              strict=True):
+    extra = "  on DEM m  sigma m" if on_dem is not None else ""
+    lines = [f"{'id':<{width}}  role     du px    dv px   |r| px  ground m{extra}  flag"]
+    land, sig = on_dem if on_dem is not None else (None, None)
+    for k, (i, (du, dv), m, used, chk, out) in enumerate(zip(
+            g.ids, result.residuals_px, result.residuals_m, g.use, result.check,
+            result.outlier, strict=True)):
         role = "check" if chk and not used else "used" if used else "unused"
         flag = "OUTLIER" if out else ""
+        cols = f" {land[k]:9.3f} {sig[k]:8.3f}" if on_dem is not None else ""
         lines.append(f"{i:<{width}}  {role:<6} {du:8.2f} {dv:8.2f} {math.hypot(du, dv):8.2f}"
-                     f" {m:9.3f}  {flag}")
+                     f" {m:9.3f}{cols}  {flag}")
     lines.append("")
     lines.append(f"RMSE {result.rmse_px:.3f} px over {g.n_used} GCPs"
                  + (f"; check points {result.check_rmse_px:.3f} px"
@@ -52,6 +58,25 @@ def residual_table(result: CalibrationResult) -> str:
     for w in result.warnings:
         lines.append(f"warning: {w}")
     return "\n".join(lines)
+
+
+def gcp_ground_checks(result: CalibrationResult, terrain) -> tuple[np.ndarray, np.ndarray]:
+    """Per GCP, with a DEM: (landing_m, sigma_m).
+
+    landing_m : 3-D distance (m) from the GCP's world position to where the ray of its
+        MEASURED pixel meets the DEM (NaN when it meets no terrain);
+    sigma_m : the expected 1-sigma horizontal ground error of a point picked there
+        (camera covariance and the GCP's sigma_px pointing; sqrt(trace), metres).
+    """
+    from .lookup import pixel_to_world
+    from .uncertainty import ground_sigma_at
+
+    g = result.gcps
+    cam = result.camera
+    pts = pixel_to_world(cam, terrain, g.uv)
+    landing = np.linalg.norm(pts[:, :3] - g.xyz, axis=1)
+    sigma = ground_sigma_at(cam, terrain, g.uv, pixel_sigma=g.sigma_px).sigma_h
+    return landing, np.asarray(sigma, dtype=float)
 
 
 def _nice_scale(raw: float) -> float:

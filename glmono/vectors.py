@@ -82,6 +82,18 @@ class Layer:
         return Layer(geometry, list(self.fields), list(cols),
                      self.crs if crs is ... else crs, self.geometry_type)
 
+    def with_columns(self, new: dict) -> Layer:
+        """A layer with fields added (or replaced): {name: (n,) array}."""
+        fields, cols = list(self.fields), list(self.columns)
+        for name, values in new.items():
+            values = np.asarray(values)
+            if name in fields:
+                cols[fields.index(name)] = values
+            else:
+                fields.append(name)
+                cols.append(values)
+        return Layer(self.geometry, fields, cols, self.crs, self.geometry_type)
+
 
 def flip_y(geometry):
     """Swap between photo (u, v) and QGIS's (u, −v) form (its own inverse)."""

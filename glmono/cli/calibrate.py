@@ -118,13 +118,28 @@ def command(gcps_path, photo, image_size, dem_path, dem_crs, crs, gcp_crs, colum
     result = calibrate(gcps, size, free=free_names, fixed=fix_names, initial=initial,
                        priors=priors, robust=robust, terrain=terrain,
                        curvature=not no_curvature, crs=target, loo=not no_loo)
-    click.echo(residual_table(result))
+    on_dem = None
+    record = dict(result.camera.calibration, gcp_file=str(gcps_path))
+    if terrain is not None:
+        from ..report import gcp_ground_checks
+
+        on_dem = gcp_ground_checks(result, terrain)
+        record["gcps"] = [dict(entry, landing_m=_num(land), ground_sigma_m=_num(sig))
+                          for entry, land, sig in zip(record["gcps"], *on_dem, strict=True)]
+    click.echo(residual_table(result, on_dem))
     if report_path is not None:
         plot_residuals(result, report_path, photo=photo, overwrite=overwrite)
         log.info("wrote %s", report_path)
-    with_source = dict(result.camera.calibration, gcp_file=str(gcps_path))
+    with_source = record
     result.camera.replace(calibration=with_source).save(output)
     log.info("wrote %s", output)
+
+
+def _num(x) -> float | None:
+    """A JSON-safe float (None for NaN)."""
+    import math
+
+    return float(x) if math.isfinite(float(x)) else None
 
 
 def _image_size(photo, image_size, init_cam):

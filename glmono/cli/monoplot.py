@@ -16,10 +16,18 @@ from .options import dem_options, handle_errors, output_options, verbosity
               help="The input was drawn in QGIS on the un-georeferenced photo (y = -row).")
 @click.option("--depth-jump", type=float, default=0.05, show_default=True,
               help="Relative depth step between neighbouring pixels that counts as an edge.")
+@click.option("--sigma", "with_sigma", is_flag=True,
+              help="Add each feature's expected 1-sigma ground error (median and largest "
+                   "over its vertices, metres) as fields sigma_h_med_m and sigma_h_max_m.")
+@click.option("--pixel-sigma", type=click.FloatRange(min=0), default=1.0, show_default=True,
+              help="Pointing precision of the drawing (pixels), for --sigma.")
+@click.option("--dem-sigma", type=click.FloatRange(min=0), default=0.0, show_default=True,
+              help="Vertical DEM error (metres), for --sigma.")
 @verbosity
 @handle_errors
 def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, output,
-            overwrite, qgis_y, depth_jump, verbose, quiet):
+            overwrite, qgis_y, depth_jump, with_sigma, pixel_sigma, dem_sigma, verbose,
+            quiet):
     """Map points, lines and polygons drawn on the photo (pixel coordinates, v down) onto
     the DEM. Writes them in the DEM's CRS with true heights as Z (.gpkg, .shp, .geojson).
     Polygons keep only the ground the camera saw inside them; lines are split where they
@@ -38,4 +46,33 @@ def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, outp
     report(res, "see no terrain", len(layer))
     keep = np.array([g is not None for g in res.geometry], dtype=bool)
     out = layer.replace(res.geometry, keep=keep, crs=terrain.crs.to_wkt())
+    if with_sigma:
+        med, top = feature_sigma(cam, terrain, layer.geometry, pixel_sigma, dem_sigma)
+        out = out.with_columns({"sigma_h_med_m": med[keep], "sigma_h_max_m": top[keep]})
     write_vectors(output, out, overwrite=overwrite)
+
+
+def feature_sigma(camera, terrain, photo_geometries, pixel_sigma, dem_sigma):
+    """Per feature: median and largest expected 1-sigma horizontal ground error (m) over
+    its vertices drawn on the photo (camera covariance, pointing, DEM; see
+    glmono.uncertainty.vertex_sigma). NaN where no vertex sees terrain."""
+    import numpy as np
+    import shapely
+
+    from ..uncertainty import covariance_from_camera, vertex_sigma
+
+    names, _ = covariance_from_camera(camera)
+    cov = "camera" if names else None
+    uv, owner = shapely.get_coordinates(np.asarray(photo_geometries, dtype=object),
+                                        return_index=True)
+    n = len(photo_geometries)
+    sig = vertex_sigma(camera, terrain, uv, covariance=cov, pixel_sigma=pixel_sigma,
+                       dem_sigma=dem_sigma)["sigma_h"] if len(uv) else np.zeros(0)
+    med = np.full(n, np.nan)
+    top = np.full(n, np.nan)
+    for i in range(n):
+        s = sig[owner == i]
+        s = s[np.isfinite(s)]
+        if s.size:
+            med[i], top[i] = np.median(s), s.max()
+    return med, top
