@@ -1,7 +1,6 @@
 """Uncertainty attached to outputs: calibrate's per-GCP ground checks with a DEM and
 monoplot --sigma, against the library functions and the geometry they report on."""
 
-import json
 
 import numpy as np
 import pytest
