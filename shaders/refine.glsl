@@ -99,26 +99,30 @@ void main() {
     bool found = false;
     if (centre != 0u) found = hit_triangle(centre - 1u, dir, best);
     // The triangles seen by the 8 neighbouring pixels: tested where the centre missed,
-    // and next to large triangles where a neighbour shows another part of the surface (a
-    // silhouette): there the rasterised straight edges may be off the true, distorted
-    // edges by a fraction of a pixel, and the neighbour's triangle may hide this ray.
-    // Elsewhere rasterisation put the pixel centre in the right triangle (the view pass
-    // samples the distorted photo at the pixel centres).
+    // and, around a large centre triangle, where a neighbour shows another part of the
+    // surface (a silhouette): there the rasterised straight edges may be off the true,
+    // distorted edges by more than EDGE_SAG_PX (glmono/gl/passes.py), and the
+    // neighbour's triangle may hide this ray. Elsewhere rasterisation put the pixel
+    // centre in the right triangle (the view pass samples the distorted photo at the
+    // pixel centres).
     // (Candidates are collected first and tested in loops: llvmpipe runs both sides of a
     // divergent `if` for every lane, but leaves a loop once no lane needs it.)
     ivec2 rc0 = cell_of(centre);
     uint first = centre;
     uint cand[8];
     int ncand = 0;
-    for (int dy = -1; dy <= 1; dy++) {
-        for (int dx = -1; dx <= 1; dx++) {
+    // (a loop that no lane needs is skipped: a hit on a small triangle needs nothing)
+    int nlook = (!found || large) ? 9 : 0;
+    for (int i = 0; i < nlook; i++) {
+        {
+            int dx = i % 3 - 1, dy = i / 3 - 1;
             if (dx == 0 && dy == 0) continue;
             uint r = texelFetch(ids, t0 + ivec2(dx, dy), 0).r;
             uint id = r & ID_MASK;
             if (id == 0u || id == centre) continue;
             if (first == 0u) first = id;
             ivec2 d = abs(cell_of(id) - rc0);
-            bool needed = !found || ((large || r > ID_MASK) && max(d.x, d.y) > 1);
+            bool needed = !found || max(d.x, d.y) > 1;
             bool dup = false;
             for (int j = 0; j < ncand; j++) dup = dup || cand[j] == id;
             if (needed && !dup) cand[ncand++] = id;

@@ -3,7 +3,8 @@
 // row << 16 | col << 1 | half (the cell's row and column and the half of the cell as in
 // glmono/terrain.py; shifts decode it, no integer division), and in bit 31 a flag set
 // where the triangle spans more than ~2 pixels (only there can the straight edges of the
-// rasterised triangle differ measurably from the curved edges that distortion makes);
+// rasterised triangle differ measurably from the curved edges that distortion makes:
+// large_px, from glmono.gl.passes.large_triangle_px);
 // depth = z_cam / far.
 // The mesh is drawn instanced, one instance per row of cells (gl_InstanceID = row), with
 // one index buffer shared by all rows: index c < cols is the centre (row, c), index
@@ -21,6 +22,7 @@ uniform int grid_cols;
 uniform vec4 tile;           // u0 - 0.5, v0 - 0.5, width, height of the tile in pixels
 uniform float near_m;
 uniform float far_m;
+uniform float large_px;      // triangles wider than this (pixels) are flagged large
 
 #if defined VERTEX_SHADER
 out float v_depth;
@@ -56,7 +58,7 @@ void main() {
     // ground distance covered by one pixel step here vs the cell size
     vec2 gx = dFdx(v_ground), gy = dFdy(v_ground);
     float footprint = max(length(gx), length(gy));
-    bool large = footprint < 0.5 * min(abs(grid_step.x), abs(grid_step.y));
+    bool large = footprint * large_px < min(abs(grid_step.x), abs(grid_step.y));
     uint code = v_row << 16 | uint(gl_PrimitiveID);
     triangle = (code + 1u) | (large ? 0x80000000u : 0u);
     gl_FragDepth = clamp(v_depth / far_m, 0.0, 1.0);

@@ -61,6 +61,29 @@ def extension_radius(camera: Camera) -> float:
     return r_lim
 
 
+#: how far (pixels) a rasterised straight triangle edge may lie from the true, distorted
+#: edge before the refine pass checks the neighbouring pixels' triangles too
+EDGE_SAG_PX = 0.01
+
+
+def large_triangle_px(camera: Camera) -> float:
+    """Side (pixels) above which a triangle's rasterised edges may sag more than
+    EDGE_SAG_PX from the true, distorted edges (inf for a pinhole camera).
+
+    The sag of a straight edge of length L under a mapping of curvature kappa (1/px) is
+    about kappa L^2 / 8; kappa is bounded by the distortion's second derivative over
+    the frame: (6 k1 r + 20 k2 r^3 + 42 k3 r^5) / f for the radial part, 6 (|p1| + |p2|)
+    / f for the tangential one.
+    """
+    if not camera.has_distortion:
+        return math.inf
+    r = np.linspace(0.0, extension_radius(camera), 256)
+    radial = np.abs(6 * camera.k1 * r + 20 * camera.k2 * r ** 3 + 42 * camera.k3 * r ** 5)
+    kappa = (radial.max() + 6 * (abs(camera.p1) + abs(camera.p2))) / min(camera.f,
+                                                                         camera.focal_y)
+    return math.sqrt(8 * EDGE_SAG_PX / kappa) if kappa > 0 else math.inf
+
+
 @dataclass
 class Scene(GLResources):
     """A terrain uploaded to the GL context, relative to a local origin.
@@ -241,6 +264,7 @@ class ViewPass(GLResources):
             near, far = scene.depth_range(camera)
             prog["near_m"].value = near
             prog["far_m"].value = far
+            prog["large_px"].value = min(large_triangle_px(camera), 1e30)
             prog["tile"].value = (u0 - margin - 0.5, v0 - margin - 0.5, float(tw), float(th))
             scene.heights.use(0)
             prog["heights"].value = 0
