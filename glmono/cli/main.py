@@ -13,7 +13,7 @@ import click
 
 #: subcommand modules in glmono/cli, in the order ``--help`` shows them
 SUBCOMMANDS = ["demo", "calibrate", "render", "lut", "ortho", "viewshed", "monoplot",
-               "project", "transfer", "area", "error"]
+               "project", "transfer", "area", "error", "serve"]
 
 
 class GlmonoGroup(click.Group):

@@ -1,0 +1,449 @@
+"""The FastAPI application of ``glmono serve`` (see :func:`create_app`).
+
+Every endpoint is under ``/api``; the single-page front end is served from ``static/``.
+Errors the library raises on purpose (:class:`glmono.errors.GlmonoError`) become HTTP 400
+with ``{"error": message}``; anything unexpected becomes 500 with a one-line
+``{"error": ...}`` (the traceback goes to the server log, never to the page).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import shutil
+import tempfile
+import zipfile
+from pathlib import Path
+
+from fastapi import FastAPI, File, Query, Request, UploadFile
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from ..errors import GlmonoError, InputError
+from ..io import atomic_path
+from .project import (
+    CACHE,
+    EXPORTS,
+    PHOTO_EXTENSIONS,
+    Project,
+    geometry_from_json,
+    geometry_to_json,
+)
+
+log = logging.getLogger("glmono")
+STATIC = Path(__file__).parent / "static"
+RASTER_EXTENSIONS = (".tif", ".tiff", ".vrt", ".img", ".jp2", ".png", ".jpg", ".jpeg")
+CSV_EXTENSIONS = (".csv", ".txt", ".geojson", ".json")
+VECTOR_FORMATS = {"gpkg": ".gpkg", "shp": ".shp", "geojson": ".geojson"}
+MAX_UPLOAD = 4 * 1024 ** 3
+
+
+def _json_error(status: int, message: str) -> JSONResponse:
+    return JSONResponse({"error": message}, status_code=status)
+
+
+def create_app(project_dir) -> FastAPI:
+    """The app for one project folder (created if missing)."""
+    folder = Path(project_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    project = Project(folder)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app):
+        yield
+        project.close()
+
+    app = FastAPI(title="glmono", docs_url=None, redoc_url=None, openapi_url=None,
+                  lifespan=lifespan)
+    app.state.project = project
+
+    # ------------------------------------------------------------------ errors
+    @app.exception_handler(GlmonoError)
+    async def glmono_error(request: Request, exc: GlmonoError):
+        return _json_error(400, str(exc))
+
+    @app.exception_handler(RequestValidationError)
+    async def validation_error(request: Request, exc: RequestValidationError):
+        parts = []
+        for e in exc.errors():
+            where = ".".join(str(p) for p in e.get("loc", ()) if p not in ("body", "query"))
+            parts.append(f"{where}: {e.get('msg')}" if where else str(e.get("msg")))
+        return _json_error(422, "bad request: " + "; ".join(parts))
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException):
+        return _json_error(exc.status_code, str(exc.detail))
+
+    @app.exception_handler(Exception)
+    async def internal_error(request: Request, exc: Exception):
+        log.exception("internal error in %s", request.url.path)
+        return _json_error(500, f"internal error: {type(exc).__name__}: "
+                                f"{str(exc).splitlines()[0] if str(exc) else ''}")
+
+    # ------------------------------------------------------------------ page
+    @app.get("/", include_in_schema=False)
+    def index():
+        return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
+
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+
+    # ------------------------------------------------------------------ project
+    def state() -> dict:
+        photo = None
+        if project.photo_path is not None and project.photo_path.exists():
+            info = project.pyramid("photo").info()
+            photo = dict(info, name=project.config["photo"])
+        return {"folder": str(project.folder), "name": project.folder.name,
+                "photo": photo, "dem": project.dem_info(), "gcps": project.gcps,
+                "next_gcp_id": project.next_gcp_id(),
+                "camera": project.camera.to_dict() if project.camera else None,
+                "calibration": project.camera_summary(),
+                "map_layers": project.map_layers()}
+
+    @app.get("/api/project")
+    def get_project():
+        return state()
+
+    async def _save_upload(upload: UploadFile, allowed, what: str) -> Path:
+        name = Path(upload.filename or "").name
+        if not name or name.startswith("."):
+            raise InputError(f"{what}: the upload has no file name")
+        if Path(name).suffix.lower() not in allowed:
+            raise InputError(f"{name}: not a {what} file (expected {', '.join(allowed)})")
+        dest = project.folder / name
+        size = 0
+        with atomic_path(dest) as tmp:
+            with open(tmp, "wb") as fh:
+                while chunk := await upload.read(1 << 20):
+                    size += len(chunk)
+                    if size > MAX_UPLOAD:
+                        raise InputError(f"{name}: the file is larger than 4 GiB")
+                    fh.write(chunk)
+            if size == 0:
+                raise InputError(f"{name}: the file is empty")
+        return dest
+
+    @app.post("/api/photo")
+    async def upload_photo(file: UploadFile = File(...)):
+        dest = await _save_upload(file, PHOTO_EXTENSIONS, "photo")
+        try:
+            project.set_photo(dest)
+        except GlmonoError:
+            dest.unlink(missing_ok=True)
+            raise
+        return state()
+
+    @app.post("/api/dem")
+    async def upload_dem(file: UploadFile = File(...), dem_crs: str | None = Query(None)):
+        dest = await _save_upload(file, RASTER_EXTENSIONS, "DEM")
+        try:
+            project.set_dem(dest, dem_crs or None)
+        except GlmonoError:
+            dest.unlink(missing_ok=True)
+            raise
+        return state()
+
+    # ------------------------------------------------------------------ tiles
+    def _tile(key: str, z: int, x: int, y: int, fmt: str):
+        data, media = project.pyramid(key).tile(z, x, y, fmt)
+        return Response(data, media_type=media,
+                        headers={"Cache-Control": "private, max-age=3600"})
+
+    @app.get("/api/photo/info")
+    def photo_info():
+        project.require_photo()
+        return dict(project.pyramid("photo").info(), name=project.config["photo"])
+
+    @app.get("/api/photo/tiles/{z}/{x}/{y}.jpg")
+    def photo_tile(z: int, x: int, y: int):
+        project.require_photo()
+        return _tile("photo", z, x, y, "jpeg")
+
+    @app.get("/api/map/layers")
+    def map_layers():
+        return project.map_layers()
+
+    @app.get("/api/map/{layer}/tiles/{z}/{x}/{y}.png")
+    def map_tile(layer: str, z: int, x: int, y: int):
+        return _tile(layer, z, x, y, "png")
+
+    @app.post("/api/map/layers")
+    async def add_layer(file: UploadFile = File(...)):
+        dest = await _save_upload(file, RASTER_EXTENSIONS, "raster")
+        try:
+            entry = project.add_base_layer(dest)
+        except GlmonoError:
+            dest.unlink(missing_ok=True)
+            raise
+        return {"added": entry, "map_layers": project.map_layers()}
+
+    @app.delete("/api/map/layers/{name}")
+    def remove_layer(name: str):
+        project.remove_base_layer(name)
+        return project.map_layers()
+
+    @app.get("/api/height")
+    def height(x: float, y: float):
+        return {"x": x, "y": y, "z": project.height_at(x, y)}
+
+    # ------------------------------------------------------------------ GCPs
+    @app.get("/api/gcps")
+    def list_gcps():
+        return project.gcps
+
+    @app.post("/api/gcps")
+    def add_gcp(body: dict):
+        return project.add_gcp(body)
+
+    @app.put("/api/gcps/{gid}")
+    def update_gcp(gid: str, body: dict):
+        return project.update_gcp(gid, body)
+
+    @app.delete("/api/gcps/{gid}")
+    def delete_gcp(gid: str):
+        project.delete_gcp(gid)
+        return project.gcps
+
+    @app.post("/api/gcps/import")
+    async def import_gcps(file: UploadFile = File(...), replace: bool = True):
+        name = Path(file.filename or "gcps.csv").name
+        if Path(name).suffix.lower() not in CSV_EXTENSIONS:
+            raise InputError(f"{name}: not a GCP table (expected a .csv or .geojson file)")
+        with tempfile.TemporaryDirectory() as d:
+            tmp = Path(d) / name
+            tmp.write_bytes(await file.read())
+            n = project.import_gcps(tmp, replace=replace)
+        return {"imported": n, "gcps": project.gcps}
+
+    @app.get("/api/gcps/export")
+    def export_gcps():
+        return Response(project.gcp_csv(), media_type="text/csv", headers={
+            "Content-Disposition": 'attachment; filename="gcps.csv"'})
+
+    # ------------------------------------------------------------------ calibration
+    @app.post("/api/calibrate")
+    def calibrate(body: dict | None = None):
+        body = body or {}
+        free = body.get("free")
+        if free is not None and not isinstance(free, str):
+            raise InputError("free: a comma-separated list of parameter names")
+        return {"calibration": project.calibrate(robust=bool(body.get("robust")), free=free),
+                "camera": project.camera.to_dict(), "map_layers": project.map_layers()}
+
+    @app.get("/api/camera")
+    def camera():
+        return project.require_camera().to_dict()
+
+    @app.get("/api/synthetic.png")
+    def synthetic(mode: str = "view"):
+        import io
+
+        import numpy as np
+        from PIL import Image
+
+        from ..render import depth_edges, synthetic_view
+
+        if mode not in ("view", "skyline"):
+            raise InputError("mode: 'view' or 'skyline'")
+        wcam, lut, s = project.work_lut()
+        if mode == "view":
+            img = Image.fromarray(synthetic_view(lut, project.terrain(), edges=True))
+        else:
+            edges = depth_edges(lut)
+            rgba = np.zeros(edges.shape + (4,), np.uint8)
+            rgba[edges] = (255, 40, 40, 255)
+            img = Image.fromarray(rgba, "RGBA")
+        buf = io.BytesIO()
+        img.save(buf, "PNG", compress_level=1)
+        return Response(buf.getvalue(), media_type="image/png",
+                        headers={"Cache-Control": "no-store"})
+
+    # ------------------------------------------------------------------ read-outs
+    @app.get("/api/readout/photo")
+    def readout_photo(u: float, v: float):
+        return project.readout_photo(u, v)
+
+    @app.get("/api/readout/map")
+    def readout_map(x: float, y: float):
+        return project.readout_map(x, y)
+
+    # ------------------------------------------------------------------ vectors
+    @app.post("/api/monoplot")
+    def monoplot(body: dict):
+        project.require_camera()
+        g = geometry_from_json(body.get("geometry"), "geometry")
+        out = project.monoplot([g])[0]
+        return {"geometry": geometry_to_json(out)}
+
+    @app.post("/api/project")
+    def project_geometry(body: dict):
+        project.require_camera()
+        g = geometry_from_json(body.get("geometry"), "geometry")
+        out = project.project_geoms([g])[0]
+        return {"geometry": geometry_to_json(out)}
+
+    def feature_json(space: str, f: dict) -> dict:
+        return {"fid": f["fid"], "space": space, "class": f["class"],
+                "geometry": geometry_to_json(f["geometry"]),
+                "counterpart": geometry_to_json(f["other"])}
+
+    def _space(space: str) -> str:
+        if space not in ("photo", "map"):
+            raise InputError(f"unknown layer {space!r} (photo or map)")
+        return space
+
+    @app.get("/api/features")
+    def features():
+        if project.camera is not None:
+            project.ensure_counterparts("photo")
+            project.ensure_counterparts("map")
+        return {s: [feature_json(s, f) for f in project.features[s]] for s in ("photo", "map")}
+
+    @app.post("/api/features/{space}")
+    def add_feature(space: str, body: dict):
+        _space(space)
+        if space == "map":
+            project.terrain()
+        g = geometry_from_json(body.get("geometry"), "geometry")
+        if space == "photo" and project.photo_path is not None:
+            _check_in_photo(g)
+        return feature_json(space, project.add_feature(space, g, body.get("class", "")))
+
+    def _check_in_photo(g) -> None:
+        W, H = project.photo_size
+        x0, y0, x1, y1 = g.bounds
+        if x0 < -0.5 or y0 < -0.5 or x1 > W - 0.5 or y1 > H - 0.5:
+            raise InputError(f"the geometry reaches outside the {W}x{H} photo")
+
+    @app.put("/api/features/{space}/{fid}")
+    def update_feature(space: str, fid: int, body: dict):
+        _space(space)
+        g = None
+        if "geometry" in body:
+            g = geometry_from_json(body["geometry"], "geometry")
+            if space == "photo":
+                _check_in_photo(g)
+        return feature_json(space, project.update_feature(space, fid, g, body.get("class")))
+
+    @app.delete("/api/features/{space}/{fid}")
+    def delete_feature(space: str, fid: int):
+        _space(space)
+        project.delete_feature(space, fid)
+        return {"deleted": fid}
+
+    # ------------------------------------------------------------------ exports
+    def export_dir() -> Path:
+        d = project.folder / EXPORTS
+        d.mkdir(exist_ok=True)
+        return d
+
+    def download(path: Path, media: str):
+        return FileResponse(path, media_type=media, filename=path.name)
+
+    @app.get("/api/export/ortho.tif")
+    def export_ortho():
+        out = export_dir() / "ortho.tif"
+        project.write_ortho(out)
+        return download(out, "image/tiff")
+
+    @app.get("/api/export/viewshed.tif")
+    def export_viewshed():
+        from ..viewshed import write_viewshed
+
+        cam = project.require_camera()
+        out = export_dir() / "viewshed.tif"
+        project.gl(write_viewshed, out, [cam], project.dem_path,
+                   dem_crs=project.config.get("dem_crs"), overwrite=True)
+        return download(out, "image/tiff")
+
+    @app.get("/api/export/camera.json")
+    def export_camera():
+        out = export_dir() / "camera.json"
+        project.require_camera().save(out)
+        return download(out, "application/json")
+
+    @app.get("/api/export/vectors.{fmt}")
+    def export_vectors(fmt: str, space: str = "map"):
+        from ..vectors import Layer, write_vectors
+
+        if fmt not in VECTOR_FORMATS:
+            raise InputError(f"vector format {fmt!r}: gpkg, shp or geojson")
+        if space == "map":
+            layer = project.world_layer()
+            stem = "features"
+        elif space == "photo":
+            import numpy as np
+
+            feats = project.features["photo"]
+            layer = Layer(np.array([f["geometry"] for f in feats], dtype=object),
+                          ["fid", "class"], [np.array([f["fid"] for f in feats], np.int64),
+                                             np.array([f["class"] for f in feats], object)],
+                          None, "Unknown")
+            stem = "features_photo"
+        else:
+            raise InputError(f"unknown layer {space!r} (photo or map)")
+        if not len(layer):
+            raise InputError("no features to export: draw some first")
+        out = export_dir() / f"{stem}{VECTOR_FORMATS[fmt]}"
+        if fmt != "shp":
+            write_vectors(out, layer)
+            media = "application/geopackage+sqlite3" if fmt == "gpkg" else \
+                "application/geo+json"
+            return download(out, media)
+        import numpy as np
+        import shapely
+
+        kinds = {"Point": [], "LineString": [], "Polygon": []}
+        for i, g in enumerate(layer.geometry):
+            base = g.geom_type.replace("Multi", "")
+            kinds.get(base, []).append(i)
+        zpath = export_dir() / f"{stem}_shp.zip"
+        with tempfile.TemporaryDirectory() as d, atomic_path(zpath) as tmpzip:
+            with zipfile.ZipFile(tmpzip, "w", zipfile.ZIP_DEFLATED) as zf:
+                for kind, idx in kinds.items():
+                    if not idx:
+                        continue
+                    keep = np.zeros(len(layer), bool)
+                    keep[idx] = True
+                    p = Path(d) / f"{stem}_{kind.lower()}s.shp"
+                    write_vectors(p, layer.replace(shapely.force_3d(layer.geometry)
+                                                   if space == "map" else layer.geometry,
+                                                   keep=keep))
+                    for side in Path(d).glob(p.stem + ".*"):
+                        zf.write(side, side.name)
+        return download(zpath, "application/zip")
+
+    @app.get("/api/export/areas.csv")
+    def export_areas(by: str = "class"):
+        import numpy as np
+
+        from ..area import areas
+
+        layer = project.world_layer()
+        polys = [i for i, g in enumerate(layer.geometry)
+                 if g is not None and g.geom_type.endswith("Polygon")]
+        if not polys:
+            raise InputError("no polygons on the map: draw some first")
+        keys = None
+        if by == "class":
+            keys = np.array([str(layer.columns[1][i]) or "unclassified" for i in polys],
+                            dtype=object)
+        elif by != "feature":
+            raise InputError("by: 'class' or 'feature'")
+        table = areas(layer.geometry[polys], project.terrain(), keys=keys,
+                      key_name="class" if keys is not None else "feature")
+        out = export_dir() / "areas.csv"
+        with atomic_path(out) as tmp:
+            table.to_csv(tmp)
+        return download(out, "text/csv")
+
+    @app.post("/api/cache/clear")
+    def clear_cache():
+        with project.lock:
+            shutil.rmtree(project.folder / CACHE, ignore_errors=True)
+            project._pyramids.clear()
+        return {"cleared": True}
+
+    return app
