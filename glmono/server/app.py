@@ -14,6 +14,7 @@ import shutil
 import tempfile
 import zipfile
 from pathlib import Path
+from typing import Annotated
 
 from fastapi import FastAPI, File, Query, Request, UploadFile
 from fastapi.exceptions import RequestValidationError
@@ -126,7 +127,7 @@ def create_app(project_dir) -> FastAPI:
         return dest
 
     @app.post("/api/photo")
-    async def upload_photo(file: UploadFile = File(...)):
+    async def upload_photo(file: Annotated[UploadFile, File()]):
         dest = await _save_upload(file, PHOTO_EXTENSIONS, "photo")
         try:
             project.set_photo(dest)
@@ -136,7 +137,8 @@ def create_app(project_dir) -> FastAPI:
         return state()
 
     @app.post("/api/dem")
-    async def upload_dem(file: UploadFile = File(...), dem_crs: str | None = Query(None)):
+    async def upload_dem(file: Annotated[UploadFile, File()],
+                         dem_crs: Annotated[str | None, Query()] = None):
         dest = await _save_upload(file, RASTER_EXTENSIONS, "DEM")
         try:
             project.set_dem(dest, dem_crs or None)
@@ -170,7 +172,7 @@ def create_app(project_dir) -> FastAPI:
         return _tile(layer, z, x, y, "png")
 
     @app.post("/api/map/layers")
-    async def add_layer(file: UploadFile = File(...)):
+    async def add_layer(file: Annotated[UploadFile, File()]):
         dest = await _save_upload(file, RASTER_EXTENSIONS, "raster")
         try:
             entry = project.add_base_layer(dest)
@@ -207,7 +209,7 @@ def create_app(project_dir) -> FastAPI:
         return project.gcps
 
     @app.post("/api/gcps/import")
-    async def import_gcps(file: UploadFile = File(...), replace: bool = True):
+    async def import_gcps(file: Annotated[UploadFile, File()], replace: bool = True):
         name = Path(file.filename or "gcps.csv").name
         if Path(name).suffix.lower() not in CSV_EXTENSIONS:
             raise InputError(f"{name}: not a GCP table (expected a .csv or .geojson file)")
