@@ -1,8 +1,10 @@
 """The ONE place where glmono creates OpenGL contexts.
 
 A headless context through EGL: Mesa's llvmpipe software rasteriser on any machine (no GPU,
-no display), or a GPU when EGL offers one. One context per process is created lazily and
-reused (context creation costs ~0.2 s); :func:`release_context` drops it.
+no display), or a GPU when EGL offers one. One context per thread is created lazily and
+reused (context creation costs ~0.2 s); :func:`release_context` drops it. An EGL context
+is current in the thread that made it only, so a thread that renders (the web server's GL
+worker, say) gets its own; single-threaded programs see one context per process.
 """
 
 from __future__ import annotations
@@ -17,8 +19,7 @@ log = logging.getLogger("glmono")
 _MISSING_LIBS = ("cannot create a headless OpenGL context: EGL or Mesa is missing. On "
                  "Debian/Ubuntu install them with: apt-get install libegl1 libegl-mesa0 "
                  "libgl1-mesa-dri")
-_lock = threading.Lock()
-_context = None
+_local = threading.local()
 
 
 def create_context():
@@ -43,21 +44,19 @@ def create_context():
 
 
 def get_context():
-    """The process's shared context, created on first use."""
-    global _context
-    with _lock:
-        if _context is None:
-            _context = create_context()
-        return _context
+    """This thread's shared context, created on first use."""
+    ctx = getattr(_local, "context", None)
+    if ctx is None:
+        ctx = _local.context = create_context()
+    return ctx
 
 
 def release_context() -> None:
-    """Release the shared context (a later :func:`get_context` makes a new one)."""
-    global _context
-    with _lock:
-        if _context is not None:
-            _context.release()
-            _context = None
+    """Release this thread's context (a later :func:`get_context` makes a new one)."""
+    ctx = getattr(_local, "context", None)
+    if ctx is not None:
+        ctx.release()
+        _local.context = None
 
 
 def renderer_name() -> str:

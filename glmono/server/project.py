@@ -355,8 +355,10 @@ class Project:
         import rasterio
         from rasterio.errors import RasterioIOError
 
+        from .tiles import _quiet
+
         try:
-            with rasterio.open(path) as src:
+            with _quiet(), rasterio.open(path) as src:
                 crs, transform = src.crs, src.transform
         except RasterioIOError:
             raise InputError(f"{path.name}: not a raster GDAL can read") from None
