@@ -20,7 +20,8 @@ function banner(msg, kind = "error") {
 $("banner-close").onclick = () => $("banner").classList.add("hidden");
 window.addEventListener("error", (e) => banner("Unexpected error in the page: " + (e.message || e)));
 window.addEventListener("unhandledrejection", (e) => {
-  if (!(e.reason instanceof ApiError)) banner("Unexpected error: " + (e.reason && e.reason.message || e.reason));
+  if (e.reason instanceof ApiError) { e.preventDefault(); return; }  // already in the banner
+  banner("Unexpected error: " + (e.reason && e.reason.message || e.reason));
 });
 
 class ApiError extends Error {}
@@ -55,6 +56,7 @@ function hint(text) { $("hint").textContent = text || ""; }
 // ------------------------------------------------------------------ views
 const photoView = new TiledView($("photo-canvas"));
 const mapView = new TiledView($("map-canvas"), { flipY: true });
+window.glmonoViews = { photo: photoView, map: mapView };  // for tests
 
 function photoLayer(info) {
   return { id: "photo", width: info.width, height: info.height, levels: info.levels, tile: info.tile,
@@ -105,6 +107,7 @@ async function load() {
   }
   await loadFeatures();
   renderGcps(); renderCalib();
+  S.loaded = true;
   hint(p.photo && p.dem ? (p.gcps.length < 4 ? "Add GCPs: “Add GCP”, click a point on the photo, then its place on the map." : "") : "");
 }
 
@@ -183,6 +186,8 @@ async function saveGcp() {
     $("gcp-form").classList.add("hidden");
     S.pending = null;
     hint("GCP saved. Click the next point on the photo.");
+  } catch (e) {
+    hint("The GCP was not saved (see the message above).");
   } finally {
     await refreshGcps();
   }
@@ -221,7 +226,7 @@ function renderGcps() {
     const c0 = document.createElement("td"); c0.append(use);
     const c1 = document.createElement("td"); c1.className = "name"; c1.append(name);
     const c9 = document.createElement("td"); c9.append(del);
-    tr.append(c0, c1, td(g.u.toFixed(1)), td(g.v.toFixed(1)), td(g.x.toFixed(1)), td(g.y.toFixed(1)),
+    tr.append(c0, c1, td(g.u.toFixed(1)), td(g.v.toFixed(1)), td(g.x.toFixed(0)), td(g.y.toFixed(0)),
       td(g.z == null ? "—" : g.z.toFixed(1)), td(r && r.residual_px != null ? r.residual_px.toFixed(2) : "", "res"), c9);
     tr.onclick = (e) => {
       if (e.target.tagName === "INPUT" || e.target.tagName === "BUTTON") return;

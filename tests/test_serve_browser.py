@@ -1,0 +1,163 @@
+"""glmono serve in headless Chromium (Debian's, driven by Playwright): the main workflow.
+
+Load the demo project, add a GCP by clicking both views, calibrate, draw a polygon on the
+photo and see it on the map, read-outs on hover, an error in the banner, export a
+GeoPackage and read it back with pyogrio. Screenshots go to tests/artifacts/serve/.
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+pytest.importorskip("fastapi", reason="glmono serve needs fastapi (pip install glmono[serve])")
+playwright = pytest.importorskip("playwright.sync_api",
+                                 reason="browser tests need the playwright Python package")
+
+from serve_helpers import (  # noqa: E402
+    ARTIFACTS,
+    CHROMIUM,
+    CHROMIUM_ARGS,
+    demo_scene,
+    fresh_project,
+    live_server,
+)
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(not os.access(CHROMIUM, os.X_OK),
+                       reason=f"browser tests need Debian's chromium at {CHROMIUM} "
+                              "(apt-get install chromium)"),
+]
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with playwright.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield b
+        b.close()
+
+
+def screen_point(page, view, x, y):
+    """Page coordinates of content point (x, y) of the 'photo' or 'map' view."""
+    sx, sy = page.evaluate(f"window.glmonoViews.{view}.toScreen({x}, {y})")
+    box = page.locator(f"#{view}-canvas").bounding_box()
+    return box["x"] + sx, box["y"] + sy
+
+
+def test_main_workflow(browser, tmp_path_factory, tmp_path):
+    import pyogrio
+
+    shots = ARTIFACTS / "serve"
+    shots.mkdir(parents=True, exist_ok=True)
+    base = tmp_path_factory.mktemp("browser")
+    demo_scene(base)
+    folder = fresh_project(base, tmp_path / "proj")
+    errors = []
+    with live_server(folder) as (_server, url):
+        page = browser.new_page(viewport={"width": 1600, "height": 900})
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(url)
+        page.wait_for_function("window.glmono && window.glmono.loaded")
+        page.wait_for_function("[...window.glmonoViews.photo.tiles.values()].some(t => t.ok)")
+        page.wait_for_function("[...window.glmonoViews.map.tiles.values()].some(t => t.ok)")
+        page.wait_for_timeout(300)
+        page.screenshot(path=str(shots / "01-loaded.png"))
+        assert page.locator("#gcp-table tbody tr").count() == 30
+
+        # --- a GCP by clicking the photo, then the map, then naming it
+        g = page.evaluate("window.glmono.gcps.find(g => g.id === 'g03')")
+        page.click("#modes button[data-mode=gcp]")
+        page.mouse.click(*screen_point(page, "photo", g["u"] + 0.3, g["v"] - 0.2))
+        page.mouse.click(*screen_point(page, "map", g["x"] + 1.0, g["y"] - 1.0))
+        page.wait_for_selector("#gcp-form:not(.hidden)")
+        page.fill("#gcp-name", "clicked")
+        page.press("#gcp-name", "Enter")
+        page.wait_for_function("window.glmono.gcps.some(g => g.id === 'clicked')")
+        new = page.evaluate("window.glmono.gcps.find(g => g.id === 'clicked')")
+        assert abs(new["u"] - g["u"]) < 1.5 and abs(new["v"] - g["v"]) < 1.5
+        assert abs(new["x"] - g["x"]) < 15 and abs(new["y"] - g["y"]) < 15
+        assert new["z"] is not None
+        assert "clicked" in (folder / "gcps.csv").read_text()
+
+        # --- calibrate
+        page.click("#modes button[data-mode=navigate]")
+        page.click("#calibrate")
+        page.wait_for_function("document.querySelector('#calib-summary').textContent"
+                               ".includes('RMSE')", timeout=60000)
+        assert (folder / "camera.json").exists()
+        page.wait_for_function("window.glmonoViews.map.layers.some(l => l.id === 'ortho')")
+        page.wait_for_timeout(800)
+        page.screenshot(path=str(shots / "02-calibrated.png"))
+        res = page.locator("#gcp-table tbody tr td.res").first.text_content()
+        assert res and float(res) < 5
+
+        # --- read-outs on hover
+        page.mouse.move(*screen_point(page, "photo", 600, 500))
+        page.wait_for_function("document.querySelector('#readout').textContent"
+                               ".includes('distance')")
+        assert "error ±" in page.text_content("#readout")
+        page.mouse.move(*screen_point(page, "map", g["x"], g["y"]))
+        page.wait_for_function("document.querySelector('#readout').textContent"
+                               ".includes('→ photo') || document.querySelector('#readout')"
+                               ".textContent.includes('hidden')")
+
+        # --- draw a polygon on the photo; it appears on the map
+        page.click("#modes button[data-mode=polygon]")
+        page.fill("#feature-class", "meadow")
+        for u, v in [(150, 600), (420, 570), (440, 700), (170, 730)]:
+            page.mouse.click(*screen_point(page, "photo", u, v))
+        page.wait_for_function("window.glmono.preview && window.glmono.preview.geometry")
+        page.screenshot(path=str(shots / "03-drawing.png"))
+        page.keyboard.press("Enter")
+        page.wait_for_function("window.glmono.features.photo.length === 1")
+        feat = page.evaluate("window.glmono.features.photo[0]")
+        assert feat["class"] == "meadow"
+        assert feat["counterpart"]["type"] in ("Polygon", "MultiPolygon")
+        ring = feat["counterpart"]["coordinates"]
+        ring = ring[0][0] if feat["counterpart"]["type"] == "MultiPolygon" else ring[0]
+        box = page.locator("#map-canvas").bounding_box()
+        inside = [box["x"] <= sx <= box["x"] + box["width"] and
+                  box["y"] <= sy <= box["y"] + box["height"]
+                  for sx, sy in (screen_point(page, "map", x, y) for x, y, *_ in ring)]
+        assert all(inside)  # drawn within the visible map
+        page.wait_for_timeout(300)
+        page.screenshot(path=str(shots / "04-polygon-on-map.png"))
+        assert (folder / "drawn_photo_map.gpkg").exists()
+
+        # --- skyline overlay
+        page.click("#modes button[data-mode=navigate]")
+        page.select_option("#overlay", "skyline")
+        page.wait_for_function("window.glmono.overlayImg !== null")
+        page.wait_for_timeout(300)
+        page.screenshot(path=str(shots / "05-skyline.png"))
+
+        # --- export a GeoPackage through the menu and read it back
+        page.click("#export-menu summary")
+        with page.expect_download() as dl:
+            page.click("#export-gpkg")
+        path = tmp_path / "download.gpkg"
+        dl.value.save_as(path)
+        info = pyogrio.read_info(path)
+        assert info["features"] == 1 and "32632" in info["crs"]
+        meta, _fids, wkb, data = pyogrio.raw.read(path)
+        assert list(data[list(meta["fields"]).index("class")]) == ["meadow"]
+
+        # --- an error the library raises shows in the banner, without a traceback
+        page.click("#modes button[data-mode=gcp]")
+        page.mouse.click(*screen_point(page, "photo", 600, 500))
+        top = page.evaluate("window.glmono.project.dem.bounds")[3]
+        box = page.locator("#map-canvas").bounding_box()
+        x, y = page.evaluate(f"window.glmonoViews.map.toContent({box['width'] / 2}, 12)")
+        assert y > top  # north of the DEM, inside the map view
+        page.mouse.click(box["x"] + box["width"] / 2, box["y"] + 12)
+        page.wait_for_selector("#gcp-form:not(.hidden)")
+        page.click("#gcp-save")
+        page.wait_for_selector("#banner:not(.hidden)")
+        text = page.text_content("#banner-text")
+        assert "off the DEM" in text and "Traceback" not in text
+        page.screenshot(path=str(shots / "06-error-banner.png"))
+        page.close()
+    assert not errors, errors
