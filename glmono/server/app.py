@@ -272,19 +272,20 @@ def create_app(project_dir) -> FastAPI:
         return project.readout_map(x, y)
 
     # ------------------------------------------------------------------ vectors
-    @app.post("/api/monoplot")
-    def monoplot(body: dict):
+    def map_one(body: dict, fn) -> dict:
         project.require_camera()
         g = geometry_from_json(body.get("geometry"), "geometry")
-        out = project.monoplot([g])[0]
-        return {"geometry": geometry_to_json(out)}
+        return {"geometry": geometry_to_json(fn([g])[0])}
+
+    @app.post("/api/monoplot")
+    def monoplot(body: dict):
+        """Photo geometry (u, v) -> map geometry (live preview while drawing)."""
+        return map_one(body, project.monoplot)
 
     @app.post("/api/project")
     def project_geometry(body: dict):
-        project.require_camera()
-        g = geometry_from_json(body.get("geometry"), "geometry")
-        out = project.project_geoms([g])[0]
-        return {"geometry": geometry_to_json(out)}
+        """Map geometry -> photo geometry, occluded parts removed."""
+        return map_one(body, project.project_geoms)
 
     def feature_json(space: str, f: dict) -> dict:
         return {"fid": f["fid"], "space": space, "class": f["class"],
