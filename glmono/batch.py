@@ -356,7 +356,7 @@ def cache_info() -> dict:
     """Entries in this process's caches and whether it has a GL context (for tests)."""
     from .gl import context
 
-    return {**{k: len(v) for k, v in _caches.items()}, "context": context._context is not None,
+    return {**{k: len(v) for k, v in _caches.items()}, "context": context.contexts_made() > 0,
             "pid": os.getpid()}
 
 

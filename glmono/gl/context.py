@@ -20,6 +20,7 @@ _MISSING_LIBS = ("cannot create a headless OpenGL context: EGL or Mesa is missin
                  "Debian/Ubuntu install them with: apt-get install libegl1 libegl-mesa0 "
                  "libgl1-mesa-dri")
 _local = threading.local()
+_made = 0  # contexts this process has made through get_context (all threads)
 
 
 def create_context():
@@ -45,10 +46,17 @@ def create_context():
 
 def get_context():
     """This thread's shared context, created on first use."""
+    global _made
     ctx = getattr(_local, "context", None)
     if ctx is None:
         ctx = _local.context = create_context()
+        _made += 1
     return ctx
+
+
+def contexts_made() -> int:
+    """How many contexts get_context has made in this process (any thread)."""
+    return _made
 
 
 def release_context() -> None:
