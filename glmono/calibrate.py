@@ -276,6 +276,10 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
     check_geometry(gcps, len(free_names), len(prior_idx), free_names)
     for n in PARAMETER_NAMES:
         if n not in free_names and n not in start and n in POSE + ("f",):
+            if free is None and gcps.n_used < 4:
+                raise GcpError(f"{gcps.source}: too few GCPs: {gcps.n_used} with use=1, "
+                               "at least 4 are needed to fit the pose and f (or give "
+                               f"the {n!r} value, e.g. --f or --init)")
             raise GcpError(f"{gcps.source}: '{n}' is fixed but has no value: give it "
                            "(e.g. --position, --pan, --f or --init) or free it")
     template = Camera(image_size=(W, H), position=(0.0, 0.0, 0.0), pan=0.0, tilt=0.0,

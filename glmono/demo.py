@@ -412,10 +412,9 @@ def _error_step(scene, step, report, timings, echo) -> None:
     f = scene.folder
     step("error", ["error", f / "camera.json", "--dem", scene.dem, "--preview",
                    f / "error.png", "-o", f / "error.tif"])
-    import rasterio
-
     import warnings
 
+    import rasterio
     from rasterio.errors import NotGeoreferencedWarning
 
     with warnings.catch_warnings():  # photo geometry: no geotransform, on purpose

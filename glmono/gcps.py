@@ -129,6 +129,8 @@ def read_gcps(path: str | os.PathLike, columns: str | dict | None = None) -> Gcp
         else dict(columns)
     if not os.path.isfile(name):
         raise GcpError(f"{name}: GCP file not found")
+    if os.path.getsize(name) == 0:
+        raise GcpError(f"{name}: the GCP file is empty (0 bytes)")
     try:
         if name.lower().endswith((".json", ".geojson")):
             header, rows = _geojson_rows(name)

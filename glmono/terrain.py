@@ -178,6 +178,30 @@ def _parse_crs(value, what: str):
         raise DemError(f"{what}: cannot understand the CRS {value!r}") from None
 
 
+def open_dem(name: str):
+    """rasterio.open a DEM file; DemError naming the file when it is missing, empty or
+    not a raster (the one place DEM files are opened)."""
+    import rasterio
+    from rasterio.errors import RasterioIOError
+
+    local = "://" not in name and not name.startswith("/vsi")
+    if local and not os.path.exists(name):
+        raise DemError(f"{name}: DEM file not found")
+    if local and os.path.isdir(name):
+        raise DemError(f"{name}: the DEM is a folder, not a raster file")
+    if local and os.path.getsize(name) == 0:
+        raise DemError(f"{name}: the DEM file is empty (0 bytes)")
+    try:
+        src = rasterio.open(name)
+    except RasterioIOError as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise DemError(f"{name}: not a readable DEM raster ({msg})") from None
+    if src.count < 1:
+        src.close()
+        raise DemError(f"{name}: the DEM file holds no raster band")
+    return src
+
+
 def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
              max_cells: int | None = None) -> Terrain:
     """Read a DEM (any GDAL raster, band 1) into a :class:`Terrain`.
@@ -190,18 +214,11 @@ def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
     max_cells : refuse (DemError) when the window holds more cells than this.
     Nodata cells (the file's nodata value or NaN) become NaN holes.
     """
-    import rasterio
     from rasterio.errors import RasterioIOError
     from rasterio.windows import Window
 
     name = os.fspath(path)
-    if not os.path.exists(name) and "://" not in name and not name.startswith("/vsi"):
-        raise DemError(f"{name}: DEM file not found")
-    try:
-        src = rasterio.open(name)
-    except RasterioIOError as exc:
-        msg = str(exc).split("\n")[0]
-        raise DemError(f"{name}: not a readable raster ({msg})") from None
+    src = open_dem(name)
     with src:
         file_crs = src.crs
         if file_crs is None:
@@ -230,8 +247,12 @@ def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
         try:
             data = src.read(1, window=window, masked=True)
         except RasterioIOError as exc:
-            raise DemError(f"{name}: cannot read the DEM ({str(exc).splitlines()[0]})") \
-                from None
+            cause = exc.__cause__ or exc.__context__
+            text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            if "previous exception" in text and cause is not None and str(cause):
+                text = str(cause).splitlines()[0]
+            raise DemError(f"{name}: cannot read the DEM: the file is damaged or truncated "
+                           f"({text})") from None
         heights = np.ma.filled(data.astype(np.float64), np.nan)
         heights[~np.isfinite(heights)] = np.nan
         wt = src.window_transform(window)
@@ -259,19 +280,11 @@ def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
 
 def dem_extent(path: str | os.PathLike, dem_crs=None):
     """(pyproj CRS, bounds (left, bottom, right, top)) of a DEM file, reading no cells."""
-    import rasterio
-    from rasterio.errors import RasterioIOError
 
     name = os.fspath(path)
-    if not os.path.exists(name) and "://" not in name and not name.startswith("/vsi"):
-        raise DemError(f"{name}: DEM file not found")
-    try:
-        with rasterio.open(name) as src:
-            crs = src.crs
-            bounds = tuple(src.bounds)
-    except RasterioIOError as exc:
-        raise DemError(f"{name}: not a readable raster ({str(exc).splitlines()[0]})") \
-            from None
+    with open_dem(name) as src:
+        crs = src.crs
+        bounds = tuple(src.bounds)
     if crs is None:
         if dem_crs is None:
             raise DemError(f"{name}: the DEM has no CRS; give it with --dem-crs "
@@ -293,6 +306,7 @@ def load_dem_for_cameras(path: str | os.PathLike, cameras, dem_crs=None,
 
     cameras = list(cameras) if isinstance(cameras, (list, tuple)) else [cameras]
     name = os.fspath(path)
+    check_max_distance(max_distance)
     crs, bounds = dem_extent(path, dem_crs)
     target = None
     if cameras and cameras[0].crs:
@@ -314,6 +328,15 @@ def load_dem_for_cameras(path: str | os.PathLike, cameras, dem_crs=None,
     if terrain is not None:
         return terrain.window(view)
     return load_dem(path, dem_crs=dem_crs, bounds=view, max_cells=max_cells)
+
+
+def check_max_distance(max_distance) -> None:
+    """InputError unless max_distance is None or a positive finite number of metres."""
+    if max_distance is not None and not (math.isfinite(max_distance) and max_distance > 0):
+        from .errors import InputError
+
+        raise InputError(f"--max-distance: must be a positive number of metres, got "
+                         f"{max_distance}")
 
 
 def _crs_differs(a, b) -> bool:

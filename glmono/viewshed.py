@@ -63,13 +63,14 @@ def viewshed(camera: Camera, terrain: Terrain, max_distance: float | None = None
 
 def write_viewshed(path, cameras: list[Camera], dem_path, dem_crs=None,
                    max_distance: float | None = None, overwrite: bool = False,
-                   progress=None) -> np.ndarray:
+                   progress=None, terrains=None) -> np.ndarray:
     """Write the (shared) viewshed of ``cameras`` on the DEM's grid; returns it.
 
     With several cameras a cell is 1 when every camera sees it. The output covers the
     whole DEM grid (each camera's DEM window is read around what it can see); cells
     outside every window are 0, DEM nodata is 255. A DEM in a geographic CRS is
     reprojected (terrain.load_dem) and the output is on the reprojected grid.
+    terrains : the cameras' DEM windows when already loaded (cli.common.load_terrain).
     """
     import rasterio
 
@@ -78,7 +79,8 @@ def write_viewshed(path, cameras: list[Camera], dem_path, dem_crs=None,
 
     check_output(path, overwrite)
     name = os.fspath(dem_path)
-    terrains = [load_dem_for_cameras(name, cam, dem_crs, max_distance) for cam in cameras]
+    if terrains is None:
+        terrains = [load_dem_for_cameras(name, cam, dem_crs, max_distance) for cam in cameras]
     with rasterio.open(name) as src:
         projected = terrains[0].crs.is_projected and (src.crs is None or
                                                       not src.crs.is_geographic)

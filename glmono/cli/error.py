@@ -89,8 +89,9 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, 
                              stride=stride, components=sources or False, scene=scene,
                              progress=bar.update)
         if not emap.hit.any():
-            raise InputError(f"{camera_path}: no pixel of the photo sees the terrain of "
-                             f"{dem_path} (check the camera and the DEM's CRS)")
+            log.warning("%s: no pixel of the photo sees the terrain of %s (sky, or the DEM "
+                        "is out of view): the error map is empty (all NaN)", camera_path,
+                        dem_path)
         if ortho_grid:
             _write_ortho(cam, terrain, emap, output, overwrite, scene)
         else:
@@ -98,8 +99,10 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, 
     import numpy as np
 
     h = emap.samples[0]
-    log.info("sigma_h: median %.2f m, 95th percentile %.2f m over %.1f %% of the photo",
-             float(np.nanmedian(h)), float(np.nanpercentile(h, 95)), 100 * emap.hit.mean())
+    if emap.hit.any():
+        log.info("sigma_h: median %.2f m, 95th percentile %.2f m over %.1f %% of the photo",
+                 float(np.nanmedian(h)), float(np.nanpercentile(h, 95)),
+                 100 * emap.hit.mean())
     if preview is not None:
         write_preview(emap, preview, overwrite)
         log.info("wrote %s", preview)

@@ -43,6 +43,31 @@ def output_options(f):
     return f
 
 
+#: default working-memory budget of a run, MiB (--memory-limit)
+DEFAULT_MEMORY_MIB = 4096.0
+
+
+def memory_option(f):
+    """--memory-limit MiB: the working-memory budget (photo and DEM textures, render
+    targets, read-back buffers); larger work is tiled, or the DEM decimated (LOD)."""
+    return click.option("--memory-limit", type=float, default=DEFAULT_MEMORY_MIB,
+                        show_default=True, metavar="MIB",
+                        help="Working-memory budget in MiB; larger photos, outputs and DEMs "
+                             "are tiled or decimated to fit.")(f)
+
+
+def memory_bytes(memory_limit_mib: float) -> int:
+    """--memory-limit in bytes; InputError unless it is a positive number."""
+    import math
+
+    from ..errors import InputError
+
+    if not (math.isfinite(memory_limit_mib) and memory_limit_mib > 0):
+        raise InputError(f"--memory-limit: must be a positive number of MiB, got "
+                         f"{memory_limit_mib}")
+    return int(memory_limit_mib * 2 ** 20)
+
+
 class _ClickHandler(logging.Handler):
     """Log records to stderr through click (so CliRunner and pipes see them)."""
 

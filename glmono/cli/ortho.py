@@ -43,7 +43,7 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
     from ..io import check_output
     from ..ortho import tile_size_for, write_ortho
     from ..photo import read_photo
-    from ..terrain import dem_extent
+    from ..terrain import check_max_distance, dem_extent
     from .common import load_camera, load_terrain
 
     log = logging.getLogger("glmono")
@@ -52,8 +52,7 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
         check_output(quality_path, overwrite)
     if res is not None and not res > 0:
         raise InputError(f"--res: the cell size must be a positive number of metres, got {res}")
-    if max_distance is not None and not max_distance > 0:
-        raise InputError(f"--max-distance: must be positive, got {max_distance}")
+    check_max_distance(max_distance)
     if not memory_limit > 0:
         raise InputError(f"--memory-limit: must be positive, got {memory_limit}")
     if bounds:

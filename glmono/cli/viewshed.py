@@ -24,18 +24,19 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, 
     """
     import logging
 
-    from ..errors import InputError
     from ..io import check_output
+    from ..terrain import check_max_distance
     from ..viewshed import write_viewshed
-    from .common import load_camera
+    from .common import load_camera, load_terrain
 
     log = logging.getLogger("glmono")
     check_output(output, overwrite)
-    if max_distance is not None and not max_distance > 0:
-        raise InputError(f"--max-distance: must be positive, got {max_distance}")
+    check_max_distance(max_distance)
     paths = [camera_path, *others]
     cams = [load_camera(p, no_curvature) for p in paths]
+    terrains = [load_terrain(dem_path, c, p, dem_crs, max_distance)
+                for c, p in zip(cams, paths, strict=True)]
     with progress(total=len(cams), desc="viewshed", quiet=quiet, unit="camera") as bar:
         out = write_viewshed(output, cams, dem_path, dem_crs, max_distance, overwrite,
-                             progress=bar.update)
+                             progress=bar.update, terrains=terrains)
     log.info("wrote %s: %d cells seen", output, int((out == 1).sum()))
