@@ -73,13 +73,15 @@ class Lut:
         write_lut(self, path, overwrite=overwrite)
 
 
-def compute_lut(camera: Camera, terrain: Terrain, progress=None, scene=None) -> Lut:
+def compute_lut(camera: Camera, terrain: Terrain, progress=None, scene=None,
+                tile: int | None = None) -> Lut:
     """The exact per-pixel LUT of ``camera`` over ``terrain`` (see :class:`Lut`).
 
     progress : optional callable(n_pixels_done) for progress bars.
     scene : an existing :class:`glmono.gl.passes.Scene` of this terrain (reused).
+    tile : photo tile side of the view pass (passes.LUT_TILE when None).
     """
-    from .gl.passes import Scene, ViewPass
+    from .gl.passes import LUT_TILE, Scene, ViewPass
 
     W, H = camera.image_size
     out = np.empty((H, W, 4), dtype=np.float64)
@@ -87,7 +89,7 @@ def compute_lut(camera: Camera, terrain: Terrain, progress=None, scene=None) -> 
     scene = scene or Scene.create(terrain, origin=camera.center)
     try:
         with ViewPass(scene) as vp:
-            vp.lookup(camera, out, progress=progress)
+            vp.lookup(camera, out, progress=progress, tile=tile or LUT_TILE)
     finally:
         if own:
             scene.release()
@@ -95,6 +97,74 @@ def compute_lut(camera: Camera, terrain: Terrain, progress=None, scene=None) -> 
         log.warning("the camera's distortion folds inside the frame: pixels past the fold "
                     "have no ray and are NaN")
     return Lut(out, terrain.crs_wkt())
+
+
+#: GL memory per photo pixel of a rendered LUT tile (uint32 ids + 24/32-bit depth)
+LUT_GL_BYTES_PER_PIXEL = 8
+#: bytes per photo pixel of an in-memory LUT (x, y, z, depth float64)
+LUT_BYTES_PER_PIXEL = 32
+
+
+def lut_tile_for(memory_limit: int) -> int:
+    """Photo tile side of the view pass keeping its GL targets under a quarter of
+    memory_limit (bytes): a multiple of 256, at least 256, at most passes.LUT_TILE."""
+    from .gl.passes import LUT_TILE
+
+    side = int((max(1, memory_limit) / 4 / LUT_GL_BYTES_PER_PIXEL) ** 0.5)
+    return max(256, min(LUT_TILE, side // 256 * 256))
+
+
+def iter_lut(camera: Camera, terrain: Terrain, tile: int | None = None, progress=None,
+             scene=None):
+    """The LUT of :func:`compute_lut` block by block (bounded memory): yields (u0, v0,
+    block), block (h, w, 4) float64 x, y, z, depth of pixels (u0.., v0..)."""
+    from .gl.passes import LUT_TILE, Scene, ViewPass
+
+    own = scene is None
+    scene = scene or Scene.create(terrain, origin=camera.center)
+    try:
+        with ViewPass(scene) as vp:
+            yield from vp.lookup_blocks(camera, tile or LUT_TILE, progress=progress)
+    finally:
+        if own:
+            scene.release()
+
+
+def write_lut_blocks(camera: Camera, terrain: Terrain, path, overwrite: bool = True,
+                     tile: int | None = None, progress=None) -> dict:
+    """Compute and write the LUT of a photo as a 3-band TIFF block by block (a photo of
+    any size in bounded memory; see :func:`write_lut`). Returns stats: hit (pixels that
+    see terrain), pixels, dmin / dmax (m, distance to the camera)."""
+    import warnings
+
+    import rasterio
+    from rasterio.errors import NotGeoreferencedWarning
+
+    from .io import atomic_path
+
+    ext = os.path.splitext(os.fspath(path))[1].lower()
+    if ext not in (".tif", ".tiff"):
+        raise InputError(f"{path}: a LUT written block by block must be .tif or .tiff")
+    W, H = camera.image_size
+    stats = dict(hit=0, pixels=W * H, dmin=np.inf, dmax=-np.inf)
+    with atomic_path(path, overwrite=overwrite) as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore", NotGeoreferencedWarning)
+        with rasterio.open(tmp, "w", **_lut_profile(W, H)) as dst:
+            _tag_lut(dst, terrain.crs_wkt())
+            for u0, v0, block in iter_lut(camera, terrain, tile, progress):
+                h, w = block.shape[:2]
+                dst.write(np.ascontiguousarray(block[..., :3].transpose(2, 0, 1)),
+                          window=rasterio.windows.Window(u0, v0, w, h))
+                hit = np.isfinite(block[..., 3])
+                if hit.any():
+                    d = np.linalg.norm(block[hit][:, :3] - camera.center, axis=1)
+                    stats["hit"] += int(hit.sum())
+                    stats["dmin"] = min(stats["dmin"], float(d.min()))
+                    stats["dmax"] = max(stats["dmax"], float(d.max()))
+    if not camera.is_one_to_one():
+        log.warning("the camera's distortion folds inside the frame: pixels past the fold "
+                    "have no ray and are NaN")
+    return stats
 
 
 def pixel_to_world(camera: Camera, terrain: Terrain, uv, scene=None) -> np.ndarray:
@@ -155,6 +225,18 @@ def write_lut(lut: Lut, path, overwrite: bool = True) -> None:
             _write_lut_tiff(lut, tmp)
 
 
+def _lut_profile(W: int, H: int) -> dict:
+    return dict(driver="GTiff", width=W, height=H, count=3, dtype="float64",
+                nodata=np.nan, tiled=True, blockxsize=256, blockysize=256,
+                compress="deflate", predictor=3, BIGTIFF="IF_SAFER", NUM_THREADS="ALL_CPUS")
+
+
+def _tag_lut(dst, crs_wkt: str) -> None:
+    dst.update_tags(GLMONO_CRS=crs_wkt, GLMONO_PRODUCT="lut")
+    for i, name in enumerate(("X", "Y", "Z")):
+        dst.set_band_description(i + 1, name)
+
+
 def _write_lut_tiff(lut: Lut, path) -> None:
     import warnings
 
@@ -162,15 +244,10 @@ def _write_lut_tiff(lut: Lut, path) -> None:
     from rasterio.errors import NotGeoreferencedWarning
 
     H, W = lut.data.shape[:2]
-    profile = dict(driver="GTiff", width=W, height=H, count=3, dtype="float64",
-                   nodata=np.nan, tiled=True, blockxsize=256, blockysize=256,
-                   compress="deflate", predictor=3, BIGTIFF="IF_SAFER")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NotGeoreferencedWarning)
-        with rasterio.open(path, "w", **profile) as dst:
-            dst.update_tags(GLMONO_CRS=lut.crs_wkt, GLMONO_PRODUCT="lut")
-            for i, name in enumerate(("X", "Y", "Z")):
-                dst.set_band_description(i + 1, name)
+        with rasterio.open(path, "w", **_lut_profile(W, H)) as dst:
+            _tag_lut(dst, lut.crs_wkt)
             step = 1024
             for r0 in range(0, H, step):
                 block = lut.data[r0:r0 + step, :, :3]

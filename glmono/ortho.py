@@ -30,7 +30,7 @@ log = logging.getLogger("glmono")
 
 #: bytes of GL targets and read-back buffers per output cell of a tile
 BYTES_PER_CELL = 64
-DEFAULT_MEMORY = 256 * 1024 * 1024
+DEFAULT_MEMORY = 4096 * 1024 * 1024
 QUALITY_BANDS = ("distance_m", "incidence_deg", "pixel_ground_size_m")
 
 
@@ -61,8 +61,8 @@ def ortho_grid(camera: Camera, terrain: Terrain, res=None, bounds=None,
     seen : (rows, cols) bool cells seen (viewshed.visible_cells), computed when None.
     Camera seeing nothing and no bounds: the wedge camera_view_bounds (empty output).
     """
-    dem_grid = (terrain.x0, terrain.y0, terrain.dx, terrain.dy)
-    res = (terrain.dx, terrain.dy) if res is None else res
+    dem_grid = terrain.native_grid  # the file's own grid, also under a level of detail
+    res = (dem_grid[2], dem_grid[3]) if res is None else res
     if bounds is None:
         if seen is None:
             from .viewshed import visible_cells
@@ -81,12 +81,27 @@ def ortho_grid(camera: Camera, terrain: Terrain, res=None, bounds=None,
     return aligned_grid(bounds, res, dem_grid)
 
 
-def tile_size_for(memory_limit: int = DEFAULT_MEMORY) -> int:
-    """Tile side in cells keeping a tile's GL targets and buffers under memory_limit."""
+def tile_size_for(memory_limit: int = DEFAULT_MEMORY, photo: Photo | None = None,
+                  terrain: Terrain | None = None, resampling: str = "bilinear") -> int:
+    """Output tile side in cells so that one tile's GL targets and read-back buffers fit
+    what ``memory_limit`` (bytes, the whole run's budget) leaves after the photo (array
+    and textures of every photo tile), its depth maps and the DEM texture; at least 256
+    cells, at most the GL limit; a tile gets at most a quarter of the budget."""
     from .gl.passes import MAX_TILE
 
-    side = int(math.sqrt(max(1, memory_limit) / BYTES_PER_CELL))
-    return max(2, min(MAX_TILE, side) // 2 * 2)
+    used = 0
+    if photo is not None:
+        n = photo.array.size * photo.array.itemsize
+        used += n + int(n * (4 / 3 if resampling == "area" else 1.0)) \
+            + 4 * photo.size[0] * photo.size[1]
+    if terrain is not None:
+        used += 24 * terrain.heights.size  # heights (float64) + the RG32F texture
+    left = max(memory_limit - used, memory_limit // 8)
+    if photo is not None and used > memory_limit:
+        log.warning("the photo and DEM alone need %.1f GiB, more than --memory-limit "
+                    "(%.1f GiB)", used / 2 ** 30, memory_limit / 2 ** 30)
+    side = int(math.sqrt(max(1, min(left, memory_limit // 4)) / BYTES_PER_CELL))
+    return max(256, min(MAX_TILE, side)) // 2 * 2
 
 
 def _scale(values: np.ndarray, dtype: np.dtype) -> np.ndarray:
@@ -98,15 +113,19 @@ def _scale(values: np.ndarray, dtype: np.dtype) -> np.ndarray:
 
 def iter_ortho(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
                resampling: str = "bilinear", max_distance: float | None = None,
-               quality: bool = False, tile_size: int | None = None, progress=None):
+               quality: bool = False, tile_size: int | None = None, progress=None,
+               photo_tile: int | None = None):
     """Render ``grid`` tile by tile; yields (window, data, alpha, quality).
 
     window : (col0, row0, w, h); data : (bands, h, w) photo dtype; alpha : (h, w) in the
     photo dtype (0 or its maximum: 1.0 for float photos; times the photo's own alpha
     when it has one); quality : (3, h, w) float32 or None.
+    photo_tile : photo tile side (gl.topdown.photo_tile_layout); None = one tile when the
+    photo fits a GL texture (16384 px), else the largest tiles. Tiled and untiled give the
+    same orthophoto (area sampling: up to footprints of PHOTO_TILE_MARGIN photo pixels).
     """
     from .gl.passes import Scene
-    from .gl.topdown import DepthView, TopDownPass
+    from .gl.topdown import DepthView, TopDownPass, photo_tile_layout
 
     if photo.size != camera.image_size:
         raise InputError(f"{photo.path}: the photo is {photo.size[0]}x{photo.size[1]} pixels "
@@ -118,7 +137,8 @@ def iter_ortho(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
     amax = np.iinfo(dtype).max if dtype.kind == "u" else 1.0
     tiles = list(grid.tiles(tile_size))
     with Scene.create(terrain, origin=camera.center) as scene, \
-            DepthView(scene, camera) as depth, \
+            DepthView(scene, camera, photo_tile_layout(*camera.image_size,
+                                                      photo_tile)) as depth, \
             TopDownPass(scene, camera, depth, photo.array, resampling, max_distance) as td:
         for window in tiles:
             tile = td.render(grid, window)
@@ -139,14 +159,16 @@ def iter_ortho(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
 
 def orthorectify(photo: Photo, camera: Camera, terrain: Terrain, res=None, bounds=None,
                  max_distance: float | None = None, resampling: str = "bilinear",
-                 quality: bool = False, tile_size: int | None = None) -> Ortho:
+                 quality: bool = False, tile_size: int | None = None,
+                 photo_tile: int | None = None) -> Ortho:
     """The orthophoto of ``photo`` in memory (see module docstring and :class:`Ortho`)."""
     grid = ortho_grid(camera, terrain, res, bounds, max_distance)
     data = np.zeros((photo.color_bands, grid.height, grid.width), photo.dtype)
     alpha = np.zeros((grid.height, grid.width), bool)
     qual = np.full((3, grid.height, grid.width), np.nan, np.float32) if quality else None
     for (c0, r0, w, h), d, a, q in iter_ortho(photo, camera, terrain, grid, resampling,
-                                              max_distance, quality, tile_size):
+                                              max_distance, quality, tile_size,
+                                              photo_tile=photo_tile):
         data[:, r0:r0 + h, c0:c0 + w] = d
         alpha[r0:r0 + h, c0:c0 + w] = a > 0
         if q is not None:

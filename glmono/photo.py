@@ -123,6 +123,38 @@ def _from_rasterio(name: str) -> np.ndarray | None:
     return np.ascontiguousarray(arr.transpose(1, 2, 0))
 
 
+def photo_size(path: str | os.PathLike) -> tuple[int, int]:
+    """(W, H) of a photo as :func:`read_photo` gives it (EXIF orientation applied), read
+    from the header only (no pixels decoded, no decompression-bomb limit)."""
+    import warnings
+
+    from PIL import Image, UnidentifiedImageError
+
+    Image.MAX_IMAGE_PIXELS = None
+    name = os.fspath(path)
+    if not os.path.isfile(name):
+        raise InputError(f"{name}: photo file not found")
+    try:
+        with Image.open(name) as img:
+            W, H = img.size
+            if img.format != "TIFF" and img.getexif().get(_EXIF_ORIENTATION, 1) in (5, 6, 7, 8):
+                W, H = H, W  # rotated by 90 degrees as a viewer shows it
+            return W, H
+    except (UnidentifiedImageError, OSError, ValueError):
+        pass
+    import rasterio
+    from rasterio.errors import NotGeoreferencedWarning, RasterioIOError
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NotGeoreferencedWarning)
+            with rasterio.open(name) as src:
+                return src.width, src.height
+    except RasterioIOError:
+        raise InputError(f"{name}: not an image (neither Pillow nor GDAL can read it)") \
+            from None
+
+
 def read_photo(path: str | os.PathLike, expected_size: tuple[int, int] | None = None) -> Photo:
     """Read a photo (any Pillow or GDAL raster) as a :class:`Photo`.
 

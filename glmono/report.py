@@ -85,10 +85,12 @@ def plot_residuals(result: CalibrationResult, path: str | os.PathLike, photo=Non
     fig, ax = plt.subplots(figsize=(12, 12 * H / W + 0.8), dpi=100)
     try:
         if photo is not None:
-            from PIL import Image
+            from PIL import Image, ImageOps
 
             Image.MAX_IMAGE_PIXELS = None
             with Image.open(photo) as im:
+                im.draft("RGB", (2400, 2400))  # JPEG: decode at a reduced scale
+                im = ImageOps.exif_transpose(im) if im.format != "TIFF" else im
                 im.thumbnail((2400, 2400))
                 ax.imshow(np.asarray(im.convert("RGB")), extent=(-0.5, W - 0.5, H - 0.5, -0.5))
         else:

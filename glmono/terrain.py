@@ -14,6 +14,7 @@ intersection and the tests all use this one triangulation.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
@@ -24,6 +25,16 @@ import numpy as np
 from .errors import DemError
 
 log = logging.getLogger("glmono")
+
+#: default LOD error bound: a decimated DEM moves no surface point by more than this in
+#: the photo (pixels, by reprojection)
+LOD_BOUND_PX = 0.25
+#: a level of detail keeps at least this many cells a side
+LOD_MIN_CELLS = 16
+#: decimation factors tried (powers of two)
+LOD_FACTORS = (1, 2, 4, 8, 16, 32, 64)
+#: bytes per DEM cell on the way to the GL side (float64 heights, float32 pair, texture)
+DEM_BYTES_PER_CELL = 32
 
 
 @dataclass(frozen=True)
@@ -46,6 +57,15 @@ class Terrain:
     dy: float
     crs: object
     source: str = ""
+    #: decimation factor of a level-of-detail grid (1 = the file's own cells)
+    lod: int = 1
+    #: (x0, y0, dx, dy) of the file's own grid when lod > 1 (output grids align to it)
+    source_grid: tuple | None = None
+
+    @property
+    def native_grid(self) -> tuple[float, float, float, float]:
+        """(x0, y0, dx, dy) of the DEM file's own grid (this one unless decimated)."""
+        return self.source_grid or (self.x0, self.y0, self.dx, self.dy)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -165,7 +185,8 @@ class Terrain:
         if c1 - c0 < 2 or r1 - r0 < 2:
             raise DemError(f"{self.source}: the requested area holds fewer than 2x2 DEM cells")
         return Terrain(self.heights[r0:r1, c0:c1], self.x0 + c0 * self.dx,
-                       self.y0 - r0 * self.dy, self.dx, self.dy, self.crs, self.source)
+                       self.y0 - r0 * self.dy, self.dx, self.dy, self.crs, self.source,
+                       self.lod, self.source_grid)
 
 
 def _parse_crs(value, what: str):
@@ -203,7 +224,9 @@ def open_dem(name: str):
 
 
 def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
-             max_cells: int | None = None) -> Terrain:
+             max_cells: int | None = None, lod_cameras=None,
+             lod_bound_px: float | None = None, lod_budget: int | None = None,
+             lod_factor: int | None = None) -> Terrain:
     """Read a DEM (any GDAL raster, band 1) into a :class:`Terrain`.
 
     dem_crs : CRS to assume when the file carries none (else a DemError).
@@ -212,6 +235,9 @@ def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
     bounds : (left, bottom, right, top) in the DEM's own CRS: read only the cells
         intersecting it (a window read; the rest of the file is never loaded).
     max_cells : refuse (DemError) when the window holds more cells than this.
+    lod_cameras, lod_bound_px, lod_budget, lod_factor : level of detail (see
+        :func:`choose_lod`): read the window decimated by the factor chosen for these
+        cameras (or ``lod_factor``), in row chunks (bounded memory).
     Nodata cells (the file's nodata value or NaN) become NaN holes.
     """
     from rasterio.errors import RasterioIOError
@@ -244,6 +270,12 @@ def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
         if max_cells is not None and window.width * window.height > max_cells:
             raise DemError(f"{name}: the area to read holds {window.width * window.height:,} "
                            f"cells, more than the limit of {max_cells:,} (use --max-distance)")
+        if lod_cameras is not None or lod_factor is not None:
+            terrain = _read_lod(src, name, window, file_crs, lod_cameras, lod_bound_px,
+                                lod_budget, lod_factor)
+            if not np.isfinite(terrain.heights).any():
+                raise DemError(f"{name}: the DEM holds no valid heights (all nodata)")
+            return terrain
         try:
             data = src.read(1, window=window, masked=True)
         except RasterioIOError as exc:
@@ -295,12 +327,19 @@ def dem_extent(path: str | os.PathLike, dem_crs=None):
 
 def load_dem_for_cameras(path: str | os.PathLike, cameras, dem_crs=None,
                          max_distance: float | None = None,
-                         max_cells: int | None = None) -> Terrain:
+                         max_cells: int | None = None, lod: bool = False,
+                         memory_limit: int | None = None,
+                         lod_bound_px: float | None = LOD_BOUND_PX,
+                         lod_factor: int | None = None) -> Terrain:
     """Read only the window of a DEM that the cameras can see (see camera_view_bounds).
 
     cameras : one Camera or a list of them (the window covers what any of them sees).
     A projected DEM is read by window; a geographic one is read whole and reprojected to
     the first camera's CRS (or its UTM zone). DemError when no camera sees any of it.
+    lod : read a projected DEM's window at a level of detail: decimated by the largest
+    factor (power of 2) that moves no surface point by more than lod_bound_px in any
+    camera (lod_errors), and at least by what fits memory_limit (bytes; a quarter of it
+    for the DEM) and the GL limit of 16384 cells a side; lod_factor forces one.
     """
     from pyproj import CRS
 
@@ -327,7 +366,12 @@ def load_dem_for_cameras(path: str | os.PathLike, cameras, dem_crs=None,
             max(v[3] for v in views))
     if terrain is not None:
         return terrain.window(view)
-    return load_dem(path, dem_crs=dem_crs, bounds=view, max_cells=max_cells)
+    if not lod and lod_factor is None:
+        return load_dem(path, dem_crs=dem_crs, bounds=view, max_cells=max_cells)
+    budget = None if memory_limit is None else max(1, memory_limit // 4 // DEM_BYTES_PER_CELL)
+    return load_dem(path, dem_crs=dem_crs, bounds=view, max_cells=max_cells,
+                    lod_cameras=cameras, lod_bound_px=lod_bound_px, lod_budget=budget,
+                    lod_factor=lod_factor)
 
 
 def check_max_distance(max_distance) -> None:
@@ -337,6 +381,185 @@ def check_max_distance(max_distance) -> None:
 
         raise InputError(f"--max-distance: must be a positive number of metres, got "
                          f"{max_distance}")
+
+
+def _read_chunks(src, window, rows: int):
+    """(row offset in the window, heights float64 with NaN holes) in chunks of rows."""
+    from rasterio.errors import RasterioIOError
+    from rasterio.windows import Window
+
+    for r in range(0, int(window.height), rows):
+        h = min(rows, int(window.height) - r)
+        win = Window(window.col_off, window.row_off + r, window.width, h)
+        try:
+            data = src.read(1, window=win, masked=True)
+        except RasterioIOError as exc:
+            text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise DemError(f"{src.name}: cannot read the DEM: the file is damaged or "
+                           f"truncated ({text})") from None
+        z = np.ma.filled(data.astype(np.float64), np.nan)
+        z[~np.isfinite(z)] = np.nan
+        yield r, z
+
+
+def lod_errors(z: np.ndarray, x0: float, y0: float, dx: float, dy: float, cameras,
+               factors=LOD_FACTORS) -> dict[int, float]:
+    """Upper bound (pixels) of how far decimating the heights ``z`` (a chunk of rows whose
+    top-left corner is x0, y0) by each factor moves a surface point in any camera.
+
+    The decimated mesh (every k-th centre) and the full one both lie within the height
+    range of the k+1 x k+1 centres under each coarse cell (bounded here by the range of
+    the 2k x 2k block), so a point moves vertically by at most that range dz; seen at
+    depth z_cam it moves in the photo by at most f * dz * sqrt(1 + r^2) / z_cam times the
+    slope of the distortion (r = normalized radius). Blocks outside every camera's frame
+    (with their projected size as margin) do not count. Returns {k: px}.
+    """
+    out = {}
+    rows, cols = z.shape
+    for k in factors:
+        if k == 1:
+            out[k] = 0.0
+            continue
+        R, C = -(-rows // k), -(-cols // k)
+        pad = np.full((R * k, C * k), np.nan)
+        pad[:rows, :cols] = z
+        blocks = pad.reshape(R, k, C, k)
+        with np.errstate(all="ignore"), _quiet_nan():
+            hi = np.nanmax(blocks, axis=(1, 3))
+            lo = np.nanmin(blocks, axis=(1, 3))
+            # neighbours: a coarse cell reaches into the next block's first row/column
+            hi2, lo2 = hi.copy(), lo.copy()
+            hi2[:-1] = np.fmax(hi2[:-1], hi[1:])
+            lo2[:-1] = np.fmin(lo2[:-1], lo[1:])
+            hi2[:, :-1] = np.fmax(hi2[:, :-1], hi2[:, 1:])
+            lo2[:, :-1] = np.fmin(lo2[:, :-1], lo2[:, 1:])
+            dz = hi2 - lo2
+        ok = np.isfinite(dz)
+        if not ok.any():
+            out[k] = 0.0
+            continue
+        rr, cc = np.nonzero(ok)
+        xs = x0 + (cc + 0.5) * k * dx
+        ys = y0 - (rr + 0.5) * k * dy
+        zc = 0.5 * (hi2[ok] + lo2[ok])
+        d = dz[ok]
+        half = k * max(dx, dy) * math.sqrt(2.0) + 0.5 * d
+        worst = 0.0
+        for cam in cameras:
+            W, H = cam.image_size
+            uv, depth = cam.project(np.stack([xs, ys, zc], 1), return_depth=True)
+            zmin = depth - half
+            fmax = max(cam.f, cam.focal_y)
+            with np.errstate(all="ignore"):
+                margin = fmax * half / np.maximum(zmin, 1e-9)
+                inside = (uv[:, 0] >= -0.5 - margin) & (uv[:, 0] <= W - 0.5 + margin) \
+                    & (uv[:, 1] >= -0.5 - margin) & (uv[:, 1] <= H - 0.5 + margin)
+            near = depth + half > 0  # not wholly behind the camera
+            # blocks reaching the camera's own plane: no bound (k rejected)
+            if np.any(near & ((zmin <= 0) & (np.isnan(uv[:, 0]) | inside))):
+                worst = math.inf
+                break
+            sel = inside & (zmin > 0)
+            if not sel.any():
+                continue
+            xn = (uv[sel, 0] - cam.cx) / cam.f
+            yn = (uv[sel, 1] - cam.cy) / cam.focal_y
+            r2 = xn * xn + yn * yn
+            slope = 1.0 + 3 * abs(cam.k1) * r2 + 5 * abs(cam.k2) * r2 ** 2 \
+                + 7 * abs(cam.k3) * r2 ** 3 + 6 * (abs(cam.p1) + abs(cam.p2)) * np.sqrt(r2)
+            px = fmax * d[sel] * np.sqrt(1.0 + r2) * slope / zmin[sel]
+            worst = max(worst, float(px.max()))
+        out[k] = worst
+    return out
+
+
+@contextlib.contextmanager
+def _quiet_nan():
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        yield
+
+
+def choose_lod(errors: dict[int, float], shape, bound_px: float | None,
+               budget_cells: int | None) -> tuple[int, float]:
+    """The decimation factor: the largest whose error bound is <= bound_px (None = no LOD
+    by error), but at least the smallest that fits budget_cells and the GL size limit.
+    Returns (k, its error bound in pixels)."""
+    from .gl.passes import MAX_TILE
+
+    rows, cols = shape
+    need = 1
+    for k in LOD_FACTORS:
+        need = k
+        cells = (-(-rows // k)) * (-(-cols // k))
+        fits = (budget_cells is None or cells <= budget_cells) and \
+            -(-rows // k) <= MAX_TILE and -(-cols // k) <= MAX_TILE
+        if fits:
+            break
+    k = need
+    if bound_px is not None:
+        for f in LOD_FACTORS:
+            if f > k and errors.get(f, math.inf) <= bound_px:
+                k = f
+    return k, errors.get(k, math.inf)
+
+
+def _read_lod(src, name, window, crs, cameras, bound_px, budget_cells, forced) -> Terrain:
+    """Read ``window`` decimated by the LOD factor (forced, or chosen by choose_lod)."""
+    t = src.window_transform(window)
+    x0, y0, dx, dy = t.c, t.f, t.a, -t.e
+    rows, cols = int(window.height), int(window.width)
+    chunk = max(64, (1 << 24) // max(1, cols) // 64 * 64)  # ~16 M cells a chunk
+    cams = list(cameras) if isinstance(cameras, (list, tuple)) else \
+        ([cameras] if cameras is not None else [])
+    if forced is not None:
+        k, err = int(forced), math.nan
+        if cams:
+            errors = {}
+            for r, z in _read_chunks(src, window, chunk):
+                e = lod_errors(z, x0, y0 - r * dy, dx, dy, cams, (k,))
+                errors[k] = max(errors.get(k, 0.0), e[k])
+            err = errors[k]
+    else:
+        errors = dict.fromkeys(LOD_FACTORS, 0.0)
+        cand = LOD_FACTORS if bound_px is not None else ()
+        if cand and rows * cols > 4:
+            valid = False
+            for r, z in _read_chunks(src, window, chunk):
+                valid = valid or bool(np.isfinite(z).any())
+                e = lod_errors(z, x0, y0 - r * dy, dx, dy, cams, cand)
+                for f in cand:
+                    errors[f] = max(errors[f], e[f])
+            if not valid:
+                raise DemError(f"{name}: the DEM holds no valid heights (all nodata)")
+            # keep at least LOD_MIN_CELLS coarse cells a side
+            for f in cand:
+                if -(-min(rows, cols) // f) < LOD_MIN_CELLS:
+                    errors[f] = math.inf
+        k, err = choose_lod(errors, (rows, cols), bound_px, budget_cells)
+    if k == 1:
+        heights = np.full((rows, cols), np.nan)
+        for r, z in _read_chunks(src, window, chunk):
+            heights[r:r + z.shape[0]] = z
+        return Terrain(heights, x0, y0, dx, dy, crs, name)
+    # every k-th centre, from the window's first: coarse centre i = fine centre i * k
+    R, C = -(-rows // k), -(-cols // k)
+    heights = np.full((R, C), np.nan)
+    step = chunk // k * k or k
+    for r, z in _read_chunks(src, window, step):
+        sub = z[::k, ::k]
+        heights[r // k:r // k + sub.shape[0]] = sub
+    if bound_px is not None and err > bound_px:
+        log.warning("%s: DEM window of %dx%d cells decimated by %d to fit the memory budget "
+                    "and the GL limit; surface points move by up to %.2g px in the photo "
+                    "(more than the %.2g px bound)", name, cols, rows, k, err, bound_px)
+    else:
+        log.info("%s: DEM window of %dx%d cells read at level of detail 1/%d (%dx%d cells; "
+                 "surface moves <= %.3g px in the photo)", name, cols, rows, k, C, R, err)
+    return Terrain(heights, x0 + 0.5 * dx - 0.5 * k * dx, y0 - 0.5 * dy + 0.5 * k * dy,
+                   k * dx, k * dy, crs, name, k, (x0, y0, dx, dy))
 
 
 def _crs_differs(a, b) -> bool:

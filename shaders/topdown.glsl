@@ -90,10 +90,17 @@ flat in vec3 v_plane;
 flat in vec2 v_anchor;
 flat in vec3 v_normal;
 
-uniform sampler2D depth_map;   // photo-sized depth texture: z_cam / far_m, 1 = nothing
+uniform sampler2D depth_map;   // depth texture of photo_tile: z_cam / far_m, 1 = nothing
 uniform float far_m;
-uniform sampler2D photo;       // photo texture (normalized or float), mipmapped
+uniform sampler2D photo;       // photo texture of photo_tile (normalized or float), mipmapped
 uniform vec2 photo_size;       // W, H
+// photo tiling (photos past the GL size limit, or a memory budget): the depth and photo
+// textures hold photo pixels photo_tile.xy .. photo_tile.xy + photo_tile.zw - 1; this pass
+// writes only the points that project into own_rect (u_lo, v_lo, u_hi, v_hi: lo <= uv <
+// hi), plus, when own_outside, those outside the frame or behind the camera
+uniform ivec4 photo_tile;
+uniform vec4 own_rect;
+uniform bool own_outside;
 uniform int resampling;        // 0 nearest, 1 bilinear, 2 area (mipmaps + gradients)
 uniform float max_dist;        // horizontal distance limit in metres (<= 0: none)
 uniform vec2 vis_tol;          // visibility tolerance: metres + fraction of z_cam
@@ -104,7 +111,8 @@ layout(location = 1) out vec4 info;
 float depth_at(ivec2 p) {
     ivec2 wh = ivec2(photo_size);
     if (p.x < 0 || p.y < 0 || p.x >= wh.x || p.y >= wh.y) return -1.0;
-    float d = texelFetch(depth_map, p, 0).r;
+    ivec2 q = clamp(p - photo_tile.xy, ivec2(0), photo_tile.zw - 1);
+    float d = texelFetch(depth_map, q, 0).r;
     return d < 1.0 ? d * far_m : -1.0;   // -1 = the pixel sees no terrain
 }
 
@@ -117,7 +125,7 @@ void main() {
     vec3 pc = cam_R * (cam_apparent(p) - cam_C);
     vec3 h = cam_image_h(pc);
     vec2 uv = h.xy / h.z;
-    vec2 st = (uv + 0.5) / photo_size;
+    vec2 st = (uv - vec2(photo_tile.xy) + 0.5) / vec2(photo_tile.zw);
     // derivatives in uniform control flow: photo pixels per output cell
     vec2 st_dx = dFdx(st), st_dy = dFdy(st);
     vec2 du = dFdx(uv), dv = dFdy(uv);
@@ -150,7 +158,7 @@ void main() {
     if (seen) {
         if (resampling == 0 || skyline) {
             ivec2 q = clamp(ivec2(floor(uv + 0.5)), ivec2(0), ivec2(photo_size) - 1);
-            c = texelFetch(photo, q, 0);
+            c = texelFetch(photo, clamp(q - photo_tile.xy, ivec2(0), photo_tile.zw - 1), 0);
         } else if (resampling == 1) {
             c = textureLod(photo, st, 0.0);
         } else if (any(isnan(vec4(st_dx, st_dy))) || any(isinf(vec4(st_dx, st_dy)))) {
@@ -164,6 +172,9 @@ void main() {
     float dist = length(ray);
     float cosi = clamp(dot(-ray / dist, v_normal), -1.0, 1.0);
     float ground = px_per_cell > 0.0 && !isinf(px_per_cell) ? sqrt(out_res.x * out_res.y / px_per_cell) : 0.0;
+    bool owned = inframe ? all(greaterThanEqual(uv, own_rect.xy)) && all(lessThan(uv, own_rect.zw))
+                         : own_outside;
+    if (!owned) discard;
     color = c;
     info = vec4(seen ? 1.0 : 0.0, dist, degrees(acos(cosi)), ground);
 }

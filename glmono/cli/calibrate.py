@@ -134,16 +134,9 @@ def _image_size(photo, image_size, init_cam):
     if photo is not None and image_size:
         raise InputError("give either --photo or --image-size, not both")
     if photo is not None:
-        from PIL import Image, UnidentifiedImageError
+        from ..photo import photo_size
 
-        Image.MAX_IMAGE_PIXELS = None  # huge scans are passed on purpose
-        try:
-            with Image.open(photo) as im:
-                return im.size
-        except FileNotFoundError:
-            raise InputError(f"{photo}: photo not found") from None
-        except (UnidentifiedImageError, OSError) as exc:
-            raise InputError(f"{photo}: not a readable image ({exc})") from None
+        return photo_size(photo)
     if image_size:
         if min(image_size) <= 0:
             raise InputError(f"--image-size must be positive, got {image_size}")

@@ -27,10 +27,15 @@ def load_camera(path, no_curvature: bool = False) -> Camera:
     return cam
 
 
-def load_terrain(dem_path, cameras, camera_paths=None, dem_crs=None, max_distance=None):
+def load_terrain(dem_path, cameras, camera_paths=None, dem_crs=None, max_distance=None,
+                 memory_limit=None, lod=None):
     """The DEM window that the camera(s) see; rejects a camera far under the terrain.
 
     cameras : a Camera or a list; camera_paths : their files, for messages.
+    memory_limit : bytes (--memory-limit); given, the window is read at a level of detail
+    (terrain.load_dem_for_cameras: decimated where that moves no surface point by more
+    than terrain.LOD_BOUND_PX in the photo, and as much as the budget needs). lod : force
+    (True) or refuse (False) the level of detail; None = on with a memory_limit.
     """
     from ..terrain import load_dem_for_cameras
 
@@ -40,7 +45,9 @@ def load_terrain(dem_path, cameras, camera_paths=None, dem_crs=None, max_distanc
     elif not isinstance(camera_paths, (list, tuple)):
         camera_paths = [camera_paths]
     terrain = load_dem_for_cameras(dem_path, cameras, dem_crs=dem_crs,
-                                   max_distance=max_distance)
+                                   max_distance=max_distance,
+                                   lod=memory_limit is not None if lod is None else lod,
+                                   memory_limit=memory_limit)
     for camera, path in zip(cameras, camera_paths, strict=True):
         ground = float(terrain.height_at(np.array([camera.position[0]]),
                                          np.array([camera.position[1]]))[0])

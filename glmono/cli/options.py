@@ -86,6 +86,23 @@ def setup_logging(verbose: bool = False, quiet: bool = False) -> None:
     log.setLevel(logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO)
 
 
+class Terminated(KeyboardInterrupt):
+    """Raised by the SIGTERM handler: a kill unwinds like Ctrl-C (temporary files removed)."""
+
+
+def _on_sigterm(signum, frame):  # noqa: ARG001
+    raise Terminated()
+
+
+def _terminate_like_ctrl_c() -> None:
+    """Make SIGTERM raise :class:`Terminated` (main thread only; signals need it)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _on_sigterm)
+
+
 def handle_errors(f):
     """Run a command body: a GlmonoError becomes one line on stderr and exit code 1.
 
@@ -98,6 +115,7 @@ def handle_errors(f):
         verbose = kwargs.get("verbose", False)
         quiet = kwargs.get("quiet", False)
         setup_logging(verbose, quiet)
+        _terminate_like_ctrl_c()
         try:
             return f(*args, **kwargs)
         except GlmonoError as exc:
@@ -105,9 +123,10 @@ def handle_errors(f):
                 traceback.print_exc()
             click.echo(f"Error: {exc}", err=True)
             sys.exit(1)
-        except KeyboardInterrupt:
-            click.echo("Interrupted.", err=True)
-            sys.exit(130)
+        except KeyboardInterrupt as exc:
+            click.echo("Terminated." if isinstance(exc, Terminated) else "Interrupted.",
+                       err=True)
+            sys.exit(143 if isinstance(exc, Terminated) else 130)
         except MemoryError:
             click.echo("Error: out of memory (try --memory-limit, a smaller --res or "
                        "--max-distance)", err=True)

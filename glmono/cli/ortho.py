@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import click
 
-from .options import dem_options, handle_errors, output_options, progress, verbosity
+from .options import (
+    dem_options,
+    handle_errors,
+    memory_bytes,
+    memory_option,
+    output_options,
+    progress,
+    verbosity,
+)
 
 
 @click.command("ortho")
@@ -24,8 +32,7 @@ from .options import dem_options, handle_errors, output_options, progress, verbo
               help="Also write a float32 GeoTIFF: distance (m), incidence angle (deg), "
                    "ground size of a photo pixel (m).")
 @click.option("--cog", is_flag=True, help="Write a Cloud Optimized GeoTIFF.")
-@click.option("--memory-limit", type=float, default=256.0, show_default=True,
-              help="Memory for one rendered tile, MiB (larger outputs are tiled).")
+@memory_option
 @verbosity
 @handle_errors
 def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distance, output,
@@ -53,8 +60,7 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
     if res is not None and not res > 0:
         raise InputError(f"--res: the cell size must be a positive number of metres, got {res}")
     check_max_distance(max_distance)
-    if not memory_limit > 0:
-        raise InputError(f"--memory-limit: must be positive, got {memory_limit}")
+    budget = memory_bytes(memory_limit)
     if bounds:
         left, bottom, right, top = bounds
         if not (right > left and top > bottom):
@@ -65,7 +71,8 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
                              f"the DEM ({dl} {db} {dr} {dt})")
     cam = load_camera(camera_path, no_curvature)
     photo = read_photo(photo_path, expected_size=cam.image_size)
-    terrain = load_terrain(dem_path, cam, camera_path, dem_crs, max_distance)
+    terrain = load_terrain(dem_path, cam, camera_path, dem_crs, max_distance,
+                           memory_limit=budget)
 
     def bar(total):
         return progress(total=total, desc="ortho", quiet=quiet, unit="tile")
@@ -73,6 +80,6 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
     grid = write_ortho(output, photo, cam, terrain, res=res, bounds=bounds or None,
                        max_distance=max_distance, resampling=resampling,
                        quality_path=quality_path, cog=cog, overwrite=overwrite,
-                       tile_size=tile_size_for(int(memory_limit * 2 ** 20)),
+                       tile_size=tile_size_for(budget, photo, terrain, resampling),
                        progress_factory=bar)
     log.info("wrote %s: %d x %d cells of %g m", output, grid.width, grid.height, grid.res_x)

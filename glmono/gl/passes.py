@@ -24,6 +24,8 @@ from .programs import build_compute, build_program
 
 #: largest render target side we use (GL_MAX_TEXTURE_SIZE of llvmpipe and most GPUs)
 MAX_TILE = 16384
+#: default photo tile of the LUT: fits MAX_TILE with its margin, a multiple of 256 rows
+LUT_TILE = MAX_TILE - 256
 #: the SSBO of one refine dispatch holds at most this many bytes (llvmpipe's limit)
 MAX_SSBO_BYTES = 128 * 1024 * 1024
 
@@ -225,7 +227,7 @@ class ViewPass(GLResources):
         return ids, depth
 
     def lookup(self, camera: Camera, out: np.ndarray, progress=None,
-               tile: int = MAX_TILE - 2) -> None:
+               tile: int = LUT_TILE) -> None:
         """Exact world XYZ and depth of every photo pixel into ``out``.
 
         out : (H, W, 4) float64 C-contiguous, filled with x, y, z (TRUE height), depth
@@ -236,6 +238,16 @@ class ViewPass(GLResources):
         W, H = camera.image_size
         if out.shape != (H, W, 4) or out.dtype != np.float64:
             raise ValueError("out must be (H, W, 4) float64")
+        for u0, v0, block in self.lookup_blocks(camera, tile, progress):
+            out[v0:v0 + block.shape[0], u0:u0 + block.shape[1]] = block
+
+    def lookup_blocks(self, camera: Camera, tile: int = LUT_TILE, progress=None):
+        """:meth:`lookup` block by block, for outputs larger than memory: yields
+        (u0, v0, block) with block (h, w, 4) float64 world x, y, z, depth of photo pixels
+        u0 .. u0 + w - 1, v0 .. v0 + h - 1 (a fresh array each time). Tiles of ``tile``
+        pixels a side are rendered at once; blocks are strips of them, 256 rows or a
+        multiple of it when the strip allows (aligned with 256-pixel TIFF blocks)."""
+        W, H = camera.image_size
         ctx, scene, cs = self.ctx, self.scene, self.refine
         scene.set_camera_uniforms(cs, camera)
         scene.set_grid_uniforms(cs)
@@ -245,6 +257,8 @@ class ViewPass(GLResources):
             try:
                 self._bind_tile(ids, depth, u0, v0)
                 rows_per_strip = max(1, min(h, MAX_SSBO_BYTES // (32 * w)))
+                if rows_per_strip >= 256 and rows_per_strip < h:
+                    rows_per_strip = rows_per_strip // 256 * 256
                 buf = ctx.buffer(reserve=32 * w * rows_per_strip)
                 try:
                     buf.bind_to_storage_buffer(0)
@@ -253,16 +267,12 @@ class ViewPass(GLResources):
                         cs["strip_origin"].value = (u0, v0 + s0)
                         cs["strip_size"].value = (w, sh)
                         cs.run((w + 7) // 8, (sh + 7) // 8)
-                        block = out[v0 + s0:v0 + s0 + sh, u0:u0 + w]
-                        if w == W:
-                            buf.read_into(block, size=32 * w * sh)
-                        else:
-                            tmp = np.empty((sh, w, 4))
-                            buf.read_into(tmp, size=32 * w * sh)
-                            block[...] = tmp
+                        block = np.empty((sh, w, 4))
+                        buf.read_into(block, size=32 * w * sh)
                         self._to_world(block)
                         if progress is not None:
                             progress(w * sh)
+                        yield u0, v0 + s0, block
                 finally:
                     buf.release()
             finally:

@@ -58,29 +58,94 @@ class TopDownTile:
     info: np.ndarray
 
 
-class DepthView(GLResources):
-    """The camera's photo-sized depth map of the mesh (a depth texture, z_cam / far).
+#: photo pixels around a photo tile's own region that its textures also hold (bilinear
+#: neighbours, and the footprint of area sampling up to this many pixels)
+PHOTO_TILE_MARGIN = 32
+#: photo tile sides are multiples of this (mipmap levels of tiles align with the photo's)
+PHOTO_TILE_ALIGN = 64
+#: largest photo tile (its own region) so that tile + margins fit one GL texture
+MAX_PHOTO_TILE = (MAX_TILE - 2 * PHOTO_TILE_MARGIN) // PHOTO_TILE_ALIGN * PHOTO_TILE_ALIGN
 
-    Use as a context manager; the texture is released on exit.
+
+@dataclass(frozen=True)
+class PhotoTile:
+    """A photo tile: ``own`` (u0, v0, w, h) = the photo pixels it is responsible for,
+    ``region`` (u0, v0, w, h) = own grown by PHOTO_TILE_MARGIN, clipped to the photo (what
+    its textures hold)."""
+
+    own: tuple[int, int, int, int]
+    region: tuple[int, int, int, int]
+
+
+def photo_tile_layout(width: int, height: int, tile: int | None = None) -> list[PhotoTile]:
+    """Photo tiles covering width x height (one tile when it fits one GL texture).
+
+    tile : own-region side (rounded down to PHOTO_TILE_ALIGN, at most MAX_PHOTO_TILE);
+    None = one tile when the photo fits MAX_TILE, else MAX_PHOTO_TILE.
+    """
+    if tile is None and width <= MAX_TILE and height <= MAX_TILE:
+        return [PhotoTile((0, 0, width, height), (0, 0, width, height))]
+    tile = MAX_PHOTO_TILE if tile is None else tile
+    tile = max(PHOTO_TILE_ALIGN, min(MAX_PHOTO_TILE, tile // PHOTO_TILE_ALIGN
+                                     * PHOTO_TILE_ALIGN))
+    m = PHOTO_TILE_MARGIN
+    out = []
+    for v0 in range(0, height, tile):
+        for u0 in range(0, width, tile):
+            w, h = min(tile, width - u0), min(tile, height - v0)
+            ru0, rv0 = max(0, u0 - m), max(0, v0 - m)
+            ru1, rv1 = min(width, u0 + w + m), min(height, v0 + h + m)
+            out.append(PhotoTile((u0, v0, w, h), (ru0, rv0, ru1 - ru0, rv1 - rv0)))
+    return out
+
+
+def photo_tile_bytes(tile: PhotoTile, bands: int, itemsize: int, mipmaps: bool) -> int:
+    """GL memory of one photo tile: its depth texture and photo texture (+ mipmaps)."""
+    n = tile.region[2] * tile.region[3]
+    return n * 4 + int(n * bands * itemsize * (4 / 3 if mipmaps else 1.0))
+
+
+class DepthView(GLResources):
+    """The camera's depth map of the mesh (depth textures of z_cam / far), per photo tile.
+
+    tiles : the photo tiles (photo_tile_layout); one texture per tile covering its region.
+    Use as a context manager; the textures are released on exit.
     """
 
-    def __init__(self, scene: Scene, camera: Camera):
+    def __init__(self, scene: Scene, camera: Camera, tiles: list[PhotoTile] | None = None):
         W, H = camera.image_size
-        if W > MAX_TILE or H > MAX_TILE:
-            raise InputError(f"photo of {W}x{H} pixels exceeds {MAX_TILE} pixels a side")
+        self.tiles = tiles if tiles is not None else photo_tile_layout(W, H)
         self.near, self.far = scene.depth_range(camera)
+        self.textures = []
+        self._objects = self.textures
         with ViewPass(scene) as vp:
-            ids, self.texture = vp.render_ids(camera, 0, 0, W, H, margin=0)
-        ids.release()
-        self.texture.compare_func = ""
-        self.texture.filter = (GL_NEAREST, GL_NEAREST)
-        self._objects = [self.texture]
+            for t in self.tiles:
+                u0, v0, w, h = t.region
+                ids, tex = vp.render_ids(camera, u0, v0, w, h, margin=0)
+                ids.release()
+                tex.compare_func = ""
+                tex.filter = (GL_NEAREST, GL_NEAREST)
+                self.textures.append(tex)
+
+    @property
+    def texture(self):
+        """The depth texture of an untiled photo."""
+        if len(self.textures) != 1:
+            raise ValueError("the depth map is tiled: use .textures")
+        return self.textures[0]
 
     def read(self) -> np.ndarray:
         """The depth map (H, W) float64 of z_cam in metres, NaN where no terrain."""
-        W, H = self.texture.size
-        d = np.frombuffer(self.texture.read(), dtype=np.float32).reshape(H, W)
-        return np.where(d < 1.0, d.astype(np.float64) * self.far, np.nan)
+        W = max(t.region[0] + t.region[2] for t in self.tiles)
+        H = max(t.region[1] + t.region[3] for t in self.tiles)
+        out = np.full((H, W), np.nan)
+        for t, tex in zip(self.tiles, self.textures, strict=True):
+            (u0, v0, w, h), (ru0, rv0, rw, rh) = t.own, t.region
+            d = np.frombuffer(tex.read(), dtype=np.float32).reshape(rh, rw)
+            d = d[v0 - rv0:v0 - rv0 + h, u0 - ru0:u0 - ru0 + w]
+            out[v0:v0 + h, u0:u0 + w] = np.where(d < 1.0, d.astype(np.float64) * self.far,
+                                                 np.nan)
+        return out
 
 
 def photo_texture(ctx, array: np.ndarray, mipmaps: bool = True):
@@ -91,8 +156,8 @@ def photo_texture(ctx, array: np.ndarray, mipmaps: bool = True):
         raise InputError(f"photos of type {array.dtype} are not supported (uint8, uint16, "
                          "float32)")
     if W > MAX_TILE or H > MAX_TILE:
-        raise InputError(f"photo of {W}x{H} pixels exceeds {MAX_TILE} pixels a side")
-    tex = ctx.texture((W, H), bands, data=np.ascontiguousarray(array).tobytes(), dtype=dtype,
+        raise InputError(f"photo tile of {W}x{H} pixels exceeds {MAX_TILE} pixels a side")
+    tex = ctx.texture((W, H), bands, data=np.ascontiguousarray(array), dtype=dtype,
                       alignment=1)
     tex.repeat_x = tex.repeat_y = False
     if mipmaps:
@@ -122,10 +187,19 @@ class TopDownPass(GLResources):
         self.ctx, self.scene, self.camera, self.depth = ctx, scene, camera, depth
         self.prog = build_program(ctx, "topdown.glsl")
         self.vao = ctx.vertex_array(self.prog, [])
+        mip = resampling == "area"
         if photo is None:
-            photo = np.zeros((1, 1, 1), np.uint8)
-        self.photo = photo_texture(ctx, photo, mipmaps=resampling == "area")
-        self._objects = [self.photo, self.vao, self.prog]
+            self.photos = [photo_texture(ctx, np.zeros((1, 1, 1), np.uint8), mip)] * \
+                len(depth.tiles)
+            self._objects = [self.photos[0], self.vao, self.prog]
+        else:
+            self.photos = []
+            self._objects = [self.vao, self.prog]
+            for t in depth.tiles:
+                u0, v0, w, h = t.region
+                tex = photo_texture(ctx, photo[v0:v0 + h, u0:u0 + w], mip)
+                self.photos.append(tex)
+                self._objects.insert(0, tex)
         prog = self.prog
         scene.set_camera_uniforms(prog, camera)
         scene.set_grid_uniforms(prog)
@@ -177,8 +251,6 @@ class TopDownPass(GLResources):
             ctx.disable(ctx.DEPTH_TEST)
             ctx.disable(ctx.CULL_FACE)
             scene.heights.use(0)
-            self.depth.texture.use(1)
-            self.photo.use(2)
             lo, hi = self._row_range(grid, r0, h)
             cols = scene.terrain.shape[1]
             if points:
@@ -187,8 +259,21 @@ class TopDownPass(GLResources):
             else:
                 first, count, mode = 6 * (cols - 1) * lo, 6 * (cols - 1) * (hi - lo), \
                     ctx.TRIANGLES
-            if count > 0:
-                self.vao.render(mode=mode, vertices=count, first=first)
+            W, H = self.camera.image_size
+            for i, (t, dtex, ptex) in enumerate(zip(self.depth.tiles, self.depth.textures,
+                                                     self.photos, strict=True)):
+                (u0, v0, tw, th), region = t.own, t.region
+                prog["photo_tile"].value = region
+                inf = 1e30
+                prog["own_rect"].value = (-inf if u0 == 0 else u0 - 0.5,
+                                          -inf if v0 == 0 else v0 - 0.5,
+                                          inf if u0 + tw >= W else u0 + tw - 0.5,
+                                          inf if v0 + th >= H else v0 + th - 0.5)
+                prog["own_outside"].value = i == 0
+                dtex.use(1)
+                ptex.use(2)
+                if count > 0:
+                    self.vao.render(mode=mode, vertices=count, first=first)
             out_c = np.frombuffer(color.read(), dtype=np.float32).reshape(h, w, 4)
             out_i = np.frombuffer(info.read(), dtype=np.float32).reshape(h, w, 4)
         finally:
