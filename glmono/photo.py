@@ -151,7 +151,8 @@ def photo_size(path: str | os.PathLike) -> tuple[int, int]:
             with rasterio.open(name) as src:
                 return src.width, src.height
     except RasterioIOError:
-        raise InputError(f"{name}: not an image (neither Pillow nor GDAL can read it)") \
+        raise InputError(f"{name}: not a readable image (neither Pillow nor GDAL can read "
+                         "it)") \
             from None
 
 

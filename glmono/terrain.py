@@ -61,6 +61,8 @@ class Terrain:
     lod: int = 1
     #: (x0, y0, dx, dy) of the file's own grid when lod > 1 (output grids align to it)
     source_grid: tuple | None = None
+    #: bound (pixels) of how far the level of detail moves a surface point in the photo
+    lod_error_px: float = 0.0
 
     @property
     def native_grid(self) -> tuple[float, float, float, float]:
@@ -186,7 +188,7 @@ class Terrain:
             raise DemError(f"{self.source}: the requested area holds fewer than 2x2 DEM cells")
         return Terrain(self.heights[r0:r1, c0:c1], self.x0 + c0 * self.dx,
                        self.y0 - r0 * self.dy, self.dx, self.dy, self.crs, self.source,
-                       self.lod, self.source_grid)
+                       self.lod, self.source_grid, self.lod_error_px)
 
 
 def _parse_crs(value, what: str):
@@ -383,13 +385,14 @@ def check_max_distance(max_distance) -> None:
                          f"{max_distance}")
 
 
-def _read_chunks(src, window, rows: int):
-    """(row offset in the window, heights float64 with NaN holes) in chunks of rows."""
+def _read_chunks(src, window, rows: int, overlap: int = 0):
+    """(row offset in the window, heights float64 with NaN holes) in chunks of rows (plus
+    ``overlap`` rows of the next chunk)."""
     from rasterio.errors import RasterioIOError
     from rasterio.windows import Window
 
     for r in range(0, int(window.height), rows):
-        h = min(rows, int(window.height) - r)
+        h = min(rows + overlap, int(window.height) - r)
         win = Window(window.col_off, window.row_off + r, window.width, h)
         try:
             data = src.read(1, window=win, masked=True)
@@ -405,45 +408,51 @@ def _read_chunks(src, window, rows: int):
 def lod_errors(z: np.ndarray, x0: float, y0: float, dx: float, dy: float, cameras,
                factors=LOD_FACTORS) -> dict[int, float]:
     """Upper bound (pixels) of how far decimating the heights ``z`` (a chunk of rows whose
-    top-left corner is x0, y0) by each factor moves a surface point in any camera.
+    top-left corner is x0, y0) by each factor k moves a surface point in any camera.
 
-    The decimated mesh (every k-th centre) and the full one both lie within the height
-    range of the k+1 x k+1 centres under each coarse cell (bounded here by the range of
-    the 2k x 2k block), so a point moves vertically by at most that range dz; seen at
-    depth z_cam it moves in the photo by at most f * dz * sqrt(1 + r^2) / z_cam times the
-    slope of the distortion (r = normalized radius). Blocks outside every camera's frame
-    (with their projected size as margin) do not count. Returns {k: px}.
+    The decimated mesh takes every k-th centre; its triangles' diagonals run along the
+    fine diagonals, so the two meshes differ most at fine vertices: dz = the largest
+    |fine height - coarse mesh height| over the fine vertices of each coarse cell (exact).
+    Seen at depth z_cam, a vertical move dz shifts a point in the photo by at most
+    f * dz * sqrt(1 + r^2) / z_cam times the slope of the distortion (r = normalized
+    radius; z_cam taken at the near corner of the cell). Cells outside every camera's
+    frame (with their projected size as margin) do not count; a cell reaching the
+    camera's own plane rejects k. Returns {k: px}; consecutive chunks must overlap by one
+    row (the coarse cells of a chunk end at its last row).
     """
     out = {}
     rows, cols = z.shape
     for k in factors:
-        if k == 1:
+        rc, cc = (rows - 1) // k, (cols - 1) // k
+        if k == 1 or rc < 1 or cc < 1:
             out[k] = 0.0
             continue
-        R, C = -(-rows // k), -(-cols // k)
-        pad = np.full((R * k, C * k), np.nan)
-        pad[:rows, :cols] = z
-        blocks = pad.reshape(R, k, C, k)
+        Z = z[:rc * k + 1, :cc * k + 1]
+        Zc = Z[::k, ::k]
+        z00, z01 = Zc[:-1, :-1, None, None], Zc[:-1, 1:, None, None]
+        z10, z11 = Zc[1:, :-1, None, None], Zc[1:, 1:, None, None]
+        t = np.arange(k) / k
+        b = t[None, :, None, None].transpose(0, 2, 1, 3)  # (1, 1, k, 1) down, per row
+        a = t[None, None, None, :]                         # (1, 1, 1, k) east, per col
+        lower = z00 + b * (z10 - z00) + a * (z11 - z10)
+        upper = z00 + a * (z01 - z00) + b * (z11 - z01)
+        coarse = np.where(b >= a, lower, upper)            # (rc, cc, k, k)
+        fine = Z[:rc * k, :cc * k].reshape(rc, k, cc, k).transpose(0, 2, 1, 3)
         with np.errstate(all="ignore"), _quiet_nan():
-            hi = np.nanmax(blocks, axis=(1, 3))
-            lo = np.nanmin(blocks, axis=(1, 3))
-            # neighbours: a coarse cell reaches into the next block's first row/column
-            hi2, lo2 = hi.copy(), lo.copy()
-            hi2[:-1] = np.fmax(hi2[:-1], hi[1:])
-            lo2[:-1] = np.fmin(lo2[:-1], lo[1:])
-            hi2[:, :-1] = np.fmax(hi2[:, :-1], hi2[:, 1:])
-            lo2[:, :-1] = np.fmin(lo2[:, :-1], lo2[:, 1:])
-            dz = hi2 - lo2
-        ok = np.isfinite(dz)
+            dz = np.nanmax(np.abs(fine - coarse), axis=(2, 3))
+            top = np.nanmax(fine, axis=(2, 3))
+            bot = np.nanmin(fine, axis=(2, 3))
+        del lower, upper, coarse
+        ok = np.isfinite(dz) & (dz > 0)
         if not ok.any():
             out[k] = 0.0
             continue
-        rr, cc = np.nonzero(ok)
-        xs = x0 + (cc + 0.5) * k * dx
-        ys = y0 - (rr + 0.5) * k * dy
-        zc = 0.5 * (hi2[ok] + lo2[ok])
+        rr, cc_ = np.nonzero(ok)
+        xs = x0 + (cc_ * k + 0.5 * k + 0.5) * dx
+        ys = y0 - (rr * k + 0.5 * k + 0.5) * dy
+        zc = 0.5 * (top[ok] + bot[ok])
         d = dz[ok]
-        half = k * max(dx, dy) * math.sqrt(2.0) + 0.5 * d
+        half = k * max(dx, dy) + 0.5 * (top[ok] - bot[ok]) + d
         worst = 0.0
         for cam in cameras:
             W, H = cam.image_size
@@ -455,15 +464,14 @@ def lod_errors(z: np.ndarray, x0: float, y0: float, dx: float, dy: float, camera
                 inside = (uv[:, 0] >= -0.5 - margin) & (uv[:, 0] <= W - 0.5 + margin) \
                     & (uv[:, 1] >= -0.5 - margin) & (uv[:, 1] <= H - 0.5 + margin)
             near = depth + half > 0  # not wholly behind the camera
-            # blocks reaching the camera's own plane: no bound (k rejected)
-            if np.any(near & ((zmin <= 0) & (np.isnan(uv[:, 0]) | inside))):
+            if np.any(near & (zmin <= 0)):
                 worst = math.inf
                 break
             sel = inside & (zmin > 0)
             if not sel.any():
                 continue
-            xn = (uv[sel, 0] - cam.cx) / cam.f
-            yn = (uv[sel, 1] - cam.cy) / cam.focal_y
+            xn = (np.clip(uv[sel, 0], -0.5, W - 0.5) - cam.cx) / cam.f
+            yn = (np.clip(uv[sel, 1], -0.5, H - 0.5) - cam.cy) / cam.focal_y
             r2 = xn * xn + yn * yn
             slope = 1.0 + 3 * abs(cam.k1) * r2 + 5 * abs(cam.k2) * r2 ** 2 \
                 + 7 * abs(cam.k3) * r2 ** 3 + 6 * (abs(cam.p1) + abs(cam.p2)) * np.sqrt(r2)
@@ -511,14 +519,14 @@ def _read_lod(src, name, window, crs, cameras, bound_px, budget_cells, forced) -
     t = src.window_transform(window)
     x0, y0, dx, dy = t.c, t.f, t.a, -t.e
     rows, cols = int(window.height), int(window.width)
-    chunk = max(64, (1 << 24) // max(1, cols) // 64 * 64)  # ~16 M cells a chunk
+    chunk = max(64, (1 << 22) // max(1, cols) // 64 * 64)  # ~4 M cells a chunk
     cams = list(cameras) if isinstance(cameras, (list, tuple)) else \
         ([cameras] if cameras is not None else [])
     if forced is not None:
         k, err = int(forced), math.nan
         if cams:
             errors = {}
-            for r, z in _read_chunks(src, window, chunk):
+            for r, z in _read_chunks(src, window, chunk, overlap=1):
                 e = lod_errors(z, x0, y0 - r * dy, dx, dy, cams, (k,))
                 errors[k] = max(errors.get(k, 0.0), e[k])
             err = errors[k]
@@ -527,7 +535,7 @@ def _read_lod(src, name, window, crs, cameras, bound_px, budget_cells, forced) -
         cand = LOD_FACTORS if bound_px is not None else ()
         if cand and rows * cols > 4:
             valid = False
-            for r, z in _read_chunks(src, window, chunk):
+            for r, z in _read_chunks(src, window, chunk, overlap=1):
                 valid = valid or bool(np.isfinite(z).any())
                 e = lod_errors(z, x0, y0 - r * dy, dx, dy, cams, cand)
                 for f in cand:
@@ -559,7 +567,7 @@ def _read_lod(src, name, window, crs, cameras, bound_px, budget_cells, forced) -
         log.info("%s: DEM window of %dx%d cells read at level of detail 1/%d (%dx%d cells; "
                  "surface moves <= %.3g px in the photo)", name, cols, rows, k, C, R, err)
     return Terrain(heights, x0 + 0.5 * dx - 0.5 * k * dx, y0 - 0.5 * dy + 0.5 * k * dy,
-                   k * dx, k * dy, crs, name, k, (x0, y0, dx, dy))
+                   k * dx, k * dy, crs, name, k, (x0, y0, dx, dy), float(err))
 
 
 def _crs_differs(a, b) -> bool:
