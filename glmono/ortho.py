@@ -191,7 +191,7 @@ def write_ortho(path, photo: Photo, camera: Camera, terrain: Terrain, res=None,
                 bounds=None, max_distance: float | None = None,
                 resampling: str = "bilinear", quality_path=None, cog: bool = False,
                 overwrite: bool = False, tile_size: int | None = None,
-                progress_factory=None) -> OutputGrid:
+                progress_factory=None, photo_tile: int | None = None) -> OutputGrid:
     """Render and write the orthophoto (and the quality raster) window by window.
 
     Both files are written to temporary names and renamed at the end (nothing is left
@@ -241,7 +241,8 @@ def write_ortho(path, photo: Photo, camera: Camera, terrain: Terrain, res=None,
             seen_any = False
             for (c0, r0, w, h), d, a, q in iter_ortho(
                     photo, camera, terrain, grid, resampling, max_distance,
-                    qdst is not None, tile_size, bar.update if bar is not None else None):
+                    qdst is not None, tile_size, bar.update if bar is not None else None,
+                    photo_tile=photo_tile):
                 win = rasterio.windows.Window(c0, r0, w, h)
                 dst.write(d, indexes=list(range(1, n + 1)), window=win)
                 dst.write(a, indexes=n + 1, window=win)
