@@ -67,6 +67,10 @@ PHOTO_TILE_ALIGN = 64
 MAX_PHOTO_TILE = (MAX_TILE - 2 * PHOTO_TILE_MARGIN) // PHOTO_TILE_ALIGN * PHOTO_TILE_ALIGN
 
 
+#: photo tile of photos past the GL limit
+DEFAULT_PHOTO_TILE = 8192
+
+
 @dataclass(frozen=True)
 class PhotoTile:
     """A photo tile: ``own`` (u0, v0, w, h) = the photo pixels it is responsible for,
@@ -81,11 +85,12 @@ def photo_tile_layout(width: int, height: int, tile: int | None = None) -> list[
     """Photo tiles covering width x height (one tile when it fits one GL texture).
 
     tile : own-region side (rounded down to PHOTO_TILE_ALIGN, at most MAX_PHOTO_TILE);
-    None = one tile when the photo fits MAX_TILE, else MAX_PHOTO_TILE.
+    None = one tile when the photo fits MAX_TILE, else DEFAULT_PHOTO_TILE (smaller than
+    the GL limit: the view pass's transient id and depth targets of a tile stay small).
     """
     if tile is None and width <= MAX_TILE and height <= MAX_TILE:
         return [PhotoTile((0, 0, width, height), (0, 0, width, height))]
-    tile = MAX_PHOTO_TILE if tile is None else tile
+    tile = DEFAULT_PHOTO_TILE if tile is None else tile
     tile = max(PHOTO_TILE_ALIGN, min(MAX_PHOTO_TILE, tile // PHOTO_TILE_ALIGN
                                      * PHOTO_TILE_ALIGN))
     m = PHOTO_TILE_MARGIN
