@@ -56,10 +56,17 @@ bool surface_at(vec2 xy, out float z, out vec3 normal) {
     return inside && !isnan(z);
 }
 
-uniform sampler2D depth_map;   // photo-sized depth texture: z_cam / far_m, 1 = nothing
+uniform sampler2D depth_map;   // depth texture of photo_tile: z_cam / far_m, 1 = nothing
 uniform float far_m;
-uniform sampler2D photo;       // photo texture (normalized or float), mipmapped
+uniform sampler2D photo;       // photo texture of photo_tile (normalized or float), mipmapped
 uniform vec2 photo_size;       // W, H
+// photo tiling (photos past the GL size limit, or a memory budget): the depth and photo
+// textures hold photo pixels photo_tile.xy .. photo_tile.xy + photo_tile.zw - 1; this pass
+// writes only the points that project into own_rect (u_lo, v_lo, u_hi, v_hi: lo <= uv <
+// hi), plus, when own_outside, those outside the frame or behind the camera
+uniform ivec4 photo_tile;
+uniform vec4 own_rect;
+uniform bool own_outside;
 uniform float max_dist;        // horizontal distance limit in metres (<= 0: none)
 uniform vec2 vis_tol;          // visibility tolerance: metres + fraction of z_cam
 
@@ -69,7 +76,8 @@ layout(location = 1) out vec4 info;
 float depth_at(ivec2 p) {
     ivec2 wh = ivec2(photo_size);
     if (p.x < 0 || p.y < 0 || p.x >= wh.x || p.y >= wh.y) return -1.0;
-    float d = texelFetch(depth_map, p, 0).r;
+    ivec2 q = clamp(p - photo_tile.xy, ivec2(0), photo_tile.zw - 1);
+    float d = texelFetch(depth_map, q, 0).r;
     return d < 1.0 ? d * far_m : -1.0;   // -1 = the pixel sees no terrain
 }
 
@@ -83,7 +91,7 @@ void main() {
     vec3 pc = cam_R * (cam_apparent(p) - cam_C);
     vec3 h = cam_image_h(pc);
     vec2 uv = h.xy / h.z;
-    vec2 st = (uv + 0.5) / photo_size;
+    vec2 st = (uv - vec2(photo_tile.xy) + 0.5) / vec2(photo_tile.zw);   // in the tile
 #if RESAMPLING == 2 || QUALITY
     // derivatives in uniform control flow: photo pixels per output cell
     vec2 st_dx = dFdx(st), st_dy = dFdy(st);
@@ -109,16 +117,21 @@ void main() {
     // one texture read per fragment; at skylines the nearest texel (read at its centre,
     // where the linear filter returns it exactly), so no sky is blended in
     ivec2 q = clamp(ivec2(floor(uv + 0.5)), ivec2(0), ivec2(photo_size) - 1);
+    q = clamp(q - photo_tile.xy, ivec2(0), photo_tile.zw - 1);          // in the tile
+    vec2 st_q = (vec2(q) + 0.5) / vec2(photo_tile.zw);
 #if RESAMPLING == 0
     vec4 c = texelFetch(photo, q, 0);
 #elif RESAMPLING == 1
-    vec4 c = textureLod(photo, skyline ? (vec2(q) + 0.5) / photo_size : st, 0.0);
+    vec4 c = textureLod(photo, skyline ? st_q : st, 0.0);
 #else
     // a helper fragment of the quad behind the camera has no footprint: level 0
     bool flat_ = skyline || any(isnan(vec4(st_dx, st_dy))) || any(isinf(vec4(st_dx, st_dy)));
-    vec4 c = textureGrad(photo, skyline ? (vec2(q) + 0.5) / photo_size : st,
+    vec4 c = textureGrad(photo, skyline ? st_q : st,
                          flat_ ? vec2(0.0) : st_dx, flat_ ? vec2(0.0) : st_dy);
 #endif
+    bool owned = inframe ? all(greaterThanEqual(uv, own_rect.xy)) && all(lessThan(uv, own_rect.zw))
+                         : own_outside;
+    if (!owned) discard;
     seen = seen && on_dem;
     color = seen ? c : vec4(0.0);
 #if QUALITY
