@@ -570,6 +570,62 @@ def _read_lod(src, name, window, crs, cameras, bound_px, budget_cells, forced) -
                    k * dx, k * dy, crs, name, k, (x0, y0, dx, dy), float(err))
 
 
+class DemSampler:
+    """Heights of a DEM at scattered points, reading only small windows around them.
+
+    For calibration, where only GCP heights and the terrain around candidate cameras are
+    needed: a national mosaic is never loaded whole. ``height_at`` has the semantics of
+    :meth:`Terrain.height_at` (the triangulated surface; NaN outside or in holes). A DEM
+    that must be reprojected (geographic, or ``crs`` differs) is loaded whole once.
+    """
+
+    #: a points' bounding box with more cells than this is read point by point
+    MAX_WINDOW_CELLS = 4_000_000
+
+    def __init__(self, path, dem_crs=None, crs=None):
+        self.path = path
+        self.dem_crs = dem_crs
+        file_crs, self.bounds = dem_extent(path, dem_crs)
+        target = _parse_crs(crs, os.fspath(path)) if crs is not None else None
+        self._whole = None
+        if file_crs.is_geographic or (target is not None and _crs_differs(target, file_crs)):
+            self._whole = load_dem(path, dem_crs=dem_crs, crs=target)
+            self.crs = self._whole.crs
+        else:
+            self.crs = file_crs
+            with open_dem(os.fspath(path)) as src:
+                self._cell = (abs(src.transform.a), abs(src.transform.e))
+
+    def height_at(self, x, y) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        if self._whole is not None:
+            return self._whole.height_at(x, y)
+        out = np.full(x.shape, np.nan)
+        left, bottom, right, top = self.bounds
+        ok = np.isfinite(x) & np.isfinite(y) & (x >= left) & (x <= right) & (y >= bottom) \
+            & (y <= top)
+        if not ok.any():
+            return out
+        xs, ys = x[ok], y[ok]
+        dx, dy = self._cell
+        cells = (np.ptp(xs) / dx + 3) * (np.ptp(ys) / dy + 3)
+        groups = [np.arange(xs.size)] if cells <= self.MAX_WINDOW_CELLS else \
+            [np.array([i]) for i in range(xs.size)]
+        vals = np.full(xs.size, np.nan)
+        for g in groups:
+            pad_x, pad_y = 2 * dx, 2 * dy
+            b = (xs[g].min() - pad_x, ys[g].min() - pad_y, xs[g].max() + pad_x,
+                 ys[g].max() + pad_y)
+            try:
+                window = load_dem(self.path, dem_crs=self.dem_crs, bounds=b)
+            except DemError:
+                continue  # no cells there (off the DEM or all nodata)
+            vals[g] = window.height_at(xs[g], ys[g])
+        out[ok] = vals
+        return out
+
+
 def _crs_differs(a, b) -> bool:
     try:
         return not a.equals(b, ignore_axis_order=True)

@@ -84,9 +84,11 @@ def command(gcps_path, photo, image_size, dem_path, dem_crs, crs, gcp_crs, colum
     size = _image_size(photo, image_size, init_cam)
     terrain = None
     if dem_path is not None:
-        from ..terrain import load_dem
+        from ..terrain import DemSampler
 
-        terrain = load_dem(dem_path, dem_crs=dem_crs, crs=crs)
+        # heights at the GCPs and around candidate cameras only: a large DEM is never
+        # read whole here
+        terrain = DemSampler(dem_path, dem_crs=dem_crs, crs=crs)
     target = terrain.crs.to_string() if terrain is not None else crs
     if target is None and init_cam is not None:
         target = init_cam.crs
@@ -122,8 +124,13 @@ def command(gcps_path, photo, image_size, dem_path, dem_crs, crs, gcp_crs, colum
     record = dict(result.camera.calibration, gcp_file=str(gcps_path))
     if terrain is not None:
         from ..report import gcp_ground_checks
+        from ..terrain import load_dem_for_cameras
 
-        on_dem = gcp_ground_checks(result, terrain)
+        # the terrain the GCPs' rays cross: out to 1.5x the farthest GCP
+        reach = 1.5 * float(np.max(np.hypot(*(gcps.xyz[:, :2] - result.camera.center[:2]).T)))
+        view = load_dem_for_cameras(dem_path, result.camera, dem_crs=dem_crs,
+                                    max_distance=reach + 100.0)
+        on_dem = gcp_ground_checks(result, view)
         record["gcps"] = [dict(entry, landing_m=_num(land), ground_sigma_m=_num(sig))
                           for entry, land, sig in zip(record["gcps"], *on_dem, strict=True)]
     click.echo(residual_table(result, on_dem))
