@@ -115,9 +115,10 @@ class Terrain:
         fr = (self.y0 - y) / self.dy - 0.5
         c = np.floor(fc)
         r = np.floor(fr)
-        # points exactly on the last centre line belong to the last block
-        c = np.where(c == cols - 1, cols - 2, c)
-        r = np.where(r == rows - 1, rows - 2, r)
+        # points exactly on the last centre line belong to the last block (the surface
+        # ends there: anything past it is outside)
+        c = np.where(fc == cols - 1, cols - 2, c)
+        r = np.where(fr == rows - 1, rows - 2, r)
         inside = (c >= 0) & (c <= cols - 2) & (r >= 0) & (r <= rows - 2) & np.isfinite(fc) \
             & np.isfinite(fr)
         ci = np.where(inside, c, 0).astype(np.intp)
