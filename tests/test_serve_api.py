@@ -491,3 +491,201 @@ def test_cli_serve_is_registered():
     assert "127.0.0.1" in res.output
     res = CliRunner().invoke(cli, ["serve", "--port", "99999"])
     assert res.exit_code != 0
+
+
+# ---------------------------------------------------------------------- imported map layers
+@pytest.fixture
+def calibrated_copy(calibrated, scene_base, tmp_path):
+    """A fresh project with the shared calibration's camera (no features yet)."""
+    import shutil
+
+    _c, folder, _ = calibrated
+    dest = fresh_project(scene_base, tmp_path / "proj")
+    shutil.copy(folder / "camera.json", dest / "camera.json")
+    with client_for(dest) as c:
+        yield c, dest
+
+
+def _write_layer(path, geoms, crs, fields=None, columns=None):
+    from glmono.vectors import Layer, write_vectors
+
+    write_vectors(path, Layer(np.array(geoms, dtype=object), fields or [], columns or [],
+                              crs, "Unknown"))
+    return path
+
+
+def _upload_layer(c, path, name=None):
+    return c.post("/api/features/map/import",
+                  files={"file": (name or path.name, path.read_bytes(),
+                                  "application/octet-stream")})
+
+
+def _gcp_xy(folder, *ids):
+    import csv
+
+    rows = {r["id"]: r for r in csv.DictReader(open(folder / "gcps.csv"))}
+    return [(float(rows[i]["x"]), float(rows[i]["y"])) for i in ids]
+
+
+def test_import_geopackage_in_the_dem_crs(calibrated_copy, tmp_path):
+    import shapely
+
+    from glmono.vectors import read_vectors
+
+    c, folder = calibrated_copy
+    (a, b, cc) = _gcp_xy(folder, "g01", "g02", "g03")
+    line = shapely.LineString([a, b])
+    poly = shapely.Polygon([a, b, cc])
+    f = _write_layer(tmp_path / "roads.gpkg", [line, poly], "EPSG:32632",
+                     ["class", "name", "lanes"],
+                     [np.array(["road", "meadow"], object), np.array(["E6", "field"], object),
+                      np.array([2, 0], np.int64)])
+    r = _upload_layer(c, f)
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert body["imported"] == 2 and body["hidden"] == 0 and not body["skipped"]
+    road, meadow = body["features"]
+    assert road["class"] == "road" and meadow["class"] == "meadow"
+    assert road["attributes"]["name"] == "E6" and road["attributes"]["lanes"] == 2
+    assert road["attributes"]["imported_from"] == "roads.gpkg"
+    assert road["geometry"]["coordinates"][0][:2] == [pytest.approx(a[0]), pytest.approx(a[1])]
+    # in the photo, through the map -> photo projection
+    assert road["counterpart"]["type"] in ("LineString", "MultiLineString")
+    assert meadow["counterpart"]["type"] in ("Polygon", "MultiPolygon")
+    W, H = 1200, 800
+    u0, v0, u1, v1 = shapely.geometry.shape(meadow["counterpart"]).bounds
+    assert -0.5 <= u0 and u1 <= W and -0.5 <= v0 and v1 <= H
+    listing = c.get("/api/features").json()["map"]
+    assert [x["class"] for x in listing] == ["road", "meadow"]
+    # kept in the project's map layer, attributes too; drawn features still work beside it
+    m = c.post("/api/features/map", json={"geometry": {"type": "Point",
+                                                       "coordinates": list(cc)}}).json()
+    assert m["fid"] == 3 and m["attributes"] == {}
+    saved = read_vectors(folder / "drawn_map.gpkg")
+    assert list(saved.column("name")) == ["E6", "field", None]
+    assert list(saved.column("class")) == ["road", "meadow", ""]
+    # the export carries the attributes
+    exp = c.get("/api/export/vectors.gpkg")
+    assert exp.status_code == 200
+    out = tmp_path / "exp.gpkg"
+    out.write_bytes(exp.content)
+    assert list(read_vectors(out).column("name")) == ["E6", "field", None]
+
+
+def test_import_geojson_in_wgs84_is_reprojected(calibrated_copy, tmp_path):
+    from pyproj import Transformer
+
+    c, folder = calibrated_copy
+    to_ll = Transformer.from_crs("EPSG:32632", "EPSG:4326", always_xy=True)
+    (a, b) = _gcp_xy(folder, "g04", "g05")
+    lon, lat = to_ll.transform([a[0], b[0]], [a[1], b[1]])
+    doc = {"type": "FeatureCollection", "features": [{
+        "type": "Feature", "properties": {"class": "path", "note": "from a GPS"},
+        "geometry": {"type": "LineString", "coordinates": [[lon[0], lat[0]], [lon[1], lat[1]]]}}]}
+    r = c.post("/api/features/map/import", files={
+        "file": ("track.geojson", json.dumps(doc).encode(), "application/geo+json")})
+    assert r.status_code == 200, r.text
+    (feat,) = r.json()["features"]
+    want = Transformer.from_crs("EPSG:4326", "EPSG:32632", always_xy=True).transform(lon[0], lat[0])
+    x, y = feat["geometry"]["coordinates"][0][:2]
+    assert abs(x - want[0]) < 0.01 and abs(y - want[1]) < 0.01
+    assert abs(x - a[0]) < 0.01 and abs(y - a[1]) < 0.01
+    assert feat["class"] == "path" and feat["attributes"]["note"] == "from a GPS"
+    assert feat["counterpart"] is not None
+
+
+def test_import_zipped_shapefile(calibrated_copy, tmp_path):
+    import shapely
+
+    c, folder = calibrated_copy
+    pts = [shapely.Point(p) for p in _gcp_xy(folder, "g06", "g07", "g08")]
+    (tmp_path / "shp").mkdir()
+    shp = _write_layer(tmp_path / "shp" / "cairns.shp", pts, "EPSG:32632", ["class", "height"],
+                       [np.array(["cairn"] * 3, object), np.array([1.5, 2.0, 0.5])])
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        for side in shp.parent.iterdir():
+            zf.write(side, "cairns/" + side.name)
+    r = c.post("/api/features/map/import",
+               files={"file": ("cairns.zip", buf.getvalue(), "application/zip")})
+    assert r.status_code == 200, r.text
+    feats = r.json()["features"]
+    assert len(feats) == 3 and {f["class"] for f in feats} == {"cairn"}
+    assert [f["attributes"]["height"] for f in feats] == [1.5, 2.0, 0.5]
+    assert all(f["counterpart"]["type"] == "Point" for f in feats)
+
+
+def test_import_bad_map_layers(calibrated_copy, tmp_path):
+    import shapely
+
+    c, folder = calibrated_copy
+
+    def bad(name, data):
+        return err(c.post("/api/features/map/import",
+                          files={"file": (name, data, "application/octet-stream")}))
+
+    assert "not a vector layer" in bad("notes.txt", b"hello")
+    assert "not a readable vector file" in bad("junk.gpkg", b"this is not a geopackage")
+    assert "not a readable vector file" in bad("junk.geojson", b"{not json")
+    assert "empty" in bad("nothing.gpkg", b"")
+    assert "not a zip" in bad("broken.zip", b"PK no zip")
+    assert ".zip" in bad("alone.shp", b"\0" * 100)
+    # no CRS: a shapefile without its .prj
+    pt = shapely.Point(_gcp_xy(folder, "g01")[0])
+    (tmp_path / "s").mkdir()
+    shp = _write_layer(tmp_path / "s" / "nocrs.shp", [pt], None)
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        for side in shp.parent.iterdir():
+            if side.suffix != ".prj":
+                zf.write(side, side.name)
+    msg = bad("nocrs.zip", buf.getvalue())
+    assert "no CRS" in msg and "/tmp" not in msg
+    # a shapefile without its .dbf
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        zf.write(shp, shp.name)
+    assert ".dbf" in bad("nodbf.zip", buf.getvalue())
+    # empty layer
+    empty = _write_layer(tmp_path / "empty.gpkg", [], "EPSG:32632")
+    assert "no features" in err(_upload_layer(c, empty))
+    # outside the DEM (right CRS, far away), and in a CRS whose area misses the DEM
+    far = _write_layer(tmp_path / "far.gpkg", [shapely.Point(200000, 5000000)], "EPSG:32632")
+    msg = err(_upload_layer(c, far))
+    assert "outside the DEM" in msg and "\n" not in msg
+    doc = {"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {},
+           "geometry": {"type": "Point", "coordinates": [-70.0, -30.0]}}]}
+    assert "outside the DEM" in bad("chile.geojson", json.dumps(doc).encode())
+    # nothing was added by the failures
+    assert c.get("/api/features").json()["map"] == []
+
+
+def test_import_needs_a_dem(scene_base, tmp_path):
+    import shapely
+
+    folder = fresh_project(scene_base, tmp_path / "p", keep=("photo.jpg",))
+    f = _write_layer(tmp_path / "a.gpkg", [shapely.Point(1, 2)], "EPSG:32632")
+    with client_for(folder) as c:
+        assert "no DEM" in err(_upload_layer(c, f))
+
+
+def test_dem_upload_with_and_without_crs(client, project, tmp_path):
+    import rasterio
+
+    with rasterio.open(project / "dem.tif") as src:
+        profile, data = src.profile, src.read()
+    profile.update(crs=None)
+    nocrs = tmp_path / "nocrs.tif"
+    with rasterio.open(nocrs, "w", **profile) as dst:
+        dst.write(data)
+    raw = nocrs.read_bytes()
+    msg = err(client.post("/api/dem", files={"file": ("bare.tif", raw, "image/tiff")}))
+    assert "no CRS" in msg and "DEM CRS field" in msg and str(project) not in msg
+    assert not (project / "bare.tif").exists()
+    assert "CRS" in err(client.post("/api/dem?dem_crs=EPSG:nonsense",
+                                    files={"file": ("bare.tif", raw, "image/tiff")}))
+    r = client.post("/api/dem?dem_crs=EPSG:32632",
+                    files={"file": ("bare.tif", raw, "image/tiff")})
+    assert r.status_code == 200, r.text
+    assert r.json()["dem"]["crs"] == "EPSG:32632"
+    assert json.loads((project / "project.json").read_text())["dem_crs"] == "EPSG:32632"

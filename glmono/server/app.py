@@ -41,6 +41,42 @@ VECTOR_FORMATS = {"gpkg": ".gpkg", "shp": ".shp", "geojson": ".geojson"}
 MAX_UPLOAD = 4 * 1024 ** 3
 
 
+VECTOR_UPLOADS = (".gpkg", ".geojson", ".json", ".zip")
+ZIPPED_VECTORS = (".shp", ".gpkg", ".geojson", ".json")
+
+
+def _unzip_vectors(path: Path, dest: Path, name: str) -> list[Path]:
+    """The vector files in an uploaded .zip (a shapefile and its sidecars, usually)."""
+    try:
+        zf = zipfile.ZipFile(path)
+    except zipfile.BadZipFile:
+        raise InputError(f"{name}: not a zip file") from None
+    dest.mkdir()
+    out = []
+    with zf:
+        members = [m for m in zf.infolist() if not m.is_dir()
+                   and not Path(m.filename).name.startswith((".", "__MACOSX"))
+                   and "__MACOSX" not in m.filename]
+        if sum(m.file_size for m in members) > MAX_UPLOAD:
+            raise InputError(f"{name}: the zip unpacks to more than 4 GiB")
+        for m in members:
+            target = dest / Path(m.filename).name  # flat: no paths from the archive
+            with zf.open(m) as src, open(target, "wb") as dst:
+                shutil.copyfileobj(src, dst)
+            if target.suffix.lower() in ZIPPED_VECTORS:
+                out.append(target)
+    if not out:
+        raise InputError(f"{name}: no shapefile (.shp), GeoPackage or GeoJSON in the zip")
+    for shp in out:
+        if shp.suffix.lower() == ".shp":
+            missing = [s for s in (".shx", ".dbf") if not any(
+                (dest / (shp.stem + c)).exists() for c in (s, s.upper()))]
+            if missing:
+                raise InputError(f"{name}: {shp.name} comes without its "
+                                 f"{' and '.join(missing)} file in the zip")
+    return sorted(out)
+
+
 def _json_error(status: int, message: str) -> JSONResponse:
     return JSONResponse({"error": message}, status_code=status)
 
@@ -141,10 +177,15 @@ def create_app(project_dir) -> FastAPI:
                          dem_crs: Annotated[str | None, Query()] = None):
         dest = await _save_upload(file, RASTER_EXTENSIONS, "DEM")
         try:
-            project.set_dem(dest, dem_crs or None)
-        except GlmonoError:
+            project.set_dem(dest, (dem_crs or "").strip() or None)
+        except GlmonoError as exc:
             dest.unlink(missing_ok=True)
-            raise
+            msg = str(exc).replace(str(dest), dest.name)
+            if not dem_crs:  # the CLI's option is the form's CRS field here
+                msg = msg.replace("give it with --dem-crs (e.g. --dem-crs EPSG:32632)",
+                                  "enter it in the DEM CRS field (e.g. EPSG:32632) and "
+                                  "upload the DEM again")
+            raise type(exc)(msg) from None
         return state()
 
     # ------------------------------------------------------------------ tiles
@@ -290,7 +331,8 @@ def create_app(project_dir) -> FastAPI:
     def feature_json(space: str, f: dict) -> dict:
         return {"fid": f["fid"], "space": space, "class": f["class"],
                 "geometry": geometry_to_json(f["geometry"]),
-                "counterpart": geometry_to_json(f["other"])}
+                "counterpart": geometry_to_json(f["other"]),
+                "attributes": f.get("attrs") or {}}
 
     def _space(space: str) -> str:
         if space not in ("photo", "map"):
@@ -303,6 +345,44 @@ def create_app(project_dir) -> FastAPI:
             project.ensure_counterparts("photo")
             project.ensure_counterparts("map")
         return {s: [feature_json(s, f) for f in project.features[s]] for s in ("photo", "map")}
+
+    @app.post("/api/features/map/import")
+    async def import_map_layer(file: Annotated[UploadFile, File()]):
+        """A vector file (.gpkg, .geojson, zipped shapefile) added to the map layer."""
+        name = Path(file.filename or "").name
+        ext = Path(name).suffix.lower()
+        if not name:
+            raise InputError("map layer: the upload has no file name")
+        if ext == ".shp":
+            raise InputError(f"{name}: a shapefile is several files; upload it as a .zip "
+                             "with its .shx, .dbf and .prj")
+        if ext not in VECTOR_UPLOADS:
+            raise InputError(f"{name}: not a vector layer (expected a GeoPackage, a "
+                             "GeoJSON file or a zipped shapefile)")
+        project.terrain()  # 'no DEM yet' before reading anything
+        with tempfile.TemporaryDirectory() as d:
+            tmp = Path(d) / name
+            size = 0
+            with open(tmp, "wb") as fh:
+                while chunk := await file.read(1 << 20):
+                    size += len(chunk)
+                    if size > MAX_UPLOAD:
+                        raise InputError(f"{name}: the file is larger than 4 GiB")
+                    fh.write(chunk)
+            if size == 0:
+                raise InputError(f"{name}: the file is empty")
+            files = _unzip_vectors(tmp, Path(d) / "unzipped", name) if ext == ".zip" \
+                else [tmp]
+            try:
+                res = project.import_map_layer(files, name)
+            except GlmonoError as exc:  # no temporary paths in the message
+                raise type(exc)(str(exc).replace(str(Path(d)) + "/unzipped/", "")
+                                .replace(str(Path(d)) + "/", "")) from None
+        out = {"imported": len(res["features"]), "skipped": res["skipped"],
+               "features": [feature_json("map", f) for f in res["features"]]}
+        out["hidden"] = sum(1 for f in res["features"] if f["other"] is None) \
+            if project.camera is not None else None
+        return out
 
     @app.post("/api/features/{space}")
     def add_feature(space: str, body: dict):
