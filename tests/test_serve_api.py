@@ -689,3 +689,27 @@ def test_dem_upload_with_and_without_crs(client, project, tmp_path):
     assert r.status_code == 200, r.text
     assert r.json()["dem"]["crs"] == "EPSG:32632"
     assert json.loads((project / "project.json").read_text())["dem_crs"] == "EPSG:32632"
+
+
+def test_import_3d_layer_beside_drawn_2d_features(calibrated_copy, tmp_path):
+    """A 3-D imported layer keeps its Z; drawn 2-D features beside it are saved draped
+    on the DEM (not at Z = 0) and read back so."""
+    import shapely
+
+    from glmono.server.project import Project
+
+    c, folder = calibrated_copy
+    (a, b) = _gcp_xy(folder, "g01", "g02")
+    f = _write_layer(tmp_path / "mast.gpkg", [shapely.Point(a[0], a[1], 2500.0)], "EPSG:32632")
+    feat = _upload_layer(c, f).json()["features"][0]
+    assert feat["geometry"]["coordinates"][2] == 2500.0
+    m = c.post("/api/features/map", json={"geometry": {"type": "Point",
+                                                       "coordinates": list(b)}}).json()
+    z = c.get(f"/api/height?x={b[0]}&y={b[1]}").json()["z"]
+    again = Project(folder)
+    try:
+        zs = {x["fid"]: shapely.get_coordinates(x["geometry"], include_z=True)[0, 2]
+              for x in again.features["map"]}
+    finally:
+        again.close()
+    assert zs[feat["fid"]] == 2500.0 and zs[m["fid"]] == pytest.approx(z, abs=0.01)

@@ -161,3 +161,98 @@ def test_main_workflow(browser, tmp_path_factory, tmp_path):
         page.screenshot(path=str(shots / "06-error-banner.png"))
         page.close()
     assert not errors, errors
+
+
+def test_import_map_layer_and_dem_crs(browser, tmp_path_factory, tmp_path):
+    """Import a GeoJSON map layer (EPSG:4326) and see it in the photo; a DEM without a
+    CRS is refused in the banner until the CRS field is filled in."""
+    import csv
+    import json
+
+    import rasterio
+    from pyproj import Transformer
+
+    from glmono.server.project import Project
+
+    shots = ARTIFACTS / "serve"
+    shots.mkdir(parents=True, exist_ok=True)
+    base = tmp_path_factory.mktemp("browser-import")
+    demo_scene(base)
+    folder = fresh_project(base, tmp_path / "proj")
+    p = Project(folder)
+    try:
+        p.calibrate()
+    finally:
+        p.close()
+    rows = {r["id"]: r for r in csv.DictReader(open(folder / "gcps.csv"))}
+    to_ll = Transformer.from_crs("EPSG:32632", "EPSG:4326", always_xy=True)
+
+    def ll(*ids):
+        return [list(to_ll.transform(float(rows[i]["x"]), float(rows[i]["y"]))) for i in ids]
+
+    ring = ll("g01", "g02", "g03")
+    doc = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"class": "pasture", "owner": "Nils"},
+         "geometry": {"type": "Polygon", "coordinates": [ring + ring[:1]]}},
+        {"type": "Feature", "properties": {"class": "trail"},
+         "geometry": {"type": "LineString", "coordinates": ll("g04", "g05", "g06")}}]}
+    layer = tmp_path / "farm.geojson"
+    layer.write_text(json.dumps(doc))
+    with rasterio.open(folder / "dem.tif") as src:
+        profile, data = src.profile, src.read()
+    profile.update(crs=None)
+    bare = tmp_path / "bare-dem.tif"
+    with rasterio.open(bare, "w", **profile) as dst:
+        dst.write(data)
+
+    errors = []
+    with live_server(folder) as (_server, url):
+        page = browser.new_page(viewport={"width": 1600, "height": 900})
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(url)
+        page.wait_for_function("window.glmono && window.glmono.loaded")
+        page.wait_for_function("[...window.glmonoViews.photo.tiles.values()].some(t => t.ok)")
+
+        # --- Project > Import map layer…
+        page.click("#project-menu summary")
+        assert page.locator("label:has(#import-map-layer)").is_visible()
+        assert page.locator("#dem-crs").is_visible()
+        page.screenshot(path=str(shots / "07-project-menu.png"), clip={
+            "x": 500, "y": 0, "width": 1100, "height": 220})
+        page.set_input_files("#import-map-layer", str(layer))
+        page.wait_for_function("window.glmono.features.map.length === 2")
+        page.wait_for_selector("#banner:not(.hidden)")
+        assert "2 features imported from farm.geojson" in page.text_content("#banner-text")
+        feats = page.evaluate("window.glmono.features.map")
+        assert [f["class"] for f in feats] == ["pasture", "trail"]
+        assert feats[0]["attributes"]["owner"] == "Nils"
+        assert feats[0]["geometry"]["coordinates"][0][0][0] == \
+            pytest.approx(float(rows["g01"]["x"]), abs=0.01)
+        # seen in the photo: the projection is inside the photo, near the GCPs' pixels
+        poly = feats[0]["counterpart"]
+        assert poly["type"] in ("Polygon", "MultiPolygon")
+        pts = poly["coordinates"][0] if poly["type"] == "Polygon" else poly["coordinates"][0][0]
+        for gid in ("g01", "g02", "g03"):
+            u, v = float(rows[gid]["u"]), float(rows[gid]["v"])
+            assert min(abs(x - u) + abs(y - v) for x, y in pts) < 8
+        assert feats[1]["counterpart"]["type"] in ("LineString", "MultiLineString")
+        assert page.locator("#feature-table tbody tr", has_text="map (imported)").count() == 2
+        page.wait_for_timeout(300)
+        page.screenshot(path=str(shots / "08-imported-map-layer.png"))
+
+        # --- a DEM without a CRS: the library's message in the banner; with the CRS field, fine
+        page.click("#banner-close")
+        page.click("#project-menu summary")
+        page.set_input_files("#upload-dem", str(bare))
+        page.wait_for_selector("#banner:not(.hidden)")
+        text = page.text_content("#banner-text")
+        assert "no CRS" in text and "DEM CRS field" in text and "Traceback" not in text
+        page.screenshot(path=str(shots / "09-dem-without-crs.png"))
+        page.click("#banner-close")
+        page.click("#project-menu summary")
+        page.fill("#dem-crs", "EPSG:32632")
+        page.set_input_files("#upload-dem", str(bare))
+        page.wait_for_function("window.glmono.project.dem.path === 'bare-dem.tif'")
+        assert page.evaluate("window.glmono.project.dem.crs") == "EPSG:32632"
+        page.close()
+    assert not errors, errors

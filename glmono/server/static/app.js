@@ -430,7 +430,10 @@ function renderFeatures() {
       del.onclick = async () => { try { await api("DELETE", `/api/features/${space}/${f.fid}`); } finally { await loadFeatures(); redrawAll(); } };
       const c3 = document.createElement("td"); c3.append(cls);
       const c5 = document.createElement("td"); c5.append(del);
-      tr.append(td(space), td(f.fid), td(f.geometry.type), c3,
+      const src = f.attributes && f.attributes.imported_from;
+      const where = td(src ? "map (imported)" : space);
+      if (src) where.title = `imported from ${src}`;
+      tr.append(where, td(f.fid), td(f.geometry.type), c3,
         td(f.counterpart ? f.counterpart.type : S.project.camera ? (space === "photo" ? "no terrain" : "hidden") : "—"), c5);
       tr.onclick = (e) => {
         if (e.target.tagName === "INPUT" || e.target.tagName === "BUTTON") return;
@@ -517,7 +520,23 @@ async function upload(input, url, after) {
   finally { input.value = ""; $("project-menu").open = false; }
 }
 $("upload-photo").onchange = (e) => upload(e.target, "/api/photo", load);
-$("upload-dem").onchange = (e) => upload(e.target, "/api/dem", load);
+$("upload-dem").onchange = (e) => {
+  const crs = $("dem-crs").value.trim();
+  upload(e.target, "/api/dem" + (crs ? `?dem_crs=${encodeURIComponent(crs)}` : ""), load);
+};
+$("import-map-layer").onchange = (e) => {
+  const name = e.target.files[0] && e.target.files[0].name;
+  upload(e.target, "/api/features/map/import", async (res) => {
+    await loadFeatures(); redrawAll();
+    const skipped = Object.entries(res.skipped || {}).map(([why, n]) => `${n} ${why}`).join(", ");
+    let msg = `${res.imported} feature${res.imported === 1 ? "" : "s"} imported from ${name}`;
+    if (skipped) msg += ` (left out: ${skipped})`;
+    if (res.hidden === null) msg += ". Calibrate the camera to see them in the photo.";
+    else if (res.hidden) msg += `; ${res.hidden} hidden from the camera or outside the photo.`;
+    else msg += ".";
+    banner(msg, "info");
+  });
+};
 $("upload-layer").onchange = (e) => upload(e.target, "/api/map/layers", (res) => { setMapLayers(res.map_layers); banner(`Base layer ${res.added.name} added.`, "info"); });
 $("import-gcps").onchange = (e) => upload(e.target, "/api/gcps/import", async (res) => { await refreshGcps(); banner(`${res.imported} GCPs imported.`, "info"); });
 
