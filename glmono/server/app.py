@@ -20,6 +20,7 @@ from fastapi import FastAPI, File, Query, Request, UploadFile
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
+from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from ..errors import GlmonoError, InputError
@@ -359,7 +360,7 @@ def create_app(project_dir) -> FastAPI:
         if ext not in VECTOR_UPLOADS:
             raise InputError(f"{name}: not a vector layer (expected a GeoPackage, a "
                              "GeoJSON file or a zipped shapefile)")
-        project.terrain()  # 'no DEM yet' before reading anything
+        await run_in_threadpool(project.terrain)  # 'no DEM yet' before reading anything
         with tempfile.TemporaryDirectory() as d:
             tmp = Path(d) / name
             size = 0
@@ -374,7 +375,7 @@ def create_app(project_dir) -> FastAPI:
             files = _unzip_vectors(tmp, Path(d) / "unzipped", name) if ext == ".zip" \
                 else [tmp]
             try:
-                res = project.import_map_layer(files, name)
+                res = await run_in_threadpool(project.import_map_layer, files, name)
             except GlmonoError as exc:  # no temporary paths in the message
                 raise type(exc)(str(exc).replace(str(Path(d)) + "/unzipped/", "")
                                 .replace(str(Path(d)) + "/", "")) from None
