@@ -23,7 +23,7 @@ import numpy as np
 from .camera import Camera
 from .errors import InputError
 from .grids import OutputGrid, aligned_grid
-from .photo import Photo
+from .photo import Photo, PhotoFile
 from .terrain import Terrain, camera_view_bounds
 
 log = logging.getLogger("glmono")
@@ -82,18 +82,19 @@ def ortho_grid(camera: Camera, terrain: Terrain, res=None, bounds=None,
     return aligned_grid(bounds, res, dem_grid)
 
 
-def tile_size_for(memory_limit: int = DEFAULT_MEMORY, photo: Photo | None = None,
+def tile_size_for(memory_limit: int = DEFAULT_MEMORY, photo: Photo | PhotoFile | None = None,
                   terrain: Terrain | None = None, resampling: str = "bilinear") -> int:
     """Output tile side in cells so that one tile's GL targets and read-back buffers fit
-    what ``memory_limit`` (bytes, the whole run's budget) leaves after the photo (array
-    and textures of every photo tile), its depth maps and the DEM texture; at least 256
+    what ``memory_limit`` (bytes, the whole run's budget) leaves after the photo (its
+    array unless a PhotoFile, and the textures of every photo tile), its depth maps and
+    the DEM texture; at least 256
     cells, at most the GL limit; a tile gets at most a quarter of the budget."""
     from .gl.passes import MAX_TILE
 
     used = 0
     if photo is not None:
-        n = photo.array.size * photo.array.itemsize
-        used += n + int(n * (4 / 3 if resampling == "area" else 1.0)) \
+        n = photo.size[0] * photo.size[1] * len(photo.band_names) * photo.dtype.itemsize
+        used += photo.resident_bytes + int(n * (4 / 3 if resampling == "area" else 1.0)) \
             + 4 * photo.size[0] * photo.size[1]
     if terrain is not None:
         used += 24 * terrain.heights.size  # heights (float64) + the RG32F texture
@@ -147,7 +148,7 @@ def iter_ortho(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
     own = Scene.create(terrain, origin=camera.center) if scene is None else None
     layout = photo_tile_layout(*camera.image_size, photo_tile)
     with own or contextlib.nullcontext(), DepthView(own or scene, camera, layout) as depth, \
-            TopDownPass(own or scene, camera, depth, photo.array, resampling, max_distance,
+            TopDownPass(own or scene, camera, depth, photo, resampling, max_distance,
                         quality=quality) as td:
         for window in tiles:
             tile = td.render(grid, window)
@@ -161,9 +162,12 @@ def iter_ortho(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
             if quality:
                 q = np.where(seen[None], tile.info[..., 1:].transpose(2, 0, 1),
                              np.nan).astype(np.float32)
+            data = np.ascontiguousarray(data)
+            del tile, seen  # not kept alive while the next tile renders
             if progress is not None:
                 progress(1)
-            yield window, np.ascontiguousarray(data), alpha, q
+            yield window, data, alpha, q
+            del data, alpha, q
 
 
 def orthorectify(photo: Photo, camera: Camera, terrain: Terrain, res=None, bounds=None,

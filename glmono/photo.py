@@ -55,6 +55,15 @@ class Photo:
         """Number of bands without the alpha band."""
         return len(self.band_names) - (1 if self.has_alpha else 0)
 
+    def region(self, u0: int, v0: int, w: int, h: int) -> np.ndarray:
+        """Pixels u0 .. u0 + w - 1, v0 .. v0 + h - 1 as (h, w, bands)."""
+        return self.array[v0:v0 + h, u0:u0 + w]
+
+    @property
+    def resident_bytes(self) -> int:
+        """Bytes of the photo held in memory."""
+        return self.array.nbytes
+
     def as_rgb8(self) -> np.ndarray:
         """(H, W, 3) uint8 for display: grey repeated, 16-bit and float scaled to 0..255."""
         a = self.array[..., :self.color_bands]
@@ -199,3 +208,80 @@ def read_photo(path: str | os.PathLike, expected_size: tuple[int, int] | None = 
         raise InputError(f"{name}: the photo is {W}x{H} pixels but the camera's image_size "
                          f"is {expected_size[0]}x{expected_size[1]}")
     return photo
+
+
+@dataclass(frozen=True)
+class PhotoFile:
+    """A photo read from its file region by region (GDAL), never held whole in memory:
+    the same pixels as :func:`read_photo` gives (TIFF scans, read by GDAL there too).
+
+    Has Photo's dtype, size, band_names, has_alpha, color_bands and region(); ``array``
+    reads the whole photo.
+    """
+
+    path: str
+    size: tuple[int, int]
+    dtype: np.dtype
+    band_names: tuple[str, ...]
+
+    has_alpha = Photo.has_alpha
+    color_bands = Photo.color_bands
+    resident_bytes = 0
+
+    def region(self, u0: int, v0: int, w: int, h: int) -> np.ndarray:
+        import warnings
+
+        import rasterio
+        from rasterio.errors import NotGeoreferencedWarning
+        from rasterio.windows import Window
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NotGeoreferencedWarning)
+            with rasterio.open(self.path) as src:
+                arr = src.read(window=Window(u0, v0, w, h))
+        return np.ascontiguousarray(arr.astype(self.dtype, copy=False).transpose(1, 2, 0))
+
+    @property
+    def array(self) -> np.ndarray:
+        return self.region(0, 0, *self.size)
+
+
+def open_photo(path: str | os.PathLike, expected_size: tuple[int, int] | None = None):
+    """The photo for sampling region by region: a :class:`PhotoFile` for the TIFF scans
+    that :func:`read_photo` reads by GDAL as they are (uint8, uint16, float), so that a huge
+    scan is never held whole in memory; else :func:`read_photo`'s Photo."""
+    import warnings
+
+    from PIL import Image, UnidentifiedImageError
+
+    Image.MAX_IMAGE_PIXELS = None
+    name = os.fspath(path)
+    if not os.path.isfile(name):
+        raise InputError(f"{name}: photo file not found")
+    try:
+        with Image.open(name) as img:
+            gdal = img.format == "TIFF"
+    except (UnidentifiedImageError, OSError, ValueError):
+        gdal = True
+    if gdal:
+        import rasterio
+        from rasterio.errors import NotGeoreferencedWarning, RasterioIOError
+
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", NotGeoreferencedWarning)
+                with rasterio.open(name) as src:
+                    dtypes, count, size = set(src.dtypes), src.count, (src.width, src.height)
+        except RasterioIOError:
+            dtypes = set()
+        if len(dtypes) == 1 and 1 <= count <= 4 and \
+                dtypes <= {"uint8", "uint16", "float32", "float64"}:
+            dtype = np.dtype(dtypes.pop())
+            photo = PhotoFile(name, size, np.dtype(np.float32) if dtype.kind == "f" else dtype,
+                              _NAMES[count])
+            if expected_size is not None and tuple(expected_size) != photo.size:
+                W, H = photo.size
+                raise InputError(f"{name}: the photo is {W}x{H} pixels but the camera's "
+                                 f"image_size is {expected_size[0]}x{expected_size[1]}")
+            return photo
+    return read_photo(name, expected_size)

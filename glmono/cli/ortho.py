@@ -49,7 +49,7 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
     from ..errors import InputError
     from ..io import check_output
     from ..ortho import tile_size_for, write_ortho
-    from ..photo import read_photo
+    from ..photo import open_photo
     from ..terrain import check_max_distance, dem_extent
     from .common import load_camera, load_terrain
 
@@ -70,7 +70,7 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
             raise InputError(f"{dem_path}: --bounds {left} {bottom} {right} {top} lie outside "
                              f"the DEM ({dl} {db} {dr} {dt})")
     cam = load_camera(camera_path, no_curvature)
-    photo = read_photo(photo_path, expected_size=cam.image_size)
+    photo = open_photo(photo_path, expected_size=cam.image_size)  # TIFF: by photo tile
     terrain = load_terrain(dem_path, cam, camera_path, dem_crs, max_distance,
                            memory_limit=budget)
 

@@ -46,9 +46,9 @@ def visibility_tolerance(cell_size: float, depth):
 class TopDownTile:
     """One rendered tile of the output grid (rows north to south).
 
-    color : (h, w, 4) photo sample, 0 where not seen: uint8 for 8-bit photos (the
-        sample itself), else float32 normalized to [0, 1] for integer photos (value /
-        dtype max) or the float value.
+    color : (h, w, bands) photo sample (the photo's bands, 4 for RGB), 0 where not seen:
+        uint8 for 8-bit photos (the sample itself), else float32 normalized to [0, 1] for
+        integer photos (value / dtype max) or the float value.
     info : (h, w, 4) float32 with quality (else (h, w, 1)) = seen (1/0), distance to the
         camera (m), incidence angle (degrees from the surface normal), ground size of a
         photo pixel (m: square root of the map area one photo pixel covers). All 0 where
@@ -179,8 +179,9 @@ class TopDownPass(GLResources):
     """Renders output-grid tiles of the orthophoto (or the visibility alone).
 
     scene : the terrain on the GL side; camera : the camera; depth : its DepthView.
-    photo : (H, W, bands) array or None (visibility only). resampling : nearest,
-    bilinear or area. max_distance : horizontal distance limit (m) or None.
+    photo : (H, W, bands) array, a glmono.photo Photo or PhotoFile (read photo tile by
+    photo tile), or None (visibility only). resampling : nearest, bilinear or area.
+    max_distance : horizontal distance limit (m) or None.
     Use as a context manager; every GL object is released on exit.
     """
 
@@ -202,15 +203,23 @@ class TopDownPass(GLResources):
             self.photos = [photo_texture(ctx, photo, mip)] * len(depth.tiles)
             self._objects = [self.photos[0], self.vao, self.prog]
         else:
+            if isinstance(photo, np.ndarray):
+                def region(u0, v0, w, h):
+                    return photo[v0:v0 + h, u0:u0 + w]
+            else:  # a glmono.photo Photo or PhotoFile: read one photo tile at a time
+                region = photo.region
             self.photos = []
             self._objects = [self.vao, self.prog]
             for t in depth.tiles:
-                u0, v0, w, h = t.region
-                tex = photo_texture(ctx, photo[v0:v0 + h, u0:u0 + w], mip)
+                tex = photo_texture(ctx, region(*t.region), mip)
                 self.photos.append(tex)
                 self._objects.insert(0, tex)
-        # 8-bit photos render into an 8-bit target (a quarter of the read-back)
+        bands = photo.shape[2] if isinstance(photo, np.ndarray) else len(photo.band_names)
+        # 8-bit photos render into an 8-bit target (a quarter of the read-back), and the
+        # target has the photo's own bands (1, 2 or 4: RGB targets are not renderable
+        # everywhere), not always 4: a gray scan reads back a quarter as much
         self.color_dtype = "f1" if photo.dtype == np.uint8 else "f4"
+        self.color_bands = 4 if bands == 3 else bands
         prog = self.prog
         scene.set_camera_uniforms(prog, camera)
         scene.set_grid_uniforms(prog)
@@ -239,7 +248,7 @@ class TopDownPass(GLResources):
         prog["out_origin"].value = (grid.left - origin[0], grid.top - origin[1])
         prog["out_res"].value = (grid.res_x, grid.res_y)
         prog["tile_offset"].value = (c0, r0)
-        color = ctx.texture((w, h), 4, dtype=self.color_dtype)
+        color = ctx.texture((w, h), self.color_bands, dtype=self.color_dtype)
         info = ctx.texture((w, h), 4 if self.quality else 1, dtype="f4")
         fbo = ctx.framebuffer(color_attachments=[color, info])
         try:
@@ -264,7 +273,7 @@ class TopDownPass(GLResources):
                 ptex.use(2)
                 self.vao.render(mode=ctx.TRIANGLES, vertices=3)
             out_c = np.frombuffer(color.read(), dtype=np.uint8 if self.color_dtype == "f1"
-                                  else np.float32).reshape(h, w, 4)
+                                  else np.float32).reshape(h, w, self.color_bands)
             out_i = np.frombuffer(info.read(), dtype=np.float32).reshape(h, w, -1)
         finally:
             for obj in (fbo, color, info):
