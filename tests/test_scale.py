@@ -262,3 +262,29 @@ def test_killing_a_long_ortho_leaves_no_output(long_ortho, tmp_path, sig, old):
     else:
         assert not out.exists()
     assert not list(tmp_path.glob(".ortho.tmp-*")), list(tmp_path.iterdir())
+
+
+def test_photo_file_reads_by_region_as_read_photo(tmp_path):
+    """open_photo gives TIFF scans as a PhotoFile (read photo tile by photo tile) with the
+    pixels of read_photo, and the same orthophoto, tiled or not; other formats a Photo."""
+    from glmono.photo import PhotoFile, open_photo
+
+    terrain = hills(200, 200, 5.0)
+    cam = hills_camera()
+    W, H = cam.image_size
+    tif = tmp_path / "scan16.tif"
+    with rasterio.open(tif, "w", driver="GTiff", width=W, height=H, count=1,
+                       dtype="uint16", tiled=True, blockxsize=64, blockysize=64) as dst:
+        dst.write(gray16(W, H)[..., 0], 1)
+    ref, lazy = read_photo(tif), open_photo(tif, expected_size=(W, H))
+    assert isinstance(lazy, PhotoFile) and lazy.size == ref.size and lazy.dtype == ref.dtype
+    assert lazy.band_names == ref.band_names and lazy.resident_bytes == 0
+    np.testing.assert_array_equal(lazy.region(30, 20, 100, 70), ref.region(30, 20, 100, 70))
+    for tile in (None, 64):
+        a = orthorectify(ref, cam, terrain, photo_tile=tile)
+        b = orthorectify(lazy, cam, terrain, photo_tile=tile)
+        np.testing.assert_array_equal(a.data, b.data)
+        np.testing.assert_array_equal(a.alpha, b.alpha)
+    png = tmp_path / "photo.png"
+    Image.fromarray(gray16(W, H)[..., 0]).save(png)
+    assert not isinstance(open_photo(png), PhotoFile)
