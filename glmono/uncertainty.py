@@ -76,6 +76,10 @@ BAND_DESCRIPTIONS = {
     "sigma_ray": "1-sigma along the viewing ray (m)",
     "incidence": "angle between the ray and the surface normal (deg, 90 = grazing)",
     "distance": "slant distance from the camera (m)",
+    "linear_ok": "1 where the linear sigma agrees with a +-1 sigma exact perturbation "
+                 "check within 15 %, 0 where not (trust the map only where 1)",
+    "sigma_h_se": "sampling standard error of sigma_h in the sampled method, 0 where linear "
+                  "(m)",
 }
 for _c in COMPONENTS:
     BAND_DESCRIPTIONS[f"sigma_h_{_c}"] = f"horizontal 1-sigma, sqrt(trace), {_c} only (m)"
@@ -500,6 +504,163 @@ def vertex_sigma(camera: Camera, terrain: Terrain, uv, covariance="camera", pixe
                            scene=scene).columns()
 
 
+# --------------------------------------------------------------------------- exact checks
+#: relative tolerance of the linearisation check (band ``linear_ok``)
+LINEAR_TOL = 0.15
+
+
+def _input_axes(names, sig_t, pixel_sigma, dem_sigma):
+    """1σ principal axes of all inputs: (m, k + 3) rows [dθ (k), du, dv, dz]."""
+    k = len(names)
+    rows = []
+    if k:
+        w, vec = np.linalg.eigh(sig_t)
+        for i in range(k):
+            if w[i] > 0:
+                r = np.zeros(k + 3)
+                r[:k] = np.sqrt(w[i]) * vec[:, i]
+                rows.append(r)
+    for j, s in ((k, pixel_sigma), (k + 1, pixel_sigma), (k + 2, dem_sigma)):
+        if s > 0:
+            r = np.zeros(k + 3)
+            r[j] = s
+            rows.append(r)
+    return np.array(rows).reshape(-1, k + 3)
+
+
+def _perturbed(camera, names, delta):
+    """(camera, dz) for one input perturbation [dθ, du, dv, dz]: the pixel shift (du, dv)
+    is the principal point moved by (−du, −dv) (the same ray, distortion included) and a
+    DEM lifted by dz is the camera lowered by dz (add dz back to the point's height)."""
+    theta = camera.to_vector()
+    k = len(names)
+    for i, n in enumerate(names):
+        theta[PARAMETER_NAMES.index(n)] += delta[i]
+    theta[PARAMETER_NAMES.index("cx")] -= delta[k]
+    theta[PARAMETER_NAMES.index("cy")] -= delta[k + 1]
+    theta[PARAMETER_NAMES.index("z")] -= delta[k + 2]
+    return camera.with_vector(theta), float(delta[k + 2])
+
+
+def _exact(camera, names, delta, lookup):
+    cam, dz = _perturbed(camera, names, delta)
+    xyz = np.array(lookup(cam), dtype=float).reshape(-1, 3)
+    xyz[:, 2] += dz
+    return xyz
+
+
+def linear_check(camera, names, sig_t, pixel_sigma, dem_sigma, lookup, x0, lin_cov,
+                 tol=LINEAR_TOL):
+    """Finite-perturbation check of the linearisation at n points.
+
+    The exact intersection (``lookup(camera) -> (n, 3)``) is evaluated with every input
+    moved by ±1σ along its principal axes; Σ_fd = Σ_i ((X₊ᵢ − X₋ᵢ)/2)(…)ᵀ is the covariance
+    the linearisation would give if it were right at the 1σ scale. Returns (ok (n,) bool,
+    sigma_h_fd (n,)): ok where both perturbed points of every axis exist and sqrt(trace)
+    of the horizontal Σ_fd and of ``lin_cov`` agree within ``tol`` (relative).
+    """
+    axes = _input_axes(names, sig_t, pixel_sigma, dem_sigma)
+    n = len(x0)
+    cov = np.zeros((n, 3, 3))
+    for a in axes:
+        d = 0.5 * (_exact(camera, names, a, lookup) - _exact(camera, names, -a, lookup))
+        cov += d[:, :, None] * d[:, None, :]
+    s_fd = np.sqrt(cov[:, 0, 0] + cov[:, 1, 1])
+    s_lin = np.sqrt(lin_cov[:, 0, 0] + lin_cov[:, 1, 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ok = np.abs(s_lin / s_fd - 1.0) < tol
+    return ok & np.isfinite(s_fd), s_fd
+
+
+def sampled_covariance(camera, names, sig_t, pixel_sigma, dem_sigma, lookup, draws,
+                       seed=0, min_fraction=0.9):
+    """Monte Carlo covariance of the EXACT intersection at n points.
+
+    ``draws`` inputs drawn from N(0, Σθ) × N(0, σ_px² I₂) × N(0, σ_z²), each evaluated by
+    ``lookup`` (one render of the perturbed camera for all points). Returns (cov (n, 3, 3),
+    se_h (n,)): the sample covariance over the draws that met terrain (NaN where fewer
+    than ``min_fraction`` did) and the standard error of its sqrt(trace) σ_h,
+    sqrt(var(r²) / N) / (2 σ_h²) with r² the squared horizontal deviation — the sampling
+    error of the map itself (≈ σ_h / √(2N) for a Gaussian spread in one direction,
+    larger for heavy tails).
+    """
+    rng = np.random.default_rng(seed)
+    k = len(names)
+    L = np.linalg.cholesky(sig_t + 1e-18 * np.eye(k)) if k else np.zeros((0, 0))
+    pts = []
+    for _ in range(int(draws)):
+        delta = np.concatenate([L @ rng.standard_normal(k),
+                                pixel_sigma * rng.standard_normal(2),
+                                [dem_sigma * rng.standard_normal()]])
+        pts.append(_exact(camera, names, delta, lookup))
+    pts = np.array(pts)  # (N, n, 3)
+    good = np.isfinite(pts).all(axis=2)
+    cnt = good.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.nanmean(np.where(good[..., None], pts, np.nan), axis=0)
+        dev = np.where(good[..., None], pts - mean, 0.0)
+        cov = np.einsum("kni,knj->nij", dev, dev) / (cnt - 1)[:, None, None]
+        r2 = dev[..., 0] ** 2 + dev[..., 1] ** 2
+        m2 = r2.sum(0) / cnt
+        v2 = (np.where(good, (r2 - m2) ** 2, 0.0)).sum(0) / cnt
+        se_h = np.sqrt(v2 / cnt) / (2.0 * m2) * np.sqrt(m2)
+    bad = cnt < max(2, min_fraction * draws)
+    cov[bad] = np.nan
+    se_h[bad] = np.nan
+    return cov, se_h
+
+
+def _replace_total(g: GroundUncertainty, cov) -> GroundUncertainty:
+    import dataclasses
+
+    return dataclasses.replace(g, covariance=cov)
+
+
+def ground_sigma_exact(camera: Camera, terrain: Terrain, uv, covariance="camera",
+                       pixel_sigma=1.0, dem_sigma=0.0, method: str = "sampled",
+                       draws: int = 400, seed: int = 0, scene=None):
+    """Ground σ at photo positions uv (n, 2) from the exact intersection.
+
+    method "sampled": the Monte Carlo covariance of :func:`sampled_covariance` (every
+    point); "auto": the linear propagation where :func:`linear_check` passes, the sampled
+    covariance elsewhere; "linear": :func:`ground_sigma_at`. Returns (GroundUncertainty
+    whose ``covariance`` is the chosen total (components stay linear), linear_ok (n,)
+    bool, se_h (n,): the sampling standard error of σ_h, 0 where linear).
+    """
+    from .gl.passes import Scene, ViewPass
+
+    if method not in ("linear", "sampled", "auto"):
+        raise InputError(f"method must be linear, sampled or auto, got {method!r}")
+    uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+    names, sig_t = _resolve_covariance(camera, covariance)
+    own = scene is None
+    scene = scene or Scene.create(terrain, origin=camera.center)
+    try:
+        with ViewPass(scene) as vp:
+            x0 = vp.lookup_points(camera, uv)[:, :3]
+            g = propagate(camera, terrain, x0, (names, sig_t) if len(names) else None,
+                          pixel_sigma, dem_sigma)
+            ok, _ = linear_check(camera, names, sig_t, pixel_sigma, dem_sigma,
+                                 lambda c: vp.lookup_points(c, uv)[:, :3], x0,
+                                 g.covariance)
+            se = np.zeros(len(uv))
+            todo = np.ones(len(uv), bool) if method == "sampled" else (
+                ~ok & np.isfinite(x0).all(axis=1) if method == "auto" else np.zeros(len(uv), bool))
+            if todo.any():
+                sub = uv[todo]
+                cov_s, se_s = sampled_covariance(
+                    camera, names, sig_t, pixel_sigma, dem_sigma,
+                    lambda c: vp.lookup_points(c, sub)[:, :3], draws, seed)
+                cov = g.covariance.copy()
+                cov[todo] = cov_s
+                se[todo] = se_s
+                g = _replace_total(g, cov)
+    finally:
+        if own:
+            scene.release()
+    return g, ok, se
+
+
 # --------------------------------------------------------------------------- the map
 @dataclass(frozen=True)
 class ErrorMap:
@@ -668,10 +829,35 @@ def _full_hit(camera, terrain, scene, coarse_hit, stride):
     return mask
 
 
+def _map_check(camera, terrain, scene, names, sig_t, pixel_sigma, dem_sigma, cov, stride,
+               factor, shape):
+    """linear_ok (nv, nu) float32 at the map samples from :func:`linear_check` on the grid
+    of stride ``stride · factor`` (nearest check point; NaN-free: 0 where unknown)."""
+    from .lookup import compute_lut
+
+    s = stride * factor
+    coarse = compute_lut(sample_camera(camera, s), terrain, scene=scene)
+    x0 = coarse.xyz.reshape(-1, 3)
+    g = propagate(camera, terrain, x0, covariance=cov, pixel_sigma=pixel_sigma,
+                  dem_sigma=dem_sigma)
+
+    def lookup(c):
+        return compute_lut(sample_camera(c, s), terrain, scene=scene).xyz.reshape(-1, 3)
+
+    ok, _ = linear_check(camera, names, sig_t, pixel_sigma, dem_sigma, lookup, x0,
+                         g.covariance)
+    ok = ok.reshape(coarse.hit.shape).astype(np.float32)
+    nv, nu = shape
+    jr = np.minimum(np.rint(np.arange(nv) / factor).astype(np.intp), ok.shape[0] - 1)
+    ic = np.minimum(np.rint(np.arange(nu) / factor).astype(np.intp), ok.shape[1] - 1)
+    return ok[jr][:, ic]
+
+
 def error_map(camera: Camera, terrain: Terrain, *, pixel_sigma: float = 1.0,
               dem_sigma: float = 0.5, stride: int = 4, components: bool = False,
               covariance="camera", scene=None, chunk: int = 250_000,
-              progress=None) -> ErrorMap:
+              progress=None, method: str = "linear", check: bool = True,
+              check_factor: int = 8, draws: int = 200, seed: int = 0) -> ErrorMap:
     """The per-pixel error map of ``camera`` over ``terrain`` (see :class:`ErrorMap`).
 
     pixel_sigma : pointing σ in pixels. dem_sigma : DEM vertical σ in metres.
@@ -681,7 +867,17 @@ def error_map(camera: Camera, terrain: Terrain, *, pixel_sigma: float = 1.0,
     covariance : as in :func:`propagate`. When "camera" and the camera has none, the camera
         component is zero and a notice is logged.
     progress : optional callable(n_samples_done).
+    method : "linear" (the linearisation everywhere, fast), "sampled" (the Monte Carlo
+        covariance of the EXACT intersection, ``draws`` renders of perturbed cameras, at
+        every sample) or "auto" (linear where the check passes, sampled elsewhere). The
+        sampled modes add the band ``sigma_h_se``, the sampling standard error of σ_h.
+    check : add the band ``linear_ok`` (1 where the linearisation agrees with the ±1σ
+        exact perturbation of every input within 15 %, 0 where not): :func:`linear_check`
+        on a grid ``check_factor`` times coarser than the samples (2 (k + 3) renders),
+        each sample taking its nearest check point's verdict. "auto" always checks.
     """
+    if method not in ("linear", "sampled", "auto"):
+        raise InputError(f"method must be linear, sampled or auto, got {method!r}")
     from .gl.passes import Scene
     from .lookup import compute_lut
 
@@ -697,28 +893,52 @@ def error_map(camera: Camera, terrain: Terrain, *, pixel_sigma: float = 1.0,
     cov = (names, sig_t) if len(names) else None
     if components is True:
         components = COMPONENTS
+    check = bool(check) or method == "auto"
     band_names = BANDS + (component_bands(components) if components else ())
+    band_names += (("linear_ok",) if check else ()) + (
+        ("sigma_h_se",) if method != "linear" else ())
     small = sample_camera(camera, stride)
     own = scene is None
     scene = scene or Scene.create(terrain, origin=camera.center)
     try:
         lut = compute_lut(small, terrain, scene=scene)
         hit = lut.hit if stride == 1 else _full_hit(camera, terrain, scene, lut.hit, stride)
+        nv, nu = lut.hit.shape
+        samples = np.full((len(band_names), nv, nu), np.nan, dtype=np.float32)
+        idx = np.flatnonzero(lut.hit.ravel())
+        xyz = lut.xyz.reshape(-1, 3)
+        flat = samples.reshape(len(band_names), -1)
+        for c0 in range(0, idx.size, chunk):
+            part = idx[c0:c0 + chunk]
+            g = propagate(camera, terrain, xyz[part], covariance=cov,
+                          pixel_sigma=pixel_sigma, dem_sigma=dem_sigma)
+            for b, name in enumerate(band_names):
+                if name in ("linear_ok", "sigma_h_se"):
+                    flat[b, part] = 0.0
+                else:
+                    flat[b, part] = g.band(name)
+            if progress is not None:
+                progress(part.size)
+        if check and idx.size:
+            ok = _map_check(camera, terrain, scene, names, sig_t, pixel_sigma, dem_sigma,
+                            cov, stride, max(1, int(check_factor)), (nv, nu))
+            flat[band_names.index("linear_ok"), idx] = ok.ravel()[idx]
+        if method != "linear" and idx.size:
+            todo = idx if method == "sampled" else idx[ok.ravel()[idx] < 1]
+            if todo.size:
+                def lookup(c):
+                    return compute_lut(sample_camera(c, stride), terrain,
+                                       scene=scene).xyz.reshape(-1, 3)[todo]
+                cov_s, se = sampled_covariance(camera, names, sig_t, pixel_sigma, dem_sigma,
+                                               lookup, draws, seed)
+                g = propagate(camera, terrain, xyz[todo], covariance=cov,
+                              pixel_sigma=pixel_sigma, dem_sigma=dem_sigma)
+                g = _replace_total(g, cov_s)
+                for name in ("sigma_h", "sigma_h_major", "sigma_ray"):
+                    flat[band_names.index(name), todo] = g.band(name)
+                flat[band_names.index("sigma_h_se"), todo] = se
     finally:
         if own:
             scene.release()
-    nv, nu = lut.hit.shape
-    samples = np.full((len(band_names), nv, nu), np.nan, dtype=np.float32)
-    idx = np.flatnonzero(lut.hit.ravel())
-    xyz = lut.xyz.reshape(-1, 3)
-    flat = samples.reshape(len(band_names), -1)
-    for c0 in range(0, idx.size, chunk):
-        part = idx[c0:c0 + chunk]
-        g = propagate(camera, terrain, xyz[part], covariance=cov, pixel_sigma=pixel_sigma,
-                      dem_sigma=dem_sigma)
-        for b, name in enumerate(band_names):
-            flat[b, part] = g.band(name)
-        if progress is not None:
-            progress(part.size)
     return ErrorMap(samples, band_names, hit, stride, camera.image_size, terrain.crs_wkt(),
                     tuple(names), float(pixel_sigma), float(dem_sigma))

@@ -56,8 +56,9 @@ def test_photo_geometry_bands_and_nan(files):
             "-q")
     assert r.exit_code == 0, r.output
     data, desc, tags, crs, _ = read(out)
-    assert desc[:5] == BANDS and len(desc) == 11 and "sigma_h_camera" in desc
-    assert data.shape == (11, 320, 480) and data.dtype == np.float32
+    assert desc[:5] == BANDS and len(desc) == 12 and "sigma_h_camera" in desc
+    assert desc[-1] == "linear_ok"
+    assert data.shape == (12, 320, 480) and data.dtype == np.float32
     assert CRS.from_wkt(tags["GLMONO_CRS"]).to_epsg() == 32632 and crs is None
     lut = compute_lut(cam, terrain)
     finite = np.isfinite(data[0])
@@ -78,7 +79,7 @@ def test_ortho_grid_geotiff(files):
     assert r.exit_code == 0, r.output
     data, desc, _, crs, transform = read(out)
     assert crs.to_epsg() == 32632
-    assert desc == BANDS
+    assert desc == BANDS + ("linear_ok",)
     seen = np.isfinite(data[0])
     assert 0.02 < seen.mean() < 0.9
     # a seen cell's distance band is the camera-to-cell distance (to a stride's worth)

@@ -23,12 +23,26 @@ from .options import dem_options, handle_errors, output_options, progress, verbo
               help="Vertical error of the DEM (metres, 1 sigma).")
 @click.option("--stride", type=int, default=4, show_default=True,
               help="Propagate at every STRIDE-th pixel and interpolate the rest.")
+@click.option("--method", type=click.Choice(["linear", "sampled", "auto"]), default="linear",
+              show_default=True,
+              help="linear: linearised propagation (fast). sampled: Monte Carlo of the exact "
+                   "ray-terrain intersection (--draws renders; adds sigma_h_se). auto: "
+                   "linear where linear_ok is 1, sampled elsewhere (use on rough DEMs at "
+                   "grazing view, where the linear sigma is too small).")
+@click.option("--draws", type=int, default=200, show_default=True,
+              help="Monte Carlo draws of --method sampled/auto (sampling error of sigma "
+                   "about 1/sqrt(2 DRAWS) for a Gaussian spread, more for heavy tails).")
+@click.option("--check/--no-check", default=True, show_default=True,
+              help="Add the band linear_ok: 1 where the linear sigma agrees within 15 % with "
+                   "the exact intersection at +-1 sigma of every input (checked on a grid 8 "
+                   "strides apart), 0 where the map should not be trusted.")
 @click.option("--preview", type=click.Path(dir_okay=False), default=None,
               help="Also write a PNG colour map of the horizontal sigma (metres).")
 @verbosity
 @handle_errors
 def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, overwrite,
-            ortho_grid, components, pixel_sigma, dem_sigma, stride, preview, verbose, quiet):
+            ortho_grid, components, pixel_sigma, dem_sigma, stride, method, draws, check,
+            preview, verbose, quiet):
     """Per-pixel 1-sigma ground uncertainty of the photo seen by CAMERA, into OUTPUT (.tif).
 
     Sources (independent, summed): the camera calibration covariance (camera.json
@@ -42,6 +56,9 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, 
       incidence      angle between the ray and the surface normal (deg, 90 = grazing)
       distance       slant distance from the camera (m)
       sigma_h_<src>, sigma_ray_<src>   per source, with --components
+      linear_ok      1 where the linear sigma passed the exact +-1 sigma check, 0 where
+                     not (rough DEM at grazing rays: use --method auto there); --check
+      sigma_h_se     sampling standard error of sigma_h (m), --method sampled/auto
 
     The photo-geometry TIFF has no geotransform; the CRS is in its GLMONO_CRS tag.
     """
@@ -60,6 +77,8 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, 
         check_output(preview, overwrite)
         if not str(preview).lower().endswith(".png"):
             raise InputError(f"{preview}: the preview must be a .png file")
+    if draws < 2:
+        raise InputError(f"--draws must be at least 2, got {draws}")
     if stride < 1:
         raise InputError(f"--stride must be a positive integer, got {stride}")
     if not pixel_sigma >= 0 or not dem_sigma >= 0:
@@ -87,7 +106,7 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, 
         with progress(desc="error", quiet=quiet, unit="px") as bar:
             emap = error_map(cam, terrain, pixel_sigma=pixel_sigma, dem_sigma=dem_sigma,
                              stride=stride, components=sources or False, scene=scene,
-                             progress=bar.update)
+                             progress=bar.update, method=method, check=check, draws=draws)
         if not emap.hit.any():
             log.warning("%s: no pixel of the photo sees the terrain of %s (sky, or the DEM "
                         "is out of view): the error map is empty (all NaN)", camera_path,
