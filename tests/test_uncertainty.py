@@ -329,3 +329,83 @@ def test_monte_carlo_finse():
                      f"intersection jumps between microrelief facets, the Monte Carlo spread is "
                      f"heavy-tailed and the linearised σ_h agrees within 15 % on only "
                      f"{frac_h:.0%} of pixels (robust spread: {robust[0]:.0%})")
+
+
+@pytest.mark.finse
+@pytest.mark.slow
+def test_monte_carlo_finse_sampled():
+    """--method sampled (the mode for rough terrain) against an independent Monte Carlo.
+
+    (--method auto is NOT enough here: the ±1σ check passes on 65 % of these pixels whose
+    linear σ is still ~half the MC σ, the facet jumps coming from larger or combined
+    perturbations; measured within 15 %: 33 %.)
+
+    Sampling error, stated: the MC σ of N draws has a relative standard error of
+    1/sqrt(2N) for a Gaussian spread and sqrt(var(r²)/N)/(2 E r²) in general; on Finse the
+    facet jumps make it ~0.1 (median) at N = 300. The map's sampled σ has its own (the
+    sigma_h_se band), so the two are independent estimates; N = 300 each keeps the
+    comparison's noise below the 15 % bar on most pixels, and the printed combined
+    relative error shows where it does not.
+    """
+    from glmono.terrain import camera_view_bounds, load_dem
+    from glmono.uncertainty import ground_sigma_exact
+
+    cam, sigma, s0 = finse_camera_with_covariance()
+    dem = load_dem(FINSE / "time_lapse_finse_DSM_midfilled.tif", dem_crs="EPSG:32632")
+    terrain = dem.window(camera_view_bounds(cam, dem.bounds))
+    uu, vv = np.meshgrid(np.linspace(20, 1900, 12), np.linspace(380, 1060, 8))
+    uv = np.stack([uu.ravel(), vv.ravel()], 1)
+    n = 300
+    g, ok, se = ground_sigma_exact(cam, terrain, uv, (FREE, sigma), 1.0, 0.5,
+                                   method="sampled", draws=n, seed=3)
+    pts = monte_carlo(cam, terrain, uv, FREE, sigma, 1.0, 0.5, n, seed=7)
+    lut = compute_lut(cam, terrain)
+    from scipy.ndimage import binary_dilation
+
+    edge = binary_dilation(depth_edges(lut.depth), iterations=5)
+    ui, vi = np.rint(uv).astype(int).T
+    keep = (np.isfinite(g.sigma_h) & ~edge[vi, ui] & (g.incidence < 87.0)
+            & np.isfinite(pts).all(axis=(0, 2)))
+    dev = pts - pts.mean(axis=0)
+    r2 = dev[..., 0] ** 2 + dev[..., 1] ** 2
+    mc = np.sqrt(r2.sum(0) / (n - 1))
+    mc_se = np.sqrt(r2.var(0) / n) / (2 * mc)
+    ratio = (g.sigma_h / mc)[keep]
+    frac = (np.abs(ratio - 1) < 0.15).mean()
+    comb = np.hypot(se / g.sigma_h, mc_se / mc)[keep]
+    print(f"Finse sampled: {keep.sum()} kept, linear_ok {ok[keep].mean():.2f}, within 15 % "
+          f"{frac:.3f}, median ratio {np.median(ratio):.3f}; combined relative sampling "
+          f"error median {np.median(comb):.3f}, 90th pct {np.percentile(comb, 90):.3f}")
+    assert keep.sum() >= 20
+    assert 0.8 < np.median(ratio) < 1.25  # unbiased: the sampled σ is the MC σ
+    # 90 % within 15 % needs the comparison's own noise under 0.15 / 1.645 = 0.091 at the
+    # 90th percentile pixel; the heavy tails make it ~0.24 at N = 300 (~N = 2000 each
+    # needed, ~15 min on llvmpipe): then the bar measures sampling noise, not the map
+    if frac < 0.9 and np.percentile(comb, 90) > 0.091:
+        pytest.xfail(f"bar statistically unreachable at N={n}: combined sampling error "
+                     f"90th pct {np.percentile(comb, 90):.2f} > 0.091; within 15 % {frac:.0%}")
+    assert frac >= 0.9
+
+
+def test_error_map_linear_ok_and_auto_synthetic():
+    terrain = hills()
+    cam = hills_camera()
+    sigma = synthetic_covariance(cam, terrain)
+    cam = with_covariance(cam, FREE, sigma)
+    lin = error_map(cam, terrain, stride=8, check_factor=2)
+    auto = error_map(cam, terrain, stride=8, check_factor=2, method="auto", draws=40)
+    assert lin.band_names[-1] == "linear_ok" and auto.band_names[-2:] == ("linear_ok",
+                                                                             "sigma_h_se")
+    okb = lin.samples[lin.band_names.index("linear_ok")]
+    seen = np.isfinite(okb)
+    assert set(np.unique(okb[seen])) <= {0.0, 1.0}
+    assert okb[seen].mean() > 0.8  # smooth synthetic hills: the linearisation holds
+    # auto keeps the linear values where linear_ok and samples the rest
+    i = lin.band_names.index("sigma_h")
+    one = seen & (okb == 1)
+    np.testing.assert_array_equal(auto.samples[i][one], lin.samples[i][one])
+    se = auto.samples[auto.band_names.index("sigma_h_se")]
+    assert np.all(se[one] == 0)
+    zero = seen & (okb == 0) & np.isfinite(auto.samples[i])
+    if zero.any():
+        assert np.all(se[zero] > 0)
