@@ -35,6 +35,16 @@ DEM error model: the map assumes the DEM surface around X is displaced verticall
 least the footprint of the point's error ellipse). Independent noise at every DEM vertex
 would give a smaller σ (σ_z times the root sum of squared barycentric weights).
 
+When the linearisation fails. On rough surface models at grazing rays (a 4 m DSM seen
+at 60–86° from the normal) a small perturbation moves the hit to another microrelief
+facet: the real spread is heavy-tailed and no tangent plane predicts it. Hence
+:func:`linear_check` (the exact intersection at ±1σ along each input's principal axes
+compared with the linear σ_h, 15 %) and the map band ``linear_ok`` (1 where it agrees),
+and ``method``: ``linear`` (default, fast), ``sampled`` (a Monte Carlo of the EXACT
+intersection at the stride samples, with its own standard error in ``sigma_h_se``) and
+``auto`` (sampled where ``linear_ok`` is 0). The ±1σ check is necessary, not sufficient:
+on the Finse DSM it passes on pixels whose linear σ is still about half the true one.
+
 Conventions of the outputs (per point or per pixel):
 
 * ``sigma_h`` — the HEADLINE: sqrt(trace) of the 2×2 horizontal covariance
