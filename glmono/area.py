@@ -72,7 +72,7 @@ def mask_geometry(path, crs=None):
     """The seen cells (value 1) of a uint8 viewshed raster as one (Multi)Polygon, in the
     raster's CRS, or transformed to ``crs`` (pyproj) when both are known and differ."""
     import rasterio
-    from rasterio.errors import RasterioIOError
+    from rasterio.errors import RasterioError, RasterioIOError
     from rasterio.features import shapes
 
     try:
@@ -81,7 +81,11 @@ def mask_geometry(path, crs=None):
         raise InputError(f"{path}: not a readable raster ({str(exc).splitlines()[0]})") \
             from None
     with src:
-        data = src.read(1)
+        try:
+            data = src.read(1)
+        except RasterioError as exc:
+            raise InputError(f"{path}: the mask raster cannot be read (truncated or "
+                             f"corrupt: {str(exc).splitlines()[0]})") from None
         seen = data == 1
         geoms = [shapely.geometry.shape(s) for s, _ in shapes(
             seen.astype("uint8"), mask=seen, transform=src.transform)]

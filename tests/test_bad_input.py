@@ -301,3 +301,193 @@ def test_camera_looking_at_the_sky_succeeds_with_a_warning(inputs, tmp_path, cmd
     assert result.exit_code == 0, result.output
     assert "Warning" in result.output
     assert out.exists()
+
+
+# ------------------------------------------------------------------------- vector commands
+#: project, transfer and area, each with the output extension it writes
+VECTOR_COMMANDS = ["project", "transfer", "area"]
+VEC_EXT = {"project": ".gpkg", "transfer": ".gpkg", "area": ".csv"}
+
+
+@pytest.fixture(scope="module")
+def world(inputs):
+    """World-space vectors in the DEM's CRS: a line and a polygon over seen ground, with a
+    ``cls`` field; plus the same layer without a CRS, and a viewshed mask."""
+    import shapely
+
+    from glmono.vectors import Layer, write_vectors
+    from glmono.viewshed import viewshed
+
+    d = inputs["dir"]
+    pts = [tuple(float(c) for c in r.split(",")[3:5]) for r in inputs["gcp_rows"]]
+    line = shapely.LineString(pts[:4])
+    poly = shapely.MultiPoint(pts).convex_hull
+    geoms = np.array([line, poly], dtype=object)
+    cols = [np.array(["a", "b"], dtype=object)]
+    crs = rasterio.crs.CRS.from_epsg(32632).to_wkt()
+    files = {"lines": d / "world.gpkg", "polys": d / "world_poly.gpkg",
+             "nocrs": d / "world_nocrs.gpkg",
+             "utm_geojson": d / "world_utm.geojson", "mask": d / "mask.tif"}
+    write_vectors(files["lines"], Layer(geoms, ["cls"], cols, crs, "Unknown"))
+    write_vectors(files["polys"], Layer(geoms[1:], ["cls"], [cols[0][1:]], crs, "Polygon"))
+    write_vectors(files["nocrs"], Layer(geoms, ["cls"], cols, None, "Unknown"))
+    write_vectors(files["utm_geojson"], Layer(geoms, ["cls"], cols, None, "Unknown"))
+    try:
+        vs = viewshed(inputs["cam"], inputs["terrain"])
+        seen = np.asarray(getattr(vs, "seen", vs), dtype="uint8")
+    except Exception:  # noqa: BLE001 - any mask will do; its content is not tested
+        seen = np.ones(inputs["terrain"].shape, dtype="uint8")
+    t = inputs["terrain"]
+    with rasterio.open(files["mask"], "w", driver="GTiff", width=t.shape[1],
+                       height=t.shape[0], count=1, dtype="uint8", crs="EPSG:32632",
+                       transform=rasterio.transform.from_origin(t.x0, t.y0, t.dx,
+                                                                t.dy)) as dst:
+        dst.write(seen.reshape(t.shape), 1)
+    return files
+
+
+def vector_args(cmd, f, w, out, vectors=None, dem=None, camera=None, extra=()):
+    dem = dem or f["dem"]
+    camera = camera or f["camera"]
+    base = {
+        "project": ["project", camera, vectors or w["lines"], "--dem", dem],
+        "transfer": ["transfer", camera, camera, vectors or f["vectors"], "--dem", dem],
+        "area": ["area", vectors or w["polys"], "--dem", dem],
+    }[cmd]
+    return [*base, "-o", out, *extra]
+
+
+def vec_out(tmp_path, cmd):
+    return tmp_path / f"out{VEC_EXT[cmd]}"
+
+
+@pytest.mark.parametrize("cmd", VECTOR_COMMANDS)
+def test_vector_commands_good_inputs_succeed(inputs, world, tmp_path, cmd):
+    out = vec_out(tmp_path, cmd)
+    result = run(vector_args(cmd, inputs, world, out))
+    assert result.exit_code == 0, result.output
+    assert out.exists()
+
+
+@pytest.mark.parametrize("case", ["not_a_vector", "empty", "missing"])
+@pytest.mark.parametrize("cmd", VECTOR_COMMANDS)
+def test_bad_vector_file(inputs, world, tmp_path, cmd, case):
+    bad = tmp_path / "badvec.geojson"
+    expect = "not"
+    if case == "not_a_vector":
+        bad.write_text("this is not a vector file\n")
+    elif case == "empty":
+        bad.write_bytes(b"")
+    elif case == "missing":
+        expect = "not found"
+    out = vec_out(tmp_path, cmd)
+    result = run(vector_args(cmd, inputs, world, out, vectors=bad))
+    assert_clean_failure(result, out, "badvec.geojson", expect)
+
+
+def test_project_vectors_without_crs_assume_the_dems(inputs, world, tmp_path):
+    """Documented (to_crs): a world layer with no CRS is taken to be in the DEM's CRS,
+    with a warning; the result is the same as with the CRS given."""
+    from glmono.vectors import read_vectors
+
+    out = tmp_path / "nocrs.gpkg"
+    result = run(vector_args("project", inputs, world, out, vectors=world["nocrs"]))
+    assert result.exit_code == 0, result.output
+    assert "Warning: " in result.output and "no CRS" in result.output
+    ref = tmp_path / "ref.gpkg"
+    assert run(vector_args("project", inputs, world, ref)).exit_code == 0
+    a, b = read_vectors(out), read_vectors(ref)
+    assert len(a) == len(b) > 0
+    for ga, gb in zip(a.geometry, b.geometry, strict=True):
+        assert ga.equals_exact(gb, 1e-6)
+
+
+@pytest.mark.parametrize("cmd", ["project", "area"])
+def test_geojson_of_projected_coordinates_without_crs(inputs, world, tmp_path, cmd):
+    """A GeoJSON without a 'crs' member is WGS 84 by its rules; UTM coordinates in it are
+    refused in one line (not transformed into garbage)."""
+    out = vec_out(tmp_path, cmd)
+    result = run(vector_args(cmd, inputs, world, out, vectors=world["utm_geojson"]))
+    assert_clean_failure(result, out, "world_utm.geojson", "WGS 84", "CRS")
+
+
+@pytest.mark.parametrize("cmd", VECTOR_COMMANDS)
+def test_vector_output_folder_missing(inputs, world, tmp_path, cmd):
+    out = tmp_path / "nodir" / f"out{VEC_EXT[cmd]}"
+    assert_clean_failure(run(vector_args(cmd, inputs, world, out)), out, "does not exist")
+
+
+@pytest.mark.parametrize("cmd", VECTOR_COMMANDS)
+def test_vector_existing_output_without_overwrite(inputs, world, tmp_path, cmd):
+    out = vec_out(tmp_path, cmd)
+    out.write_bytes(b"old")
+    result = run(vector_args(cmd, inputs, world, out))
+    assert result.exit_code != 0
+    lines = [x for x in result.output.strip().splitlines() if x.strip()]
+    assert len(lines) == 1 and "--overwrite" in lines[0], result.output
+    assert out.read_bytes() == b"old"
+    assert not list(tmp_path.glob(".out.tmp-*"))
+
+
+@pytest.mark.parametrize("cmd", ["project", "transfer"])
+def test_vector_output_bad_extension(inputs, world, tmp_path, cmd):
+    out = tmp_path / "out.txt"
+    assert_clean_failure(run(vector_args(cmd, inputs, world, out)), out, "out.txt")
+
+
+def test_area_unknown_by_field(inputs, world, tmp_path):
+    out = vec_out(tmp_path, "area")
+    result = run(vector_args("area", inputs, world, out, extra=["--by", "nope"]))
+    assert_clean_failure(result, out, "nope", "cls")
+
+
+def test_project_unknown_by_field(inputs, world, tmp_path):
+    out = vec_out(tmp_path, "project")
+    result = run(vector_args("project", inputs, world, out,
+                             extra=["--overlay", inputs["photo"], "--by", "nope"]))
+    assert_clean_failure(result, out, "nope")
+    assert not (tmp_path / "out.png").exists()
+
+
+@pytest.mark.parametrize("case", ["missing", "not_a_raster", "empty", "truncated"])
+def test_area_bad_mask(inputs, world, tmp_path, case):
+    mask = tmp_path / "badmask.tif"
+    expect = "not found" if case == "missing" else "badmask.tif"
+    if case == "not_a_raster":
+        mask.write_text("hello\n")
+    elif case == "empty":
+        mask.write_bytes(b"")
+    elif case == "truncated":
+        data = world["mask"].read_bytes()
+        mask.write_bytes(data[: len(data) // 2])
+    out = vec_out(tmp_path, "area")
+    result = run(vector_args("area", inputs, world, out, extra=["--mask", mask]))
+    assert_clean_failure(result, out, "badmask.tif", expect)
+
+
+@pytest.mark.parametrize("kind", ["missing", "not_a_raster", "no_crs"])
+@pytest.mark.parametrize("cmd", VECTOR_COMMANDS)
+def test_vector_bad_dem(inputs, world, tmp_path, cmd, kind):
+    dem = _bad_dem(kind, inputs, tmp_path)
+    out = vec_out(tmp_path, cmd)
+    assert_clean_failure(run(vector_args(cmd, inputs, world, out, dem=dem)), out, dem.name,
+                         DEM_CASES[kind])
+
+
+@pytest.mark.parametrize("case", ["missing_key", "not_json", "missing_file"])
+@pytest.mark.parametrize("cmd", ["project", "transfer"])
+def test_vector_bad_camera(inputs, world, tmp_path, cmd, case):
+    cam = tmp_path / "badcam.json"
+    if case == "not_json":
+        cam.write_text("{'pan': 3")
+        expect = "JSON"
+    elif case == "missing_file":
+        expect = "not found"
+    else:
+        edit, expect = CAMERA_CASES[case]
+        doc = _camera_doc(inputs)
+        edit(doc)
+        cam.write_text(json.dumps(doc))
+    out = vec_out(tmp_path, cmd)
+    assert_clean_failure(run(vector_args(cmd, inputs, world, out, camera=cam)), out,
+                         "badcam.json", expect)
