@@ -9,7 +9,8 @@ analytic hills (tests/synthetic.py). glmono gets only the GCPs and the image siz
 as in bench_calibrate.py: its default free set for that many GCPs, automatic start, no
 leave-one-out); the peer, OpenCV ``cv2.solvePnP``, is given the TRUE intrinsics and
 distortion (pose only). Median over ``--scenes`` scenes per size, after one untimed
-warm-up fit; peak RSS includes building the synthetic scenes.
+warm-up fit; the scenes are built by the parent and read by the children from a pickle,
+so their peak RSS is the fit's (plus the interpreter and imports).
 
 monoplot: 10 / 100 / 1,000 polygons on 1200x800 / 3000x2000 / 6000x4000 photos of the
 synthetic hills (as bench_vectors.py): glmono's LUT + polygons, against the per-vertex
@@ -75,14 +76,17 @@ def _cal_scenes(n_gcps, n_scenes, seed):
     return out
 
 
-def child_calibrate(tool, size, n_scenes, seed):
-    scenes = _cal_scenes(CAL_GCPS[size], n_scenes, seed)
+def child_calibrate(tool, path):
+    import pickle
+
+    with open(path, "rb") as fh:
+        scenes = pickle.load(fh)  # [(camera, gcps)], built by the parent
     times, errs, checks = [], [], []
     if tool == "glmono":
         from glmono.calibrate import calibrate
 
-        calibrate(scenes[0][2], scenes[0][0].image_size, loo=False)  # warm-up, untimed
-        for cam, _, gcps, *_ in scenes:
+        calibrate(scenes[0][1], scenes[0][0].image_size, loo=False)  # warm-up, untimed
+        for cam, gcps in scenes:
             t = time.perf_counter()
             res = calibrate(gcps, cam.image_size, loo=False)
             times.append(time.perf_counter() - t)
@@ -91,8 +95,8 @@ def child_calibrate(tool, size, n_scenes, seed):
     else:
         from bench_calibrate import opencv_position
 
-        opencv_position(scenes[0][0], scenes[0][2])  # warm-up, untimed
-        for cam, _, gcps, *_ in scenes:
+        opencv_position(scenes[0][0], scenes[0][1])  # warm-up, untimed
+        for cam, gcps in scenes:
             t = time.perf_counter()
             pos = opencv_position(cam, gcps)
             times.append(time.perf_counter() - t)
@@ -158,11 +162,12 @@ def main(argv=None):
     ap.add_argument("--only", choices=("calibrate", "monoplot"), default=None)
     ap.add_argument("--child", nargs=2, metavar=("CASE", "TOOL"), help=argparse.SUPPRESS)
     ap.add_argument("--size", choices=SIZES, help=argparse.SUPPRESS)
+    ap.add_argument("--scene-file", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
         case, tool = args.child
         if case == "calibrate":
-            child_calibrate(tool, args.size, args.scenes, args.seed)
+            child_calibrate(tool, args.scene_file)
         else:
             child_monoplot(tool, args.size)
         return
@@ -174,18 +179,25 @@ def main(argv=None):
           f"numpy {np.__version__}, OpenCV {cv2.__version__}")
     sizes = SIZES[:2] if args.quick else SIZES
     me = [sys.executable, str(Path(__file__).resolve())]
-    common = ["--scenes", str(args.scenes), "--seed", str(args.seed)]
     if args.only in (None, "calibrate"):
         print(f"\ncalibrate (median of {args.scenes} scenes; glmono: default free set, "
               "automatic start, no LOO; OpenCV solvePnP: true intrinsics, pose only)")
         print(f"{'size':7} {'GCPs':>5} {'glmono ms':>10} {'RSS MB':>7} {'pos err m':>9} "
               f"{'chk px':>6} | {'OpenCV ms':>9} {'RSS MB':>7} {'pos err m':>9} | "
               f"{'time ratio':>10}")
+        import pickle
+        import tempfile
+
         for size in sizes:
-            _, mg, g = run_child([*me, "--child", "calibrate", "glmono", "--size", size,
-                                  *common])
-            _, mp, p = run_child([*me, "--child", "calibrate", "opencv", "--size", size,
-                                  *common])
+            with tempfile.TemporaryDirectory() as tmp:
+                path = os.path.join(tmp, "scenes.pkl")
+                with open(path, "wb") as fh:
+                    pickle.dump([(c, g) for c, _, g, *_ in
+                                 _cal_scenes(CAL_GCPS[size], args.scenes, args.seed)], fh)
+                _, mg, g = run_child([*me, "--child", "calibrate", "glmono",
+                                      "--scene-file", path])
+                _, mp, p = run_child([*me, "--child", "calibrate", "opencv",
+                                      "--scene-file", path])
             print(f"{size:7} {CAL_GCPS[size]:5d} {1e3 * g['time']:10.1f} {mg:7.0f} "
                   f"{g['err']:9.3f} {g['check']:6.2f} | {1e3 * p['time']:9.2f} {mp:7.0f} "
                   f"{p['err']:9.3f} | {g['time'] / p['time']:9.0f}x")
