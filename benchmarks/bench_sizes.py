@@ -29,7 +29,6 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -46,21 +45,13 @@ MONO = {"small": (10, 1200, 800), "medium": (100, 3000, 2000), "large": (1000, 6
 #: polygons whose boundary the ray-march peer walks (the rest is scaled by vertex count)
 PEER_SAMPLE = 3
 
-_MEASURE = ("import resource, subprocess, sys, time; t = time.perf_counter(); "
-            "r = subprocess.run(sys.argv[1:]); w = time.perf_counter() - t; "
-            "m = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss; "
-            "print('MEASURE', w, m, file=sys.stderr); sys.exit(r.returncode)")
-
-
 def run_child(args) -> tuple[float, float, dict]:
     """(wall s of the process, its peak RSS MB, the JSON it printed)."""
-    res = subprocess.run([sys.executable, "-c", _MEASURE, *args], capture_output=True,
-                         text=True)
-    if res.returncode != 0:
-        raise SystemExit(f"{args} failed:\n{res.stdout}\n{res.stderr}")
-    line = [x for x in res.stderr.splitlines() if x.startswith("MEASURE")][-1].split()
-    doc = json.loads([x for x in res.stdout.splitlines() if x.startswith("{")][-1])
-    return float(line[1]), float(line[2]) / 1024.0, doc
+    from bench_lut import run_child as measured  # the one child-process wrapper
+
+    wall, peak, out = measured(args)
+    doc = json.loads([x for x in out.splitlines() if x.startswith("{")][-1])
+    return wall, peak, doc
 
 
 # ----------------------------------------------------------------------- calibrate

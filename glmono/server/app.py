@@ -128,6 +128,18 @@ def create_app(project_dir) -> FastAPI:
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
 
     # ------------------------------------------------------------------ project
+    async def _stream_upload(upload: UploadFile, path: Path, name: str) -> None:
+        """Copy an upload to ``path`` in 1 MiB chunks; InputError when empty or > 4 GiB."""
+        size = 0
+        with open(path, "wb") as fh:
+            while chunk := await upload.read(1 << 20):
+                size += len(chunk)
+                if size > MAX_UPLOAD:
+                    raise InputError(f"{name}: the file is larger than 4 GiB")
+                fh.write(chunk)
+        if size == 0:
+            raise InputError(f"{name}: the file is empty")
+
     def state() -> dict:
         photo = None
         if project.photo_path is not None and project.photo_path.exists():
@@ -151,16 +163,8 @@ def create_app(project_dir) -> FastAPI:
         if Path(name).suffix.lower() not in allowed:
             raise InputError(f"{name}: not a {what} file (expected {', '.join(allowed)})")
         dest = project.folder / name
-        size = 0
         with atomic_path(dest) as tmp:
-            with open(tmp, "wb") as fh:
-                while chunk := await upload.read(1 << 20):
-                    size += len(chunk)
-                    if size > MAX_UPLOAD:
-                        raise InputError(f"{name}: the file is larger than 4 GiB")
-                    fh.write(chunk)
-            if size == 0:
-                raise InputError(f"{name}: the file is empty")
+            await _stream_upload(upload, tmp, name)
         return dest
 
     @app.post("/api/photo")
@@ -363,15 +367,7 @@ def create_app(project_dir) -> FastAPI:
         await run_in_threadpool(project.terrain)  # 'no DEM yet' before reading anything
         with tempfile.TemporaryDirectory() as d:
             tmp = Path(d) / name
-            size = 0
-            with open(tmp, "wb") as fh:
-                while chunk := await file.read(1 << 20):
-                    size += len(chunk)
-                    if size > MAX_UPLOAD:
-                        raise InputError(f"{name}: the file is larger than 4 GiB")
-                    fh.write(chunk)
-            if size == 0:
-                raise InputError(f"{name}: the file is empty")
+            await _stream_upload(file, tmp, name)
             files = _unzip_vectors(tmp, Path(d) / "unzipped", name) if ext == ".zip" \
                 else [tmp]
             try:
