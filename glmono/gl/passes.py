@@ -309,7 +309,7 @@ class ViewPass(GLResources):
         for u0, v0, w, h in photo_tiles(W, H, tile):
             ids, depth = self.render_ids(camera, u0, v0, w, h)
             try:
-                self._bind_tile(ids, depth, u0, v0)
+                self._bind_tile(ids, u0, v0)
                 rows_per_strip = max(1, min(h, MAX_SSBO_BYTES // (32 * w)))
                 if rows_per_strip >= 256 and rows_per_strip < h:
                     rows_per_strip = rows_per_strip // 256 * 256
@@ -335,7 +335,7 @@ class ViewPass(GLResources):
                 ids.release()
                 depth.release()
 
-    def _bind_tile(self, ids, depth, u0: int, v0: int) -> None:  # noqa: ARG002
+    def _bind_tile(self, ids, u0: int, v0: int) -> None:
         cs = self.refine
         ids.use(0)
         self.scene.heights.use(1)
@@ -367,7 +367,7 @@ class ViewPass(GLResources):
                 continue
             ids, depth = self.render_ids(camera, u0, v0, w, h)
             try:
-                self._bind_tile(ids, depth, u0, v0)
+                self._bind_tile(ids, u0, v0)
                 for c0 in range(0, sel.size, chunk):
                     part = sel[c0:c0 + chunk]
                     n = part.size
