@@ -798,19 +798,20 @@ def hit_mask(camera: Camera, scene) -> np.ndarray:
 
     Renders only the triangle-id pass (no refinement), tile by tile.
     """
-    from .gl.passes import ViewPass, photo_tiles
+    from .gl.passes import VIEW_MARGIN, ViewPass, view_tiles
 
     W, H = camera.image_size
     out = np.zeros((H, W), dtype=bool)
+    m = VIEW_MARGIN
     with ViewPass(scene) as vp:
-        for u0, v0, w, h in photo_tiles(W, H):
-            ids, depth = vp.render_ids(camera, u0, v0, w, h)
+        for u0, v0, w, h in view_tiles(W, H):
+            ids, depth = vp.render_ids(camera, u0, v0, w, h, margin=m)
             try:
-                a = np.frombuffer(ids.read(), dtype=np.uint32).reshape(h + 2, w + 2)
+                a = np.frombuffer(ids.read(), dtype=np.uint32).reshape(h + 2 * m, w + 2 * m)
             finally:
                 ids.release()
                 depth.release()
-            out[v0:v0 + h, u0:u0 + w] = a[1:-1, 1:-1] > 0
+            out[v0:v0 + h, u0:u0 + w] = a[m:-m, m:-m] > 0
     return out
 
 

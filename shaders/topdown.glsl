@@ -56,15 +56,16 @@ bool surface_at(vec2 xy, out float z, out vec3 normal) {
     return inside && !isnan(z);
 }
 
-uniform sampler2D depth_map;   // depth texture of photo_tile: z_cam / far_m, 1 = nothing
+uniform sampler2D depth_map;   // depth texture of depth_tile: z_cam / far_m, 1 = nothing
 uniform float far_m;
 uniform sampler2D photo;       // photo texture of photo_tile (normalized or float), mipmapped
 uniform vec2 photo_size;       // W, H
-// photo tiling (photos past the GL size limit, or a memory budget): the depth and photo
-// textures hold photo pixels photo_tile.xy .. photo_tile.xy + photo_tile.zw - 1; this pass
+// photo tiling (photos past the GL size limit, or a memory budget): the photo texture
+// holds photo pixels photo_tile.xy .. photo_tile.xy + photo_tile.zw - 1; this pass
 // writes only the points that project into own_rect (u_lo, v_lo, u_hi, v_hi: lo <= uv <
 // hi), plus, when own_outside, those outside the frame or behind the camera
 uniform ivec4 photo_tile;
+uniform ivec4 depth_tile;      // the photo pixels depth_map holds (u0, v0, w, h)
 uniform vec4 own_rect;
 uniform bool own_outside;
 uniform float max_dist;        // horizontal distance limit in metres (<= 0: none)
@@ -76,7 +77,7 @@ layout(location = 1) out vec4 info;
 float depth_at(ivec2 p) {
     ivec2 wh = ivec2(photo_size);
     if (p.x < 0 || p.y < 0 || p.x >= wh.x || p.y >= wh.y) return -1.0;
-    ivec2 q = clamp(p - photo_tile.xy, ivec2(0), photo_tile.zw - 1);
+    ivec2 q = clamp(p - depth_tile.xy, ivec2(0), depth_tile.zw - 1);
     float d = texelFetch(depth_map, q, 0).r;
     return d < 1.0 ? d * far_m : -1.0;   // -1 = the pixel sees no terrain
 }

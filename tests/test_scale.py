@@ -54,6 +54,40 @@ def test_tiled_ortho_equals_untiled(resampling, tol):
     np.testing.assert_array_equal(np.isnan(a.quality), np.isnan(b.quality))
 
 
+def test_view_tiles_fix_the_result_whatever_the_tiling(monkeypatch):
+    """The view pass renders view tiles that depend on the photo size alone (one tile up
+    to 16380 px; forced to 128 px here), so LUT blocks and photo tiles of any size give
+    bit-identical results; across view-tile borders there are no seams (a few pixel
+    centres within ~1e-3 px of a triangle edge may fall to the other triangle)."""
+    from glmono.gl import passes
+
+    terrain = hills(150, 150, 10.0)
+    cam = hills_camera(image_size=(600, 400), f=480.0)
+    photo = Photo(gray16(*cam.image_size), ("gray",), "synthetic")
+    one_lut = compute_lut(cam, terrain)
+    one_ortho = orthorectify(photo, cam, terrain, resampling="nearest")
+    monkeypatch.setattr(passes, "SINGLE_VIEW_MAX", 0)
+    monkeypatch.setattr(passes, "VIEW_TILE", 128)
+    assert len(passes.view_tiles(600, 400)) == 20
+    a = compute_lut(cam, terrain)
+    b = compute_lut(cam, terrain, tile=64)  # blocks straddle no view tile: nested in them
+    np.testing.assert_array_equal(a.data, b.data)
+    for resampling in ("nearest", "bilinear"):
+        oa = orthorectify(photo, cam, terrain, resampling=resampling)
+        ob = orthorectify(photo, cam, terrain, resampling=resampling, photo_tile=64,
+                          tile_size=100)
+        np.testing.assert_array_equal(oa.alpha, ob.alpha)
+        # bilinear: the photo textures' coordinates round differently by tile: <= 1 DN
+        tol = 0 if resampling == "nearest" else 1
+        assert np.abs(oa.data.astype(int) - ob.data.astype(int)).max() <= tol
+        if resampling == "nearest":
+            o_multi = oa
+    # no seams: the 20-tile render agrees with the one-tile render but for edge ties
+    differ = (one_lut.hit != a.hit) | (np.abs(one_lut.xyz - a.xyz).max(axis=-1) > 1e-6)
+    assert differ.mean() < 1e-3, differ.sum()
+    assert (one_ortho.alpha != o_multi.alpha).mean() < 1e-3
+
+
 def test_lut_blocks_equal_lut(tmp_path):
     terrain = hills(150, 150, 10.0)
     cam = hills_camera(image_size=(600, 400), f=480.0)

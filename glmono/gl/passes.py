@@ -3,11 +3,18 @@
 Everything sent to OpenGL is relative to a float64 local origin near the camera, so
 float32 on the GL side keeps sub-millimetre precision even with UTM coordinates.
 
-View pass (per photo tile): the DEM mesh is rasterised from the camera in distorted
+View pass (per view tile): the DEM mesh is rasterised from the camera in distorted
 photo geometry (the vertex shader applies the full camera model) into a triangle-id
 buffer. The refine compute shader then casts each pixel's true ray in double precision
 and intersects it with the triangles seen at and around that pixel. The result is the
 exact ray–mesh intersection, whatever the distortion.
+
+View tiles (:func:`view_tiles`) depend on the photo size alone: one tile for photos up to
+SINGLE_VIEW_MAX pixels a side, else VIEW_TILE squares. Rasterisation in float32 is not
+exactly invariant under a change of the render target's origin (a pixel centre within
+~1e-3 px of an edge may fall to either triangle), so every consumer (LUT, point lookups,
+depth maps of the orthophoto) renders exactly these tiles and subdivides them for its own
+memory needs: results do not depend on --memory-limit or any other tile size.
 """
 
 from __future__ import annotations
@@ -24,7 +31,14 @@ from .programs import build_compute, build_program
 
 #: largest render target side we use (GL_MAX_TEXTURE_SIZE of llvmpipe and most GPUs)
 MAX_TILE = 16384
-#: default photo tile of the LUT: fits MAX_TILE with its margin, a multiple of 256 rows
+#: pixels rendered around a view tile's own pixels (the refine pass's 3x3 neighbourhood,
+#: the top-down pass's bilinear depth neighbours)
+VIEW_MARGIN = 2
+#: photos up to this side are rendered as one view tile
+SINGLE_VIEW_MAX = MAX_TILE - 2 * VIEW_MARGIN
+#: side of the view tiles of larger photos (GL targets of 8 bytes a pixel: ~0.5 GiB)
+VIEW_TILE = 8192
+#: default block side of the LUT: a multiple of 256 rows, at least a view tile
 LUT_TILE = MAX_TILE - 256
 #: the SSBO of one refine dispatch holds at most this many bytes (llvmpipe's limit)
 MAX_SSBO_BYTES = 128 * 1024 * 1024
@@ -216,6 +230,24 @@ def photo_tiles(width: int, height: int, tile: int = MAX_TILE - 2):
             yield u0, v0, min(tile, width - u0), min(tile, height - v0)
 
 
+def view_tiles(width: int, height: int) -> list[tuple[int, int, int, int]]:
+    """The view pass's render tiles (u0, v0, w, h) of a width x height photo (own pixels;
+    each is rendered with VIEW_MARGIN more pixels around). A function of the photo size
+    alone (see the module docstring)."""
+    side = max(width, height) if max(width, height) <= SINGLE_VIEW_MAX else VIEW_TILE
+    return list(photo_tiles(width, height, max(1, side)))
+
+
+def sub_tiles(rect, tile: int | None):
+    """Tiles (u0, v0, w, h) of at most ``tile`` a side covering rect (u0, v0, w, h)."""
+    u0, v0, w, h = rect
+    if tile is None or tile >= max(w, h):
+        yield rect
+        return
+    for du, dv, sw, sh in photo_tiles(w, h, tile):
+        yield u0 + du, v0 + dv, sw, sh
+
+
 class ViewPass(GLResources):
     """Renders triangle ids from a camera and refines them into exact XYZ per pixel.
 
@@ -283,7 +315,7 @@ class ViewPass(GLResources):
         out : (H, W, 4) float64 C-contiguous, filled with x, y, z (TRUE height), depth
         (z_cam in metres) in WORLD coordinates; NaN where the pixel sees no terrain.
         progress : optional callable(n_pixels_done).
-        tile : largest photo tile side rendered at once (smaller only for tests).
+        tile : largest block side refined at once (the result does not depend on it).
         """
         W, H = camera.image_size
         if out.shape != (H, W, 4) or out.dtype != np.float64:
@@ -296,52 +328,60 @@ class ViewPass(GLResources):
                       out: np.ndarray | None = None):
         """:meth:`lookup` block by block, for outputs larger than memory: yields
         (u0, v0, block) with block (h, w, 4) float64 world x, y, z, depth of photo pixels
-        u0 .. u0 + w - 1, v0 .. v0 + h - 1 (a fresh array each time). Tiles of ``tile``
-        pixels a side are rendered at once; blocks are strips of them, 256 rows or a
-        multiple of it when the strip allows (aligned with 256-pixel TIFF blocks).
+        u0 .. u0 + w - 1, v0 .. v0 + h - 1 (a fresh array each time). Each view tile
+        (:func:`view_tiles`) is rendered once and refined in sub-tiles of at most ``tile``
+        pixels a side, in strips of 256 rows or a multiple of it when the strip allows
+        (aligned with 256-pixel TIFF blocks); ``tile`` changes the blocks, not the result.
         out : an (H, W, 4) float64 array; blocks spanning whole rows are read straight into
         it (the block yielded is then a view of it)."""
         W, H = camera.image_size
-        ctx, scene, cs = self.ctx, self.scene, self.refine
+        scene, cs = self.scene, self.refine
         scene.set_camera_uniforms(cs, camera)
         scene.set_grid_uniforms(cs)
         cs["point_count"].value = 0
-        for u0, v0, w, h in photo_tiles(W, H, tile):
-            ids, depth = self.render_ids(camera, u0, v0, w, h)
+        for view in view_tiles(W, H):
+            ids, depth = self.render_ids(camera, *view, margin=VIEW_MARGIN)
             try:
-                self._bind_tile(ids, u0, v0)
-                rows_per_strip = max(1, min(h, MAX_SSBO_BYTES // (32 * w)))
-                if rows_per_strip >= 256 and rows_per_strip < h:
-                    rows_per_strip = rows_per_strip // 256 * 256
-                buf = ctx.buffer(reserve=32 * w * rows_per_strip)
-                try:
-                    buf.bind_to_storage_buffer(0)
-                    for s0 in range(0, h, rows_per_strip):
-                        sh = min(rows_per_strip, h - s0)
-                        cs["strip_origin"].value = (u0, v0 + s0)
-                        cs["strip_size"].value = (w, sh)
-                        cs.run((w + 7) // 8, (sh + 7) // 8)
-                        if out is not None and w == W:  # straight into the caller's rows
-                            block = out[v0 + s0:v0 + s0 + sh]
-                        else:
-                            block = np.empty((sh, w, 4))
-                        buf.read_into(block, size=32 * w * sh)
-                        if progress is not None:
-                            progress(w * sh)
-                        yield u0, v0 + s0, block
-                finally:
-                    buf.release()
+                self._bind_tile(ids, view)
+                for u0, v0, w, h in sub_tiles(view, tile):
+                    yield from self._refine_strips(u0, v0, w, h, W, progress, out)
             finally:
                 ids.release()
                 depth.release()
 
-    def _bind_tile(self, ids, u0: int, v0: int) -> None:
+    def _refine_strips(self, u0, v0, w, h, W, progress, out):
+        ctx, cs = self.ctx, self.refine
+        rows_per_strip = max(1, min(h, MAX_SSBO_BYTES // (32 * w)))
+        if rows_per_strip >= 256 and rows_per_strip < h:
+            rows_per_strip = rows_per_strip // 256 * 256
+        buf = ctx.buffer(reserve=32 * w * rows_per_strip)
+        try:
+            buf.bind_to_storage_buffer(0)
+            for s0 in range(0, h, rows_per_strip):
+                sh = min(rows_per_strip, h - s0)
+                cs["strip_origin"].value = (u0, v0 + s0)
+                cs["strip_size"].value = (w, sh)
+                cs.run((w + 7) // 8, (sh + 7) // 8)
+                if out is not None and w == W:  # straight into the caller's rows
+                    block = out[v0 + s0:v0 + s0 + sh]
+                else:
+                    block = np.empty((sh, w, 4))
+                buf.read_into(block, size=32 * w * sh)
+                if progress is not None:
+                    progress(w * sh)
+                yield u0, v0 + s0, block
+        finally:
+            buf.release()
+
+    def _bind_tile(self, ids, view) -> None:
+        """Bind the ids of view tile ``view`` (rendered with VIEW_MARGIN) for refine."""
         cs = self.refine
         ids.use(0)
         self.scene.heights.use(1)
         cs["ids"].value = 0
         cs["heights"].value = 1
-        cs["tile_origin"].value = (u0, v0)
+        # refine.glsl: tile_origin = the photo pixel of ids texel (1, 1)
+        cs["tile_origin"].value = (view[0] - VIEW_MARGIN + 1, view[1] - VIEW_MARGIN + 1)
 
     def lookup_points(self, camera: Camera, uv: np.ndarray) -> np.ndarray:
         """Exact world x, y, z (TRUE height), depth (z_cam) of arbitrary pixel positions.
@@ -360,14 +400,15 @@ class ViewPass(GLResources):
         inside = np.all(np.isfinite(uv), axis=1) & camera.in_frame(uv)
         pix = np.where(inside[:, None], np.clip(pix, 0, [W - 1, H - 1]), -1)
         chunk = MAX_SSBO_BYTES // 32
-        for u0, v0, w, h in photo_tiles(W, H):
+        for view in view_tiles(W, H):
+            u0, v0, w, h = view
             sel = np.flatnonzero((pix[:, 0] >= u0) & (pix[:, 0] < u0 + w)
                                  & (pix[:, 1] >= v0) & (pix[:, 1] < v0 + h))
             if sel.size == 0:
                 continue
-            ids, depth = self.render_ids(camera, u0, v0, w, h)
+            ids, depth = self.render_ids(camera, *view, margin=VIEW_MARGIN)
             try:
-                self._bind_tile(ids, u0, v0)
+                self._bind_tile(ids, view)
                 for c0 in range(0, sel.size, chunk):
                     part = sel[c0:c0 + chunk]
                     n = part.size

@@ -20,7 +20,7 @@ from ..camera import Camera
 from ..errors import InputError
 from ..grids import OutputGrid
 from .context import GLResources
-from .passes import MAX_TILE, Scene, ViewPass
+from .passes import MAX_TILE, VIEW_MARGIN, Scene, ViewPass, sub_tiles, view_tiles
 from .programs import build_program
 
 GL_NEAREST = 0x2600
@@ -68,70 +68,66 @@ PHOTO_TILE_ALIGN = 64
 MAX_PHOTO_TILE = (MAX_TILE - 2 * PHOTO_TILE_MARGIN) // PHOTO_TILE_ALIGN * PHOTO_TILE_ALIGN
 
 
-#: photo tile of photos past the GL limit
-DEFAULT_PHOTO_TILE = 8192
-
-
 @dataclass(frozen=True)
 class PhotoTile:
     """A photo tile: ``own`` (u0, v0, w, h) = the photo pixels it is responsible for,
     ``region`` (u0, v0, w, h) = own grown by PHOTO_TILE_MARGIN, clipped to the photo (what
-    its textures hold)."""
+    its photo texture holds); ``view`` = the index of the view tile (passes.view_tiles)
+    that contains ``own`` and whose depth map it reads."""
 
     own: tuple[int, int, int, int]
     region: tuple[int, int, int, int]
+    view: int = 0
 
 
 def photo_tile_layout(width: int, height: int, tile: int | None = None) -> list[PhotoTile]:
-    """Photo tiles covering width x height (one tile when it fits one GL texture).
-
-    tile : own-region side (rounded down to PHOTO_TILE_ALIGN, at most MAX_PHOTO_TILE);
-    None = one tile when the photo fits MAX_TILE, else DEFAULT_PHOTO_TILE (smaller than
-    the GL limit: the view pass's transient id and depth targets of a tile stay small).
-    """
-    if tile is None and width <= MAX_TILE and height <= MAX_TILE:
-        return [PhotoTile((0, 0, width, height), (0, 0, width, height))]
-    tile = DEFAULT_PHOTO_TILE if tile is None else tile
-    tile = max(PHOTO_TILE_ALIGN, min(MAX_PHOTO_TILE, tile // PHOTO_TILE_ALIGN
-                                     * PHOTO_TILE_ALIGN))
+    """Photo tiles covering width x height: the view tiles (passes.view_tiles: one for
+    photos up to 16380 px a side), each cut into squares of ``tile`` (rounded down to
+    PHOTO_TILE_ALIGN) when smaller. The tiles change where the photo is split into
+    textures, never the depth maps, so every layout gives the same orthophoto."""
+    if tile is not None:
+        tile = max(PHOTO_TILE_ALIGN, min(MAX_PHOTO_TILE, tile // PHOTO_TILE_ALIGN
+                                         * PHOTO_TILE_ALIGN))
     m = PHOTO_TILE_MARGIN
     out = []
-    for v0 in range(0, height, tile):
-        for u0 in range(0, width, tile):
-            w, h = min(tile, width - u0), min(tile, height - v0)
+    for k, view in enumerate(view_tiles(width, height)):
+        side = min(tile or MAX_PHOTO_TILE, MAX_PHOTO_TILE)
+        for u0, v0, w, h in sub_tiles(view, side if side < max(view[2:]) else None):
             ru0, rv0 = max(0, u0 - m), max(0, v0 - m)
             ru1, rv1 = min(width, u0 + w + m), min(height, v0 + h + m)
-            out.append(PhotoTile((u0, v0, w, h), (ru0, rv0, ru1 - ru0, rv1 - rv0)))
+            out.append(PhotoTile((u0, v0, w, h), (ru0, rv0, ru1 - ru0, rv1 - rv0), k))
     return out
 
 
-def photo_tile_bytes(tile: PhotoTile, bands: int, itemsize: int, mipmaps: bool) -> int:
-    """GL memory of one photo tile: its depth texture and photo texture (+ mipmaps)."""
-    n = tile.region[2] * tile.region[3]
-    return n * 4 + int(n * bands * itemsize * (4 / 3 if mipmaps else 1.0))
-
-
 class DepthView(GLResources):
-    """The camera's depth map of the mesh (depth textures of z_cam / far), per photo tile.
+    """The camera's depth map of the mesh (depth textures of z_cam / far), one texture
+    per view tile (passes.view_tiles), each holding its own pixels and VIEW_MARGIN more
+    around them.
 
-    tiles : the photo tiles (photo_tile_layout); one texture per tile covering its region.
+    tiles : the photo tiles (photo_tile_layout) that will read it.
     Use as a context manager; the textures are released on exit.
     """
 
     def __init__(self, scene: Scene, camera: Camera, tiles: list[PhotoTile] | None = None):
         W, H = camera.image_size
         self.tiles = tiles if tiles is not None else photo_tile_layout(W, H)
+        self.views = view_tiles(W, H)
         self.near, self.far = scene.depth_range(camera)
         self.textures = []
         self._objects = self.textures
         with ViewPass(scene) as vp:
-            for t in self.tiles:
-                u0, v0, w, h = t.region
-                ids, tex = vp.render_ids(camera, u0, v0, w, h, margin=0)
+            for view in self.views:
+                ids, tex = vp.render_ids(camera, *view, margin=VIEW_MARGIN)
                 ids.release()
                 tex.compare_func = ""
                 tex.filter = (GL_NEAREST, GL_NEAREST)
                 self.textures.append(tex)
+
+    def texture_rect(self, k: int) -> tuple[int, int, int, int]:
+        """(u0, v0, w, h) of the photo pixels that depth texture k holds."""
+        u0, v0, w, h = self.views[k]
+        m = VIEW_MARGIN
+        return u0 - m, v0 - m, w + 2 * m, h + 2 * m
 
     @property
     def texture(self):
@@ -142,13 +138,13 @@ class DepthView(GLResources):
 
     def read(self) -> np.ndarray:
         """The depth map (H, W) float64 of z_cam in metres, NaN where no terrain."""
-        W = max(t.region[0] + t.region[2] for t in self.tiles)
-        H = max(t.region[1] + t.region[3] for t in self.tiles)
+        W = max(u0 + w for u0, _, w, _ in self.views)
+        H = max(v0 + h for _, v0, _, h in self.views)
         out = np.full((H, W), np.nan)
-        for t, tex in zip(self.tiles, self.textures, strict=True):
-            (u0, v0, w, h), (ru0, rv0, rw, rh) = t.own, t.region
-            d = np.frombuffer(tex.read(), dtype=np.float32).reshape(rh, rw)
-            d = d[v0 - rv0:v0 - rv0 + h, u0 - ru0:u0 - ru0 + w]
+        m = VIEW_MARGIN
+        for (u0, v0, w, h), tex in zip(self.views, self.textures, strict=True):
+            d = np.frombuffer(tex.read(), dtype=np.float32).reshape(h + 2 * m, w + 2 * m)
+            d = d[m:m + h, m:m + w]
             out[v0:v0 + h, u0:u0 + w] = np.where(d < 1.0, d.astype(np.float64) * self.far,
                                                  np.nan)
         return out
@@ -259,10 +255,11 @@ class TopDownPass(GLResources):
             ctx.disable(ctx.CULL_FACE)
             scene.heights.use(0)
             W, H = self.camera.image_size
-            for i, (t, dtex, ptex) in enumerate(zip(self.depth.tiles, self.depth.textures,
-                                                     self.photos, strict=True)):
+            for i, (t, ptex) in enumerate(zip(self.depth.tiles, self.photos, strict=True)):
                 (u0, v0, tw, th), region = t.own, t.region
                 prog["photo_tile"].value = region
+                prog["depth_tile"].value = self.depth.texture_rect(t.view)
+                dtex = self.depth.textures[t.view]
                 inf = 1e30
                 prog["own_rect"].value = (-inf if u0 == 0 else u0 - 0.5,
                                           -inf if v0 == 0 else v0 - 0.5,
