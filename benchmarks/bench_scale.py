@@ -2,8 +2,10 @@
 
 Runs ``glmono lut`` and ``glmono ortho`` as subprocesses (progress on, peak RSS of each
 child from wait4), then a tiled reference of each in-process at smaller tiles (LUT photo
-tiles of 2048 px; ortho output tiles of 1024 cells and photo tiles of 8192 px) on the same
-DEM level of detail, and compares them. Prints times, peak RSS and the machine.
+blocks of 2048 px; ortho output tiles of 1024 cells and photo tiles of 6656 px) on the same
+DEM level of detail, and compares them (the view pass's own tiles depend on the photo size
+alone, so both must agree bit for bit but for bilinear rounding of at most 1 DN).
+Prints times, peak RSS and the machine.
 
     python benchmarks/bench_scale.py [--scale 1.0] [--workdir DIR] [--memory-limit 4096]
 
@@ -158,11 +160,10 @@ def main():
                 photo_tile=min(8192, max(64, W // 3)))
     d2, bad2, total2 = compare_tiffs(ortho, oref, [1, 2], tol=1.0)
     print(f"ortho vs tiled reference: {bad2} of {total2} cells differ by more than 1 DN "
-          f"(rasterisation ties of the depth map at grazing pixels; max {d2:.3g} DN) "
+          f"(max {d2:.3g} DN; bilinear weights may round by 1 DN with the photo tile) "
           f"({time.perf_counter() - t0:.1f} s)")
     print(f"reference process peak RSS {peak_rss_gib():.2f} GiB")
-    ok = rc == 0 and rc2 == 0 and max(rss, rss2) < 6.0 and bad == 0 \
-        and bad2 <= 1e-5 * total2
+    ok = rc == 0 and rc2 == 0 and max(rss, rss2) < 6.0 and bad == 0 and bad2 == 0
     print("PASS" if ok else "FAIL")
     return 0 if ok else 1
 

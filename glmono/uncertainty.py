@@ -44,6 +44,10 @@ and ``method``: ``linear`` (default, fast), ``sampled`` (a Monte Carlo of the EX
 intersection at the stride samples, with its own standard error in ``sigma_h_se``) and
 ``auto`` (sampled where ``linear_ok`` is 0). The ±1σ check is necessary, not sufficient:
 on the Finse DSM it passes on pixels whose linear σ is still about half the true one.
+The exact intersections of the check and of ``sampled`` are cast by
+:class:`glmono.gl.raycast.RayCaster` (every draw's rays in one batch, no render per
+draw): on Finse 4000 draws at 96 pixels take ~2 s and agree with an independent Embree
+Monte Carlo of 16,000 draws within 15 % on 99 % of the pixels (tests/test_uncertainty.py).
 
 Conventions of the outputs (per point or per pixel):
 
@@ -552,29 +556,57 @@ def _perturbed(camera, names, delta):
     return camera.with_vector(theta), float(delta[k + 2])
 
 
-def _exact(camera, names, delta, lookup):
-    cam, dz = _perturbed(camera, names, delta)
-    xyz = np.array(lookup(cam), dtype=float).reshape(-1, 3)
-    xyz[:, 2] += dz
-    return xyz
+#: rays cast per RayCaster call (bounded GL buffers and host arrays)
+CAST_BATCH = 2_000_000
 
 
-def linear_check(camera, names, sig_t, pixel_sigma, dem_sigma, lookup, x0, lin_cov,
+def exact_points(camera, names, deltas, uv, caster, frame: bool = True) -> np.ndarray:
+    """(k, n, 3) exact ground points (TRUE heights) of photo positions uv (n, 2) under
+    each of the k input perturbations ``deltas`` (k, len(names) + 3) [dθ, du, dv, dz]
+    (:func:`_perturbed`), cast by ``caster`` (glmono.gl.raycast.RayCaster); NaN where a
+    ray meets no terrain. frame : positions outside the frame get NaN."""
+    from .gl.raycast import camera_rays
+
+    uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+    deltas = np.atleast_2d(np.asarray(deltas, dtype=float))
+    n = len(uv)
+    out = np.full((len(deltas), n, 3), np.nan)
+    per = max(1, CAST_BATCH // max(1, n))
+    for k0 in range(0, len(deltas), per):
+        part = deltas[k0:k0 + per]
+        origins, dirs, dz = [], [], []
+        for delta in part:
+            cam, z = _perturbed(camera, names, delta)
+            o, d = camera_rays(cam, uv, frame=frame)
+            origins.append(o)
+            dirs.append(d)
+            dz.append(z)
+        hits = caster.cast(np.concatenate(origins), np.concatenate(dirs),
+                           camera.curvature_coefficient)
+        xyz = hits[:, :3].reshape(len(part), n, 3)
+        xyz[..., 2] += np.asarray(dz)[:, None]
+        out[k0:k0 + len(part)] = xyz
+    return out
+
+
+def linear_check(camera, names, sig_t, pixel_sigma, dem_sigma, exact, x0, lin_cov,
                  tol=LINEAR_TOL):
     """Finite-perturbation check of the linearisation at n points.
 
-    The exact intersection (``lookup(camera) -> (n, 3)``) is evaluated with every input
-    moved by ±1σ along its principal axes; Σ_fd = Σ_i ((X₊ᵢ − X₋ᵢ)/2)(…)ᵀ is the covariance
-    the linearisation would give if it were right at the 1σ scale. Returns (ok (n,) bool,
-    sigma_h_fd (n,)): ok where both perturbed points of every axis exist and sqrt(trace)
-    of the horizontal Σ_fd and of ``lin_cov`` agree within ``tol`` (relative).
+    The exact intersection (``exact(deltas (k, m)) -> (k, n, 3)``, :func:`exact_points`)
+    is evaluated with every input moved by ±1σ along its principal axes; Σ_fd = Σ_i
+    ((X₊ᵢ − X₋ᵢ)/2)(…)ᵀ is the covariance the linearisation would give if it were right
+    at the 1σ scale. Returns (ok (n,) bool, sigma_h_fd (n,)): ok where both perturbed
+    points of every axis exist and sqrt(trace) of the horizontal Σ_fd and of ``lin_cov``
+    agree within ``tol`` (relative).
     """
-    axes = _input_axes(names, sig_t, pixel_sigma, dem_sigma)
+    axes = np.asarray(_input_axes(names, sig_t, pixel_sigma, dem_sigma))
     n = len(x0)
     cov = np.zeros((n, 3, 3))
-    for a in axes:
-        d = 0.5 * (_exact(camera, names, a, lookup) - _exact(camera, names, -a, lookup))
-        cov += d[:, :, None] * d[:, None, :]
+    if len(axes):
+        pts = exact(np.concatenate([axes, -axes]))
+        for d in 0.5 * (pts[:len(axes)] - pts[len(axes):]):
+            cov += d[:, :, None] * d[:, None, :]
     s_fd = np.sqrt(cov[:, 0, 0] + cov[:, 1, 1])
     s_lin = np.sqrt(lin_cov[:, 0, 0] + lin_cov[:, 1, 1])
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -582,28 +614,27 @@ def linear_check(camera, names, sig_t, pixel_sigma, dem_sigma, lookup, x0, lin_c
     return ok & np.isfinite(s_fd), s_fd
 
 
-def sampled_covariance(camera, names, sig_t, pixel_sigma, dem_sigma, lookup, draws,
+def sampled_covariance(camera, names, sig_t, pixel_sigma, dem_sigma, exact, draws,
                        seed=0, min_fraction=0.9):
     """Monte Carlo covariance of the EXACT intersection at n points.
 
-    ``draws`` inputs drawn from N(0, Σθ) × N(0, σ_px² I₂) × N(0, σ_z²), each evaluated by
-    ``lookup`` (one render of the perturbed camera for all points). Returns (cov (n, 3, 3),
-    se_h (n,)): the sample covariance over the draws that met terrain (NaN where fewer
-    than ``min_fraction`` did) and the standard error of its sqrt(trace) σ_h,
-    sqrt(var(r²) / N) / (2 σ_h²) with r² the squared horizontal deviation — the sampling
-    error of the map itself (≈ σ_h / √(2N) for a Gaussian spread in one direction,
-    larger for heavy tails).
+    ``draws`` inputs drawn from N(0, Σθ) × N(0, σ_px² I₂) × N(0, σ_z²), evaluated by
+    ``exact(deltas (k, m)) -> (k, n, 3)`` (:func:`exact_points`: every draw's rays cast
+    in one batch). Returns (cov (n, 3, 3), se_h (n,)): the sample covariance over the
+    draws that met terrain (NaN where fewer than ``min_fraction`` did) and the standard
+    error of its sqrt(trace) σ_h, sqrt(var(r²) / N) / (2 σ_h²) with r² the squared
+    horizontal deviation — the sampling error of the map itself (≈ σ_h / √(2N) for a
+    Gaussian spread in one direction, larger for heavy tails).
     """
     rng = np.random.default_rng(seed)
     k = len(names)
     L = np.linalg.cholesky(sig_t + 1e-18 * np.eye(k)) if k else np.zeros((0, 0))
-    pts = []
-    for _ in range(int(draws)):
-        delta = np.concatenate([L @ rng.standard_normal(k),
-                                pixel_sigma * rng.standard_normal(2),
-                                [dem_sigma * rng.standard_normal()]])
-        pts.append(_exact(camera, names, delta, lookup))
-    pts = np.array(pts)  # (N, n, 3)
+    deltas = []
+    for _ in range(int(draws)):  # the same stream as one draw at a time
+        deltas.append(np.concatenate([L @ rng.standard_normal(k),
+                                      pixel_sigma * rng.standard_normal(2),
+                                      [dem_sigma * rng.standard_normal()]]))
+    pts = exact(np.array(deltas).reshape(int(draws), k + 3))  # (N, n, 3)
     good = np.isfinite(pts).all(axis=2)
     cnt = good.sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -638,6 +669,7 @@ def ground_sigma_exact(camera: Camera, terrain: Terrain, uv, covariance="camera"
     bool, se_h (n,): the sampling standard error of σ_h, 0 where linear).
     """
     from .gl.passes import Scene, ViewPass
+    from .gl.raycast import RayCaster
 
     if method not in ("linear", "sampled", "auto"):
         raise InputError(f"method must be linear, sampled or auto, got {method!r}")
@@ -646,12 +678,12 @@ def ground_sigma_exact(camera: Camera, terrain: Terrain, uv, covariance="camera"
     own = scene is None
     scene = scene or Scene.create(terrain, origin=camera.center)
     try:
-        with ViewPass(scene) as vp:
+        with ViewPass(scene) as vp, RayCaster(scene) as caster:
             x0 = vp.lookup_points(camera, uv)[:, :3]
             g = propagate(camera, terrain, x0, (names, sig_t) if len(names) else None,
                           pixel_sigma, dem_sigma)
             ok, _ = linear_check(camera, names, sig_t, pixel_sigma, dem_sigma,
-                                 lambda c: vp.lookup_points(c, uv)[:, :3], x0,
+                                 lambda d: exact_points(camera, names, d, uv, caster), x0,
                                  g.covariance)
             se = np.zeros(len(uv))
             todo = np.ones(len(uv), bool) if method == "sampled" else (
@@ -660,7 +692,7 @@ def ground_sigma_exact(camera: Camera, terrain: Terrain, uv, covariance="camera"
                 sub = uv[todo]
                 cov_s, se_s = sampled_covariance(
                     camera, names, sig_t, pixel_sigma, dem_sigma,
-                    lambda c: vp.lookup_points(c, sub)[:, :3], draws, seed)
+                    lambda d: exact_points(camera, names, d, sub, caster), draws, seed)
                 cov = g.covariance.copy()
                 cov[todo] = cov_s
                 se[todo] = se_s
@@ -793,6 +825,12 @@ def sample_camera(camera: Camera, stride: int) -> Camera:
                           cx=camera.cx / s, cy=camera.cy / s, calibration=None)
 
 
+def _sample_grid(nu: int, nv: int) -> np.ndarray:
+    """(nv * nu, 2) float64 sample indices (i, j), row-major (the samples' order)."""
+    jj, ii = np.mgrid[0:nv, 0:nu]
+    return np.stack([ii.ravel(), jj.ravel()], axis=1).astype(float)
+
+
 def hit_mask(camera: Camera, scene) -> np.ndarray:
     """(H, W) bool at full resolution: the pixel's centre sees a DEM triangle.
 
@@ -844,6 +882,7 @@ def _map_check(camera, terrain, scene, names, sig_t, pixel_sigma, dem_sigma, cov
                factor, shape):
     """linear_ok (nv, nu) float32 at the map samples from :func:`linear_check` on the grid
     of stride ``stride · factor`` (nearest check point; NaN-free: 0 where unknown)."""
+    from .gl.raycast import RayCaster
     from .lookup import compute_lut
 
     s = stride * factor
@@ -852,11 +891,11 @@ def _map_check(camera, terrain, scene, names, sig_t, pixel_sigma, dem_sigma, cov
     g = propagate(camera, terrain, x0, covariance=cov, pixel_sigma=pixel_sigma,
                   dem_sigma=dem_sigma)
 
-    def lookup(c):
-        return compute_lut(sample_camera(c, s), terrain, scene=scene).xyz.reshape(-1, 3)
-
-    ok, _ = linear_check(camera, names, sig_t, pixel_sigma, dem_sigma, lookup, x0,
-                         g.covariance)
+    with RayCaster(scene) as caster:
+        uv = s * _sample_grid(*coarse.hit.shape[::-1])
+        ok, _ = linear_check(camera, names, sig_t, pixel_sigma, dem_sigma,
+                             lambda d: exact_points(camera, names, d, uv, caster,
+                                                    frame=False), x0, g.covariance)
     ok = ok.reshape(coarse.hit.shape).astype(np.float32)
     nv, nu = shape
     jr = np.minimum(np.rint(np.arange(nv) / factor).astype(np.intp), ok.shape[0] - 1)
@@ -879,8 +918,9 @@ def error_map(camera: Camera, terrain: Terrain, *, pixel_sigma: float = 1.0,
         component is zero and a notice is logged.
     progress : optional callable(n_samples_done).
     method : "linear" (the linearisation everywhere, fast), "sampled" (the Monte Carlo
-        covariance of the EXACT intersection, ``draws`` renders of perturbed cameras, at
-        every sample) or "auto" (linear where the check passes, sampled elsewhere). The
+        covariance of the EXACT intersection under ``draws`` perturbed inputs, cast by
+        the RayCaster, at every sample: ~rays = draws x samples, so for a whole map use
+        a large stride) or "auto" (linear where the check passes, sampled elsewhere). The
         sampled modes add the band ``sigma_h_se``, the sampling standard error of σ_h.
     check : add the band ``linear_ok`` (1 where the linearisation agrees with the ±1σ
         exact perturbation of every input within 15 %, 0 where not): :func:`linear_check`
@@ -890,6 +930,7 @@ def error_map(camera: Camera, terrain: Terrain, *, pixel_sigma: float = 1.0,
     if method not in ("linear", "sampled", "auto"):
         raise InputError(f"method must be linear, sampled or auto, got {method!r}")
     from .gl.passes import Scene
+    from .gl.raycast import RayCaster
     from .lookup import compute_lut
 
     stride = int(stride)
@@ -937,11 +978,12 @@ def error_map(camera: Camera, terrain: Terrain, *, pixel_sigma: float = 1.0,
         if method != "linear" and idx.size:
             todo = idx if method == "sampled" else idx[ok.ravel()[idx] < 1]
             if todo.size:
-                def lookup(c):
-                    return compute_lut(sample_camera(c, stride), terrain,
-                                       scene=scene).xyz.reshape(-1, 3)[todo]
-                cov_s, se = sampled_covariance(camera, names, sig_t, pixel_sigma, dem_sigma,
-                                               lookup, draws, seed)
+                uv = stride * _sample_grid(nu, nv)[todo]
+                with RayCaster(scene) as caster:
+                    cov_s, se = sampled_covariance(
+                        camera, names, sig_t, pixel_sigma, dem_sigma,
+                        lambda d: exact_points(camera, names, d, uv, caster, frame=False),
+                        draws, seed)
                 g = propagate(camera, terrain, xyz[todo], covariance=cov,
                               pixel_sigma=pixel_sigma, dem_sigma=dem_sigma)
                 g = _replace_total(g, cov_s)

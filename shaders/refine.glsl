@@ -4,17 +4,13 @@
 // depth (z_cam, metres) in double precision; NaN where the ray hits nothing.
 
 #include "camera_f64.glsl"
+#include "mesh_f64.glsl"
 
 layout(local_size_x = 8, local_size_y = 8) in;
 
 const uint ID_MASK = 0x7FFFFFFFu;  // view-pass ids: bit 31 flags large triangles
 
-uniform usampler2D ids;        // view-pass ids of the tile, with a 1-pixel margin
-uniform sampler2D heights;     // RG32F: height - origin z as hi + lo floats; NaN = hole
-uniform dvec2 dgrid_origin;    // centre of cell (0, 0) relative to the local origin
-uniform dvec2 dgrid_step;      // (dx, -dy)
-uniform int grid_cols;
-uniform int grid_rows;
+uniform usampler2D ids;        // view-pass ids of the view tile and its margin
 uniform ivec2 tile_origin;     // photo pixel of ids texel (1, 1)
 uniform ivec2 strip_origin;    // photo pixel of this dispatch's first output
 uniform ivec2 strip_size;      // width, height of the output strip
@@ -37,40 +33,10 @@ uint code_of(ivec2 rc, int half_) {
     return uint(rc.y) << 16 | uint(rc.x) << 1 | uint(half_);
 }
 
-dvec3 vertex_at(ivec2 cr) {
-    vec2 hl = texelFetch(heights, cr, 0).rg;
-    double h = double(hl.x) + double(hl.y);
-    dvec2 xy = dgrid_origin + dvec2(cr) * dgrid_step;
-    dvec2 d = xy - dcam_C.xy;
-    return dvec3(xy, h - dcam_curv * dot(d, d));   // apparent height
-}
-
-// Moller-Trumbore in double; t is the ray parameter (z_cam for our ray directions).
-// code: the view-pass triangle code (row << 16 | col << 1 | half).
+// the view-pass triangle `code` (row << 16 | col << 1 | half) hit by the pixel's ray
 bool hit_triangle(uint code, dvec3 dir, inout double best_t) {
-    int half_ = int(code & 1u);
     ivec2 rc = ivec2(int((code >> 1) & 0x7FFFu), int(code >> 16));
-    if (rc.x < 0 || rc.y < 0 || rc.x >= grid_cols - 1 || rc.y >= grid_rows - 1) return false;
-    dvec3 a = vertex_at(rc);
-    dvec3 b = half_ == 0 ? vertex_at(rc + ivec2(0, 1)) : vertex_at(rc + ivec2(1, 1));
-    dvec3 c = half_ == 0 ? vertex_at(rc + ivec2(1, 1)) : vertex_at(rc + ivec2(1, 0));
-    if (isnan(a.z) || isnan(b.z) || isnan(c.z)) return false;
-    dvec3 e1 = b - a, e2 = c - a;
-    dvec3 p = cross(dir, e2);
-    double det = dot(e1, p);
-    if (abs(det) < 1.0e-300LF) return false;
-    double inv = 1.0LF / det;
-    dvec3 s = dcam_C - a;
-    double bu = dot(s, p) * inv;
-    const double EPS = 1.0e-9LF;
-    if (bu < -EPS || bu > 1.0LF + EPS) return false;
-    dvec3 q = cross(s, e1);
-    double bv = dot(dir, q) * inv;
-    if (bv < -EPS || bu + bv > 1.0LF + EPS) return false;
-    double t = dot(e2, q) * inv;
-    if (t <= 0.0LF || t >= best_t) return false;
-    best_t = t;
-    return true;
+    return mesh_hit(rc, int(code & 1u), dcam_C, dir, dcam_curv, best_t);
 }
 
 const double NAN64 = packDouble2x32(uvec2(0u, 0x7FF80000u));

@@ -151,24 +151,76 @@ def test_pixel_component_matches_finite_differences_over_frame(slope):
 
 
 # ----------------------------------------------------------------------------- Monte Carlo
-def monte_carlo(camera, terrain, uv, names, sigma, pixel_sigma, dem_sigma, draws, seed):
-    """(draws, n, 3) ground points of perturbed cameras / pixels / DEM shifts."""
+def perturbed_inputs(camera, uv, names, sigma, pixel_sigma, dem_sigma, draws, seed):
+    """Yields (camera_k, uv_k, dz_k) of the draws: parameters from N(0, Σθ), pixels moved
+    by N(0, σ_px²) each, the DEM lifted by dz ~ N(0, σ_z²) (as the camera lowered by dz:
+    add dz back to the hit's height)."""
     rng = np.random.default_rng(seed)
     idx = [PARAMETER_NAMES.index(n) for n in names]
     theta0 = camera.to_vector()
     L = np.linalg.cholesky(sigma + 1e-18 * np.eye(len(names))) if len(names) else None
+    for _ in range(draws):
+        theta = theta0.copy()
+        if L is not None:
+            theta[idx] += L @ rng.standard_normal(len(names))
+        dz = dem_sigma * rng.standard_normal()
+        theta[2] -= dz  # terrain + dz  ==  camera − dz, then + dz
+        yield camera.with_vector(theta), uv + pixel_sigma * rng.standard_normal(uv.shape), dz
+
+
+def monte_carlo(camera, terrain, uv, names, sigma, pixel_sigma, dem_sigma, draws, seed):
+    """(draws, n, 3) ground points of perturbed cameras / pixels / DEM shifts."""
     out = np.empty((draws, len(uv), 3))
     with Scene.create(terrain, origin=camera.center) as scene:
-        for k in range(draws):
-            theta = theta0.copy()
-            if L is not None:
-                theta[idx] += L @ rng.standard_normal(len(names))
-            dz = dem_sigma * rng.standard_normal()
-            theta[2] -= dz  # terrain + dz  ==  camera − dz, then + dz
-            cam_k = camera.with_vector(theta)
-            uv_k = uv + pixel_sigma * rng.standard_normal(uv.shape)
+        for k, (cam_k, uv_k, dz) in enumerate(perturbed_inputs(
+                camera, uv, names, sigma, pixel_sigma, dem_sigma, draws, seed)):
             out[k] = pixel_to_world(cam_k, terrain, uv_k, scene)[:, :3]
             out[k, :, 2] += dz
+    return out
+
+
+def embree_monte_carlo(camera, terrain, uv, names, sigma, pixel_sigma, dem_sigma, draws,
+                       seed, batch=400):
+    """monte_carlo with an independent engine: Embree ray casting (float32, relative to the
+    camera) refined in float64 on the reported triangle. The mesh carries the apparent
+    heights seen from the unperturbed camera (a position change of metres moves them by
+    ~2 c D δ: millimetres at Finse's 3 km)."""
+    from embreex import rtcore_scene as rtcs
+    from embreex.mesh_construction import TriangleMesh
+
+    verts, faces, _ = terrain.mesh()
+    C0 = camera.center
+    rel = verts - C0
+    rel[:, 2] = camera.apparent_height(verts) - C0[2]
+    scene = rtcs.EmbreeScene()
+    TriangleMesh(scene, rel.astype(np.float32), faces.astype(np.int32))
+    c = camera.curvature_coefficient
+    out = np.full((draws, len(uv), 3), np.nan)
+    inputs = perturbed_inputs(camera, uv, names, sigma, pixel_sigma, dem_sigma, draws, seed)
+    for b0 in range(0, draws, batch):
+        nb = min(batch, draws - b0)
+        org, dirs, dzs = [], [], []
+        for _ in range(nb):
+            cam_k, uv_k, dz = next(inputs)
+            d = cam_k.rays(uv_k)
+            d[~cam_k.in_frame(uv_k)] = np.nan
+            org.append(np.broadcast_to(cam_k.center - C0, d.shape))
+            dirs.append(d)
+            dzs.append(np.full(len(uv), dz))
+        o, d, dz = np.concatenate(org), np.concatenate(dirs), np.concatenate(dzs)
+        ok = np.isfinite(d).all(axis=1)
+        d0 = np.where(ok[:, None], d, [0.0, 0.0, 1.0])
+        prim = scene.run(o.astype(np.float32), d0.astype(np.float32))
+        hit = (prim >= 0) & ok
+        tri = rel[faces[prim[hit]]]
+        nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        t = (np.einsum("ij,ij->i", nrm, tri[:, 0] - o[hit])
+             / np.einsum("ij,ij->i", nrm, d0[hit]))
+        p = o[hit] + t[:, None] * d0[hit]
+        res = np.full((len(o), 3), np.nan)
+        res[hit] = p + C0
+        res[hit, 2] += c * (p[:, 0] ** 2 + p[:, 1] ** 2) + dz[hit]
+        out[b0:b0 + nb] = res.reshape(nb, len(uv), 3)
     return out
 
 
@@ -336,16 +388,16 @@ def test_monte_carlo_finse():
 def test_monte_carlo_finse_sampled():
     """--method sampled (the mode for rough terrain) against an independent Monte Carlo.
 
+    The map's sampled σ casts every draw's rays with glmono's RayCaster (4000 draws, ~2 s);
+    the reference is Embree on the same mesh with its own draws (16000). Sampling error,
+    stated: the σ of N draws has a relative standard error sqrt(var(r²)/N)/(2 E r²)
+    (1/sqrt(2N) for a Gaussian spread); the facet jumps of the rough DSM make the spread
+    heavy-tailed (kurtosis ~10), so N = 300 a side left the comparison's own noise at 0.24
+    (90th percentile pixel), over the 0.15 / 1.645 = 0.091 that "90 % within 15 %" allows;
+    at these N it is ~0.06. Every sampled pixel with a value on both sides counts.
     (--method auto is NOT enough here: the ±1σ check passes on 65 % of these pixels whose
     linear σ is still ~half the MC σ, the facet jumps coming from larger or combined
-    perturbations; measured within 15 %: 33 %.)
-
-    Sampling error, stated: the MC σ of N draws has a relative standard error of
-    1/sqrt(2N) for a Gaussian spread and sqrt(var(r²)/N)/(2 E r²) in general; on Finse the
-    facet jumps make it ~0.1 (median) at N = 300. The map's sampled σ has its own (the
-    sigma_h_se band), so the two are independent estimates; N = 300 each keeps the
-    comparison's noise below the 15 % bar on most pixels, and the printed combined
-    relative error shows where it does not.
+    perturbations.)
     """
     from glmono.terrain import camera_view_bounds, load_dem
     from glmono.uncertainty import ground_sigma_exact
@@ -355,35 +407,28 @@ def test_monte_carlo_finse_sampled():
     terrain = dem.window(camera_view_bounds(cam, dem.bounds))
     uu, vv = np.meshgrid(np.linspace(20, 1900, 12), np.linspace(380, 1060, 8))
     uv = np.stack([uu.ravel(), vv.ravel()], 1)
-    n = 300
+    n_map, n_mc = 4000, 16000
     g, ok, se = ground_sigma_exact(cam, terrain, uv, (FREE, sigma), 1.0, 0.5,
-                                   method="sampled", draws=n, seed=3)
-    pts = monte_carlo(cam, terrain, uv, FREE, sigma, 1.0, 0.5, n, seed=7)
-    lut = compute_lut(cam, terrain)
-    from scipy.ndimage import binary_dilation
-
-    edge = binary_dilation(depth_edges(lut.depth), iterations=5)
-    ui, vi = np.rint(uv).astype(int).T
-    keep = (np.isfinite(g.sigma_h) & ~edge[vi, ui] & (g.incidence < 87.0)
-            & np.isfinite(pts).all(axis=(0, 2)))
-    dev = pts - pts.mean(axis=0)
+                                   method="sampled", draws=n_map, seed=3)
+    pts = embree_monte_carlo(cam, terrain, uv, FREE, sigma, 1.0, 0.5, n_mc, seed=7)
+    good = np.isfinite(pts).all(axis=2)
+    cnt = good.sum(axis=0)
+    mean = np.nanmean(np.where(good[..., None], pts, np.nan), axis=0)
+    dev = np.where(good[..., None], pts - mean, 0.0)
     r2 = dev[..., 0] ** 2 + dev[..., 1] ** 2
-    mc = np.sqrt(r2.sum(0) / (n - 1))
-    mc_se = np.sqrt(r2.var(0) / n) / (2 * mc)
+    mc = np.sqrt(r2.sum(0) / (cnt - 1))
+    mc_se = np.sqrt(np.where(good, (r2 - r2.sum(0) / cnt) ** 2, 0).sum(0) / cnt / cnt) \
+        / (2 * mc ** 2) * mc
+    keep = np.isfinite(g.sigma_h) & (cnt >= 0.9 * n_mc)
     ratio = (g.sigma_h / mc)[keep]
     frac = (np.abs(ratio - 1) < 0.15).mean()
     comb = np.hypot(se / g.sigma_h, mc_se / mc)[keep]
-    print(f"Finse sampled: {keep.sum()} kept, linear_ok {ok[keep].mean():.2f}, within 15 % "
-          f"{frac:.3f}, median ratio {np.median(ratio):.3f}; combined relative sampling "
-          f"error median {np.median(comb):.3f}, 90th pct {np.percentile(comb, 90):.3f}")
-    assert keep.sum() >= 20
-    assert 0.8 < np.median(ratio) < 1.25  # unbiased: the sampled σ is the MC σ
-    # 90 % within 15 % needs the comparison's own noise under 0.15 / 1.645 = 0.091 at the
-    # 90th percentile pixel; the heavy tails make it ~0.24 at N = 300 (~N = 2000 each
-    # needed, ~15 min on llvmpipe): then the bar measures sampling noise, not the map
-    if frac < 0.9 and np.percentile(comb, 90) > 0.091:
-        pytest.xfail(f"bar statistically unreachable at N={n}: combined sampling error "
-                     f"90th pct {np.percentile(comb, 90):.2f} > 0.091; within 15 % {frac:.0%}")
+    print(f"Finse sampled: {keep.sum()} of {len(uv)} pixels, linear_ok {ok[keep].mean():.2f}, "
+          f"within 15 % {frac:.3f}, median ratio {np.median(ratio):.3f}; combined relative "
+          f"sampling error median {np.median(comb):.3f}, 90th pct {np.percentile(comb, 90):.3f}")
+    assert keep.sum() >= 80
+    assert 0.9 < np.median(ratio) < 1.1  # unbiased: the sampled σ is the MC σ
+    assert np.percentile(comb, 90) < 0.091  # the comparison can resolve the bar
     assert frac >= 0.9
 
 

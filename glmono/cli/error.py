@@ -26,9 +26,10 @@ from .options import dem_options, handle_errors, output_options, progress, verbo
 @click.option("--method", type=click.Choice(["linear", "sampled", "auto"]), default="linear",
               show_default=True,
               help="linear: linearised propagation (fast). sampled: Monte Carlo of the exact "
-                   "ray-terrain intersection (--draws renders; adds sigma_h_se). auto: "
-                   "linear where linear_ok is 1, sampled elsewhere (use on rough DEMs at "
-                   "grazing view, where the linear sigma is too small).")
+                   "ray-terrain intersection (--draws rays cast per sample; adds "
+                   "sigma_h_se; the right sigma on rough DEMs at grazing view, where the "
+                   "linear one is too small). auto: linear where linear_ok is 1, sampled "
+                   "elsewhere.")
 @click.option("--draws", type=int, default=200, show_default=True,
               help="Monte Carlo draws of --method sampled/auto (sampling error of sigma "
                    "about 1/sqrt(2 DRAWS) for a Gaussian spread, more for heavy tails).")
@@ -57,7 +58,7 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, 
       distance       slant distance from the camera (m)
       sigma_h_<src>, sigma_ray_<src>   per source, with --components
       linear_ok      1 where the linear sigma passed the exact +-1 sigma check, 0 where
-                     not (rough DEM at grazing rays: use --method auto there); --check
+                     not (rough DEM at grazing rays: use --method sampled there); --check
       sigma_h_se     sampling standard error of sigma_h (m), --method sampled/auto
 
     The photo-geometry TIFF has no geotransform; the CRS is in its GLMONO_CRS tag.
