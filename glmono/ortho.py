@@ -156,8 +156,9 @@ def iter_ortho(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
             data = _scale(tile.color[..., :n], dtype).transpose(2, 0, 1)
             if photo.has_alpha:
                 alpha = np.where(seen, _scale(tile.color[..., n], dtype), 0).astype(dtype)
-            else:
-                alpha = np.where(seen, amax, 0).astype(dtype)
+            else:  # (no int64 temporaries: this runs on every output cell)
+                alpha = seen.astype(dtype)
+                alpha *= amax
             q = None
             if quality:
                 q = np.where(seen[None], tile.info[..., 1:].transpose(2, 0, 1),

@@ -43,3 +43,13 @@ vec3 cam_image_h(vec3 pc) {
     vec2 h = slope * pc.xy + offset * pc.z;  // (xd * z) for z > 0
     return vec3(cam_K.x * h.x + cam_K.z * pc.z, cam_K.y * h.y + cam_K.w * pc.z, pc.z);
 }
+
+// Distorted image position (pixels) of a camera-frame point by the exact model alone
+// (no continuation): `inside` is false behind the camera or past r_lim, where no frame
+// pixel looks (the position is then meaningless but finite where pc.z != 0). For passes
+// that only need points seen in the frame: one branch-free evaluation of the model.
+vec2 cam_image_exact(vec3 pc, out bool inside) {
+    inside = pc.z > 0.0 && length(pc.xy) < cam_radial.w * pc.z;
+    vec2 xd = cam_distort(pc.xy / pc.z);
+    return vec2(cam_K.x * xd.x + cam_K.z, cam_K.y * xd.y + cam_K.w);
+}

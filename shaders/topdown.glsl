@@ -90,15 +90,14 @@ void main() {
     bool on_dem = surface_at(xy, z, v_normal);
     vec3 p = vec3(xy, z);
     vec3 pc = cam_R * (cam_apparent(p) - cam_C);
-    vec3 h = cam_image_h(pc);
-    vec2 uv = h.xy / h.z;
+    bool in_model;
+    vec2 uv = cam_image_exact(pc, in_model);
     vec2 st = (uv - vec2(photo_tile.xy) + 0.5) / vec2(photo_tile.zw);   // in the tile
 #if RESAMPLING == 2 || QUALITY
     // derivatives in uniform control flow: photo pixels per output cell
     vec2 st_dx = dFdx(st), st_dy = dFdy(st);
 #endif
-    bool front = pc.z > 0.0;
-    bool inframe = front && uv.x >= -0.5 && uv.y >= -0.5 && uv.x <= photo_size.x - 0.5
+    bool inframe = in_model && uv.x >= -0.5 && uv.y >= -0.5 && uv.x <= photo_size.x - 0.5
                    && uv.y <= photo_size.y - 0.5;
     vec2 dxy = p.xy - cam_C.xy;
     bool near_enough = max_dist <= 0.0 || dot(dxy, dxy) <= max_dist * max_dist;

@@ -262,6 +262,7 @@ class ViewPass(GLResources):
         self.vao = scene.mesh_vertex_array(self.ids_prog)
         self._objects = [self.vao, self.ids_prog]
         self._refine = None
+        self._depth_prog = self._depth_vao = None
 
     @property
     def refine(self):
@@ -280,33 +281,49 @@ class ViewPass(GLResources):
         holds z_cam / far (24-bit). Texel (i, j) is photo pixel (u0 - margin + i,
         v0 - margin + j): rows run DOWN the photo. The caller releases both.
         """
-        ctx, scene = self.ctx, self.scene
         tw, th = w + 2 * margin, h + 2 * margin
-        ids = ctx.texture((tw, th), 1, dtype="u4")
+        ids = self.ctx.texture((tw, th), 1, dtype="u4")
         ids.filter = (0x2600, 0x2600)  # GL_NEAREST: integer textures need it
-        depth = ctx.depth_texture((tw, th))
-        fbo = ctx.framebuffer(color_attachments=[ids], depth_attachment=depth)
+        depth = self.ctx.depth_texture((tw, th))
+        self._render(self.ids_prog, self.vao, camera, [ids], depth, u0 - margin, v0 - margin)
+        return ids, depth
+
+    def render_depth(self, camera: Camera, u0: int, v0: int, w: int, h: int,
+                     margin: int = 1):
+        """The depth texture alone of :meth:`render_ids` (the same depths, no ids)."""
+        if self._depth_prog is None:
+            self._depth_prog = build_program(self.ctx, "view_ids.glsl", {"DEPTH_ONLY": 1})
+            self._depth_vao = self.scene.mesh_vertex_array(self._depth_prog)
+            self._objects += [self._depth_vao, self._depth_prog]
+        depth = self.ctx.depth_texture((w + 2 * margin, h + 2 * margin))
+        self._render(self._depth_prog, self._depth_vao, camera, [], depth, u0 - margin,
+                     v0 - margin)
+        return depth
+
+    def _render(self, prog, vao, camera, colors, depth, x0: int, y0: int) -> None:
+        """Draw the mesh into colors + depth, texel (0, 0) = photo pixel (x0, y0)."""
+        ctx, scene = self.ctx, self.scene
+        tw, th = depth.size
+        fbo = ctx.framebuffer(color_attachments=colors, depth_attachment=depth)
         try:
             fbo.use()
             ctx.viewport = (0, 0, tw, th)
             fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
             ctx.enable(ctx.DEPTH_TEST)
             ctx.disable(ctx.CULL_FACE)
-            prog = self.ids_prog
             scene.set_camera_uniforms(prog, camera)
             scene.set_grid_uniforms(prog)
             near, far = scene.depth_range(camera)
             prog["near_m"].value = near
             prog["far_m"].value = far
-            prog["large_px"].value = min(large_triangle_px(camera), 1e30)
-            prog["tile"].value = (u0 - margin - 0.5, v0 - margin - 0.5, float(tw), float(th))
+            _set(prog, "large_px", min(large_triangle_px(camera), 1e30))
+            prog["tile"].value = (x0 - 0.5, y0 - 0.5, float(tw), float(th))
             scene.heights.use(0)
             prog["heights"].value = 0
-            scene.draw_mesh(self.vao)
+            scene.draw_mesh(vao)
             ctx.disable(ctx.DEPTH_TEST)
         finally:
             fbo.release()
-        return ids, depth
 
     def lookup(self, camera: Camera, out: np.ndarray, progress=None,
                tile: int = LUT_TILE) -> None:

@@ -117,8 +117,7 @@ class DepthView(GLResources):
         self._objects = self.textures
         with ViewPass(scene) as vp:
             for view in self.views:
-                ids, tex = vp.render_ids(camera, *view, margin=VIEW_MARGIN)
-                ids.release()
+                tex = vp.render_depth(camera, *view, margin=VIEW_MARGIN)
                 tex.compare_func = ""
                 tex.filter = (GL_NEAREST, GL_NEAREST)
                 self.textures.append(tex)
