@@ -358,7 +358,7 @@ def finse_camera_with_covariance():
 
 
 @pytest.mark.finse
-def test_monte_carlo_finse():
+def test_monte_carlo_finse_linear_limitation():
     from glmono.terrain import camera_view_bounds, load_dem
 
     cam, sigma, s0 = finse_camera_with_covariance()
@@ -376,11 +376,11 @@ def test_monte_carlo_finse():
     assert keep.sum() >= 20
     # the Gaussian core of the Monte Carlo is predicted to ~10-15 %
     assert 0.75 < robust[1] < 1.25
-    if frac_h < 0.9:
-        pytest.xfail(f"known limitation: on the rough 4 m Finse DSM at grazing rays the "
-                     f"intersection jumps between microrelief facets, the Monte Carlo spread is "
-                     f"heavy-tailed and the linearised σ_h agrees within 15 % on only "
-                     f"{frac_h:.0%} of pixels (robust spread: {robust[0]:.0%})")
+    # ... but not its standard deviation: on the rough 4 m DSM at grazing rays the hit
+    # jumps between microrelief facets and the spread is heavy-tailed. This pins the
+    # limitation the README states (the linear σ is too small there; --method sampled
+    # is the remedy, test_monte_carlo_finse_sampled); if it fails, update the README.
+    assert frac_h < 0.5
 
 
 @pytest.mark.finse
