@@ -924,8 +924,9 @@ def error_map(camera: Camera, terrain: Terrain, *, pixel_sigma: float = 1.0,
         sampled modes add the band ``sigma_h_se``, the sampling standard error of σ_h.
     check : add the band ``linear_ok`` (1 where the linearisation agrees with the ±1σ
         exact perturbation of every input within 15 %, 0 where not): :func:`linear_check`
-        on a grid ``check_factor`` times coarser than the samples (2 (k + 3) renders),
-        each sample taking its nearest check point's verdict. "auto" always checks.
+        on a grid ``check_factor`` times coarser than the samples (2 (k + 3) rays cast
+        per check point), each sample taking its nearest check point's verdict. "auto"
+        always checks.
     """
     if method not in ("linear", "sampled", "auto"):
         raise InputError(f"method must be linear, sampled or auto, got {method!r}")
