@@ -61,9 +61,12 @@ void main() {
 #else
 out uint triangle;
 void main() {
-    // ground distance covered by one pixel step here vs the cell size
+    // ground distance covered by one pixel step here, in the direction where it is
+    // smallest (the smallest singular value of [gx gy]: elongated triangles at grazing
+    // view span many pixels along their length), vs the cell size
     vec2 gx = dFdx(v_ground), gy = dFdy(v_ground);
-    float footprint = max(length(gx), length(gy));
+    float a = dot(gx, gx), b = dot(gx, gy), c = dot(gy, gy);
+    float footprint = sqrt(max(0.5 * (a + c) - sqrt(0.25 * (a - c) * (a - c) + b * b), 0.0));
     bool large = footprint * large_px < min(abs(grid_step.x), abs(grid_step.y));
     uint code = v_row << 16 | uint(gl_PrimitiveID);
     triangle = (code + 1u) | (large ? 0x80000000u : 0u);

@@ -79,7 +79,7 @@ def test_rays_hit_what_brute_force_hits():
 def test_pixel_centres_agree_with_the_lut():
     """At pixel centres the LUT (view pass + refine) and the ray caster are two exact
     routes to the same intersection; they may differ only where a sliver triangle under
-    strong distortion is missed by the rasterised neighbourhood (measured: 6 of 47,000
+    strong distortion is missed by the rasterised neighbourhood (measured: 5 of 47,000
     hit pixels here, the ray caster right by brute force)."""
     terrain = hills(200, 200, 5.0)
     cam = hills_camera()
