@@ -68,6 +68,7 @@ direction X can move without changing its pixel), which is what the intersection
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 from dataclasses import dataclass, field
@@ -878,11 +879,11 @@ def _full_hit(camera, terrain, scene, coarse_hit, stride):
     return mask
 
 
-def _map_check(camera, terrain, scene, names, sig_t, pixel_sigma, dem_sigma, cov, stride,
-               factor, shape):
+def _map_check(camera, terrain, scene, caster, names, sig_t, pixel_sigma, dem_sigma, cov,
+               stride, factor, shape):
     """linear_ok (nv, nu) float32 at the map samples from :func:`linear_check` on the grid
-    of stride ``stride · factor`` (nearest check point; NaN-free: 0 where unknown)."""
-    from .gl.raycast import RayCaster
+    of stride ``stride · factor`` (nearest check point; NaN-free: 0 where unknown).
+    caster : a RayCaster of ``scene``."""
     from .lookup import compute_lut
 
     s = stride * factor
@@ -891,11 +892,10 @@ def _map_check(camera, terrain, scene, names, sig_t, pixel_sigma, dem_sigma, cov
     g = propagate(camera, terrain, x0, covariance=cov, pixel_sigma=pixel_sigma,
                   dem_sigma=dem_sigma)
 
-    with RayCaster(scene) as caster:
-        uv = s * _sample_grid(*coarse.hit.shape[::-1])
-        ok, _ = linear_check(camera, names, sig_t, pixel_sigma, dem_sigma,
-                             lambda d: exact_points(camera, names, d, uv, caster,
-                                                    frame=False), x0, g.covariance)
+    uv = s * _sample_grid(*coarse.hit.shape[::-1])
+    ok, _ = linear_check(camera, names, sig_t, pixel_sigma, dem_sigma,
+                         lambda d: exact_points(camera, names, d, uv, caster, frame=False),
+                         x0, g.covariance)
     ok = ok.reshape(coarse.hit.shape).astype(np.float32)
     nv, nu = shape
     jr = np.minimum(np.rint(np.arange(nv) / factor).astype(np.intp), ok.shape[0] - 1)
@@ -972,25 +972,27 @@ def error_map(camera: Camera, terrain: Terrain, *, pixel_sigma: float = 1.0,
                     flat[b, part] = g.band(name)
             if progress is not None:
                 progress(part.size)
-        if check and idx.size:
-            ok = _map_check(camera, terrain, scene, names, sig_t, pixel_sigma, dem_sigma,
-                            cov, stride, max(1, int(check_factor)), (nv, nu))
-            flat[band_names.index("linear_ok"), idx] = ok.ravel()[idx]
-        if method != "linear" and idx.size:
-            todo = idx if method == "sampled" else idx[ok.ravel()[idx] < 1]
-            if todo.size:
-                uv = stride * _sample_grid(nu, nv)[todo]
-                with RayCaster(scene) as caster:
+        # one ray caster for the check and the sampled covariance
+        exact = idx.size and (check or method != "linear")
+        with RayCaster(scene) if exact else contextlib.nullcontext() as caster:
+            if check and idx.size:
+                ok = _map_check(camera, terrain, scene, caster, names, sig_t, pixel_sigma,
+                                dem_sigma, cov, stride, max(1, int(check_factor)), (nv, nu))
+                flat[band_names.index("linear_ok"), idx] = ok.ravel()[idx]
+            if method != "linear" and idx.size:
+                todo = idx if method == "sampled" else idx[ok.ravel()[idx] < 1]
+                if todo.size:
+                    uv = stride * _sample_grid(nu, nv)[todo]
                     cov_s, se = sampled_covariance(
                         camera, names, sig_t, pixel_sigma, dem_sigma,
                         lambda d: exact_points(camera, names, d, uv, caster, frame=False),
                         draws, seed)
-                g = propagate(camera, terrain, xyz[todo], covariance=cov,
-                              pixel_sigma=pixel_sigma, dem_sigma=dem_sigma)
-                g = _replace_total(g, cov_s)
-                for name in ("sigma_h", "sigma_h_major", "sigma_ray"):
-                    flat[band_names.index(name), todo] = g.band(name)
-                flat[band_names.index("sigma_h_se"), todo] = se
+                    g = propagate(camera, terrain, xyz[todo], covariance=cov,
+                                  pixel_sigma=pixel_sigma, dem_sigma=dem_sigma)
+                    g = _replace_total(g, cov_s)
+                    for name in ("sigma_h", "sigma_h_major", "sigma_ray"):
+                        flat[band_names.index(name), todo] = g.band(name)
+                    flat[band_names.index("sigma_h_se"), todo] = se
     finally:
         if own:
             scene.release()
