@@ -91,8 +91,7 @@ def photo_tile_layout(width: int, height: int, tile: int | None = None) -> list[
     m = PHOTO_TILE_MARGIN
     out = []
     for k, view in enumerate(view_tiles(width, height)):
-        side = min(tile or MAX_PHOTO_TILE, MAX_PHOTO_TILE)
-        for u0, v0, w, h in sub_tiles(view, side if side < max(view[2:]) else None):
+        for u0, v0, w, h in sub_tiles(view, tile or MAX_PHOTO_TILE):
             ru0, rv0 = max(0, u0 - m), max(0, v0 - m)
             ru1, rv1 = min(width, u0 + w + m), min(height, v0 + h + m)
             out.append(PhotoTile((u0, v0, w, h), (ru0, rv0, ru1 - ru0, rv1 - rv0), k))
