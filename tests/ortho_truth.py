@@ -13,7 +13,7 @@
 from __future__ import annotations
 
 import numpy as np
-from scenes import X0, Y0, grid, reference_lut
+from scenes import X0, Y0, embree_mesh, grid, reference_lut
 
 from glmono.camera import Camera
 from glmono.gl.topdown import visibility_tolerance
@@ -66,18 +66,11 @@ def exact_visibility(cam: Camera, terrain, xyz: np.ndarray, cell: float) -> np.n
     Occluded: the first hit of the ray camera -> point (in apparent space, the same mesh)
     lies more than visibility_tolerance(cell, z_cam) before the point.
     """
-    from embreex import rtcore_scene as rtcs
-    from embreex.mesh_construction import TriangleMesh
-
     xyz = np.asarray(xyz, float)
     uv, zc = cam.project(xyz, return_depth=True)
     ok = np.all(np.isfinite(xyz), 1) & np.isfinite(zc) & (zc > 0) & cam.in_frame(uv)
-    verts, faces, _ = terrain.mesh()
-    app = verts.copy()
-    app[:, 2] = cam.apparent_height(verts)
+    scene, _, _ = embree_mesh(cam, terrain)
     C = cam.center
-    scene = rtcs.EmbreeScene()
-    TriangleMesh(scene, (app - C).astype(np.float32), faces.astype(np.int32))
     p = xyz.copy()
     p[:, 2] = cam.apparent_height(np.nan_to_num(xyz))
     d = np.nan_to_num(p - C)

@@ -48,39 +48,52 @@ def hills_camera(**kw) -> Camera:
     return Camera(**base)
 
 
-def reference_lut(camera: Camera, terrain: Terrain, uv=None) -> np.ndarray:
-    """(n, 4) or (H, W, 4) x, y, z, depth by Embree + float64 refinement; NaN = no hit."""
+def embree_mesh(camera: Camera, terrain: Terrain):
+    """(scene, rel, faces): an Embree scene of the terrain's triangles with the APPARENT
+    heights seen from ``camera``, relative to camera.center (rel (n, 3) float64; Embree
+    holds them in float32)."""
     from embreex import rtcore_scene as rtcs
     from embreex.mesh_construction import TriangleMesh
 
+    verts, faces, _ = terrain.mesh()
+    rel = verts - camera.center
+    rel[:, 2] = camera.apparent_height(verts) - camera.center[2]
+    scene = rtcs.EmbreeScene()
+    TriangleMesh(scene, rel.astype(np.float32), faces.astype(np.int32))
+    return scene, rel, faces
+
+
+def embree_hits(scene, rel, faces, origins, dirs):
+    """(hit (n,) bool, p (hit.sum(), 3) float64): the triangle Embree reports for each ray
+    origin + t dir (relative coordinates, NaN dirs = no ray), refined by a float64 ray-plane
+    intersection on it."""
+    ok = np.all(np.isfinite(dirs), axis=1)
+    d0 = np.where(ok[:, None], dirs, [0.0, 0.0, 1.0])
+    prim = scene.run(origins.astype(np.float32), d0.astype(np.float32))
+    hit = (prim >= 0) & ok
+    tri = rel[faces[prim[hit]]]  # (m, 3, 3)
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    t = (np.einsum("ij,ij->i", n, tri[:, 0] - origins[hit])
+         / np.einsum("ij,ij->i", n, d0[hit]))
+    return hit, origins[hit] + t[:, None] * d0[hit]
+
+
+def reference_lut(camera: Camera, terrain: Terrain, uv=None) -> np.ndarray:
+    """(n, 4) or (H, W, 4) x, y, z, depth by Embree + float64 refinement; NaN = no hit."""
     W, H = camera.image_size
     shape = None
     if uv is None:
         v, u = np.mgrid[0:H, 0:W]
         uv = np.stack([u.ravel(), v.ravel()], 1).astype(float)
         shape = (H, W, 4)
-    verts, faces, ids = terrain.mesh()
-    app = verts.copy()
-    app[:, 2] = camera.apparent_height(verts)
+    scene, rel, faces = embree_mesh(camera, terrain)
     C = camera.center
-    rel = app - C
-    scene = rtcs.EmbreeScene()
-    TriangleMesh(scene, rel.astype(np.float32), faces.astype(np.int32))
     d = camera.rays(uv)
-    ok = np.all(np.isfinite(d), axis=1)
-    d0 = np.where(ok[:, None], d, [0, 0, 1.0])
-    prim = scene.run(np.zeros_like(d0, dtype=np.float32), d0.astype(np.float32))
+    hit, p = embree_hits(scene, rel, faces, np.zeros_like(d), d)
     out = np.full((len(uv), 4), np.nan)
-    hit = (prim >= 0) & ok
-    tri = rel[faces[prim[hit]]]  # (m, 3, 3)
-    # float64 ray-plane intersection on the reported triangle
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    t = np.einsum("ij,ij->i", n, tri[:, 0]) / np.einsum("ij,ij->i", n, d0[hit])
-    p = t[:, None] * d0[hit] + C
-    z_true = p[:, 2] + camera.curvature_coefficient * ((p[:, 0] - C[0]) ** 2
-                                                       + (p[:, 1] - C[1]) ** 2)
-    depth = t * (d0[hit] @ camera.R[2])
-    out[hit] = np.column_stack([p[:, 0], p[:, 1], z_true, depth])
+    z_true = p[:, 2] + C[2] + camera.curvature_coefficient * (p[:, 0] ** 2 + p[:, 1] ** 2)
+    depth = p @ camera.R[2]
+    out[hit] = np.column_stack([p[:, 0] + C[0], p[:, 1] + C[1], z_true, depth])
     return out.reshape(shape) if shape else out
 
 

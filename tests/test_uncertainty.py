@@ -15,7 +15,18 @@ draw lost the terrain.
 
 import numpy as np
 import pytest
-from scenes import FINSE, UTM32, X0, Y0, depth_edges, grid, hills, hills_camera
+from scenes import (
+    FINSE,
+    UTM32,
+    X0,
+    Y0,
+    depth_edges,
+    embree_hits,
+    embree_mesh,
+    grid,
+    hills,
+    hills_camera,
+)
 
 from glmono.camera import PARAMETER_NAMES, Camera
 from glmono.errors import CameraError
@@ -185,15 +196,8 @@ def embree_monte_carlo(camera, terrain, uv, names, sigma, pixel_sigma, dem_sigma
     camera) refined in float64 on the reported triangle. The mesh carries the apparent
     heights seen from the unperturbed camera (a position change of metres moves them by
     ~2 c D δ: millimetres at Finse's 3 km)."""
-    from embreex import rtcore_scene as rtcs
-    from embreex.mesh_construction import TriangleMesh
-
-    verts, faces, _ = terrain.mesh()
+    scene, rel, faces = embree_mesh(camera, terrain)
     C0 = camera.center
-    rel = verts - C0
-    rel[:, 2] = camera.apparent_height(verts) - C0[2]
-    scene = rtcs.EmbreeScene()
-    TriangleMesh(scene, rel.astype(np.float32), faces.astype(np.int32))
     c = camera.curvature_coefficient
     out = np.full((draws, len(uv), 3), np.nan)
     inputs = perturbed_inputs(camera, uv, names, sigma, pixel_sigma, dem_sigma, draws, seed)
@@ -208,15 +212,7 @@ def embree_monte_carlo(camera, terrain, uv, names, sigma, pixel_sigma, dem_sigma
             dirs.append(d)
             dzs.append(np.full(len(uv), dz))
         o, d, dz = np.concatenate(org), np.concatenate(dirs), np.concatenate(dzs)
-        ok = np.isfinite(d).all(axis=1)
-        d0 = np.where(ok[:, None], d, [0.0, 0.0, 1.0])
-        prim = scene.run(o.astype(np.float32), d0.astype(np.float32))
-        hit = (prim >= 0) & ok
-        tri = rel[faces[prim[hit]]]
-        nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        t = (np.einsum("ij,ij->i", nrm, tri[:, 0] - o[hit])
-             / np.einsum("ij,ij->i", nrm, d0[hit]))
-        p = o[hit] + t[:, None] * d0[hit]
+        hit, p = embree_hits(scene, rel, faces, o, d)
         res = np.full((len(o), 3), np.nan)
         res[hit] = p + C0
         res[hit, 2] += c * (p[:, 0] ** 2 + p[:, 1] ** 2) + dz[hit]
