@@ -21,9 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import Camera
-from .errors import InputError
 from .grids import OutputGrid, aligned_grid
-from .photo import Photo, PhotoFile
+from .photo import Photo, PhotoFile, check_photo_size
 from .terrain import Terrain, camera_view_bounds
 
 log = logging.getLogger("glmono")
@@ -136,10 +135,7 @@ def iter_ortho(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
     from .gl.passes import Scene
     from .gl.topdown import DepthView, TopDownPass, photo_tile_layout
 
-    if photo.size != camera.image_size:
-        raise InputError(f"{photo.path}: the photo is {photo.size[0]}x{photo.size[1]} pixels "
-                         f"but the camera's image_size is {camera.image_size[0]}x"
-                         f"{camera.image_size[1]}")
+    check_photo_size(photo, camera.image_size)
     tile_size = tile_size or tile_size_for()
     n = photo.color_bands
     dtype = photo.dtype

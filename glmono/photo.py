@@ -132,6 +132,26 @@ def _from_rasterio(name: str) -> np.ndarray | None:
     return np.ascontiguousarray(arr.transpose(1, 2, 0))
 
 
+def _existing_photo(path) -> str:
+    """The photo's path as a str, Pillow's decompression-bomb limit lifted (the user passed
+    this photo deliberately); InputError when there is no such file."""
+    from PIL import Image
+
+    Image.MAX_IMAGE_PIXELS = None
+    name = os.fspath(path)
+    if not os.path.isfile(name):
+        raise InputError(f"{name}: photo file not found")
+    return name
+
+
+def check_photo_size(photo, expected_size) -> None:
+    """InputError when the photo's (W, H) is not ``expected_size`` (None: no check)."""
+    if expected_size is not None and tuple(expected_size) != photo.size:
+        W, H = photo.size
+        raise InputError(f"{photo.path}: the photo is {W}x{H} pixels but the camera's "
+                         f"image_size is {expected_size[0]}x{expected_size[1]}")
+
+
 def photo_size(path: str | os.PathLike) -> tuple[int, int]:
     """(W, H) of a photo as :func:`read_photo` gives it (EXIF orientation applied), read
     from the header only (no pixels decoded, no decompression-bomb limit)."""
@@ -139,10 +159,7 @@ def photo_size(path: str | os.PathLike) -> tuple[int, int]:
 
     from PIL import Image, UnidentifiedImageError
 
-    Image.MAX_IMAGE_PIXELS = None
-    name = os.fspath(path)
-    if not os.path.isfile(name):
-        raise InputError(f"{name}: photo file not found")
+    name = _existing_photo(path)
     try:
         with Image.open(name) as img:
             W, H = img.size
@@ -174,10 +191,7 @@ def read_photo(path: str | os.PathLike, expected_size: tuple[int, int] | None = 
     """
     from PIL import Image, ImageOps, UnidentifiedImageError
 
-    Image.MAX_IMAGE_PIXELS = None
-    name = os.fspath(path)
-    if not os.path.isfile(name):
-        raise InputError(f"{name}: photo file not found")
+    name = _existing_photo(path)
     arr = None
     try:
         with Image.open(name) as img:
@@ -203,10 +217,7 @@ def read_photo(path: str | os.PathLike, expected_size: tuple[int, int] | None = 
     if bands not in _NAMES:
         raise InputError(f"{name}: photos with {bands} bands are not supported (1 to 4)")
     photo = Photo(np.ascontiguousarray(arr), _NAMES[bands], name)
-    if expected_size is not None and tuple(expected_size) != photo.size:
-        W, H = photo.size
-        raise InputError(f"{name}: the photo is {W}x{H} pixels but the camera's image_size "
-                         f"is {expected_size[0]}x{expected_size[1]}")
+    check_photo_size(photo, expected_size)
     return photo
 
 
@@ -254,10 +265,7 @@ def open_photo(path: str | os.PathLike, expected_size: tuple[int, int] | None = 
 
     from PIL import Image, UnidentifiedImageError
 
-    Image.MAX_IMAGE_PIXELS = None
-    name = os.fspath(path)
-    if not os.path.isfile(name):
-        raise InputError(f"{name}: photo file not found")
+    name = _existing_photo(path)
     try:
         with Image.open(name) as img:
             gdal = img.format == "TIFF"
@@ -279,9 +287,6 @@ def open_photo(path: str | os.PathLike, expected_size: tuple[int, int] | None = 
             dtype = np.dtype(dtypes.pop())
             photo = PhotoFile(name, size, np.dtype(np.float32) if dtype.kind == "f" else dtype,
                               _NAMES[count])
-            if expected_size is not None and tuple(expected_size) != photo.size:
-                W, H = photo.size
-                raise InputError(f"{name}: the photo is {W}x{H} pixels but the camera's "
-                                 f"image_size is {expected_size[0]}x{expected_size[1]}")
+            check_photo_size(photo, expected_size)
             return photo
     return read_photo(name, expected_size)
