@@ -158,23 +158,29 @@ CAMERA_CASES = {
 }
 
 
+def write_bad_camera(inputs, tmp_path, case):
+    """(path, expected words) of tmp_path/badcam.json made bad as ``case`` says (a key of
+    CAMERA_CASES, "not_json", or "missing_file": not written)."""
+    cam = tmp_path / "badcam.json"
+    if case == "not_json":
+        cam.write_text("{'pan': 3")
+        return cam, "JSON"
+    if case == "missing_file":
+        return cam, "not found"
+    edit, expect = CAMERA_CASES[case]
+    doc = _camera_doc(inputs)
+    edit(doc)
+    cam.write_text(json.dumps(doc))  # NaN is written as the JSON extension NaN
+    return cam, expect
+
+
 @pytest.mark.parametrize("case", sorted(CAMERA_CASES) + ["not_json", "missing_file"])
 @pytest.mark.parametrize("cmd", CAMERA_COMMANDS)
 def test_bad_camera(inputs, tmp_path, cmd, case):
-    cam = tmp_path / "badcam.json"
-    word = "badcam.json"
-    if case == "not_json":
-        cam.write_text("{'pan': 3")
-        expect = "JSON"
-    elif case == "missing_file":
-        expect = "not found"
-    else:
-        edit, expect = CAMERA_CASES[case]
-        doc = _camera_doc(inputs)
-        edit(doc)
-        cam.write_text(json.dumps(doc))  # NaN is written as the JSON extension NaN
+    cam, expect = write_bad_camera(inputs, tmp_path, case)
     out = out_path(tmp_path, cmd)
-    assert_clean_failure(run(command_args(cmd, inputs, out, camera=cam)), out, word, expect)
+    assert_clean_failure(run(command_args(cmd, inputs, out, camera=cam)), out,
+                         "badcam.json", expect)
 
 
 # ------------------------------------------------------------------------- bad photos
@@ -477,17 +483,7 @@ def test_vector_bad_dem(inputs, world, tmp_path, cmd, kind):
 @pytest.mark.parametrize("case", ["missing_key", "not_json", "missing_file"])
 @pytest.mark.parametrize("cmd", ["project", "transfer"])
 def test_vector_bad_camera(inputs, world, tmp_path, cmd, case):
-    cam = tmp_path / "badcam.json"
-    if case == "not_json":
-        cam.write_text("{'pan': 3")
-        expect = "JSON"
-    elif case == "missing_file":
-        expect = "not found"
-    else:
-        edit, expect = CAMERA_CASES[case]
-        doc = _camera_doc(inputs)
-        edit(doc)
-        cam.write_text(json.dumps(doc))
+    cam, expect = write_bad_camera(inputs, tmp_path, case)
     out = vec_out(tmp_path, cmd)
     assert_clean_failure(run(vector_args(cmd, inputs, world, out, camera=cam)), out,
                          "badcam.json", expect)
