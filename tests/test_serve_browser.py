@@ -47,6 +47,17 @@ def screen_point(page, view, x, y):
     return box["x"] + sx, box["y"] + sy
 
 
+def open_app(browser, url, errors):
+    """A 1600x900 page of the app at url, loaded and showing photo tiles; page errors are
+    appended to ``errors``."""
+    page = browser.new_page(viewport={"width": 1600, "height": 900})
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(url)
+    page.wait_for_function("window.glmono && window.glmono.loaded")
+    page.wait_for_function("[...window.glmonoViews.photo.tiles.values()].some(t => t.ok)")
+    return page
+
+
 def test_main_workflow(browser, tmp_path_factory, tmp_path):
     import pyogrio
 
@@ -57,11 +68,7 @@ def test_main_workflow(browser, tmp_path_factory, tmp_path):
     folder = fresh_project(base, tmp_path / "proj")
     errors = []
     with live_server(folder) as (_server, url):
-        page = browser.new_page(viewport={"width": 1600, "height": 900})
-        page.on("pageerror", lambda e: errors.append(str(e)))
-        page.goto(url)
-        page.wait_for_function("window.glmono && window.glmono.loaded")
-        page.wait_for_function("[...window.glmonoViews.photo.tiles.values()].some(t => t.ok)")
+        page = open_app(browser, url, errors)
         page.wait_for_function("[...window.glmonoViews.map.tiles.values()].some(t => t.ok)")
         page.wait_for_timeout(300)
         page.screenshot(path=str(shots / "01-loaded.png"))
@@ -207,11 +214,7 @@ def test_import_map_layer_and_dem_crs(browser, tmp_path_factory, tmp_path):
 
     errors = []
     with live_server(folder) as (_server, url):
-        page = browser.new_page(viewport={"width": 1600, "height": 900})
-        page.on("pageerror", lambda e: errors.append(str(e)))
-        page.goto(url)
-        page.wait_for_function("window.glmono && window.glmono.loaded")
-        page.wait_for_function("[...window.glmonoViews.photo.tiles.values()].some(t => t.ok)")
+        page = open_app(browser, url, errors)
 
         # --- Project > Import map layer…
         page.click("#project-menu summary")
