@@ -71,16 +71,12 @@ def surface_area(polygon, terrain: Terrain) -> tuple[float, float, float]:
 def mask_geometry(path, crs=None):
     """The seen cells (value 1) of a uint8 viewshed raster as one (Multi)Polygon, in the
     raster's CRS, or transformed to ``crs`` (pyproj) when both are known and differ."""
-    import rasterio
-    from rasterio.errors import RasterioError, RasterioIOError
+    from rasterio.errors import RasterioError
     from rasterio.features import shapes
 
-    try:
-        src = rasterio.open(path)
-    except RasterioIOError as exc:
-        raise InputError(f"{path}: not a readable raster ({str(exc).splitlines()[0]})") \
-            from None
-    with src:
+    from .io import open_raster
+
+    with open_raster(path) as src:
         try:
             data = src.read(1)
         except RasterioError as exc:

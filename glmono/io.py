@@ -1,4 +1,4 @@
-"""Output files that are never left half written.
+"""Input rasters opened with one-line errors, and output files never left half written.
 
 Every product glmono writes goes to a temporary name in the destination folder (same
 extension, so GDAL and OGR pick the same driver) and is renamed over the destination only
@@ -14,6 +14,20 @@ import uuid
 from pathlib import Path
 
 from .errors import InputError
+
+
+def open_raster(path: str | os.PathLike):
+    """rasterio.open an input raster; InputError naming the file (with GDAL's first line)
+    when it cannot be opened. DEMs have their own opener (terrain.open_dem)."""
+    import rasterio
+    from rasterio.errors import RasterioIOError
+
+    name = os.fspath(path)
+    try:
+        return rasterio.open(name)
+    except RasterioIOError as exc:
+        raise InputError(f"{name}: not a readable raster ({str(exc).splitlines()[0]})") \
+            from None
 
 
 def check_output(path: str | os.PathLike, overwrite: bool = True) -> Path:

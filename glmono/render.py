@@ -109,17 +109,12 @@ def read_drape(path, lut: Lut, dem_crs_wkt: str) -> np.ndarray:
 
     The raster may be in any CRS (transformed with pyproj); 1 band → grey, ≥ 3 → RGB.
     """
-    import rasterio
     from pyproj import CRS, Transformer
-    from rasterio.errors import RasterioIOError
+
+    from .io import open_raster
 
     name = os.fspath(path)
-    try:
-        src = rasterio.open(name)
-    except RasterioIOError as exc:
-        raise InputError(f"{name}: not a readable raster ({str(exc).splitlines()[0]})") \
-            from None
-    with src:
+    with open_raster(name) as src:
         if src.crs is None:
             raise InputError(f"{name}: the drape raster has no CRS")
         t = src.transform
