@@ -440,10 +440,10 @@ class SamplingMap:
                 TopDownPass(scene, camera, depth, coords, resampling, max_distance) as td:
             for c0, r0, w, h in grid.tiles(tile_size or tile_size_for()):
                 tile = td.render(grid, (c0, r0, w, h))
-                rr, cc = np.nonzero(tile.info[..., 0] > 0.5)
+                rr, cc = np.nonzero(tile.seen)
                 cells.append(((rr + r0) * grid.width + cc + c0).astype(np.int64))
-                us.append(tile.color[rr, cc, 0].copy())
-                vs.append(tile.color[rr, cc, 1].copy())
+                us.append(tile.bands[0][rr, cc])
+                vs.append(tile.bands[1][rr, cc])
         return cls(grid, np.concatenate(cells), np.concatenate(us), np.concatenate(vs),
                    resampling, (W, H))
 

@@ -52,6 +52,13 @@ class OutputGrid:
             for c0 in range(0, self.width, tile):
                 yield c0, r0, min(tile, self.width - c0), min(tile, self.height - r0)
 
+    def strips(self, cells: int, max_width: int):
+        """Windows (0, row0, width, h) of whole rows, about ``cells`` cells each (an even
+        number of rows, at least 2, like :meth:`tiles`, at most ``max_width``)."""
+        rows = max(2, min(max_width, int(cells) // self.width) // 2 * 2)
+        for r0 in range(0, self.height, rows):
+            yield 0, r0, self.width, min(rows, self.height - r0)
+
 
 def _snap(value: float, origin: float, step: float, up: bool) -> float:
     k = (value - origin) / step

@@ -31,6 +31,8 @@ log = logging.getLogger("glmono")
 BYTES_PER_CELL = 64
 DEFAULT_MEMORY = 4096 * 1024 * 1024
 QUALITY_BANDS = ("distance_m", "incidence_deg", "pixel_ground_size_m")
+#: grids up to this many columns render in strips of whole rows (one GL target wide)
+STRIP_MAX_WIDTH = 16384
 
 
 @dataclass(frozen=True)
@@ -114,11 +116,76 @@ def _scale(values: np.ndarray, dtype: np.dtype) -> np.ndarray:
     return values.astype(dtype)
 
 
+def ortho_windows(grid: OutputGrid, tile_size: int | None = None) -> list:
+    """The windows (col0, row0, w, h) the orthophoto of ``grid`` is rendered in: strips
+    of whole rows of about tile_size**2 cells (default tile_size_for()), which read back
+    straight into band-planar arrays; squares of tile_size for grids wider than one GL
+    target (STRIP_MAX_WIDTH)."""
+    tile_size = tile_size or tile_size_for()
+    if grid.width > STRIP_MAX_WIDTH:
+        return list(grid.tiles(tile_size))
+    return list(grid.strips(tile_size * tile_size, STRIP_MAX_WIDTH))
+
+
+def _ortho_tiles(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
+                 resampling: str, max_distance, quality: bool, tile_size, progress, scene,
+                 photo_tile, data: np.ndarray | None = None, seen: np.ndarray | None = None):
+    """Render ``grid`` window by window (:func:`ortho_windows`); yields (window, data,
+    seen, photo_alpha, quality): data (colour bands, h, w) in the photo dtype, seen (h, w)
+    bool, photo_alpha (h, w) the photo's own alpha band where seen (0 elsewhere) or None,
+    quality (3, h, w) float32 NaN where not seen, or None.
+
+    data, seen : optional arrays for the whole grid ((bands, rows, cols) photo dtype and
+    (rows, cols) bool) that windows are rendered into (whole-row windows of 8-bit photos
+    read straight into them); the yielded data and seen are then views of them.
+    """
+    import contextlib
+
+    from .gl.passes import Scene
+    from .gl.topdown import DepthView, TopDownPass, photo_tile_layout
+
+    check_photo_size(photo, camera.image_size)
+    n = photo.color_bands
+    dtype = photo.dtype
+    windows = ortho_windows(grid, tile_size)
+    own = Scene.create(terrain, origin=camera.center) if scene is None else None
+    layout = photo_tile_layout(*camera.image_size, photo_tile)
+    with own or contextlib.nullcontext(), DepthView(own or scene, camera, layout) as depth, \
+            TopDownPass(own or scene, camera, depth, photo, resampling, max_distance,
+                        quality=quality) as td:
+        direct = td.band_dtype == dtype  # bands read back in the photo's own type
+        for window in windows:
+            c0, r0, w, h = window
+            rows = (slice(r0, r0 + h), slice(c0, c0 + w))
+            whole_rows = c0 == 0 and w == grid.width
+            d = data[(slice(None),) + rows] if data is not None else np.empty((n, h, w), dtype)
+            s = seen[rows] if seen is not None and whole_rows else None
+            outs = [d[b] if direct and d[b].flags.c_contiguous else None for b in range(n)]
+            tile = td.render(grid, window, outs + [None] * (td.bands - n), s)
+            for b in range(n):
+                if tile.bands[b] is not outs[b]:
+                    d[b] = _scale(tile.bands[b], dtype)
+            if seen is not None and s is None:
+                seen[rows] = tile.seen
+            palpha = _scale(tile.bands[n], dtype) if photo.has_alpha else None
+            q = None
+            if quality:
+                q = np.where(tile.seen[None], tile.quality[..., :3].transpose(2, 0, 1),
+                             np.nan).astype(np.float32)
+            vis = tile.seen
+            del tile  # not kept alive while the next window renders
+            if progress is not None:
+                progress(1)
+            yield window, d, vis, palpha, q
+            del d, vis, palpha, q
+
+
 def iter_ortho(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
                resampling: str = "bilinear", max_distance: float | None = None,
                quality: bool = False, tile_size: int | None = None, progress=None,
                scene=None, photo_tile: int | None = None):
-    """Render ``grid`` tile by tile; yields (window, data, alpha, quality).
+    """Render ``grid`` window by window (:func:`ortho_windows`); yields (window, data,
+    alpha, quality).
 
     scene : an existing passes.Scene of ``terrain`` made with the camera's centre as its
     origin (``Scene.create(terrain, origin=camera.center)``); reused, not released.
@@ -130,41 +197,19 @@ def iter_ortho(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
     photo fits a GL texture (16384 px), else the largest tiles. Tiled and untiled give the
     same orthophoto (area sampling: up to footprints of PHOTO_TILE_MARGIN photo pixels).
     """
-    import contextlib
-
-    from .gl.passes import Scene
-    from .gl.topdown import DepthView, TopDownPass, photo_tile_layout
-
-    check_photo_size(photo, camera.image_size)
-    tile_size = tile_size or tile_size_for()
-    n = photo.color_bands
     dtype = photo.dtype
     amax = np.iinfo(dtype).max if dtype.kind == "u" else 1.0
-    tiles = list(grid.tiles(tile_size))
-    own = Scene.create(terrain, origin=camera.center) if scene is None else None
-    layout = photo_tile_layout(*camera.image_size, photo_tile)
-    with own or contextlib.nullcontext(), DepthView(own or scene, camera, layout) as depth, \
-            TopDownPass(own or scene, camera, depth, photo, resampling, max_distance,
-                        quality=quality) as td:
-        for window in tiles:
-            tile = td.render(grid, window)
-            seen = tile.info[..., 0] > 0.5
-            data = _scale(tile.color[..., :n], dtype).transpose(2, 0, 1)
-            if photo.has_alpha:
-                alpha = np.where(seen, _scale(tile.color[..., n], dtype), 0).astype(dtype)
-            else:  # (no int64 temporaries: this runs on every output cell)
-                alpha = seen.astype(dtype)
-                alpha *= amax
-            q = None
-            if quality:
-                q = np.where(seen[None], tile.info[..., 1:].transpose(2, 0, 1),
-                             np.nan).astype(np.float32)
-            data = np.ascontiguousarray(data)
-            del tile, seen  # not kept alive while the next tile renders
-            if progress is not None:
-                progress(1)
-            yield window, data, alpha, q
-            del data, alpha, q
+    for window, data, seen, palpha, q in _ortho_tiles(
+            photo, camera, terrain, grid, resampling, max_distance, quality, tile_size,
+            progress, scene, photo_tile):
+        if palpha is not None:
+            alpha = palpha
+        else:  # (no int64 temporaries: this runs on every output cell)
+            alpha = seen.astype(dtype)
+            alpha *= amax
+        del seen
+        yield window, data, alpha, q
+        del data, alpha, q
 
 
 def orthorectify(photo: Photo, camera: Camera, terrain: Terrain, res=None, bounds=None,
@@ -173,14 +218,15 @@ def orthorectify(photo: Photo, camera: Camera, terrain: Terrain, res=None, bound
                  photo_tile: int | None = None) -> Ortho:
     """The orthophoto of ``photo`` in memory (see module docstring and :class:`Ortho`)."""
     grid = ortho_grid(camera, terrain, res, bounds, max_distance)
-    data = np.zeros((photo.color_bands, grid.height, grid.width), photo.dtype)
-    alpha = np.zeros((grid.height, grid.width), bool)
+    # every cell is written by exactly one window
+    data = np.empty((photo.color_bands, grid.height, grid.width), photo.dtype)
+    alpha = np.empty((grid.height, grid.width), bool)
     qual = np.full((3, grid.height, grid.width), np.nan, np.float32) if quality else None
-    for (c0, r0, w, h), d, a, q in iter_ortho(photo, camera, terrain, grid, resampling,
-                                              max_distance, quality, tile_size,
-                                              photo_tile=photo_tile):
-        data[:, r0:r0 + h, c0:c0 + w] = d
-        alpha[r0:r0 + h, c0:c0 + w] = a > 0
+    for (c0, r0, w, h), _, seen, palpha, q in _ortho_tiles(
+            photo, camera, terrain, grid, resampling, max_distance, quality, tile_size,
+            None, None, photo_tile, data=data, seen=alpha):
+        if palpha is not None:
+            seen &= palpha > 0
         if q is not None:
             qual[:, r0:r0 + h, c0:c0 + w] = q
     return Ortho(data, alpha, grid, terrain.crs, photo.band_names[:photo.color_bands], qual)
@@ -232,7 +278,7 @@ def write_ortho(path, photo: Photo, camera: Camera, terrain: Terrain, res=None,
     n = photo.color_bands
     names = photo.band_names[:n]
     ci = [getattr(ColorInterp, b) for b in names] + [ColorInterp.alpha]
-    tiles = len(list(grid.tiles(tile_size or tile_size_for())))
+    tiles = len(ortho_windows(grid, tile_size))
     with contextlib.ExitStack() as stack:
         tmp = stack.enter_context(atomic_path(path, overwrite=overwrite))
         plain = tmp.with_name(tmp.stem + ".plain.tif") if cog else tmp

@@ -29,7 +29,7 @@ def visible_cells(camera: Camera, terrain: Terrain, max_distance: float | None =
     scene, depth : an existing passes.Scene of ``terrain`` and topdown.DepthView of the
     camera (reused when given).
     """
-    from .gl.passes import Scene
+    from .gl.passes import MAX_TILE, Scene
     from .gl.topdown import DepthView, TopDownPass
 
     rows, cols = terrain.shape
@@ -42,9 +42,8 @@ def visible_cells(camera: Camera, terrain: Terrain, max_distance: float | None =
         out = np.zeros((rows, cols), bool)
         try:
             with TopDownPass(scene, camera, depth, max_distance=max_distance) as td:
-                for c0, r0, w, h in grid.tiles(tile_size):
-                    tile = td.render(grid, (c0, r0, w, h))
-                    out[r0:r0 + h, c0:c0 + w] = tile.info[..., 0] > 0.5
+                for c0, r0, w, h in grid.strips(tile_size * tile_size, MAX_TILE):
+                    td.render(grid, (c0, r0, w, h), out_seen=out[r0:r0 + h])
         finally:
             if own_depth:
                 depth.release()

@@ -49,7 +49,8 @@ vec3 cam_image_h(vec3 pc) {
 // pixel looks (the position is then meaningless but finite where pc.z != 0). For passes
 // that only need points seen in the frame: one branch-free evaluation of the model.
 vec2 cam_image_exact(vec3 pc, out bool inside) {
-    inside = pc.z > 0.0 && length(pc.xy) < cam_radial.w * pc.z;
-    vec2 xd = cam_distort(pc.xy / pc.z);
+    float rl_z = cam_radial.w * pc.z;
+    inside = pc.z > 0.0 && dot(pc.xy, pc.xy) < rl_z * rl_z;
+    vec2 xd = cam_distort(pc.xy * (1.0 / pc.z));
     return vec2(cam_K.x * xd.x + cam_K.z, cam_K.y * xd.y + cam_K.w);
 }

@@ -7,26 +7,39 @@
 // No mesh is rasterised: one triangle covers the tile and each fragment computes the
 // exact mesh point at its cell centre from the four heights around it (rasterising the
 // DEM's triangles top-down gives the same points and costs far more on llvmpipe).
+// llvmpipe runs every fragment through every instruction (both sides of branches, and
+// on after a discard), so the pass's speed is its instruction count: the affine maps
+// from the cell index are precomputed (glmono/gl/topdown.py), there are no divisions
+// by uniforms, and choices fixed for a pass are compile-time variants.
 //
-// Compile-time variants: RESAMPLING (0 nearest, 1 bilinear, 2 area: mipmaps + gradients)
-// and QUALITY (1: fill info.yzw).
-// Outputs: color = photo sample, alpha = seen (times the photo's own alpha); info =
-// (seen 0/1, distance to the camera in metres, incidence angle in degrees from the
-// surface normal, ground size of a photo pixel in metres); all 0 where there is no DEM.
+// Compile-time variants: RESAMPLING (0 nearest, 1 bilinear, 2 area: mipmaps + gradients),
+// BANDS (0 to 4: the photo's bands, 0 = visibility alone), QUALITY (1: the info target),
+// PHOTO_TILED (1: the photo is split into several textures, see own_rect) and MAX_DIST
+// (1: a horizontal distance limit).
+// Outputs, one single-channel target per band so that they read back straight into
+// band-planar arrays: band[0 .. BANDS-1] = the photo sample where seen, else 0;
+// seen = 1/255 where seen, else 0 (an R8 target reads back as bytes 0/1: a bool array);
+// info (QUALITY) = (distance to the camera in metres, incidence angle in degrees from
+// the surface normal, ground size of a photo pixel in metres, 0); all 0 without DEM.
+//
+// A cell is addressed by cellc = (col, row) + 0.5 in the output grid: exact in float,
+// and independent of the tile, so that tiles have no seams.
 
 #include "camera.glsl"
 
 uniform sampler2D heights;     // RG32F (cols x rows): height - origin z in .r; NaN = hole
-uniform vec2 grid_origin;      // centre of DEM cell (0, 0) relative to the local origin
-uniform vec2 grid_step;        // (dx, -dy)
+uniform vec2 heights_inv_size; // 1 / (cols, rows)
 uniform int grid_cols;
 uniform int grid_rows;
-uniform vec2 out_origin;       // output grid: (left, top) edges relative to the origin
+uniform vec2 grid_step;        // DEM cell step (dx, -dy), metres
+uniform vec4 cell_to_grid;     // fractional DEM (col, row) of a cell: cellc * .xy + .zw
+uniform vec4 cell_to_d;        // cell centre xy - camera xy, metres: cellc * .xy + .zw
 uniform vec2 out_res;          // output cell size (x, y), metres, both positive
 uniform ivec2 tile_offset;     // (col, row) of the tile's top-left cell in the output grid
 
 #if defined VERTEX_SHADER
-// one triangle covering the whole tile: every output cell gets exactly one fragment
+// one triangle covering the tile: every output cell gets exactly one fragment (drawn
+// once per scissor rectangle: the bins that may hold a seen cell, glmono/frustum.py)
 void main() {
     vec2 p = vec2(float((gl_VertexID << 1) & 2), float(gl_VertexID & 2));
     gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0);
@@ -34,18 +47,18 @@ void main() {
 #endif
 
 #if defined FRAGMENT_SHADER
-float h_at(ivec2 cr) { return texelFetch(heights, cr, 0).r; }
-
-// The mesh point at world xy (the triangles of glmono/terrain.py, the same formula as
-// Terrain.height_at): false outside the mesh or in a hole. Outside, z continues the
-// nearest block's plane, so that screen-space derivatives stay smooth at the DEM's edge.
-// normal: the triangle's unit normal.
-bool surface_at(vec2 xy, out float z, out vec3 normal) {
-    vec2 f = (xy - grid_origin) / grid_step;            // fractional (col, row) of centres
+// The mesh point at fractional DEM (col, row) f (the triangles of glmono/terrain.py, the
+// same formula as Terrain.height_at): z relative to the origin; false outside the mesh
+// or in a hole. Outside, z continues the nearest block's plane, so that screen-space
+// derivatives stay smooth at the DEM's edge. normal: the triangle's unit normal.
+bool surface_at(vec2 f, out float z, out vec3 normal) {
     ivec2 rc = clamp(ivec2(floor(f)), ivec2(0), ivec2(grid_cols - 2, grid_rows - 2));
-    vec2 ab = f - vec2(rc);                              // a east, b south in the block
-    float z00 = h_at(rc), z01 = h_at(rc + ivec2(1, 0));
-    float z10 = h_at(rc + ivec2(0, 1)), z11 = h_at(rc + ivec2(1, 1));
+    vec2 rcf = vec2(rc);
+    vec2 ab = f - rcf;                                   // a east, b south in the block
+    // the four heights in one gather (the 2x2 texels around the corner they share):
+    // .w = (c, r), .z = (c + 1, r), .x = (c, r + 1), .y = (c + 1, r + 1)
+    vec4 g = textureGather(heights, (rcf + 1.0) * heights_inv_size, 0);
+    float z00 = g.w, z01 = g.z, z10 = g.x, z11 = g.y;
     bool lower = ab.y >= ab.x;                           // half 0: (r,c), (r+1,c), (r+1,c+1)
     float za = lower ? z11 - z10 : z01 - z00;            // dz per column step
     float zb = lower ? z10 - z00 : z11 - z01;            // dz per row step (south)
@@ -57,71 +70,78 @@ bool surface_at(vec2 xy, out float z, out vec3 normal) {
 }
 
 uniform sampler2D depth_map;   // depth texture of depth_tile: z_cam / far_m, 1 = nothing
+uniform vec4 depth_st;         // photo pixel (i, j) -> gather coordinates of the 2x2
+                               // texels from it: (i, j) * .xy + .zw
 uniform float far_m;
 uniform sampler2D photo;       // photo texture of photo_tile (normalized or float), mipmapped
+uniform vec4 photo_st;         // photo position uv -> texture coordinates: uv * .xy + .zw
 uniform vec2 photo_size;       // W, H
-// photo tiling (photos past the GL size limit, or a memory budget): the photo texture
-// holds photo pixels photo_tile.xy .. photo_tile.xy + photo_tile.zw - 1; this pass
-// writes only the points that project into own_rect (u_lo, v_lo, u_hi, v_hi: lo <= uv <
-// hi), plus, when own_outside, those outside the frame or behind the camera
+// the photo texture holds photo pixels photo_tile.xy .. photo_tile.xy + photo_tile.zw - 1
 uniform ivec4 photo_tile;
-uniform ivec4 depth_tile;      // the photo pixels depth_map holds (u0, v0, w, h)
+#if PHOTO_TILED
+// photo tiling (photos past the GL size limit, or a memory budget): this pass writes only
+// the points that project into own_rect (u_lo, v_lo, u_hi, v_hi: lo <= uv < hi), plus,
+// when own_outside, those outside the frame or behind the camera
 uniform vec4 own_rect;
 uniform bool own_outside;
-uniform float max_dist;        // horizontal distance limit in metres (<= 0: none)
+#endif
+#if MAX_DIST
+uniform float max_dist;        // horizontal distance limit in metres
+#endif
 uniform vec2 vis_tol;          // visibility tolerance: metres + fraction of z_cam
 
-layout(location = 0) out vec4 color;
-layout(location = 1) out vec4 info;
-
-float depth_at(ivec2 p) {
-    ivec2 wh = ivec2(photo_size);
-    if (p.x < 0 || p.y < 0 || p.x >= wh.x || p.y >= wh.y) return -1.0;
-    ivec2 q = clamp(p - depth_tile.xy, ivec2(0), depth_tile.zw - 1);
-    float d = texelFetch(depth_map, q, 0).r;
-    return d < 1.0 ? d * far_m : -1.0;   // -1 = the pixel sees no terrain
-}
+#if BANDS > 0
+layout(location = 0) out float band[BANDS];   // locations 0 .. BANDS - 1
+#endif
+layout(location = BANDS) out float seen_out;
+#if QUALITY
+layout(location = BANDS + 1) out vec4 info;
+#endif
 
 void main() {
-    ivec2 cell = tile_offset + ivec2(gl_FragCoord.xy);
-    vec2 xy = out_origin + (vec2(cell) + 0.5) * vec2(out_res.x, -out_res.y);
+    vec2 cellc = vec2(tile_offset) + gl_FragCoord.xy;
     float z;
     vec3 v_normal;
-    bool on_dem = surface_at(xy, z, v_normal);
-    vec3 p = vec3(xy, z);
-    vec3 pc = cam_R * (cam_apparent(p) - cam_C);
+    bool on_dem = surface_at(cellc * cell_to_grid.xy + cell_to_grid.zw, z, v_normal);
+    vec2 d = cellc * cell_to_d.xy + cell_to_d.zw;       // horizontal, from the camera
+    // camera frame (curvature: the apparent height, camera.glsl's cam_apparent)
+    vec3 pc = cam_R * vec3(d, z - cam_curv * dot(d, d) - cam_C.z);
     bool in_model;
     vec2 uv = cam_image_exact(pc, in_model);
-    vec2 st = (uv - vec2(photo_tile.xy) + 0.5) / vec2(photo_tile.zw);   // in the tile
+    vec2 st = uv * photo_st.xy + photo_st.zw;            // in the photo texture
 #if RESAMPLING == 2 || QUALITY
     // derivatives in uniform control flow: photo pixels per output cell
     vec2 st_dx = dFdx(st), st_dy = dFdy(st);
 #endif
     bool inframe = in_model && uv.x >= -0.5 && uv.y >= -0.5 && uv.x <= photo_size.x - 0.5
                    && uv.y <= photo_size.y - 0.5;
-    vec2 dxy = p.xy - cam_C.xy;
-    bool near_enough = max_dist <= 0.0 || dot(dxy, dxy) <= max_dist * max_dist;
     // Reference depth: the nearest pixel's, or the bilinear one when larger (smooth
     // surfaces at grazing angles). A nearest pixel that sees no terrain has nothing in
-    // front of the point (it lies on a skyline or in a sub-pixel sliver): seen. (No
-    // branches around texture reads: llvmpipe would run them for every fragment anyway.)
-    ivec2 i0 = ivec2(floor(uv));
-    vec2 fr = uv - vec2(i0);
-    float d00 = depth_at(i0), d10 = depth_at(i0 + ivec2(1, 0));
-    float d01 = depth_at(i0 + ivec2(0, 1)), d11 = depth_at(i0 + ivec2(1, 1));
+    // front of the point (it lies on a skyline or in a sub-pixel sliver): seen. The 2x2
+    // pixels come in one gather (.w = (i, j), .z = (i + 1, j), .x = (i, j + 1), .y =
+    // (i + 1, j + 1)); the depth texture holds the fragment's own photo tile and a margin
+    // around it, which covers them for every fragment that is kept.
+    vec2 i0 = floor(uv);
+    vec2 fr = uv - i0;
+    vec4 g = textureGather(depth_map, i0 * depth_st.xy + depth_st.zw, 0);
+    vec4 dq = mix(vec4(-1.0), g * far_m, lessThan(g, vec4(1.0)));   // -1: no terrain
+    float d00 = dq.w, d10 = dq.z, d01 = dq.x, d11 = dq.y;
     float ref = fr.y < 0.5 ? (fr.x < 0.5 ? d00 : d10) : (fr.x < 0.5 ? d01 : d11);
     bool skyline = min(min(d00, d10), min(d01, d11)) < 0.0;  // do not blend the sky in
     if (!skyline) ref = max(ref, mix(mix(d00, d10, fr.x), mix(d01, d11, fr.x), fr.y));
-    bool seen = inframe && near_enough
+    bool seen = inframe && on_dem
                 && (ref < 0.0 || pc.z <= ref + vis_tol.x + vis_tol.y * pc.z);
+#if MAX_DIST
+    seen = seen && dot(d, d) <= max_dist * max_dist;
+#endif
     // one texture read per fragment; at skylines the nearest texel (read at its centre,
     // where the linear filter returns it exactly), so no sky is blended in
-    ivec2 q = clamp(ivec2(floor(uv + 0.5)), ivec2(0), ivec2(photo_size) - 1);
-    q = clamp(q - photo_tile.xy, ivec2(0), photo_tile.zw - 1);          // in the tile
-    vec2 st_q = (vec2(q) + 0.5) / vec2(photo_tile.zw);
+    vec2 st_q = floor(uv + 0.5) * photo_st.xy + photo_st.zw;
 #if RESAMPLING == 0
-    vec4 c = texelFetch(photo, q, 0);
+    ivec2 q = clamp(ivec2(floor(uv + 0.5)), ivec2(0), ivec2(photo_size) - 1);
+    vec4 c = texelFetch(photo, clamp(q - photo_tile.xy, ivec2(0), photo_tile.zw - 1), 0);
 #elif RESAMPLING == 1
+    // (the sampler clamps to the texture: the frame's edges need no clamps here)
     vec4 c = textureLod(photo, skyline ? st_q : st, 0.0);
 #else
     // a helper fragment of the quad behind the camera has no footprint: level 0
@@ -129,22 +149,25 @@ void main() {
     vec4 c = textureGrad(photo, skyline ? st_q : st,
                          flat_ ? vec2(0.0) : st_dx, flat_ ? vec2(0.0) : st_dy);
 #endif
+#if PHOTO_TILED
     bool owned = inframe ? all(greaterThanEqual(uv, own_rect.xy)) && all(lessThan(uv, own_rect.zw))
                          : own_outside;
     if (!owned) discard;
-    seen = seen && on_dem;
-    color = seen ? c : vec4(0.0);
+#endif
+    c = seen ? c : vec4(0.0);
+#if BANDS > 0
+    for (int i = 0; i < BANDS; i++) band[i] = c[i];
+#endif
+    seen_out = seen ? 1.0 / 255.0 : 0.0;
 #if QUALITY
     vec2 du = dFdx(uv), dv = dFdy(uv);
     float px_per_cell = abs(du.x * dv.y - du.y * dv.x);
-    vec3 ray = p - vec3(cam_C.xy, cam_C.z);
+    vec3 ray = vec3(d, z - cam_C.z);
     float dist = length(ray);
     float cosi = clamp(dot(-ray / dist, v_normal), -1.0, 1.0);
     float ground = px_per_cell > 0.0 && !isinf(px_per_cell)
                    ? sqrt(out_res.x * out_res.y / px_per_cell) : 0.0;
-    info = on_dem ? vec4(seen ? 1.0 : 0.0, dist, degrees(acos(cosi)), ground) : vec4(0.0);
-#else
-    info = vec4(seen ? 1.0 : 0.0, 0.0, 0.0, 0.0);
+    info = on_dem ? vec4(dist, degrees(acos(cosi)), ground, 0.0) : vec4(0.0);
 #endif
 }
 #endif

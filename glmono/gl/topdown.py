@@ -18,9 +18,10 @@ import numpy as np
 
 from ..camera import Camera
 from ..errors import InputError
+from ..frustum import view_blocks
 from ..grids import OutputGrid
 from .context import GLResources
-from .passes import MAX_TILE, VIEW_MARGIN, Scene, ViewPass, sub_tiles, view_tiles
+from .passes import MAX_TILE, VIEW_MARGIN, Scene, ViewPass, _set, sub_tiles, view_tiles
 from .programs import build_program
 
 GL_NEAREST = 0x2600
@@ -46,17 +47,18 @@ def visibility_tolerance(cell_size: float, depth):
 class TopDownTile:
     """One rendered tile of the output grid (rows north to south).
 
-    color : (h, w, bands) photo sample (the photo's bands, 4 for RGB), 0 where not seen:
-        uint8 for 8-bit photos (the sample itself), else float32 normalized to [0, 1] for
-        integer photos (value / dtype max) or the float value.
-    info : (h, w, 4) float32 with quality (else (h, w, 1)) = seen (1/0), distance to the
-        camera (m), incidence angle (degrees from the surface normal), ground size of a
-        photo pixel (m: square root of the map area one photo pixel covers). All 0 where
-        there is no DEM.
+    bands : one (h, w) array per photo band (none for visibility alone), 0 where not
+        seen: uint8 for 8-bit photos (the sample itself), else float32 normalized to
+        [0, 1] for integer photos (value / dtype max) or the float value.
+    seen : (h, w) bool, True = seen.
+    quality : (h, w, 4) float32 distance to the camera (m), incidence angle (degrees
+        from the surface normal), ground size of a photo pixel (m: square root of the map
+        area one photo pixel covers), 0; all 0 where there is no DEM. None unless asked.
     """
 
-    color: np.ndarray
-    info: np.ndarray
+    bands: tuple[np.ndarray, ...]
+    seen: np.ndarray
+    quality: np.ndarray | None = None
 
 
 #: photo pixels around a photo tile's own region that its textures also hold (bilinear
@@ -118,6 +120,7 @@ class DepthView(GLResources):
             for view in self.views:
                 tex = vp.render_depth(camera, *view, margin=VIEW_MARGIN)
                 tex.compare_func = ""
+                tex.repeat_x = tex.repeat_y = False
                 tex.filter = (GL_NEAREST, GL_NEAREST)
                 self.textures.append(tex)
 
@@ -181,21 +184,20 @@ class TopDownPass(GLResources):
 
     def __init__(self, scene: Scene, camera: Camera, depth: DepthView, photo=None,
                  resampling: str = "bilinear", max_distance: float | None = None,
-                 quality: bool = False):
+                 quality: bool = False, cull: bool = True):
         if resampling not in RESAMPLING:
             raise InputError(f"--resampling: unknown method {resampling!r} "
                              f"(choose {', '.join(RESAMPLING)})")
         ctx = scene.ctx
         self.ctx, self.scene, self.camera, self.depth = ctx, scene, camera, depth
         self.quality = quality
-        self.prog = build_program(ctx, "topdown.glsl", {"RESAMPLING": RESAMPLING[resampling],
-                                                        "QUALITY": int(quality)})
-        self.vao = ctx.vertex_array(self.prog, [])
+        self._window_targets = None
         mip = resampling == "area"
+        has_photo = photo is not None
         if photo is None:
             photo = np.zeros((1, 1, 1), np.uint8)
             self.photos = [photo_texture(ctx, photo, mip)] * len(depth.tiles)
-            self._objects = [self.photos[0], self.vao, self.prog]
+            self._objects = [self.photos[0]]
         else:
             if isinstance(photo, np.ndarray):
                 def region(u0, v0, w, h):
@@ -203,48 +205,89 @@ class TopDownPass(GLResources):
             else:  # a glmono.photo Photo or PhotoFile: read one photo tile at a time
                 region = photo.region
             self.photos = []
-            self._objects = [self.vao, self.prog]
+            self._objects = []
             for t in depth.tiles:
                 tex = photo_texture(ctx, region(*t.region), mip)
                 self.photos.append(tex)
-                self._objects.insert(0, tex)
+                self._objects.append(tex)
         bands = photo.shape[2] if isinstance(photo, np.ndarray) else len(photo.band_names)
-        # 8-bit photos render into an 8-bit target (a quarter of the read-back), and the
-        # target has the photo's own bands (1, 2 or 4: RGB targets are not renderable
-        # everywhere), not always 4: a gray scan reads back a quarter as much
-        self.color_dtype = "f1" if photo.dtype == np.uint8 else "f4"
-        self.color_bands = 4 if bands == 3 else bands
-        prog = self.prog
-        scene.set_camera_uniforms(prog, camera)
-        scene.set_grid_uniforms(prog)
+        #: photo bands rendered (none for visibility alone), one target each: 8-bit
+        #: photos render into 8-bit targets that read back as the samples themselves
+        self.bands = bands if has_photo else 0
+        if self.bands > 4:
+            raise InputError(f"photos with {self.bands} bands are not supported (1 to 4)")
+        self.band_dtype = np.uint8 if photo.dtype == np.uint8 else np.float32
+        tiled = len(depth.tiles) > 1
+        self.prog = prog = build_program(ctx, "topdown.glsl", {
+            "RESAMPLING": RESAMPLING[resampling], "QUALITY": int(quality),
+            "BANDS": self.bands, "PHOTO_TILED": int(tiled),
+            "MAX_DIST": int(bool(max_distance))})
+        self.vao = ctx.vertex_array(prog, [])
+        self._objects += [self.vao, prog]
         t = scene.terrain
+        #: the DEM blocks that may be seen (frustum.view_blocks; None: shade every cell)
+        self.blocks = view_blocks(camera, t, max_distance) if cull else None
+        scene.set_camera_uniforms(prog, camera)
+        rows, cols = t.shape
+        _set(prog, "grid_cols", cols)
+        _set(prog, "grid_rows", rows)
+        _set(prog, "grid_step", (t.dx, -t.dy))
+        _set(prog, "heights_inv_size", (1.0 / cols, 1.0 / rows))
         cell = max(t.dx, t.dy)
-        prog["vis_tol"].value = (TOLERANCE_CELL_FACTOR * cell, TOLERANCE_RELATIVE)
-        prog["far_m"].value = depth.far
-        prog["photo_size"].value = tuple(float(v) for v in camera.image_size)
-        prog["max_dist"].value = float(max_distance) if max_distance else -1.0
-        prog["heights"].value = 0
-        prog["depth_map"].value = 1
-        prog["photo"].value = 2
+        _set(prog, "vis_tol", (TOLERANCE_CELL_FACTOR * cell, TOLERANCE_RELATIVE))
+        _set(prog, "far_m", depth.far)
+        _set(prog, "photo_size", tuple(float(v) for v in camera.image_size))
+        if max_distance:
+            _set(prog, "max_dist", float(max_distance))
+        _set(prog, "heights", 0)
+        _set(prog, "depth_map", 1)
+        _set(prog, "photo", 2)
 
+    def _set_grid(self, grid: OutputGrid) -> None:
+        """The affine maps from cellc = (col, row) + 0.5 of ``grid`` (float64 here)."""
+        t, C = self.scene.terrain, self.camera.center
+        # fractional DEM (col, row) of centres: ((x - x_c0) / dx, (y_c0 - y) / dy)
+        _set(self.prog, "cell_to_grid", (grid.res_x / t.dx, grid.res_y / t.dy,
+                                         (grid.left - (t.x0 + 0.5 * t.dx)) / t.dx,
+                                         ((t.y0 - 0.5 * t.dy) - grid.top) / t.dy))
+        _set(self.prog, "cell_to_d", (grid.res_x, -grid.res_y, grid.left - C[0],
+                                      grid.top - C[1]))
+        _set(self.prog, "out_res", (grid.res_x, grid.res_y))
 
-    def render(self, grid: OutputGrid, window) -> TopDownTile:
+    def _set_photo_tile(self, k: int) -> None:
+        """Uniforms of photo tile k: its texture's region and the depth texture's."""
+        prog, t = self.prog, self.depth.tiles[k]
+        (u0, v0, tw, th), (ru0, rv0, rw, rh) = t.own, t.region
+        _set(prog, "photo_tile", t.region)
+        _set(prog, "photo_st", (1.0 / rw, 1.0 / rh, (0.5 - ru0) / rw, (0.5 - rv0) / rh))
+        du0, dv0, dw, dh = self.depth.texture_rect(t.view)
+        _set(prog, "depth_st", (1.0 / dw, 1.0 / dh, (1.0 - du0) / dw, (1.0 - dv0) / dh))
+        if len(self.depth.tiles) > 1:
+            W, H = self.camera.image_size
+            inf = 1e30
+            _set(prog, "own_rect", (-inf if u0 == 0 else u0 - 0.5,
+                                    -inf if v0 == 0 else v0 - 0.5,
+                                    inf if u0 + tw >= W else u0 + tw - 0.5,
+                                    inf if v0 + th >= H else v0 + th - 0.5))
+            _set(prog, "own_outside", k == 0)
+
+    def render(self, grid: OutputGrid, window, out_bands=None,
+               out_seen: np.ndarray | None = None) -> TopDownTile:
         """Render window (col0, row0, w, h) of ``grid`` (w, h <= 16384).
 
         Each output cell centre takes the exact mesh point under it (on the DEM's own
         grid: the cell's height itself).
+        out_bands : optional sequence of ``self.bands`` C-contiguous (h, w) arrays of
+        ``self.band_dtype`` (or None entries) that bands are read straight into (views of
+        the final band-planar output: no copies); out_seen : the same for ``seen``, bool.
         """
         c0, r0, w, h = window
         if w > MAX_TILE or h > MAX_TILE:
             raise ValueError("tile larger than the GL limit")
         ctx, scene, prog = self.ctx, self.scene, self.prog
-        origin = scene.origin
-        prog["out_origin"].value = (grid.left - origin[0], grid.top - origin[1])
-        prog["out_res"].value = (grid.res_x, grid.res_y)
-        prog["tile_offset"].value = (c0, r0)
-        color = ctx.texture((w, h), self.color_bands, dtype=self.color_dtype)
-        info = ctx.texture((w, h), 4 if self.quality else 1, dtype="f4")
-        fbo = ctx.framebuffer(color_attachments=[color, info])
+        self._set_grid(grid)
+        _set(prog, "tile_offset", (c0, r0))
+        targets, fbo = self._targets(w, h)
         try:
             fbo.use()
             ctx.viewport = (0, 0, w, h)
@@ -252,25 +295,57 @@ class TopDownPass(GLResources):
             ctx.disable(ctx.DEPTH_TEST)
             ctx.disable(ctx.CULL_FACE)
             scene.heights.use(0)
-            W, H = self.camera.image_size
-            for i, (t, ptex) in enumerate(zip(self.depth.tiles, self.photos, strict=True)):
-                (u0, v0, tw, th), region = t.own, t.region
-                prog["photo_tile"].value = region
-                prog["depth_tile"].value = self.depth.texture_rect(t.view)
-                dtex = self.depth.textures[t.view]
-                inf = 1e30
-                prog["own_rect"].value = (-inf if u0 == 0 else u0 - 0.5,
-                                          -inf if v0 == 0 else v0 - 0.5,
-                                          inf if u0 + tw >= W else u0 + tw - 0.5,
-                                          inf if v0 + th >= H else v0 + th - 0.5)
-                prog["own_outside"].value = i == 0
-                dtex.use(1)
+            # only the bins that may hold a seen cell (the rest stays 0 = not seen)
+            rects = [None] if self.blocks is None else self.blocks.window_rects(grid, window)
+            for k, (t, ptex) in enumerate(zip(self.depth.tiles, self.photos, strict=True)):
+                self._set_photo_tile(k)
+                self.depth.textures[t.view].use(1)
                 ptex.use(2)
-                self.vao.render(mode=ctx.TRIANGLES, vertices=3)
-            out_c = np.frombuffer(color.read(), dtype=np.uint8 if self.color_dtype == "f1"
-                                  else np.float32).reshape(h, w, self.color_bands)
-            out_i = np.frombuffer(info.read(), dtype=np.float32).reshape(h, w, -1)
+                for rect in rects:
+                    fbo.scissor = rect
+                    self.vao.render(mode=ctx.TRIANGLES, vertices=3)
+            fbo.scissor = None
+            outs = list(out_bands or [None] * self.bands) + [out_seen]
+            read = []
+            for tex, out, dtype in zip(targets, outs, [self.band_dtype] * self.bands
+                                       + [np.bool_], strict=False):
+                if out is None:
+                    out = np.empty((h, w), dtype)
+                if out.shape != (h, w) or out.dtype != dtype or not out.flags.c_contiguous:
+                    raise ValueError("out arrays must be C-contiguous (h, w) of the band "
+                                     "type (bool for seen)")
+                tex.read_into(out, alignment=1)
+                read.append(out)
+            quality = None
+            if self.quality:
+                quality = np.frombuffer(targets[-1].read(), np.float32).reshape(h, w, 4)
         finally:
-            for obj in (fbo, color, info):
+            fbo.scissor = None
+        return TopDownTile(tuple(read[:-1]), read[-1], quality)
+
+    def _targets(self, w: int, h: int):
+        """The render targets (one per band, seen, info) and their framebuffer for a
+        w x h window, kept for the next window of the same size."""
+        if self._window_targets is not None and self._window_targets[0] == (w, h):
+            return self._window_targets[1:]
+        self._release_targets()
+        ctx = self.ctx
+        band_dtype = "f1" if self.band_dtype == np.uint8 else "f4"
+        targets = [ctx.texture((w, h), 1, dtype=band_dtype) for _ in range(self.bands)]
+        targets.append(ctx.texture((w, h), 1, dtype="f1"))  # seen: bytes 0/1
+        if self.quality:
+            targets.append(ctx.texture((w, h), 4, dtype="f4"))
+        fbo = ctx.framebuffer(color_attachments=targets)
+        self._window_targets = ((w, h), targets, fbo)
+        return targets, fbo
+
+    def _release_targets(self) -> None:
+        if self._window_targets is not None:
+            _, targets, fbo = self._window_targets
+            for obj in [fbo] + targets:
                 obj.release()
-        return TopDownTile(out_c, out_i)
+            self._window_targets = None
+
+    def release(self) -> None:
+        self._release_targets()
+        super().release()
