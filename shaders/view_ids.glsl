@@ -5,7 +5,7 @@
 // where the triangle spans more than ~2 pixels (only there can the straight edges of the
 // rasterised triangle differ measurably from the curved edges that distortion makes:
 // large_px, from glmono.gl.passes.large_triangle_px);
-// depth = z_cam / far. Variant DEPTH_ONLY (compile-time): the depth alone.
+// depth = z_cam / far.
 // The mesh is drawn instanced, one instance per row of cells (gl_InstanceID = row), with
 // one index buffer shared by all rows: index c < cols is the centre (row, c), index
 // cols + c the centre (row + 1, c); triangle 2 c + half of a row is half `half` of cell
@@ -53,12 +53,6 @@ void main() {
 in float v_depth;
 in vec2 v_ground;
 flat in uint v_row;
-#if defined DEPTH_ONLY
-// the depth map alone (the orthophoto's visibility test): no ids, no footprint
-void main() {
-    gl_FragDepth = clamp(v_depth / far_m, 0.0, 1.0);
-}
-#else
 out uint triangle;
 void main() {
     // ground distance covered by one pixel step here, in the direction where it is
@@ -72,5 +66,4 @@ void main() {
     triangle = (code + 1u) | (large ? 0x80000000u : 0u);
     gl_FragDepth = clamp(v_depth / far_m, 0.0, 1.0);
 }
-#endif
 #endif

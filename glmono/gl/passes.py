@@ -59,9 +59,10 @@ def extension_radius(camera: Camera) -> float:
 
     It lies beyond every ray of the frame (so the frame is rendered with the exact model)
     and inside the fold of the radial function (so the continuation is one-to-one).
+    Finite also without distortion (the continuation is then the pinhole itself): the
+    continuation's float arithmetic overflows for huge radii, and vertices behind the
+    camera, which GL clips, go through it.
     """
-    if not camera.has_distortion:
-        return 1e30
     W, H = camera.image_size
     n = 65
     u = np.concatenate([np.linspace(-0.5, W - 0.5, n), np.full(n, W - 0.5),
@@ -260,16 +261,14 @@ class ViewPass(GLResources):
         self.ctx = ctx
         self.ids_prog = build_program(ctx, "view_ids.glsl")
         self.vao = scene.mesh_vertex_array(self.ids_prog)
-        self._objects = [self.vao, self.ids_prog]
+        self._objects = [self.vao]
         self._refine = None
-        self._depth_prog = self._depth_vao = None
 
     @property
     def refine(self):
         """The refine compute program, compiled on first use."""
         if self._refine is None:
             self._refine = build_compute(self.ctx, "refine.glsl")
-            self._objects.append(self._refine)
         return self._refine
 
     def render_ids(self, camera: Camera, u0: int, v0: int, w: int, h: int,
@@ -287,18 +286,6 @@ class ViewPass(GLResources):
         depth = self.ctx.depth_texture((tw, th))
         self._render(self.ids_prog, self.vao, camera, [ids], depth, u0 - margin, v0 - margin)
         return ids, depth
-
-    def render_depth(self, camera: Camera, u0: int, v0: int, w: int, h: int,
-                     margin: int = 1):
-        """The depth texture alone of :meth:`render_ids` (the same depths, no ids)."""
-        if self._depth_prog is None:
-            self._depth_prog = build_program(self.ctx, "view_ids.glsl", {"DEPTH_ONLY": 1})
-            self._depth_vao = self.scene.mesh_vertex_array(self._depth_prog)
-            self._objects += [self._depth_vao, self._depth_prog]
-        depth = self.ctx.depth_texture((w + 2 * margin, h + 2 * margin))
-        self._render(self._depth_prog, self._depth_vao, camera, [], depth, u0 - margin,
-                     v0 - margin)
-        return depth
 
     def _render(self, prog, vao, camera, colors, depth, x0: int, y0: int) -> None:
         """Draw the mesh into colors + depth, texel (0, 0) = photo pixel (x0, y0)."""

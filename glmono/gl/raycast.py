@@ -54,7 +54,7 @@ class RayCaster(GLResources):
         self.blocks = ctx.texture((tops.shape[1], tops.shape[0]), 1,
                                   data=np.ascontiguousarray(tops).tobytes(), dtype="f4")
         self.blocks.filter = (0x2600, 0x2600)
-        self._objects = [self.blocks, self.prog]
+        self._objects = [self.blocks]
 
     def cast(self, origins, directions, curvature: float = 0.0) -> np.ndarray:
         """Nearest hits of rays origin + t direction (t > 0) on the mesh.

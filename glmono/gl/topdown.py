@@ -1,11 +1,11 @@
 """The top-down pass: orthographic renders of the DEM mesh textured from the photo.
 
-:class:`DepthView` rasterises the mesh from the camera (the view pass's program,
-``view_ids.glsl``, with the full camera model in the vertex shader) into a photo-sized
-depth map of z_cam. :class:`TopDownPass` renders the mesh from above over an output grid
-(``topdown.glsl``): every output cell centre becomes the exact mesh point there, which is
-projected into the photo with distortion and curvature, kept when its z_cam is within the
-visibility tolerance of the depth map, and sampled from the photo texture.
+:class:`DepthView` rasterises the mesh from the camera (a compute shader with the full
+camera model, ``depth_map.glsl``, and the GL rasteriser for its few large triangles) into
+a photo-sized depth map of z_cam. :class:`TopDownPass` renders the mesh from above over
+an output grid (``topdown.glsl``): every output cell centre becomes the exact mesh point
+there, which is projected into the photo with distortion and curvature, kept when its
+z_cam is within the visibility tolerance of the depth map, and sampled from the photo.
 
 All positions sent to GL are relative to the scene's local origin (see passes.Scene).
 """
@@ -20,15 +20,31 @@ from ..camera import Camera
 from ..errors import InputError
 from ..frustum import view_blocks
 from ..grids import OutputGrid
+from ..tessellate import tessellate
 from .context import GLResources
-from .passes import MAX_TILE, VIEW_MARGIN, Scene, ViewPass, _set, sub_tiles, view_tiles
-from .programs import build_program
+from .passes import (
+    MAX_TILE,
+    VIEW_MARGIN,
+    Scene,
+    _set,
+    extension_radius,
+    sub_tiles,
+    view_tiles,
+)
+from .programs import build_compute, build_program
 
 GL_NEAREST = 0x2600
+GL_R32UI = 0x8236
+GL_MIN = 0x8007
+GL_FUNC_ADD = 0x8006
 GL_LINEAR = 0x2601
 GL_LINEAR_MIPMAP_LINEAR = 0x2703
 
 RESAMPLING = {"nearest": 0, "bilinear": 1, "area": 2}
+#: depth map: triangles whose pixel bounding box is larger go to the GL rasteriser
+LARGE_PX = 1024
+#: large triangles the first compute pass can hand over (more: the pass runs again)
+LARGE_CAPACITY = 65536
 _TEXTURE_DTYPES = {np.dtype(np.uint8): "f1", np.dtype(np.uint16): "nu2",
                    np.dtype(np.float32): "f4"}
 
@@ -101,9 +117,10 @@ def photo_tile_layout(width: int, height: int, tile: int | None = None) -> list[
 
 
 class DepthView(GLResources):
-    """The camera's depth map of the mesh (depth textures of z_cam / far), one texture
-    per view tile (passes.view_tiles), each holding its own pixels and VIEW_MARGIN more
-    around them.
+    """The camera's depth map of the mesh (R32F textures of z_cam / far, 1 = no terrain),
+    one texture per view tile (passes.view_tiles), each holding its own pixels and
+    VIEW_MARGIN more around them; rasterised by a compute shader (shaders/depth_map.glsl)
+    plus the GL rasteriser for its few large triangles (shaders/depth_large.glsl).
 
     tiles : the photo tiles (photo_tile_layout) that will read it.
     Use as a context manager; the textures are released on exit.
@@ -116,13 +133,85 @@ class DepthView(GLResources):
         self.near, self.far = scene.depth_range(camera)
         self.textures = []
         self._objects = self.textures
-        with ViewPass(scene) as vp:
-            for view in self.views:
-                tex = vp.render_depth(camera, *view, margin=VIEW_MARGIN)
-                tex.compare_func = ""
+        #: triangles handed over to the GL rasteriser (large, or crossing the near plane)
+        self.large_triangles = 0
+        ctx = scene.ctx
+        cs = build_compute(ctx, "depth_map.glsl")
+        large = build_program(ctx, "depth_large.glsl")
+        count = ctx.buffer(reserve=4)
+        tris = ctx.buffer(reserve=36 * LARGE_CAPACITY)
+        try:
+            scene.set_camera_uniforms(cs, camera)
+            scene.set_grid_uniforms(cs)
+            rows, cols = scene.terrain.shape
+            _set(cs, "heights_inv_size", (1.0 / cols, 1.0 / rows))
+            _set(cs, "near_m", self.near)
+            _set(cs, "far_m", self.far)
+            _set(cs, "heights", 0)
+            _set(cs, "large_px", float(LARGE_PX))
+            _set(large, "far_m", self.far)
+            for k in range(len(self.views)):
+                u0, v0, w, h = self.texture_rect(k)
+                tex = ctx.texture((w, h), 1, dtype="f4")
                 tex.repeat_x = tex.repeat_y = False
                 tex.filter = (GL_NEAREST, GL_NEAREST)
                 self.textures.append(tex)
+                _set(cs, "tile_origin", (u0, v0))
+                _set(cs, "tile_size", (w, h))
+                _set(large, "tile_size", (float(w), float(h)))
+                tris, n = self._render(scene, camera, cs, large, tex, (u0, v0), count, tris)
+                self.large_triangles += n
+        finally:
+            for obj in (tris, count):
+                obj.release()
+
+    def _render(self, scene, camera, cs, large, tex, origin, count, tris):
+        """Rasterise the mesh into ``tex`` (texel (0, 0) = photo pixel ``origin``): the
+        compute pass, then its large triangles, tessellated, with GL. Returns the
+        large-triangle buffer (grown when it was too small) and how many there were."""
+        ctx = scene.ctx
+        rows, cols = scene.terrain.shape
+        fbo = ctx.framebuffer(color_attachments=[tex])
+        try:
+            while True:
+                fbo.clear(1.0, 1.0, 1.0, 1.0)
+                count.write(np.zeros(1, np.uint32).tobytes())
+                capacity = tris.size // 36
+                _set(cs, "large_capacity", capacity)
+                scene.heights.use(0)
+                tex.bind_to_image(0, read=True, write=True, format=GL_R32UI)
+                count.bind_to_storage_buffer(1)
+                tris.bind_to_storage_buffer(2)
+                cs.run(group_x=-(-(cols - 1) // 64), group_y=rows - 1)
+                ctx.memory_barrier()
+                n = int(np.frombuffer(count.read(), np.uint32)[0])
+                if n <= capacity:
+                    break
+                tris.release()
+                tris = ctx.buffer(reserve=36 * n)
+            pieces = np.zeros((0, 3, 3))
+            if n:
+                pc = np.frombuffer(tris.read(size=36 * n), np.float32).reshape(n, 3, 3)
+                pieces = tessellate(camera, pc, self.near, extension_radius(camera), origin,
+                                    tex.size)
+            if len(pieces):
+                vbo = ctx.buffer(np.ascontiguousarray(pieces, dtype=np.float32).tobytes())
+                vao = ctx.vertex_array(large, [(vbo, "3f", "in_vertex")])
+                try:
+                    fbo.use()
+                    ctx.viewport = (0, 0) + tex.size
+                    ctx.disable(ctx.DEPTH_TEST)
+                    ctx.enable(ctx.BLEND)
+                    ctx.blend_equation = GL_MIN
+                    vao.render(mode=ctx.TRIANGLES, vertices=3 * len(pieces))
+                finally:
+                    ctx.blend_equation = GL_FUNC_ADD
+                    ctx.disable(ctx.BLEND)
+                    vao.release()
+                    vbo.release()
+        finally:
+            fbo.release()
+        return tris, n
 
     def texture_rect(self, k: int) -> tuple[int, int, int, int]:
         """(u0, v0, w, h) of the photo pixels that depth texture k holds."""
@@ -223,7 +312,7 @@ class TopDownPass(GLResources):
             "BANDS": self.bands, "PHOTO_TILED": int(tiled),
             "MAX_DIST": int(bool(max_distance))})
         self.vao = ctx.vertex_array(prog, [])
-        self._objects += [self.vao, prog]
+        self._objects.append(self.vao)
         t = scene.terrain
         #: the DEM blocks that may be seen (frustum.view_blocks; None: shade every cell)
         self.blocks = view_blocks(camera, t, max_distance) if cull else None
