@@ -55,12 +55,14 @@ class Ortho:
 
 
 def ortho_grid(camera: Camera, terrain: Terrain, res=None, bounds=None,
-               max_distance: float | None = None, seen=None, scene=None) -> OutputGrid:
+               max_distance: float | None = None, seen=None, scene=None,
+               depth=None) -> OutputGrid:
     """The output grid: ``bounds`` or the bounding box of the DEM cells the camera sees.
 
     res : cell size (m), default the DEM's (then aligned to the DEM's grid).
     seen : (rows, cols) bool cells seen (viewshed.visible_cells), computed when None.
-    scene : an existing passes.Scene of ``terrain`` to compute ``seen`` with (reused).
+    scene, depth : an existing passes.Scene of ``terrain`` and topdown.DepthView of the
+    camera to compute ``seen`` with (reused).
     Camera seeing nothing and no bounds: the wedge camera_view_bounds (empty output).
     """
     dem_grid = terrain.native_grid  # the file's own grid, also under a level of detail
@@ -69,7 +71,7 @@ def ortho_grid(camera: Camera, terrain: Terrain, res=None, bounds=None,
         if seen is None:
             from .viewshed import visible_cells
 
-            seen = visible_cells(camera, terrain, max_distance, scene=scene)
+            seen = visible_cells(camera, terrain, max_distance, scene=scene, depth=depth)
         rr, cc = np.nonzero(seen)
         if rr.size:
             xs, ys = terrain.cell_centres()
@@ -129,7 +131,8 @@ def ortho_windows(grid: OutputGrid, tile_size: int | None = None) -> list:
 
 def _ortho_tiles(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
                  resampling: str, max_distance, quality: bool, tile_size, progress, scene,
-                 photo_tile, data: np.ndarray | None = None, seen: np.ndarray | None = None):
+                 photo_tile, data: np.ndarray | None = None, seen: np.ndarray | None = None,
+                 depth=None):
     """Render ``grid`` window by window (:func:`ortho_windows`); yields (window, data,
     seen, photo_alpha, quality): data (colour bands, h, w) in the photo dtype, seen (h, w)
     bool, photo_alpha (h, w) the photo's own alpha band where seen (0 elsewhere) or None,
@@ -138,6 +141,8 @@ def _ortho_tiles(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGri
     data, seen : optional arrays for the whole grid ((bands, rows, cols) photo dtype and
     (rows, cols) bool) that windows are rendered into (whole-row windows of 8-bit photos
     read straight into them); the yielded data and seen are then views of them.
+    depth : an existing topdown.DepthView of the camera over ``scene``, made with the
+    photo tile layout (reused, not released).
     """
     import contextlib
 
@@ -150,9 +155,10 @@ def _ortho_tiles(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGri
     windows = ortho_windows(grid, tile_size)
     own = Scene.create(terrain, origin=camera.center) if scene is None else None
     layout = photo_tile_layout(*camera.image_size, photo_tile)
-    with own or contextlib.nullcontext(), DepthView(own or scene, camera, layout) as depth, \
-            TopDownPass(own or scene, camera, depth, photo, resampling, max_distance,
-                        quality=quality) as td:
+    own_depth = DepthView(own or scene, camera, layout) if depth is None else None
+    with own or contextlib.nullcontext(), own_depth or contextlib.nullcontext(), \
+            TopDownPass(own or scene, camera, depth or own_depth, photo, resampling,
+                        max_distance, quality=quality) as td:
         direct = td.band_dtype == dtype  # bands read back in the photo's own type
         for window in windows:
             c0, r0, w, h = window
@@ -217,18 +223,28 @@ def orthorectify(photo: Photo, camera: Camera, terrain: Terrain, res=None, bound
                  quality: bool = False, tile_size: int | None = None,
                  photo_tile: int | None = None) -> Ortho:
     """The orthophoto of ``photo`` in memory (see module docstring and :class:`Ortho`)."""
-    grid = ortho_grid(camera, terrain, res, bounds, max_distance)
-    # every cell is written by exactly one window
-    data = np.empty((photo.color_bands, grid.height, grid.width), photo.dtype)
-    alpha = np.empty((grid.height, grid.width), bool)
-    qual = np.full((3, grid.height, grid.width), np.nan, np.float32) if quality else None
-    for (c0, r0, w, h), _, seen, palpha, q in _ortho_tiles(
-            photo, camera, terrain, grid, resampling, max_distance, quality, tile_size,
-            None, None, photo_tile, data=data, seen=alpha):
-        if palpha is not None:
-            seen &= palpha > 0
-        if q is not None:
-            qual[:, r0:r0 + h, c0:c0 + w] = q
+    from .gl.passes import Scene
+    from .gl.topdown import DepthView, photo_tile_layout
+
+    check_photo_size(photo, camera.image_size)
+    layout = photo_tile_layout(*camera.image_size, photo_tile)
+    # one scene and one depth map for the default extent and the rendering
+    with Scene.create(terrain, origin=camera.center) as scene, \
+            DepthView(scene, camera, layout) as depth:
+        grid = ortho_grid(camera, terrain, res, bounds, max_distance, scene=scene,
+                          depth=depth)
+        # every cell is written by exactly one window
+        data = np.empty((photo.color_bands, grid.height, grid.width), photo.dtype)
+        alpha = np.empty((grid.height, grid.width), bool)
+        qual = np.full((3, grid.height, grid.width), np.nan, np.float32) if quality \
+            else None
+        for (c0, r0, w, h), _, seen, palpha, q in _ortho_tiles(
+                photo, camera, terrain, grid, resampling, max_distance, quality,
+                tile_size, None, scene, photo_tile, data=data, seen=alpha, depth=depth):
+            if palpha is not None:
+                seen &= palpha > 0
+            if q is not None:
+                qual[:, r0:r0 + h, c0:c0 + w] = q
     return Ortho(data, alpha, grid, terrain.crs, photo.band_names[:photo.color_bands], qual)
 
 

@@ -19,7 +19,7 @@ import numpy as np
 from .camera import Camera
 
 #: largest side of a piece in the photo (pixels)
-PIECE_PX = 16.0
+PIECE_PX = 32.0
 #: most pieces in all
 MAX_PIECES = 4_000_000
 

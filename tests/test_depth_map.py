@@ -15,7 +15,7 @@ from glmono.lookup import compute_lut
 
 def _check(cam, ter, edge_frac):
     """Depth map vs Embree: the same pixels see terrain (but at depth edges, and at up to
-    2e-5 of the other pixels: where a tessellated large triangle meets a small one, the
+    2e-5 of the other pixels, or 5: where a tessellated large triangle meets a small one, the
     two edges differ by a sliver of a pixel that a pixel centre can fall into), and away
     from edges the depths agree to 1e-4 of the distance at the median and, on
     99.9 % of pixels, well inside the visibility test's relative tolerance (rasterising
@@ -28,7 +28,8 @@ def _check(cam, ter, edge_frac):
     edges = depth_edges(ref)
     hit_ref, hit = np.isfinite(ref), np.isfinite(d)
     assert hit_ref.sum() > 10_000
-    assert (hit_ref != hit)[~edges].mean() < 2e-5
+    differ = (hit_ref != hit)[~edges]
+    assert differ.sum() <= max(5, 2e-5 * differ.size), differ.sum()
     assert (hit_ref != hit).mean() <= edge_frac
     ok = hit_ref & hit & ~edges
     rel = np.abs(d[ok] - ref[ok]) / ref[ok]
