@@ -303,13 +303,20 @@ class Camera:
         rfold = self.fold_radius
         if not math.isfinite(rfold):
             return True
-        W, H = self.image_size
-        u = np.concatenate([np.linspace(-0.5, W - 0.5, 64), np.full(64, -0.5),
-                            np.linspace(-0.5, W - 0.5, 64), np.full(64, W - 0.5)])
-        v = np.concatenate([np.full(64, -0.5), np.linspace(-0.5, H - 0.5, 64),
-                            np.full(64, H - 0.5), np.linspace(-0.5, H - 0.5, 64)])
+        u, v = self.frame_edge(64, 64).T
         xn, _ = self.undistort((u - self.cx) / self.f, (v - self.cy) / self.focal_y)
         return bool(np.all(np.isfinite(xn)))
+
+    def frame_edge(self, nu: int, nv: int) -> np.ndarray:
+        """(2 nu + 2 nv, 2) pixel positions on the frame's outer edges (pixel edges
+        u = -0.5 .. W - 0.5, v = -0.5 .. H - 0.5): nu evenly spaced along the top and the
+        bottom, nv along each side, corners included."""
+        W, H = self.image_size
+        u = np.concatenate([np.linspace(-0.5, W - 0.5, nu), np.full(nv, -0.5),
+                            np.linspace(-0.5, W - 0.5, nu), np.full(nv, W - 0.5)])
+        v = np.concatenate([np.full(nu, -0.5), np.linspace(-0.5, H - 0.5, nv),
+                            np.full(nu, H - 0.5), np.linspace(-0.5, H - 0.5, nv)])
+        return np.column_stack([u, v])
 
     # ------------------------------------------------------------------ projection
     def apparent_height(self, xyz) -> np.ndarray:

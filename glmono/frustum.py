@@ -23,7 +23,7 @@ from .terrain import Terrain
 #: margin (normalized image units) around the frame's cone: covers the float32 model in
 #: the shader and the frame boundary between its samples
 CONE_MARGIN = 1e-3
-#: at most about this many blocks (the top-down pass draws two triangles per block)
+#: at most about this many blocks (their boxes are tested on the CPU for every pass)
 MAX_BLOCKS = 16384
 MIN_BLOCK = 16
 
@@ -34,12 +34,7 @@ def frame_cone(camera: Camera) -> tuple[float, float, float, float] | None:
     whose camera-frame coordinates fall outside x_lo z <= x <= x_hi z, y_lo z <= y <= y_hi z
     projects outside the frame. None when the frame has pixels without a ray."""
     W, H = camera.image_size
-    nu, nv = max(2, W // 4 + 1), max(2, H // 4 + 1)
-    u = np.concatenate([np.linspace(-0.5, W - 0.5, nu), np.full(nv, -0.5),
-                        np.linspace(-0.5, W - 0.5, nu), np.full(nv, W - 0.5)])
-    v = np.concatenate([np.full(nu, -0.5), np.linspace(-0.5, H - 0.5, nv),
-                        np.full(nu, H - 0.5), np.linspace(-0.5, H - 0.5, nv)])
-    xn, yn = camera.normalized_rays(np.column_stack([u, v]))
+    xn, yn = camera.normalized_rays(camera.frame_edge(max(2, W // 4 + 1), max(2, H // 4 + 1)))
     if not (np.all(np.isfinite(xn)) and np.all(np.isfinite(yn))):
         return None
     m = CONE_MARGIN

@@ -80,7 +80,8 @@ def tessellate(camera: Camera, tris: np.ndarray, near: float, r_lim: float,
     (four pieces each, in the camera frame: exact) until each piece is at most PIECE_PX
     pixels a side; pieces whose image lies off the tile (with a margin of a tenth of
     their size and 2 px) are dropped as soon as they are found, so the work follows what
-    the tile shows. At most MAX_PIECES pieces are kept (the smallest pieces first).
+    the tile shows. Once splitting once more would pass MAX_PIECES, the pieces still too
+    large are kept as they are.
     """
     tris = clip_near(np.asarray(tris, dtype=float), near)
     w, h = size
@@ -90,9 +91,9 @@ def tessellate(camera: Camera, tris: np.ndarray, near: float, r_lim: float,
         img = image_points(camera, tris.reshape(-1, 3), r_lim).reshape(-1, 3, 2) - off
         lo, hi = img.min(axis=1), img.max(axis=1)
         side = np.max(np.linalg.norm(img - np.roll(img, 1, axis=1), axis=2), axis=1)
-        margin = 0.1 * np.nan_to_num(side, nan=np.inf)[:, None] + 2.0
-        on_tile = ((hi[:, 0] + margin[:, 0] >= 0) & (lo[:, 0] - margin[:, 0] <= w)
-                   & (hi[:, 1] + margin[:, 0] >= 0) & (lo[:, 1] - margin[:, 0] <= h)
+        margin = 0.1 * np.nan_to_num(side, nan=np.inf) + 2.0
+        on_tile = ((hi[:, 0] + margin >= 0) & (lo[:, 0] - margin <= w)
+                   & (hi[:, 1] + margin >= 0) & (lo[:, 1] - margin <= h)
                    & np.isfinite(side))
         small = on_tile & (side <= PIECE_PX)
         done.append(np.concatenate([img[small], tris[small][..., 2:]], axis=2))

@@ -63,13 +63,7 @@ def extension_radius(camera: Camera) -> float:
     continuation's float arithmetic overflows for huge radii, and vertices behind the
     camera, which GL clips, go through it.
     """
-    W, H = camera.image_size
-    n = 65
-    u = np.concatenate([np.linspace(-0.5, W - 0.5, n), np.full(n, W - 0.5),
-                        np.linspace(-0.5, W - 0.5, n), np.full(n, -0.5)])
-    v = np.concatenate([np.full(n, -0.5), np.linspace(-0.5, H - 0.5, n),
-                        np.full(n, H - 0.5), np.linspace(-0.5, H - 0.5, n)])
-    xn, yn = camera.normalized_rays(np.stack([u, v], 1))
+    xn, yn = camera.normalized_rays(camera.frame_edge(65, 65))
     r = np.hypot(xn, yn)
     r_frame = float(np.nanmax(r)) if np.isfinite(r).any() else camera.frame_radius()
     r_lim = 1.25 * r_frame + 0.05
@@ -209,6 +203,7 @@ class Scene(GLResources):
         _set(prog, "dgrid_step", (t.dx, -t.dy))
         _set(prog, "grid_cols", t.shape[1])
         _set(prog, "grid_rows", t.shape[0])
+        _set(prog, "heights_inv_size", (1.0 / t.shape[1], 1.0 / t.shape[0]))
 
 
 def row_indices(cols: int) -> np.ndarray:

@@ -143,8 +143,6 @@ class DepthView(GLResources):
         try:
             scene.set_camera_uniforms(cs, camera)
             scene.set_grid_uniforms(cs)
-            rows, cols = scene.terrain.shape
-            _set(cs, "heights_inv_size", (1.0 / cols, 1.0 / rows))
             _set(cs, "near_m", self.near)
             _set(cs, "far_m", self.far)
             _set(cs, "heights", 0)
@@ -273,7 +271,7 @@ class TopDownPass(GLResources):
 
     def __init__(self, scene: Scene, camera: Camera, depth: DepthView, photo=None,
                  resampling: str = "bilinear", max_distance: float | None = None,
-                 quality: bool = False, cull: bool = True):
+                 quality: bool = False):
         if resampling not in RESAMPLING:
             raise InputError(f"--resampling: unknown method {resampling!r} "
                              f"(choose {', '.join(RESAMPLING)})")
@@ -315,13 +313,9 @@ class TopDownPass(GLResources):
         self._objects.append(self.vao)
         t = scene.terrain
         #: the DEM blocks that may be seen (frustum.view_blocks; None: shade every cell)
-        self.blocks = view_blocks(camera, t, max_distance) if cull else None
+        self.blocks = view_blocks(camera, t, max_distance)
         scene.set_camera_uniforms(prog, camera)
-        rows, cols = t.shape
-        _set(prog, "grid_cols", cols)
-        _set(prog, "grid_rows", rows)
-        _set(prog, "grid_step", (t.dx, -t.dy))
-        _set(prog, "heights_inv_size", (1.0 / cols, 1.0 / rows))
+        scene.set_grid_uniforms(prog)
         cell = max(t.dx, t.dy)
         _set(prog, "vis_tol", (TOLERANCE_CELL_FACTOR * cell, TOLERANCE_RELATIVE))
         _set(prog, "far_m", depth.far)
