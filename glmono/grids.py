@@ -44,18 +44,19 @@ class OutputGrid:
     def tiles(self, tile: int):
         """Windows (col0, row0, w, h) covering the grid, at most ``tile`` cells a side.
 
-        ``tile`` is rounded down to an even number so the 2x2 fragment quads (texture
-        derivatives) line up the same way in every tile: tiled = untiled.
+        ``tile`` is rounded down to a multiple of 8 so the 2x2 quads of top-down
+        fragments (4 cells each along a row: texture derivatives) line up the same way in
+        every tile: tiled = untiled.
         """
-        tile = max(2, int(tile) // 2 * 2)
+        tile = max(8, int(tile) // 8 * 8)
         for r0 in range(0, self.height, tile):
             for c0 in range(0, self.width, tile):
                 yield c0, r0, min(tile, self.width - c0), min(tile, self.height - r0)
 
-    def strips(self, cells: int, max_width: int):
+    def strips(self, cells: int, max_rows: int):
         """Windows (0, row0, width, h) of whole rows, about ``cells`` cells each (an even
-        number of rows, at least 2, like :meth:`tiles`, at most ``max_width``)."""
-        rows = max(2, min(max_width, int(cells) // self.width) // 2 * 2)
+        number of rows, at least 2, like :meth:`tiles`, at most ``max_rows``)."""
+        rows = max(2, min(max_rows, int(cells) // self.width) // 2 * 2)
         for r0 in range(0, self.height, rows):
             yield 0, r0, self.width, min(rows, self.height - r0)
 

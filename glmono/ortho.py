@@ -31,8 +31,9 @@ log = logging.getLogger("glmono")
 BYTES_PER_CELL = 64
 DEFAULT_MEMORY = 4096 * 1024 * 1024
 QUALITY_BANDS = ("distance_m", "incidence_deg", "pixel_ground_size_m")
-#: grids up to this many columns render in strips of whole rows (one GL target wide)
-STRIP_MAX_WIDTH = 16384
+#: grids up to this many columns render in strips of whole rows (one GL target wide:
+#: 16384 texels of gl.topdown.PACK = 4 cells)
+STRIP_MAX_WIDTH = 65536
 
 
 @dataclass(frozen=True)
@@ -106,7 +107,7 @@ def tile_size_for(memory_limit: int = DEFAULT_MEMORY, photo: Photo | PhotoFile |
         log.warning("the photo and DEM alone need %.1f GiB, more than --memory-limit "
                     "(%.1f GiB)", used / 2 ** 30, memory_limit / 2 ** 30)
     side = int(math.sqrt(max(1, min(left, memory_limit // 4)) / BYTES_PER_CELL))
-    return max(256, min(MAX_TILE, side)) // 2 * 2
+    return max(256, min(MAX_TILE, side)) // 8 * 8
 
 
 def _scale(values: np.ndarray, dtype: np.dtype) -> np.ndarray:
@@ -123,10 +124,12 @@ def ortho_windows(grid: OutputGrid, tile_size: int | None = None) -> list:
     of whole rows of about tile_size**2 cells (default tile_size_for()), which read back
     straight into band-planar arrays; squares of tile_size for grids wider than one GL
     target (STRIP_MAX_WIDTH)."""
+    from .gl.passes import MAX_TILE
+
     tile_size = tile_size or tile_size_for()
     if grid.width > STRIP_MAX_WIDTH:
         return list(grid.tiles(tile_size))
-    return list(grid.strips(tile_size * tile_size, STRIP_MAX_WIDTH))
+    return list(grid.strips(tile_size * tile_size, MAX_TILE))
 
 
 def _ortho_tiles(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
@@ -176,7 +179,7 @@ def _ortho_tiles(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGri
             palpha = _scale(tile.bands[n], dtype) if photo.has_alpha else None
             q = None
             if quality:
-                q = np.where(tile.seen[None], tile.quality[..., :3].transpose(2, 0, 1),
+                q = np.where(tile.seen[None], tile.quality,
                              np.nan).astype(np.float32)
             vis = tile.seen
             del tile  # not kept alive while the next window renders

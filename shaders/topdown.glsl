@@ -1,11 +1,11 @@
 // Top-down pass: an orthographic render of the DEM mesh over an output grid (north up,
-// texel row 0 = the tile's top row). Each fragment's world point (the exact mesh point
-// at the output cell centre, relative to the local origin) is projected into the photo
+// texel row 0 = the tile's top row). Each cell's world point (the exact mesh point at
+// its centre, relative to the local origin) is projected into the photo
 // with the full camera model (camera.glsl: distortion and curvature), tested against the
 // view pass's depth map and textured from the photo.
 //
 // No mesh is rasterised: one triangle covers the tile and each fragment computes the
-// exact mesh point at its cell centre from the four heights around it (rasterising the
+// exact mesh points at its cell centres from the four heights around it (rasterising the
 // DEM's triangles top-down gives the same points and costs far more on llvmpipe).
 // llvmpipe runs every fragment through every instruction (both sides of branches, and
 // on after a discard), so the pass's speed is its instruction count: the affine maps
@@ -13,17 +13,22 @@
 // by uniforms, and choices fixed for a pass are compile-time variants.
 //
 // Compile-time variants: RESAMPLING (0 nearest, 1 bilinear, 2 area: mipmaps + gradients),
-// BANDS (0 to 4: the photo's bands, 0 = visibility alone), QUALITY (1: the info target),
-// PHOTO_TILED (1: the photo is split into several textures, see own_rect) and MAX_DIST
-// (1: a horizontal distance limit).
-// Outputs, one single-channel target per band so that they read back straight into
-// band-planar arrays: band[0 .. BANDS-1] = the photo sample where seen, else 0;
-// seen = 1/255 where seen, else 0 (an R8 target reads back as bytes 0/1: a bool array);
-// info (QUALITY) = (distance to the camera in metres, incidence angle in degrees from
-// the surface normal, ground size of a photo pixel in metres, 0); all 0 without DEM.
+// BANDS (0 to 4: the photo's bands, 0 = visibility alone), QUALITY (1: the quality
+// targets), PHOTO_TILED (1: the photo is split into several textures, see own_rect) and
+// MAX_DIST (1: a horizontal distance limit).
+// Outputs: one target per band and per quantity, each texel holding PACK = 4 cells of a
+// row in its 4 channels, so that a target's bytes are those of a single-band (w, h)
+// image and read back straight into band-planar arrays (shading 4 cells per fragment
+// roughly halves llvmpipe's cost per cell: its per-fragment work is shared).
+// band[0 .. BANDS-1] = the photo sample where seen, else 0; seen = 1/255 where seen,
+// else 0 (an 8-bit target reads back as bytes 0/1: a bool array); QUALITY: q_dist =
+// distance to the camera in metres, q_angle = incidence angle in degrees from the
+// surface normal, q_ground = ground size of a photo pixel in metres; all 0 without DEM.
 //
 // A cell is addressed by cellc = (col, row) + 0.5 in the output grid: exact in float,
 // and independent of the tile, so that tiles have no seams.
+
+#define PACK 4
 
 #include "camera.glsl"
 
@@ -38,8 +43,8 @@ uniform vec2 out_res;          // output cell size (x, y), metres, both positive
 uniform ivec2 tile_offset;     // (col, row) of the tile's top-left cell in the output grid
 
 #if defined VERTEX_SHADER
-// one triangle covering the tile: every output cell gets exactly one fragment (drawn
-// once per scissor rectangle: the bins that may hold a seen cell, glmono/frustum.py)
+// one triangle covering the tile: every PACK cells of a row get exactly one fragment
+// (drawn once per scissor rectangle: the bins that may hold a seen cell, glmono/frustum.py)
 void main() {
     vec2 p = vec2(float((gl_VertexID << 1) & 2), float(gl_VertexID & 2));
     gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0);
@@ -90,84 +95,120 @@ uniform float max_dist;        // horizontal distance limit in metres
 #endif
 uniform vec2 vis_tol;          // visibility tolerance: metres + fraction of z_cam
 
+// the fragment at target texel (x, row) shades cells PACK * x + k of the row, k < PACK,
+// into channel k
 #if BANDS > 0
-layout(location = 0) out float band[BANDS];   // locations 0 .. BANDS - 1
+layout(location = 0) out vec4 band[BANDS];   // locations 0 .. BANDS - 1
 #endif
-layout(location = BANDS) out float seen_out;
+layout(location = BANDS) out vec4 seen_out;
 #if QUALITY
-layout(location = BANDS + 1) out vec4 info;
+layout(location = BANDS + 1) out vec4 q_dist;
+layout(location = BANDS + 2) out vec4 q_angle;
+layout(location = BANDS + 3) out vec4 q_ground;
+#endif
+#if PHOTO_TILED
+// what a cell that another photo tile owns writes: the targets blend by MAX and are
+// cleared to it (8-bit targets clamp it to 0)
+const float NOT_OWNED = -3.402823e38;
 #endif
 
 void main() {
-    vec2 cellc = vec2(tile_offset) + gl_FragCoord.xy;
-    float z;
-    vec3 v_normal;
-    bool on_dem = surface_at(cellc * cell_to_grid.xy + cell_to_grid.zw, z, v_normal);
-    vec2 d = cellc * cell_to_d.xy + cell_to_d.zw;       // horizontal, from the camera
-    // camera frame (curvature: the apparent height, camera.glsl's cam_apparent)
-    vec3 pc = cam_R * vec3(d, z - cam_curv * dot(d, d) - cam_C.z);
-    bool in_model;
-    vec2 uv = cam_image_exact(pc, in_model);
-    vec2 st = uv * photo_st.xy + photo_st.zw;            // in the photo texture
+    // the row's first cell of this fragment
+    vec2 cell0 = vec2(tile_offset) + vec2(floor(gl_FragCoord.x) * float(PACK) + 0.5,
+                                          gl_FragCoord.y);
+    vec2 d[PACK];       // horizontal, from the camera
+    float z[PACK];
+    vec3 v_normal[PACK];
+    bool on_dem[PACK], in_model[PACK];
+    vec3 pc[PACK];
+    vec2 uv[PACK];
+    for (int k = 0; k < PACK; k++) {
+        vec2 cellc = cell0 + vec2(float(k), 0.0);
+        on_dem[k] = surface_at(cellc * cell_to_grid.xy + cell_to_grid.zw, z[k], v_normal[k]);
+        d[k] = cellc * cell_to_d.xy + cell_to_d.zw;
+        // camera frame (curvature: the apparent height, camera.glsl's cam_apparent)
+        pc[k] = cam_R * vec3(d[k], z[k] - cam_curv * dot(d[k], d[k]) - cam_C.z);
+        uv[k] = cam_image_exact(pc[k], in_model[k]);
+    }
+    for (int k = 0; k < PACK; k++) {
+        vec2 st = uv[k] * photo_st.xy + photo_st.zw;     // in the photo texture
 #if RESAMPLING == 2 || QUALITY
-    // derivatives in uniform control flow: photo pixels per output cell
-    vec2 st_dx = dFdx(st), st_dy = dFdy(st);
+        // photo pixels per output cell: along the row the difference over the cell's
+        // pair (k, k ^ 1) (the 2x2 quads' dFdx), across rows dFdy (uniform control flow)
+        int k0 = k & ~1;
+        vec2 uv_dx = uv[k0 + 1] - uv[k0], uv_dy = dFdy(uv[k]);
+        vec2 st_dx = uv_dx * photo_st.xy, st_dy = uv_dy * photo_st.xy;
 #endif
-    bool inframe = in_model && uv.x >= -0.5 && uv.y >= -0.5 && uv.x <= photo_size.x - 0.5
-                   && uv.y <= photo_size.y - 0.5;
-    // Reference depth: the nearest pixel's, or the bilinear one when larger (smooth
-    // surfaces at grazing angles). A nearest pixel that sees no terrain has nothing in
-    // front of the point (it lies on a skyline or in a sub-pixel sliver): seen. The 2x2
-    // pixels come in one gather (.w = (i, j), .z = (i + 1, j), .x = (i, j + 1), .y =
-    // (i + 1, j + 1)); the depth texture holds the fragment's own photo tile and a margin
-    // around it, which covers them for every fragment that is kept.
-    vec2 i0 = floor(uv);
-    vec2 fr = uv - i0;
-    vec4 g = textureGather(depth_map, i0 * depth_st.xy + depth_st.zw, 0);
-    vec4 dq = mix(vec4(-1.0), g * far_m, lessThan(g, vec4(1.0)));   // -1: no terrain
-    float d00 = dq.w, d10 = dq.z, d01 = dq.x, d11 = dq.y;
-    float ref = fr.y < 0.5 ? (fr.x < 0.5 ? d00 : d10) : (fr.x < 0.5 ? d01 : d11);
-    bool skyline = min(min(d00, d10), min(d01, d11)) < 0.0;  // do not blend the sky in
-    if (!skyline) ref = max(ref, mix(mix(d00, d10, fr.x), mix(d01, d11, fr.x), fr.y));
-    bool seen = inframe && on_dem
-                && (ref < 0.0 || pc.z <= ref + vis_tol.x + vis_tol.y * pc.z);
+        bool inframe = in_model[k] && uv[k].x >= -0.5 && uv[k].y >= -0.5
+                       && uv[k].x <= photo_size.x - 0.5 && uv[k].y <= photo_size.y - 0.5;
+        // Reference depth: the nearest pixel's, or the bilinear one when larger (smooth
+        // surfaces at grazing angles). A nearest pixel that sees no terrain has nothing
+        // in front of the point (it lies on a skyline or in a sub-pixel sliver): seen.
+        // The 2x2 pixels come in one gather (.w = (i, j), .z = (i + 1, j), .x = (i, j +
+        // 1), .y = (i + 1, j + 1)); the depth texture holds the fragment's own photo tile
+        // and a margin around it, which covers them for every cell that is kept.
+        vec2 i0 = floor(uv[k]);
+        vec2 fr = uv[k] - i0;
+        vec4 g = textureGather(depth_map, i0 * depth_st.xy + depth_st.zw, 0);
+        vec4 dq = mix(vec4(-1.0), g * far_m, lessThan(g, vec4(1.0)));   // -1: no terrain
+        float d00 = dq.w, d10 = dq.z, d01 = dq.x, d11 = dq.y;
+        float ref = fr.y < 0.5 ? (fr.x < 0.5 ? d00 : d10) : (fr.x < 0.5 ? d01 : d11);
+        bool skyline = min(min(d00, d10), min(d01, d11)) < 0.0;  // no sky blended in
+        if (!skyline) ref = max(ref, mix(mix(d00, d10, fr.x), mix(d01, d11, fr.x), fr.y));
+        float zc = pc[k].z;
+        bool seen = inframe && on_dem[k]
+                    && (ref < 0.0 || zc <= ref + vis_tol.x + vis_tol.y * zc);
 #if MAX_DIST
-    seen = seen && dot(d, d) <= max_dist * max_dist;
+        seen = seen && dot(d[k], d[k]) <= max_dist * max_dist;
 #endif
-    // one texture read per fragment; at skylines the nearest texel (read at its centre,
-    // where the linear filter returns it exactly), so no sky is blended in
-    vec2 st_q = floor(uv + 0.5) * photo_st.xy + photo_st.zw;
+        // one texture read per cell; at skylines the nearest texel (read at its centre,
+        // where the linear filter returns it exactly), so no sky is blended in
+        vec2 st_q = floor(uv[k] + 0.5) * photo_st.xy + photo_st.zw;
 #if RESAMPLING == 0
-    ivec2 q = clamp(ivec2(floor(uv + 0.5)), ivec2(0), ivec2(photo_size) - 1);
-    vec4 c = texelFetch(photo, clamp(q - photo_tile.xy, ivec2(0), photo_tile.zw - 1), 0);
+        ivec2 q = clamp(ivec2(floor(uv[k] + 0.5)), ivec2(0), ivec2(photo_size) - 1);
+        vec4 c = texelFetch(photo, clamp(q - photo_tile.xy, ivec2(0), photo_tile.zw - 1), 0);
 #elif RESAMPLING == 1
-    // (the sampler clamps to the texture: the frame's edges need no clamps here)
-    vec4 c = textureLod(photo, skyline ? st_q : st, 0.0);
+        // (the sampler clamps to the texture: the frame's edges need no clamps here)
+        vec4 c = textureLod(photo, skyline ? st_q : st, 0.0);
 #else
-    // a helper fragment of the quad behind the camera has no footprint: level 0
-    bool flat_ = skyline || any(isnan(vec4(st_dx, st_dy))) || any(isinf(vec4(st_dx, st_dy)));
-    vec4 c = textureGrad(photo, skyline ? st_q : st,
-                         flat_ ? vec2(0.0) : st_dx, flat_ ? vec2(0.0) : st_dy);
+        // a cell behind the camera has no footprint: level 0
+        bool flat_ = skyline || any(isnan(vec4(st_dx, st_dy)))
+                     || any(isinf(vec4(st_dx, st_dy)));
+        vec4 c = textureGrad(photo, skyline ? st_q : st,
+                             flat_ ? vec2(0.0) : st_dx, flat_ ? vec2(0.0) : st_dy);
+#endif
+        c = seen ? c : vec4(0.0);
+        float s = seen ? 1.0 / 255.0 : 0.0;
+#if QUALITY
+        float px_per_cell = abs(uv_dx.x * uv_dy.y - uv_dx.y * uv_dy.x);
+        vec3 ray = vec3(d[k], z[k] - cam_C.z);
+        float dist = length(ray);
+        float cosi = clamp(dot(-ray / dist, v_normal[k]), -1.0, 1.0);
+        float ground = px_per_cell > 0.0 && !isinf(px_per_cell)
+                       ? sqrt(out_res.x * out_res.y / px_per_cell) : 0.0;
+        vec3 info = on_dem[k] ? vec3(dist, degrees(acos(cosi)), ground) : vec3(0.0);
 #endif
 #if PHOTO_TILED
-    bool owned = inframe ? all(greaterThanEqual(uv, own_rect.xy)) && all(lessThan(uv, own_rect.zw))
-                         : own_outside;
-    if (!owned) discard;
-#endif
-    c = seen ? c : vec4(0.0);
-#if BANDS > 0
-    for (int i = 0; i < BANDS; i++) band[i] = c[i];
-#endif
-    seen_out = seen ? 1.0 / 255.0 : 0.0;
+        // photo tiling: only the cells that project into own_rect (and, when
+        // own_outside, those outside the frame or behind the camera) are this pass's
+        bool owned = inframe ? all(greaterThanEqual(uv[k], own_rect.xy))
+                               && all(lessThan(uv[k], own_rect.zw))
+                             : own_outside;
+        c = owned ? c : vec4(NOT_OWNED);
+        s = owned ? s : NOT_OWNED;
 #if QUALITY
-    vec2 du = dFdx(uv), dv = dFdy(uv);
-    float px_per_cell = abs(du.x * dv.y - du.y * dv.x);
-    vec3 ray = vec3(d, z - cam_C.z);
-    float dist = length(ray);
-    float cosi = clamp(dot(-ray / dist, v_normal), -1.0, 1.0);
-    float ground = px_per_cell > 0.0 && !isinf(px_per_cell)
-                   ? sqrt(out_res.x * out_res.y / px_per_cell) : 0.0;
-    info = on_dem ? vec4(dist, degrees(acos(cosi)), ground, 0.0) : vec4(0.0);
+        info = owned ? info : vec3(NOT_OWNED);
 #endif
+#endif
+#if BANDS > 0
+        for (int i = 0; i < BANDS; i++) band[i][k] = c[i];
+#endif
+        seen_out[k] = s;
+#if QUALITY
+        q_dist[k] = info.x;
+        q_angle[k] = info.y;
+        q_ground[k] = info.z;
+#endif
+    }
 }
 #endif

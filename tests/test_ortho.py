@@ -101,6 +101,25 @@ def test_tiled_equals_untiled(scene):
         assert np.array_equal(a.data, b.data)
 
 
+@pytest.mark.parametrize("resampling", ["bilinear", "area"])
+def test_any_width_renders_the_same_cells(scene, resampling):
+    """A fragment shades 4 cells of a row (gl.topdown.PACK): grids whose width is not a
+    multiple of 4 (read back through a copy) give the same cells as a wider grid over the
+    same left edge, quality bands included."""
+    ter, cam, photo = scene
+    left, top = ter.x0 - 170.0, ter.y0 - 100.0  # the right edge across the seen part
+    ref = orthorectify(photo, cam, ter, res=5.0, resampling=resampling, quality=True,
+                       bounds=(left, top - 600.0, left + 5.0 * 124, top))
+    assert ref.grid.width == 124 and ref.alpha[:, 118:].sum() > 200
+    for width in (121, 122, 123):
+        o = orthorectify(photo, cam, ter, res=5.0, resampling=resampling, quality=True,
+                         bounds=(left, top - 600.0, left + 5.0 * width, top))
+        assert o.grid.width == width
+        np.testing.assert_array_equal(o.alpha, ref.alpha[:, :width])
+        np.testing.assert_array_equal(o.data, ref.data[:, :, :width])
+        np.testing.assert_array_equal(o.quality, ref.quality[:, :, :width])
+
+
 def test_area_averages_fine_detail(scene):
     """A one-pixel checkerboard photo: area gives its mean far away, nearest aliases."""
     ter, cam, _ = scene

@@ -54,6 +54,26 @@ def test_tiled_ortho_equals_untiled(resampling, tol):
     np.testing.assert_array_equal(np.isnan(a.quality), np.isnan(b.quality))
 
 
+def test_tiled_ortho_keeps_negative_float_samples():
+    """Photo tiles blend by MAX (each cell is written by the tile that owns it, the others
+    write the most negative float): float photos with negative values (e.g. a thermal
+    image in degrees C) come out exactly as untiled, 0 where not seen."""
+    terrain = hills(200, 200, 5.0)
+    cam = hills_camera()
+    W, H = cam.image_size
+    v, u = np.mgrid[0:H, 0:W]
+    photo = Photo((np.sin(u / 9.0) * np.cos(v / 7.0) * 40.0 - 20.0).astype(np.float32)
+                  [..., None], ("celsius",), "synthetic")
+    a = orthorectify(photo, cam, terrain, resampling="nearest", quality=True)
+    b = orthorectify(photo, cam, terrain, resampling="nearest", quality=True,
+                     photo_tile=64, tile_size=100)
+    assert (a.data[0][a.alpha] < 0).mean() > 0.3
+    np.testing.assert_array_equal(a.alpha, b.alpha)
+    np.testing.assert_array_equal(a.data, b.data)
+    assert (b.data[0][~b.alpha] == 0).all()
+    np.testing.assert_array_equal(a.quality, b.quality)
+
+
 def test_view_tiles_fix_the_result_whatever_the_tiling(monkeypatch):
     """The view pass renders view tiles that depend on the photo size alone (one tile up
     to 16380 px; forced to 128 px here), so LUT blocks and photo tiles of any size give

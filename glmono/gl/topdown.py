@@ -39,8 +39,14 @@ GL_MIN = 0x8007
 GL_FUNC_ADD = 0x8006
 GL_LINEAR = 0x2601
 GL_LINEAR_MIPMAP_LINEAR = 0x2703
+GL_MAX = 0x8008
 
 RESAMPLING = {"nearest": 0, "bilinear": 1, "area": 2}
+#: cells of a row that one top-down fragment shades (the 4 channels of a target texel)
+PACK = 4
+#: what cells owned by another photo tile write (topdown.glsl's NOT_OWNED; targets blend
+#: by MAX and are cleared to it, 8-bit ones clamp it to 0)
+NOT_OWNED = -3.402823e38
 #: depth map: triangles whose pixel bounding box is larger go to the GL rasteriser
 LARGE_PX = 1024
 #: large triangles the first compute pass can hand over (more: the pass runs again)
@@ -67,9 +73,9 @@ class TopDownTile:
         seen: uint8 for 8-bit photos (the sample itself), else float32 normalized to
         [0, 1] for integer photos (value / dtype max) or the float value.
     seen : (h, w) bool, True = seen.
-    quality : (h, w, 4) float32 distance to the camera (m), incidence angle (degrees
+    quality : (3, h, w) float32 distance to the camera (m), incidence angle (degrees
         from the surface normal), ground size of a photo pixel (m: square root of the map
-        area one photo pixel covers), 0; all 0 where there is no DEM. None unless asked.
+        area one photo pixel covers); all 0 where there is no DEM. None unless asked.
     """
 
     bands: tuple[np.ndarray, ...]
@@ -259,6 +265,18 @@ def photo_texture(ctx, array: np.ndarray, mipmaps: bool = True):
     return tex
 
 
+def _read_cells(tex, out: np.ndarray) -> None:
+    """Read a top-down target (PACK cells a texel) into ``out`` (h, w), C-contiguous of
+    the target's type: straight when w is a multiple of PACK, else through a copy."""
+    h, w = out.shape
+    if w % PACK == 0:
+        tex.read_into(out, alignment=1)
+        return
+    full = np.empty((h, tex.width * PACK), out.dtype)
+    tex.read_into(full, alignment=1)
+    out[:] = full[:, :w]
+
+
 class TopDownPass(GLResources):
     """Renders output-grid tiles of the orthophoto (or the visibility alone).
 
@@ -356,7 +374,8 @@ class TopDownPass(GLResources):
 
     def render(self, grid: OutputGrid, window, out_bands=None,
                out_seen: np.ndarray | None = None) -> TopDownTile:
-        """Render window (col0, row0, w, h) of ``grid`` (w, h <= 16384).
+        """Render window (col0, row0, w, h) of ``grid`` (w <= 4 * 16384, h <= 16384; col0
+        a multiple of 8 so that fragment quads line up as in other windows).
 
         Each output cell centre takes the exact mesh point under it (on the DEM's own
         grid: the cell's height itself).
@@ -365,21 +384,29 @@ class TopDownPass(GLResources):
         the final band-planar output: no copies); out_seen : the same for ``seen``, bool.
         """
         c0, r0, w, h = window
-        if w > MAX_TILE or h > MAX_TILE:
+        if -(-w // PACK) > MAX_TILE or h > MAX_TILE:
             raise ValueError("tile larger than the GL limit")
         ctx, scene, prog = self.ctx, self.scene, self.prog
         self._set_grid(grid)
         _set(prog, "tile_offset", (c0, r0))
         targets, fbo = self._targets(w, h)
+        tw = targets[0].width  # texels of PACK cells
+        tiled = len(self.depth.tiles) > 1
         try:
             fbo.use()
-            ctx.viewport = (0, 0, w, h)
-            fbo.clear(0.0, 0.0, 0.0, 0.0)
+            ctx.viewport = (0, 0, tw, h)
+            clear = NOT_OWNED if tiled else 0.0
+            fbo.clear(clear, clear, clear, clear)
             ctx.disable(ctx.DEPTH_TEST)
             ctx.disable(ctx.CULL_FACE)
+            if tiled:  # every cell is owned by one photo tile, which writes the maximum
+                ctx.enable(ctx.BLEND)
+                ctx.blend_equation = GL_MAX
             scene.heights.use(0)
             # only the bins that may hold a seen cell (the rest stays 0 = not seen)
-            rects = [None] if self.blocks is None else self.blocks.window_rects(grid, window)
+            rects = [None] if self.blocks is None else [
+                (x // PACK, y, -(-(x + rw) // PACK) - x // PACK, rh)
+                for x, y, rw, rh in self.blocks.window_rects(grid, window)]
             for k, (t, ptex) in enumerate(zip(self.depth.tiles, self.photos, strict=True)):
                 self._set_photo_tile(k)
                 self.depth.textures[t.view].use(1)
@@ -387,24 +414,34 @@ class TopDownPass(GLResources):
                 for rect in rects:
                     fbo.scissor = rect
                     self.vao.render(mode=ctx.TRIANGLES, vertices=3)
-            fbo.scissor = None
-            outs = list(out_bands or [None] * self.bands) + [out_seen]
-            read = []
-            for tex, out, dtype in zip(targets, outs, [self.band_dtype] * self.bands
-                                       + [np.bool_], strict=False):
-                if out is None:
-                    out = np.empty((h, w), dtype)
-                if out.shape != (h, w) or out.dtype != dtype or not out.flags.c_contiguous:
-                    raise ValueError("out arrays must be C-contiguous (h, w) of the band "
-                                     "type (bool for seen)")
-                tex.read_into(out, alignment=1)
-                read.append(out)
-            quality = None
-            if self.quality:
-                quality = np.frombuffer(targets[-1].read(), np.float32).reshape(h, w, 4)
         finally:
             fbo.scissor = None
-        return TopDownTile(tuple(read[:-1]), read[-1], quality)
+            if tiled:
+                ctx.blend_equation = GL_FUNC_ADD
+                ctx.disable(ctx.BLEND)
+        outs = list(out_bands or [None] * self.bands) + [out_seen]
+        read = []
+        for tex, out, dtype in zip(targets, outs, [self.band_dtype] * self.bands
+                                   + [np.bool_], strict=False):
+            if out is None:
+                out = np.empty((h, w), dtype)
+            if out.shape != (h, w) or out.dtype != dtype or not out.flags.c_contiguous:
+                raise ValueError("out arrays must be C-contiguous (h, w) of the band "
+                                 "type (bool for seen)")
+            _read_cells(tex, out)
+            read.append(out)
+        seen = read[-1]
+        if tiled and self.band_dtype != np.uint8:  # float targets: NOT_OWNED where unseen
+            for band in read[:-1]:
+                np.copyto(band, 0, where=~seen)
+        quality = None
+        if self.quality:
+            quality = np.empty((3, h, w), np.float32)
+            for tex, plane in zip(targets[-3:], quality, strict=True):
+                _read_cells(tex, plane)
+            if tiled:  # cells of culled bins: NOT_OWNED; every quantity is >= 0
+                np.maximum(quality, 0, out=quality)
+        return TopDownTile(tuple(read[:-1]), seen, quality)
 
     def _targets(self, w: int, h: int):
         """The render targets (one per band, seen, info) and their framebuffer for a
@@ -414,10 +451,11 @@ class TopDownPass(GLResources):
         self._release_targets()
         ctx = self.ctx
         band_dtype = "f1" if self.band_dtype == np.uint8 else "f4"
-        targets = [ctx.texture((w, h), 1, dtype=band_dtype) for _ in range(self.bands)]
-        targets.append(ctx.texture((w, h), 1, dtype="f1"))  # seen: bytes 0/1
-        if self.quality:
-            targets.append(ctx.texture((w, h), 4, dtype="f4"))
+        size = (-(-w // PACK), h)  # PACK cells a texel
+        targets = [ctx.texture(size, 4, dtype=band_dtype) for _ in range(self.bands)]
+        targets.append(ctx.texture(size, 4, dtype="f1"))  # seen: bytes 0/1
+        if self.quality:  # distance, incidence, ground size
+            targets += [ctx.texture(size, 4, dtype="f4") for _ in range(3)]
         fbo = ctx.framebuffer(color_attachments=targets)
         self._window_targets = ((w, h), targets, fbo)
         return targets, fbo
