@@ -2,7 +2,9 @@
 
 Peer: every output cell centre's height from the DEM (Terrain.height_at), projected with
 Camera.project, visibility by comparing z_cam with the exact LUT depth (compute_lut) at
-the nearest pixel, nearest sampling. Prints ratios, timings and peak memory in one run.
+the nearest pixel, nearest sampling. Prints ratios, timings (glmono: the median of RUNS
+runs; the large case with bilinear, the default, and nearest, the peer's sampling) and
+peak memory in one run.
 Run: .venv/bin/python benchmarks/bench_ortho.py
 """
 
@@ -10,6 +12,7 @@ from __future__ import annotations
 
 import platform
 import resource
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -27,6 +30,8 @@ from glmono.photo import Photo, read_photo  # noqa: E402
 from glmono.terrain import Terrain, load_dem_for_cameras  # noqa: E402
 
 FINSE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "finse"
+#: glmono's timings are the median of this many runs (the peer runs once: ~30 s)
+RUNS = 5
 
 
 def peak_mb() -> float:
@@ -56,11 +61,19 @@ def peer(photo, cam, ter, grid, rows=None, chunk=2_000_000):
     return time.perf_counter() - t0, t_lut, n_rows / grid.height
 
 
+def median_time(fn, runs):
+    """(median seconds of ``runs`` calls of fn(), fn's last result)."""
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), out
+
+
 def case(name, photo, cam, ter, res, write=True, peer_rows=None):
     grid = ortho_grid(cam, ter, res)
-    t0 = time.perf_counter()
-    o = orthorectify(photo, cam, ter, res=res)
-    t_gl = time.perf_counter() - t0
+    t_gl, o = median_time(lambda: orthorectify(photo, cam, ter, res=res), RUNS)
     t_w = None
     if write:
         t0 = time.perf_counter()
@@ -110,15 +123,20 @@ def main():
 
 
 def case_large(photo, cam, ter, grid):
-    t0 = time.perf_counter()
-    o = orthorectify(photo, cam, ter, res=0.5, bounds=grid.bounds)
-    t_gl = time.perf_counter() - t0
+    times = {}
+    for resampling in ("bilinear", "nearest"):
+        times[resampling], o = median_time(lambda r=resampling: orthorectify(
+            photo, cam, ter, res=0.5, bounds=grid.bounds, resampling=r), RUNS)
+        del o
     t_p, t_lut, frac = peer(photo, cam, ter, grid, rows=1000)
     t_p_full = t_lut + (t_p - t_lut) / frac
-    print(f"large: 8000x8000 ortho, 6000x4000 photo, 2000x2000 DEM, seen "
-          f"{o.alpha.mean():.1%}\n  glmono in memory {t_gl:.2f} s; peer {t_p_full:.1f} s "
-          f"(LUT {t_lut:.1f} s, per-cell part measured on {frac:.1%} of rows, scaled); "
-          f"ratio {t_p_full / t_gl:.1f}x; peak RSS {peak_mb():.0f} MB", flush=True)
+    print(f"large: 8000x8000 ortho, 6000x4000 photo, 2000x2000 DEM\n  peer {t_p_full:.1f} s "
+          f"(LUT {t_lut:.1f} s, per-cell part measured on {frac:.1%} of rows, scaled)",
+          flush=True)
+    for resampling, t_gl in times.items():
+        print(f"  glmono in memory, {resampling}: {t_gl:.2f} s; ratio {t_p_full / t_gl:.1f}x",
+              flush=True)
+    print(f"  peak RSS {peak_mb():.0f} MB", flush=True)
 
 
 if __name__ == "__main__":

@@ -307,15 +307,17 @@ class Camera:
         xn, _ = self.undistort((u - self.cx) / self.f, (v - self.cy) / self.focal_y)
         return bool(np.all(np.isfinite(xn)))
 
-    def frame_edge(self, nu: int, nv: int) -> np.ndarray:
+    def frame_edge(self, nu: int, nv: int, margin: float = 0.0) -> np.ndarray:
         """(2 nu + 2 nv, 2) pixel positions on the frame's outer edges (pixel edges
-        u = -0.5 .. W - 0.5, v = -0.5 .. H - 0.5): nu evenly spaced along the top and the
-        bottom, nv along each side, corners included."""
+        u = -0.5 .. W - 0.5, v = -0.5 .. H - 0.5, moved out by ``margin`` pixels): nu
+        evenly spaced along the top and the bottom, nv along each side, corners
+        included."""
         W, H = self.image_size
-        u = np.concatenate([np.linspace(-0.5, W - 0.5, nu), np.full(nv, -0.5),
-                            np.linspace(-0.5, W - 0.5, nu), np.full(nv, W - 0.5)])
-        v = np.concatenate([np.full(nu, -0.5), np.linspace(-0.5, H - 0.5, nv),
-                            np.full(nu, H - 0.5), np.linspace(-0.5, H - 0.5, nv)])
+        u0, u1, v0, v1 = -0.5 - margin, W - 0.5 + margin, -0.5 - margin, H - 0.5 + margin
+        u = np.concatenate([np.linspace(u0, u1, nu), np.full(nv, u0),
+                            np.linspace(u0, u1, nu), np.full(nv, u1)])
+        v = np.concatenate([np.full(nu, v0), np.linspace(v0, v1, nv),
+                            np.full(nu, v1), np.linspace(v0, v1, nv)])
         return np.column_stack([u, v])
 
     # ------------------------------------------------------------------ projection

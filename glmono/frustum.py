@@ -1,7 +1,8 @@
 """Which parts of a DEM can appear in a photo: conservative tests in float64.
 
-The top-down pass (gl/topdown.py) computes every output cell in full, seen or not, so it
-only rasterises the DEM blocks that may hold a point the camera sees inside its frame.
+The depth map and the top-down pass (gl/topdown.py) compute every DEM cell and output
+cell in full, seen or not, so they only draw the DEM blocks that may hold a point the
+camera sees inside its frame (the depth map: and the margin of its textures).
 A block is kept unless it is proven unseen: its bounding box (the heights of its vertices
 and one more ring of vertices, as the camera sees them with curvature) lies entirely
 outside one face of the frame's viewing cone, beyond --max-distance, or in a hole.
@@ -28,13 +29,16 @@ MAX_BLOCKS = 16384
 MIN_BLOCK = 16
 
 
-def frame_cone(camera: Camera) -> tuple[float, float, float, float] | None:
+def frame_cone(camera: Camera, margin_px: float = 0.0
+               ) -> tuple[float, float, float, float] | None:
     """(x_lo, x_hi, y_lo, y_hi): bounds of the undistorted normalized coordinates of every
-    ray through the frame (pixel edges -0.5 .. W - 0.5), widened by CONE_MARGIN; a point
-    whose camera-frame coordinates fall outside x_lo z <= x <= x_hi z, y_lo z <= y <= y_hi z
-    projects outside the frame. None when the frame has pixels without a ray."""
+    ray through the frame (pixel edges -0.5 .. W - 0.5, grown by margin_px pixels),
+    widened by CONE_MARGIN; a point whose camera-frame coordinates fall outside
+    x_lo z <= x <= x_hi z, y_lo z <= y <= y_hi z projects outside it. None when it has
+    pixels without a ray."""
     W, H = camera.image_size
-    xn, yn = camera.normalized_rays(camera.frame_edge(max(2, W // 4 + 1), max(2, H // 4 + 1)))
+    xn, yn = camera.normalized_rays(camera.frame_edge(max(2, W // 4 + 1), max(2, H // 4 + 1),
+                                                      margin_px))
     if not (np.all(np.isfinite(xn)) and np.all(np.isfinite(yn))):
         return None
     m = CONE_MARGIN
@@ -74,6 +78,27 @@ class ViewBlocks:
     keep: np.ndarray
     xs: np.ndarray
     ys: np.ndarray
+
+    def cell_bands(self, shape: tuple[int, int], rows_per_band: int = 64) -> list:
+        """Rectangles (col0, row0, cols, rows) of DEM cells (a cell: the square between
+        vertex rows r, r + 1 and columns c, c + 1 of a DEM of ``shape``) holding every
+        cell of a kept block: bands of whole blocks about rows_per_band rows high, each
+        from its first to its last kept block column."""
+        rows, cols = shape
+        nbr, nbc = self.keep.shape
+        T = block_size(shape)
+        step = max(1, rows_per_band // T)
+        out = []
+        for i0 in range(0, nbr, step):
+            any_kept = self.keep[i0:i0 + step].any(axis=0)
+            if not any_kept.any():
+                continue
+            j = np.flatnonzero(any_kept)
+            c0, c1 = j[0] * T, min((j[-1] + 1) * T, cols - 1)
+            r0, r1 = i0 * T, min((i0 + step) * T, rows - 1)
+            if c1 > c0 and r1 > r0:
+                out.append((int(c0), int(r0), int(c1 - c0), int(r1 - r0)))
+        return out
 
     def window_rects(self, grid: OutputGrid, window, bin_px: int = 64) -> list:
         """Scissor rectangles (x, y, w, h) in the window's pixels (x = column, y = row
@@ -120,10 +145,10 @@ class ViewBlocks:
         return rects
 
 
-def view_blocks(camera: Camera, terrain: Terrain, max_distance: float | None = None
-                ) -> ViewBlocks:
-    """The DEM blocks that may hold a point seen inside the frame (:class:`ViewBlocks`).
-    """
+def view_blocks(camera: Camera, terrain: Terrain, max_distance: float | None = None,
+                margin_px: float = 0.0) -> ViewBlocks:
+    """The DEM blocks that may hold a point seen inside the frame grown by margin_px
+    pixels (:class:`ViewBlocks`)."""
     rows, cols = terrain.shape
     T = block_size(terrain.shape)
     lo, hi = _block_height_range(terrain.heights, T)
@@ -147,7 +172,7 @@ def view_blocks(camera: Camera, terrain: Terrain, max_distance: float | None = N
               + np.maximum(np.abs(by0 - C[1]), np.abs(by1 - C[1])) ** 2)
     if max_distance:
         keep &= d2_min <= (1.001 * max_distance) ** 2
-    cone = frame_cone(camera)
+    cone = frame_cone(camera, margin_px)
     if cone is not None:
         c = camera.curvature_coefficient
         drop = np.stack([c * d2_min, c * d2_max])

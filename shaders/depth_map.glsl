@@ -1,5 +1,6 @@
 // Depth map of the DEM mesh seen from the camera (the orthophoto's and viewshed's
-// visibility test), rasterised by a compute shader: one invocation per DEM cell, its two
+// visibility test), rasterised by a compute shader: one invocation per DEM cell (of the
+// bands of cells that may appear in the frame, glmono/frustum.py), its two
 // triangles (glmono/terrain.py) projected with the full camera model (camera.glsl) and
 // rasterised row by row, keeping the nearest z_cam of each pixel centre with an atomic
 // min on the float's bits (positive floats order like their bits). llvmpipe runs compute
@@ -34,6 +35,8 @@ uniform vec2 grid_origin;      // centre of DEM cell (0, 0) relative to the loca
 uniform vec2 grid_step;        // (dx, -dy)
 uniform int grid_cols;
 uniform int grid_rows;
+uniform ivec2 cell_offset;     // (col, row) of the cell of invocation (0, 0)
+uniform ivec2 cell_end;        // cells from (col, row) = cell_end on are not drawn
 uniform ivec2 tile_origin;     // photo pixel of texel (0, 0)
 uniform ivec2 tile_size;       // texels
 uniform float far_m;
@@ -67,15 +70,15 @@ float edge(vec2 p0, vec2 q, vec2 p, float s) {
     return s * ((q.x - p0.x) * (p.y - p0.y) - (q.y - p0.y) * (p.x - p0.x));
 }
 
-// A triangle of camera-frame points: rasterised here when it lies in front of the near
-// plane and covers few pixels, else handed over to the GL rasteriser (which clips it).
-void raster(vec3 pa, vec3 pb, vec3 pc) {
+// A triangle of camera-frame points pa, pb, pc (a, b, c: their to_screen): rasterised
+// here when it lies in front of the near plane and covers few pixels, else handed over
+// to the GL rasteriser (which clips it).
+void raster(vec3 pa, vec3 pb, vec3 pc, vec3 a, vec3 b, vec3 c) {
     if (pa.z <= near_m && pb.z <= near_m && pc.z <= near_m) return;   // behind
     if (pa.z <= near_m || pb.z <= near_m || pc.z <= near_m) {
         append_large(pa, pb, pc);
         return;
     }
-    vec3 a = to_screen(pa), b = to_screen(pb), c = to_screen(pc);
     float area = (b.x - a.x) * (c.y - a.y) - (b.y - a.y) * (c.x - a.x);
     if (!(abs(area) > 0.0)) return;                 // degenerate, or not finite
     vec2 lo = min(min(a.xy, b.xy), c.xy), hi = max(max(a.xy, b.xy), c.xy);
@@ -105,15 +108,18 @@ void raster(vec3 pa, vec3 pb, vec3 pc) {
 }
 
 void main() {
-    ivec2 cr = ivec2(gl_GlobalInvocationID.xy);      // the cell's (col, row)
-    if (cr.x >= grid_cols - 1 || cr.y >= grid_rows - 1) return;
+    ivec2 cr = ivec2(gl_GlobalInvocationID.xy) + cell_offset;   // the cell's (col, row)
+    if (cr.x >= cell_end.x || cr.y >= cell_end.y) return;
     // .w = (c, r), .z = (c + 1, r), .x = (c, r + 1), .y = (c + 1, r + 1)
     vec4 g = textureGather(heights, (vec2(cr) + 1.0) * heights_inv_size, 0);
     vec2 f = vec2(cr);
     vec3 v00 = to_camera(f, g.w), v01 = to_camera(f + vec2(1.0, 0.0), g.z);
     vec3 v10 = to_camera(f + vec2(0.0, 1.0), g.x), v11 = to_camera(f + 1.0, g.y);
+    // (meaningless behind the near plane, where no triangle rasterised here uses them)
+    vec3 s00 = to_screen(v00), s01 = to_screen(v01), s10 = to_screen(v10);
+    vec3 s11 = to_screen(v11);
     // holes: a triangle with a vertex without height is not drawn
-    if (!isnan(g.w) && !isnan(g.x) && !isnan(g.y)) raster(v00, v10, v11);
-    if (!isnan(g.w) && !isnan(g.y) && !isnan(g.z)) raster(v00, v11, v01);
+    if (!isnan(g.w) && !isnan(g.x) && !isnan(g.y)) raster(v00, v10, v11, s00, s10, s11);
+    if (!isnan(g.w) && !isnan(g.y) && !isnan(g.z)) raster(v00, v11, v01, s00, s11, s01);
 }
 #endif

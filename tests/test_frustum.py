@@ -121,3 +121,29 @@ def test_culling_changes_no_orthophoto(monkeypatch, resampling):
         np.testing.assert_array_equal(x.data, y.data)
         np.testing.assert_array_equal(x.quality, y.quality)
     np.testing.assert_array_equal(vis, vis0)
+
+
+def test_depth_map_draws_only_the_cells_that_may_appear(monkeypatch):
+    """The depth map's compute pass draws only the bands of DEM cells whose blocks may
+    appear in its textures (the frame and their margin of VIEW_MARGIN pixels): the depth
+    map is bit-identical to drawing every cell, with a narrow camera that sees a small
+    part of the DEM."""
+    from glmono.gl.passes import Scene
+
+    ter = hills()
+    cam = hills_camera(f=1200.0, k1=-0.05, k2=0.0)
+    rows, cols = ter.shape
+    maps = []
+    with Scene.create(ter, origin=cam.center) as scene:
+        for cull in (True, False):
+            with monkeypatch.context() as m:
+                if not cull:
+                    _no_culling(m)
+                with topdown.DepthView(scene, cam) as depth:
+                    maps.append(np.frombuffer(depth.texture.read(), np.float32))
+                    if cull:
+                        bands = depth.blocks.cell_bands(ter.shape)
+    drawn = sum(nc * nr for _, _, nc, nr in bands) / ((rows - 1) * (cols - 1))
+    assert drawn < 0.5, drawn
+    assert (maps[0] < 1.0).mean() > 0.5  # the frame sees terrain
+    np.testing.assert_array_equal(maps[0], maps[1])

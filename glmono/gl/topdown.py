@@ -141,6 +141,9 @@ class DepthView(GLResources):
         self._objects = self.textures
         #: triangles handed over to the GL rasteriser (large, or crossing the near plane)
         self.large_triangles = 0
+        #: the DEM blocks that may appear in the depth textures (the frame and their
+        #: margin; frustum.view_blocks, None: every cell); only their cells are drawn
+        self.blocks = view_blocks(camera, scene.terrain, margin_px=VIEW_MARGIN + 0.5)
         ctx = scene.ctx
         cs = build_compute(ctx, "depth_map.glsl")
         large = build_program(ctx, "depth_large.glsl")
@@ -186,7 +189,12 @@ class DepthView(GLResources):
                 tex.bind_to_image(0, read=True, write=True, format=GL_R32UI)
                 count.bind_to_storage_buffer(1)
                 tris.bind_to_storage_buffer(2)
-                cs.run(group_x=-(-(cols - 1) // 64), group_y=rows - 1)
+                bands = [(0, 0, cols - 1, rows - 1)] if self.blocks is None \
+                    else self.blocks.cell_bands((rows, cols))
+                for c0, r0, nc, nr in bands:
+                    _set(cs, "cell_offset", (c0, r0))
+                    _set(cs, "cell_end", (c0 + nc, r0 + nr))
+                    cs.run(group_x=-(-nc // 64), group_y=nr)
                 ctx.memory_barrier()
                 n = int(np.frombuffer(count.read(), np.uint32)[0])
                 if n <= capacity:
@@ -265,6 +273,23 @@ def photo_texture(ctx, array: np.ndarray, mipmaps: bool = True):
     return tex
 
 
+def uncovered(rects: list, w: int, h: int) -> list:
+    """Rectangles (x, y, w, h) covering the part of a w x h target that ``rects`` (x, y,
+    w, h; None = the whole target) leave uncovered, band by band of rows."""
+    if None in rects:
+        return []
+    edges = sorted({0, h} | {r[1] for r in rects} | {r[1] + r[3] for r in rects})
+    out = []
+    for y0, y1 in zip(edges[:-1], edges[1:], strict=True):
+        spans = sorted((x, x + rw) for x, y, rw, rh in rects if y <= y0 and y + rh >= y1)
+        x = 0
+        for a, b in spans + [(w, w)]:
+            if a > x:
+                out.append((x, y0, min(a, w) - x, y1 - y0))
+            x = max(x, b)
+    return out
+
+
 def _read_cells(tex, out: np.ndarray) -> None:
     """Read a top-down target (PACK cells a texel) into ``out`` (h, w), C-contiguous of
     the target's type: straight when w is a multiple of PACK, else through a copy."""
@@ -331,7 +356,8 @@ class TopDownPass(GLResources):
         self._objects.append(self.vao)
         t = scene.terrain
         #: the DEM blocks that may be seen (frustum.view_blocks; None: shade every cell)
-        self.blocks = view_blocks(camera, t, max_distance)
+        self.blocks = view_blocks(camera, t, max_distance) if max_distance \
+            else depth.blocks
         scene.set_camera_uniforms(prog, camera)
         scene.set_grid_uniforms(prog)
         cell = max(t.dx, t.dy)
@@ -395,18 +421,22 @@ class TopDownPass(GLResources):
         try:
             fbo.use()
             ctx.viewport = (0, 0, tw, h)
-            clear = NOT_OWNED if tiled else 0.0
-            fbo.clear(clear, clear, clear, clear)
+            # only the bins that may hold a seen cell are drawn (the rest stays 0 = not
+            # seen), in texels of PACK cells
+            rects = [None] if self.blocks is None else [
+                (x // PACK, y, -(-(x + rw) // PACK) - x // PACK, rh)
+                for x, y, rw, rh in self.blocks.window_rects(grid, window)]
+            if tiled:  # photo tiles blend: everything starts at NOT_OWNED
+                fbo.clear(NOT_OWNED, NOT_OWNED, NOT_OWNED, NOT_OWNED)
+            else:  # every texel of a drawn rectangle is written: clear the others
+                for rect in uncovered(rects, tw, h):
+                    fbo.clear(0.0, 0.0, 0.0, 0.0, viewport=rect)
             ctx.disable(ctx.DEPTH_TEST)
             ctx.disable(ctx.CULL_FACE)
             if tiled:  # every cell is owned by one photo tile, which writes the maximum
                 ctx.enable(ctx.BLEND)
                 ctx.blend_equation = GL_MAX
             scene.heights.use(0)
-            # only the bins that may hold a seen cell (the rest stays 0 = not seen)
-            rects = [None] if self.blocks is None else [
-                (x // PACK, y, -(-(x + rw) // PACK) - x // PACK, rh)
-                for x, y, rw, rh in self.blocks.window_rects(grid, window)]
             for k, (t, ptex) in enumerate(zip(self.depth.tiles, self.photos, strict=True)):
                 self._set_photo_tile(k)
                 self.depth.textures[t.view].use(1)
