@@ -3,8 +3,8 @@
 Peer: every output cell centre's height from the DEM (Terrain.height_at), projected with
 Camera.project, visibility by comparing z_cam with the exact LUT depth (compute_lut) at
 the nearest pixel, nearest sampling. Prints ratios, timings (glmono: the median of RUNS
-runs; the large case with bilinear, the default, and nearest, the peer's sampling) and
-peak memory in one run.
+runs; the large case with bilinear, the default, and nearest, the peer's sampling, half
+of the runs before the peer and half after) and peak memory in one run.
 Run: .venv/bin/python benchmarks/bench_ortho.py
 """
 
@@ -123,19 +123,26 @@ def main():
 
 
 def case_large(photo, cam, ter, grid):
-    times = {}
-    for resampling in ("bilinear", "nearest"):
-        times[resampling], o = median_time(lambda r=resampling: orthorectify(
-            photo, cam, ter, res=0.5, bounds=grid.bounds, resampling=r), RUNS)
-        del o
-    t_p, t_lut, frac = peer(photo, cam, ter, grid, rows=1000)
-    t_p_full = t_lut + (t_p - t_lut) / frac
-    print(f"large: 8000x8000 ortho, 6000x4000 photo, 2000x2000 DEM\n  peer {t_p_full:.1f} s "
-          f"(LUT {t_lut:.1f} s, per-cell part measured on {frac:.1%} of rows, scaled)",
-          flush=True)
-    for resampling, t_gl in times.items():
-        print(f"  glmono in memory, {resampling}: {t_gl:.2f} s; ratio {t_p_full / t_gl:.1f}x",
-              flush=True)
+    # glmono before and after the peer (the machine's speed drifts over a run)
+    times = {"bilinear": [], "nearest": []}
+
+    def glmono_runs():
+        for resampling, ts in times.items():
+            for _ in range(RUNS // 2 + 1):
+                t0 = time.perf_counter()
+                orthorectify(photo, cam, ter, res=0.5, bounds=grid.bounds,
+                             resampling=resampling)
+                ts.append(time.perf_counter() - t0)
+
+    glmono_runs()
+    t_p, t_lut, frac = peer(photo, cam, ter, grid)
+    glmono_runs()
+    print(f"large: 8000x8000 ortho, 6000x4000 photo, 2000x2000 DEM\n  peer {t_p:.1f} s "
+          f"(LUT {t_lut:.1f} s)", flush=True)
+    for resampling, ts in times.items():
+        t_gl = statistics.median(ts)
+        print(f"  glmono in memory, {resampling}: median {t_gl:.2f} s of {len(ts)} runs "
+              f"(min {min(ts):.2f}, max {max(ts):.2f}); ratio {t_p / t_gl:.1f}x", flush=True)
     print(f"  peak RSS {peak_mb():.0f} MB", flush=True)
 
 
