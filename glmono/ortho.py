@@ -192,12 +192,14 @@ def _ortho_tiles(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGri
 def iter_ortho(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
                resampling: str = "bilinear", max_distance: float | None = None,
                quality: bool = False, tile_size: int | None = None, progress=None,
-               scene=None, photo_tile: int | None = None):
+               scene=None, photo_tile: int | None = None, depth=None):
     """Render ``grid`` window by window (:func:`ortho_windows`); yields (window, data,
     alpha, quality).
 
     scene : an existing passes.Scene of ``terrain`` made with the camera's centre as its
     origin (``Scene.create(terrain, origin=camera.center)``); reused, not released.
+    depth : an existing topdown.DepthView of the camera over ``scene`` made with the photo
+    tile layout of ``photo_tile``; reused, not released.
 
     window : (col0, row0, w, h); data : (bands, h, w) photo dtype; alpha : (h, w) in the
     photo dtype (0 or its maximum: 1.0 for float photos; times the photo's own alpha
@@ -210,7 +212,7 @@ def iter_ortho(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
     amax = np.iinfo(dtype).max if dtype.kind == "u" else 1.0
     for window, data, seen, palpha, q in _ortho_tiles(
             photo, camera, terrain, grid, resampling, max_distance, quality, tile_size,
-            progress, scene, photo_tile):
+            progress, scene, photo_tile, depth=depth):
         if palpha is not None:
             alpha = palpha
         else:  # (no int64 temporaries: this runs on every output cell)
@@ -288,17 +290,29 @@ def write_ortho(path, photo: Photo, camera: Camera, terrain: Terrain, res=None,
     check_output(path, overwrite)
     if quality_path is not None:
         check_output(quality_path, overwrite)
-    grid = grid or ortho_grid(camera, terrain, res, bounds, max_distance, scene=scene)
-    if source is None:
-        def source(grid, quality, progress):
-            return iter_ortho(photo, camera, terrain, grid, resampling, max_distance,
-                              quality, tile_size, progress, scene=scene,
-                              photo_tile=photo_tile)
-    n = photo.color_bands
-    names = photo.band_names[:n]
-    ci = [getattr(ColorInterp, b) for b in names] + [ColorInterp.alpha]
-    tiles = len(ortho_windows(grid, tile_size))
     with contextlib.ExitStack() as stack:
+        depth = None
+        if source is None and grid is None and bounds is None:
+            # one scene and one depth map for the default extent and the rendering
+            from .gl.passes import Scene
+            from .gl.topdown import DepthView, photo_tile_layout
+
+            check_photo_size(photo, camera.image_size)
+            if scene is None:
+                scene = stack.enter_context(Scene.create(terrain, origin=camera.center))
+            depth = stack.enter_context(DepthView(
+                scene, camera, photo_tile_layout(*camera.image_size, photo_tile)))
+        grid = grid or ortho_grid(camera, terrain, res, bounds, max_distance, scene=scene,
+                                  depth=depth)
+        if source is None:
+            def source(grid, quality, progress):
+                return iter_ortho(photo, camera, terrain, grid, resampling, max_distance,
+                                  quality, tile_size, progress, scene=scene,
+                                  photo_tile=photo_tile, depth=depth)
+        n = photo.color_bands
+        names = photo.band_names[:n]
+        ci = [getattr(ColorInterp, b) for b in names] + [ColorInterp.alpha]
+        tiles = len(ortho_windows(grid, tile_size))
         tmp = stack.enter_context(atomic_path(path, overwrite=overwrite))
         plain = tmp.with_name(tmp.stem + ".plain.tif") if cog else tmp
         if cog:

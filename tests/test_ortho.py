@@ -120,6 +120,33 @@ def test_any_width_renders_the_same_cells(scene, resampling):
         np.testing.assert_array_equal(o.quality, ref.quality[:, :, :width])
 
 
+def test_write_ortho_makes_one_depth_map(scene, tmp_path, monkeypatch):
+    """write_ortho (the CLI's path) makes one depth map for the default extent and the
+    rendering, and writes the orthophoto that orthorectify returns."""
+    import rasterio
+
+    from glmono.gl import topdown
+    from glmono.ortho import write_ortho
+
+    ter, cam, photo = scene
+    made = []
+    init = topdown.DepthView.__init__
+
+    def counting(self, *args, **kwargs):
+        made.append(1)
+        init(self, *args, **kwargs)
+
+    monkeypatch.setattr(topdown.DepthView, "__init__", counting)
+    write_ortho(tmp_path / "o.tif", photo, cam, ter)
+    assert len(made) == 1
+    o = orthorectify(photo, cam, ter)
+    with rasterio.open(tmp_path / "o.tif") as ds:
+        data = ds.read()
+    n = o.data.shape[0]
+    np.testing.assert_array_equal(data[:n], o.data)
+    np.testing.assert_array_equal(data[n] > 0, o.alpha)
+
+
 def test_area_averages_fine_detail(scene):
     """A one-pixel checkerboard photo: area gives its mean far away, nearest aliases."""
     ter, cam, _ = scene
