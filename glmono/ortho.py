@@ -223,19 +223,32 @@ def iter_ortho(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
         del data, alpha, q
 
 
+def _scene_and_depth(stack, photo: Photo, camera: Camera, terrain: Terrain, scene,
+                     photo_tile: int | None):
+    """(scene, depth): ``scene`` (a new passes.Scene when None) and one topdown.DepthView
+    of the camera with the photo tile layout, for the default extent and the rendering;
+    what is made here is released by ``stack`` (a contextlib.ExitStack). The photo's
+    size is checked first (before the depth map is computed)."""
+    from .gl.passes import Scene
+    from .gl.topdown import DepthView, photo_tile_layout
+
+    check_photo_size(photo, camera.image_size)
+    if scene is None:
+        scene = stack.enter_context(Scene.create(terrain, origin=camera.center))
+    depth = stack.enter_context(DepthView(
+        scene, camera, photo_tile_layout(*camera.image_size, photo_tile)))
+    return scene, depth
+
+
 def orthorectify(photo: Photo, camera: Camera, terrain: Terrain, res=None, bounds=None,
                  max_distance: float | None = None, resampling: str = "bilinear",
                  quality: bool = False, tile_size: int | None = None,
                  photo_tile: int | None = None) -> Ortho:
     """The orthophoto of ``photo`` in memory (see module docstring and :class:`Ortho`)."""
-    from .gl.passes import Scene
-    from .gl.topdown import DepthView, photo_tile_layout
+    import contextlib
 
-    check_photo_size(photo, camera.image_size)
-    layout = photo_tile_layout(*camera.image_size, photo_tile)
-    # one scene and one depth map for the default extent and the rendering
-    with Scene.create(terrain, origin=camera.center) as scene, \
-            DepthView(scene, camera, layout) as depth:
+    with contextlib.ExitStack() as stack:
+        scene, depth = _scene_and_depth(stack, photo, camera, terrain, None, photo_tile)
         grid = ortho_grid(camera, terrain, res, bounds, max_distance, scene=scene,
                           depth=depth)
         # every cell is written by exactly one window
@@ -292,16 +305,8 @@ def write_ortho(path, photo: Photo, camera: Camera, terrain: Terrain, res=None,
         check_output(quality_path, overwrite)
     with contextlib.ExitStack() as stack:
         depth = None
-        if source is None and grid is None and bounds is None:
-            # one scene and one depth map for the default extent and the rendering
-            from .gl.passes import Scene
-            from .gl.topdown import DepthView, photo_tile_layout
-
-            check_photo_size(photo, camera.image_size)
-            if scene is None:
-                scene = stack.enter_context(Scene.create(terrain, origin=camera.center))
-            depth = stack.enter_context(DepthView(
-                scene, camera, photo_tile_layout(*camera.image_size, photo_tile)))
+        if source is None:
+            scene, depth = _scene_and_depth(stack, photo, camera, terrain, scene, photo_tile)
         grid = grid or ortho_grid(camera, terrain, res, bounds, max_distance, scene=scene,
                                   depth=depth)
         if source is None:

@@ -15,7 +15,9 @@
 // Compile-time variants: RESAMPLING (0 nearest, 1 bilinear, 2 area: mipmaps + gradients),
 // BANDS (0 to 4: the photo's bands, 0 = visibility alone), QUALITY (1: the quality
 // targets), PHOTO_TILED (1: the photo is split into several textures, see own_rect) and
-// MAX_DIST (1: a horizontal distance limit).
+// MAX_DIST (1: a horizontal distance limit); NOT_OWNED (a constant from
+// glmono/gl/topdown.py): what a cell that another photo tile owns writes (the targets
+// blend by MAX and are cleared to it; 8-bit ones clamp it to 0).
 // Outputs: one target per band and per quantity, each texel holding PACK = 4 cells of a
 // row in its 4 channels, so that a target's bytes are those of a single-band (w, h)
 // image and read back straight into band-planar arrays (shading 4 cells per fragment
@@ -105,11 +107,6 @@ layout(location = BANDS) out vec4 seen_out;
 layout(location = BANDS + 1) out vec4 q_dist;
 layout(location = BANDS + 2) out vec4 q_angle;
 layout(location = BANDS + 3) out vec4 q_ground;
-#endif
-#if PHOTO_TILED
-// what a cell that another photo tile owns writes: the targets blend by MAX and are
-// cleared to it (8-bit targets clamp it to 0)
-const float NOT_OWNED = -3.402823e38;
 #endif
 
 void main() {

@@ -44,8 +44,8 @@ GL_MAX = 0x8008
 RESAMPLING = {"nearest": 0, "bilinear": 1, "area": 2}
 #: cells of a row that one top-down fragment shades (the 4 channels of a target texel)
 PACK = 4
-#: what cells owned by another photo tile write (topdown.glsl's NOT_OWNED; targets blend
-#: by MAX and are cleared to it, 8-bit ones clamp it to 0)
+#: what cells owned by another photo tile write (passed to topdown.glsl; targets blend by
+#: MAX and are cleared to it, 8-bit ones clamp it to 0)
 NOT_OWNED = -3.402823e38
 #: depth map: triangles whose pixel bounding box is larger go to the GL rasteriser
 LARGE_PX = 1024
@@ -347,11 +347,12 @@ class TopDownPass(GLResources):
         if self.bands > 4:
             raise InputError(f"photos with {self.bands} bands are not supported (1 to 4)")
         self.band_dtype = np.uint8 if photo.dtype == np.uint8 else np.float32
-        tiled = len(depth.tiles) > 1
+        #: several photo tiles: each writes only the cells it owns (blending by MAX)
+        self.photo_tiled = len(depth.tiles) > 1
         self.prog = prog = build_program(ctx, "topdown.glsl", {
             "RESAMPLING": RESAMPLING[resampling], "QUALITY": int(quality),
-            "BANDS": self.bands, "PHOTO_TILED": int(tiled),
-            "MAX_DIST": int(bool(max_distance))})
+            "BANDS": self.bands, "PHOTO_TILED": int(self.photo_tiled),
+            "MAX_DIST": int(bool(max_distance)), "NOT_OWNED": repr(NOT_OWNED)})
         self.vao = ctx.vertex_array(prog, [])
         self._objects.append(self.vao)
         t = scene.terrain
@@ -389,7 +390,7 @@ class TopDownPass(GLResources):
         _set(prog, "photo_st", (1.0 / rw, 1.0 / rh, (0.5 - ru0) / rw, (0.5 - rv0) / rh))
         du0, dv0, dw, dh = self.depth.texture_rect(t.view)
         _set(prog, "depth_st", (1.0 / dw, 1.0 / dh, (1.0 - du0) / dw, (1.0 - dv0) / dh))
-        if len(self.depth.tiles) > 1:
+        if self.photo_tiled:
             W, H = self.camera.image_size
             inf = 1e30
             _set(prog, "own_rect", (-inf if u0 == 0 else u0 - 0.5,
@@ -417,7 +418,6 @@ class TopDownPass(GLResources):
         _set(prog, "tile_offset", (c0, r0))
         targets, fbo = self._targets(w, h)
         tw = targets[0].width  # texels of PACK cells
-        tiled = len(self.depth.tiles) > 1
         try:
             fbo.use()
             ctx.viewport = (0, 0, tw, h)
@@ -426,14 +426,14 @@ class TopDownPass(GLResources):
             rects = [None] if self.blocks is None else [
                 (x // PACK, y, -(-(x + rw) // PACK) - x // PACK, rh)
                 for x, y, rw, rh in self.blocks.window_rects(grid, window)]
-            if tiled:  # photo tiles blend: everything starts at NOT_OWNED
+            if self.photo_tiled:  # photo tiles blend: everything starts at NOT_OWNED
                 fbo.clear(NOT_OWNED, NOT_OWNED, NOT_OWNED, NOT_OWNED)
             else:  # every texel of a drawn rectangle is written: clear the others
                 for rect in uncovered(rects, tw, h):
                     fbo.clear(0.0, 0.0, 0.0, 0.0, viewport=rect)
             ctx.disable(ctx.DEPTH_TEST)
             ctx.disable(ctx.CULL_FACE)
-            if tiled:  # every cell is owned by one photo tile, which writes the maximum
+            if self.photo_tiled:  # every cell is owned by one photo tile, which writes the maximum
                 ctx.enable(ctx.BLEND)
                 ctx.blend_equation = GL_MAX
             scene.heights.use(0)
@@ -446,7 +446,7 @@ class TopDownPass(GLResources):
                     self.vao.render(mode=ctx.TRIANGLES, vertices=3)
         finally:
             fbo.scissor = None
-            if tiled:
+            if self.photo_tiled:
                 ctx.blend_equation = GL_FUNC_ADD
                 ctx.disable(ctx.BLEND)
         outs = list(out_bands or [None] * self.bands) + [out_seen]
@@ -461,7 +461,8 @@ class TopDownPass(GLResources):
             _read_cells(tex, out)
             read.append(out)
         seen = read[-1]
-        if tiled and self.band_dtype != np.uint8:  # float targets: NOT_OWNED where unseen
+        if self.photo_tiled and self.band_dtype != np.uint8:
+            # float targets keep NOT_OWNED where no tile wrote: unseen cells are 0
             for band in read[:-1]:
                 np.copyto(band, 0, where=~seen)
         quality = None
@@ -469,7 +470,7 @@ class TopDownPass(GLResources):
             quality = np.empty((3, h, w), np.float32)
             for tex, plane in zip(targets[-3:], quality, strict=True):
                 _read_cells(tex, plane)
-            if tiled:  # cells of culled bins: NOT_OWNED; every quantity is >= 0
+            if self.photo_tiled:  # cells of culled bins: NOT_OWNED; every quantity is >= 0
                 np.maximum(quality, 0, out=quality)
         return TopDownTile(tuple(read[:-1]), seen, quality)
 
