@@ -192,6 +192,130 @@ class Terrain:
                        self.lod, self.source_grid, self.lod_error_px)
 
 
+#: the patch of DEM centres standing above a camera is searched this many cells around it
+CLEARANCE_SEARCH_CELLS = 16
+
+
+@dataclass(frozen=True)
+class GroundAtCamera:
+    """The DEM surface at a camera's own position, its uncertainty there, and how far
+    the camera stands above it (see :func:`ground_at_camera`).
+
+    A coarse or smoothed DEM flattens summits, ridges and roofs, where cameras stand: its
+    surface at the camera can lie metres above the real viewpoint. All values in metres.
+
+    Attributes
+    ----------
+    surface : height of the triangulated surface at the camera's (x, y); NaN off the DEM.
+    above : camera height minus surface (negative = the camera is under the surface).
+    relief : max - min of the 3x3 cell centres around the centre nearest the camera.
+    cell_size : the DEM's cell size there (the larger of dx, dy).
+    uncertainty : the surface's own uncertainty at the camera: relief / 2, the height
+        change across one cell at the local slope (the 3x3 centres span two cells; the
+        true ground can stand anywhere between two centres a cell apart).
+    clearance : default clearance radius (horizontal metres) for the products: 0 unless
+        the camera is doubtful (under the surface, or above it by less than its
+        uncertainty) AND cell centres around it stand above it; then the distance to the
+        farthest of the connected patch of such centres plus one cell diagonal (every
+        triangle touching that patch lies inside it).
+    """
+
+    surface: float
+    above: float
+    relief: float
+    cell_size: float
+    uncertainty: float
+    clearance: float = 0.0
+
+    @property
+    def on_dem(self) -> bool:
+        return bool(np.isfinite(self.surface))
+
+    @property
+    def under(self) -> bool:
+        """The camera is under the DEM's surface at its own position."""
+        return self.on_dem and self.above < 0
+
+    @property
+    def doubtful(self) -> bool:
+        """Under the surface, or above it by less than the surface's uncertainty there."""
+        return self.on_dem and self.above < self.uncertainty
+
+    def warning(self, what: str = "the camera") -> str | None:
+        """One line for a doubtful camera (None otherwise), with the numbers."""
+        if not self.doubtful:
+            return None
+        where = (f"{-self.above:.1f} m under the DEM's surface" if self.under else
+                 f"only {self.above:.1f} m above the DEM's surface")
+        return (f"{what} is {where} at its own position (surface {self.surface:.1f} m; "
+                f"the {self.cell_size:g} m cells around it span {self.relief:.1f} m of "
+                f"relief, so the surface there is uncertain by ~{self.uncertainty:.1f} m)")
+
+    def to_dict(self) -> dict:
+        """JSON-ready numbers (NaN -> None)."""
+        def num(v):
+            return None if not np.isfinite(v) else round(float(v), 3)
+
+        return {"surface": num(self.surface), "above": num(self.above),
+                "relief": num(self.relief), "cell_size": num(self.cell_size),
+                "uncertainty": num(self.uncertainty), "clearance": num(self.clearance)}
+
+
+def ground_at_camera(terrain: Terrain, position) -> GroundAtCamera:
+    """The DEM surface at ``position`` (x, y, z world metres) and its uncertainty there.
+
+    terrain : a :class:`Terrain` holding the cells around the position (a window is
+    enough: the 3x3 centres around it, and :data:`CLEARANCE_SEARCH_CELLS` around for the
+    clearance). Off the DEM everything is NaN and the clearance 0.
+    """
+    x, y, z = (float(v) for v in position[:3])
+    cell = float(max(terrain.dx, terrain.dy))
+    surface = float(terrain.height_at(np.array([x]), np.array([y]))[0])
+    rows, cols = terrain.shape
+    c = int(round((x - terrain.x0) / terrain.dx - 0.5))
+    r = int(round((terrain.y0 - y) / terrain.dy - 0.5))
+    H = terrain.heights
+    near = H[max(0, r - 1):max(0, r + 2), max(0, c - 1):max(0, c + 2)]
+    near = near[np.isfinite(near)] if near.size else near
+    if not np.isfinite(surface) or near.size == 0:
+        nan = math.nan
+        return GroundAtCamera(surface=nan, above=nan, relief=nan, cell_size=cell,
+                              uncertainty=nan)
+    relief = float(near.max() - near.min())
+    ground = GroundAtCamera(surface=surface, above=z - surface, relief=relief,
+                            cell_size=cell, uncertainty=0.5 * relief)
+    if not ground.doubtful:
+        return ground
+    return GroundAtCamera(surface=surface, above=z - surface, relief=relief, cell_size=cell,
+                          uncertainty=0.5 * relief,
+                          clearance=_patch_above(terrain, x, y, z, r, c))
+
+
+def _patch_above(terrain: Terrain, x: float, y: float, z: float, r: int, c: int) -> float:
+    """Clearance radius: farthest centre of the 8-connected patch of centres above ``z``
+    around the camera (seeded by the centres of its block), plus one cell diagonal; 0
+    when no centre there stands above the camera."""
+    from scipy import ndimage
+
+    n = CLEARANCE_SEARCH_CELLS
+    rows, cols = terrain.shape
+    r0, r1 = max(0, r - n), min(rows, r + n + 1)
+    c0, c1 = max(0, c - n), min(cols, c + n + 1)
+    above = np.nan_to_num(terrain.heights[r0:r1, c0:c1], nan=-np.inf) > z
+    labels, _ = ndimage.label(above, structure=np.ones((3, 3), bool))
+    fr = (terrain.y0 - y) / terrain.dy - 0.5 - r0
+    fc = (x - terrain.x0) / terrain.dx - 0.5 - c0
+    seeds = {int(labels[i, j]) for i in (math.floor(fr), math.floor(fr) + 1)
+             for j in (math.floor(fc), math.floor(fc) + 1)
+             if 0 <= i < labels.shape[0] and 0 <= j < labels.shape[1] and labels[i, j]}
+    if not seeds:
+        return 0.0
+    ii, jj = np.nonzero(np.isin(labels, list(seeds)))
+    cx = terrain.x0 + (jj + c0 + 0.5) * terrain.dx
+    cy = terrain.y0 - (ii + r0 + 0.5) * terrain.dy
+    return float(np.hypot(cx - x, cy - y).max() + math.hypot(terrain.dx, terrain.dy))
+
+
 def _parse_crs(value, what: str):
     from pyproj import CRS
     from pyproj.exceptions import CRSError
@@ -625,6 +749,22 @@ class DemSampler:
             vals[g] = window.height_at(xs[g], ys[g])
         out[ok] = vals
         return out
+
+
+    def ground_at_camera(self, position) -> GroundAtCamera:
+        """:func:`ground_at_camera` from a small window of the DEM around position."""
+        if self._whole is not None:
+            return ground_at_camera(self._whole, position)
+        x, y = float(position[0]), float(position[1])
+        dx, dy = self._cell
+        pad = CLEARANCE_SEARCH_CELLS + 2
+        try:
+            window = load_dem(self.path, dem_crs=self.dem_crs,
+                              bounds=(x - pad * dx, y - pad * dy, x + pad * dx, y + pad * dy))
+        except DemError:  # no cells there
+            nan = math.nan
+            return GroundAtCamera(nan, nan, nan, max(dx, dy), nan)
+        return ground_at_camera(window, position)
 
 
 def _crs_differs(a, b) -> bool:

@@ -30,3 +30,52 @@ def test_sampler_equals_the_whole_terrain(tmp_path, monkeypatch):
     np.testing.assert_allclose(DemSampler(path).height_at(x, y), expect, atol=1e-9,
                                equal_nan=True)
     assert sampler.crs.to_epsg() == 32632
+
+
+def _summit(cell=25.0, n=41, top=3000.0, slope=0.7):
+    """A sharp cone: height top - slope * horizontal distance from the centre cell's centre."""
+    from scenes import X0, Y0, grid
+
+    cx, cy = X0 + (n // 2 + 0.5) * cell, Y0 - (n // 2 + 0.5) * cell
+    return grid(n, n, cell, lambda x, y: top - slope * np.hypot(x - cx, y - cy)), (cx, cy)
+
+
+def test_ground_at_a_camera_under_a_summit_cell():
+    from glmono.terrain import ground_at_camera
+
+    terrain, (cx, cy) = _summit()
+    g = ground_at_camera(terrain, (cx, cy, 2992.0))
+    assert g.surface == 3000.0 and g.above == -8.0 and g.under and g.doubtful
+    # 3x3 centres: the summit and its diagonal neighbours 0.7 * 25 * sqrt(2) lower
+    relief = 0.7 * 25.0 * np.sqrt(2)
+    assert abs(g.relief - relief) < 1e-9 and abs(g.uncertainty - relief / 2) < 1e-9
+    # the centres above 2992 m: only the summit's (neighbours are 17.5 m lower): the patch
+    # is one centre, at distance 0, plus one cell diagonal
+    assert abs(g.clearance - 25.0 * np.sqrt(2)) < 1e-9
+    text = g.warning()
+    assert "8.0 m under" in text and "24.7 m of relief" in text
+    # a camera 40 m under: the centres above it reach 40/0.7 = 57 m out (2 cells)
+    deep = ground_at_camera(terrain, (cx, cy, 2960.0))
+    assert abs(deep.clearance - (np.hypot(50.0, 25.0) + 25.0 * np.sqrt(2))) < 1e-9
+    # above by less than the uncertainty: doubtful, but nothing stands above it
+    near = ground_at_camera(terrain, (cx, cy, 3005.0))
+    assert not near.under and near.doubtful and near.clearance == 0.0
+    assert "only 5.0 m above" in near.warning()
+    # well above: no warning; off the DEM: NaN, no warning
+    assert ground_at_camera(terrain, (cx, cy, 3020.0)).warning() is None
+    off = ground_at_camera(terrain, (cx + 5000.0, cy, 2000.0))
+    assert not off.on_dem and off.warning() is None and off.clearance == 0.0
+
+
+def test_sampler_ground_equals_the_whole_terrain(tmp_path):
+    terrain, (cx, cy) = _summit()
+    path = tmp_path / "summit.tif"
+    with rasterio.open(path, "w", driver="GTiff", width=41, height=41, count=1,
+                       dtype="float64", crs=UTM32.to_wkt(),
+                       transform=from_origin(terrain.x0, terrain.y0, 25.0, 25.0)) as dst:
+        dst.write(terrain.heights, 1)
+    from glmono.terrain import ground_at_camera
+
+    for z in (2960.0, 2992.0, 3005.0):
+        assert DemSampler(path).ground_at_camera((cx + 3.0, cy - 7.0, z)) == \
+            ground_at_camera(terrain, (cx + 3.0, cy - 7.0, z))
