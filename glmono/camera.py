@@ -110,6 +110,11 @@ class Camera:
     k1, k2, k3, p1, p2 : Brown–Conrady distortion (OpenCV's form).
     curvature : apply Earth curvature and refraction. refraction : coefficient k.
     crs : the world CRS as a string (EPSG code or WKT), or None.
+    clearance : horizontal radius in metres around the projection centre inside which
+        every render pass ignores the DEM (its vertices there count as holes): the
+        camera's own ground, which a coarse DEM can put above a camera on a summit or a
+        roof (glmono.terrain.ground_at_camera). 0 = none. A setting of the run, not of
+        the camera: camera.json does not store it.
     calibration : free-form calibration record (residuals, covariance), or None.
     """
 
@@ -130,6 +135,7 @@ class Camera:
     curvature: bool = True
     refraction: float = DEFAULT_REFRACTION
     crs: str | None = None
+    clearance: float = 0.0
     calibration: dict | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self):
@@ -150,6 +156,9 @@ class Camera:
             raise CameraError("camera parameters must be finite numbers (found NaN or inf)")
         if self.f <= 0 or (self.fy is not None and self.fy <= 0):
             raise CameraError(f"focal length must be positive, got f={self.f}, fy={self.fy}")
+        if not (math.isfinite(float(self.clearance)) and self.clearance >= 0):
+            raise CameraError(f"the clearance must be a number of metres >= 0, got "
+                              f"{self.clearance}")
 
     # ------------------------------------------------------------------ basics
     @property

@@ -193,7 +193,8 @@ class Terrain:
 
 
 #: the patch of DEM centres standing above a camera is searched this many cells around it
-CLEARANCE_SEARCH_CELLS = 16
+#: (its own ground; farther up a hillside behind it is terrain it may look at)
+CLEARANCE_SEARCH_CELLS = 2
 
 
 @dataclass(frozen=True)
@@ -213,11 +214,12 @@ class GroundAtCamera:
     uncertainty : the surface's own uncertainty at the camera: relief / 2, the height
         change across one cell at the local slope (the 3x3 centres span two cells; the
         true ground can stand anywhere between two centres a cell apart).
-    clearance : default clearance radius (horizontal metres) for the products: 0 unless
-        the camera is doubtful (under the surface, or above it by less than its
-        uncertainty) AND cell centres around it stand above it; then the distance to the
-        farthest of the connected patch of such centres plus one cell diagonal (every
-        triangle touching that patch lies inside it).
+    clearance : default clearance radius (horizontal metres, Camera.clearance) for the
+        products: 0 unless the camera is doubtful (under the surface, or above it by less
+        than its uncertainty) AND cell centres next to it stand above it; then the
+        distance to the farthest centre of the 8-connected patch of centres above the
+        camera that touches its cell (searched CLEARANCE_SEARCH_CELLS cells around) plus
+        half a cell, so that every triangle touching the patch is ignored.
     """
 
     surface: float
@@ -293,8 +295,8 @@ def ground_at_camera(terrain: Terrain, position) -> GroundAtCamera:
 
 def _patch_above(terrain: Terrain, x: float, y: float, z: float, r: int, c: int) -> float:
     """Clearance radius: farthest centre of the 8-connected patch of centres above ``z``
-    around the camera (seeded by the centres of its block), plus one cell diagonal; 0
-    when no centre there stands above the camera."""
+    around the camera (seeded by the centres of its block), plus half a cell; 0 when no
+    centre there stands above the camera."""
     from scipy import ndimage
 
     n = CLEARANCE_SEARCH_CELLS
@@ -313,7 +315,7 @@ def _patch_above(terrain: Terrain, x: float, y: float, z: float, r: int, c: int)
     ii, jj = np.nonzero(np.isin(labels, list(seeds)))
     cx = terrain.x0 + (jj + c0 + 0.5) * terrain.dx
     cy = terrain.y0 - (ii + r0 + 0.5) * terrain.dy
-    return float(np.hypot(cx - x, cy - y).max() + math.hypot(terrain.dx, terrain.dy))
+    return float(np.hypot(cx - x, cy - y).max() + 0.5 * max(terrain.dx, terrain.dy))
 
 
 def _parse_crs(value, what: str):

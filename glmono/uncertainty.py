@@ -583,7 +583,7 @@ def exact_points(camera, names, deltas, uv, caster, frame: bool = True) -> np.nd
             dirs.append(d)
             dz.append(z)
         hits = caster.cast(np.concatenate(origins), np.concatenate(dirs),
-                           camera.curvature_coefficient)
+                           camera.curvature_coefficient, camera.clearance)
         xyz = hits[:, :3].reshape(len(part), n, 3)
         xyz[..., 2] += np.asarray(dz)[:, None]
         out[k0:k0 + len(part)] = xyz

@@ -8,6 +8,15 @@ uniform vec4 cam_K;          // f, fy, cx, cy (pixels)
 uniform vec4 cam_radial;     // k1, k2, k3, r_lim (radius past which the model is extended)
 uniform vec2 cam_tangential; // p1, p2
 uniform float cam_curv;      // c in z' = z - c D^2 (0 = curvature off)
+uniform float cam_clearance; // horizontal radius (m) of the camera's own ground (0 = none)
+
+// The camera's clearance (glmono.camera.Camera.clearance): a DEM vertex at xy (relative
+// to the local origin) closer than cam_clearance to the camera horizontally is ignored by
+// every pass, as if it were a hole (mesh_f64.glsl does the same in double precision).
+bool cam_cleared(vec2 xy) {
+    vec2 d = xy - cam_C.xy;
+    return dot(d, d) < cam_clearance * cam_clearance;
+}
 
 // apparent position of a world point (curvature and refraction)
 vec3 cam_apparent(vec3 p) {

@@ -118,8 +118,14 @@ void main() {
     // (meaningless behind the near plane, where no triangle rasterised here uses them)
     vec3 s00 = to_screen(v00), s01 = to_screen(v01), s10 = to_screen(v10);
     vec3 s11 = to_screen(v11);
-    // holes: a triangle with a vertex without height is not drawn
-    if (!isnan(g.w) && !isnan(g.x) && !isnan(g.y)) raster(v00, v10, v11, s00, s10, s11);
-    if (!isnan(g.w) && !isnan(g.y) && !isnan(g.z)) raster(v00, v11, v01, s00, s11, s01);
+    // holes: a triangle with a vertex without height, or inside the camera's clearance
+    // (camera.glsl's cam_cleared), is not drawn
+    vec2 xy = grid_origin + f * grid_step;
+    bool h00 = isnan(g.w) || cam_cleared(xy);
+    bool h01 = isnan(g.z) || cam_cleared(xy + vec2(grid_step.x, 0.0));
+    bool h10 = isnan(g.x) || cam_cleared(xy + vec2(0.0, grid_step.y));
+    bool h11 = isnan(g.y) || cam_cleared(xy + grid_step);
+    if (!h00 && !h10 && !h11) raster(v00, v10, v11, s00, s10, s11);
+    if (!h00 && !h11 && !h01) raster(v00, v11, v01, s00, s11, s01);
 }
 #endif

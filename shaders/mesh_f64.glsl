@@ -6,15 +6,20 @@ uniform dvec2 dgrid_origin;    // centre of cell (0, 0) relative to the local or
 uniform dvec2 dgrid_step;      // (dx, -dy)
 uniform int grid_cols;
 uniform int grid_rows;
+uniform double mesh_clearance; // the camera's clearance (camera.glsl's cam_cleared), metres
+
+const double MESH_NAN = packDouble2x32(uvec2(0u, 0x7FF80000u));
 
 // The vertex at grid centre (col, row) with its APPARENT height seen from C (curvature
-// and refraction: z - curv * D^2, D the horizontal distance to C).
+// and refraction: z - curv * D^2, D the horizontal distance to C); NaN height (a hole)
+// closer than mesh_clearance to C horizontally (the camera's own ground).
 dvec3 mesh_vertex(ivec2 cr, dvec3 C, double curv) {
     vec2 hl = texelFetch(heights, cr, 0).rg;
     double h = double(hl.x) + double(hl.y);
     dvec2 xy = dgrid_origin + dvec2(cr) * dgrid_step;
     dvec2 d = xy - C.xy;
-    return dvec3(xy, h - curv * dot(d, d));
+    double d2 = dot(d, d);
+    return dvec3(xy, d2 < mesh_clearance * mesh_clearance ? MESH_NAN : h - curv * d2);
 }
 
 // Moller-Trumbore in double of the ray C + t dir with triangle `half_` of the block of

@@ -15,7 +15,9 @@
 // Compile-time variants: RESAMPLING (0 nearest, 1 bilinear, 2 area: mipmaps + gradients),
 // BANDS (0 to 4: the photo's bands, 0 = visibility alone), QUALITY (1: the quality
 // targets), PHOTO_TILED (1: the photo is split into several textures, see own_rect) and
-// MAX_DIST (1: a horizontal distance limit); NOT_OWNED (a constant from
+// MAX_DIST (1: a horizontal distance limit), CLEARANCE (1: the camera's clearance,
+// camera.glsl's cam_cleared: points on triangles with a vertex inside it are no DEM);
+// NOT_OWNED (a constant from
 // glmono/gl/topdown.py): what a cell that another photo tile owns writes (the targets
 // blend by MAX and are cleared to it; 8-bit ones clamp it to 0).
 // Outputs: one target per band and per quantity, each texel holding PACK = 4 cells of a
@@ -58,7 +60,8 @@ void main() {
 // same formula as Terrain.height_at): z relative to the origin; false outside the mesh
 // or in a hole. Outside, z continues the nearest block's plane, so that screen-space
 // derivatives stay smooth at the DEM's edge. normal: the triangle's unit normal.
-bool surface_at(vec2 f, out float z, out vec3 normal) {
+// d: the point's horizontal offset from the camera (for the clearance).
+bool surface_at(vec2 f, vec2 d, out float z, out vec3 normal) {
     ivec2 rc = clamp(ivec2(floor(f)), ivec2(0), ivec2(grid_cols - 2, grid_rows - 2));
     vec2 rcf = vec2(rc);
     vec2 ab = f - rcf;                                   // a east, b south in the block
@@ -73,6 +76,14 @@ bool surface_at(vec2 f, out float z, out vec3 normal) {
     normal = normalize(vec3(-za / grid_step.x, -zb / grid_step.y, 1.0));
     bool inside = f.x >= 0.0 && f.y >= 0.0 && f.x <= float(grid_cols - 1)
                   && f.y <= float(grid_rows - 1);
+#if CLEARANCE
+    // the triangle's vertices, relative to the camera: (r,c), (r+1,c+1), and (r+1,c) or
+    // (r,c+1) by the half
+    vec2 v00 = d - ab * grid_step, v11 = v00 + grid_step;
+    vec2 v3 = v00 + (lower ? vec2(0.0, grid_step.y) : vec2(grid_step.x, 0.0));
+    float r2 = cam_clearance * cam_clearance;
+    inside = inside && dot(v00, v00) >= r2 && dot(v11, v11) >= r2 && dot(v3, v3) >= r2;
+#endif
     return inside && !isnan(z);
 }
 
@@ -121,8 +132,9 @@ void main() {
     vec2 uv[PACK];
     for (int k = 0; k < PACK; k++) {
         vec2 cellc = cell0 + vec2(float(k), 0.0);
-        on_dem[k] = surface_at(cellc * cell_to_grid.xy + cell_to_grid.zw, z[k], v_normal[k]);
         d[k] = cellc * cell_to_d.xy + cell_to_d.zw;
+        on_dem[k] = surface_at(cellc * cell_to_grid.xy + cell_to_grid.zw, d[k], z[k],
+                               v_normal[k]);
         // camera frame (curvature: the apparent height, camera.glsl's cam_apparent)
         pc[k] = cam_R * vec3(d[k], z[k] - cam_curv * dot(d[k], d[k]) - cam_C.z);
         uv[k] = cam_image_exact(pc[k], in_model[k]);

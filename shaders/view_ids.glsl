@@ -10,8 +10,9 @@
 // one index buffer shared by all rows: index c < cols is the centre (row, c), index
 // cols + c the centre (row + 1, c); triangle 2 c + half of a row is half `half` of cell
 // c, so gl_PrimitiveID (counted per instance) is col << 1 | half. Shared vertices are
-// shaded once. A vertex without height (a hole) gets a clip distance of -1e30: every
-// triangle touching it is clipped to nothing.
+// shaded once. A vertex without height (a hole), or inside the camera's clearance
+// (camera.glsl's cam_cleared), gets a clip distance of -1e30: every triangle touching it
+// is clipped to nothing.
 
 #include "camera.glsl"
 
@@ -34,8 +35,9 @@ void main() {
     ivec2 cr = ivec2(lower ? gl_VertexID - grid_cols : gl_VertexID,
                      gl_InstanceID + (lower ? 1 : 0));   // (col, row) of the centre
     float z = texelFetch(heights, cr, 0).r;
-    bool hole = isnan(z);
-    vec3 p = vec3(grid_origin + vec2(cr) * grid_step, hole ? 0.0 : z);
+    vec2 xy = grid_origin + vec2(cr) * grid_step;
+    bool hole = isnan(z) || cam_cleared(xy);
+    vec3 p = vec3(xy, hole ? 0.0 : z);
     vec3 pc = cam_R * (cam_apparent(p) - cam_C);
     vec3 h = cam_image_h(pc);
     float w = pc.z;

@@ -48,15 +48,19 @@ def hills_camera(**kw) -> Camera:
     return Camera(**base)
 
 
-def embree_mesh(camera: Camera, terrain: Terrain):
+def embree_mesh(camera: Camera, terrain: Terrain, clearance: float = 0.0):
     """(scene, rel, faces): an Embree scene of the terrain's triangles with the APPARENT
     heights seen from ``camera``, relative to camera.center (rel (n, 3) float64; Embree
-    holds them in float32)."""
+    holds them in float32). clearance : triangles with a vertex closer than this to the
+    camera horizontally are left out (the camera's own ground)."""
     from embreex import rtcore_scene as rtcs
     from embreex.mesh_construction import TriangleMesh
 
     verts, faces, _ = terrain.mesh()
     rel = verts - camera.center
+    if clearance > 0:
+        near = np.hypot(rel[:, 0], rel[:, 1]) < clearance
+        faces = faces[~near[faces].any(axis=1)]
     rel[:, 2] = camera.apparent_height(verts) - camera.center[2]
     scene = rtcs.EmbreeScene()
     TriangleMesh(scene, rel.astype(np.float32), faces.astype(np.int32))
@@ -78,15 +82,17 @@ def embree_hits(scene, rel, faces, origins, dirs):
     return hit, origins[hit] + t[:, None] * d0[hit]
 
 
-def reference_lut(camera: Camera, terrain: Terrain, uv=None) -> np.ndarray:
-    """(n, 4) or (H, W, 4) x, y, z, depth by Embree + float64 refinement; NaN = no hit."""
+def reference_lut(camera: Camera, terrain: Terrain, uv=None,
+                  clearance: float = 0.0) -> np.ndarray:
+    """(n, 4) or (H, W, 4) x, y, z, depth by Embree + float64 refinement; NaN = no hit.
+    clearance : as in :func:`embree_mesh`."""
     W, H = camera.image_size
     shape = None
     if uv is None:
         v, u = np.mgrid[0:H, 0:W]
         uv = np.stack([u.ravel(), v.ravel()], 1).astype(float)
         shape = (H, W, 4)
-    scene, rel, faces = embree_mesh(camera, terrain)
+    scene, rel, faces = embree_mesh(camera, terrain, clearance)
     C = camera.center
     d = camera.rays(uv)
     hit, p = embree_hits(scene, rel, faces, np.zeros_like(d), d)
@@ -95,6 +101,25 @@ def reference_lut(camera: Camera, terrain: Terrain, uv=None) -> np.ndarray:
     depth = p @ camera.R[2]
     out[hit] = np.column_stack([p[:, 0] + C[0], p[:, 1] + C[1], z_true, depth])
     return out.reshape(shape) if shape else out
+
+
+def summit(cell: float = 25.0, n: int = 200, under: float = 8.0, **kw):
+    """(terrain, camera): a coarse DEM (``cell`` m) of a sharp summit (3000 m, flanks of
+    60 deg near the top) over valleys at ~2000 m, ringed by mountains ~2 km out, and a
+    camera ``under`` metres under the surface at the summit cell's centre, looking out
+    over the valleys (the photochrom of issue 23)."""
+    c = n // 2
+    sx, sy = X0 + (c + 0.5) * cell, Y0 - (c + 0.5) * cell
+
+    def f(x, y):
+        r = np.hypot(x - sx, y - sy)
+        return (2000 + 1000 * np.exp(-r / 600) + 700 * np.exp(-((r - 2000) / 400) ** 2)
+                + 40 * np.sin((x - sx) / 300) * np.sin((y - sy) / 370))
+    terrain = grid(n, n, cell, f)
+    base = dict(image_size=(320, 200), position=(sx, sy, 3000.0 - under), pan=60.0,
+                tilt=-10.0, roll=1.0, f=300.0, k1=-0.08, curvature=True, crs="EPSG:32632")
+    base.update(kw)
+    return terrain, Camera(**base)
 
 
 def depth_edges(depth: np.ndarray, rel: float = 0.02) -> np.ndarray:

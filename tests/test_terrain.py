@@ -50,13 +50,16 @@ def test_ground_at_a_camera_under_a_summit_cell():
     relief = 0.7 * 25.0 * np.sqrt(2)
     assert abs(g.relief - relief) < 1e-9 and abs(g.uncertainty - relief / 2) < 1e-9
     # the centres above 2992 m: only the summit's (neighbours are 17.5 m lower): the patch
-    # is one centre, at distance 0, plus one cell diagonal
-    assert abs(g.clearance - 25.0 * np.sqrt(2)) < 1e-9
+    # is one centre, at distance 0, plus half a cell
+    assert abs(g.clearance - 12.5) < 1e-9
     text = g.warning()
     assert "8.0 m under" in text and "24.7 m of relief" in text
     # a camera 40 m under: the centres above it reach 40/0.7 = 57 m out (2 cells)
     deep = ground_at_camera(terrain, (cx, cy, 2960.0))
-    assert abs(deep.clearance - (np.hypot(50.0, 25.0) + 25.0 * np.sqrt(2))) < 1e-9
+    assert abs(deep.clearance - (np.hypot(50.0, 25.0) + 12.5)) < 1e-9
+    # 100 m under: the patch is searched 2 cells around (its own ground), not farther
+    assert abs(ground_at_camera(terrain, (cx, cy, 2900.0)).clearance
+               - (np.hypot(50.0, 50.0) + 12.5)) < 1e-9
     # above by less than the uncertainty: doubtful, but nothing stands above it
     near = ground_at_camera(terrain, (cx, cy, 3005.0))
     assert not near.under and near.doubtful and near.clearance == 0.0

@@ -183,6 +183,9 @@ class Scene(GLResources):
         _set(prog, "cam_radial", (camera.k1, camera.k2, camera.k3, extension_radius(camera)))
         _set(prog, "cam_tangential", (camera.p1, camera.p2))
         _set(prog, "cam_curv", camera.curvature_coefficient)
+        # the camera's own ground (Camera.clearance), in every pass that reads the DEM
+        _set(prog, "cam_clearance", float(camera.clearance))
+        _set(prog, "mesh_clearance", float(camera.clearance))
         for i in range(3):
             _set(prog, f"dcam_R{i}", tuple(float(x) for x in R[i]))
         _set(prog, "dcam_C", tuple(float(x) for x in C))

@@ -56,12 +56,15 @@ class RayCaster(GLResources):
         self.blocks.filter = (0x2600, 0x2600)
         self._objects = [self.blocks]
 
-    def cast(self, origins, directions, curvature: float = 0.0) -> np.ndarray:
+    def cast(self, origins, directions, curvature: float = 0.0,
+             clearance: float = 0.0) -> np.ndarray:
         """Nearest hits of rays origin + t direction (t > 0) on the mesh.
 
         origins, directions : (n, 3) float64 world coordinates (any direction length;
         apparent space: the mesh's heights are lowered by curvature * D², D the
-        horizontal distance to each ray's origin). Returns (n, 4) float64 world x, y, z
+        horizontal distance to each ray's origin). clearance : metres; DEM vertices
+        closer than it to a ray's origin horizontally are holes for that ray (the
+        camera's own ground, Camera.clearance). Returns (n, 4) float64 world x, y, z
         (TRUE height), t; NaN rows where the ray meets no triangle.
         """
         o = np.asarray(origins, dtype=float).reshape(-1, 3) - self.scene.origin
@@ -76,6 +79,7 @@ class RayCaster(GLResources):
         scene.set_grid_uniforms(prog)
         prog["world_origin"].value = tuple(float(x) for x in scene.origin)
         prog["curv"].value = float(curvature)
+        prog["mesh_clearance"].value = float(clearance)
         prog["block_shift"].value = BLOCK_SHIFT
         scene.heights.use(0)
         self.blocks.use(1)

@@ -1,0 +1,105 @@
+"""A camera under a coarse DEM's surface (issue 23): the clearance lets every pass see
+past the camera's own ground, and agrees with an independent Embree ray caster that
+leaves the same triangles out; clearance 0 gives back the blind behaviour."""
+
+import numpy as np
+import pytest
+from scenes import depth_edges, reference_lut, summit
+
+from glmono.lookup import compute_lut, pixel_to_world
+from glmono.terrain import ground_at_camera
+
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+
+
+@pytest.fixture(scope="module")
+def scene():
+    terrain, camera = summit()
+    ground = ground_at_camera(terrain, camera.position)
+    return terrain, camera, ground
+
+
+def gcp_pixels(camera, n=12, seed=3):
+    """Sub-pixel positions spread over the lower 60 % of the frame (terrain there)."""
+    rng = np.random.default_rng(seed)
+    W, H = camera.image_size
+    return np.column_stack([rng.uniform(5, W - 6, n), rng.uniform(0.45 * H, H - 6, n)])
+
+
+def test_the_camera_under_the_summit_is_blind_without_a_clearance(scene):
+    terrain, camera, ground = scene
+    assert ground.under and 7.9 < -ground.above < 8.1 and ground.clearance == 12.5
+    lut = compute_lut(camera, terrain)  # clearance 0: the old behaviour
+    dist = np.linalg.norm(lut.xyz - camera.center, axis=-1)
+    assert lut.hit.all() and np.nanmax(dist) < 15.0  # every ray meets the hill at once
+
+
+def test_lut_with_the_clearance_equals_the_ray_caster(scene):
+    terrain, camera, ground = scene
+    cam = camera.replace(clearance=ground.clearance)
+    lut = compute_lut(cam, terrain)
+    ref = reference_lut(camera, terrain, clearance=ground.clearance)
+    np.testing.assert_array_equal(lut.hit, np.isfinite(ref[..., 3]))
+    assert lut.hit.mean() > 0.5
+    good = lut.hit & ~depth_edges(ref[..., 3])
+    err = np.linalg.norm(lut.xyz - ref[..., :3], axis=-1)[good]
+    assert np.percentile(err, 99) < 0.01
+    dist = np.linalg.norm(lut.xyz - camera.center, axis=-1)[lut.hit]
+    assert np.mean(dist > 500.0) > 0.95
+
+
+def test_monoplotted_gcp_pixels_and_the_ortho_agree_with_the_ray_caster(scene):
+    from glmono.ortho import orthorectify
+    from glmono.photo import Photo
+
+    terrain, camera, ground = scene
+    uv = gcp_pixels(camera)
+    truth = reference_lut(camera, terrain, uv, clearance=ground.clearance)
+    assert np.isfinite(truth).all()
+    cam = camera.replace(clearance=ground.clearance)
+    got = pixel_to_world(cam, terrain, uv)
+    np.testing.assert_allclose(got[:, :3], truth[:, :3], atol=0.01, rtol=0)
+    blind = pixel_to_world(camera, terrain, uv)
+    assert np.all(np.linalg.norm(blind[:, :3] - truth[:, :3], axis=1) > 1000.0)
+    # the ortho of a photo whose two bands are its own u and v: at each GCP's cell it
+    # holds the photo position of that cell's mesh point, near the GCP's pixel
+    W, H = camera.image_size
+    v, u = np.mgrid[0:H, 0:W].astype(np.float32)
+    photo = Photo(np.stack([u, v], -1), ("u", "v"))
+    seen_at = {}
+    for name, c in (("clear", cam), ("blind", camera)):
+        ortho = orthorectify(photo, c, terrain)
+        g = ortho.grid
+        col = np.floor((truth[:, 0] - g.left) / g.res_x).astype(int)
+        row = np.floor((g.top - truth[:, 1]) / g.res_y).astype(int)
+        inside = (col >= 0) & (col < g.width) & (row >= 0) & (row < g.height)
+        seen = np.zeros(len(uv), bool)
+        seen[inside] = ortho.alpha[row[inside], col[inside]]
+        seen_at[name] = seen
+        if name == "clear":
+            xc = g.left + (col + 0.5) * g.res_x
+            yc = g.top - (row + 0.5) * g.res_y
+            centre = np.column_stack([xc, yc, terrain.height_at(xc, yc)])
+            expect = c.project(centre)
+            sample = ortho.data[:, row, col].T
+            np.testing.assert_allclose(sample[seen], expect[seen], atol=0.05)
+            # a 25 m cell 2 km out spans ~4 px: the GCP pixel lies within it
+            assert np.all(np.abs(sample[seen] - uv[seen]) < 6.0)
+    assert seen_at["clear"].mean() >= 0.9
+    assert not seen_at["blind"].any()
+
+
+def test_ray_caster_honours_the_clearance(scene):
+    """The Monte Carlo's ray walk (raycast.glsl) ignores the same ground."""
+    from glmono.gl.passes import Scene
+    from glmono.gl.raycast import RayCaster, camera_rays
+
+    terrain, camera, ground = scene
+    uv = gcp_pixels(camera, n=40, seed=8)
+    truth = reference_lut(camera, terrain, uv, clearance=ground.clearance)
+    with Scene.create(terrain, origin=camera.center) as sc, RayCaster(sc) as caster:
+        o, d = camera_rays(camera, uv)
+        hits = caster.cast(o, d, camera.curvature_coefficient, ground.clearance)
+        blind = caster.cast(o, d, camera.curvature_coefficient)
+    np.testing.assert_allclose(hits[:, :3], truth[:, :3], atol=0.01, rtol=0)
+    assert np.all(np.linalg.norm(blind[:, :3] - camera.center, axis=1) < 15.0)
