@@ -11,8 +11,8 @@ shapes and conventions; see ``help(glmono.Camera)`` for pan, tilt and roll)::
     lut = glmono.compute_lut(camera, terrain)        # (H, W) world X, Y, Z, depth
     x, y, z, depth = lut.data[540, 960]              # the ground seen by pixel (960, 540)
 
-Names are imported on first use, so ``import glmono`` is quick; ``calibrate`` and
-``viewshed`` share their names with their modules and are bound at import.
+Names are imported on first use, so ``import glmono`` is quick; ``calibrate``,
+``reorient`` and ``viewshed`` share their names with their modules and are bound at import.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ _NAMES = {
     "Terrain": "terrain", "load_dem": "terrain",
     "GcpTable": "gcps", "read_gcps": "gcps",
     "calibrate": "calibrate", "CalibrationResult": "calibrate",
+    "reorient": "reorient", "ReorientResult": "reorient",
     "Lut": "lookup", "compute_lut": "lookup", "pixel_to_world": "lookup",
     "visible_pixels": "lookup", "read_lut": "lookup", "write_lut": "lookup",
     "read_photo": "photo", "orthorectify": "ortho", "write_ortho": "ortho",
@@ -40,6 +41,7 @@ __all__ = sorted(_NAMES)
 
 # the functions, not the submodules of the same name, are the package's attributes
 from .calibrate import calibrate  # noqa: E402, F401
+from .reorient import reorient  # noqa: E402, F401
 from .viewshed import viewshed  # noqa: E402, F401
 
 

@@ -12,7 +12,7 @@ import importlib
 import click
 
 #: subcommand modules in glmono/cli, in the order ``--help`` shows them
-SUBCOMMANDS = ["demo", "calibrate", "render", "lut", "ortho", "viewshed", "monoplot",
+SUBCOMMANDS = ["demo", "calibrate", "reorient", "render", "lut", "ortho", "viewshed", "monoplot",
                "project", "transfer", "area", "error", "batch", "serve"]
 
 

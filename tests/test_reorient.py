@@ -1,0 +1,225 @@
+"""glmono reorient: a frame's rotation against a calibrated reference from the photos alone.
+
+Truth: frames of the reference camera turned by known pan, tilt and roll, rendered by an
+independent ray caster (Embree, OpenCV's undistortion: tests/reorient_scenes.py) with
+changed brightness, contrast, gamma, colour cast, noise and a moving cloud; and the real
+Finse photo turned through OpenCV's camera model. Errors are the angle of the rotation
+between the found and the true relative rotation.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from PIL import Image, ImageDraw
+from pyproj import CRS
+from reorient_scenes import (
+    angle_between_deg,
+    change_appearance,
+    fog,
+    ray_cast_frame,
+    relative_rotation,
+    turned,
+    warp_frame,
+)
+from scenes import FINSE, embree_mesh
+
+from glmono.camera import Camera
+from glmono.cli.main import cli
+from glmono.errors import CalibrationError
+from glmono.reorient import reorient
+
+#: the issue's tolerance on the found rotation, degrees
+MEDIAN_TOL_DEG = 0.01
+WORST_TOL_DEG = 0.03
+#: the turns of the synthetic frames (dpan, dtilt, droll), the extremes of the issue's
+#: range (±1°, ±0.5°, ±0.3°) among them
+TURNS = [(1.0, 0.5, 0.3), (-1.0, -0.5, -0.3), (0.6, -0.3, 0.2), (-0.4, 0.2, -0.1),
+         (0.05, -0.02, 0.01)]
+
+
+def _looks(rng):
+    """Random webcam appearance changes: gain, bias, gamma, colour cast, noise."""
+    return dict(gain=rng.uniform(0.7, 1.25), bias=rng.uniform(-20, 20),
+                gamma=rng.uniform(0.7, 1.4), cast=rng.uniform(0.85, 1.15, 3), noise=3.0)
+
+
+@pytest.fixture(scope="module")
+def synthetic():
+    """The demo relief with its land cover; a 640 x 400 reference camera with distortion;
+    the reference frame and turned frames (ray cast), each with another look and cloud."""
+    from glmono.demo import DEMO_ORIGIN, fractal_relief, land_cover
+    from glmono.terrain import Terrain
+
+    pytest.importorskip("embreex")
+    rows = cols = 500
+    terrain = Terrain(fractal_relief(rows, cols, 10.0), DEMO_ORIGIN[0], DEMO_ORIGIN[1], 10.0,
+                      10.0, CRS.from_epsg(32632), "demo relief")
+    texture = land_cover(terrain, 2.5)
+    x, y = DEMO_ORIGIN[0] + 1000.0, DEMO_ORIGIN[1] - 750.0
+    z = float(terrain.height_at(np.array([x]), np.array([y]))[0]) + 60.0
+    W, H = 640, 400
+    ref = Camera(image_size=(W, H), position=(x, y, z), pan=95.0, tilt=-4.0, roll=1.2,
+                 f=560.0, cx=(W - 1) / 2 + 6.0, cy=(H - 1) / 2 - 4.0, k1=-0.12, k2=0.03,
+                 p1=4e-4, p2=-3e-4, crs="EPSG:32632")
+    rng = np.random.default_rng(5)
+    mesh = embree_mesh(ref, terrain)
+    ref_img = change_appearance(ray_cast_frame(ref, terrain, texture, cloud=(150, 40, 40),
+                                               mesh=mesh), rng, noise=1.0)
+    frames = []
+    for k, turn in enumerate(TURNS):
+        cam = turned(ref, *turn)
+        img = ray_cast_frame(cam, terrain, texture, cloud=(180 + 70 * k, 30 + 8 * k, 45),
+                             mesh=mesh)
+        frames.append((cam, change_appearance(img, rng, **_looks(rng))))
+    return dict(terrain=terrain, texture=texture, ref=ref, ref_img=ref_img, frames=frames,
+                mesh=mesh)
+
+
+def _errors(ref, frames, results):
+    return np.array([angle_between_deg(r.rotation, relative_rotation(ref, cam))
+                     for (cam, _), r in zip(frames, results, strict=True)])
+
+
+def test_synthetic_frames_rotation_within_tolerance(synthetic):
+    ref, frames = synthetic["ref"], synthetic["frames"]
+    results = [reorient(img, synthetic["ref_img"], ref) for _, img in frames]
+    err = _errors(ref, frames, results)
+    assert np.median(err) < MEDIAN_TOL_DEG, err
+    assert err.max() < WORST_TOL_DEG, err
+    for (cam, _), r in zip(frames, results, strict=True):
+        out = r.camera
+        # position, lens and curvature exactly the reference's
+        assert out.position == ref.position
+        assert (out.f, out.fy, out.cx, out.cy) == (ref.f, ref.fy, ref.cx, ref.cy)
+        assert (out.k1, out.k2, out.k3, out.p1, out.p2) == (ref.k1, ref.k2, ref.k3, ref.p1,
+                                                            ref.p2)
+        assert (out.curvature, out.refraction, out.crs) == (ref.curvature, ref.refraction,
+                                                            ref.crs)
+        # the frame's own angles are the true ones; the reported change is their difference
+        assert out.pan == pytest.approx(cam.pan, abs=WORST_TOL_DEG)
+        assert out.tilt == pytest.approx(cam.tilt, abs=WORST_TOL_DEG)
+        assert out.roll == pytest.approx(cam.roll, abs=WORST_TOL_DEG)
+        assert r.rotation_deg == pytest.approx((cam.pan - ref.pan, cam.tilt - ref.tilt,
+                                                cam.roll - ref.roll), abs=WORST_TOL_DEG)
+        # the rotation vector is Q's, in the reference camera's axes
+        q = np.radians(r.rotation_vector_deg)
+        truth = relative_rotation(ref, cam)
+        assert np.degrees(np.linalg.norm(q)) == pytest.approx(
+            angle_between_deg(truth, np.eye(3)), abs=WORST_TOL_DEG)
+        assert r.rmse_px < 1.0 and r.inlier_share > 0.5
+        rec = out.calibration
+        assert rec["method"] == "reorient"
+        assert rec["rotation_deg"]["pan"] == pytest.approx(r.rotation_deg[0])
+
+
+def test_dem_drops_the_sky_and_keeps_the_accuracy(synthetic):
+    ref, frames = synthetic["ref"], synthetic["frames"][:2]
+    plain = [reorient(img, synthetic["ref_img"], ref) for _, img in frames]
+    with_dem = [reorient(img, synthetic["ref_img"], ref, terrain=synthetic["terrain"])
+                for _, img in frames]
+    err = _errors(ref, frames, with_dem)
+    assert err.max() < WORST_TOL_DEG, err
+    # the cloud's features (they see no terrain) are no longer matched
+    for a, b in zip(plain, with_dem, strict=True):
+        assert b.n_matches < a.n_matches
+
+
+def _save(path, arr):
+    Image.fromarray(np.asarray(arr, dtype=np.uint8)).save(path)
+
+
+def _stamp(img, text="2026-12-17 04:30:00  CAM 1"):
+    """The same timestamp overlay burnt into a frame (top-left, white on black)."""
+    pil = Image.fromarray(img.copy())
+    draw = ImageDraw.Draw(pil)
+    draw.rectangle((0, 0, 300, 26), fill=(0, 0, 0))
+    for dx in range(3):
+        draw.text((6 + dx, 6), text, fill=(255, 255, 255))
+    return np.asarray(pil)
+
+
+def test_cli_with_timestamp_mask(synthetic, tmp_path):
+    ref = synthetic["ref"]
+    cam, img = synthetic["frames"][2]
+    ref.save(tmp_path / "ref.json")
+    _save(tmp_path / "ref.png", _stamp(synthetic["ref_img"]))
+    _save(tmp_path / "frame.png", _stamp(img))
+    mask = np.full((ref.height, ref.width), 255, np.uint8)
+    mask[:30, :305] = 0
+    _save(tmp_path / "mask.png", mask)
+    out = tmp_path / "frame.json"
+    args = ["reorient", str(tmp_path / "frame.png"), "--reference", str(tmp_path / "ref.png"),
+            str(tmp_path / "ref.json"), "--mask", str(tmp_path / "mask.png"), "-o", str(out)]
+    res = CliRunner().invoke(cli, args)
+    assert res.exit_code == 0, res.output
+    assert "rotation: pan" in res.output and "matches agree" in res.output
+    found = Camera.load(out)
+    assert angle_between_deg(found.R @ ref.R.T, relative_rotation(ref, cam)) < WORST_TOL_DEG
+    doc = json.loads(out.read_text())
+    rec = doc["calibration"]
+    assert rec["method"] == "reorient"
+    assert set(rec["rotation_deg"]) == {"pan", "tilt", "roll"}
+    assert rec["reference"] == {"photo": str(tmp_path / "ref.png"),
+                                "camera": str(tmp_path / "ref.json")}
+    assert 0.5 < rec["inlier_share"] <= 1.0 and rec["rmse_px"] < 1.0
+    # an existing output needs --overwrite
+    again = CliRunner().invoke(cli, args)
+    assert again.exit_code == 1 and "--overwrite" in again.output
+    # a mask of another size: one line naming the mask
+    _save(tmp_path / "small.png", mask[:100, :100])
+    bad = CliRunner().invoke(cli, args[:-4] + ["--mask", str(tmp_path / "small.png"),
+                                               "-o", str(tmp_path / "x.json")])
+    assert bad.exit_code == 1 and "small.png" in bad.output and "100x100" in bad.output
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_refuses_fog_and_another_scene(synthetic, tmp_path):
+    ref = synthetic["ref"]
+    rng = np.random.default_rng(2)
+    ref.save(tmp_path / "ref.json")
+    _save(tmp_path / "ref.png", synthetic["ref_img"])
+    _save(tmp_path / "fog.png", fog(synthetic["frames"][0][1].astype(float), rng, 0.998))
+    res = CliRunner().invoke(cli, ["reorient", str(tmp_path / "fog.png"), "--reference",
+                                   str(tmp_path / "ref.png"), str(tmp_path / "ref.json"),
+                                   "-o", str(tmp_path / "fog.json")])
+    assert res.exit_code == 1
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and "fog.png: cannot align with the reference" in lines[0]
+    assert not (tmp_path / "fog.json").exists()
+    # another scene: the same relief and texture seen looking the other way
+    other = ray_cast_frame(ref.replace(pan=ref.pan + 150.0), synthetic["terrain"],
+                           synthetic["texture"], mesh=synthetic["mesh"])
+    with pytest.raises(CalibrationError, match="cannot align"):
+        reorient(change_appearance(other, rng), synthetic["ref_img"], ref)
+
+
+@pytest.fixture(scope="module")
+def finse_photo():
+    path = FINSE / "2019-05-24_12-00_ori.jpg"
+    if not path.exists():
+        pytest.skip(f"Finse data not found at {FINSE} (../shared/data/finse)")
+    return np.asarray(Image.open(path))
+
+
+#: the Finse webcam as the data's README describes it (pinhole + strong barrel k1)
+FINSE_CAMERA = Camera(image_size=(1920, 1080), position=(419169.2, 6718421.3, 1212.47),
+                      pan=62.3, tilt=-7.2, roll=0.6, f=1428.0, k1=-0.27, crs="EPSG:32632")
+
+
+@pytest.mark.finse
+@pytest.mark.slow
+def test_finse_turned_copies(finse_photo):
+    ref = FINSE_CAMERA
+    rng = np.random.default_rng(3)
+    errs = []
+    for turn in ((0.8, -0.4, 0.25), (-0.5, 0.3, -0.2)):
+        cam = turned(ref, *turn)
+        frame = change_appearance(warp_frame(finse_photo, ref, cam), rng, **_looks(rng))
+        r = reorient(frame, finse_photo, ref)
+        errs.append(angle_between_deg(r.rotation, relative_rotation(ref, cam)))
+        assert r.camera.position == ref.position and r.camera.k1 == ref.k1
+    assert np.median(errs) < MEDIAN_TOL_DEG and max(errs) < WORST_TOL_DEG, errs
