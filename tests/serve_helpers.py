@@ -14,6 +14,12 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu",
                  "--disable-background-networking", "--disable-component-update",
                  "--disable-sync", "--no-first-run"]
 
+#: the token the tests' servers require (as `glmono serve --token` would); the page
+#: and the clients get in with it like a user with the printed URL
+TOKEN = "test-token-0123456789"
+#: what TestClient's requests look like to the app: a loopback Host with a port
+TEST_BASE = "http://127.0.0.1:8765"
+
 _SCENE: dict = {}
 
 
@@ -38,12 +44,28 @@ def fresh_project(base: Path, dest: Path, keep=("dem.tif", "photo.jpg", "gcps.cs
     return dest
 
 
-@contextlib.contextmanager
-def live_server(folder: Path):
-    """Run glmono serve on 127.0.0.1 (a free port) in a thread; yields (server, url)."""
-    from glmono.server.serve import bound_address, make_server
+def app_client(folder: Path, raise_server_exceptions: bool = True, **access):
+    """FastAPI's TestClient on the app of ``folder``, as a script would use it: a loopback
+    Host and the token in an ``Authorization`` header (``access``: more Access fields)."""
+    from fastapi.testclient import TestClient
 
-    server = make_server(folder, port=0)
+    from glmono.server.app import create_app
+    from glmono.server.security import Access
+
+    app = create_app(folder, Access(token=TOKEN, **access))
+    return TestClient(app, base_url=TEST_BASE, headers={"Authorization": f"token {TOKEN}"},
+                      raise_server_exceptions=raise_server_exceptions)
+
+
+@contextlib.contextmanager
+def live_server(folder: Path, **access):
+    """Run glmono serve on 127.0.0.1 (a free port) in a thread, with the token
+    :data:`TOKEN`; yields (server, url), url being the one ``glmono serve`` prints
+    (``http://127.0.0.1:PORT/?token=…``)."""
+    from glmono.server.security import Access
+    from glmono.server.serve import make_server, server_url
+
+    server = make_server(folder, port=0, access=Access(token=TOKEN, **access))
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     t0 = time.time()
@@ -51,9 +73,8 @@ def live_server(folder: Path):
         if time.time() - t0 > 30 or not thread.is_alive():
             raise RuntimeError("the server did not start")
         time.sleep(0.02)
-    host, port = bound_address(server)
     try:
-        yield server, f"http://{host}:{port}/"
+        yield server, server_url(server)
     finally:
         server.should_exit = True
         thread.join(15)

@@ -14,8 +14,7 @@ import pytest
 pytest.importorskip("fastapi", reason="glmono serve needs fastapi (pip install glmono[serve])")
 pytest.importorskip("httpx", reason="FastAPI's TestClient needs httpx")
 
-from fastapi.testclient import TestClient  # noqa: E402
-from serve_helpers import demo_scene, fresh_project, live_server  # noqa: E402
+from serve_helpers import TOKEN, app_client, demo_scene, fresh_project, live_server  # noqa: E402
 
 POLY = {"type": "Polygon", "coordinates": [[[100, 600], [400, 560], [420, 700], [120, 720],
                                             [100, 600]]]}
@@ -29,9 +28,7 @@ def scene_base(tmp_path_factory):
 
 
 def client_for(folder, raise_errors=True):
-    from glmono.server.app import create_app
-
-    return TestClient(create_app(folder), raise_server_exceptions=raise_errors)
+    return app_client(folder, raise_server_exceptions=raise_errors)
 
 
 @pytest.fixture
@@ -316,22 +313,30 @@ def test_features_saved_as_plain_files(calibrated):
     assert len(read_vectors(folder / "drawn_map.gpkg")) == 0
 
 
-def test_exports(calibrated):
+def test_exports(calibrated, tmp_path):
+    """Every export is a download read back from the response (GET writes nothing into
+    the project: no exports/ folder)."""
     import pyogrio
     import rasterio
 
     c, folder, _ = calibrated
+
+    def download(url, name):
+        r = c.get(url)
+        assert r.status_code == 200, r.text
+        assert f'filename="{name}"' in r.headers["content-disposition"]
+        (tmp_path / name).write_bytes(r.content)
+        return tmp_path / name
+
     c.post("/api/features/photo", json={"geometry": POLY, "class": "meadow"})
-    r = c.get("/api/export/vectors.gpkg")
-    assert r.status_code == 200
-    df = pyogrio.read_dataframe(folder / "exports" / "features.gpkg") \
-        if _has_geopandas() else None
-    info = pyogrio.read_info(folder / "exports" / "features.gpkg")
+    gpkg = download("/api/export/vectors.gpkg", "features.gpkg")
+    df = pyogrio.read_dataframe(gpkg) if _has_geopandas() else None
+    info = pyogrio.read_info(gpkg)
     assert info["features"] >= 1 and "32632" in (info["crs"] or "")
     assert "class" in list(info["fields"])
     if df is not None:
         assert "meadow" in set(df["class"])
-    z = zipfile.ZipFile(io.BytesIO(c.get("/api/export/vectors.shp").content))
+    z = zipfile.ZipFile(download("/api/export/vectors.shp", "features_shp.zip"))
     assert any(n.endswith(".shp") for n in z.namelist())
     assert any(n.endswith(".prj") for n in z.namelist())
     gj = json.loads(c.get("/api/export/vectors.geojson?space=photo").content)
@@ -343,15 +348,14 @@ def test_exports(calibrated):
     assert any(line.startswith("meadow,") for line in areas)
     assert "by" in err(c.get("/api/export/areas.csv?by=colour"))
     assert c.get("/api/export/areas.csv?by=feature").status_code == 200
-    c.get("/api/export/ortho.tif")
-    with rasterio.open(folder / "exports" / "ortho.tif") as src:
+    with rasterio.open(download("/api/export/ortho.tif", "ortho.tif")) as src:
         assert src.count == 4 and src.crs.to_epsg() == 32632
-    c.get("/api/export/viewshed.tif")
-    with rasterio.open(folder / "exports" / "viewshed.tif") as src:
+    with rasterio.open(download("/api/export/viewshed.tif", "viewshed.tif")) as src:
         v = src.read(1)
         assert src.nodata == 255 and (v == 1).any() and (v == 0).any()
     cam = c.get("/api/export/camera.json").json()
     assert cam["glmono_camera"] == 1 and "opencv" in cam
+    assert not (folder / "exports").exists()
 
 
 def _has_geopandas():
@@ -471,7 +475,9 @@ def test_server_listens_on_loopback_only(project):
         assert host == "127.0.0.1"
         for sock in server.servers[0].sockets:
             assert sock.getsockname()[0] == "127.0.0.1"
-        with urllib.request.urlopen(url + "api/gcps", timeout=10) as r:
+        req = urllib.request.Request(f"http://127.0.0.1:{port}/api/gcps",
+                                     headers={"Authorization": f"token {TOKEN}"})
+        with urllib.request.urlopen(req, timeout=10) as r:
             assert len(json.loads(r.read())) == 30
         for addr in _other_addresses():
             with pytest.raises(OSError):

@@ -52,8 +52,10 @@ def open_app(browser, url, errors):
     appended to ``errors``."""
     page = browser.new_page(viewport={"width": 1600, "height": 900})
     page.on("pageerror", lambda e: errors.append(str(e)))
-    page.goto(url)
+    page.goto(url)  # the URL glmono serve prints, with its token
     page.wait_for_function("window.glmono && window.glmono.loaded")
+    cookies = page.context.cookies()
+    assert [c["httpOnly"] and c["sameSite"] == "Strict" for c in cookies] == [True]
     page.wait_for_function("[...window.glmonoViews.photo.tiles.values()].some(t => t.ok)")
     return page
 
@@ -258,4 +260,33 @@ def test_import_map_layer_and_dem_crs(browser, tmp_path_factory, tmp_path):
         page.wait_for_function("window.glmono.project.dem.path === 'bare-dem.tif'")
         assert page.evaluate("window.glmono.project.dem.crs") == "EPSG:32632"
         page.close()
+    assert not errors, errors
+
+
+def test_open_through_the_redirect_file(browser, tmp_path_factory, tmp_path):
+    """The way `glmono serve` opens the browser: a private file:// page that redirects to
+    the tokened URL (a cross-site navigation). The cookie is set, the page's API requests
+    carry it, a reload keeps working, and a page without the token gets 403."""
+    from glmono.server.serve import redirect_file
+
+    base = tmp_path_factory.mktemp("browser-open")
+    demo_scene(base)
+    folder = fresh_project(base, tmp_path / "proj")
+    errors = []
+    with live_server(folder) as (_server, url):
+        opener = redirect_file(url)
+        assert oct(opener.stat().st_mode & 0o777) == "0o600"
+        assert oct(opener.parent.stat().st_mode & 0o777) == "0o700"
+        page = open_app(browser, opener.as_uri(), errors)
+        assert page.url == url
+        assert page.locator("#gcp-table tbody tr").count() == 30
+        page.reload()
+        page.wait_for_function("window.glmono && window.glmono.loaded")
+        assert page.locator("#gcp-table tbody tr").count() == 30
+        other = browser.new_page()  # a fresh browser profile: no cookie, no token
+        assert other.goto(url.split("?")[0]).status == 403
+        other.close()
+        page.close()
+        opener.unlink()
+        opener.parent.rmdir()
     assert not errors, errors

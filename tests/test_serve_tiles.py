@@ -17,7 +17,7 @@ import pytest
 pytest.importorskip("fastapi", reason="glmono serve needs fastapi (pip install glmono[serve])")
 pytest.importorskip("httpx", reason="FastAPI's TestClient needs httpx")
 
-from serve_helpers import ARTIFACTS  # noqa: E402
+from serve_helpers import ARTIFACTS, app_client  # noqa: E402
 
 W, H = 20000, 15000
 BOUND_S = 1.0  # generous; the target is 0.2 s
@@ -41,16 +41,13 @@ def write_scan(path):
 def test_300mp_scan_tiles_are_fast(tmp_path):
     import warnings
 
-    from fastapi.testclient import TestClient
     from rasterio.errors import NotGeoreferencedWarning
-
-    from glmono.server.app import create_app
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NotGeoreferencedWarning)
         write_scan(tmp_path / "scan.tif")
     (tmp_path / "project.json").write_text(json.dumps({"photo": "scan.tif"}))
-    with TestClient(create_app(tmp_path)) as c:
+    with app_client(tmp_path) as c:
         t0 = time.perf_counter()
         info = c.get("/api/photo/info").json()  # builds the pyramid (once per scan)
         build = time.perf_counter() - t0

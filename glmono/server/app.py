@@ -1,9 +1,11 @@
 """The FastAPI application of ``glmono serve`` (see :func:`create_app`).
 
 Every endpoint is under ``/api``; the single-page front end is served from ``static/``.
-Errors the library raises on purpose (:class:`glmono.errors.GlmonoError`) become HTTP 400
-with ``{"error": message}``; anything unexpected becomes 500 with a one-line
-``{"error": ...}`` (the traceback goes to the server log, never to the page).
+Every request passes :class:`.security.Guard` first (Host allow-list, token, Origin
+check, body limit). Errors the library raises on purpose
+(:class:`glmono.errors.GlmonoError`) become HTTP 400 with ``{"error": message}``;
+anything unexpected becomes 500 with a one-line ``{"error": ...}`` (the traceback goes
+to the server log, never to the page).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from fastapi import FastAPI, File, Query, Request, UploadFile
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
+from starlette.background import BackgroundTask
 from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -27,27 +30,27 @@ from ..errors import GlmonoError, InputError
 from ..io import atomic_path
 from .project import (
     CACHE,
-    EXPORTS,
     PHOTO_EXTENSIONS,
     Project,
     geometry_from_json,
     geometry_to_json,
 )
+from .security import Access, Guard, Refused, inside, safe_upload_name
 
 log = logging.getLogger("glmono")
 STATIC = Path(__file__).parent / "static"
 RASTER_EXTENSIONS = (".tif", ".tiff", ".vrt", ".img", ".jp2", ".png", ".jpg", ".jpeg")
 CSV_EXTENSIONS = (".csv", ".txt", ".geojson", ".json")
 VECTOR_FORMATS = {"gpkg": ".gpkg", "shp": ".shp", "geojson": ".geojson"}
-MAX_UPLOAD = 4 * 1024 ** 3
-
 
 VECTOR_UPLOADS = (".gpkg", ".geojson", ".json", ".zip")
 ZIPPED_VECTORS = (".shp", ".gpkg", ".geojson", ".json")
 
 
-def _unzip_vectors(path: Path, dest: Path, name: str) -> list[Path]:
-    """The vector files in an uploaded .zip (a shapefile and its sidecars, usually)."""
+def _unzip_vectors(path: Path, dest: Path, name: str, limit: int) -> list[Path]:
+    """The vector files in an uploaded .zip (a shapefile and its sidecars, usually), at
+    most ``limit`` bytes unpacked; members are written flat into ``dest`` under their
+    base names."""
     try:
         zf = zipfile.ZipFile(path)
     except zipfile.BadZipFile:
@@ -58,8 +61,9 @@ def _unzip_vectors(path: Path, dest: Path, name: str) -> list[Path]:
         members = [m for m in zf.infolist() if not m.is_dir()
                    and not Path(m.filename).name.startswith((".", "__MACOSX"))
                    and "__MACOSX" not in m.filename]
-        if sum(m.file_size for m in members) > MAX_UPLOAD:
-            raise InputError(f"{name}: the zip unpacks to more than 4 GiB")
+        if sum(m.file_size for m in members) > limit:
+            raise Refused(413, f"{name}: the zip unpacks to more than the upload limit "
+                               f"of {limit} bytes (see glmono serve --max-upload)")
         for m in members:
             target = dest / Path(m.filename).name  # flat: no paths from the archive
             with zf.open(m) as src, open(target, "wb") as dst:
@@ -82,8 +86,23 @@ def _json_error(status: int, message: str) -> JSONResponse:
     return JSONResponse({"error": message}, status_code=status)
 
 
-def create_app(project_dir) -> FastAPI:
-    """The app for one project folder (created if missing)."""
+def _temporary_download(write, name: str, media: str) -> FileResponse:
+    """``write(path)`` into a private temporary folder, sent as the download ``name`` and
+    deleted once sent: an export never writes into the project folder."""
+    d = Path(tempfile.mkdtemp(prefix="glmono-export-"))
+    try:
+        write(d / name)
+    except BaseException:
+        shutil.rmtree(d, ignore_errors=True)
+        raise
+    return FileResponse(d / name, media_type=media, filename=name,
+                        background=BackgroundTask(shutil.rmtree, d, ignore_errors=True))
+
+
+def create_app(project_dir, access: Access | None = None) -> FastAPI:
+    """The app for one project folder (created if missing), guarded by ``access`` (by
+    default a fresh random token, in ``app.state.access``)."""
+    access = access if access is not None else Access()
     folder = Path(project_dir)
     folder.mkdir(parents=True, exist_ok=True)
     project = Project(folder)
@@ -96,6 +115,8 @@ def create_app(project_dir) -> FastAPI:
     app = FastAPI(title="glmono", docs_url=None, redoc_url=None, openapi_url=None,
                   lifespan=lifespan)
     app.state.project = project
+    app.state.access = access
+    app.add_middleware(Guard, access=access)
 
     # ------------------------------------------------------------------ errors
     @app.exception_handler(GlmonoError)
@@ -129,13 +150,16 @@ def create_app(project_dir) -> FastAPI:
 
     # ------------------------------------------------------------------ project
     async def _stream_upload(upload: UploadFile, path: Path, name: str) -> None:
-        """Copy an upload to ``path`` in 1 MiB chunks; InputError when empty or > 4 GiB."""
+        """Copy an upload to ``path`` in 1 MiB chunks; InputError when empty, 413 when
+        larger than the upload limit."""
         size = 0
         with open(path, "wb") as fh:
             while chunk := await upload.read(1 << 20):
                 size += len(chunk)
-                if size > MAX_UPLOAD:
-                    raise InputError(f"{name}: the file is larger than 4 GiB")
+                if size > access.max_upload:
+                    raise Refused(413, f"{name}: the file is larger than the upload limit "
+                                       f"of {access.max_upload} bytes (see glmono serve "
+                                       "--max-upload)")
                 fh.write(chunk)
         if size == 0:
             raise InputError(f"{name}: the file is empty")
@@ -157,12 +181,10 @@ def create_app(project_dir) -> FastAPI:
         return state()
 
     async def _save_upload(upload: UploadFile, allowed, what: str) -> Path:
-        name = Path(upload.filename or "").name
-        if not name or name.startswith("."):
-            raise InputError(f"{what}: the upload has no file name")
+        name = safe_upload_name(upload.filename, what)
         if Path(name).suffix.lower() not in allowed:
             raise InputError(f"{name}: not a {what} file (expected {', '.join(allowed)})")
-        dest = project.folder / name
+        dest = inside(project.folder, name, what)
         with atomic_path(dest) as tmp:
             await _stream_upload(upload, tmp, name)
         return dest
@@ -256,12 +278,12 @@ def create_app(project_dir) -> FastAPI:
 
     @app.post("/api/gcps/import")
     async def import_gcps(file: Annotated[UploadFile, File()], replace: bool = True):
-        name = Path(file.filename or "gcps.csv").name
+        name = safe_upload_name(file.filename, "GCP table")
         if Path(name).suffix.lower() not in CSV_EXTENSIONS:
             raise InputError(f"{name}: not a GCP table (expected a .csv or .geojson file)")
         with tempfile.TemporaryDirectory() as d:
             tmp = Path(d) / name
-            tmp.write_bytes(await file.read())
+            await _stream_upload(file, tmp, name)
             n = project.import_gcps(tmp, replace=replace)
         return {"imported": n, "gcps": project.gcps}
 
@@ -354,10 +376,8 @@ def create_app(project_dir) -> FastAPI:
     @app.post("/api/features/map/import")
     async def import_map_layer(file: Annotated[UploadFile, File()]):
         """A vector file (.gpkg, .geojson, zipped shapefile) added to the map layer."""
-        name = Path(file.filename or "").name
+        name = safe_upload_name(file.filename, "map layer")
         ext = Path(name).suffix.lower()
-        if not name:
-            raise InputError("map layer: the upload has no file name")
         if ext == ".shp":
             raise InputError(f"{name}: a shapefile is several files; upload it as a .zip "
                              "with its .shx, .dbf and .prj")
@@ -368,8 +388,8 @@ def create_app(project_dir) -> FastAPI:
         with tempfile.TemporaryDirectory() as d:
             tmp = Path(d) / name
             await _stream_upload(file, tmp, name)
-            files = _unzip_vectors(tmp, Path(d) / "unzipped", name) if ext == ".zip" \
-                else [tmp]
+            files = _unzip_vectors(tmp, Path(d) / "unzipped", name, access.max_upload) \
+                if ext == ".zip" else [tmp]
             try:
                 res = await run_in_threadpool(project.import_map_layer, files, name)
             except GlmonoError as exc:  # no temporary paths in the message
@@ -414,35 +434,26 @@ def create_app(project_dir) -> FastAPI:
         return {"deleted": fid}
 
     # ------------------------------------------------------------------ exports
-    def export_dir() -> Path:
-        d = project.folder / EXPORTS
-        d.mkdir(exist_ok=True)
-        return d
-
-    def download(path: Path, media: str):
-        return FileResponse(path, media_type=media, filename=path.name)
-
+    # GET is safe: each product is made in a temporary folder and streamed as a download
+    # (nothing is written into the project folder)
     @app.get("/api/export/ortho.tif")
     def export_ortho():
-        out = export_dir() / "ortho.tif"
-        project.write_ortho(out)
-        return download(out, "image/tiff")
+        return _temporary_download(project.write_ortho, "ortho.tif", "image/tiff")
 
     @app.get("/api/export/viewshed.tif")
     def export_viewshed():
         from ..viewshed import write_viewshed
 
         cam = project.require_camera()
-        out = export_dir() / "viewshed.tif"
-        project.gl(write_viewshed, out, [cam], project.dem_path,
-                   dem_crs=project.config.get("dem_crs"), overwrite=True)
-        return download(out, "image/tiff")
+        return _temporary_download(
+            lambda out: project.gl(write_viewshed, out, [cam], project.dem_path,
+                                   dem_crs=project.config.get("dem_crs"), overwrite=True),
+            "viewshed.tif", "image/tiff")
 
     @app.get("/api/export/camera.json")
     def export_camera():
-        out = export_dir() / "camera.json"
-        project.require_camera().save(out)
-        return download(out, "application/json")
+        return _temporary_download(project.require_camera().save, "camera.json",
+                                   "application/json")
 
     @app.get("/api/export/vectors.{fmt}")
     def export_vectors(fmt: str, space: str = "map"):
@@ -466,12 +477,11 @@ def create_app(project_dir) -> FastAPI:
             raise InputError(f"unknown layer {space!r} (photo or map)")
         if not len(layer):
             raise InputError("no features to export: draw some first")
-        out = export_dir() / f"{stem}{VECTOR_FORMATS[fmt]}"
         if fmt != "shp":
-            write_vectors(out, layer)
             media = "application/geopackage+sqlite3" if fmt == "gpkg" else \
                 "application/geo+json"
-            return download(out, media)
+            return _temporary_download(lambda out: write_vectors(out, layer),
+                                       f"{stem}{VECTOR_FORMATS[fmt]}", media)
         import numpy as np
         import shapely
 
@@ -479,21 +489,22 @@ def create_app(project_dir) -> FastAPI:
         for i, g in enumerate(layer.geometry):
             base = g.geom_type.replace("Multi", "")
             kinds.get(base, []).append(i)
-        zpath = export_dir() / f"{stem}_shp.zip"
-        with tempfile.TemporaryDirectory() as d, atomic_path(zpath) as tmpzip:
-            with zipfile.ZipFile(tmpzip, "w", zipfile.ZIP_DEFLATED) as zf:
+
+        def write_zip(zpath: Path) -> None:
+            with zipfile.ZipFile(zpath, "w", zipfile.ZIP_DEFLATED) as zf:
                 for kind, idx in kinds.items():
                     if not idx:
                         continue
                     keep = np.zeros(len(layer), bool)
                     keep[idx] = True
-                    p = Path(d) / f"{stem}_{kind.lower()}s.shp"
+                    p = zpath.parent / f"{stem}_{kind.lower()}s.shp"
                     write_vectors(p, layer.replace(shapely.force_3d(layer.geometry)
                                                    if space == "map" else layer.geometry,
                                                    keep=keep))
-                    for side in Path(d).glob(p.stem + ".*"):
+                    for side in zpath.parent.glob(p.stem + ".*"):
                         zf.write(side, side.name)
-        return download(zpath, "application/zip")
+
+        return _temporary_download(write_zip, f"{stem}_shp.zip", "application/zip")
 
     @app.get("/api/export/areas.csv")
     def export_areas(by: str = "class"):
@@ -514,10 +525,7 @@ def create_app(project_dir) -> FastAPI:
             raise InputError("by: 'class' or 'feature'")
         table = areas(layer.geometry[polys], project.terrain(), keys=keys,
                       key_name="class" if keys is not None else "feature")
-        out = export_dir() / "areas.csv"
-        with atomic_path(out) as tmp:
-            table.to_csv(tmp)
-        return download(out, "text/csv")
+        return _temporary_download(table.to_csv, "areas.csv", "text/csv")
 
     @app.post("/api/cache/clear")
     def clear_cache():

@@ -9,12 +9,12 @@ Layout (every file optional until the user provides it)::
     drawn_photo.geojson        features drawn on the photo, pixel coordinates (u, v)
     drawn_photo_map.gpkg       the same features monoplotted onto the map (DEM CRS, 3D)
     drawn_map.gpkg             features drawn on the map (DEM CRS)
-    exports/                   ortho, viewshed, vectors, areas, camera written from the UI
     .glmono-cache/             tile pyramids and rendered map layers (safe to delete)
 
 Paths in project.json are relative to the folder when inside it. Every write is atomic
 (:func:`glmono.io.atomic_path`). Without project.json the folder is searched for a photo
-(photo.* or the only image) and a DEM (dem.tif) and a GCP table (gcps.csv).
+(photo.* or the only image) and a DEM (dem.tif) and a GCP table (gcps.csv). Exports
+(ortho, viewshed, vectors, areas, camera) are downloads: they are not kept in the folder.
 
 All OpenGL work runs on one worker thread (:meth:`Project.gl`): the EGL context is bound
 to the thread that made it, and the renderer is not thread-safe.
@@ -45,7 +45,6 @@ PHOTO_LAYER = "drawn_photo.geojson"
 PHOTO_LAYER_MAP = "drawn_photo_map.gpkg"
 MAP_LAYER = "drawn_map.gpkg"
 CACHE = ".glmono-cache"
-EXPORTS = "exports"
 PHOTO_EXTENSIONS = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".webp")
 #: LUTs and synthetic views are computed on a camera sampled down to about this many
 #: pixels (a 300 MP scan would need 10 GB for a full LUT); below it, on the full camera

@@ -561,7 +561,7 @@ for (const a of document.querySelectorAll("a.dl")) {
     link.href = URL.createObjectURL(blob);
     link.download = name ? name[1] : a.href.split("/").pop();
     document.body.append(link); link.click(); link.remove();
-    hint("Saved " + link.download + " (also in the project's exports/ folder).");
+    hint("Saved " + link.download + " (a download: not kept in the project folder).");
   });
 }
 
