@@ -8,7 +8,7 @@ from .options import handle_errors, verbosity
 
 
 @click.command("area", short_help="Planimetric and surface areas (table + CSV).")
-@click.argument("vectors", type=click.Path(dir_okay=False))
+@click.argument("vectors", metavar="VECTORS|CLASSES.tif", type=click.Path(dir_okay=False))
 @click.option("--dem", "dem_path", required=True, type=click.Path(dir_okay=False),
               help="Digital elevation model (any GDAL raster).")
 @click.option("--dem-crs", default=None, help="CRS of a DEM file that carries none.")
@@ -24,7 +24,10 @@ def command(vectors, dem_path, dem_crs, mask, by, output, overwrite, verbose, qu
     """Planimetric and surface area (over the DEM's triangulated surface) of each polygon
     of VECTORS, or of each class with --by, optionally inside --mask, with percentages.
     Printed as a table and written as CSV. Geographic inputs are computed in a local UTM
-    CRS."""
+    CRS.
+
+    A classified GeoTIFF (one integer band, e.g. a label orthophoto of glmono ortho)
+    gives one row per class value (its cells outside nodata)."""
     import os
 
     from ..area import areas, mask_geometry
@@ -35,8 +38,15 @@ def command(vectors, dem_path, dem_crs, mask, by, output, overwrite, verbose, qu
     from ._vecio import to_crs
 
     check_output(output, overwrite)
-    layer = read_vectors(vectors)
-    keys = layer.column(by, vectors) if by is not None else None
+    if os.path.splitext(str(vectors))[1].lower() in (".tif", ".tiff"):
+        if by is not None:
+            raise InputError("--by: only for vector input (a classified raster is "
+                             "grouped by its class values)")
+        layer, keys = _class_layer(vectors)
+        by = "class"
+    else:
+        layer = read_vectors(vectors)
+        keys = layer.column(by, vectors) if by is not None else None
     if mask is not None and not os.path.exists(mask):
         raise InputError(f"{mask}: mask file not found")
     terrain = load_dem(dem_path, dem_crs=dem_crs)
@@ -47,3 +57,15 @@ def command(vectors, dem_path, dem_crs, mask, by, output, overwrite, verbose, qu
         click.echo(table.format())
     with atomic_path(output, overwrite=overwrite) as tmp:
         table.to_csv(tmp)
+
+
+def _class_layer(path):
+    """(Layer of one polygon per class, class values) of a classified raster."""
+    import numpy as np
+
+    from ..labels import raster_class_polygons, read_label_raster
+    from ..vectors import Layer
+
+    values, transform, crs, _ = read_label_raster(path)
+    geoms, present = raster_class_polygons(values, transform)
+    return Layer(np.array(geoms, dtype=object), crs=crs.to_wkt()), np.array(present)

@@ -7,9 +7,10 @@ import click
 from .options import dem_options, handle_errors, output_options, verbosity
 
 
-@click.command("monoplot", short_help="Photo vectors -> georeferenced 3D vectors.")
+@click.command("monoplot", short_help="Photo vectors or label images -> georeferenced 3D "
+                                      "vectors.")
 @click.argument("camera", type=click.Path(dir_okay=False))
-@click.argument("vectors", type=click.Path(dir_okay=False))
+@click.argument("vectors", metavar="VECTORS|LABELS", type=click.Path(dir_okay=False))
 @dem_options
 @output_options
 @click.option("--qgis-y", is_flag=True,
@@ -23,15 +24,29 @@ from .options import dem_options, handle_errors, output_options, verbosity
               help="Pointing precision of the drawing (pixels), for --sigma.")
 @click.option("--dem-sigma", type=click.FloatRange(min=0), default=0.0, show_default=True,
               help="Vertical DEM error (metres), for --sigma.")
+@click.option("--classes", "classes_path", type=click.Path(dir_okay=False), default=None,
+              help="Label image: CSV table value,name[,colour] (value = index, or colour "
+                   "#rrggbb of an RGB label image).")
+@click.option("--nodata", default=None,
+              help="Label image: the unlabelled value (default 0 / black; transparent "
+                   "pixels are always unlabelled); a colour #rrggbb for RGB images.")
+@click.option("--res", type=float, default=None,
+              help="Label image: cell size (m) of the map grid the classes are vectorised "
+                   "on (default: the DEM's); the polygons' resolution.")
 @verbosity
 @handle_errors
 def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, output,
-            overwrite, qgis_y, depth_jump, with_sigma, pixel_sigma, dem_sigma, verbose,
-            quiet):
+            overwrite, qgis_y, depth_jump, with_sigma, pixel_sigma, dem_sigma,
+            classes_path, nodata, res, verbose, quiet):
     """Map points, lines and polygons drawn on the photo (pixel coordinates, v down) onto
     the DEM. Writes them in the DEM's CRS with true heights as Z (.gpkg, .shp, .geojson).
     Polygons keep only the ground the camera saw inside them; lines are split where they
-    leave the terrain or cross a depth edge."""
+    leave the terrain or cross a depth edge.
+
+    LABELS (.png, .tif): a label image of the photo's size (palette, single-band integer,
+    or RGB whose colours are the classes) gives one MultiPolygon Z per class: the seen
+    ground of the class on a map grid of --res (a clean coverage: shared boundaries,
+    holes where hidden), with class, name, colour, cells, planimetric_m2, surface_m2."""
     import numpy as np
 
     from ..vectors import monoplot, read_vectors, write_vectors
@@ -40,6 +55,10 @@ def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, outp
 
     check_output_path(output, overwrite)
     cam = load_camera(camera, no_curvature)
+    if is_label_path(vectors):
+        return _monoplot_labels(cam, camera, vectors, dem_path, dem_crs, max_distance,
+                                output, overwrite, classes_path, nodata, res, with_sigma,
+                                quiet)
     layer = read_vectors(vectors, qgis_y=qgis_y)
     terrain = load_terrain(dem_path, cam, camera, dem_crs, max_distance)
     res = monoplot(cam, terrain, layer.geometry, depth_jump=depth_jump)
@@ -76,3 +95,52 @@ def feature_sigma(camera, terrain, photo_geometries, pixel_sigma, dem_sigma):
         if s.size:
             med[i], top[i] = np.median(s), s.max()
     return med, top
+
+
+def is_label_path(path) -> bool:
+    """A raster image (label image) rather than a vector file, by its extension."""
+    import os
+
+    return os.path.splitext(str(path))[1].lower() in (".png", ".tif", ".tiff", ".gif",
+                                                       ".bmp")
+
+
+def parse_nodata(nodata):
+    """--nodata: an int, a colour (kept as text for RGB images), or None."""
+    if nodata is None:
+        return None
+    try:
+        return int(nodata)
+    except ValueError:
+        return nodata
+
+
+def _monoplot_labels(cam, camera_path, labels_path, dem_path, dem_crs, max_distance,
+                     output, overwrite, classes_path, nodata, res, with_sigma, quiet):
+    import logging
+
+    from ..errors import InputError
+    from ..labels import label_map, label_polygons, read_label_image
+    from ..terrain import check_max_distance
+    from ..vectors import write_vectors
+    from .common import load_terrain
+
+    log = logging.getLogger("glmono")
+    if with_sigma:
+        raise InputError("--sigma: not available for label images (vector input only)")
+    if res is not None and not res > 0:
+        raise InputError(f"--res: the cell size must be a positive number of metres, got {res}")
+    check_max_distance(max_distance)
+    labels = read_label_image(labels_path, expected_size=cam.image_size,
+                              classes=classes_path, nodata=parse_nodata(nodata))
+    if not labels.classes or not labels.codes.any():
+        raise InputError(f"{labels_path}: the label image has no labelled pixel")
+    terrain = load_terrain(dem_path, cam, camera_path, dem_crs, max_distance)
+    lmap = label_map(cam, terrain, labels, res=res, max_distance=max_distance)
+    layer = label_polygons(lmap, terrain)
+    if not len(layer):
+        log.warning("%s: no labelled pixel sees terrain", labels_path)
+    write_vectors(output, layer, overwrite=overwrite)
+    if not quiet:
+        log.info("%s: %d class(es) on a %g m grid -> %s", labels_path, len(layer),
+                 lmap.grid.res_x, output)

@@ -26,8 +26,9 @@ from .options import (
               metavar="LEFT BOTTOM RIGHT TOP",
               help="Extent in the DEM's CRS (default: the part of the DEM the camera sees).")
 @click.option("--resampling", type=click.Choice(["nearest", "bilinear", "area"]),
-              default="bilinear", show_default=True,
-              help="Photo sampling; area averages the photo over each cell's footprint.")
+              default=None,
+              help="Photo sampling; area averages the photo over each cell's footprint "
+                   "[default: bilinear; nearest for a palette (label) image].")
 @click.option("--quality", "quality_path", type=click.Path(dir_okay=False), default=None,
               help="Also write a float32 GeoTIFF: distance (m), incidence angle (deg), "
                    "ground size of a photo pixel (m).")
@@ -43,6 +44,10 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
     The photo's bands and sample type (8/16-bit, gray or RGB) plus an alpha band:
     0 = not seen (occluded, outside the frame, beyond --max-distance, or no DEM).
     In the DEM's CRS, aligned to the DEM's grid (or to multiples of --res).
+
+    A palette (indexed-colour) PHOTO is a label image: the output is one band of its
+    class indices (nearest sampling, nothing interpolated), the palette as the GeoTIFF's
+    colour map, nodata where the camera did not see the ground (glmono.labels).
     """
     import logging
 
@@ -70,6 +75,19 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
             raise InputError(f"{dem_path}: --bounds {left} {bottom} {right} {top} lie outside "
                              f"the DEM ({dl} {db} {dr} {dt})")
     cam = load_camera(camera_path, no_curvature)
+    from ..labels import is_palette_image
+
+    if is_palette_image(photo_path):
+        if resampling not in (None, "nearest"):
+            raise InputError(f"{photo_path}: a palette (label) image is resampled with "
+                             f"--resampling nearest (class values must not be "
+                             f"interpolated), not {resampling}")
+        if quality_path is not None or cog:
+            raise InputError(f"{photo_path}: --quality and --cog are not available for "
+                             "a palette (label) image")
+        return _label_ortho(photo_path, cam, camera_path, dem_path, dem_crs, max_distance,
+                            budget, output, overwrite, res, bounds, log)
+    resampling = resampling or "bilinear"
     photo = open_photo(photo_path, expected_size=cam.image_size)  # TIFF: by photo tile
     terrain = load_terrain(dem_path, cam, camera_path, dem_crs, max_distance,
                            memory_limit=budget)
@@ -83,3 +101,19 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
                        tile_size=tile_size_for(budget, photo, terrain, resampling),
                        progress_factory=bar)
     log.info("wrote %s: %d x %d cells of %g m", output, grid.width, grid.height, grid.res_x)
+
+
+def _label_ortho(photo_path, cam, camera_path, dem_path, dem_crs, max_distance, budget,
+                 output, overwrite, res, bounds, log):
+    from ..labels import label_map, read_label_image, write_label_raster
+    from .common import load_terrain
+
+    labels = read_label_image(photo_path, expected_size=cam.image_size,
+                              unlabelled_zero=False)
+    terrain = load_terrain(dem_path, cam, camera_path, dem_crs, max_distance,
+                           memory_limit=budget)
+    lmap = label_map(cam, terrain, labels, res=res, bounds=bounds or None,
+                     max_distance=max_distance)
+    write_label_raster(output, lmap, overwrite=overwrite)
+    log.info("wrote %s: %d x %d cells of %g m, %d classes", output, lmap.grid.width,
+             lmap.grid.height, lmap.grid.res_x, len(lmap.classes))

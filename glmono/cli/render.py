@@ -16,6 +16,10 @@ from .options import dem_options, handle_errors, output_options, progress, verbo
               help="Weight of the synthetic view when blending with --photo.")
 @click.option("--drape", type=click.Path(dir_okay=False), default=None,
               help="Drape this georeferenced raster (ortho, scanned map) on the terrain.")
+@click.option("--drape-labels", type=click.Path(dir_okay=False), default=None,
+              help="Write the classes of this classified map raster (one integer band) "
+                   "as a label image in photo geometry instead (palette PNG/TIFF, exact "
+                   "per pixel; 0 = no ground or no class).")
 @click.option("--gcps", "gcps_path", type=click.Path(dir_okay=False), default=None,
               help="Mark these GCPs: observed pixel (ring) and where the camera projects "
                    "their world position (cross).")
@@ -25,7 +29,7 @@ from .options import dem_options, handle_errors, output_options, progress, verbo
 @verbosity
 @handle_errors
 def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, photo, blend, drape,
-            gcps_path, columns, no_edges, output, overwrite, verbose, quiet):
+            drape_labels, gcps_path, columns, no_edges, output, overwrite, verbose, quiet):
     """Render the DEM as CAMERA sees it (photo size, distortion, occlusion) to a PNG.
 
     Hillshaded by default; --drape colours it with any georeferenced raster (the
@@ -34,6 +38,7 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, photo, b
     """
     import logging
 
+    import numpy as np
     from PIL import Image
 
     from ..errors import InputError
@@ -46,6 +51,9 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, photo, b
     check_output(output, overwrite)
     if not str(output).lower().endswith((".png", ".jpg", ".jpeg", ".tif", ".tiff")):
         raise InputError(f"{output}: the view must be written as .png, .jpg or .tif")
+    if drape_labels and (drape or photo or gcps_path):
+        raise InputError("--drape-labels: writes a label image; it cannot be combined with "
+                         "--drape, --photo or --gcps")
     cam = load_camera(camera_path, no_curvature)
     photo_rgb = None
     if photo is not None:
@@ -58,6 +66,14 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, photo, b
         lut = compute_lut(cam, terrain, progress=bar.update)
     if not lut.hit.any():
         log.warning("no pixel of the photo sees the terrain")
+    if drape_labels:
+        from ..labels import drape_labels as labels_on_photo
+        from ..labels import write_label_image
+
+        values, classes = labels_on_photo(lut, drape_labels, terrain.crs_wkt())
+        write_label_image(output, values, classes, overwrite=overwrite)
+        log.info("wrote %s: %d class(es) on the photo", output, len(np.unique(values[values > 0])))
+        return
     colours = read_drape(drape, lut, terrain.crs_wkt()) if drape else None
     view = synthetic_view(lut, terrain, drape=colours, photo=photo_rgb, blend=blend,
                           edges=not no_edges)
