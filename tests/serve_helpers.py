@@ -52,7 +52,7 @@ def app_client(folder: Path, raise_server_exceptions: bool = True, **access):
     from glmono.server.app import create_app
     from glmono.server.security import Access
 
-    app = create_app(folder, Access(token=TOKEN, **access))
+    app = create_app(folder, Access(**{"token": TOKEN, **access}))
     return TestClient(app, base_url=TEST_BASE, headers={"Authorization": f"token {TOKEN}"},
                       raise_server_exceptions=raise_server_exceptions)
 
@@ -65,7 +65,7 @@ def live_server(folder: Path, **access):
     from glmono.server.security import Access
     from glmono.server.serve import make_server, server_url
 
-    server = make_server(folder, port=0, access=Access(token=TOKEN, **access))
+    server = make_server(folder, port=0, access=Access(**{"token": TOKEN, **access}))
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     t0 = time.time()

@@ -342,9 +342,7 @@ def test_printed_url_opens_the_app(project, tmp_path):
     env = dict(os.environ)
     env.pop("GLMONO_TOKEN", None)
     errlog = tmp_path / "serve.err"
-    exe = Path(sys.executable).with_name("glmono")
-    cmd = [str(exe) if exe.exists() else sys.executable, *([] if exe.exists() else
-           ["-m", "glmono.cli.main"]), "serve", str(project), "--port", "0", "--no-browser"]
+    cmd = [*_glmono(), "serve", str(project), "--port", "0", "--no-browser"]
     with open(errlog, "w") as err:
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, env=env)
     try:
@@ -370,6 +368,45 @@ def test_printed_url_opens_the_app(project, tmp_path):
     for p in project.rglob("*"):
         if p.is_file():
             assert token.encode() not in p.read_bytes(), p
+
+
+def test_no_token_mode_keeps_the_host_and_origin_checks(project):
+    """--no-token (Access(token=None)): anyone local gets in, but a foreign Host or a
+    foreign Origin is still refused and changes nothing."""
+    with live_server(project, token=None) as (srv, url):
+        assert "?" not in url
+        before = folder_hash(project)
+        with httpx.Client(base_url=base_of(url), timeout=60) as c:
+            assert c.get("/api/gcps").status_code == 200
+            port = int(base_of(url).rsplit(":", 1)[1])
+            refused(c.get("/api/project", headers={"Host": f"evil.example:{port}"}))
+            for method, path, kw in _writes():
+                refused(c.request(method, path, headers={"Origin": EVIL}, **kw))
+            assert folder_hash(project) == before
+            r = c.post("/api/gcps/import?replace=false", files={"file": ("m.csv", GCP_CSV)})
+            assert r.status_code == 200, r.text
+
+
+def test_no_token_warns_loudly(tmp_path):
+    """`glmono serve --no-token` says what it gives away before it starts (here it then
+    fails on a port in use, with one line)."""
+    import socket
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        res = subprocess.run([*_glmono(), "serve", str(tmp_path / "p"), "--no-token",
+                              "--no-browser", "--port", str(port)],
+                             capture_output=True, text=True, timeout=120)
+    assert res.returncode != 0
+    assert "WARNING: --no-token" in res.stderr and "every user" in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def _glmono() -> list[str]:
+    exe = Path(sys.executable).with_name("glmono")
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "glmono.cli.main"]
 
 
 def test_cli_token_options():

@@ -32,19 +32,24 @@ NO_TOKEN_WARNING = (
 @handle_errors
 def command(project_dir, port, no_browser, token, no_token, max_upload, verbose, quiet):
     """Serve the project in PROJECT_DIR (default: the current folder) as a web app on
-    127.0.0.1:PORT.
+    127.0.0.1:PORT. It prints the URL to open, with a new random token each launch, and
+    opens it in the browser (unless --no-browser; if the browser cannot follow the
+    private redirect file it is given, e.g. a snap-confined one, open the printed URL):
 
     \b
-    It prints the URL to open, with a new random token each launch:
         glmono serve: http://127.0.0.1:8765/?token=Zq3… (project …)
-    and opens it in the browser (unless --no-browser). The first request with the token
-    sets a cookie (HttpOnly, SameSite=Strict), so the page works from then on. Other
-    requests need the token: `Authorization: token TOKEN` (or ?token=TOKEN) for scripts,
-    e.g. GLMONO_TOKEN=secret glmono serve --no-browser, then
-    curl -H "Authorization: token secret" http://127.0.0.1:8765/api/project.
+
+    The first request with the token sets a cookie (HttpOnly, SameSite=Strict), so the
+    page works from then on. Every other request needs the token; scripts send it as
+    `Authorization: token TOKEN` (or ?token=TOKEN) and choose it themselves:
+
+    \b
+        GLMONO_TOKEN=my-long-secret glmono serve --no-browser &
+        curl -H "Authorization: token my-long-secret" http://127.0.0.1:8765/api/project
+
     Requests under another Host name (DNS rebinding) and state-changing requests from
-    other origins are refused (403). The token is never written to the project folder
-    or to a log.
+    other origins are refused (403); uploads over --max-upload get 413. The token is
+    never written to the project folder or to a log.
 
     The folder holds plain files in the CLI's formats, saved as you work: project.json
     (photo and DEM paths), gcps.csv, camera.json, drawn_photo.geojson (features drawn on

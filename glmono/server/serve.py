@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import atexit
+import functools
 import os
+import shutil
 import tempfile
 import threading
 import webbrowser
@@ -64,15 +67,12 @@ def redirect_file(url: str) -> Path:
 
 def open_in_browser(url: str) -> None:
     """Open ``url`` in the default browser through :func:`redirect_file` (deleted a
-    minute later)."""
+    minute later, or when the server stops)."""
     page = redirect_file(url)
+    remove = functools.partial(shutil.rmtree, page.parent, ignore_errors=True)
+    atexit.register(remove)  # if the server stops sooner
     webbrowser.open(page.as_uri())
-
-    def remove():  # long enough for a browser to start and read it
-        page.unlink(missing_ok=True)
-        page.parent.rmdir()
-
-    t = threading.Timer(60, remove)
+    t = threading.Timer(60, remove)  # long enough for a browser to start and read it
     t.daemon = True
     t.start()
 
