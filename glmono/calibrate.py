@@ -586,6 +586,9 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo) -> Calibrat
     if prob.constrain_fold and prob.fold_row(cam)[0] > 0:
         warnings.append("the distortion is held at the one-to-one limit of the frame")
 
+    ground = _ground(cam, fitter.terrain)
+    if ground is not None and ground.doubtful:
+        warnings.append(ground.warning())
     res_px = cam.project(g.xyz) - g.uv
     res_m = residuals_m(cam, g.uv, g.xyz)
     check = ~g.use
@@ -604,12 +607,22 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo) -> Calibrat
         "free": _group_label(free), "sigma": sigma, "covariance": cov.tolist(),
         "covariance_params": list(free), "warnings": warnings,
     }
+    if ground is not None:
+        record["ground"] = ground.to_dict()
     return CalibrationResult(camera=cam.replace(calibration=record), gcps=g.with_use(use),
                              residuals_px=res_px, residuals_m=res_m, outlier=outlier,
                              check=check, free=free, covariance=cov, sigma=sigma,
                              sigma0=sigma0, rmse_px=rmse, check_rmse_px=check_rmse,
                              loo_rmse_px=loo_rmse, redundancy=redundancy,
                              start_method=method, warnings=warnings)
+
+
+def _ground(cam: Camera, terrain):
+    """The DEM surface at the camera (terrain.GroundAtCamera) when the terrain is a DEM
+    grid or sampler, else None."""
+    from .terrain import camera_ground
+
+    return camera_ground(terrain, cam) if terrain is not None else None
 
 
 def _spread_warnings(used: GcpTable, cam: Camera) -> list[str]:

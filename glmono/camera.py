@@ -113,8 +113,10 @@ class Camera:
     clearance : horizontal radius in metres around the projection centre inside which
         every render pass ignores the DEM (its vertices there count as holes): the
         camera's own ground, which a coarse DEM can put above a camera on a summit or a
-        roof (glmono.terrain.ground_at_camera). 0 = none. A setting of the run, not of
-        the camera: camera.json does not store it.
+        roof. None (the default) = derived from the DEM by each pass
+        (glmono.terrain.resolve_clearance: 0 unless the camera stands under the surface
+        or within its uncertainty); 0 = none. A setting of the run, not of the camera:
+        camera.json does not store it.
     calibration : free-form calibration record (residuals, covariance), or None.
     """
 
@@ -135,7 +137,7 @@ class Camera:
     curvature: bool = True
     refraction: float = DEFAULT_REFRACTION
     crs: str | None = None
-    clearance: float = 0.0
+    clearance: float | None = None
     calibration: dict | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self):
@@ -156,7 +158,8 @@ class Camera:
             raise CameraError("camera parameters must be finite numbers (found NaN or inf)")
         if self.f <= 0 or (self.fy is not None and self.fy <= 0):
             raise CameraError(f"focal length must be positive, got f={self.f}, fy={self.fy}")
-        if not (math.isfinite(float(self.clearance)) and self.clearance >= 0):
+        if self.clearance is not None and not (math.isfinite(float(self.clearance))
+                                               and self.clearance >= 0):
             raise CameraError(f"the clearance must be a number of metres >= 0, got "
                               f"{self.clearance}")
 

@@ -263,6 +263,56 @@ class GroundAtCamera:
                 "uncertainty": num(self.uncertainty), "clearance": num(self.clearance)}
 
 
+#: a camera under the DEM's surface by more than this AND more than the relief of the cells
+#: around it is an error (a wrong height, datum or CRS), not the DEM's resolution
+UNDER_TERRAIN_TOLERANCE_M = 10.0
+
+
+def camera_ground(terrain, camera) -> GroundAtCamera | None:
+    """:func:`ground_at_camera` of a camera over a :class:`Terrain` or a
+    :class:`DemSampler`; None for other height sources (no grid)."""
+    if isinstance(terrain, Terrain):
+        return ground_at_camera(terrain, camera.position)
+    if isinstance(terrain, DemSampler):
+        return terrain.ground_at_camera(camera.position)
+    return None
+
+
+def resolve_clearance(camera, terrain: Terrain) -> float:
+    """The clearance (metres) the render passes use for ``camera`` over ``terrain``:
+    camera.clearance, or when it is None the default of :func:`ground_at_camera`."""
+    if camera.clearance is not None:
+        return float(camera.clearance)
+    return ground_at_camera(terrain, camera.position).clearance
+
+
+def check_camera_ground(terrain, camera, what: str = "the camera",
+                        dem: str | None = None) -> GroundAtCamera | None:
+    """Check a camera against the DEM surface at its own position.
+
+    Logs a warning with the numbers when the camera is doubtful (under the surface, or
+    above it by less than its uncertainty) and the clearance the products use then;
+    CameraError when it is more than UNDER_TERRAIN_TOLERANCE_M and the relief of the
+    cells around it under the surface (a wrong height or CRS, not the DEM's resolution).
+    Returns the :class:`GroundAtCamera` (None when ``terrain`` has no grid).
+    """
+    ground = camera_ground(terrain, camera)
+    if ground is None or not ground.doubtful:
+        return ground
+    if -ground.above > max(UNDER_TERRAIN_TOLERANCE_M, ground.relief):
+        from .errors import CameraError
+
+        raise CameraError(f"{what}: the camera is {-ground.above:.1f} m under the terrain of "
+                          f"{dem or getattr(terrain, 'source', 'the DEM')} (more than the "
+                          f"{ground.relief:.1f} m of relief of the cells around it: check "
+                          "its height and CRS)")
+    clearance = camera.clearance if camera.clearance is not None else ground.clearance
+    effect = (f"; the products ignore the DEM within {clearance:.1f} m of it (the "
+              "clearance)" if clearance > 0 else "")
+    log.warning("%s%s", ground.warning(what), effect)
+    return ground
+
+
 def ground_at_camera(terrain: Terrain, position) -> GroundAtCamera:
     """The DEM surface at ``position`` (x, y, z world metres) and its uncertainty there.
 
@@ -355,7 +405,7 @@ def open_dem(name: str):
 def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
              max_cells: int | None = None, lod_cameras=None,
              lod_bound_px: float | None = None, lod_budget: int | None = None,
-             lod_factor: int | None = None) -> Terrain:
+             lod_factor: int | None = None, nodata: float | None = None) -> Terrain:
     """Read a DEM (any GDAL raster, band 1) into a :class:`Terrain`.
 
     dem_crs : CRS to assume when the file carries none (else a DemError).
@@ -367,7 +417,12 @@ def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
     lod_cameras, lod_bound_px, lod_budget, lod_factor : level of detail (see
         :func:`choose_lod`): read the window decimated by the factor chosen for these
         cameras (or ``lod_factor``), in row chunks (bounded memory).
-    Nodata cells (the file's nodata value or NaN) become NaN holes.
+    nodata : a value that marks missing cells, besides the file's own nodata value
+        (``--dem-nodata``: for files that declare none).
+    Nodata cells (the file's nodata value, ``nodata`` or NaN) become NaN holes. A file
+    without a nodata value whose window holds many cells of one value far outside the
+    rest's range, the commonest on the window's edges (0 or -9999 around a mountain
+    range), gets a warning naming it (:func:`suspect_nodata`).
     """
     from rasterio.errors import RasterioIOError
     from rasterio.windows import Window
@@ -401,9 +456,11 @@ def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
                            f"cells, more than the limit of {max_cells:,} (use --max-distance)")
         if lod_cameras is not None or lod_factor is not None:
             terrain = _read_lod(src, name, window, file_crs, lod_cameras, lod_bound_px,
-                                lod_budget, lod_factor)
+                                lod_budget, lod_factor, nodata)
             if not np.isfinite(terrain.heights).any():
                 raise DemError(f"{name}: the DEM holds no valid heights (all nodata)")
+            if src.nodata is None and nodata is None:
+                _warn_suspect_nodata(terrain.heights, name)
             return terrain
         try:
             data = src.read(1, window=window, masked=True)
@@ -414,11 +471,12 @@ def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
                 text = str(cause).splitlines()[0]
             raise DemError(f"{name}: cannot read the DEM: the file is damaged or truncated "
                            f"({text})") from None
-        heights = np.ma.filled(data.astype(np.float64), np.nan)
-        heights[~np.isfinite(heights)] = np.nan
+        heights = _heights(data, nodata)
         wt = src.window_transform(window)
         if not np.isfinite(heights).any():
             raise DemError(f"{name}: the DEM holds no valid heights (all nodata)")
+        if src.nodata is None and nodata is None:
+            _warn_suspect_nodata(heights, name)
         terrain = Terrain(heights, wt.c, wt.f, wt.a, -wt.e, file_crs, name)
     target = _parse_crs(crs, name) if crs is not None else None
     if target is None and file_crs.is_geographic:
@@ -459,7 +517,8 @@ def load_dem_for_cameras(path: str | os.PathLike, cameras, dem_crs=None,
                          max_cells: int | None = None, lod: bool = False,
                          memory_limit: int | None = None,
                          lod_bound_px: float | None = LOD_BOUND_PX,
-                         lod_factor: int | None = None) -> Terrain:
+                         lod_factor: int | None = None,
+                         nodata: float | None = None) -> Terrain:
     """Read only the window of a DEM that the cameras can see (see camera_view_bounds).
 
     cameras : one Camera or a list of them (the window covers what any of them sees).
@@ -469,6 +528,7 @@ def load_dem_for_cameras(path: str | os.PathLike, cameras, dem_crs=None,
     factor (power of 2) that moves no surface point by more than lod_bound_px in any
     camera (lod_errors), and at least by what fits memory_limit (bytes; a quarter of it
     for the DEM) and the GL limit of 16384 cells a side; lod_factor forces one.
+    nodata : as in :func:`load_dem`.
     """
     from pyproj import CRS
 
@@ -484,7 +544,8 @@ def load_dem_for_cameras(path: str | os.PathLike, cameras, dem_crs=None,
             target = None
     reproject_first = crs.is_geographic or (target is not None and not target.is_geographic
                                             and _crs_differs(target, crs))
-    terrain = load_dem(path, dem_crs=dem_crs, crs=target) if reproject_first else None
+    terrain = load_dem(path, dem_crs=dem_crs, crs=target, nodata=nodata) if reproject_first \
+        else None
     full = terrain.bounds if terrain is not None else bounds
     views = [camera_view_bounds(c, full, max_distance) for c in cameras]
     views = [v for v in views if v is not None]
@@ -496,11 +557,12 @@ def load_dem_for_cameras(path: str | os.PathLike, cameras, dem_crs=None,
     if terrain is not None:
         return terrain.window(view)
     if not lod and lod_factor is None:
-        return load_dem(path, dem_crs=dem_crs, bounds=view, max_cells=max_cells)
+        return load_dem(path, dem_crs=dem_crs, bounds=view, max_cells=max_cells,
+                        nodata=nodata)
     budget = None if memory_limit is None else max(1, memory_limit // 4 // DEM_BYTES_PER_CELL)
     return load_dem(path, dem_crs=dem_crs, bounds=view, max_cells=max_cells,
                     lod_cameras=cameras, lod_bound_px=lod_bound_px, lod_budget=budget,
-                    lod_factor=lod_factor)
+                    lod_factor=lod_factor, nodata=nodata)
 
 
 def check_max_distance(max_distance) -> None:
@@ -512,7 +574,73 @@ def check_max_distance(max_distance) -> None:
                          f"{max_distance}")
 
 
-def _read_chunks(src, window, rows: int, overlap: int = 0):
+def _heights(data: np.ma.MaskedArray, nodata: float | None) -> np.ndarray:
+    """float64 heights of a masked read, NaN for masked, non-finite and ``nodata``."""
+    z = np.ma.filled(data.astype(np.float64), np.nan)
+    bad = ~np.isfinite(z)
+    if nodata is not None:
+        bad |= z == float(nodata)
+    z[bad] = np.nan
+    return z
+
+
+#: suspect_nodata: a value held by at least this share of the window's edge cells...
+SUSPECT_EDGE_SHARE = 0.25
+#: ... and this many cells in all, lying farther than this share of the other cells'
+#: height range outside it, is probably missing data
+SUSPECT_GAP_SHARE = 0.5
+SUSPECT_MIN_CELLS = 10
+_suspects_warned: set = set()
+
+
+def suspect_nodata(heights: np.ndarray) -> tuple[float, int, float, float] | None:
+    """A constant impossible value in a DEM that declares no nodata: (value, cells,
+    lowest and highest other height) or None.
+
+    The candidate is the commonest value of the grid's edge cells (where the missing
+    data around a survey or a map sheet lies); it is suspect when it fills at least
+    SUSPECT_EDGE_SHARE of the edges and SUSPECT_MIN_CELLS cells, and lies outside the
+    range of the other heights by more than SUSPECT_GAP_SHARE of that range (6,891 cells
+    of exactly 0 around terrain of 2,000-4,150 m: yes; a lake at 1,200 m or the sea at 0
+    next to a coast: no).
+    """
+    h = heights
+    if h.ndim != 2 or min(h.shape) < 2:
+        return None
+    edges = np.concatenate([h[0], h[-1], h[1:-1, 0], h[1:-1, -1]])
+    edges = edges[np.isfinite(edges)]
+    if edges.size == 0:
+        return None
+    values, counts = np.unique(edges, return_counts=True)
+    k = int(np.argmax(counts))
+    value = float(values[k])
+    if counts[k] < SUSPECT_EDGE_SHARE * edges.size:
+        return None
+    same = h == value
+    n = int(np.count_nonzero(same))
+    rest = h[~same & np.isfinite(h)]
+    if n < SUSPECT_MIN_CELLS or rest.size == 0:
+        return None
+    lo, hi = float(rest.min()), float(rest.max())
+    gap = max(lo - value, value - hi)
+    if hi > lo and gap > SUSPECT_GAP_SHARE * (hi - lo):
+        return value, n, lo, hi
+    return None
+
+
+def _warn_suspect_nodata(heights: np.ndarray, name: str) -> None:
+    """The one-line warning of :func:`suspect_nodata` (once per file and value)."""
+    found = suspect_nodata(heights)
+    if found is None or (name, found[0]) in _suspects_warned:
+        return
+    value, n, lo, hi = found
+    _suspects_warned.add((name, value))
+    log.warning("%s: %s cells hold exactly %g around terrain of %.0f to %.0f m and the file "
+                "declares no nodata value; if they are missing data, declare it "
+                "(--dem-nodata %g)", name, f"{n:,}", value, lo, hi, value)
+
+
+def _read_chunks(src, window, rows: int, overlap: int = 0, nodata: float | None = None):
     """(row offset in the window, heights float64 with NaN holes) in chunks of rows (plus
     ``overlap`` rows of the next chunk)."""
     from rasterio.errors import RasterioIOError
@@ -527,9 +655,7 @@ def _read_chunks(src, window, rows: int, overlap: int = 0):
             text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise DemError(f"{src.name}: cannot read the DEM: the file is damaged or "
                            f"truncated ({text})") from None
-        z = np.ma.filled(data.astype(np.float64), np.nan)
-        z[~np.isfinite(z)] = np.nan
-        yield r, z
+        yield r, _heights(data, nodata)
 
 
 def lod_errors(z: np.ndarray, x0: float, y0: float, dx: float, dy: float, cameras,
@@ -641,7 +767,8 @@ def choose_lod(errors: dict[int, float], shape, bound_px: float | None,
     return k, errors.get(k, math.inf)
 
 
-def _read_lod(src, name, window, crs, cameras, bound_px, budget_cells, forced) -> Terrain:
+def _read_lod(src, name, window, crs, cameras, bound_px, budget_cells, forced,
+              nodata=None) -> Terrain:
     """Read ``window`` decimated by the LOD factor (forced, or chosen by choose_lod)."""
     t = src.window_transform(window)
     x0, y0, dx, dy = t.c, t.f, t.a, -t.e
@@ -653,7 +780,7 @@ def _read_lod(src, name, window, crs, cameras, bound_px, budget_cells, forced) -
         k, err = int(forced), math.nan
         if cams:
             errors = {}
-            for r, z in _read_chunks(src, window, chunk, overlap=1):
+            for r, z in _read_chunks(src, window, chunk, overlap=1, nodata=nodata):
                 e = lod_errors(z, x0, y0 - r * dy, dx, dy, cams, (k,))
                 errors[k] = max(errors.get(k, 0.0), e[k])
             err = errors[k]
@@ -662,7 +789,7 @@ def _read_lod(src, name, window, crs, cameras, bound_px, budget_cells, forced) -
         cand = LOD_FACTORS if bound_px is not None else ()
         if cand and rows * cols > 4:
             valid = False
-            for r, z in _read_chunks(src, window, chunk, overlap=1):
+            for r, z in _read_chunks(src, window, chunk, overlap=1, nodata=nodata):
                 valid = valid or bool(np.isfinite(z).any())
                 e = lod_errors(z, x0, y0 - r * dy, dx, dy, cams, cand)
                 for f in cand:
@@ -676,14 +803,14 @@ def _read_lod(src, name, window, crs, cameras, bound_px, budget_cells, forced) -
         k, err = choose_lod(errors, (rows, cols), bound_px, budget_cells)
     if k == 1:
         heights = np.full((rows, cols), np.nan)
-        for r, z in _read_chunks(src, window, chunk):
+        for r, z in _read_chunks(src, window, chunk, nodata=nodata):
             heights[r:r + z.shape[0]] = z
         return Terrain(heights, x0, y0, dx, dy, crs, name)
     # every k-th centre, from the window's first: coarse centre i = fine centre i * k
     R, C = -(-rows // k), -(-cols // k)
     heights = np.full((R, C), np.nan)
     step = chunk // k * k or k
-    for r, z in _read_chunks(src, window, step):
+    for r, z in _read_chunks(src, window, step, nodata=nodata):
         sub = z[::k, ::k]
         heights[r // k:r // k + sub.shape[0]] = sub
     if bound_px is not None and err > bound_px:
@@ -709,14 +836,15 @@ class DemSampler:
     #: a points' bounding box with more cells than this is read point by point
     MAX_WINDOW_CELLS = 4_000_000
 
-    def __init__(self, path, dem_crs=None, crs=None):
+    def __init__(self, path, dem_crs=None, crs=None, nodata: float | None = None):
         self.path = path
         self.dem_crs = dem_crs
+        self.nodata = nodata
         file_crs, self.bounds = dem_extent(path, dem_crs)
         target = _parse_crs(crs, os.fspath(path)) if crs is not None else None
         self._whole = None
         if file_crs.is_geographic or (target is not None and _crs_differs(target, file_crs)):
-            self._whole = load_dem(path, dem_crs=dem_crs, crs=target)
+            self._whole = load_dem(path, dem_crs=dem_crs, crs=target, nodata=nodata)
             self.crs = self._whole.crs
         else:
             self.crs = file_crs
@@ -745,7 +873,8 @@ class DemSampler:
             b = (xs[g].min() - pad_x, ys[g].min() - pad_y, xs[g].max() + pad_x,
                  ys[g].max() + pad_y)
             try:
-                window = load_dem(self.path, dem_crs=self.dem_crs, bounds=b)
+                window = load_dem(self.path, dem_crs=self.dem_crs, bounds=b,
+                                  nodata=self.nodata)
             except DemError:
                 continue  # no cells there (off the DEM or all nodata)
             vals[g] = window.height_at(xs[g], ys[g])
@@ -761,7 +890,7 @@ class DemSampler:
         dx, dy = self._cell
         pad = CLEARANCE_SEARCH_CELLS + 2
         try:
-            window = load_dem(self.path, dem_crs=self.dem_crs,
+            window = load_dem(self.path, dem_crs=self.dem_crs, nodata=self.nodata,
                               bounds=(x - pad * dx, y - pad * dy, x + pad * dx, y + pad * dy))
         except DemError:  # no cells there
             nan = math.nan

@@ -573,6 +573,7 @@ def exact_points(camera, names, deltas, uv, caster, frame: bool = True) -> np.nd
     n = len(uv)
     out = np.full((len(deltas), n, 3), np.nan)
     per = max(1, CAST_BATCH // max(1, n))
+    clearance = caster.scene.clearance(camera)  # the nominal camera's own ground
     for k0 in range(0, len(deltas), per):
         part = deltas[k0:k0 + per]
         origins, dirs, dz = [], [], []
@@ -583,7 +584,7 @@ def exact_points(camera, names, deltas, uv, caster, frame: bool = True) -> np.nd
             dirs.append(d)
             dz.append(z)
         hits = caster.cast(np.concatenate(origins), np.concatenate(dirs),
-                           camera.curvature_coefficient, camera.clearance)
+                           camera.curvature_coefficient, clearance)
         xyz = hits[:, :3].reshape(len(part), n, 3)
         xyz[..., 2] += np.asarray(dz)[:, None]
         out[k0:k0 + len(part)] = xyz

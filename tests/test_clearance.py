@@ -29,15 +29,15 @@ def gcp_pixels(camera, n=12, seed=3):
 def test_the_camera_under_the_summit_is_blind_without_a_clearance(scene):
     terrain, camera, ground = scene
     assert ground.under and 7.9 < -ground.above < 8.1 and ground.clearance == 12.5
-    lut = compute_lut(camera, terrain)  # clearance 0: the old behaviour
+    lut = compute_lut(camera.replace(clearance=0.0), terrain)  # the old behaviour
     dist = np.linalg.norm(lut.xyz - camera.center, axis=-1)
     assert lut.hit.all() and np.nanmax(dist) < 15.0  # every ray meets the hill at once
 
 
 def test_lut_with_the_clearance_equals_the_ray_caster(scene):
     terrain, camera, ground = scene
-    cam = camera.replace(clearance=ground.clearance)
-    lut = compute_lut(cam, terrain)
+    assert camera.clearance is None  # the default: derived from the DEM by every pass
+    lut = compute_lut(camera, terrain)
     ref = reference_lut(camera, terrain, clearance=ground.clearance)
     np.testing.assert_array_equal(lut.hit, np.isfinite(ref[..., 3]))
     assert lut.hit.mean() > 0.5
@@ -57,9 +57,10 @@ def test_monoplotted_gcp_pixels_and_the_ortho_agree_with_the_ray_caster(scene):
     truth = reference_lut(camera, terrain, uv, clearance=ground.clearance)
     assert np.isfinite(truth).all()
     cam = camera.replace(clearance=ground.clearance)
-    got = pixel_to_world(cam, terrain, uv)
+    got = pixel_to_world(camera, terrain, uv)  # the default clearance
     np.testing.assert_allclose(got[:, :3], truth[:, :3], atol=0.01, rtol=0)
-    blind = pixel_to_world(camera, terrain, uv)
+    np.testing.assert_array_equal(pixel_to_world(cam, terrain, uv), got)
+    blind = pixel_to_world(camera.replace(clearance=0.0), terrain, uv)
     assert np.all(np.linalg.norm(blind[:, :3] - truth[:, :3], axis=1) > 1000.0)
     # the ortho of a photo whose two bands are its own u and v: at each GCP's cell it
     # holds the photo position of that cell's mesh point, near the GCP's pixel
@@ -67,7 +68,7 @@ def test_monoplotted_gcp_pixels_and_the_ortho_agree_with_the_ray_caster(scene):
     v, u = np.mgrid[0:H, 0:W].astype(np.float32)
     photo = Photo(np.stack([u, v], -1), ("u", "v"))
     seen_at = {}
-    for name, c in (("clear", cam), ("blind", camera)):
+    for name, c in (("clear", camera), ("blind", camera.replace(clearance=0.0))):
         ortho = orthorectify(photo, c, terrain)
         g = ortho.grid
         col = np.floor((truth[:, 0] - g.left) / g.res_x).astype(int)

@@ -82,3 +82,63 @@ def test_sampler_ground_equals_the_whole_terrain(tmp_path):
     for z in (2960.0, 2992.0, 3005.0):
         assert DemSampler(path).ground_at_camera((cx + 3.0, cy - 7.0, z)) == \
             ground_at_camera(terrain, (cx + 3.0, cy - 7.0, z))
+
+
+def _write(path, heights, x0=419000.0, y0=6719000.0, cell=25.0, nodata=None):
+    rows, cols = heights.shape
+    with rasterio.open(path, "w", driver="GTiff", width=cols, height=rows, count=1,
+                       dtype="float32", crs=UTM32.to_wkt(), nodata=nodata,
+                       transform=from_origin(x0, y0, cell, cell)) as dst:
+        dst.write(heights.astype(np.float32), 1)
+
+
+def _mountains_in_zeros(n=120, pad=20):
+    """Terrain of 2000-4150 m inside a frame of exact zeros (a photochrom's DEM)."""
+    y, x = np.mgrid[0:n, 0:n] / n
+    z = 2000 + 2150 * (0.5 + 0.5 * np.sin(7 * x) * np.cos(5 * y))
+    z[:pad] = z[-pad:] = 0.0
+    z[:, :pad] = z[:, -pad:] = 0.0
+    return z
+
+
+def test_a_constant_impossible_value_on_the_edges_is_named(tmp_path, caplog):
+    import glmono.terrain as terrain_mod
+
+    z = _mountains_in_zeros()
+    path = tmp_path / "zeros.tif"
+    _write(path, z)
+    terrain_mod._suspects_warned.clear()
+    with caplog.at_level("WARNING", logger="glmono"):
+        t = load_dem(path)
+    n = int((z == 0).sum())
+    lines = [r.getMessage() for r in caplog.records if "declares no nodata" in r.getMessage()]
+    assert len(lines) == 1
+    assert f"{n:,} cells hold exactly 0 " in lines[0] and "--dem-nodata 0" in lines[0]
+    assert np.count_nonzero(t.heights == 0) == n  # still heights: only a warning
+    # declared: holes, and no warning
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="glmono"):
+        t = load_dem(path, nodata=0)
+        s = DemSampler(path, nodata=0)
+    assert not [r for r in caplog.records if "declares no nodata" in r.getMessage()]
+    assert np.isnan(t.heights).sum() == n and np.nanmin(t.heights) >= 2000
+    x0 = 419000.0 + 5 * 25.0
+    assert np.isnan(s.height_at(np.array([x0]), np.array([6719000.0 - 5 * 25.0])))[0]
+    # a declared value is honoured by the level-of-detail reader too
+    lod = load_dem(path, nodata=0, lod_factor=2)
+    assert np.nanmin(lod.heights) >= 2000
+
+
+def test_plausible_flat_areas_are_not_suspect():
+    from glmono.terrain import suspect_nodata
+
+    y, x = np.mgrid[0:100, 0:100] / 100
+    coast = 2 + 300 * (x - 0.3)  # the sea at 0 m along one edge, land rising from it
+    coast[:, :30] = 0.0
+    lake = 1000 + 500 * x * y
+    lake[40:60, 40:60] = 1200.0  # a lake inside the range
+    assert suspect_nodata(coast) is None and suspect_nodata(lake) is None
+    assert suspect_nodata(_mountains_in_zeros())[:2] == (0.0, 120 * 120 - 80 * 80)
+    nine = _mountains_in_zeros()
+    nine[nine == 0] = -9999.0
+    assert suspect_nodata(nine)[0] == -9999.0

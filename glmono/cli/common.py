@@ -4,16 +4,9 @@ from __future__ import annotations
 
 import logging
 
-import numpy as np
-
 from ..camera import Camera
-from ..errors import CameraError
 
 log = logging.getLogger("glmono")
-
-#: a camera more than this far below the DEM surface under it is rejected (metres); a
-#: surface model's roof can stand a little above a camera mounted on its edge
-UNDER_TERRAIN_TOLERANCE_M = 10.0
 
 
 def load_camera(path, no_curvature: bool = False) -> Camera:
@@ -29,7 +22,9 @@ def load_camera(path, no_curvature: bool = False) -> Camera:
 
 def load_terrain(dem_path, cameras, camera_paths=None, dem_crs=None, max_distance=None,
                  memory_limit=None, lod=None):
-    """The DEM window that the camera(s) see; rejects a camera far under the terrain.
+    """The DEM window that the camera(s) see; each camera checked against the surface at
+    its position (terrain.check_camera_ground: a warning with the numbers when it stands
+    under it or within its uncertainty, an error when it is far under).
 
     cameras : a Camera or a list; camera_paths : their files, for messages.
     memory_limit : bytes (--memory-limit); given, the window is read at a level of detail
@@ -37,7 +32,7 @@ def load_terrain(dem_path, cameras, camera_paths=None, dem_crs=None, max_distanc
     than terrain.LOD_BOUND_PX in the photo, and as much as the budget needs). lod : force
     (True) or refuse (False) the level of detail; None = on with a memory_limit.
     """
-    from ..terrain import load_dem_for_cameras
+    from ..terrain import check_camera_ground, load_dem_for_cameras
 
     cameras = list(cameras) if isinstance(cameras, (list, tuple)) else [cameras]
     if camera_paths is None:
@@ -49,9 +44,5 @@ def load_terrain(dem_path, cameras, camera_paths=None, dem_crs=None, max_distanc
                                    lod=memory_limit is not None if lod is None else lod,
                                    memory_limit=memory_limit)
     for camera, path in zip(cameras, camera_paths, strict=True):
-        ground = float(terrain.height_at(np.array([camera.position[0]]),
-                                         np.array([camera.position[1]]))[0])
-        if np.isfinite(ground) and camera.position[2] < ground - UNDER_TERRAIN_TOLERANCE_M:
-            raise CameraError(f"{path}: the camera is {ground - camera.position[2]:.1f} m "
-                              f"under the terrain of {dem_path} (check its height and CRS)")
+        check_camera_ground(terrain, camera, path, dem_path)
     return terrain

@@ -173,8 +173,16 @@ class Scene(GLResources):
         far = float(np.max(np.linalg.norm(corners - camera.center, axis=1))) * 1.01 + 10.0
         return 0.01, far
 
+    def clearance(self, camera: Camera) -> float:
+        """The camera's clearance over this terrain (metres): Camera.clearance, or the
+        DEM's default when it is None (terrain.resolve_clearance)."""
+        from ..terrain import resolve_clearance
+
+        return resolve_clearance(camera, self.terrain)
+
     def set_camera_uniforms(self, prog, camera: Camera):
-        """Upload the float camera (camera.glsl) and the double camera (camera_f64.glsl)."""
+        """Upload the float camera (camera.glsl) and the double camera (camera_f64.glsl),
+        with the camera's clearance."""
         C = camera.center - self.origin
         R = camera.R
         _set(prog, "cam_R", _mat3(R))
@@ -184,8 +192,9 @@ class Scene(GLResources):
         _set(prog, "cam_tangential", (camera.p1, camera.p2))
         _set(prog, "cam_curv", camera.curvature_coefficient)
         # the camera's own ground (Camera.clearance), in every pass that reads the DEM
-        _set(prog, "cam_clearance", float(camera.clearance))
-        _set(prog, "mesh_clearance", float(camera.clearance))
+        clearance = self.clearance(camera)
+        _set(prog, "cam_clearance", clearance)
+        _set(prog, "mesh_clearance", clearance)
         for i in range(3):
             _set(prog, f"dcam_R{i}", tuple(float(x) for x in R[i]))
         _set(prog, "dcam_C", tuple(float(x) for x in C))

@@ -352,7 +352,7 @@ class TopDownPass(GLResources):
         self.prog = prog = build_program(ctx, "topdown.glsl", {
             "RESAMPLING": RESAMPLING[resampling], "QUALITY": int(quality),
             "BANDS": self.bands, "PHOTO_TILED": int(self.photo_tiled),
-            "MAX_DIST": int(bool(max_distance)), "CLEARANCE": int(camera.clearance > 0),
+            "MAX_DIST": int(bool(max_distance)), "CLEARANCE": int(scene.clearance(camera) > 0),
             "NOT_OWNED": repr(NOT_OWNED)})
         self.vao = ctx.vertex_array(prog, [])
         self._objects.append(self.vao)
