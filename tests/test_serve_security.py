@@ -327,6 +327,10 @@ def test_the_page_own_requests_work_with_the_cookie(server):
                    files={"file": ("more.csv", GCP_CSV)})
         assert r.status_code == 200 and r.json()["imported"] == 1
     assert "x1" in (folder / "gcps.csv").read_text()
+    # the cookie among other local apps' cookies, odd values included
+    messy = f'_xsrf=2|ab|"q"; json=[1, 2]; glmono-token-{port}={TOKEN}; z="a b"'
+    r = httpx.get(base_of(url) + "/api/gcps", headers={"Cookie": messy}, timeout=60)
+    assert r.status_code == 200, r.text
     # a script: the token in a header, no Origin needed (not a browser)
     with httpx.Client(base_url=base_of(url), timeout=60,
                       headers={"Authorization": f"token {TOKEN}"}) as s:

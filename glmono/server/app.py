@@ -35,7 +35,7 @@ from .project import (
     geometry_from_json,
     geometry_to_json,
 )
-from .security import Access, Guard, Refused, inside, safe_upload_name
+from .security import Access, Guard, inside, safe_upload_name, too_large
 
 log = logging.getLogger("glmono")
 STATIC = Path(__file__).parent / "static"
@@ -62,8 +62,7 @@ def _unzip_vectors(path: Path, dest: Path, name: str, limit: int) -> list[Path]:
                    and not Path(m.filename).name.startswith((".", "__MACOSX"))
                    and "__MACOSX" not in m.filename]
         if sum(m.file_size for m in members) > limit:
-            raise Refused(413, f"{name}: the zip unpacks to more than the upload limit "
-                               f"of {limit} bytes (see glmono serve --max-upload)")
+            raise too_large(limit, f"{name} unpacked")
         for m in members:
             target = dest / Path(m.filename).name  # flat: no paths from the archive
             with zf.open(m) as src, open(target, "wb") as dst:
@@ -150,16 +149,12 @@ def create_app(project_dir, access: Access | None = None) -> FastAPI:
 
     # ------------------------------------------------------------------ project
     async def _stream_upload(upload: UploadFile, path: Path, name: str) -> None:
-        """Copy an upload to ``path`` in 1 MiB chunks; InputError when empty, 413 when
-        larger than the upload limit."""
+        """Copy an upload to ``path`` in 1 MiB chunks; InputError when empty (the Guard
+        has refused a request body over the upload limit already)."""
         size = 0
         with open(path, "wb") as fh:
             while chunk := await upload.read(1 << 20):
                 size += len(chunk)
-                if size > access.max_upload:
-                    raise Refused(413, f"{name}: the file is larger than the upload limit "
-                                       f"of {access.max_upload} bytes (see glmono serve "
-                                       "--max-upload)")
                 fh.write(chunk)
         if size == 0:
             raise InputError(f"{name}: the file is empty")

@@ -37,11 +37,11 @@ import hmac
 import json
 import secrets
 from dataclasses import dataclass, field
-from http.cookies import SimpleCookie
 from pathlib import Path
 from urllib.parse import parse_qsl, urlsplit
 
 from starlette.exceptions import HTTPException
+from starlette.requests import cookie_parser
 
 from ..errors import InputError
 
@@ -133,7 +133,7 @@ class Guard:
             if msg["type"] == "http.request":
                 state["received"] += len(msg.get("body", b""))
                 if state["received"] > limit:
-                    raise _too_large(limit)
+                    raise too_large(limit)
             return msg
 
         async def guarded_send(msg):
@@ -166,34 +166,34 @@ class Guard:
             raise Refused(403, f"Host {host or '(none)'!r} is not this server's: open "
                                f"http://127.0.0.1:{port}/ (requests through another name "
                                "are refused against DNS rebinding)")
+        by_token, set_cookie = self.credential(scope, headers, port)
+        if scope["method"] not in SAFE_METHODS:
+            self.check_origin(headers, host, token_sent=by_token)
         length = headers.get("content-length", "")
         if length.isdigit() and int(length) > self.access.max_upload:
-            raise _too_large(self.access.max_upload)
-        token = self.access.token
-        by_cookie = by_token = False
-        set_cookie = None
-        if token is not None:
-            query = dict(parse_qsl(scope.get("query_string", b"").decode("latin-1")))
-            auth = headers.get("authorization", "")
-            scheme, _, value = auth.partition(" ")
-            by_token = _same(query.get("token"), token) or (
-                scheme.lower() in ("token", "bearer") and _same(value.strip(), token))
-            jar = SimpleCookie()
-            try:
-                jar.load(headers.get("cookie", ""))
-            except Exception:  # a malformed Cookie header is no credential
-                jar = SimpleCookie()
-            name = cookie_name(port)
-            by_cookie = name in jar and _same(jar[name].value, token)
-            if not (by_token or by_cookie):
-                raise Refused(403, "glmono serve wants its token: open the URL it printed "
-                                   f"(http://127.0.0.1:{port}/?token=…), or send "
-                                   "'Authorization: token …'")
-            if _same(query.get("token"), token) and not by_cookie:
-                set_cookie = (f"{name}={token}; Path=/; HttpOnly; SameSite=Strict")
-        if scope["method"] not in SAFE_METHODS:
-            self.check_origin(headers, host, token_sent=by_token or token is None)
+            raise too_large(self.access.max_upload)
         return set_cookie
+
+    def credential(self, scope, headers: dict, port: int) -> tuple[bool, str | None]:
+        """Refuse a request without the token; (whether the request brought the token
+        itself rather than only the cookie, the Set-Cookie value to answer with)."""
+        token = self.access.token
+        if token is None:  # --no-token
+            return True, None
+        query = dict(parse_qsl(scope.get("query_string", b"").decode("latin-1")))
+        scheme, _, value = headers.get("authorization", "").partition(" ")
+        in_query = _same(query.get("token"), token)
+        by_token = in_query or (scheme.lower() in ("token", "bearer")
+                                and _same(value.strip(), token))
+        name = cookie_name(port)
+        by_cookie = _same(cookie_parser(headers.get("cookie", "")).get(name), token)
+        if not (by_token or by_cookie):
+            raise Refused(403, "glmono serve wants its token: open the URL it printed "
+                               f"(http://127.0.0.1:{port}/?token=…), or send "
+                               "'Authorization: token …'")
+        set_cookie = f"{name}={token}; Path=/; HttpOnly; SameSite=Strict" \
+            if in_query and not by_cookie else None
+        return by_token, set_cookie
 
     @staticmethod
     def check_origin(headers: dict, host: str, token_sent: bool) -> None:
@@ -226,8 +226,9 @@ def _headers(scope) -> dict[str, str]:
     return out
 
 
-def _too_large(limit: int) -> Refused:
-    return Refused(413, f"the upload is larger than the limit of {_size(limit)} (start "
+def too_large(limit: int, what: str = "the upload") -> Refused:
+    """The 413 answer for ``what`` over the upload limit of ``limit`` bytes."""
+    return Refused(413, f"{what} is larger than the upload limit of {_size(limit)} (start "
                         "glmono serve with a larger --max-upload)")
 
 
