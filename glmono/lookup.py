@@ -29,10 +29,13 @@ class Lut:
         CRS and depth (z_cam: distance along the optical axis, metres). NaN where the
         pixel sees no terrain (sky, off the DEM, or no ray past a folded distortion).
     crs_wkt : WKT of the world CRS ('' if unknown).
+    clearance : the camera's clearance the LUT was computed with (metres: the DEM within
+        it of the camera was ignored, Camera.clearance), None if unknown.
     """
 
     data: np.ndarray
     crs_wkt: str = ""
+    clearance: float | None = None
 
     @property
     def x(self) -> np.ndarray:
@@ -88,6 +91,7 @@ def compute_lut(camera: Camera, terrain: Terrain, progress=None, scene=None,
     own = scene is None
     scene = scene or Scene.create(terrain, origin=camera.center)
     try:
+        clearance = scene.clearance(camera)
         with ViewPass(scene) as vp:
             vp.lookup(camera, out, progress=progress, tile=tile or LUT_TILE)
     finally:
@@ -96,7 +100,7 @@ def compute_lut(camera: Camera, terrain: Terrain, progress=None, scene=None,
     if not camera.is_one_to_one():
         log.warning("the camera's distortion folds inside the frame: pixels past the fold "
                     "have no ray and are NaN")
-    return Lut(out, terrain.crs_wkt())
+    return Lut(out, terrain.crs_wkt(), clearance)
 
 
 #: GL memory per photo pixel of a rendered LUT tile (uint32 ids + 24/32-bit depth)
@@ -141,6 +145,7 @@ def write_lut_blocks(camera: Camera, terrain: Terrain, path, overwrite: bool = T
     from rasterio.errors import NotGeoreferencedWarning
 
     from .io import atomic_path
+    from .terrain import resolve_clearance
 
     ext = os.path.splitext(os.fspath(path))[1].lower()
     if ext not in (".tif", ".tiff"):
@@ -150,7 +155,7 @@ def write_lut_blocks(camera: Camera, terrain: Terrain, path, overwrite: bool = T
     with atomic_path(path, overwrite=overwrite) as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore", NotGeoreferencedWarning)
         with rasterio.open(tmp, "w", **_lut_profile(W, H)) as dst:
-            _tag_lut(dst, terrain.crs_wkt())
+            _tag_lut(dst, terrain.crs_wkt(), resolve_clearance(camera, terrain))
             for u0, v0, block in iter_lut(camera, terrain, tile, progress):
                 h, w = block.shape[:2]
                 dst.write(np.ascontiguousarray(block[..., :3].transpose(2, 0, 1)),
@@ -220,7 +225,8 @@ def write_lut(lut: Lut, path, overwrite: bool = True) -> None:
         if ext == ".npz":
             with open(tmp, "wb") as fh:
                 np.savez(fh, x=lut.x, y=lut.y, z=lut.z, depth=lut.depth,
-                         crs=np.array(lut.crs_wkt))
+                         crs=np.array(lut.crs_wkt), clearance=np.array(
+                             np.nan if lut.clearance is None else lut.clearance))
         else:
             _write_lut_tiff(lut, tmp)
 
@@ -231,8 +237,10 @@ def _lut_profile(W: int, H: int) -> dict:
     return dict(GTIFF_OPTIONS, width=W, height=H, count=3, dtype="float64", nodata=np.nan)
 
 
-def _tag_lut(dst, crs_wkt: str) -> None:
+def _tag_lut(dst, crs_wkt: str, clearance: float | None) -> None:
     dst.update_tags(GLMONO_CRS=crs_wkt, GLMONO_PRODUCT="lut")
+    if clearance is not None:
+        dst.update_tags(GLMONO_CLEARANCE=clearance_tag(clearance))
     for i, name in enumerate(("X", "Y", "Z")):
         dst.set_band_description(i + 1, name)
 
@@ -247,7 +255,7 @@ def _write_lut_tiff(lut: Lut, path) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NotGeoreferencedWarning)
         with rasterio.open(path, "w", **_lut_profile(W, H)) as dst:
-            _tag_lut(dst, lut.crs_wkt)
+            _tag_lut(dst, lut.crs_wkt, lut.clearance)
             step = 1024
             for r0 in range(0, H, step):
                 block = lut.data[r0:r0 + step, :, :3]
@@ -261,7 +269,8 @@ def read_lut(path) -> Lut:
     if ext == ".npz":
         with np.load(path) as f:
             data = np.stack([f["x"], f["y"], f["z"], f["depth"]], axis=-1)
-            return Lut(data, str(f["crs"]))
+            clearance = float(f["clearance"]) if "clearance" in f else np.nan
+            return Lut(data, str(f["crs"]), None if np.isnan(clearance) else clearance)
     import warnings
 
     import rasterio
@@ -273,5 +282,13 @@ def read_lut(path) -> Lut:
     with src:
         xyz = src.read().astype(np.float64)
         crs = src.tags().get("GLMONO_CRS", "")
+        clearance = src.tags().get("GLMONO_CLEARANCE")
     depth = np.full(xyz.shape[1:], np.nan)
-    return Lut(np.concatenate([xyz.transpose(1, 2, 0), depth[..., None]], axis=-1), crs)
+    return Lut(np.concatenate([xyz.transpose(1, 2, 0), depth[..., None]], axis=-1), crs,
+               None if clearance is None else float(clearance))
+
+
+def clearance_tag(clearance: float) -> str:
+    """The GLMONO_CLEARANCE metadata tag of the products: the camera's clearance (metres)
+    they were made with (the DEM within it of the camera was not mapped)."""
+    return f"{float(clearance):.3f}"

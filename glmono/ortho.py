@@ -299,6 +299,8 @@ def write_ortho(path, photo: Photo, camera: Camera, terrain: Terrain, res=None,
     from rasterio.enums import ColorInterp
 
     from .io import atomic_path, check_output
+    from .lookup import clearance_tag
+    from .terrain import resolve_clearance
 
     check_output(path, overwrite)
     if quality_path is not None:
@@ -332,7 +334,8 @@ def write_ortho(path, photo: Photo, camera: Camera, terrain: Terrain, res=None,
             dst.colorinterp = ci
             for i, b in enumerate(names + ("alpha",)):
                 dst.set_band_description(i + 1, b)
-            dst.update_tags(GLMONO_PRODUCT="ortho", GLMONO_RESAMPLING=resampling)
+            dst.update_tags(GLMONO_PRODUCT="ortho", GLMONO_RESAMPLING=resampling,
+                            GLMONO_CLEARANCE=clearance_tag(resolve_clearance(camera, terrain)))
             qdst = None
             if qtmp is not None:
                 qdst = stack.enter_context(rasterio.open(

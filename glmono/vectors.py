@@ -145,10 +145,13 @@ def _layer_type(geoms, fallback: str, z: bool) -> str:
     return base + (" Z" if z else "")
 
 
-def write_vectors(path, layer: Layer, overwrite: bool = True, qgis_y: bool = False) -> None:
+def write_vectors(path, layer: Layer, overwrite: bool = True, qgis_y: bool = False,
+                  metadata: dict | None = None) -> None:
     """Write a layer atomically; the format comes from the extension (.gpkg, .shp,
     .geojson, .fgb). Attributes, CRS and Z are written. An empty layer gives an empty,
-    valid file and a notice. qgis_y : write photo-space geometries as (u, −v)."""
+    valid file and a notice. qgis_y : write photo-space geometries as (u, −v).
+    metadata : {name: text} layer metadata (e.g. GLMONO_CLEARANCE), written where the
+    format holds it (GeoPackage)."""
     import pyogrio.raw
 
     from .io import atomic_path
@@ -179,7 +182,9 @@ def write_vectors(path, layer: Layer, overwrite: bool = True, qgis_y: bool = Fal
                               layer=os.path.splitext(os.path.basename(name))[0],
                               driver=VECTOR_EXTENSIONS[ext], geometry_type=gtype,
                               crs=layer.crs,
-                              promote_to_multi=gtype.startswith("Multi") or None)
+                              promote_to_multi=gtype.startswith("Multi") or None,
+                              layer_metadata=metadata if metadata and ext == ".gpkg"
+                              else None)
         if ext == ".shp":  # move the sidecars (.dbf, .shx, .prj, .cpg) along
             dest = os.path.splitext(name)[0]
             for side in (".dbf", ".shx", ".prj", ".cpg"):

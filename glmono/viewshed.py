@@ -62,7 +62,8 @@ def viewshed(camera: Camera, terrain: Terrain, max_distance: float | None = None
 
 def write_viewshed(path, cameras: list[Camera], dem_path, dem_crs=None,
                    max_distance: float | None = None, overwrite: bool = False,
-                   progress=None, terrains=None, scenes=None) -> np.ndarray:
+                   progress=None, terrains=None, scenes=None,
+                   dem_nodata: float | None = None) -> np.ndarray:
     """Write the (shared) viewshed of ``cameras`` on the DEM's grid; returns it.
 
     With several cameras a cell is 1 when every camera sees it. The output covers the
@@ -72,11 +73,14 @@ def write_viewshed(path, cameras: list[Camera], dem_path, dem_crs=None,
     terrains : the cameras' DEM windows when already loaded (cli.common.load_terrain).
     scenes : optional passes.Scene per camera (its terrain is that camera's DEM window,
     as load_dem_for_cameras reads it); reused instead of reading the DEM again.
+    dem_nodata : a value marking missing DEM cells besides the file's nodata (255 there).
+    The GLMONO_CLEARANCE tag lists each camera's clearance (metres, comma separated).
     """
     import rasterio
 
     from .io import atomic_path, check_output
-    from .terrain import load_dem_for_cameras
+    from .lookup import clearance_tag
+    from .terrain import load_dem_for_cameras, resolve_clearance
 
     check_output(path, overwrite)
     name = os.fspath(dem_path)
@@ -85,8 +89,8 @@ def write_viewshed(path, cameras: list[Camera], dem_path, dem_crs=None,
     else:
         scenes = [None] * len(cameras)
         if terrains is None:
-            terrains = [load_dem_for_cameras(name, cam, dem_crs, max_distance)
-                        for cam in cameras]
+            terrains = [load_dem_for_cameras(name, cam, dem_crs, max_distance,
+                                             nodata=dem_nodata) for cam in cameras]
     with rasterio.open(name) as src:
         projected = terrains[0].crs.is_projected and (src.crs is None or
                                                       not src.crs.is_geographic)
@@ -98,8 +102,9 @@ def write_viewshed(path, cameras: list[Camera], dem_path, dem_crs=None,
             for r0 in range(0, rows, 1024):
                 win = rasterio.windows.Window(0, r0, cols, min(1024, rows - r0))
                 block = src.read(1, window=win, masked=True)
-                valid[r0:r0 + win.height] = ~np.ma.getmaskarray(block) & np.isfinite(
-                    np.ma.filled(block.astype(float), np.nan))
+                z = np.ma.filled(block.astype(float), np.nan)
+                valid[r0:r0 + win.height] = np.isfinite(z) if dem_nodata is None \
+                    else np.isfinite(z) & (z != float(dem_nodata))
     if not projected:
         t0 = terrains[0]
         x0, y0, dx, dy = t0.x0, t0.y0, t0.dx, t0.dy
@@ -135,5 +140,8 @@ def write_viewshed(path, cameras: list[Camera], dem_path, dem_crs=None,
             as dst:
         dst.write(out, 1)
         dst.set_band_description(1, "seen (1), not seen (0), no DEM (255)")
-        dst.update_tags(GLMONO_PRODUCT="viewshed", GLMONO_CAMERAS=str(len(cameras)))
+        dst.update_tags(GLMONO_PRODUCT="viewshed", GLMONO_CAMERAS=str(len(cameras)),
+                        GLMONO_CLEARANCE=",".join(
+                            clearance_tag(resolve_clearance(c, t))
+                            for c, t in zip(cameras, terrains, strict=True)))
     return out

@@ -104,3 +104,32 @@ def test_ray_caster_honours_the_clearance(scene):
         blind = caster.cast(o, d, camera.curvature_coefficient)
     np.testing.assert_allclose(hits[:, :3], truth[:, :3], atol=0.01, rtol=0)
     assert np.all(np.linalg.norm(blind[:, :3] - camera.center, axis=1) < 15.0)
+
+
+def test_products_record_their_clearance(scene, tmp_path):
+    import rasterio
+
+    from glmono.lookup import read_lut, write_lut
+    from glmono.ortho import write_ortho
+    from glmono.photo import Photo
+    from glmono.viewshed import write_viewshed
+
+    terrain, camera, ground = scene
+    lut = compute_lut(camera, terrain)
+    assert lut.clearance == ground.clearance
+    for ext in (".tif", ".npz"):
+        write_lut(lut, tmp_path / f"lut{ext}")
+        assert read_lut(tmp_path / f"lut{ext}").clearance == pytest.approx(12.5, abs=1e-3)
+    W, H = camera.image_size
+    photo = Photo(np.full((H, W, 1), 128, np.uint8), ("gray",))
+    write_ortho(tmp_path / "o.tif", photo, camera.replace(clearance=40.0), terrain)
+    with rasterio.open(tmp_path / "o.tif") as src:
+        assert src.tags()["GLMONO_CLEARANCE"] == "40.000"
+    dem = tmp_path / "dem.tif"
+    with rasterio.open(dem, "w", driver="GTiff", width=terrain.shape[1],
+                       height=terrain.shape[0], count=1, dtype="float64",
+                       crs=terrain.crs.to_wkt(), transform=terrain.transform) as dst:
+        dst.write(terrain.heights, 1)
+    write_viewshed(tmp_path / "v.tif", [camera, camera.replace(clearance=0.0)], dem)
+    with rasterio.open(tmp_path / "v.tif") as src:
+        assert src.tags()["GLMONO_CLEARANCE"] == "12.500,0.000"
