@@ -105,7 +105,6 @@ def make_scene(folder: Path, image_size=(1200, 800), n_gcps: int = 30, seed: int
     from pyproj import CRS
 
     from .lookup import compute_lut
-    from .render import hillshade, read_drape, sample_grid, sky
 
     folder.mkdir(parents=True, exist_ok=True)
     crs = CRS.from_epsg(DEMO_EPSG)
@@ -129,18 +128,9 @@ def make_scene(folder: Path, image_size=(1200, 800), n_gcps: int = 30, seed: int
                    cy=(H - 1) / 2 - 4.0, k1=-0.12, k2=0.03, p1=4e-4, p2=-3e-4,
                    crs=f"EPSG:{DEMO_EPSG}")
     lut = compute_lut(truth, terrain)
-    colours = read_drape(texture, lut, crs.to_wkt())
-    img = sky(H, W)
-    hit = lut.hit & np.all(np.isfinite(colours), axis=-1)
-    # haze with distance, like a real view
-    dist = np.linalg.norm(lut.xyz - truth.center, axis=-1)
-    haze = np.clip(dist / 12000.0, 0, 0.6)[..., None]
-    shaded = colours * (0.85 + 0.15 * sample_grid(hillshade(terrain), terrain.x0, terrain.y0,
-                                                   cell, cell, lut.x, lut.y))[..., None]
-    blend = shaded * (1 - haze) + np.array([200, 215, 235.0]) * haze
-    img[hit] = blend[hit]
+    img = render_photo(lut, truth, terrain, texture)
     photo = folder / "photo.jpg"
-    Image.fromarray(np.clip(img, 0, 255).astype(np.uint8)).save(photo, quality=92)
+    Image.fromarray(img).save(photo, quality=92)
 
     # GCPs: well-spread pixels that see terrain away from depth edges, with pixel noise
     from .render import depth_edges
@@ -184,6 +174,29 @@ def make_scene(folder: Path, image_size=(1200, 800), n_gcps: int = 30, seed: int
     drawn.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
     truth.save(folder / "truth_camera.json")
     return DemoScene(folder, dem, texture, photo, gcps, drawn, truth, terrain)
+
+
+def render_photo(lut, truth: Camera, terrain: Terrain, texture, haze_m: float = 12000.0):
+    """A "photo" (H, W, 3) uint8 of ``texture`` draped on the terrain as ``truth`` sees it.
+
+    lut : the true camera's exact LUT; texture : a georeferenced RGB raster (path).
+    Colours are shaded by the DEM's hillshade and fade into an aerial haze with distance
+    (``dist / haze_m``, at most 0.6); pixels that see no terrain get the sky gradient.
+    """
+    from .render import hillshade, read_drape, sample_grid, sky
+
+    H, W = lut.data.shape[:2]
+    colours = read_drape(texture, lut, terrain.crs_wkt())
+    img = sky(H, W)
+    hit = lut.hit & np.all(np.isfinite(colours), axis=-1)
+    dist = np.linalg.norm(lut.xyz - truth.center, axis=-1)
+    haze = np.clip(dist / haze_m, 0, 0.6)[..., None]
+    shaded = colours * (0.85 + 0.15 * sample_grid(hillshade(terrain), terrain.x0, terrain.y0,
+                                                   terrain.dx, terrain.dy, lut.x,
+                                                   lut.y))[..., None]
+    blend = shaded * (1 - haze) + np.array([200, 215, 235.0]) * haze
+    img[hit] = blend[hit]
+    return np.clip(img, 0, 255).astype(np.uint8)
 
 
 def _grow(mask: np.ndarray, n: int) -> np.ndarray:

@@ -32,3 +32,8 @@ class InputError(GlmonoError, ValueError):
 
 class RenderError(GlmonoError, RuntimeError):
     """The OpenGL renderer is unavailable or failed."""
+
+
+class RegistrationError(GlmonoError, RuntimeError):
+    """Automatic registration found no camera it can vouch for (no sky, an ambiguous or
+    unmatched skyline); the message says what to give instead."""

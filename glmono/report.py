@@ -156,3 +156,62 @@ def plot_residuals(result: CalibrationResult, path: str | os.PathLike, photo=Non
             fig.savefig(tmp, format="png")
     finally:
         plt.close(fig)
+
+
+def plot_registration(reg, photo_rgb: np.ndarray, path: str | os.PathLike,
+                      overwrite: bool = True) -> None:
+    """Write the registration report (PNG): the photo with the detected skyline (yellow),
+    the DEM's skyline at the solution (red), the automatic GCPs coloured by residual, and
+    below it the heading score curve with the chosen and the runner-up heading."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .io import atomic_path
+
+    cam = reg.result.camera
+    W, H = cam.image_size
+    fig = plt.figure(figsize=(12, 12 * H / W + 3.2), dpi=100)
+    ax = fig.add_axes([0.06, 0.30, 0.92, 0.66])
+    cx = fig.add_axes([0.06, 0.06, 0.92, 0.17])
+    try:
+        ax.imshow(photo_rgb, extent=(-0.5, W - 0.5, H - 0.5, -0.5))
+        sk = reg.skyline.points()
+        if len(sk):
+            ax.plot(sk[:, 0], sk[:, 1], ".", ms=2.5, color="yellow",
+                    label="skyline detected in the photo")
+        dem = reg.dem_skyline_uv
+        if len(dem):
+            ax.plot(dem[:, 0], dem[:, 1], ".", ms=1.5, color="red",
+                    label="DEM skyline at the solution")
+        g = reg.result.gcps
+        if len(g):
+            r = np.hypot(*reg.result.residuals_px.T)
+            sc = ax.scatter(g.uv[:, 0], g.uv[:, 1], c=np.minimum(r, 5.0), cmap="viridis",
+                            s=18, edgecolors="white", linewidths=0.4, vmin=0, vmax=5,
+                            label=f"automatic GCPs ({len(g)})")
+            fig.colorbar(sc, ax=ax, fraction=0.025, pad=0.01, label="GCP residual (px)")
+        ax.set_xlim(-0.5, W - 0.5)
+        ax.set_ylim(H - 0.5, -0.5)
+        rm = reg.result.rmse_px
+        ax.set_title(f"pan {cam.pan:.2f}°  tilt {cam.tilt:.2f}°  roll {cam.roll:.2f}°  "
+                     f"f {cam.f:.0f} px  |  skyline RMS {reg.skyline_rmse_px:.2f} px "
+                     f"({100 * reg.skyline_match:.0f} % matched)"
+                     + (f"  |  GCP RMSE {rm:.2f} px" if rm == rm else ""))
+        ax.legend(loc="lower right", fontsize=8, framealpha=0.85)
+        cx.plot(reg.heading_pan, np.maximum(reg.heading_score, 0), color="0.3", lw=1)
+        cx.axvline(cam.pan, color="red", lw=1, label=f"chosen {cam.pan:.1f}°")
+        if reg.runner_up_pan is not None:
+            cx.axvline(reg.runner_up_pan, color="tab:orange", lw=1, ls="--",
+                       label=f"runner-up {reg.runner_up_pan:.1f}° "
+                             f"(ambiguity {reg.ambiguity:.2f})")
+        cx.set_xlim(0, 360)
+        cx.set_ylim(0, 1.02)
+        cx.set_xlabel("heading (pan, degrees)")
+        cx.set_ylabel("skyline score")
+        cx.legend(loc="upper right", fontsize=8)
+        with atomic_path(path, overwrite) as tmp:
+            fig.savefig(tmp, format="png")
+    finally:
+        plt.close(fig)

@@ -12,8 +12,8 @@ import importlib
 import click
 
 #: subcommand modules in glmono/cli, in the order ``--help`` shows them
-SUBCOMMANDS = ["demo", "calibrate", "reorient", "render", "lut", "ortho", "viewshed", "monoplot",
-               "project", "transfer", "area", "error", "batch", "serve"]
+SUBCOMMANDS = ["demo", "calibrate", "register", "reorient", "render", "lut", "ortho",
+               "viewshed", "monoplot", "project", "transfer", "area", "error", "batch", "serve"]
 
 
 class GlmonoGroup(click.Group):

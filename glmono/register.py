@@ -1,0 +1,625 @@
+"""Automatic registration: the camera from a photo, a DEM and a rough position (no GCPs).
+
+Stages (each measured in ``Registration.timings``):
+
+1. **Skyline** of the photo (:mod:`glmono.skyline`).
+2. **Panorama**: the DEM's skyline all round the position, rendered once
+   (:mod:`glmono.panorama`).
+3. **Search**: every heading (pan step :data:`PAN_STEP`), focal length (the ``fov``
+   range in steps of :data:`F_RATIO`), tilt and roll hypothesis maps the photo's skyline
+   points to directions and compares their elevations with the panorama's: a truncated
+   quadratic score S in [0, 1] (1 = every point within the tolerance). The tilt is
+   solved per heading (median elevation offset) around a coarse grid. The best few
+   headings are refined by least squares on the same angles. The heading score curve is
+   the best S for each heading; the **ambiguity** is the best S at least
+   :data:`AMBIGUITY_SEPARATION_DEG` away from the chosen heading over the chosen S.
+4. **Skyline fit**: the DEM's silhouette is rendered at the candidate camera, its points
+   (3-D) are fitted to the photo's skyline by robust least squares on pan, tilt, roll,
+   f, k1 and the position (a weighted prior of ``position_sigma``), twice.
+5. **Automatic GCPs**: a synthetic view at that camera (hillshade, or ``drape`` the
+   ``--ortho`` image) is matched with the photo by SIFT (ratio test, then a RANSAC
+   homography: both views share the projection centre); matched synthetic pixels become
+   3-D points through the exact lookup, so photo pixel + world point = a GCP.
+6. **Calibration** of as many parameters as the GCPs support
+   (:func:`glmono.calibrate.calibrate`, robust, position prior), from the skyline camera;
+   kept only if it does not spoil the skyline fit.
+
+A photo is refused (:class:`~glmono.errors.RegistrationError`, one line saying why and
+what to give) when it shows too little sky, when its skyline is too short or flat to fix
+a heading, when a second heading fits nearly as well (ambiguity above
+:data:`AMBIGUITY_LIMIT`), or when the best skyline fit leaves most of the skyline
+unmatched.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .calibrate import CalibrationResult, calibrate
+from .camera import DEFAULT_REFRACTION, Camera, rotation_from_angles
+from .errors import CalibrationError, GcpError, RegistrationError
+from .gcps import GcpTable
+from .panorama import Panorama, render_panorama
+from .skyline import Skyline, detect_skyline
+from .terrain import Terrain
+
+log = logging.getLogger("glmono")
+
+#: default horizontal field-of-view search range (degrees)
+FOV_RANGE_DEG = (15.0, 110.0)
+#: search steps: heading (deg), focal length ratio, tilt grid (deg), roll grid (deg)
+PAN_STEP = 1.0
+F_RATIO = 1.08
+TILT_STEP = 6.0
+TILT_GRID = np.arange(-60.0, 60.1, TILT_STEP)
+ROLL_GRID = np.arange(-6.0, 6.1, 3.0)
+#: truncation of the search score (fraction of the photo width) and of the refined
+#: score (pixels)
+COARSE_TOL = 0.012
+FINE_TOL_PX = 4.0
+#: skyline points used by the search
+SEARCH_POINTS = 120
+#: refusals
+MIN_COVERAGE = 0.3
+MIN_RELIEF_PX = 4.0
+AMBIGUITY_SEPARATION_DEG = 10.0
+AMBIGUITY_LIMIT = 0.9
+MIN_SKYLINE_SCORE = 0.5
+#: automatic GCPs
+MAX_GCPS = 150
+SIFT_FEATURES = 6000
+RATIO_TEST = 0.8
+RANSAC_PX = 6.0
+EDGE_MARGIN_PX = 4
+#: prior on k1 in the skyline fit (the skyline alone hardly separates it from relief)
+K1_PRIOR_SIGMA = 0.1
+#: the skyline fit weights the skyline as this many independent points of this sigma
+SKYLINE_EFFECTIVE_POINTS = 60
+SKYLINE_SIGMA_PX = 1.5
+#: chi-square (3 degrees of freedom, 1 %) that a free position must beat
+POSITION_TEST_CHI2 = 11.34
+
+
+@dataclass(frozen=True)
+class Registration:
+    """Everything :func:`register_photo` found (the CLI's report draws it).
+
+    result : the calibration result (camera with ``calibration.method`` = "register").
+    skyline : the photo's detected skyline. dem_skyline_uv : (m, 2) the DEM's skyline
+        rendered at the solution (photo px). heading_pan, heading_score : the heading
+        score curve (degrees, S in [0, 1]). ambiguity : runner-up score / best score.
+    skyline_rmse_px : RMS of the skyline residuals (photo minus DEM row, px) over the
+        matched columns; skyline_match : fraction of the photo's skyline columns matched
+        (within 3 FINE_TOL_PX). auto_gcps : the automatic GCPs (a GcpTable, maybe empty).
+    timings : seconds per stage.
+    """
+
+    result: CalibrationResult
+    skyline: Skyline
+    dem_skyline_uv: np.ndarray
+    heading_pan: np.ndarray
+    heading_score: np.ndarray
+    ambiguity: float
+    runner_up_pan: float | None
+    skyline_rmse_px: float
+    skyline_match: float
+    auto_gcps: GcpTable | None
+    timings: dict = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------- search
+def _photo_angles(points: np.ndarray, f: float, cx: float, cy: float, tilt: float,
+                  roll: float) -> tuple[np.ndarray, np.ndarray]:
+    """Azimuth (relative to pan 0) and elevation (deg) of pinhole rays at pixels (n, 2)."""
+    d = np.column_stack([(points[:, 0] - cx) / f, (points[:, 1] - cy) / f,
+                         np.ones(len(points))])
+    w = d @ rotation_from_angles(0.0, tilt, roll)  # R^T d for each row
+    az = np.degrees(np.arctan2(w[:, 0], w[:, 1]))
+    el = np.degrees(np.arctan2(w[:, 2], np.hypot(w[:, 0], w[:, 1])))
+    return az, el
+
+
+def _search(points, pano: Panorama, size, fov) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Coarse grid search. Returns the heading curve (pans, best S) and, per heading,
+    the best (tilt, roll, f)."""
+    W, H = size
+    cx, cy = (W - 1) / 2.0, (H - 1) / 2.0
+    f_hi = (W / 2.0) / math.tan(math.radians(fov[0]) / 2.0)
+    f_lo = (W / 2.0) / math.tan(math.radians(fov[1]) / 2.0)
+    n_f = max(2, int(math.ceil(math.log(f_hi / f_lo) / math.log(F_RATIO))) + 1)
+    fs = np.geomspace(f_lo, f_hi, n_f)
+    pans = np.arange(0.0, 360.0, PAN_STEP)
+    best = np.full(len(pans), -1.0)
+    params = np.zeros((len(pans), 3))
+    el_min, el_max = float(np.nanmin(pano.el)), float(np.nanmax(pano.el))
+    gaps = not np.all(np.isfinite(pano.el))
+    for f in fs:
+        tol_deg = math.degrees(COARSE_TOL * W / f)
+        for roll in ROLL_GRID:
+            # tilts that can bring the photo's skyline to the panorama's elevations
+            _, el0 = _photo_angles(points, f, cx, cy, 0.0, roll)
+            lo, hi = el_min - el0.max() - TILT_STEP, el_max - el0.min() + TILT_STEP
+            for tilt in TILT_GRID[(TILT_GRID >= lo) & (TILT_GRID <= hi)]:
+                az, el = _photo_angles(points, f, cx, cy, tilt, roll)
+                ref = pano.elevation_at(az[None, :] + pans[:, None])  # (pans, n)
+                diff = ref - el[None, :]
+                if gaps:
+                    with np.errstate(all="ignore"):
+                        shift = np.nanmedian(diff, axis=1)
+                else:
+                    shift = np.median(diff, axis=1)
+                shift = np.where(np.isfinite(shift), shift, 0.0)
+                ok = np.abs(shift) <= TILT_STEP / 2
+                r = (diff - shift[:, None]) / tol_deg
+                s = np.nanmean(np.where(np.isfinite(r), 1.0 - np.minimum(r * r, 1.0), 0.0),
+                               axis=1)
+                s = np.where(ok, s, -1.0)
+                better = s > best
+                best[better] = s[better]
+                params[better] = np.column_stack([np.full(better.sum(), tilt)
+                                                  + shift[better],
+                                                  np.full(better.sum(), roll),
+                                                  np.full(better.sum(), f)])
+    return pans, best, {"params": params}
+
+
+def _refine_angles(points, pano: Panorama, size, pan, tilt, roll, f, tol_px):
+    """Least squares on (pan, tilt, roll, f) of the photo-skyline-to-panorama elevation
+    residuals (px); returns the refined values and the score S (truncation tol_px)."""
+    from scipy.optimize import least_squares
+
+    W, H = size
+    cx, cy = (W - 1) / 2.0, (H - 1) / 2.0
+
+    def resid(p):
+        az, el = _photo_angles(points, p[3], cx, cy, p[1], p[2])
+        r = (pano.elevation_at(az + p[0]) - el) * math.radians(1.0) * p[3]
+        return np.where(np.isfinite(r), r, 0.0)
+
+    x0 = np.array([pan, tilt, roll, f])
+    sol = least_squares(resid, x0, loss="soft_l1", f_scale=tol_px,
+                        x_scale=np.array([0.1, 0.1, 0.1, 0.01 * f]), max_nfev=200)
+    p = sol.x
+    az, el = _photo_angles(points, p[3], cx, cy, p[1], p[2])
+    r = (pano.elevation_at(az + p[0]) - el) * math.radians(1.0) * p[3] / tol_px
+    score = float(np.mean(np.where(np.isfinite(r), 1.0 - np.minimum(r * r, 1.0), 0.0)))
+    return p, score
+
+
+def _candidates(pans, curve, count=6, separation=3.0) -> list[int]:
+    """Indices of the best local maxima of the heading curve, ``separation`` deg apart."""
+    order = np.argsort(-curve)
+    picked: list[int] = []
+    for i in order:
+        if curve[i] <= 0:
+            break
+        if all(abs(((pans[i] - pans[j]) + 180.0) % 360.0 - 180.0) >= separation
+               for j in picked):
+            picked.append(int(i))
+        if len(picked) == count:
+            break
+    return picked
+
+
+# ---------------------------------------------------------------------- skyline fit
+def dem_skyline(camera: Camera, terrain: Terrain, scene=None, max_width: int = 800):
+    """The DEM's skyline seen by ``camera``: (uv (m, 2) photo px of the sky/terrain
+    boundary per column, xyz (m, 3) world points (TRUE heights) that ``camera`` projects
+    onto those boundary positions)."""
+    from .lookup import compute_lut
+
+    W, H = camera.image_size
+    k = max(1, int(math.ceil(W / max_width)))
+    small = camera.replace(image_size=(W // k, H // k), f=camera.f / k,
+                           fy=None if camera.fy is None else camera.fy / k,
+                           cx=(camera.cx + 0.5) / k - 0.5, cy=(camera.cy + 0.5) / k - 0.5)
+    lut = compute_lut(small, terrain, scene=scene)
+    hit = lut.hit
+    cols = np.flatnonzero(hit.any(axis=0))
+    top = np.argmax(hit[:, cols], axis=0)
+    keep = top > 0
+    cols, top = cols[keep], top[keep]
+    if not len(cols):
+        return np.zeros((0, 2)), np.zeros((0, 3))
+    uv_small = np.column_stack([cols, top - 0.5]).astype(float)
+    rays = small.rays(uv_small)  # apparent space
+    P = lut.xyz[top, cols]
+    C = small.center
+    reach = np.hypot(P[:, 0] - C[0], P[:, 1] - C[1]) / np.maximum(
+        np.hypot(rays[:, 0], rays[:, 1]), 1e-12)
+    app = C + reach[:, None] * rays
+    xyz = app.copy()
+    xyz[:, 2] += small.curvature_coefficient * np.sum((app[:, :2] - C[:2]) ** 2, axis=1)
+    uv = (uv_small + 0.5) * k - 0.5
+    return uv, xyz
+
+
+def _skyline_residuals(camera: Camera, xyz, sky: Skyline) -> np.ndarray:
+    """Photo skyline row minus projected DEM skyline row (px) at each DEM point; NaN
+    where the photo has no trusted skyline there."""
+    uv = camera.project(xyz)
+    return uv[:, 1] - sky.row_at(uv[:, 0])
+
+
+#: the skyline fit frees the orientation, f and k1; the position stays at the prior
+#: (the skyline alone hardly fixes it: the calibration on GCPs may move it)
+FIT_NAMES = ("pan", "tilt", "roll", "f", "k1")
+
+
+def _fit_skyline(camera: Camera, xyz, sky: Skyline, tol_px: float) -> Camera:
+    """Robust least squares of the DEM skyline points onto the photo's skyline."""
+    from scipy.optimize import least_squares
+
+    from .camera import PARAMETER_NAMES
+
+    idx = [PARAMETER_NAMES.index(n) for n in FIT_NAMES]
+    v0 = camera.to_vector()
+    r0 = _skyline_residuals(camera, xyz, sky)
+    use = np.isfinite(r0) & (np.abs(r0) < 8.0 * tol_px)
+    if use.sum() < 10:
+        return camera
+    pts = xyz[use]
+    scale = np.array([0.05, 0.05, 0.05, 0.005 * camera.f, 0.01])
+
+    def cam_of(p):
+        v = v0.copy()
+        v[idx] += p * scale
+        return camera.with_vector(v)
+
+    # the skyline's residuals are strongly correlated along it: weight them as
+    # SKYLINE_EFFECTIVE_POINTS independent ones of SKYLINE_SIGMA_PX each
+    w = math.sqrt(min(1.0, SKYLINE_EFFECTIVE_POINTS / len(pts)))
+
+    def resid(p):
+        c = cam_of(p)
+        r = _skyline_residuals(c, pts, sky)
+        r = np.where(np.isfinite(r), r, 8.0 * tol_px) * w
+        return np.concatenate([r, [c.k1 / K1_PRIOR_SIGMA * SKYLINE_SIGMA_PX]])
+
+    sol = least_squares(resid, np.zeros(len(idx)), loss="soft_l1", f_scale=tol_px,
+                        max_nfev=300)
+    return cam_of(sol.x)
+
+
+def skyline_agreement(camera: Camera, terrain: Terrain, sky: Skyline, scene=None,
+                      tol_px: float = FINE_TOL_PX):
+    """(rmse_px, match fraction, dem skyline uv) of ``camera``'s DEM skyline against the
+    photo's: residuals within 3 tol_px count as matched; the RMS is over those."""
+    uv, xyz = dem_skyline(camera, terrain, scene=scene)
+    if not len(uv):
+        return math.inf, 0.0, uv
+    r = uv[:, 1] - sky.row_at(uv[:, 0])
+    r = -r  # photo minus DEM
+    known = np.isfinite(r)
+    good = known & (np.abs(r) <= 3 * tol_px)
+    rmse = float(np.sqrt(np.mean(r[good] ** 2))) if good.any() else math.inf
+    match = float(good.sum() / max(known.sum(), 1))
+    return rmse, match, uv
+
+
+# ---------------------------------------------------------------------- matching
+def _grey(img: np.ndarray) -> np.ndarray:
+    a = np.asarray(img)
+    if a.ndim == 3:
+        a = a[..., :3].astype(np.float32).mean(axis=2)
+    return np.clip(a, 0, 255).astype(np.uint8)
+
+
+def auto_gcps(photo_rgb: np.ndarray, camera: Camera, terrain: Terrain, scene=None,
+              drape_path=None, mask=None, max_gcps: int = MAX_GCPS) -> GcpTable | None:
+    """Automatic GCPs: SIFT matches between the photo and the synthetic view at
+    ``camera``, the synthetic pixels turned into world points by the exact lookup."""
+    import cv2
+    from scipy.ndimage import binary_dilation
+
+    from .lookup import compute_lut
+    from .render import depth_edges, read_drape, synthetic_view
+
+    lut = compute_lut(camera, terrain, scene=scene)
+    drape = read_drape(drape_path, lut, terrain.crs_wkt()) if drape_path else None
+    synth = synthetic_view(lut, terrain, drape=drape, edges=False)
+    ok_syn = lut.hit & ~binary_dilation(depth_edges(lut), iterations=EDGE_MARGIN_PX)
+    sift = cv2.SIFT_create(nfeatures=SIFT_FEATURES)
+    g_photo, g_syn = _grey(photo_rgb), _grey(synth)
+    clahe = cv2.createCLAHE(clipLimit=2.0, tileGridSize=(8, 8))
+    g_photo, g_syn = clahe.apply(g_photo), clahe.apply(g_syn)
+    m_photo = None if mask is None else (~mask).astype(np.uint8) * 255
+    kp1, d1 = sift.detectAndCompute(g_photo, m_photo)
+    kp2, d2 = sift.detectAndCompute(g_syn, ok_syn.astype(np.uint8) * 255)
+    if d1 is None or d2 is None or len(kp1) < 8 or len(kp2) < 8:
+        return None
+    matches = cv2.BFMatcher(cv2.NORM_L2).knnMatch(d1, d2, k=2)
+    good = [m[0] for m in matches if len(m) == 2 and m[0].distance < RATIO_TEST
+            * m[1].distance]
+    if len(good) < 8:
+        return None
+    p1 = np.array([kp1[m.queryIdx].pt for m in good])
+    p2 = np.array([kp2[m.trainIdx].pt for m in good])
+    near = np.linalg.norm(p1 - p2, axis=1) < 0.08 * camera.width
+    p1, p2 = p1[near], p2[near]
+    if len(p1) < 8:
+        return None
+    Hm, inl = cv2.findHomography(p2, p1, cv2.RANSAC, RANSAC_PX)
+    if Hm is None:
+        return None
+    inl = inl.ravel().astype(bool)
+    p1, p2 = p1[inl], p2[inl]
+    if len(p1) > max_gcps:  # spread: keep at most one per cell of a grid
+        cell = max(8, int(math.sqrt(camera.width * camera.height / max_gcps)))
+        key = (p1[:, 0] // cell).astype(int) * 100000 + (p1[:, 1] // cell).astype(int)
+        _, first = np.unique(key, return_index=True)
+        p1, p2 = p1[first], p2[first]
+    from .lookup import pixel_to_world
+
+    world = pixel_to_world(camera, terrain, p2, scene=scene)[:, :3]
+    ok = np.all(np.isfinite(world), axis=1)
+    if ok.sum() < 6:
+        return None
+    ids = [f"auto{i + 1:03d}" for i in range(int(ok.sum()))]
+    return GcpTable.from_arrays(p1[ok], world[ok], ids=ids, sigma_px=np.ones(int(ok.sum())),
+                                source="automatic GCPs", crs=camera.crs)
+
+
+# ---------------------------------------------------------------------- driver
+def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
+                   position_sigma: float = 10.0, fov=FOV_RANGE_DEG,
+                   gcps: GcpTable | None = None, drape_path=None, mask=None,
+                   curvature: bool = True, refraction: float = DEFAULT_REFRACTION,
+                   crs: str | None = None, progress=None) -> Registration:
+    """Register a photo (see the module docstring). ``photo_rgb`` (H, W, 3) uint8;
+    ``position`` (x, y, z) in the terrain's CRS (TRUE height, metres);
+    ``position_sigma`` its standard deviation (m); ``fov`` (min, max) horizontal field
+    of view (deg); ``gcps`` optional hand-picked GCPs fitted with the automatic ones;
+    ``drape_path`` a georeferenced image to colour the synthetic view; ``mask`` (H, W)
+    bool of pixels to ignore; ``progress`` optional callable(stage name)."""
+    from .gl.passes import Scene
+
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+
+    def tick(name):
+        nonlocal t0
+        now = time.perf_counter()
+        timings[name] = round(now - t0, 2)
+        t0 = now
+        if progress is not None:
+            progress(name)
+
+    H, W = photo_rgb.shape[:2]
+    size = (W, H)
+    C = np.asarray(position, dtype=float)
+    fov = (float(fov[0]), float(fov[1]))
+    if not (0 < fov[0] < fov[1] < 180):
+        raise RegistrationError(f"--fov: need 0 < MIN < MAX < 180 degrees, got {fov}")
+    if not (position_sigma > 0 and math.isfinite(position_sigma)):
+        raise RegistrationError(f"--position-sigma must be positive, got {position_sigma}")
+    sky = detect_skyline(photo_rgb, mask)
+    tick("skyline")
+    if sky.coverage < MIN_COVERAGE:
+        raise RegistrationError(
+            f"the photo shows too little sky: a skyline was found in {100 * sky.coverage:.0f}"
+            f" % of the columns (at least {100 * MIN_COVERAGE:.0f} % needed); give two or "
+            "more GCPs (--gcps) and use glmono calibrate, or mask what hides the sky (--mask)")
+    pts = sky.points()
+    if np.ptp(pts[:, 1]) < MIN_RELIEF_PX * sky.scale:
+        raise RegistrationError(
+            "the photo's skyline is flat (no relief to fix the heading); give two GCPs "
+            "(--gcps) and use glmono calibrate")
+    pick = np.linspace(0, len(pts) - 1, min(SEARCH_POINTS, len(pts))).round().astype(int)
+    search_pts = pts[pick]
+
+    scene = Scene.create(terrain, origin=C)
+    try:
+        pano = render_panorama(terrain, C, curvature, refraction, scene=scene)
+        tick("panorama")
+        if not np.isfinite(pano.el).any():
+            raise RegistrationError("the DEM shows no skyline from this position (is the "
+                                    "position on the DEM, and its CRS right?)")
+        pans, curve, extra = _search(search_pts, pano, size, fov)
+        tick("search")
+        refined = []
+        for i in _candidates(pans, curve):
+            tilt, roll, f = extra["params"][i]
+            p, s = _refine_angles(search_pts, pano, size, pans[i], tilt, roll, f,
+                                  FINE_TOL_PX)
+            refined.append((s, p))
+        tick("refine headings")
+        if not refined:
+            raise RegistrationError("no heading fits the photo's skyline to the DEM; check "
+                                    "the position and --fov, or give GCPs (--gcps)")
+        refined.sort(key=lambda t: -t[0])
+        best_s, best_p = refined[0]
+        best_pan = best_p[0] % 360.0
+        runner = [(s, p[0] % 360.0) for s, p in refined[1:]
+                  if abs(((p[0] - best_pan) + 180.0) % 360.0 - 180.0)
+                  >= AMBIGUITY_SEPARATION_DEG]
+        far = np.abs(((pans - best_pan) + 180.0) % 360.0 - 180.0) >= AMBIGUITY_SEPARATION_DEG
+        runner_s, runner_pan = max(runner) if runner else (0.0, None)
+        curve_far = float(curve[far].max()) if far.any() else 0.0
+        ambiguity = max(runner_s, 0.0) / best_s if best_s > 0 else 1.0
+        ambiguity = float(max(ambiguity, min(curve_far / max(curve.max(), 1e-9), ambiguity)))
+        if ambiguity > AMBIGUITY_LIMIT:
+            raise RegistrationError(
+                f"two headings fit the skyline about equally well (pan {best_pan:.1f}° and "
+                f"{runner_pan:.1f}°, scores {best_s:.2f} and {runner_s:.2f}); give two GCPs "
+                "(--gcps), or mask the part of the photo that misleads (--mask)")
+        cam = Camera(image_size=size, position=tuple(C), pan=best_pan, tilt=best_p[1],
+                     roll=best_p[2], f=best_p[3], curvature=curvature,
+                     refraction=refraction, crs=crs)
+        for _ in range(2):
+            _, xyz = dem_skyline(cam, terrain, scene=scene)
+            cam = _fit_skyline(cam, xyz, sky, FINE_TOL_PX)
+        sky_rmse, sky_match, _ = skyline_agreement(cam, terrain, sky, scene=scene)
+        tick("skyline fit")
+        log.info("skyline fit: pan %.2f tilt %.2f roll %.2f f %.1f k1 %.3f; skyline RMS "
+                 "%.2f px over %.0f %% of it; ambiguity %.2f", cam.pan, cam.tilt, cam.roll,
+                 cam.f, cam.k1, sky_rmse, 100 * sky_match, ambiguity)
+        if sky_match < MIN_SKYLINE_SCORE:
+            raise RegistrationError(
+                f"the DEM's skyline matches only {100 * sky_match:.0f} % of the photo's at "
+                "the best camera; check the position and the DEM, widen --fov, or give "
+                "GCPs (--gcps)")
+        result, table = _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path,
+                                                mask, gcps, C, position_sigma, crs,
+                                                curvature, refraction)
+        tick("matching + calibration")
+        if result is not None:
+            rmse2, match2, _ = skyline_agreement(result.camera, terrain, sky, scene=scene)
+            if match2 + 0.05 >= sky_match and rmse2 <= 2.0 * sky_rmse + 1.0:
+                cam, sky_rmse, sky_match = result.camera, rmse2, match2
+            else:
+                log.info("the calibration on automatic GCPs spoils the skyline fit "
+                         "(RMS %.2f px, %.0f %% matched): keeping the skyline camera",
+                         rmse2, 100 * match2)
+                result = None
+        if result is None:
+            result = _skyline_only_result(cam, table)
+        _, _, dem_uv = skyline_agreement(result.camera, terrain, sky, scene=scene)
+        tick("check")
+    finally:
+        scene.release()
+    record = dict(result.camera.calibration or {})
+    record.update({
+        "method": "register", "skyline_rmse_px": sky_rmse, "skyline_match": sky_match,
+        "ambiguity": ambiguity, "runner_up_pan": runner_pan,
+        "position_prior": [*map(float, C), float(position_sigma)],
+        "auto_gcps": [] if table is None else [
+            {"id": str(i), "u": float(u), "v": float(v), "x": float(x), "y": float(y),
+             "z": float(z), "residual_px": float(np.hypot(*r))}
+            for i, (u, v), (x, y, z), r in zip(table.ids, table.uv, table.xyz,
+                                               result.camera.project(table.xyz) - table.uv,
+                                               strict=True)],
+        "timings_s": timings,
+    })
+    final = result.camera.replace(calibration=record)
+    result = _with_camera(result, final)
+    return Registration(result=result, skyline=sky, dem_skyline_uv=dem_uv,
+                        heading_pan=pans, heading_score=curve, ambiguity=ambiguity,
+                        runner_up_pan=runner_pan, skyline_rmse_px=sky_rmse,
+                        skyline_match=sky_match, auto_gcps=table, timings=timings)
+
+
+def _with_camera(result: CalibrationResult, camera: Camera) -> CalibrationResult:
+    import dataclasses
+
+    return dataclasses.replace(result, camera=camera)
+
+
+def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gcps, C,
+                            sigma_m, crs, curvature, refraction):
+    """Two rounds of automatic GCPs + calibration; (result or None, GCP table or None)."""
+    result, table = None, None
+    current = cam
+    for _ in range(2):
+        auto = auto_gcps(photo_rgb, current, terrain, scene=scene, drape_path=drape_path,
+                         mask=mask)
+        both = _merge(auto, gcps)
+        if both is None or both.n_used < 6:
+            break
+        try:
+            res = _calibrate_position_if_supported(both, current, C, sigma_m, terrain,
+                                                   crs, curvature, refraction)
+        except (CalibrationError, GcpError) as exc:
+            log.info("calibration on the automatic GCPs failed: %s", exc)
+            break
+        result, table, current = res, both, res.camera
+    return result, table
+
+
+def _calibrate_position_if_supported(gcps, start: Camera, C, sigma_m, terrain, crs,
+                                     curvature, refraction) -> CalibrationResult:
+    """Calibrate with the position held at the prior, and with it free under the prior;
+    the free one only when it lowers the weighted sum of squares by more than
+    POSITION_TEST_CHI2 (3 degrees of freedom at 1 %) times its sigma0², i.e. when the
+    GCPs really say where the camera is."""
+    common = dict(initial=start.replace(position=tuple(C)), robust=True, terrain=terrain,
+                  curvature=curvature, refraction=refraction, crs=crs, loo=False)
+    held = calibrate(gcps, start.image_size, fixed=("x", "y", "z"), **common)
+    try:
+        free = calibrate(gcps, start.image_size, priors={"position": (*C, sigma_m)},
+                         **common)
+    except (CalibrationError, GcpError):
+        return held
+
+    def ssr(r):
+        return r.sigma0 ** 2 * r.redundancy if r.redundancy > 0 else math.inf
+
+    gain = ssr(held) - ssr(free)
+    if math.isfinite(gain) and gain > POSITION_TEST_CHI2 * free.sigma0 ** 2:
+        log.info("the GCPs move the position by %.1f m (sum of squares %.1f lower)",
+                 float(np.linalg.norm(free.camera.center - C)), gain)
+        return free
+    return held
+
+
+def _merge(auto: GcpTable | None, user: GcpTable | None) -> GcpTable | None:
+    if user is None:
+        return auto
+    if auto is None:
+        return user
+    return GcpTable(ids=np.concatenate([user.ids, auto.ids]),
+                    uv=np.vstack([user.uv, auto.uv]), xyz=np.vstack([user.xyz, auto.xyz]),
+                    use=np.concatenate([user.use, auto.use]),
+                    sigma_px=np.concatenate([user.sigma_px, auto.sigma_px]),
+                    source="automatic and given GCPs", crs=auto.crs)
+
+
+def _skyline_only_result(cam: Camera, table: GcpTable | None) -> CalibrationResult:
+    """A CalibrationResult for a camera fitted to the skyline alone (no usable GCPs)."""
+    empty = table if table is not None else GcpTable(
+        ids=np.array([], dtype=str), uv=np.zeros((0, 2)), xyz=np.zeros((0, 3)),
+        use=np.zeros(0, bool), sigma_px=np.zeros(0), source="automatic GCPs", crs=cam.crs)
+    res = cam.project(empty.xyz) - empty.uv if len(empty) else np.zeros((0, 2))
+    free = FIT_NAMES
+    record = {"rmse_px": None, "free": list(free), "sigma": {}, "covariance": None,
+              "covariance_params": list(free), "start": "skyline",
+              "warnings": ["no automatic GCPs usable: the camera is fitted to the skyline "
+                           "alone; its uncertainty is not estimated"]}
+    n = len(empty)
+    return CalibrationResult(camera=cam.replace(calibration=record), gcps=empty,
+                             residuals_px=res, residuals_m=np.zeros(n),
+                             outlier=np.zeros(n, bool), check=np.zeros(n, bool),
+                             free=free, covariance=np.full((len(free), len(free)), np.nan),
+                             sigma={}, sigma0=math.nan, rmse_px=math.nan,
+                             check_rmse_px=None, loo_rmse_px=None, redundancy=0,
+                             start_method="skyline", warnings=record["warnings"])
+
+
+def register(photo, terrain: Terrain, position, **kwargs) -> CalibrationResult:
+    """Register a photo with no GCPs; the same result object as :func:`glmono.calibrate`.
+
+    photo : a path, a :class:`glmono.photo.Photo` or an (H, W, 3) array. terrain : a
+    Terrain (:func:`glmono.load_dem`). position : (x, y, z) in the terrain's CRS. Other
+    keyword arguments: see :func:`register_photo`.
+    """
+    from .photo import Photo, read_photo
+
+    if isinstance(photo, (str, bytes)) or hasattr(photo, "__fspath__"):
+        photo = read_photo(photo)
+    rgb = photo.as_rgb8() if isinstance(photo, Photo) else np.asarray(photo)
+    kwargs.setdefault("crs", terrain.crs.to_string() if terrain.crs is not None else None)
+    return register_photo(rgb, terrain, position, **kwargs).result
+
+
+def write_gcps_csv(result: CalibrationResult, path, overwrite: bool = True) -> None:
+    """The GCPs of a registration as a CSV that ``glmono calibrate`` reads
+    (id,u,v,x,y,z,use,residual_px; use = 0 for outliers), written atomically."""
+    import csv
+
+    from .io import atomic_path
+
+    g = result.gcps
+    res = np.hypot(*result.residuals_px.T) if len(g) else np.zeros(0)
+    with atomic_path(path, overwrite) as tmp, open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["id", "u", "v", "x", "y", "z", "use", "residual_px"])
+        for i in range(len(g)):
+            use = int(bool(g.use[i]) and not bool(result.outlier[i]))
+            w.writerow([g.ids[i], f"{g.uv[i, 0]:.3f}", f"{g.uv[i, 1]:.3f}",
+                        f"{g.xyz[i, 0]:.3f}", f"{g.xyz[i, 1]:.3f}", f"{g.xyz[i, 2]:.3f}",
+                        use, f"{res[i]:.3f}"])

@@ -1,0 +1,244 @@
+"""The skyline of a photo: where the sky ends, column by column, by classical image processing.
+
+The photo is reduced to a working width (:data:`WORK_WIDTH` px). Each pixel gets a
+texture value t (local mean of the gradient magnitude of the grey image, so smooth sky and
+smooth cloud are low, terrain and rock high) and each row boundary an edge value g (colour
+change across it, from pixels a few rows above to a few rows below). The skyline is the
+path y(u) (one row per column) that minimises
+
+    sum_u [ -g(y, u) / g_scale + LAMBDA_ABOVE * mean(t above y) / t_scale
+            - LAMBDA_BELOW * mean(t in a band below y) / t_scale ] + SMOOTH * |y(u) - y(u-1)|
+
+found by dynamic programming over the columns. A column's skyline is trusted when the sky
+above it is smooth and different from the ground below (see :class:`Skyline`); borders of
+one flat colour (a photochrom's white frame), ``mask`` pixels (captions, people,
+timestamps) and the rows next to them are left out.
+
+Coordinates: pixels (u, v) of the full photo, (0, 0) = centre of the top-left pixel; the
+skyline point of column u is the boundary between the last sky pixel and the first
+non-sky pixel (v = row - 0.5).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InputError
+
+#: working width of the detection (px); the result is scaled back to the photo
+WORK_WIDTH = 640
+#: weights of the path cost (see the module docstring)
+LAMBDA_ABOVE = 1.0
+LAMBDA_BELOW = 0.5
+SMOOTH = 0.05
+#: largest row step between neighbouring columns of the path (working px)
+MAX_STEP = 12
+#: a column is trusted when its sky is this much smoother than its ground...
+TEXTURE_RATIO = 0.5
+#: ...and it has at least this many working rows of sky above the skyline
+MIN_SKY_ROWS = 3
+
+
+@dataclass(frozen=True)
+class Skyline:
+    """The detected skyline of a photo.
+
+    u : (n,) column positions in photo pixels (the centres of the working columns).
+    v : (n,) skyline row in photo pixels (boundary between sky and ground); NaN where
+        the column is not trusted.
+    image_size : (W, H) of the photo.
+    scale : photo pixels per working pixel.
+    sky_fraction : fraction of the trusted columns' pixels that are sky.
+    """
+
+    u: np.ndarray
+    v: np.ndarray
+    image_size: tuple[int, int]
+    scale: float
+
+    @property
+    def valid(self) -> np.ndarray:
+        return np.isfinite(self.v)
+
+    @property
+    def coverage(self) -> float:
+        """Fraction of the columns with a trusted skyline."""
+        return float(np.mean(self.valid)) if len(self.v) else 0.0
+
+    def points(self) -> np.ndarray:
+        """(m, 2) trusted skyline points (u, v) in photo pixels."""
+        ok = self.valid
+        return np.column_stack([self.u[ok], self.v[ok]])
+
+    def row_at(self, u) -> np.ndarray:
+        """Skyline row (photo px) at columns u (any shape); NaN where not trusted or
+        between two columns of which one is not."""
+        u = np.asarray(u, dtype=float)
+        out = np.interp(u, self.u, np.where(self.valid, self.v, 0.0))
+        bad = np.interp(u, self.u, (~self.valid).astype(float)) > 0
+        out[bad | (u < self.u[0] - self.scale) | (u > self.u[-1] + self.scale)] = np.nan
+        return out
+
+
+def read_mask(path, image_size) -> np.ndarray:
+    """(H, W) bool, True = ignore the pixel: a mask image whose non-zero (white) pixels are
+    to be ignored (any size; it is stretched to the photo)."""
+    import os
+
+    from PIL import Image
+
+    name = os.fspath(path)
+    try:
+        im = Image.open(name).convert("L")
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{name}: cannot read the mask image ({exc})") from None
+    W, H = image_size
+    if im.size != (W, H):
+        im = im.resize((W, H), Image.NEAREST)
+    return np.asarray(im) > 127
+
+
+def _flat_border(grey: np.ndarray) -> np.ndarray:
+    """(H, W) bool: rows and columns at the image's edges that are one flat colour (a
+    printed frame), grown inwards while they stay flat."""
+    H, W = grey.shape
+    out = np.zeros((H, W), bool)
+
+    def flat(line):
+        return line.std() < 4.0 and (line.mean() > 200 or line.mean() < 40)
+
+    for axis, n in ((0, H), (1, W)):
+        for order in (range(n), range(n - 1, -1, -1)):
+            for i in order:
+                line = grey[i] if axis == 0 else grey[:, i]
+                if not flat(line):
+                    break
+                if axis == 0:
+                    out[i] = True
+                else:
+                    out[:, i] = True
+    return out
+
+
+def detect_skyline(rgb: np.ndarray, mask: np.ndarray | None = None,
+                   work_width: int = WORK_WIDTH) -> Skyline:
+    """The skyline of a photo.
+
+    rgb : (H, W, 3) or (H, W) uint8 (or float 0..255) photo. mask : optional (H, W)
+    bool, True = pixel to ignore. Returns a :class:`Skyline` (NaN rows where no sky is
+    trusted).
+    """
+    import cv2
+    from scipy.ndimage import uniform_filter
+
+    img = np.asarray(rgb)
+    if img.ndim == 2:
+        img = np.repeat(img[..., None], 3, axis=2)
+    img = img[..., :3].astype(np.float32)
+    H, W = img.shape[:2]
+    scale = max(1.0, W / float(work_width))
+    w, h = int(round(W / scale)), int(round(H / scale))
+    small = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+    sx, sy = W / w, H / h
+    grey = small.mean(axis=2)
+    ignore = _flat_border(grey)
+    if mask is not None:
+        m = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+        ignore |= m
+    # texture: local mean gradient magnitude of the grey image
+    gy, gx = np.gradient(cv2.GaussianBlur(grey, (0, 0), 0.8))
+    tex = uniform_filter(np.hypot(gx, gy), 5)
+    tex = np.where(ignore, 0.0, tex)
+    # edge across a row boundary y (between rows y-1 and y): colour change over 2 rows
+    blur = cv2.GaussianBlur(small, (0, 0), 1.0)
+    d = 2
+    pad = np.pad(blur, ((d, d), (0, 0), (0, 0)), mode="edge")
+    above, below = pad[:-2 * d][: h], pad[2 * d:][: h]
+    g = np.linalg.norm(above - below, axis=2)  # boundary y at row index y
+    g[ignore] = 0.0
+    t_scale = max(float(np.percentile(tex[~ignore], 75)) if (~ignore).any() else 1.0, 1e-3)
+    g_scale = max(float(np.percentile(g[~ignore], 99)) if (~ignore).any() else 1.0, 1e-3)
+    # mean texture above each boundary y (rows 0..y-1, ignoring masked rows)
+    valid = (~ignore).astype(float)
+    cum_t = np.vstack([np.zeros((1, w)), np.cumsum(tex * valid, axis=0)])
+    cum_n = np.vstack([np.zeros((1, w)), np.cumsum(valid, axis=0)])
+    above_t = cum_t[:h] / np.maximum(cum_n[:h], 1.0)
+    band = max(4, h // 40)
+    idx = np.minimum(np.arange(h) + band, h)
+    below_t = (cum_t[idx] - cum_t[:h]) / np.maximum(cum_n[idx] - cum_n[:h], 1.0)
+    cost = (-g / g_scale + LAMBDA_ABOVE * above_t / t_scale
+            - LAMBDA_BELOW * below_t / t_scale)
+    cost[0] = LAMBDA_ABOVE * 0.0 - LAMBDA_BELOW * below_t[0] / t_scale  # no sky at all
+    path = _dp_path(cost, MAX_STEP, SMOOTH)
+    # trust: smooth sky above, rougher ground below, enough sky rows
+    cols = np.arange(w)
+    n_above = cum_n[path, cols]
+    sky_t = above_t[path, cols]
+    ground_t = below_t[path, cols]
+    contrast = g[path, cols] / g_scale
+    ok = (n_above >= MIN_SKY_ROWS) & (sky_t < TEXTURE_RATIO * np.maximum(ground_t, 1e-6)) \
+        & (contrast > 0.1) & (path > 0)
+    # the boundary must not run along masked pixels
+    near = np.zeros_like(ok)
+    for k in (-2, -1, 0, 1):
+        near |= ignore[np.clip(path + k, 0, h - 1), cols]
+    ok &= ~near
+    v_work = path - 0.5  # boundary between working rows path-1 and path
+    v = (v_work + 0.5) * sy - 0.5
+    u = (cols + 0.5) * sx - 0.5
+    v = np.where(ok, v, np.nan)
+    return Skyline(u=u, v=_refine_rows(img, u, v, sy), image_size=(W, H), scale=float(sx))
+
+
+def _dp_path(cost: np.ndarray, max_step: int, smooth: float) -> np.ndarray:
+    """Row per column (w,) minimising sum cost[y_u, u] + smooth |y_u - y_(u-1)|."""
+    h, w = cost.shape
+    acc = cost[:, 0].copy()
+    back = np.zeros((h, w), np.int32)
+    rows = np.arange(h)
+    for u in range(1, w):
+        best = np.full(h, np.inf)
+        arg = rows.copy()
+        for s in range(-max_step, max_step + 1):
+            src = rows + s
+            okr = (src >= 0) & (src < h)
+            cand = np.full(h, np.inf)
+            cand[okr] = acc[src[okr]] + smooth * abs(s)
+            better = cand < best
+            best[better] = cand[better]
+            arg[better] = src[better]
+        acc = best + cost[:, u]
+        back[:, u] = arg
+    path = np.zeros(w, np.int64)
+    path[-1] = int(np.argmin(acc))
+    for u in range(w - 1, 0, -1):
+        path[u - 1] = back[path[u], u]
+    return path
+
+
+def _refine_rows(img: np.ndarray, u: np.ndarray, v: np.ndarray, sy: float) -> np.ndarray:
+    """Sub-pixel skyline rows at full resolution: the largest colour step along the column
+    within ±1.5 working rows of the coarse row, refined by a parabola through it."""
+    H, W = img.shape[:2]
+    out = v.copy()
+    reach = int(np.ceil(1.5 * sy)) + 1
+    for i in np.flatnonzero(np.isfinite(v)):
+        c = int(np.clip(round(u[i]), 0, W - 1))
+        c0, c1 = max(0, c - 1), min(W, c + 2)
+        r0 = int(np.floor(v[i] + 0.5)) - reach
+        r1 = int(np.floor(v[i] + 0.5)) + reach
+        if r0 < 1 or r1 > H - 1:
+            continue
+        prof = img[r0 - 1:r1 + 1, c0:c1].mean(axis=1)  # rows r0-1 .. r1
+        step = np.linalg.norm(prof[1:] - prof[:-1], axis=1)  # boundary r0 .. r1
+        k = int(np.argmax(step))
+        frac = 0.0
+        if 0 < k < len(step) - 1:
+            a, b, cc = step[k - 1], step[k], step[k + 1]
+            den = a - 2 * b + cc
+            if den < 0:
+                frac = 0.5 * (a - cc) / den
+        out[i] = r0 + k + frac - 0.5
+    return out
