@@ -70,6 +70,10 @@ MIN_RELIEF_PX = 4.0
 AMBIGUITY_SEPARATION_DEG = 10.0
 AMBIGUITY_LIMIT = 0.9
 MIN_SKYLINE_SCORE = 0.5
+#: cells next to the camera that reach its height are left out (see clear_around)
+CLEAR_CELLS = 3
+CLEAR_MIN_M = 12.0
+CLEAR_BELOW_M = 0.5
 #: automatic GCPs
 MAX_GCPS = 150
 SIFT_FEATURES = 6000
@@ -129,8 +133,7 @@ def _search(points, pano: Panorama, size, fov) -> tuple[np.ndarray, np.ndarray, 
     the best (tilt, roll, f)."""
     W, H = size
     cx, cy = (W - 1) / 2.0, (H - 1) / 2.0
-    f_hi = (W / 2.0) / math.tan(math.radians(fov[0]) / 2.0)
-    f_lo = (W / 2.0) / math.tan(math.radians(fov[1]) / 2.0)
+    f_lo, f_hi = _f_range(size, fov)
     n_f = max(2, int(math.ceil(math.log(f_hi / f_lo) / math.log(F_RATIO))) + 1)
     fs = np.geomspace(f_lo, f_hi, n_f)
     pans = np.arange(0.0, 360.0, PAN_STEP)
@@ -168,7 +171,14 @@ def _search(points, pano: Panorama, size, fov) -> tuple[np.ndarray, np.ndarray, 
     return pans, best, {"params": params}
 
 
-def _refine_angles(points, pano: Panorama, size, pan, tilt, roll, f, tol_px):
+def _f_range(size, fov) -> tuple[float, float]:
+    """(f_lo, f_hi) in pixels for a horizontal field of view range (deg)."""
+    W = size[0]
+    return ((W / 2.0) / math.tan(math.radians(fov[1]) / 2.0),
+            (W / 2.0) / math.tan(math.radians(fov[0]) / 2.0))
+
+
+def _refine_angles(points, pano: Panorama, size, fov, pan, tilt, roll, f, tol_px):
     """Least squares on (pan, tilt, roll, f) of the photo-skyline-to-panorama elevation
     residuals (px); returns the refined values and the score S (truncation tol_px)."""
     from scipy.optimize import least_squares
@@ -181,8 +191,11 @@ def _refine_angles(points, pano: Panorama, size, pan, tilt, roll, f, tol_px):
         r = (pano.elevation_at(az + p[0]) - el) * math.radians(1.0) * p[3]
         return np.where(np.isfinite(r), r, 0.0)
 
-    x0 = np.array([pan, tilt, roll, f])
-    sol = least_squares(resid, x0, loss="soft_l1", f_scale=tol_px,
+    f_lo, f_hi = _f_range(size, fov)
+    x0 = np.array([pan, tilt, roll, float(np.clip(f, f_lo, f_hi))])
+    lo = np.array([pan - 5.0, tilt - 10.0, roll - 10.0, f_lo])
+    hi = np.array([pan + 5.0, tilt + 10.0, roll + 10.0, f_hi])
+    sol = least_squares(resid, x0, loss="soft_l1", f_scale=tol_px, bounds=(lo, hi),
                         x_scale=np.array([0.1, 0.1, 0.1, 0.01 * f]), max_nfev=200)
     p = sol.x
     az, el = _photo_angles(points, p[3], cx, cy, p[1], p[2])
@@ -366,6 +379,30 @@ def auto_gcps(photo_rgb: np.ndarray, camera: Camera, terrain: Terrain, scene=Non
 
 
 # ---------------------------------------------------------------------- driver
+def clear_around(terrain: Terrain, position, radius: float | None = None) -> Terrain:
+    """The terrain without the cells next to the camera that reach its height.
+
+    A surface model carries the roof or mast a webcam is mounted on, and a coarse DEM can
+    put the surface just above a camera on the ground: either would wall the panorama
+    in. Cells within ``radius`` (default CLEAR_CELLS cells, at least CLEAR_MIN_M metres)
+    of the position whose height is above the camera's minus CLEAR_BELOW_M become holes.
+    """
+    C = np.asarray(position, dtype=float)
+    r = radius if radius is not None else max(CLEAR_CELLS * max(terrain.dx, terrain.dy),
+                                              CLEAR_MIN_M)
+    xs, ys = terrain.cell_centres()
+    near = (np.hypot(xs[None, :] - C[0], ys[:, None] - C[1]) <= r) \
+        & (terrain.heights > C[2] - CLEAR_BELOW_M)
+    if not near.any():
+        return terrain
+    import dataclasses
+
+    log.info("%d DEM cells next to the camera reach its height: left out", int(near.sum()))
+    heights = terrain.heights.copy()
+    heights[near] = np.nan
+    return dataclasses.replace(terrain, heights=heights)
+
+
 def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                    position_sigma: float = 10.0, fov=FOV_RANGE_DEG,
                    gcps: GcpTable | None = None, drape_path=None, mask=None,
@@ -413,6 +450,7 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
     pick = np.linspace(0, len(pts) - 1, min(SEARCH_POINTS, len(pts))).round().astype(int)
     search_pts = pts[pick]
 
+    terrain = clear_around(terrain, C)
     scene = Scene.create(terrain, origin=C)
     try:
         pano = render_panorama(terrain, C, curvature, refraction, scene=scene)
@@ -425,7 +463,7 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
         refined = []
         for i in _candidates(pans, curve):
             tilt, roll, f = extra["params"][i]
-            p, s = _refine_angles(search_pts, pano, size, pans[i], tilt, roll, f,
+            p, s = _refine_angles(search_pts, pano, size, fov, pans[i], tilt, roll, f,
                                   FINE_TOL_PX)
             refined.append((s, p))
         tick("refine headings")
@@ -440,9 +478,10 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                   >= AMBIGUITY_SEPARATION_DEG]
         far = np.abs(((pans - best_pan) + 180.0) % 360.0 - 180.0) >= AMBIGUITY_SEPARATION_DEG
         runner_s, runner_pan = max(runner) if runner else (0.0, None)
-        curve_far = float(curve[far].max()) if far.any() else 0.0
-        ambiguity = max(runner_s, 0.0) / best_s if best_s > 0 else 1.0
-        ambiguity = float(max(ambiguity, min(curve_far / max(curve.max(), 1e-9), ambiguity)))
+        if runner_pan is None and far.any():  # no refined candidate far away: the curve's
+            j = int(np.flatnonzero(far)[np.argmax(curve[far])])
+            runner_s, runner_pan = float(max(curve[j], 0.0)), float(pans[j])
+        ambiguity = float(max(runner_s, 0.0) / best_s) if best_s > 0 else 1.0
         if ambiguity > AMBIGUITY_LIMIT:
             raise RegistrationError(
                 f"two headings fit the skyline about equally well (pan {best_pan:.1f}° and "

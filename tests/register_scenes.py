@@ -80,10 +80,10 @@ def make_register_scene(folder: Path, seed: int = 1, image_size=(1600, 1200), pa
     texture = folder / "landcover.tif"
     _write_raster(texture, np.moveaxis(rgb, -1, 0),
                   rasterio.transform.from_origin(x0, y0, tcell, tcell), crs)
-    # the camera stands on the cell centre nearest the grid's centre
-    x = ORIGIN[0] + (cols // 2 + 0.5) * cell
-    y = ORIGIN[1] - (rows // 2 + 0.5) * cell
-    ground = float(heights[rows // 2, cols // 2])
+    # the camera stands at the grid's centre (the centre of symmetry)
+    x = ORIGIN[0] + cols / 2 * cell
+    y = ORIGIN[1] - rows / 2 * cell
+    ground = float(terrain.height_at(np.array([x]), np.array([y]))[0])
     W, H = image_size
     f = (W / 2.0) / np.tan(np.radians(hfov) / 2.0)
     truth = Camera(image_size=(W, H), position=(x, y, ground + height), pan=pan, tilt=tilt,
