@@ -87,6 +87,7 @@ SKYLINE_EFFECTIVE_POINTS = 60
 SKYLINE_SIGMA_PX = 1.5
 #: chi-square (3 degrees of freedom, 1 %) that a free position must beat
 POSITION_TEST_CHI2 = 11.34
+GCP_EFFECTIVE_COUNT = 30
 
 
 @dataclass(frozen=True)
@@ -589,7 +590,12 @@ def _calibrate_position_if_supported(gcps, start: Camera, C, sigma_m, terrain, c
         return r.sigma0 ** 2 * r.redundancy if r.redundancy > 0 else math.inf
 
     gain = ssr(held) - ssr(free)
-    if math.isfinite(gain) and gain > POSITION_TEST_CHI2 * free.sigma0 ** 2:
+    # matches of one synthetic view share its errors: count them as at most
+    # GCP_EFFECTIVE_COUNT independent GCPs
+    inflation = max(1.0, free.gcps.n_used / GCP_EFFECTIVE_COUNT)
+    log.info("a free position lowers the sum of squares by %.1f (threshold %.1f)", gain,
+             POSITION_TEST_CHI2 * inflation * free.sigma0 ** 2)
+    if math.isfinite(gain) and gain > POSITION_TEST_CHI2 * inflation * free.sigma0 ** 2:
         log.info("the GCPs move the position by %.1f m (sum of squares %.1f lower)",
                  float(np.linalg.norm(free.camera.center - C)), gain)
         return free

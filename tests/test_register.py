@@ -72,6 +72,7 @@ def test_register_cli_true_position(scene, tmp_path):
     csv = tmp_path / "camera_gcps.csv"
     again = tmp_path / "again.json"
     res = CliRunner().invoke(cli, ["calibrate", str(csv), "--image-size", *map(str, SIZE),
+                                   "--position", *map(str, C), "--fix", "position",
                                    "--no-loo", "-o", str(again), "-q"])
     assert res.exit_code == 0, res.output
     err2 = terrain_point_errors(Camera.load(again), scene.truth, scene.terrain, step=20)
