@@ -219,18 +219,27 @@ def test_upload_names_never_reach_a_path(server, tmp_path):
     assert not Path("/tmp/evil.jpg").exists() and not Path("/tmp/evil.tif").exists()
 
 
-def test_upload_through_a_link_out_of_the_project(server, tmp_path):
-    """A name that is a symbolic link in the project pointing outside it is not written
-    through (nor replaced)."""
+def test_uploads_never_replace_a_file(server, tmp_path):
+    """An upload named like a file already in the folder (the DEM, a raster not yet a
+    layer, a link to outside the project) is refused (400) and every file stays as it
+    was, the link's target included; before, a junk 'photo' named dem.tif replaced the
+    DEM and then, failing to read, deleted it."""
     srv, url, folder = server
     target = tmp_path / "elsewhere.jpg"
     target.write_bytes(b"the user's other file")
     (folder / "linked.jpg").symlink_to(target)
     before = folder_hash(folder)
     with browser_like(url) as c:
-        r = c.post("/api/photo", headers={"Origin": base_of(url)},
-                   files={"file": ("linked.jpg", (folder / "photo.jpg").read_bytes())})
-        assert "outside the project" in refused(r, 400)
+        own = {"Origin": base_of(url)}
+        for route, name, data in [
+                ("/api/photo", "linked.jpg", (folder / "photo.jpg").read_bytes()),
+                ("/api/photo", "dem.tif", b"II*\0junk"),
+                ("/api/photo", "photo.jpg", b"\xff\xd8junk"),
+                ("/api/dem", "landcover.tif", (folder / "dem.tif").read_bytes()),
+                ("/api/map/layers", "landcover.tif", (folder / "landcover.tif").read_bytes()),
+                ("/api/map/layers", "dem.tif", (folder / "dem.tif").read_bytes())]:
+            r = c.post(route, headers=own, files={"file": (name, data)})
+            assert "already in the project folder" in refused(r, 400), (route, name)
     assert target.read_bytes() == b"the user's other file"
     assert folder_hash(folder) == before
 

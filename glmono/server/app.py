@@ -35,7 +35,7 @@ from .project import (
     geometry_from_json,
     geometry_to_json,
 )
-from .security import Access, Guard, inside, safe_upload_name, too_large
+from .security import Access, Guard, new_file_in, safe_upload_name, too_large
 
 log = logging.getLogger("glmono")
 STATIC = Path(__file__).parent / "static"
@@ -179,7 +179,7 @@ def create_app(project_dir, access: Access | None = None) -> FastAPI:
         name = safe_upload_name(upload.filename, what)
         if Path(name).suffix.lower() not in allowed:
             raise InputError(f"{name}: not a {what} file (expected {', '.join(allowed)})")
-        dest = inside(project.folder, name, what)
+        dest = new_file_in(project.folder, name, what)
         with atomic_path(dest) as tmp:
             await _stream_upload(upload, tmp, name)
         return dest

@@ -28,7 +28,8 @@ carry ``Referrer-Policy: same-origin`` (the tokened URL never leaves in a Refere
 The token is compared in constant time and appears in no log line (uvicorn's access log,
 which prints query strings, stays off: :func:`glmono.server.serve.make_server`).
 
-:func:`safe_upload_name` and :func:`inside` check the file names that come with uploads.
+:func:`safe_upload_name` and :func:`new_file_in` check the file names that come with
+uploads.
 """
 
 from __future__ import annotations
@@ -278,12 +279,17 @@ def safe_upload_name(filename: str | None, what: str) -> str:
     return name
 
 
-def inside(folder: Path, name: str, what: str) -> Path:
-    """``folder / name``, refused (InputError) when it resolves outside ``folder`` (a
-    symbolic link out of the project, for one)."""
+def new_file_in(folder: Path, name: str, what: str) -> Path:
+    """``folder / name`` for an upload to be written to: a plain name
+    (:func:`safe_upload_name`) of nothing yet in ``folder`` (an upload never replaces a
+    file, nor writes through a link), inside ``folder`` once resolved; InputError
+    otherwise."""
     base = Path(folder).resolve()
     path = base / safe_upload_name(name, what)
+    if path.exists() or path.is_symlink():
+        raise InputError(f"{name}: a file of that name is already in the project folder; "
+                         "uploads never replace one (rename the file, or remove the one "
+                         "in the folder)")
     if not path.resolve().is_relative_to(base):
-        raise InputError(f"{what}: {name} in the project is a link to outside the project "
-                         "folder; not overwritten")
+        raise InputError(f"{what}: {name} would land outside the project folder")
     return path
