@@ -3,6 +3,9 @@
 Load the demo project, add a GCP by clicking both views, calibrate, draw a polygon on the
 photo and see it on the map, read-outs on hover, an error in the banner, export a
 GeoPackage and read it back with pyogrio. Screenshots go to tests/artifacts/serve/.
+Every page opens the URL glmono serve prints (with its token); one opens it the way the
+command does (a private redirect file), one is a hostile page (DNS rebinding, cross-site
+POSTs) in a browser that holds the app's cookie.
 """
 
 from __future__ import annotations
@@ -290,3 +293,81 @@ def test_open_through_the_redirect_file(browser, tmp_path_factory, tmp_path):
         opener.unlink()
         opener.parent.rmdir()
     assert not errors, errors
+
+
+EVIL_PAGE = """<!doctype html><body>
+<form id="f" method="post" enctype="multipart/form-data" action="{app}api/gcps/import">
+<input type="file" name="file" id="file"></form>
+<script>
+window.results = {{}};
+(async () => {{
+  // DNS rebinding: evil.example:PORT now resolves to 127.0.0.1; a same-origin read
+  const r = await fetch("/api/export/camera.json");
+  window.results.rebinding = [r.status, await r.text()];
+  const fd = new FormData();
+  fd.append("file", new Blob(["id,u,v,x,y,z,use\\n"], {{type: "text/csv"}}), "gcps.csv");
+  const w = await fetch("/api/gcps/import", {{method: "POST", body: fd}});
+  window.results.rebinding_write = w.status;
+  // a cross-site multipart POST (no pre-flight), cookies asked for
+  await fetch("{app}api/gcps/import", {{method: "POST", body: fd, mode: "no-cors",
+                                        credentials: "include"}});
+  window.results.posted = true;
+}})().catch((e) => {{ window.results.error = String(e); window.results.posted = true; }});
+</script>"""
+
+
+def test_attacks_from_a_web_page(tmp_path_factory, tmp_path):
+    """A real browser holding the app's cookie visits a hostile page: its DNS-rebinding
+    read (the page's own host name now resolving to 127.0.0.1) gets 403, its cross-site
+    multipart POST and a cross-site form submission change no file of the project."""
+    import hashlib
+
+    from serve_helpers import TOKEN
+
+    base = tmp_path_factory.mktemp("browser-attack")
+    demo_scene(base)
+    folder = fresh_project(base, tmp_path / "proj")
+    (folder / "camera.json").write_bytes((demo_scene(base) / "truth_camera.json").read_bytes())
+
+    def digest():
+        return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+                for p in sorted(folder.iterdir()) if p.is_file()}
+
+    with live_server(folder) as (_server, url), playwright.sync_playwright() as p:
+        port = int(url.split(":")[2].split("/")[0])
+        app = url.split("?")[0]
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS + [
+            "--host-resolver-rules=MAP evil.example 127.0.0.1",
+            # Chromium's own guard against public pages reaching loopback, off: the
+            # app must hold without it (other browsers lack it)
+            "--disable-features=BlockInsecurePrivateNetworkRequests,"
+            "PrivateNetworkAccessSendPreflights,PrivateNetworkAccessRespectPreflightResults,"
+            "LocalNetworkAccessChecks"])
+        try:
+            ctx = b.new_context()
+            user = ctx.new_page()
+            user.goto(url)  # the user has the app open: the browser holds its cookie
+            user.wait_for_function("window.glmono && window.glmono.loaded")
+            before = digest()
+            evil = f"http://evil.example:{port}/attack.html"
+            ctx.route(evil, lambda route: route.fulfill(
+                content_type="text/html", body=EVIL_PAGE.format(app=app)))
+            page = ctx.new_page()
+            page.goto(evil)
+            page.wait_for_function("window.results && window.results.posted", timeout=30000)
+            status, body = page.evaluate("window.results.rebinding")
+            assert status == 403 and "Host" in body and "glmono_camera" not in body
+            assert page.evaluate("window.results.rebinding_write") == 403
+            assert "error" not in page.evaluate("window.results")
+            # a form submission (a top-level cross-site navigation with a file): it reaches
+            # the app, which refuses it (the SameSite=Strict cookie stayed behind)
+            csv = tmp_path / "gcps.csv"
+            csv.write_text("id,u,v,x,y,z,use\n")
+            page.set_input_files("#file", str(csv))
+            with page.expect_navigation():
+                page.evaluate("document.getElementById('f').submit()")
+            assert "wants its token" in page.content()
+            assert TOKEN not in page.content()
+            assert digest() == before
+        finally:
+            b.close()
