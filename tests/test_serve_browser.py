@@ -51,9 +51,10 @@ def screen_point(page, view, x, y):
 
 
 def open_app(browser, url, errors):
-    """A 1600x900 page of the app at url, loaded and showing photo tiles; page errors are
-    appended to ``errors``."""
-    page = browser.new_page(viewport={"width": 1600, "height": 900})
+    """A 1600x900 page of the app at url (a browser or a browser context), loaded and
+    showing photo tiles; page errors are appended to ``errors``."""
+    page = browser.new_page() if isinstance(browser, playwright.BrowserContext) else \
+        browser.new_page(viewport={"width": 1600, "height": 900})
     page.on("pageerror", lambda e: errors.append(str(e)))
     page.goto(url)  # the URL glmono serve prints, with its token
     page.wait_for_function("window.glmono && window.glmono.loaded")
@@ -266,35 +267,6 @@ def test_import_map_layer_and_dem_crs(browser, tmp_path_factory, tmp_path):
     assert not errors, errors
 
 
-def test_open_through_the_redirect_file(browser, tmp_path_factory, tmp_path):
-    """The way `glmono serve` opens the browser: a private file:// page that redirects to
-    the tokened URL (a cross-site navigation). The cookie is set, the page's API requests
-    carry it, a reload keeps working, and a page without the token gets 403."""
-    from glmono.server.serve import redirect_file
-
-    base = tmp_path_factory.mktemp("browser-open")
-    demo_scene(base)
-    folder = fresh_project(base, tmp_path / "proj")
-    errors = []
-    with live_server(folder) as (_server, url):
-        opener = redirect_file(url)
-        assert oct(opener.stat().st_mode & 0o777) == "0o600"
-        assert oct(opener.parent.stat().st_mode & 0o777) == "0o700"
-        page = open_app(browser, opener.as_uri(), errors)
-        assert page.url == url
-        assert page.locator("#gcp-table tbody tr").count() == 30
-        page.reload()
-        page.wait_for_function("window.glmono && window.glmono.loaded")
-        assert page.locator("#gcp-table tbody tr").count() == 30
-        other = browser.new_page()  # a fresh browser profile: no cookie, no token
-        assert other.goto(url.split("?")[0]).status == 403
-        other.close()
-        page.close()
-        opener.unlink()
-        opener.parent.rmdir()
-    assert not errors, errors
-
-
 EVIL_PAGE = """<!doctype html><body>
 <form id="f" method="post" enctype="multipart/form-data" action="{app}api/gcps/import">
 <input type="file" name="file" id="file"></form>
@@ -316,13 +288,18 @@ window.results = {{}};
 </script>"""
 
 
-def test_attacks_from_a_web_page(tmp_path_factory, tmp_path):
-    """A real browser holding the app's cookie visits a hostile page: its DNS-rebinding
-    read (the page's own host name now resolving to 127.0.0.1) gets 403, its cross-site
-    multipart POST and a cross-site form submission change no file of the project."""
+def test_opened_like_glmono_serve_then_attacked(browser, tmp_path_factory, tmp_path):
+    """The app opened the way `glmono serve` opens it: a private file:// page that
+    redirects to the tokened URL (a cross-site navigation); the cookie is set, the page's
+    API requests carry it, a reload works, a browser without it gets 403. Then that
+    browser, holding the cookie, visits a hostile page: its DNS-rebinding read and write
+    (the page's own host name now resolving to 127.0.0.1) get 403, its cross-site
+    multipart POST and form submission change no file of the project."""
     import hashlib
 
     from serve_helpers import TOKEN
+
+    from glmono.server.serve import redirect_file
 
     base = tmp_path_factory.mktemp("browser-attack")
     demo_scene(base)
@@ -333,21 +310,32 @@ def test_attacks_from_a_web_page(tmp_path_factory, tmp_path):
         return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
                 for p in sorted(folder.iterdir()) if p.is_file()}
 
-    with live_server(folder) as (_server, url), playwright.sync_playwright() as p:
+    errors = []
+    with live_server(folder) as (_server, url):
         port = int(url.split(":")[2].split("/")[0])
         app = url.split("?")[0]
-        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS + [
+        b = browser.browser_type.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS + [
             "--host-resolver-rules=MAP evil.example 127.0.0.1",
             # Chromium's own guard against public pages reaching loopback, off: the
             # app must hold without it (other browsers lack it)
             "--disable-features=BlockInsecurePrivateNetworkRequests,"
             "PrivateNetworkAccessSendPreflights,PrivateNetworkAccessRespectPreflightResults,"
             "LocalNetworkAccessChecks"])
+        opener = redirect_file(url)
         try:
-            ctx = b.new_context()
-            user = ctx.new_page()
-            user.goto(url)  # the user has the app open: the browser holds its cookie
+            assert oct(opener.stat().st_mode & 0o777) == "0o600"
+            assert oct(opener.parent.stat().st_mode & 0o777) == "0o700"
+            ctx = b.new_context(viewport={"width": 1600, "height": 900})
+            user = open_app(ctx, opener.as_uri(), errors)
+            assert user.url == url
+            assert user.locator("#gcp-table tbody tr").count() == 30
+            user.reload()
             user.wait_for_function("window.glmono && window.glmono.loaded")
+            assert user.locator("#gcp-table tbody tr").count() == 30
+            other = b.new_page()  # another profile: no cookie, no token
+            assert other.goto(app).status == 403
+            other.close()
+
             before = digest()
             evil = f"http://evil.example:{port}/attack.html"
             ctx.route(evil, lambda route: route.fulfill(
@@ -371,3 +359,6 @@ def test_attacks_from_a_web_page(tmp_path_factory, tmp_path):
             assert digest() == before
         finally:
             b.close()
+            opener.unlink()
+            opener.parent.rmdir()
+    assert not errors, errors
