@@ -86,9 +86,9 @@ def main():
     args = ap.parse_args()
 
     from glmono import batch
-    from glmono.cli.common import load_camera, load_terrain
     from glmono.ortho import ortho_grid, write_ortho
     from glmono.photo import read_photo
+    from glmono.workflow import load_camera, open_terrain
 
     print(machine())
     with tempfile.TemporaryDirectory() as tmp:
@@ -102,7 +102,7 @@ def main():
             Image.fromarray(np.clip(img * gain, 0, 255).astype(np.uint8)).save(f, quality=90)
             frames.append(f)
         cam = load_camera(cam_path)
-        terrain = load_terrain(dem, cam, cam_path, dem_crs)
+        terrain = open_terrain(dem, cam, camera_paths=cam_path, dem_crs=dem_crs)
         print(f"scene: {name}, photo {cam.image_size[0]}x{cam.image_size[1]}, DEM window "
               f"{terrain.shape[1]}x{terrain.shape[0]} cells of {terrain.dx:g} m, ortho "
               f"--res {args.res:g} --resampling {args.resampling}")

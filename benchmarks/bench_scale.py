@@ -139,13 +139,13 @@ def main():
     print(f"ortho: rc {rc2}, {dt2:.1f} s, peak RSS {rss2:.2f} GiB")
 
     # tiled references in-process, same DEM level of detail
-    from glmono.cli.common import load_terrain
     from glmono.lookup import write_lut_blocks
     from glmono.ortho import write_ortho
     from glmono.photo import read_photo
+    from glmono.workflow import open_terrain
 
     budget = int(args.memory_limit * 2 ** 20)
-    terrain = load_terrain(dem, cam, cam_path, memory_limit=budget)
+    terrain = open_terrain(dem, cam, camera_paths=cam_path, memory_limit=budget)
     print(f"DEM level of detail 1/{terrain.lod} ({terrain.shape[1]}x{terrain.shape[0]} "
           f"cells), stated bound {terrain.lod_error_px:.3g} px")
     t0 = time.perf_counter()

@@ -11,6 +11,11 @@ shapes and conventions; see ``help(glmono.Camera)`` for pan, tilt and roll)::
     lut = glmono.compute_lut(camera, terrain)        # (H, W) world X, Y, Z, depth
     x, y, z, depth = lut.data[540, 960]              # the ground seen by pixel (960, 540)
 
+The front ends' workflow (a camera's DEM window with its level of detail and the check
+against a camera under the terrain, calibration from files, each product written to its
+file) is :mod:`glmono.workflow`; ``glmono.open_terrain`` and ``glmono.calibrate_from_files``
+are its two entry points most scripts need.
+
 Names are imported on first use, so ``import glmono`` is quick; ``calibrate``,
 ``reorient`` and ``viewshed`` share their names with their modules and are bound at import.
 """
@@ -23,18 +28,24 @@ __version__ = "0.1.0"
 
 _NAMES = {
     "Camera": "camera", "PARAMETER_NAMES": "camera",
-    "Terrain": "terrain", "load_dem": "terrain",
-    "GcpTable": "gcps", "read_gcps": "gcps",
+    "Terrain": "terrain", "load_dem": "terrain", "load_dem_for_cameras": "terrain",
+    "GcpTable": "gcps", "read_gcps": "gcps", "fill_heights": "gcps",
+    "transform_gcps": "gcps",
     "calibrate": "calibrate", "CalibrationResult": "calibrate",
     "reorient": "reorient", "ReorientResult": "reorient",
     "Lut": "lookup", "compute_lut": "lookup", "pixel_to_world": "lookup",
     "visible_pixels": "lookup", "read_lut": "lookup", "write_lut": "lookup",
     "read_photo": "photo", "orthorectify": "ortho", "write_ortho": "ortho",
-    "viewshed": "viewshed",
+    "viewshed": "viewshed", "write_viewshed": "viewshed", "Ortho": "ortho",
     "monoplot": "vectors", "project": "vectors", "transfer": "vectors",
     "read_vectors": "vectors", "write_vectors": "vectors",
     "areas": "area", "error_map": "uncertainty", "ground_sigma_at": "uncertainty",
-    "GlmonoError": "errors",
+    "ErrorMap": "uncertainty", "GroundUncertainty": "uncertainty",
+    "Layer": "vectors", "MappedLayer": "vectors",
+    "open_terrain": "workflow", "calibrate_from_files": "workflow",
+    "GlmonoError": "errors", "CameraError": "errors", "DemError": "errors",
+    "GcpError": "errors", "CalibrationError": "errors", "InputError": "errors",
+    "RenderError": "errors", "ManifestError": "errors",
 }
 
 __all__ = sorted(_NAMES)

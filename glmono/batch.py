@@ -74,7 +74,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import GlmonoError, InputError
+from .errors import GlmonoError, InputError, ManifestError, worded
 
 log = logging.getLogger("glmono")
 
@@ -102,8 +102,11 @@ _TRUE = {"1", "true", "yes", "y", "on"}
 _FALSE = {"0", "false", "no", "n", "off", ""}
 
 
-class ManifestError(GlmonoError, ValueError):
-    """A manifest that cannot be run (named row, named problem)."""
+#: batch's words for the library's inputs (GlmonoError.input): its manifest columns
+COLUMNS = {k: f"manifest column {k}" for k in KEYS}
+COLUMNS.update(fixed="manifest column fix", initial="manifest column camera (or gcps)",
+               overwrite="{message} (batch replaces it with resume off)",
+               image_size="manifest column photo", components="manifest column products")
 
 
 # ----------------------------------------------------------------------------- manifest
@@ -371,23 +374,27 @@ def clear_caches() -> None:
 
 
 def _camera(path, no_curvature):
-    from .cli.common import load_camera
+    from .workflow import load_camera
 
-    return load_camera(path, no_curvature)
+    return load_camera(path, no_curvature=no_curvature)
 
 
-def _terrain(job: Job, camera):
-    """The DEM window the camera sees (cached per DEM file, CRS, distance and view)."""
-    from .cli.common import load_terrain
+def _terrain(job: Job, camera, memory_limit=None):
+    """The DEM window the camera sees, as workflow.open_terrain reads it (cached per DEM
+    file, CRS, distance, view and memory budget: a budget reads it at a level of detail,
+    as the ortho and LUT of the single-photo commands do)."""
     from .terrain import camera_view_bounds, dem_extent
+    from .workflow import open_terrain
 
     dem, dem_crs, md = job.get("dem"), job.get("dem_crs"), job.get("max_distance")
     st = os.stat(dem)
     _, extent = dem_extent(dem, dem_crs)
     view = camera_view_bounds(camera, extent, md)
-    key = (os.path.abspath(dem), st.st_mtime_ns, dem_crs, md, view, camera.crs)
-    return _cached("terrain", key, lambda: load_terrain(dem, camera, job.get("camera"),
-                                                        dem_crs, md))
+    key = (os.path.abspath(dem), st.st_mtime_ns, dem_crs, md, view, camera.crs,
+           memory_limit, tuple(camera.to_vector()))
+    return _cached("terrain", key, lambda: open_terrain(
+        dem, camera, camera_paths=job.get("camera"), dem_crs=dem_crs, max_distance=md,
+        memory_limit=memory_limit))
 
 
 def _scene(terrain, camera):
@@ -556,74 +563,68 @@ def _crash_hook(job: Job):
 
 
 def _make(job: Job, product: str, camera_path: str, paths: list[Path]) -> None:
-    """Make one product of one job (on a worker); raises on failure."""
+    """Make one product of one job (on a worker) through glmono.workflow; raises on
+    failure."""
+    from . import workflow
     from .photo import read_photo
 
     job_dir = paths[0].parent
     job_dir.mkdir(parents=True, exist_ok=True)
     if product == "camera":
-        _calibrate(job, paths[0])
+        with _LOCK:  # the GCPs' ground checks use the process's GL context
+            _calibrate(job, paths[0])
         return
     no_curv = bool(job.get("no_curvature"))
     md = job.get("max_distance")
     cam = _camera(camera_path, no_curv)
     hook = _crash_hook(job)
+    budget = workflow.DEFAULT_MEMORY_LIMIT if product in ("ortho", "lut") else None
+    ortho = dict(res=job.get("res"), bounds=job.get("bounds"), max_distance=md,
+                 resampling=job.get("resampling"), cog=job.get("cog"), overwrite=True)
     if product == "ortho" and job.get("timelapse") and job.get("resampling") != "area":
         photo = read_photo(job.get("photo"), expected_size=cam.image_size)  # no GL
         with _LOCK:
-            terrain = _terrain(job, cam)
+            terrain = _terrain(job, cam, budget)
             scene = _scene(terrain, cam)
             grid = _cached("grid", _timelapse_key(job, terrain),
                            lambda: _ortho_grid(job, cam, terrain, scene))
             smap = _sampling_map(job, cam, terrain, scene, grid)
-        from .ortho import write_ortho
-
-        write_ortho(paths[0], photo, cam, terrain, res=job.get("res"),
-                    bounds=job.get("bounds"), max_distance=md,
-                    resampling=job.get("resampling"), cog=job.get("cog"), overwrite=True,
-                    grid=grid, source=lambda g, q, prog: smap.tiles(photo, progress=hook))
+        workflow.make_ortho(paths[0], photo, cam, terrain, grid=grid, **ortho,
+                            source=lambda g, q, prog: smap.tiles(photo, progress=hook))
         return
     with _LOCK:
-        terrain = _terrain(job, cam)
+        terrain = _terrain(job, cam, budget)
         scene = _scene(terrain, cam)
+        bars = (lambda total=None, desc="", unit="": _Bar(hook)) if hook else None
         if product == "ortho":
-            from .ortho import write_ortho
-
-            photo = read_photo(job.get("photo"), expected_size=cam.image_size)
-            grid = _ortho_grid(job, cam, terrain, scene)
-            write_ortho(paths[0], photo, cam, terrain, res=job.get("res"),
-                        bounds=job.get("bounds"), max_distance=md,
-                        resampling=job.get("resampling"),
-                        quality_path=paths[1] if len(paths) > 1 else None,
-                        cog=job.get("cog"), overwrite=True, grid=grid, scene=scene,
-                        progress_factory=(lambda total: _Bar(hook)) if hook else None)
+            workflow.make_ortho(paths[0], job.get("photo"), cam, terrain,
+                                grid=_ortho_grid(job, cam, terrain, scene), scene=scene,
+                                quality=paths[1] if len(paths) > 1 else None,
+                                progress=bars, **ortho)
         elif product == "lut":
-            from .lookup import compute_lut, write_lut
-
-            write_lut(compute_lut(cam, terrain, progress=hook, scene=scene), paths[0])
+            workflow.make_lut(paths[0], cam, terrain, overwrite=True, scene=scene,
+                              progress=bars)
         elif product == "viewshed":
-            from .viewshed import write_viewshed
-
-            write_viewshed(paths[0], [cam], job.get("dem"), job.get("dem_crs"), md,
-                           overwrite=True, progress=hook, scenes=[scene])
+            workflow.make_viewshed(paths[0], [cam], job.get("dem"),
+                                   dem_crs=job.get("dem_crs"), max_distance=md,
+                                   overwrite=True, scenes=[scene], progress=bars)
         elif product == "error":
-            _error(job, cam, terrain, scene, paths[0])
+            workflow.make_error_map(paths[0], cam, terrain,
+                                    pixel_sigma=job.get("pixel_sigma"),
+                                    dem_sigma=job.get("dem_sigma"), stride=job.get("stride"),
+                                    ortho_grid=job.get("error_ortho_grid"), overwrite=True,
+                                    require_seen=True, scene=scene)
         elif product == "monoplot":
-            from .vectors import monoplot, read_vectors, write_vectors
-
             for vec, out in zip(job.get("vectors"), paths, strict=True):
-                layer = read_vectors(vec, qgis_y=job.get("qgis_y"))
-                res = monoplot(cam, terrain, layer.geometry, scene=scene,
-                               depth_jump=job.get("depth_jump"))
-                keep = np.array([g is not None for g in res.geometry], dtype=bool)
-                write_vectors(out, layer.replace(res.geometry, keep=keep,
-                                                 crs=terrain.crs.to_wkt()), overwrite=True)
+                workflow.make_monoplot(out, cam, terrain, vec, qgis_y=job.get("qgis_y"),
+                                       depth_jump=job.get("depth_jump"), overwrite=True,
+                                       scene=scene)
         else:  # pragma: no cover - validated in read_manifest
             raise InputError(f"unknown product {product}")
 
 
 class _Bar:
-    """A progress_factory bar that calls ``hook`` on update (the crash hook)."""
+    """A progress bar that calls ``hook`` on update (the crash hook)."""
 
     def __init__(self, hook):
         self.hook = hook
@@ -645,46 +646,18 @@ def _ortho_grid(job: Job, camera, terrain, scene):
                       job.get("max_distance"), scene=scene)
 
 
-def _error(job: Job, cam, terrain, scene, path) -> None:
-    from .cli.error import _write_ortho, _write_photo
-    from .uncertainty import error_map
-
-    emap = error_map(cam, terrain, pixel_sigma=job.get("pixel_sigma"),
-                     dem_sigma=job.get("dem_sigma"), stride=job.get("stride"),
-                     components=False, scene=scene)
-    if not emap.hit.any():
-        raise InputError(f"{job.get('camera')}: no pixel of the photo sees the terrain of "
-                         f"{job.get('dem')} (check the camera and the DEM's CRS)")
-    if job.get("error_ortho_grid"):
-        _write_ortho(cam, terrain, emap, path, True, scene)
-    else:
-        _write_photo(emap, path, True)
-
-
 def _calibrate(job: Job, path: Path) -> None:
-    """glmono calibrate GCPS --photo PHOTO --dem DEM [--dem-crs] [--gcp-crs] [--columns]
-    [--robust] [--free] [--fix] [--no-curvature] [--no-loo unless loo]."""
-    from .calibrate import calibrate
-    from .cli.calibrate import _image_size
-    from .gcps import fill_heights, read_gcps, transform_gcps
-    from .terrain import load_dem
+    """What ``glmono calibrate GCPS --photo PHOTO --dem DEM`` does, with the job's
+    dem_crs, gcp_crs, gcp_columns, robust, free, fix, no_curvature and loo."""
+    from .workflow import calibrate_from_files, save_camera
 
-    size = _image_size(job.get("photo"), None, None)
-    terrain = load_dem(job.get("dem"), dem_crs=job.get("dem_crs"))
-    target = terrain.crs.to_string()
-    gcps = read_gcps(job.get("gcps"), job.get("gcp_columns"))
-    if job.get("gcp_crs"):
-        gcps = transform_gcps(gcps, job.get("gcp_crs"), target)
-    gcps = fill_heights(gcps, terrain)
-    result = calibrate(gcps, size, free=job.get("free"), fixed=job.get("fix"),
-                       robust=job.get("robust"), terrain=terrain,
-                       curvature=not job.get("no_curvature"), crs=target, loo=job.get("loo"))
-    from .io import atomic_path
-
-    cam = result.camera.replace(calibration=dict(result.camera.calibration,
-                                                 gcp_file=str(job.get("gcps"))))
-    with atomic_path(path) as tmp:
-        cam.save(tmp)
+    done = calibrate_from_files(
+        job.get("gcps"), photo=job.get("photo"), dem=job.get("dem"),
+        dem_crs=job.get("dem_crs"), gcp_crs=job.get("gcp_crs"),
+        columns=job.get("gcp_columns"), free=job.get("free"), fixed=job.get("fix"),
+        robust=job.get("robust"), curvature=not job.get("no_curvature"),
+        loo=job.get("loo"))
+    save_camera(path, done.camera, overwrite=True)
 
 
 def run_product(job: Job, product: str, outdir: str, camera=None) -> dict:
@@ -711,7 +684,7 @@ def run_product(job: Job, product: str, outdir: str, camera=None) -> dict:
     try:
         _make(job, product, camera, paths)
     except GlmonoError as exc:
-        row.update(status="failed", error=str(exc))
+        row.update(status="failed", error=worded(exc, COLUMNS))
     row["seconds"] = round(time.perf_counter() - t0, 3)
     return row
 
@@ -840,7 +813,8 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
         try:
             client = Client(timeout="20s", **kw)
         except (OSError, TimeoutError) as exc:
-            raise InputError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+            raise InputError(f"{scheduler}: cannot connect to the scheduler ({exc})",
+                             input="scheduler") from None
         try:
             yield client
         finally:

@@ -280,9 +280,9 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
             if free is None and gcps.n_used < 4:
                 raise GcpError(f"{gcps.source}: too few GCPs: {gcps.n_used} with use=1, "
                                "at least 4 are needed to fit the pose and f (or give "
-                               f"the {n!r} value, e.g. --f or --init)")
-            raise GcpError(f"{gcps.source}: '{n}' is fixed but has no value: give it "
-                           "(e.g. --position, --pan, --f or --init) or free it")
+                               f"an initial {n!r} value)", input="initial")
+            raise GcpError(f"{gcps.source}: '{n}' is fixed but has no value: give an "
+                           "initial value or free it", input="initial")
     template = Camera(image_size=(W, H), position=(0.0, 0.0, 0.0), pan=0.0, tilt=0.0,
                       roll=0.0, f=float(max(W, H)), curvature=curvature,
                       refraction=refraction, crs=crs)
@@ -464,8 +464,8 @@ class _Fitter:
             refined = self.refine_starts(self.pinhole_starts(use, sweep=True)[1:], use, loss)
         if not refined:
             raise CalibrationError(f"{self.gcps.source}: no camera found that sees all GCPs "
-                                   "in front of it (check the GCPs, or give --position and "
-                                   "--f)")
+                                   "in front of it (check the GCPs, or give initial "
+                                   "values of the position and f)", input="initial")
         refined.sort(key=lambda t: t[0])
         best = None
         for cost, method, cam in refined[:3]:

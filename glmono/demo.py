@@ -215,29 +215,13 @@ def _write_raster(path: Path, bands: np.ndarray, transform, crs) -> None:
         dst.write(bands)
 
 
-def run_cli(args: list[str]) -> None:
-    """Run one glmono subcommand in this process, as the shell would (its stdout hidden;
-    warnings and errors still reach stderr)."""
-    import contextlib
-    import io
-
-    from .cli.main import cli
-    from .errors import GlmonoError
-
-    try:
-        with contextlib.redirect_stdout(io.StringIO()):
-            cli.main([str(a) for a in args], prog_name="glmono", standalone_mode=False)
-    except SystemExit as exc:
-        if exc.code:
-            raise GlmonoError(f"demo step failed: glmono {' '.join(map(str, args))}") \
-                from None
-
-
-def run_workflow(scene: DemoScene, echo=print) -> dict:
+def run_workflow(scene: DemoScene, run_command, echo=print) -> dict:
     """Run every step on the demo scene; returns a report dict (also printed via echo).
 
-    Each product is made by the glmono command a user would type; the checks against the
-    truth use the library directly (the true camera, the same DEM).
+    Each product is made by the glmono command a user would type: ``run_command(args)``
+    runs one (``glmono demo`` passes glmono.cli.demo.run_cli, which runs it in this
+    process; it raises GlmonoError when the command fails). The checks against the truth
+    use the library directly (the true camera, the same DEM).
     """
     from .camera import PARAMETER_NAMES
     from .lookup import compute_lut, read_lut
@@ -251,7 +235,7 @@ def run_workflow(scene: DemoScene, echo=print) -> dict:
 
     def step(name, args):
         t = time.perf_counter()
-        run_cli(args + ["--overwrite", "-q"])
+        run_command(args + ["--overwrite", "-q"])
         timings[name] = round(time.perf_counter() - t, 2)
 
     echo(f"demo scene in {f}: DEM {scene.terrain.shape[1]}x{scene.terrain.shape[0]} cells "
@@ -417,11 +401,7 @@ def summary_figure(photo: Path, overlay: Path, ortho: Path, vectors: Path | None
 
 
 def _error_step(scene, step, report, timings, echo) -> None:
-    """8) the per-pixel error map, when the error command is installed."""
-    from .cli.main import cli
-
-    if cli.get_command(None, "error") is None:
-        return
+    """8) the per-pixel error map."""
     f = scene.folder
     step("error", ["error", f / "camera.json", "--dem", scene.dem, "--preview",
                    f / "error.png", "-o", f / "error.tif"])

@@ -107,11 +107,12 @@ def parse_column_mapping(text: str | None) -> dict[str, str]:
         if not item:
             continue
         if "=" not in item:
-            raise GcpError(f"--columns: '{item}' is not of the form file_column=field")
+            raise GcpError(f"the column mapping: '{item}' is not of the form "
+                           "file_column=field", input="columns")
         src, dst = (s.strip() for s in item.split("=", 1))
         if dst not in REQUIRED + OPTIONAL:
-            raise GcpError(f"--columns: unknown field '{dst}' (fields: "
-                           f"{', '.join(REQUIRED + OPTIONAL)})")
+            raise GcpError(f"the column mapping: unknown field '{dst}' (fields: "
+                           f"{', '.join(REQUIRED + OPTIONAL)})", input="columns")
         mapping[src] = dst
     return mapping
 
@@ -191,8 +192,8 @@ def _table_from_rows(name, header, rows, mapping) -> GcpTable:
     missing = [f for f in REQUIRED if f not in index]
     if missing:
         raise GcpError(f"{name}: missing column(s) {', '.join(missing)} (the header has "
-                       f"{', '.join(header) or 'nothing'}; map names with --columns, e.g. "
-                       f"'name=id,x_img=u')")
+                       f"{', '.join(header) or 'nothing'}; map the names, e.g. "
+                       f"'name=id,x_img=u')", input="columns")
     if not rows:
         raise GcpError(f"{name}: no GCP rows")
 
@@ -285,7 +286,7 @@ def check_geometry(table: GcpTable, n_free: int, n_prior: int = 0,
     if n < need:
         raise GcpError(f"{table.source}: {n} GCP(s) with use=1 for {n_free} free "
                        f"parameters{free_txt}: need at least {need} GCPs, or fix "
-                       "parameters (--fix) or give priors")
+                       "parameters or give priors", input="fixed")
     if spread_ratio(used.uv) < COLLINEAR_RATIO:
         raise GcpError(f"{table.source}: the GCPs lie (nearly) on one line in the image; "
                        "add points off that line")
@@ -332,7 +333,7 @@ def fill_heights(table: GcpTable, terrain) -> GcpTable:
         return table
     if terrain is None:
         raise GcpError(f"{table.source}: GCP(s) {', '.join(table.ids[missing])} have no z; "
-                       "give --dem to take heights from the DEM")
+                       "give a DEM to take heights from", input="dem")
     z = np.asarray(terrain.height_at(table.xyz[missing, 0], table.xyz[missing, 1]),
                    dtype=float)
     if not np.all(np.isfinite(z)):

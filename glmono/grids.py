@@ -78,10 +78,12 @@ def aligned_grid(bounds, res, dem_grid=None, max_cells: int | None = None) -> Ou
     rx, ry = (res, res) if not isinstance(res, (tuple, list)) else res
     rx, ry = float(rx), float(ry)
     if not (rx > 0 and ry > 0 and math.isfinite(rx) and math.isfinite(ry)):
-        raise InputError(f"--res: the cell size must be a positive number of metres, got {res}")
+        raise InputError(f"the cell size must be a positive number of metres, got {res}",
+                         input="res")
     left, bottom, right, top = (float(v) for v in bounds)
     if not (right > left and top > bottom):
-        raise InputError(f"--bounds: need left < right and bottom < top, got {bounds}")
+        raise InputError(f"the bounds need left < right and bottom < top, got {bounds}",
+                         input="bounds")
     ox = oy = 0.0
     if dem_grid is not None:
         x0, y0, dx, dy = dem_grid
@@ -94,6 +96,7 @@ def aligned_grid(bounds, res, dem_grid=None, max_cells: int | None = None) -> Ou
     width = max(1, int(round((r - l) / rx)))
     height = max(1, int(round((t - b) / ry)))
     if max_cells is not None and width * height > max_cells:
-        raise InputError(f"--res: the output would hold {width}x{height} cells, more than "
-                         f"the limit of {max_cells:,}; use a larger --res or --bounds")
+        raise InputError(f"the output would hold {width}x{height} cells, more than the "
+                         f"limit of {max_cells:,}; use a larger cell size or smaller bounds",
+                         input="res")
     return OutputGrid(l, t, rx, ry, width, height)

@@ -37,7 +37,8 @@ def check_output(path: str | os.PathLike, overwrite: bool = True) -> Path:
     if not parent.is_dir():
         raise InputError(f"{p}: output folder {parent} does not exist")
     if p.exists() and not overwrite:
-        raise InputError(f"{p}: output exists (use --overwrite to replace it)")
+        raise InputError(f"{p}: output exists (allow overwriting to replace it)",
+                         input="overwrite")
     if p.is_dir():
         raise InputError(f"{p}: output path is a folder")
     return p

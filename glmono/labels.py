@@ -264,7 +264,8 @@ def read_label_image(path, expected_size=None, classes=None, nodata=None,
         return _rgb_labels(arr, name, table, nodata, unlabelled_zero)
     kind = "palette" if palette else "index"
     if nodata is not None and not isinstance(nodata, int | np.integer):
-        raise InputError(f"{name}: --nodata must be an integer for an indexed label image")
+        raise InputError(f"{name}: the unlabelled value must be an integer for an indexed "
+                         "label image", input="nodata")
     unl = set(transparent)
     if nodata is not None:
         unl.add(int(nodata))

@@ -104,7 +104,7 @@ def tile_size_for(memory_limit: int = DEFAULT_MEMORY, photo: Photo | PhotoFile |
         used += 24 * terrain.heights.size  # heights (float64) + the RG32F texture
     left = max(memory_limit - used, memory_limit // 8)
     if photo is not None and used > memory_limit:
-        log.warning("the photo and DEM alone need %.1f GiB, more than --memory-limit "
+        log.warning("the photo and DEM alone need %.1f GiB, more than the memory limit "
                     "(%.1f GiB)", used / 2 ** 30, memory_limit / 2 ** 30)
     side = int(math.sqrt(max(1, min(left, memory_limit // 4)) / BYTES_PER_CELL))
     return max(256, min(MAX_TILE, side)) // 8 * 8
@@ -288,7 +288,7 @@ def write_ortho(path, photo: Photo, camera: Camera, terrain: Terrain, res=None,
     Both files are written to temporary names and renamed at the end (nothing is left
     behind on error). cog : write a Cloud Optimized GeoTIFF (GDAL's COG driver, with
     overviews). progress_factory : callable(total) returning a context-managed bar with
-    ``update(n)`` (glmono.cli.options.progress), or None. Returns the grid.
+    ``update(n)`` (a tqdm), or None. Returns the grid.
     grid : the output grid when already known (else :func:`ortho_grid`); scene : a Scene
     to reuse (see :func:`iter_ortho`); source : callable(grid, quality, progress) yielding
     what :func:`iter_ortho` yields, in its place (the batch time-lapse path).

@@ -305,7 +305,7 @@ def check_camera_ground(terrain, camera, what: str = "the camera",
         raise CameraError(f"{what}: the camera is {-ground.above:.1f} m under the terrain of "
                           f"{dem or getattr(terrain, 'source', 'the DEM')} (more than the "
                           f"{ground.relief:.1f} m of relief of the cells around it: check "
-                          "its height and CRS)")
+                          "its height and CRS)", input="camera")
     clearance = camera.clearance if camera.clearance is not None else ground.clearance
     effect = (f"; the products ignore the DEM within {clearance:.1f} m of it (the "
               "clearance)" if clearance > 0 else "")
@@ -433,13 +433,13 @@ def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
         file_crs = src.crs
         if file_crs is None:
             if dem_crs is None:
-                raise DemError(f"{name}: the DEM has no CRS; give it with --dem-crs "
-                               "(e.g. --dem-crs EPSG:32632)")
+                raise DemError(f"{name}: the DEM has no CRS; give its CRS (e.g. EPSG:32632)",
+                               input="dem_crs")
             file_crs = _parse_crs(dem_crs, name)
         else:
             file_crs = _parse_crs(file_crs.to_wkt(), name)
             if dem_crs is not None:
-                log.debug("%s: --dem-crs ignored, the file has a CRS", name)
+                log.debug("%s: the DEM CRS given is ignored, the file has a CRS", name)
         t = src.transform
         if t.b != 0 or t.d != 0:
             raise DemError(f"{name}: rotated or sheared grids are not supported; warp the DEM "
@@ -453,7 +453,8 @@ def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
                 raise DemError(f"{name}: the requested area lies outside the DEM")
         if max_cells is not None and window.width * window.height > max_cells:
             raise DemError(f"{name}: the area to read holds {window.width * window.height:,} "
-                           f"cells, more than the limit of {max_cells:,} (use --max-distance)")
+                           f"cells, more than the limit of {max_cells:,} (limit the distance)",
+                           input="max_distance")
         if lod_cameras is not None or lod_factor is not None:
             terrain = _read_lod(src, name, window, file_crs, lod_cameras, lod_bound_px,
                                 lod_budget, lod_factor, nodata)
@@ -488,7 +489,8 @@ def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
         info = query_utm_crs_info(datum_name="WGS 84", area_of_interest=AreaOfInterest(
             lon0, lat0, lon1, lat1))
         if not info:
-            raise DemError(f"{name}: cannot choose a UTM zone for this DEM; give --crs")
+            raise DemError(f"{name}: cannot choose a UTM zone for this DEM; give the "
+                           "world CRS", input="crs")
         target = _parse_crs(f"{info[0].auth_name}:{info[0].code}", name)
         log.warning("%s: geographic DEM reprojected to %s (%s:%s)", name, info[0].name,
                     info[0].auth_name, info[0].code)
@@ -506,8 +508,8 @@ def dem_extent(path: str | os.PathLike, dem_crs=None):
         bounds = tuple(src.bounds)
     if crs is None:
         if dem_crs is None:
-            raise DemError(f"{name}: the DEM has no CRS; give it with --dem-crs "
-                           "(e.g. --dem-crs EPSG:32632)")
+            raise DemError(f"{name}: the DEM has no CRS; give its CRS (e.g. EPSG:32632)",
+                           input="dem_crs")
         return _parse_crs(dem_crs, name), bounds
     return _parse_crs(crs.to_wkt(), name), bounds
 
@@ -570,8 +572,8 @@ def check_max_distance(max_distance) -> None:
     if max_distance is not None and not (math.isfinite(max_distance) and max_distance > 0):
         from .errors import InputError
 
-        raise InputError(f"--max-distance: must be a positive number of metres, got "
-                         f"{max_distance}")
+        raise InputError(f"the maximum distance must be a positive number of metres, got "
+                         f"{max_distance}", input="max_distance")
 
 
 def _heights(data: np.ma.MaskedArray, nodata: float | None) -> np.ndarray:

@@ -70,7 +70,7 @@ def write_viewshed(path, cameras: list[Camera], dem_path, dem_crs=None,
     whole DEM grid (each camera's DEM window is read around what it can see); cells
     outside every window are 0, DEM nodata is 255. A DEM in a geographic CRS is
     reprojected (terrain.load_dem) and the output is on the reprojected grid.
-    terrains : the cameras' DEM windows when already loaded (cli.common.load_terrain).
+    terrains : the cameras' DEM windows when already loaded (workflow.open_terrain).
     scenes : optional passes.Scene per camera (its terrain is that camera's DEM window,
     as load_dem_for_cameras reads it); reused instead of reading the DEM again.
     dem_nodata : a value marking missing DEM cells besides the file's nodata (255 there).

@@ -44,15 +44,16 @@ def fresh_project(base: Path, dest: Path, keep=("dem.tif", "photo.jpg", "gcps.cs
     return dest
 
 
-def app_client(folder: Path, raise_server_exceptions: bool = True, **access):
+def app_client(folder: Path, raise_server_exceptions: bool = True, dem_crs=None, **access):
     """FastAPI's TestClient on the app of ``folder``, as a script would use it: a loopback
-    Host and the token in an ``Authorization`` header (``access``: more Access fields)."""
+    Host and the token in an ``Authorization`` header (``access``: more Access fields;
+    dem_crs: as ``glmono serve --dem-crs``)."""
     from fastapi.testclient import TestClient
 
     from glmono.server.app import create_app
     from glmono.server.security import Access
 
-    app = create_app(folder, Access(**{"token": TOKEN, **access}))
+    app = create_app(folder, Access(**{"token": TOKEN, **access}), dem_crs=dem_crs)
     return TestClient(app, base_url=TEST_BASE, headers={"Authorization": f"token {TOKEN}"},
                       raise_server_exceptions=raise_server_exceptions)
 

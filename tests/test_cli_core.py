@@ -150,8 +150,9 @@ def test_finse_dsm_loads_with_dem_crs():
     from glmono.errors import DemError
     from glmono.terrain import load_dem
 
-    with pytest.raises(DemError, match="--dem-crs"):
+    with pytest.raises(DemError, match="has no CRS") as err:
         load_dem(dsm)
+    assert err.value.input == "dem_crs" and "--" not in str(err.value)
     terrain = load_dem(dsm, dem_crs="EPSG:32632")
     assert terrain.shape == (686, 595)
     assert terrain.dx == pytest.approx(4.0) and terrain.crs.to_epsg() == 32632

@@ -133,5 +133,6 @@ def test_heights_from_a_dem():
     assert filled.xyz[1, 2] == 7.0  # given heights are kept
     with pytest.raises(GcpError, match="off the DEM"):
         fill_heights(GcpTable.from_arrays([[1, 2]], [[-100, 0, np.nan]]), ter)
-    with pytest.raises(GcpError, match="give --dem"):
+    with pytest.raises(GcpError, match="give a DEM") as err:
         fill_heights(t, None)
+    assert err.value.input == "dem"

@@ -719,3 +719,38 @@ def test_import_3d_layer_beside_drawn_2d_features(calibrated_copy, tmp_path):
     finally:
         again.close()
     assert zs[feat["fid"]] == 2500.0 and zs[m["fid"]] == pytest.approx(z, abs=0.01)
+
+
+def test_project_dem_without_crs_still_shows_the_photo(project, tmp_path):
+    """A project whose DEM file carries no CRS (the Finse DSM's case): the page still gets
+    the photo, the DEM's problem comes as dem_error in the web app's words (the Project
+    dialog's CRS field, no CLI flag); started with dem_crs (glmono serve --dem-crs) the
+    same project works and stores the CRS."""
+    import rasterio
+
+    with rasterio.open(project / "dem.tif") as src:
+        profile, data = src.profile, src.read()
+    profile.update(crs=None)
+    with rasterio.open(project / "dem.tif", "w", **profile) as dst:
+        dst.write(data)
+    with client_for(project) as c:
+        state = c.get("/api/project").json()
+        assert state["photo"]["width"] > 0 and state["dem"] is None
+        assert state["map_layers"] == []
+        msg = state["dem_error"]
+        assert "no CRS" in msg and "Project dialog's DEM CRS field" in msg
+        assert "--" not in msg and str(project) not in msg
+        assert c.get("/api/photo/tiles/0/0/0.jpg").status_code == 200
+    with app_client(project, dem_crs="EPSG:32632") as c:
+        state = c.get("/api/project").json()
+        assert state["dem_error"] is None and state["dem"]["crs"] == "EPSG:32632"
+    assert json.loads((project / "project.json").read_text())["dem_crs"] == "EPSG:32632"
+
+
+def test_serve_has_dem_crs_option():
+    from click.testing import CliRunner
+
+    from glmono.cli.main import cli
+
+    res = CliRunner().invoke(cli, ["serve", "--help"])
+    assert res.exit_code == 0 and "--dem-crs" in res.output

@@ -64,14 +64,11 @@ def command(gcps_path, photo, image_size, dem_path, dem_crs, crs, gcp_crs, colum
     """
     import logging
 
-    import numpy as np
-
-    from ..calibrate import calibrate
     from ..camera import Camera
     from ..errors import InputError
-    from ..gcps import fill_heights, read_gcps, transform_gcps
     from ..io import check_output
     from ..report import plot_residuals, residual_table
+    from ..workflow import calibrate_from_files, save_camera
 
     log = logging.getLogger("glmono")
     check_output(output, overwrite)
@@ -79,33 +76,7 @@ def command(gcps_path, photo, image_size, dem_path, dem_crs, crs, gcp_crs, colum
         check_output(report_path, overwrite)
         if not str(report_path).lower().endswith(".png"):
             raise InputError(f"{report_path}: the report is written as PNG (.png)")
-
-    init_cam = Camera.load(init_path) if init_path else None
-    size = _image_size(photo, image_size, init_cam)
-    terrain = None
-    if dem_path is not None:
-        from ..terrain import DemSampler
-
-        # heights at the GCPs and around candidate cameras only: a large DEM is never
-        # read whole here
-        terrain = DemSampler(dem_path, dem_crs=dem_crs, crs=crs)
-    target = terrain.crs.to_string() if terrain is not None else crs
-    if target is None and init_cam is not None:
-        target = init_cam.crs
-    gcps = read_gcps(gcps_path, columns)
-    if gcp_crs is not None:
-        if target is None:
-            raise InputError(f"{gcps_path}: --gcp-crs needs a target CRS (--dem or --crs)")
-        gcps = transform_gcps(gcps, gcp_crs, target)
-    gcps = fill_heights(gcps, terrain)
-    if use_all:
-        gcps = gcps.with_use(np.ones(len(gcps), bool))
-
     initial: dict = {}
-    if init_cam is not None:
-        initial.update(dict(zip(("x", "y", "z", "pan", "tilt", "roll", "f", "cx", "cy",
-                                 "k1", "k2", "k3", "p1", "p2"),
-                                init_cam.to_vector().tolist(), strict=True)))
     for name, value in (("pan", pan), ("tilt", tilt), ("roll", roll), ("f", focal)):
         if value is not None:
             initial[name] = value
@@ -116,53 +87,15 @@ def command(gcps_path, photo, image_size, dem_path, dem_crs, crs, gcp_crs, colum
         priors["position"] = prior_position
     for name, value, sigma in prior_items:
         priors[name] = (value, sigma)
-
-    result = calibrate(gcps, size, free=free_names, fixed=fix_names, initial=initial,
-                       priors=priors, robust=robust, terrain=terrain,
-                       curvature=not no_curvature, crs=target, loo=not no_loo)
-    on_dem = None
-    record = dict(result.camera.calibration, gcp_file=str(gcps_path))
-    if terrain is not None:
-        from ..report import gcp_ground_checks
-        from ..terrain import load_dem_for_cameras
-
-        # the terrain the GCPs' rays cross: out to 1.5x the farthest GCP
-        reach = 1.5 * float(np.max(np.hypot(*(gcps.xyz[:, :2] - result.camera.center[:2]).T)))
-        view = load_dem_for_cameras(dem_path, result.camera, dem_crs=dem_crs,
-                                    max_distance=reach + 100.0)
-        on_dem = gcp_ground_checks(result, view)
-        record["gcps"] = [dict(entry, landing_m=_num(land), ground_sigma_m=_num(sig))
-                          for entry, land, sig in zip(record["gcps"], *on_dem, strict=True)]
-    click.echo(residual_table(result, on_dem))
+    done = calibrate_from_files(
+        gcps_path, photo=photo, size=image_size or None,
+        init=Camera.load(init_path) if init_path else None, dem=dem_path, dem_crs=dem_crs,
+        crs=crs, gcp_crs=gcp_crs, columns=columns, use_all=use_all, initial=initial,
+        priors=priors, free=free_names, fixed=fix_names, robust=robust,
+        curvature=not no_curvature, loo=not no_loo)
+    click.echo(residual_table(done.result, done.ground))
     if report_path is not None:
-        plot_residuals(result, report_path, photo=photo, overwrite=overwrite)
+        plot_residuals(done.result, report_path, photo=photo, overwrite=overwrite)
         log.info("wrote %s", report_path)
-    with_source = record
-    result.camera.replace(calibration=with_source).save(output)
+    save_camera(output, done.camera, overwrite=overwrite)
     log.info("wrote %s", output)
-
-
-def _num(x) -> float | None:
-    """A JSON-safe float (None for NaN)."""
-    import math
-
-    return float(x) if math.isfinite(float(x)) else None
-
-
-def _image_size(photo, image_size, init_cam):
-    """(W, H) from --photo (read lazily), --image-size, or the --init camera."""
-    from ..errors import InputError
-
-    if photo is not None and image_size:
-        raise InputError("give either --photo or --image-size, not both")
-    if photo is not None:
-        from ..photo import photo_size
-
-        return photo_size(photo)
-    if image_size:
-        if min(image_size) <= 0:
-            raise InputError(f"--image-size must be positive, got {image_size}")
-        return tuple(image_size)
-    if init_cam is not None:
-        return init_cam.image_size
-    raise InputError("give the photo (--photo) or its size (--image-size W H)")

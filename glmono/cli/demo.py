@@ -29,6 +29,24 @@ def command(outdir, verbose, quiet):
     folder = Path(outdir)
     echo = (lambda *a: None) if quiet else click.echo
     scene = make_scene(folder)
-    report = run_workflow(scene, echo=echo)
+    report = run_workflow(scene, run_cli, echo=echo)
     (folder / "report.json").write_text(json.dumps(report, indent=2) + "\n")
     echo(f"report: {folder / 'report.json'}")
+
+
+def run_cli(args: list[str]) -> None:
+    """Run one glmono subcommand in this process, as the shell would (its stdout hidden;
+    warnings and errors still reach stderr)."""
+    import contextlib
+    import io
+
+    from ..errors import GlmonoError
+    from .main import cli
+
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            cli.main([str(a) for a in args], prog_name="glmono", standalone_mode=False)
+    except SystemExit as exc:
+        if exc.code:
+            raise GlmonoError(f"demo step failed: glmono {' '.join(map(str, args))}") \
+                from None

@@ -47,54 +47,23 @@ def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, outp
     or RGB whose colours are the classes) gives one MultiPolygon Z per class: the seen
     ground of the class on a map grid of --res (a clean coverage: shared boundaries,
     holes where hidden), with class, name, colour, cells, planimetric_m2, surface_m2."""
-    import numpy as np
-
-    from ..vectors import monoplot, read_vectors, write_vectors
+    from ..workflow import check_options, load_camera, make_monoplot, open_terrain
     from ._vecio import check_output_path, report
-    from .common import load_camera, load_terrain
 
     check_output_path(output, overwrite)
-    cam = load_camera(camera, no_curvature)
+    check_options(pixel_sigma=pixel_sigma, dem_sigma=dem_sigma, max_distance=max_distance)
+    cam = load_camera(camera, no_curvature=no_curvature)
     if is_label_path(vectors):
         return _monoplot_labels(cam, camera, vectors, dem_path, dem_crs, max_distance,
                                 output, overwrite, classes_path, nodata, res, with_sigma,
                                 quiet)
-    layer = read_vectors(vectors, qgis_y=qgis_y)
-    terrain = load_terrain(dem_path, cam, camera, dem_crs, max_distance)
-    res = monoplot(cam, terrain, layer.geometry, depth_jump=depth_jump)
+    terrain = open_terrain(dem_path, cam, camera_paths=camera, dem_crs=dem_crs,
+                           max_distance=max_distance)
+    layer, res = make_monoplot(output, cam, terrain, vectors, qgis_y=qgis_y,
+                               depth_jump=depth_jump, sigma=with_sigma,
+                               pixel_sigma=pixel_sigma, dem_sigma=dem_sigma,
+                               overwrite=overwrite)
     report(res, "see no terrain", len(layer))
-    keep = np.array([g is not None for g in res.geometry], dtype=bool)
-    out = layer.replace(res.geometry, keep=keep, crs=terrain.crs.to_wkt())
-    if with_sigma:
-        med, top = feature_sigma(cam, terrain, layer.geometry, pixel_sigma, dem_sigma)
-        out = out.with_columns({"sigma_h_med_m": med[keep], "sigma_h_max_m": top[keep]})
-    write_vectors(output, out, overwrite=overwrite)
-
-
-def feature_sigma(camera, terrain, photo_geometries, pixel_sigma, dem_sigma):
-    """Per feature: median and largest expected 1-sigma horizontal ground error (m) over
-    its vertices drawn on the photo (camera covariance, pointing, DEM; see
-    glmono.uncertainty.vertex_sigma). NaN where no vertex sees terrain."""
-    import numpy as np
-    import shapely
-
-    from ..uncertainty import covariance_from_camera, vertex_sigma
-
-    names, _ = covariance_from_camera(camera)
-    cov = "camera" if names else None
-    uv, owner = shapely.get_coordinates(np.asarray(photo_geometries, dtype=object),
-                                        return_index=True)
-    n = len(photo_geometries)
-    sig = vertex_sigma(camera, terrain, uv, covariance=cov, pixel_sigma=pixel_sigma,
-                       dem_sigma=dem_sigma)["sigma_h"] if len(uv) else np.zeros(0)
-    med = np.full(n, np.nan)
-    top = np.full(n, np.nan)
-    for i in range(n):
-        s = sig[owner == i]
-        s = s[np.isfinite(s)]
-        if s.size:
-            med[i], top[i] = np.median(s), s.max()
-    return med, top
 
 
 def is_label_path(path) -> bool:
@@ -121,21 +90,19 @@ def _monoplot_labels(cam, camera_path, labels_path, dem_path, dem_crs, max_dista
 
     from ..errors import InputError
     from ..labels import label_map, label_polygons, read_label_image
-    from ..terrain import check_max_distance
     from ..vectors import write_vectors
-    from .common import load_terrain
+    from ..workflow import check_options, open_terrain
 
     log = logging.getLogger("glmono")
     if with_sigma:
         raise InputError("--sigma: not available for label images (vector input only)")
-    if res is not None and not res > 0:
-        raise InputError(f"--res: the cell size must be a positive number of metres, got {res}")
-    check_max_distance(max_distance)
+    check_options(res=res, max_distance=max_distance)
     labels = read_label_image(labels_path, expected_size=cam.image_size,
                               classes=classes_path, nodata=parse_nodata(nodata))
     if not labels.classes or not labels.codes.any():
         raise InputError(f"{labels_path}: the label image has no labelled pixel")
-    terrain = load_terrain(dem_path, cam, camera_path, dem_crs, max_distance)
+    terrain = open_terrain(dem_path, cam, camera_paths=camera_path, dem_crs=dem_crs,
+                           max_distance=max_distance)
     lmap = label_map(cam, terrain, labels, res=res, max_distance=max_distance)
     layer = label_polygons(lmap, terrain)
     if not len(layer):

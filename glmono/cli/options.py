@@ -9,9 +9,23 @@ import traceback
 
 import click
 
-from ..errors import GlmonoError
+from ..errors import GlmonoError, worded
+from ..workflow import DEFAULT_MEMORY_LIMIT
 
 log = logging.getLogger("glmono")
+
+#: the CLI's words for the library's inputs (GlmonoError.input): its flags
+FLAGS = {
+    "dem_crs": "--dem-crs", "crs": "--crs", "dem": "--dem", "max_distance": "--max-distance",
+    "res": "--res", "bounds": "--bounds", "resampling": "--resampling",
+    "memory_limit": "--memory-limit", "stride": "--stride", "pixel_sigma": "--pixel-sigma",
+    "dem_sigma": "--dem-sigma", "draws": "--draws", "components": "--components",
+    "preview": "--preview", "columns": "--columns", "fixed": "--fix", "free": "--free",
+    "nodata": "--nodata", "token": "--token", "max_upload": "--max-upload",
+    "overwrite": "{message} (--overwrite replaces it)",
+    "initial": "{message} (--position, --pan, --tilt, --roll, --f or --init)",
+    "image_size": "{message} (--photo or --image-size W H)",
+}
 
 
 def verbosity(f):
@@ -44,7 +58,7 @@ def output_options(f):
 
 
 #: default working-memory budget of a run, MiB (--memory-limit)
-DEFAULT_MEMORY_MIB = 4096.0
+DEFAULT_MEMORY_MIB = DEFAULT_MEMORY_LIMIT / 2 ** 20
 
 
 def memory_option(f):
@@ -63,8 +77,8 @@ def memory_bytes(memory_limit_mib: float) -> int:
     from ..errors import InputError
 
     if not (math.isfinite(memory_limit_mib) and memory_limit_mib > 0):
-        raise InputError(f"--memory-limit: must be a positive number of MiB, got "
-                         f"{memory_limit_mib}")
+        raise InputError(f"must be a positive number of MiB, got {memory_limit_mib}",
+                         input="memory_limit")
     return int(memory_limit_mib * 2 ** 20)
 
 
@@ -121,7 +135,7 @@ def handle_errors(f):
         except GlmonoError as exc:
             if verbose:
                 traceback.print_exc()
-            click.echo(f"Error: {exc}", err=True)
+            click.echo(f"Error: {worded(exc, FLAGS)}", err=True)
             sys.exit(1)
         except KeyboardInterrupt as exc:
             click.echo("Terminated." if isinstance(exc, Terminated) else "Interrupted.",

@@ -49,32 +49,21 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
     class indices (nearest sampling, nothing interpolated), the palette as the GeoTIFF's
     colour map, nodata where the camera did not see the ground (glmono.labels).
     """
+    import functools
     import logging
 
     from ..errors import InputError
     from ..io import check_output
-    from ..ortho import tile_size_for, write_ortho
-    from ..photo import open_photo
-    from ..terrain import check_max_distance, dem_extent
-    from .common import load_camera, load_terrain
+    from ..workflow import check_options, load_camera, make_ortho, open_photo_for, open_terrain
 
     log = logging.getLogger("glmono")
     check_output(output, overwrite)
     if quality_path is not None:
         check_output(quality_path, overwrite)
-    if res is not None and not res > 0:
-        raise InputError(f"--res: the cell size must be a positive number of metres, got {res}")
-    check_max_distance(max_distance)
+    check_options(res=res, bounds=bounds or None, dem=dem_path, dem_crs=dem_crs,
+                  max_distance=max_distance)
     budget = memory_bytes(memory_limit)
-    if bounds:
-        left, bottom, right, top = bounds
-        if not (right > left and top > bottom):
-            raise InputError(f"--bounds: need LEFT < RIGHT and BOTTOM < TOP, got {bounds}")
-        _, (dl, db, dr, dt) = dem_extent(dem_path, dem_crs)
-        if right <= dl or left >= dr or top <= db or bottom >= dt:
-            raise InputError(f"{dem_path}: --bounds {left} {bottom} {right} {top} lie outside "
-                             f"the DEM ({dl} {db} {dr} {dt})")
-    cam = load_camera(camera_path, no_curvature)
+    cam = load_camera(camera_path, no_curvature=no_curvature)
     from ..labels import is_palette_image
 
     if is_palette_image(photo_path):
@@ -88,30 +77,25 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
         return _label_ortho(photo_path, cam, camera_path, dem_path, dem_crs, max_distance,
                             budget, output, overwrite, res, bounds, log)
     resampling = resampling or "bilinear"
-    photo = open_photo(photo_path, expected_size=cam.image_size)  # TIFF: by photo tile
-    terrain = load_terrain(dem_path, cam, camera_path, dem_crs, max_distance,
-                           memory_limit=budget)
-
-    def bar(total):
-        return progress(total=total, desc="ortho", quiet=quiet, unit="tile")
-
-    grid = write_ortho(output, photo, cam, terrain, res=res, bounds=bounds or None,
-                       max_distance=max_distance, resampling=resampling,
-                       quality_path=quality_path, cog=cog, overwrite=overwrite,
-                       tile_size=tile_size_for(budget, photo, terrain, resampling),
-                       progress_factory=bar)
+    photo = open_photo_for(photo_path, cam)  # TIFF: by photo tile
+    terrain = open_terrain(dem_path, cam, camera_paths=camera_path, dem_crs=dem_crs,
+                           max_distance=max_distance, memory_limit=budget)
+    grid = make_ortho(output, photo, cam, terrain, res=res, bounds=bounds or None,
+                      max_distance=max_distance, resampling=resampling,
+                      quality=quality_path, cog=cog, overwrite=overwrite,
+                      memory_limit=budget, progress=functools.partial(progress, quiet=quiet))
     log.info("wrote %s: %d x %d cells of %g m", output, grid.width, grid.height, grid.res_x)
 
 
 def _label_ortho(photo_path, cam, camera_path, dem_path, dem_crs, max_distance, budget,
                  output, overwrite, res, bounds, log):
     from ..labels import label_map, read_label_image, write_label_raster
-    from .common import load_terrain
+    from ..workflow import open_terrain
 
     labels = read_label_image(photo_path, expected_size=cam.image_size,
                               unlabelled_zero=False)
-    terrain = load_terrain(dem_path, cam, camera_path, dem_crs, max_distance,
-                           memory_limit=budget)
+    terrain = open_terrain(dem_path, cam, camera_paths=camera_path, dem_crs=dem_crs,
+                           max_distance=max_distance, memory_limit=budget)
     lmap = label_map(cam, terrain, labels, res=res, bounds=bounds or None,
                      max_distance=max_distance)
     write_label_raster(output, lmap, overwrite=overwrite)

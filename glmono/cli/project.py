@@ -33,8 +33,8 @@ def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, outp
     from ..io import check_output
     from ..overlay import draw_overlay
     from ..vectors import project, read_vectors, write_vectors
+    from ..workflow import load_camera, open_terrain
     from ._vecio import check_output_path, report, to_crs
-    from .common import load_camera, load_terrain
 
     check_output_path(output, overwrite)
     if by is not None and photo is None:
@@ -44,11 +44,12 @@ def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, outp
             raise InputError(f"{photo}: photo not found")
         overlay_output = overlay_output or os.path.splitext(output)[0] + ".png"
         check_output(overlay_output, overwrite)
-    cam = load_camera(camera, no_curvature)
+    cam = load_camera(camera, no_curvature=no_curvature)
     layer = read_vectors(vectors)
     if by is not None:
         layer.column(by, vectors)
-    terrain = load_terrain(dem_path, cam, camera, dem_crs, max_distance)
+    terrain = open_terrain(dem_path, cam, camera_paths=camera, dem_crs=dem_crs,
+                           max_distance=max_distance)
     layer = to_crs(layer, terrain.crs, vectors)
     res = project(cam, terrain, layer.geometry)
     report(res, "are not visible from the camera", len(layer))

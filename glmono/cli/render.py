@@ -45,7 +45,7 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, photo, b
     from ..io import atomic_path, check_output
     from ..lookup import compute_lut
     from ..render import draw_gcps, read_drape, synthetic_view
-    from .common import load_camera, load_terrain
+    from ..workflow import load_camera, open_terrain
 
     log = logging.getLogger("glmono")
     check_output(output, overwrite)
@@ -54,13 +54,14 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, photo, b
     if drape_labels and (drape or photo or gcps_path):
         raise InputError("--drape-labels: writes a label image; it cannot be combined with "
                          "--drape, --photo or --gcps")
-    cam = load_camera(camera_path, no_curvature)
+    cam = load_camera(camera_path, no_curvature=no_curvature)
     photo_rgb = None
     if photo is not None:
         from ..photo import read_photo
 
         photo_rgb = read_photo(photo, expected_size=cam.image_size).as_rgb8()
-    terrain = load_terrain(dem_path, cam, camera_path, dem_crs, max_distance)
+    terrain = open_terrain(dem_path, cam, camera_paths=camera_path, dem_crs=dem_crs,
+                           max_distance=max_distance)
     W, H = cam.image_size
     with progress(total=W * H, desc="render", quiet=quiet, unit="px") as bar:
         lut = compute_lut(cam, terrain, progress=bar.update)

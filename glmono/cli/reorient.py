@@ -38,7 +38,7 @@ def command(photo, reference, mask_path, dem_path, dem_crs, output, overwrite, v
 
     from ..io import check_output
     from ..reorient import reorient
-    from .common import load_camera, load_terrain
+    from ..workflow import load_camera, open_terrain
 
     log = logging.getLogger("glmono")
     check_output(output, overwrite)
@@ -46,7 +46,8 @@ def command(photo, reference, mask_path, dem_path, dem_crs, output, overwrite, v
     ref_camera = load_camera(ref_camera_path)
     terrain = None
     if dem_path is not None:
-        terrain = load_terrain(dem_path, ref_camera, ref_camera_path, dem_crs=dem_crs)
+        terrain = open_terrain(dem_path, ref_camera, camera_paths=ref_camera_path,
+                               dem_crs=dem_crs)
     result = reorient(photo, ref_photo, ref_camera, mask=mask_path, terrain=terrain)
     record = dict(result.camera.calibration)
     record["reference"] = {"photo": str(ref_photo), "camera": str(ref_camera_path)}

@@ -28,9 +28,13 @@ NO_TOKEN_WARNING = (
               show_default=True, metavar="MIB",
               help="Largest upload (photo, DEM, raster, vector layer, GCP table) in MiB; "
                    "larger ones get HTTP 413.")
+@click.option("--dem-crs", default=None,
+              help="CRS of a DEM file that carries none (e.g. EPSG:32632); stored in the "
+                   "project.")
 @verbosity
 @handle_errors
-def command(project_dir, port, no_browser, token, no_token, max_upload, verbose, quiet):
+def command(project_dir, port, no_browser, token, no_token, max_upload, dem_crs, verbose,
+            quiet):
     """Serve the project in PROJECT_DIR (default: the current folder) as a web app on
     127.0.0.1:PORT. It prints the URL to open, with a new random token each launch, and
     opens it in the browser (unless --no-browser; if the browser cannot follow the
@@ -76,4 +80,4 @@ def command(project_dir, port, no_browser, token, no_token, max_upload, verbose,
     access = Access(token=None if no_token else (token or new_token()),
                     max_upload=int(max_upload * 2 ** 20))
     run(project_dir, port=port, open_browser=not no_browser, access=access,
-        echo=lambda m: click.echo(m, err=True))
+        echo=lambda m: click.echo(m, err=True), dem_crs=dem_crs)

@@ -23,15 +23,15 @@ def command(camera_a, camera_b, vectors, dem_path, dem_crs, no_curvature, max_di
     import numpy as np
 
     from ..vectors import monoplot, project, read_vectors, write_vectors
+    from ..workflow import load_camera, open_terrain
     from ._vecio import check_output_path, report
-    from .common import load_camera, load_terrain
 
     check_output_path(output, overwrite)
-    cam_a = load_camera(camera_a, no_curvature)
-    cam_b = load_camera(camera_b, no_curvature)
+    cam_a = load_camera(camera_a, no_curvature=no_curvature)
+    cam_b = load_camera(camera_b, no_curvature=no_curvature)
     layer = read_vectors(vectors, qgis_y=qgis_y)
-    terrain = load_terrain(dem_path, [cam_a, cam_b], [camera_a, camera_b], dem_crs,
-                           max_distance)
+    terrain = open_terrain(dem_path, [cam_a, cam_b], camera_paths=[camera_a, camera_b],
+                           dem_crs=dem_crs, max_distance=max_distance)
     ground = monoplot(cam_a, terrain, layer.geometry)
     report(ground, "see no terrain in photo A", len(layer))
     res = project(cam_b, terrain, ground.geometry)

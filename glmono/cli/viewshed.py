@@ -22,21 +22,20 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, 
 
     1 = seen inside the photo frame, 0 = not seen, 255 = no DEM (nodata).
     """
+    import functools
     import logging
 
     from ..io import check_output
-    from ..terrain import check_max_distance
-    from ..viewshed import write_viewshed
-    from .common import load_camera, load_terrain
+    from ..workflow import check_options, load_camera, make_viewshed, open_terrain
 
     log = logging.getLogger("glmono")
     check_output(output, overwrite)
-    check_max_distance(max_distance)
+    check_options(max_distance=max_distance)
     paths = [camera_path, *others]
-    cams = [load_camera(p, no_curvature) for p in paths]
-    terrains = [load_terrain(dem_path, c, p, dem_crs, max_distance)
-                for c, p in zip(cams, paths, strict=True)]
-    with progress(total=len(cams), desc="viewshed", quiet=quiet, unit="camera") as bar:
-        out = write_viewshed(output, cams, dem_path, dem_crs, max_distance, overwrite,
-                             progress=bar.update, terrains=terrains)
+    cams = [load_camera(p, no_curvature=no_curvature) for p in paths]
+    terrains = [open_terrain(dem_path, c, camera_paths=p, dem_crs=dem_crs,
+                             max_distance=max_distance) for c, p in zip(cams, paths, strict=True)]
+    out = make_viewshed(output, cams, dem_path, dem_crs=dem_crs, max_distance=max_distance,
+                        overwrite=overwrite, terrains=terrains,
+                        progress=functools.partial(progress, quiet=quiet))
     log.info("wrote %s: %d cells seen", output, int((out == 1).sum()))

@@ -119,7 +119,8 @@ class Scene(GLResources):
             from ..errors import DemError
 
             raise DemError(f"{terrain.source}: the DEM window of {cols}x{rows} cells exceeds "
-                           f"{MAX_TILE} cells a side; use --max-distance or a coarser DEM")
+                           f"{MAX_TILE} cells a side; limit the distance or use a coarser DEM",
+                           input="max_distance")
         if origin is None:
             xs, ys = terrain.cell_centres()
             origin = np.array([xs.mean(), ys.mean(), float(np.nanmedian(terrain.heights))])

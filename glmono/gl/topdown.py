@@ -316,8 +316,8 @@ class TopDownPass(GLResources):
                  resampling: str = "bilinear", max_distance: float | None = None,
                  quality: bool = False):
         if resampling not in RESAMPLING:
-            raise InputError(f"--resampling: unknown method {resampling!r} "
-                             f"(choose {', '.join(RESAMPLING)})")
+            raise InputError(f"unknown resampling method {resampling!r} "
+                             f"(choose {', '.join(RESAMPLING)})", input="resampling")
         ctx = scene.ctx
         self.ctx, self.scene, self.camera, self.depth = ctx, scene, camera, depth
         self.quality = quality

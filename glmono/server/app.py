@@ -26,10 +26,11 @@ from starlette.background import BackgroundTask
 from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from ..errors import GlmonoError, InputError
+from ..errors import GlmonoError, InputError, worded
 from ..io import atomic_path
 from .project import (
     CACHE,
+    FIELDS,
     PHOTO_EXTENSIONS,
     Project,
     geometry_from_json,
@@ -98,13 +99,14 @@ def _temporary_download(write, name: str, media: str) -> FileResponse:
                         background=BackgroundTask(shutil.rmtree, d, ignore_errors=True))
 
 
-def create_app(project_dir, access: Access | None = None) -> FastAPI:
+def create_app(project_dir, access: Access | None = None, dem_crs=None) -> FastAPI:
     """The app for one project folder (created if missing), guarded by ``access`` (by
-    default a fresh random token, in ``app.state.access``)."""
+    default a fresh random token, in ``app.state.access``); dem_crs : the CRS of a DEM
+    file that carries none (stored in the project)."""
     access = access if access is not None else Access()
     folder = Path(project_dir)
     folder.mkdir(parents=True, exist_ok=True)
-    project = Project(folder)
+    project = Project(folder, dem_crs=dem_crs)
 
     @contextlib.asynccontextmanager
     async def lifespan(app):
@@ -120,7 +122,7 @@ def create_app(project_dir, access: Access | None = None) -> FastAPI:
     # ------------------------------------------------------------------ errors
     @app.exception_handler(GlmonoError)
     async def glmono_error(request: Request, exc: GlmonoError):
-        return _json_error(400, str(exc))
+        return _json_error(400, worded(exc, FIELDS))
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError):
@@ -165,7 +167,8 @@ def create_app(project_dir, access: Access | None = None) -> FastAPI:
             info = project.pyramid("photo").info()
             photo = dict(info, name=project.config["photo"])
         return {"folder": str(project.folder), "name": project.folder.name,
-                "photo": photo, "dem": project.dem_info(), "gcps": project.gcps,
+                "photo": photo, "dem": project.dem_info(), "dem_error": project.dem_error(),
+                "gcps": project.gcps,
                 "next_gcp_id": project.next_gcp_id(),
                 "camera": project.camera.to_dict() if project.camera else None,
                 "calibration": project.camera_summary(),
@@ -202,12 +205,8 @@ def create_app(project_dir, access: Access | None = None) -> FastAPI:
             project.set_dem(dest, (dem_crs or "").strip() or None)
         except GlmonoError as exc:
             dest.unlink(missing_ok=True)
-            msg = str(exc).replace(str(dest), dest.name)
-            if not dem_crs:  # the CLI's option is the form's CRS field here
-                msg = msg.replace("give it with --dem-crs (e.g. --dem-crs EPSG:32632)",
-                                  "enter it in the DEM CRS field (e.g. EPSG:32632) and "
-                                  "upload the DEM again")
-            raise type(exc)(msg) from None
+            exc.args = (str(exc).replace(str(dest), dest.name),)
+            raise
         return state()
 
     # ------------------------------------------------------------------ tiles
@@ -437,13 +436,7 @@ def create_app(project_dir, access: Access | None = None) -> FastAPI:
 
     @app.get("/api/export/viewshed.tif")
     def export_viewshed():
-        from ..viewshed import write_viewshed
-
-        cam = project.require_camera()
-        return _temporary_download(
-            lambda out: project.gl(write_viewshed, out, [cam], project.dem_path,
-                                   dem_crs=project.config.get("dem_crs"), overwrite=True),
-            "viewshed.tif", "image/tiff")
+        return _temporary_download(project.write_viewshed, "viewshed.tif", "image/tiff")
 
     @app.get("/api/export/camera.json")
     def export_camera():

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import GcpError, InputError
+from ..errors import DemError, GcpError, InputError, worded
 from ..io import atomic_path
 
 log = logging.getLogger("glmono")
@@ -49,6 +49,12 @@ PHOTO_EXTENSIONS = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".webp")
 #: LUTs and synthetic views are computed on a camera sampled down to about this many
 #: pixels (a 300 MP scan would need 10 GB for a full LUT); below it, on the full camera
 WORK_PIXELS = 4_000_000
+#: the web app's words for the library's inputs (GlmonoError.input): its controls
+FIELDS = {
+    "dem_crs": "{message}: enter it in the Project dialog's DEM CRS field (the CRS box "
+               "next to DEM…) and upload the DEM again",
+    "overwrite": "{message}",
+}
 GEOMETRY_TYPES = ("Point", "LineString", "Polygon", "MultiPoint", "MultiLineString",
                   "MultiPolygon")
 
@@ -91,13 +97,18 @@ def geometry_to_json(g):
 class Project:
     """The state of one project folder (see the module docstring)."""
 
-    def __init__(self, folder):
+    def __init__(self, folder, dem_crs=None):
+        """dem_crs : the CRS of a DEM file that carries none (``glmono serve --dem-crs``);
+        given, it is stored in project.json."""
         self.folder = Path(folder).resolve()
         if not self.folder.is_dir():
             raise InputError(f"{folder}: project folder does not exist")
         self._executor = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="gl")
         self.lock = threading.RLock()
         self.config = self._load_config()
+        if dem_crs and dem_crs != self.config.get("dem_crs"):
+            self.config["dem_crs"] = dem_crs
+            self.save_config()
         self.gcps: list[dict] = self._load_gcps()
         self.camera = self._load_camera()
         self.features = {"photo": self._load_layer("photo"), "map": self._load_layer("map")}
@@ -264,8 +275,30 @@ class Project:
             self._scene.release()
             self._scene = None
 
-    def dem_info(self) -> dict | None:
+    def dem_error(self) -> str | None:
+        """Why the project's DEM cannot be used, in the web app's words (None when it
+        can, or when there is none): the page still shows the photo."""
         if self.dem_path is None:
+            return None
+        try:
+            self.terrain()
+        except DemError as exc:
+            return worded(exc, FIELDS).replace(str(self.dem_path), self.config["dem"])
+        return None
+
+    def camera_terrain(self, cam=None, memory_limit=None):
+        """The DEM window the camera sees, as every front end reads it
+        (workflow.open_terrain; rejects a camera under the terrain)."""
+        from ..workflow import open_terrain
+
+        cam = cam or self.require_camera()
+        if self.dem_path is None:
+            raise InputError("the project has no DEM yet: add one")
+        return open_terrain(self.dem_path, cam, camera_paths=CAMERA_FILE,
+                            dem_crs=self.config.get("dem_crs"), memory_limit=memory_limit)
+
+    def dem_info(self) -> dict | None:
+        if self.dem_path is None or self.dem_error() is not None:
             return None
         t = self.terrain()
         return {"path": self.config.get("dem"), "crs": t.crs.to_string(),
@@ -314,13 +347,22 @@ class Project:
         return out
 
     def write_ortho(self, path: Path) -> None:
-        from ..ortho import write_ortho
-        from ..photo import read_photo
+        """The orthophoto with the CLI's defaults (workflow.make_ortho)."""
+        from ..workflow import DEFAULT_MEMORY_LIMIT, make_ortho
 
         cam = self.require_camera()
-        photo = read_photo(self.require_photo(), expected_size=cam.image_size)
-        terrain = self.terrain()
-        self.gl(write_ortho, path, photo, cam, terrain, overwrite=True)
+        photo = self.require_photo()
+        terrain = self.camera_terrain(cam, memory_limit=DEFAULT_MEMORY_LIMIT)
+        self.gl(make_ortho, path, photo, cam, terrain, overwrite=True)
+
+    def write_viewshed(self, path: Path) -> None:
+        """The camera's viewshed on the DEM grid (workflow.make_viewshed)."""
+        from ..workflow import make_viewshed
+
+        cam = self.require_camera()
+        terrain = self.camera_terrain(cam)
+        self.gl(make_viewshed, path, [cam], self.dem_path, dem_crs=self.config.get("dem_crs"),
+                overwrite=True, terrains=[terrain])
 
     def _base_file(self, name: str) -> Path:
         for layer in self.config["base_layers"]:
@@ -407,7 +449,7 @@ class Project:
 
     def map_layers(self) -> list[dict]:
         out = []
-        if self.dem_path is None:
+        if self.dem_path is None or self.dem_error() is not None:
             return out
         out.append(dict(self.map_layer_info("hillshade"), name="Hillshade (DEM)"))
         for b in self.config["base_layers"]:
@@ -567,17 +609,16 @@ class Project:
         return self.camera
 
     def calibrate(self, robust: bool = False, free=None) -> dict:
-        from ..calibrate import calibrate
+        from ..workflow import calibrate_from_files
 
         if len(self.gcps) == 0:
             raise GcpError("no GCPs yet: click a point on the photo, then its place on "
                            "the map")
         terrain = self.terrain()
-        table = self.gcp_table()
-        result = calibrate(table, self.photo_size, terrain=terrain, robust=robust,
-                           free=free or None, crs=terrain.crs.to_string(), loo=True)
-        cam = result.camera.replace(calibration=dict(result.camera.calibration,
-                                                     gcp_file=GCP_FILE))
+        done = calibrate_from_files(self.gcp_table(), size=self.photo_size, terrain=terrain,
+                                    robust=robust, free=free or None, loo=True,
+                                    ground_checks=False, gcp_file=GCP_FILE)
+        result, cam = done.result, done.camera
         with self.lock:
             cam.save(self.folder / CAMERA_FILE)
             self.camera = cam

@@ -69,10 +69,11 @@ class Access:
 
     def __post_init__(self):
         if self.token is not None and len(self.token) < 8:
-            raise InputError("--token: at least 8 characters (better: leave it out and "
-                             "use the random one glmono serve prints)")
+            raise InputError("the token needs at least 8 characters (better: leave it out "
+                             "and use the random one glmono serve prints)", input="token")
         if self.max_upload < 1:
-            raise InputError("--max-upload: a positive size")
+            raise InputError("the largest upload must be a positive size",
+                             input="max_upload")
 
 
 def cookie_name(port: int) -> str:

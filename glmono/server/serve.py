@@ -21,9 +21,10 @@ HOST = "127.0.0.1"
 
 
 def make_server(project_dir, port: int = 8765, log_level: str = "warning",
-                access: Access | None = None):
+                access: Access | None = None, dem_crs=None):
     """A uvicorn.Server for the project, bound to 127.0.0.1:port (port 0 = any free),
-    guarded by ``access`` (default: a fresh random token, ``server.config.app.state``).
+    guarded by ``access`` (default: a fresh random token, ``server.config.app.state``);
+    dem_crs : the CRS of a DEM file that carries none.
 
     uvicorn's access log stays off: it would print every request's query string, the
     token of the printed URL included."""
@@ -31,7 +32,7 @@ def make_server(project_dir, port: int = 8765, log_level: str = "warning",
 
     from .app import create_app
 
-    app = create_app(project_dir, access)
+    app = create_app(project_dir, access, dem_crs=dem_crs)
     config = uvicorn.Config(app, host=HOST, port=port, log_level=log_level,
                             access_log=False, lifespan="on")
     return uvicorn.Server(config)
@@ -78,10 +79,10 @@ def open_in_browser(url: str) -> None:
 
 
 def run(project_dir, port: int = 8765, open_browser: bool = True, echo=print,
-        access: Access | None = None) -> None:
+        access: Access | None = None, dem_crs=None) -> None:
     """Serve until Ctrl-C; prints the URL (with its token) and opens it in the default
-    browser unless told not to."""
-    server = make_server(project_dir, port, access=access)
+    browser unless told not to. dem_crs : the CRS of a DEM file that carries none."""
+    server = make_server(project_dir, port, access=access, dem_crs=dem_crs)
 
     def announce():
         import time

@@ -102,6 +102,9 @@ async function load() {
     const [l, b, r, t] = p.dem.bounds;
     mapView.fit(l, b, r, t);
     $("map-info").textContent = `${p.dem.crs}`;
+  } else if (p.dem_error) {
+    $("map-info").textContent = "the DEM cannot be used: Project → DEM…";
+    banner(p.dem_error);
   } else {
     $("map-info").textContent = "no DEM: Project → DEM…";
   }

@@ -1,0 +1,514 @@
+"""The workflow every front end runs: the CLI, ``glmono batch``, ``glmono serve`` and the demo.
+
+A front end only translates its inputs (flags, manifest cells, form fields) into the
+calls below and presents what they return; the steps themselves are written once here:
+
+* :func:`load_camera`, :func:`open_terrain`: a camera file and the DEM window it needs
+  (the level of detail and memory budget, the check against a camera under the terrain);
+* :func:`check_options`: the one validation of the product options (cell size, bounds,
+  stride, sigmas, distance, memory budget);
+* :func:`calibrate_from_files`: read the GCP table, transform it, fill its heights from
+  the DEM, calibrate, check the GCPs on the ground and stamp the camera;
+* :func:`make_ortho`, :func:`make_lut`, :func:`make_viewshed`, :func:`make_error_map`,
+  :func:`make_monoplot`: compute a product and write its file(s).
+
+Errors carry the input they are about (:attr:`glmono.errors.GlmonoError.input`, the
+keyword names used here); each front end words them (:func:`glmono.errors.worded`).
+
+Progress: ``progress`` is a bar factory, ``progress(total=..., desc=..., unit=...)``
+returning a context manager whose ``update(n)`` advances it (a tqdm is one); None runs
+silently.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import Camera
+from .errors import CameraError, InputError
+
+log = logging.getLogger("glmono")
+
+#: default working-memory budget of a product, bytes (photo and DEM textures, render
+#: targets, read-back buffers); larger work is tiled, or the DEM decimated (LOD)
+DEFAULT_MEMORY_LIMIT = 4096 * 2 ** 20
+#: the bands an error map can split into per source
+ERROR_SOURCES = ("camera", "pixel", "dem")
+
+
+class _NoBar:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def update(self, n=1):
+        pass
+
+
+def _bar(progress, total=None, desc="", unit="it"):
+    return _NoBar() if progress is None else progress(total=total, desc=desc, unit=unit)
+
+
+# ------------------------------------------------------------------------ inputs
+
+def load_camera(path, *, no_curvature: bool = False) -> Camera:
+    """Camera.load; ``no_curvature`` turns Earth curvature and refraction off for this run
+    (with a warning when the camera had them on)."""
+    cam = Camera.load(path)
+    if no_curvature and cam.curvature:
+        how = "was calibrated" if cam.calibration else "is set"
+        log.warning("%s: the camera %s with Earth curvature on; curvature is turned off "
+                    "for this run", path, how)
+        cam = cam.replace(curvature=False)
+    return cam
+
+
+def check_under_terrain(terrain, cameras, camera_paths=None, dem=None) -> None:
+    """Each camera checked against the surface at its position (terrain.check_camera_ground:
+    a warning with the numbers when it stands under it or within its uncertainty,
+    CameraError when it is far under)."""
+    from .terrain import check_camera_ground
+
+    cameras = _as_list(cameras)
+    paths = _as_list(camera_paths) if camera_paths is not None else ["camera"] * len(cameras)
+    for camera, path in zip(cameras, paths, strict=True):
+        check_camera_ground(terrain, camera, path, dem)
+
+
+def open_terrain(dem, cameras, *, camera_paths=None, dem_crs=None, max_distance=None,
+                 memory_limit: int | None = None, lod: bool | None = None):
+    """The DEM window that the camera(s) see, each camera checked against the surface
+    (:func:`check_under_terrain`).
+
+    cameras : a Camera or a list; camera_paths : their files, for messages.
+    memory_limit : bytes; given, the window is read at a level of detail
+    (terrain.load_dem_for_cameras: decimated where that moves no surface point by more
+    than terrain.LOD_BOUND_PX in the photo, and as much as the budget needs). lod : force
+    (True) or refuse (False) the level of detail; None = on with a memory_limit.
+    """
+    from .terrain import load_dem_for_cameras
+
+    cameras = _as_list(cameras)
+    terrain = load_dem_for_cameras(dem, cameras, dem_crs=dem_crs, max_distance=max_distance,
+                                   lod=memory_limit is not None if lod is None else lod,
+                                   memory_limit=memory_limit)
+    check_under_terrain(terrain, cameras, camera_paths, dem)
+    return terrain
+
+
+def image_size(*, photo=None, size=None, camera: Camera | None = None) -> tuple[int, int]:
+    """(W, H) from the photo file (its header only), a given size, or a camera's."""
+    if photo is not None and size:
+        raise InputError("give either the photo or the image size, not both",
+                         input="image_size")
+    if photo is not None:
+        from .photo import photo_size
+
+        return photo_size(photo)
+    if size:
+        if min(size) <= 0:
+            raise InputError(f"the image size must be positive, got {tuple(size)}",
+                             input="image_size")
+        return tuple(int(s) for s in size)
+    if camera is not None:
+        return camera.image_size
+    raise InputError("give the photo or its size", input="image_size")
+
+
+def parse_components(text) -> tuple[str, ...]:
+    """Error-map sources from "all", a comma list or a sequence; () for None."""
+    if text is None or text is False or (not isinstance(text, str) and not len(text)):
+        return ()
+    if text is True or text == "all":
+        return ERROR_SOURCES
+    parts = text.split(",") if isinstance(text, str) else list(text)
+    sources = tuple(c.strip() for c in parts if c.strip())
+    bad = [c for c in sources if c not in ERROR_SOURCES]
+    if bad or not sources:
+        raise InputError(f"unknown error source(s) {bad or text!r}; choose from "
+                         f"{','.join(ERROR_SOURCES)}", input="components")
+    return sources
+
+
+def check_options(*, res=None, bounds=None, dem=None, dem_crs=None, max_distance=None,
+                  stride=None, pixel_sigma=None, dem_sigma=None, draws=None,
+                  memory_limit=None) -> None:
+    """The one validation of product options (InputError naming the input); None = not
+    given. res : cell size (m); bounds : (left, bottom, right, top) in the DEM's CRS,
+    checked against the DEM's extent when ``dem`` is given; stride : pixels (>= 1);
+    pixel_sigma : px, dem_sigma : m (>= 0); draws : Monte Carlo draws (>= 2);
+    memory_limit : bytes (> 0)."""
+    from .terrain import check_max_distance, dem_extent
+
+    if res is not None and not (_finite(res) and res > 0):
+        raise InputError(f"the cell size must be a positive number of metres, got {res}",
+                         input="res")
+    check_max_distance(max_distance)
+    if stride is not None and not (isinstance(stride, (int, np.integer)) and stride >= 1):
+        raise InputError(f"the stride must be a positive integer, got {stride}",
+                         input="stride")
+    for name, value in (("pixel_sigma", pixel_sigma), ("dem_sigma", dem_sigma)):
+        if value is not None and not (_finite(value) and value >= 0):
+            raise InputError(f"the {name.replace('_', ' ')} must be >= 0, got {value}",
+                             input=name)
+    if draws is not None and not draws >= 2:
+        raise InputError(f"the number of draws must be at least 2, got {draws}",
+                         input="draws")
+    if memory_limit is not None and not (_finite(memory_limit) and memory_limit > 0):
+        raise InputError(f"the memory limit must be a positive number, got {memory_limit}",
+                         input="memory_limit")
+    if bounds:
+        left, bottom, right, top = bounds
+        if not (right > left and top > bottom):
+            raise InputError(f"the bounds need left < right and bottom < top, got "
+                             f"{tuple(bounds)}", input="bounds")
+        if dem is not None:
+            _, (dl, db, dr, dt) = dem_extent(dem, dem_crs)
+            if right <= dl or left >= dr or top <= db or bottom >= dt:
+                raise InputError(f"{dem}: the bounds {left} {bottom} {right} {top} lie "
+                                 f"outside the DEM ({dl} {db} {dr} {dt})", input="bounds")
+
+
+# ------------------------------------------------------------------- calibration
+
+@dataclass(frozen=True)
+class Calibrated:
+    """What :func:`calibrate_from_files` returns.
+
+    result : the CalibrationResult; camera : the fitted camera stamped with its GCP file
+    (and, with a DEM, each GCP's landing_m and ground_sigma_m in calibration.gcps);
+    ground : (landing_m, sigma_m) per GCP (report.gcp_ground_checks) or None.
+    """
+
+    result: object
+    camera: Camera
+    ground: tuple | None
+
+
+def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
+                         terrain=None, crs=None, gcp_crs=None, columns=None,
+                         use_all: bool = False, init: Camera | None = None, initial=None,
+                         priors=None, free=None, fixed=None, robust: bool = False,
+                         curvature: bool = True, loo: bool = True,
+                         ground_checks: bool = True, gcp_file=None) -> Calibrated:
+    """Read, transform, fill heights, calibrate, stamp: the calibration of every front end.
+
+    gcps : a GCP file (CSV/GeoJSON, ``columns`` maps its names) or a GcpTable.
+    photo / size / init : where the image size comes from (:func:`image_size`).
+    dem, dem_crs : heights for GCPs without z and the check against cameras under the
+    terrain, sampled without reading a large DEM whole (terrain.DemSampler); or
+    ``terrain`` when already loaded. crs : the camera's world CRS (default: the DEM's,
+    else init's). gcp_crs : the CRS of the GCPs' world coordinates (transformed).
+    initial : {name: value} starting values over init's; priors : {name: (value, sigma)}.
+    ground_checks : with a DEM, where each GCP's measured ray lands (needs GL).
+    gcp_file : the name stamped in calibration.gcp_file (default: the GCP file's path).
+    """
+    from .calibrate import calibrate
+    from .camera import PARAMETER_NAMES
+    from .gcps import GcpTable, fill_heights, read_gcps, transform_gcps
+
+    W, H = image_size(photo=photo, size=size, camera=init)
+    if terrain is None and dem is not None:
+        from .terrain import DemSampler
+
+        terrain = DemSampler(dem, dem_crs=dem_crs, crs=crs)
+    target = terrain.crs.to_string() if terrain is not None else crs
+    if target is None and init is not None:
+        target = init.crs
+    table = gcps if isinstance(gcps, GcpTable) else read_gcps(gcps, columns)
+    if gcp_crs is not None:
+        if target is None:
+            raise InputError(f"{table.source}: the GCPs' CRS needs a target CRS (a DEM or "
+                             "the camera's CRS)", input="crs")
+        table = transform_gcps(table, gcp_crs, target)
+    table = fill_heights(table, terrain)
+    if use_all:
+        table = table.with_use(np.ones(len(table), bool))
+    start: dict = {}
+    if init is not None:
+        start.update(zip(PARAMETER_NAMES, init.to_vector().tolist(), strict=True))
+    start.update(initial or {})
+    result = calibrate(table, (W, H), free=free, fixed=fixed, initial=start,
+                       priors=priors or {}, robust=robust, terrain=terrain,
+                       curvature=curvature, crs=target, loo=loo)
+    source = str(gcps) if gcp_file is None and not isinstance(gcps, GcpTable) else gcp_file
+    record = dict(result.camera.calibration, gcp_file=str(source or table.source))
+    ground = None
+    if ground_checks and dem is not None:
+        from .report import gcp_ground_checks
+        from .terrain import load_dem_for_cameras
+
+        # the terrain the GCPs' rays cross: out to 1.5x the farthest GCP
+        reach = 1.5 * float(np.max(np.hypot(*(table.xyz[:, :2]
+                                              - result.camera.center[:2]).T)))
+        view = load_dem_for_cameras(dem, result.camera, dem_crs=dem_crs,
+                                    max_distance=reach + 100.0)
+        ground = gcp_ground_checks(result, view)
+        record["gcps"] = [dict(entry, landing_m=_json_num(land), ground_sigma_m=_json_num(s))
+                          for entry, land, s in zip(record["gcps"], *ground, strict=True)]
+    return Calibrated(result, result.camera.replace(calibration=record), ground)
+
+
+def save_camera(path, camera: Camera, *, overwrite: bool = False) -> None:
+    """Write camera.json atomically (InputError when it exists and not ``overwrite``)."""
+    from .io import check_output
+
+    check_output(path, overwrite)
+    camera.save(path)
+
+
+# ----------------------------------------------------------------------- products
+
+def open_photo_for(photo, camera: Camera):
+    """A photo path (or an open Photo/PhotoFile, returned as is) checked against the
+    camera's image size; a TIFF is opened by tile (photo.open_photo)."""
+    from .photo import open_photo
+
+    if isinstance(photo, (str, os.PathLike)):
+        return open_photo(photo, expected_size=camera.image_size)
+    return photo
+
+
+def make_ortho(output, photo, camera: Camera, terrain, *, res=None, bounds=None,
+               max_distance=None, resampling: str = "bilinear", quality=None,
+               cog: bool = False, overwrite: bool = False,
+               memory_limit: int = DEFAULT_MEMORY_LIMIT, grid=None, scene=None,
+               source=None, progress=None):
+    """Orthophoto of ``photo`` (path or Photo) into ``output`` (and ``quality``, a path);
+    the terrain as :func:`open_terrain` read it. Returns the OutputGrid."""
+    from .ortho import tile_size_for, write_ortho
+
+    check_options(res=res, bounds=bounds, max_distance=max_distance,
+                  memory_limit=memory_limit)
+    photo = open_photo_for(photo, camera)
+
+    def bars(total):
+        return _bar(progress, total, "ortho", "tile")
+
+    return write_ortho(output, photo, camera, terrain, res=res, bounds=bounds or None,
+                       max_distance=max_distance, resampling=resampling,
+                       quality_path=quality, cog=cog, overwrite=overwrite,
+                       tile_size=tile_size_for(memory_limit, photo, terrain, resampling),
+                       progress_factory=bars if progress is not None else None,
+                       grid=grid, scene=scene, source=source)
+
+
+def lut_summary(lut, cam) -> dict:
+    """hit/pixels and the distance range (m) of a LUT's hits, the range sampled on
+    every 4th pixel each way: cheap next to the LUT itself."""
+    hit = np.isfinite(lut.data[..., 3])
+    stats = dict(hit=int(hit.sum()), pixels=hit.size)
+    sample = lut.data[::4, ::4]
+    seen = np.isfinite(sample[..., 3])
+    if seen.any():
+        d = np.linalg.norm(sample[seen][:, :3] - cam.center, axis=1)
+        stats.update(dmin=float(d.min()), dmax=float(d.max()))
+    elif stats["hit"]:
+        d = np.linalg.norm(lut.xyz[hit] - cam.center, axis=1)
+        stats.update(dmin=float(d.min()), dmax=float(d.max()))
+    return stats
+
+
+def check_lut_output(output, camera: Camera, *, memory_limit: int = DEFAULT_MEMORY_LIMIT,
+                     overwrite: bool = False) -> bool:
+    """InputError unless ``output`` can take the camera's LUT; True when the LUT fits in
+    a quarter of ``memory_limit`` (else it is streamed, which only a TIFF can be)."""
+    from .io import check_output
+    from .lookup import LUT_BYTES_PER_PIXEL
+
+    check_output(output, overwrite)
+    check_options(memory_limit=memory_limit)
+    if not str(output).lower().endswith((".tif", ".tiff", ".npz")):
+        raise InputError(f"{output}: the LUT must be written as .tif, .tiff or .npz",
+                         input="output")
+    W, H = camera.image_size
+    in_memory = W * H * LUT_BYTES_PER_PIXEL <= memory_limit // 4
+    if not in_memory and str(output).lower().endswith(".npz"):
+        raise InputError(f"{output}: a {W}x{H} LUT needs "
+                         f"{W * H * LUT_BYTES_PER_PIXEL / 2**30:.1f} GiB in memory for .npz, "
+                         "more than a quarter of the memory limit; write a .tif (streamed) "
+                         "or raise the limit", input="memory_limit")
+    return in_memory
+
+
+def make_lut(output, camera: Camera, terrain, *, overwrite: bool = False,
+             memory_limit: int = DEFAULT_MEMORY_LIMIT, scene=None, progress=None) -> dict:
+    """The per-pixel lookup table into ``output`` (.tif/.tiff or .npz); one larger than a
+    quarter of ``memory_limit`` is computed and written block by block (TIFF only).
+    Returns :func:`lut_summary`'s statistics."""
+    from .lookup import compute_lut, lut_tile_for, write_lut, write_lut_blocks
+
+    in_memory = check_lut_output(output, camera, memory_limit=memory_limit,
+                                 overwrite=overwrite)
+    W, H = camera.image_size
+    tile = lut_tile_for(memory_limit)
+    with _bar(progress, W * H, "lut", "px") as bar:
+        if in_memory:
+            lut = compute_lut(camera, terrain, progress=bar.update, tile=tile, scene=scene)
+            stats = lut_summary(lut, camera)
+        else:
+            log.info("%d x %d LUT written block by block (tiles of %d px)", W, H, tile)
+            stats = write_lut_blocks(camera, terrain, output, overwrite=overwrite, tile=tile,
+                                     progress=bar.update)
+    if in_memory:
+        write_lut(lut, output, overwrite=overwrite)
+    return stats
+
+
+def make_viewshed(output, cameras, dem, *, dem_crs=None, max_distance=None,
+                  overwrite: bool = False, terrains=None, scenes=None, progress=None):
+    """The (shared) viewshed of ``cameras`` on the DEM's grid into ``output``; returns
+    the uint8 array (viewshed.write_viewshed). terrains / scenes : the cameras' DEM
+    windows (:func:`open_terrain`) or their GL scenes, when already made."""
+    from .viewshed import write_viewshed
+
+    cameras = _as_list(cameras)
+    check_options(max_distance=max_distance)
+    with _bar(progress, len(cameras), "viewshed", "camera") as bar:
+        return write_viewshed(output, cameras, dem, dem_crs, max_distance, overwrite,
+                              progress=bar.update, terrains=terrains, scenes=scenes)
+
+
+def check_error_map_output(output, preview=None, *, overwrite: bool = False) -> None:
+    """InputError unless ``output`` (.tif/.tiff) and ``preview`` (.png or None) can be
+    written."""
+    from .io import check_output
+
+    check_output(output, overwrite)
+    if not str(output).lower().endswith((".tif", ".tiff")):
+        raise InputError(f"{output}: the error map must be written as .tif or .tiff",
+                         input="output")
+    if preview is not None:
+        check_output(preview, overwrite)
+        if not str(preview).lower().endswith(".png"):
+            raise InputError(f"{preview}: the preview must be a .png file", input="preview")
+
+
+def make_error_map(output, camera: Camera, terrain, *, pixel_sigma: float = 1.0,
+                   dem_sigma: float = 0.5, stride: int = 4, components=(),
+                   method: str = "linear", check: bool = True, draws: int = 200,
+                   ortho_grid: bool = False, preview=None, overwrite: bool = False,
+                   require_seen: bool = False, scene=None, progress=None):
+    """The per-pixel ground uncertainty map (uncertainty.error_map) into ``output``
+    (.tif: photo geometry, or on the DEM grid with ``ortho_grid``), and a PNG ``preview``
+    of sigma_h. components : sources to add bands for (:func:`parse_components`).
+    require_seen : InputError (nothing written) when no pixel sees the terrain, else a
+    warning and an all-NaN map. Returns the ErrorMap."""
+    from .errormap import write_error_map, write_error_map_ortho, write_error_preview
+    from .uncertainty import covariance_from_camera, error_map
+
+    check_error_map_output(output, preview, overwrite=overwrite)
+    check_options(stride=stride, pixel_sigma=pixel_sigma, dem_sigma=dem_sigma,
+                  draws=draws)
+    sources = parse_components(components)
+    names, _ = covariance_from_camera(camera)
+    if not names:
+        if sources and set(sources) <= {"camera"}:
+            raise CameraError("the camera has no calibration covariance "
+                              "(calibration.covariance); its error component needs one",
+                              input="components")
+        log.warning("no calibration covariance in the camera: its component of the "
+                    "error is zero (calibrate it to get one)")
+    with _scene_of(terrain, camera, scene) as sc:
+        with _bar(progress, None, "error", "px") as bar:
+            emap = error_map(camera, terrain, pixel_sigma=pixel_sigma, dem_sigma=dem_sigma,
+                             stride=stride, components=sources or False, scene=sc,
+                             progress=bar.update, method=method, check=check, draws=draws)
+        if not emap.hit.any():
+            what = (f"no pixel of the photo sees the terrain of {terrain.source} (sky, or "
+                    "the DEM is out of view")
+            if require_seen:
+                raise InputError(what + ": check the camera and the DEM's CRS)",
+                                 input="camera")
+            log.warning("%s): the error map is empty (all NaN)", what)
+        if ortho_grid:
+            write_error_map_ortho(output, emap, camera, terrain, scene=sc,
+                                  overwrite=overwrite)
+        else:
+            write_error_map(output, emap, overwrite=overwrite)
+    if preview is not None:
+        write_error_preview(preview, emap, overwrite=overwrite)
+    return emap
+
+
+def feature_sigma(camera, terrain, photo_geometries, pixel_sigma, dem_sigma):
+    """(median, max) 1-sigma horizontal ground error (m) of each feature, over the
+    vertices drawn on the photo (camera covariance, pointing, DEM; see
+    glmono.uncertainty.vertex_sigma). NaN where no vertex sees terrain."""
+    import shapely
+
+    from .uncertainty import covariance_from_camera, vertex_sigma
+
+    names, _ = covariance_from_camera(camera)
+    cov = "camera" if names else None
+    uv, owner = shapely.get_coordinates(np.asarray(photo_geometries, dtype=object),
+                                        return_index=True)
+    n = len(photo_geometries)
+    sig = vertex_sigma(camera, terrain, uv, covariance=cov, pixel_sigma=pixel_sigma,
+                       dem_sigma=dem_sigma)["sigma_h"] if len(uv) else np.zeros(0)
+    med = np.full(n, np.nan)
+    top = np.full(n, np.nan)
+    for i in range(n):
+        s = sig[owner == i]
+        s = s[np.isfinite(s)]
+        if s.size:
+            med[i], top[i] = np.median(s), s.max()
+    return med, top
+
+
+def make_monoplot(output, camera: Camera, terrain, vectors, *, qgis_y: bool = False,
+                  depth_jump: float = 0.05, sigma: bool = False, pixel_sigma: float = 1.0,
+                  dem_sigma: float = 0.0, overwrite: bool = False, scene=None):
+    """Monoplot the photo-space vector file ``vectors`` onto the terrain into ``output``
+    (DEM CRS, true heights as Z); sigma adds sigma_h_med_m / sigma_h_max_m per feature
+    (:func:`feature_sigma`). Returns (the input Layer, the vectors.MappedLayer)."""
+    from .vectors import monoplot, read_vectors, write_vectors
+
+    check_options(pixel_sigma=pixel_sigma, dem_sigma=dem_sigma)
+    layer = read_vectors(vectors, qgis_y=qgis_y)
+    res = monoplot(camera, terrain, layer.geometry, depth_jump=depth_jump, scene=scene)
+    keep = np.array([g is not None for g in res.geometry], dtype=bool)
+    out = layer.replace(res.geometry, keep=keep, crs=terrain.crs.to_wkt())
+    if sigma:
+        med, top = feature_sigma(camera, terrain, layer.geometry, pixel_sigma, dem_sigma)
+        out = out.with_columns({"sigma_h_med_m": med[keep], "sigma_h_max_m": top[keep]})
+    write_vectors(output, out, overwrite=overwrite)
+    return layer, res
+
+
+# ------------------------------------------------------------------------- helpers
+
+@contextlib.contextmanager
+def _scene_of(terrain, camera, scene=None):
+    """``scene`` when given, else a Scene of ``terrain`` around the camera, released."""
+    if scene is not None:
+        yield scene
+        return
+    from .gl.passes import Scene
+
+    with Scene.create(terrain, origin=camera.center) as made:
+        yield made
+
+
+def _as_list(x) -> list:
+    return list(x) if isinstance(x, (list, tuple)) else [x]
+
+
+def _finite(x) -> bool:
+    try:
+        return math.isfinite(float(x))
+    except (TypeError, ValueError):
+        return False
+
+
+def _json_num(x) -> float | None:
+    """A JSON-safe float (None for NaN)."""
+    return float(x) if math.isfinite(float(x)) else None

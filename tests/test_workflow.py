@@ -1,0 +1,192 @@
+"""glmono.workflow: one workflow under every front end.
+
+The same inputs through the CLI, ``glmono batch`` and the web app's exports give the same
+files; no library module imports the CLI; no library error names a command-line flag,
+each front end words the input an error is about in its own terms.
+"""
+
+from __future__ import annotations
+
+import ast
+import pickle
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from glmono.errors import DemError, GlmonoError, InputError, ManifestError, worded
+
+PACKAGE = Path(__file__).resolve().parents[1] / "glmono"
+LIBRARY = [p for p in PACKAGE.rglob("*.py") if "cli" not in p.relative_to(PACKAGE).parts]
+FLAG = re.compile(r"(?<![\w-])--[a-z][a-z-]+")
+
+
+def _imports(tree, path):
+    """Absolute names of the modules that ``path``'s import statements name."""
+    package = ["glmono", *path.relative_to(PACKAGE).parts[:-1]]
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            yield from (a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = package[:len(package) - node.level + 1] if node.level else []
+            mod = ".".join(base + ([node.module] if node.module else []))
+            yield mod
+            yield from (f"{mod}.{a.name}" for a in node.names)
+
+
+def test_no_library_module_imports_the_cli():
+    assert len(LIBRARY) > 30
+    bad = {str(p.relative_to(PACKAGE)): sorted(m for m in _imports(ast.parse(p.read_text()), p)
+                                               if m == "glmono.cli" or
+                                               m.startswith("glmono.cli."))
+           for p in LIBRARY}
+    assert {k: v for k, v in bad.items() if v} == {}
+
+
+def _raised_text(node):
+    """The string pieces of a raise statement's exception."""
+    for sub in ast.walk(node.exc):
+        if isinstance(sub, ast.Constant) and isinstance(sub.value, str):
+            yield sub.value
+
+
+def test_no_library_error_names_a_flag():
+    raises = 0
+    named = []
+    for p in LIBRARY:
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.Raise) and node.exc is not None:
+                raises += 1
+                named += [f"{p.name}:{node.lineno}: {t}" for t in _raised_text(node)
+                          if FLAG.search(t)]
+    assert raises > 150  # the scan sees the library's raises
+    assert named == []
+
+
+def test_errors_carry_their_input_through_pickling():
+    exc = DemError("dem.tif: the DEM has no CRS", input="dem_crs")
+    back = pickle.loads(pickle.dumps(exc))
+    assert type(back) is DemError and back.input == "dem_crs" and str(back) == str(exc)
+    assert isinstance(ManifestError("x"), InputError)
+    assert GlmonoError("no input").input is None
+
+
+def test_each_front_end_words_the_input():
+    from glmono.batch import COLUMNS
+    from glmono.cli.options import FLAGS
+    from glmono.server.project import FIELDS
+    from glmono.terrain import load_dem
+
+    exc = InputError("out.tif: output exists", input="overwrite")
+    assert worded(exc, FLAGS) == "out.tif: output exists (--overwrite replaces it)"
+    res = InputError("the cell size must be positive", input="res")
+    assert worded(res, FLAGS) == "--res: the cell size must be positive"
+    assert worded(res, COLUMNS) == "manifest column res: the cell size must be positive"
+    assert worded(res, {}) == str(res)
+    assert worded(ValueError("plain"), FLAGS) == "plain"
+    # a DEM without a CRS, read by the library: no flag; each front end names its own
+    import rasterio
+
+    dem = Path(__file__).parent / "_nocrs.tif"
+    try:
+        with rasterio.open(dem, "w", driver="GTiff", width=4, height=4, count=1,
+                           dtype="float32", transform=rasterio.transform.from_origin(
+                               0, 40, 10, 10)) as dst:
+            dst.write(np.ones((1, 4, 4), np.float32))
+        with pytest.raises(DemError) as err:
+            load_dem(dem)
+    finally:
+        dem.unlink(missing_ok=True)
+    assert err.value.input == "dem_crs" and not FLAG.search(str(err.value))
+    assert worded(err.value, FLAGS).startswith("--dem-crs: ")
+    assert "manifest column dem_crs" in worded(err.value, COLUMNS)
+    assert "Project dialog's DEM CRS field" in worded(err.value, FIELDS)
+
+
+def test_check_options_names_each_input():
+    from glmono.workflow import check_options
+
+    for kw, name in [({"res": 0}, "res"), ({"res": float("nan")}, "res"),
+                     ({"bounds": (1, 0, 0, 1)}, "bounds"), ({"stride": 0}, "stride"),
+                     ({"stride": 1.5}, "stride"), ({"pixel_sigma": -1}, "pixel_sigma"),
+                     ({"dem_sigma": float("inf")}, "dem_sigma"), ({"draws": 1}, "draws"),
+                     ({"max_distance": -5}, "max_distance"),
+                     ({"memory_limit": 0}, "memory_limit")]:
+        with pytest.raises(InputError) as err:
+            check_options(**kw)
+        assert err.value.input == name, kw
+    check_options(res=2.0, bounds=(0, 0, 1, 1), stride=2, pixel_sigma=0, dem_sigma=0.5,
+                  draws=2, max_distance=10, memory_limit=1)
+
+
+# ------------------------------------------------------------ same files, every front end
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    from glmono.demo import make_scene
+
+    return make_scene(tmp_path_factory.mktemp("workflow") / "scene")
+
+
+def _read(path):
+    import rasterio
+
+    with rasterio.open(path) as src:
+        return src.read(), src.transform, src.crs, src.profile["dtype"]
+
+
+def _same_file(a, b):
+    da, ta, ca, ka = _read(a)
+    db, tb, cb, kb = _read(b)
+    assert (da.shape, ta, ca, ka) == (db.shape, tb, cb, kb), (a, b)
+    assert np.array_equal(da, db), (a, b)
+
+
+@pytest.mark.slow
+def test_cli_batch_and_web_app_write_the_same_files(demo, tmp_path):
+    """The demo scene's ortho and viewshed, made from the same photo, camera and DEM by
+    ``glmono ortho``/``glmono viewshed``, by ``glmono batch`` and by the web app's
+    exports: bit for bit the same files (data, grid, CRS, sample type)."""
+    pytest.importorskip("distributed")
+    pytest.importorskip("fastapi")
+    from click.testing import CliRunner
+    from serve_helpers import app_client
+
+    from glmono.cli.main import cli
+
+    cam = demo.folder / "truth_camera.json"
+    cli_dir = tmp_path / "cli"
+    cli_dir.mkdir()
+    for args in (["ortho", demo.photo, cam, "--dem", demo.dem, "-o", cli_dir / "ortho.tif"],
+                 ["viewshed", cam, "--dem", demo.dem, "-o", cli_dir / "viewshed.tif"]):
+        r = CliRunner().invoke(cli, [str(a) for a in args] + ["-q"])
+        assert r.exit_code == 0, r.output
+
+    manifest = tmp_path / "jobs.csv"
+    manifest.write_text(f"id,photo,camera,dem,products\nj,{demo.photo},{cam},{demo.dem},"
+                        "ortho;viewshed\n")
+    r = CliRunner().invoke(cli, ["batch", str(manifest), "-o", str(tmp_path / "batch"),
+                                 "--workers", "1", "-q"])
+    assert r.exit_code == 0, r.output
+
+    web = tmp_path / "web"
+    web.mkdir()
+    for name in ("photo.jpg", "dem.tif"):
+        shutil.copy(demo.folder / name, web / name)
+    shutil.copy(cam, web / "camera.json")
+    downloads = tmp_path / "downloads"
+    downloads.mkdir()
+    with app_client(web) as client:
+        for name in ("ortho.tif", "viewshed.tif"):
+            res = client.get(f"/api/export/{name}")
+            assert res.status_code == 200, res.text
+            (downloads / name).write_bytes(res.content)
+
+    for name in ("ortho.tif", "viewshed.tif"):
+        _same_file(cli_dir / name, tmp_path / "batch" / "j" / name)
+        _same_file(cli_dir / name, downloads / name)
+    data = _read(cli_dir / "ortho.tif")[0]
+    seen = _read(cli_dir / "viewshed.tif")[0][0]
+    assert data[-1].mean() > 0.2 * 255 and (seen == 1).mean() > 0.2  # not empty files
