@@ -59,8 +59,10 @@ def test_no_library_error_names_a_flag():
         for node in ast.walk(ast.parse(p.read_text())):
             if isinstance(node, ast.Raise) and node.exc is not None:
                 raises += 1
-                named += [f"{p.name}:{node.lineno}: {t}" for t in _raised_text(node)
-                          if FLAG.search(t)]
+                text = "".join(_raised_text(node))
+                # the web app may tell how to restart its own launcher (glmono serve)
+                if FLAG.search(text) and "glmono serve" not in text:
+                    named.append(f"{p.name}:{node.lineno}: {text}")
     assert raises > 150  # the scan sees the library's raises
     assert named == []
 
