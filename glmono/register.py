@@ -433,21 +433,23 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
     C = np.asarray(position, dtype=float)
     fov = (float(fov[0]), float(fov[1]))
     if not (0 < fov[0] < fov[1] < 180):
-        raise RegistrationError(f"--fov: need 0 < MIN < MAX < 180 degrees, got {fov}")
+        raise RegistrationError(f"the field of view range needs 0 < MIN < MAX < 180 "
+                                f"degrees, got {fov}", input="fov")
     if not (position_sigma > 0 and math.isfinite(position_sigma)):
-        raise RegistrationError(f"--position-sigma must be positive, got {position_sigma}")
+        raise RegistrationError(f"the position sigma must be positive, got {position_sigma}",
+                                input="position_sigma")
     sky = detect_skyline(photo_rgb, mask)
     tick("skyline")
     if sky.coverage < MIN_COVERAGE:
         raise RegistrationError(
             f"the photo shows too little sky: a skyline was found in {100 * sky.coverage:.0f}"
             f" % of the columns (at least {100 * MIN_COVERAGE:.0f} % needed); give two or "
-            "more GCPs (--gcps) and use glmono calibrate, or mask what hides the sky (--mask)")
+            "more GCPs and use glmono calibrate, or mask what hides the sky", input="gcps")
     pts = sky.points()
     if np.ptp(pts[:, 1]) < MIN_RELIEF_PX * sky.scale:
         raise RegistrationError(
             "the photo's skyline is flat (no relief to fix the heading); give two GCPs "
-            "(--gcps) and use glmono calibrate")
+            "and use glmono calibrate", input="gcps")
     pick = np.linspace(0, len(pts) - 1, min(SEARCH_POINTS, len(pts))).round().astype(int)
     search_pts = pts[pick]
 
@@ -470,7 +472,8 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
         tick("refine headings")
         if not refined:
             raise RegistrationError("no heading fits the photo's skyline to the DEM; check "
-                                    "the position and --fov, or give GCPs (--gcps)")
+                                    "the position and the field of view range, or give "
+                                    "GCPs", input="fov")
         refined.sort(key=lambda t: -t[0])
         best_s, best_p = refined[0]
         best_pan = best_p[0] % 360.0
@@ -486,8 +489,8 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
         if ambiguity > AMBIGUITY_LIMIT:
             raise RegistrationError(
                 f"two headings fit the skyline about equally well (pan {best_pan:.1f}° and "
-                f"{runner_pan:.1f}°, scores {best_s:.2f} and {runner_s:.2f}); give two GCPs "
-                "(--gcps), or mask the part of the photo that misleads (--mask)")
+                f"{runner_pan:.1f}°, scores {best_s:.2f} and {runner_s:.2f}); give two GCPs, "
+                "or mask the part of the photo that misleads", input="gcps")
         cam = Camera(image_size=size, position=tuple(C), pan=best_pan, tilt=best_p[1],
                      roll=best_p[2], f=best_p[3], curvature=curvature,
                      refraction=refraction, crs=crs)
@@ -502,8 +505,8 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
         if sky_match < MIN_SKYLINE_SCORE:
             raise RegistrationError(
                 f"the DEM's skyline matches only {100 * sky_match:.0f} % of the photo's at "
-                "the best camera; check the position and the DEM, widen --fov, or give "
-                "GCPs (--gcps)")
+                "the best camera; check the position and the DEM, widen the field of view "
+                "range, or give GCPs", input="fov")
         result, table = _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path,
                                                 mask, gcps, C, position_sigma, crs,
                                                 curvature, refraction)

@@ -22,6 +22,8 @@ FLAGS = {
     "dem_sigma": "--dem-sigma", "draws": "--draws", "components": "--components",
     "preview": "--preview", "columns": "--columns", "fixed": "--fix", "free": "--free",
     "nodata": "--nodata", "token": "--token", "max_upload": "--max-upload",
+    "fov": "{message} (--fov MIN MAX, --gcps)", "position_sigma": "--position-sigma",
+    "gcps": "{message} (--gcps, --mask)",
     "overwrite": "{message} (--overwrite replaces it)",
     "initial": "{message} (--position, --pan, --tilt, --roll, --f or --init)",
     "image_size": "{message} (--photo or --image-size W H)",
