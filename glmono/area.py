@@ -60,12 +60,98 @@ def surface_area(polygon, terrain: Terrain) -> tuple[float, float, float]:
     areas = np.where(inside, 0.5 * dx * dy, 0.0)
     part = ~inside & shapely.intersects(poly, polys)
     if part.any():
-        areas[part] = shapely.area(shapely.intersection(polys[part], poly))
+        areas[part] = _clipped_areas(poly, polys, np.concatenate([r, r])[ok],
+                                     np.concatenate([c, c])[ok], part, terrain)
     on_mesh = float(areas.sum())
     off = max(0.0, plan - on_mesh)
     if off > 1e-9 * max(plan, 1.0):
         log.debug("%.1f m² of a polygon lie off the DEM surface", off)
     return plan, float((areas * factor).sum()) + off, off
+
+
+def _clamp_integral(a, b0, b1):
+    """∫ from 0 to a of clamp(s, b0, b1) ds (arrays broadcast; 0 <= b0 <= b1)."""
+    lo = np.minimum(a, b0)
+    mid = np.clip(a, b0, b1)
+    return b0 * lo + 0.5 * (mid ** 2 - b0 ** 2) * (a > b0) + b1 * np.maximum(a - b1, 0.0)
+
+
+def cell_surface_areas(terrain: Terrain, grid, strip: int = 256) -> np.ndarray:
+    """(rows, cols) surface area (m²) of every cell of ``grid`` (a north-up
+    glmono.grids.OutputGrid in the terrain's CRS) over the triangulated surface, exactly
+    as :func:`surface_area` counts it for the cells' squares: each cell's overlap with
+    each block (square between 4 DEM centres) is split in closed form by the block's
+    diagonal (top-left to bottom-right) between its 2 triangles and weighted by their
+    slope factors. Parts off the mesh (holes, beyond the outermost centres) count as
+    flat. Computed in strips of ``strip`` rows."""
+    dx, dy = terrain.dx, terrain.dy
+    H = terrain.heights
+    rows, cols = H.shape
+    z00, z01, z10, z11 = H[:-1, :-1], H[:-1, 1:], H[1:, :-1], H[1:, 1:]
+    # slope factors of the lower-left (00, 10, 11) and upper-right (00, 11, 01) triangles
+    # of each block, padded by a ring of flat blocks (index [r + 1, c + 1] = block (r, c))
+    lo, up = np.ones((rows + 1, cols + 1)), np.ones((rows + 1, cols + 1))
+    with np.errstate(invalid="ignore"):
+        lo[1:-1, 1:-1] = np.sqrt(1.0 + ((z11 - z10) / dx) ** 2 + ((z00 - z10) / dy) ** 2)
+        up[1:-1, 1:-1] = np.sqrt(1.0 + ((z01 - z00) / dx) ** 2 + ((z01 - z11) / dy) ** 2)
+    lo[~np.isfinite(lo)] = 1.0
+    up[~np.isfinite(up)] = 1.0
+    # cell edges in block units: u east (columns of centres), v south (rows of centres)
+    ue = (grid.left + np.arange(grid.width + 1) * grid.res_x - terrain.x0) / dx - 0.5
+    ve = (terrain.y0 - grid.top + np.arange(grid.height + 1) * grid.res_y) / dy - 0.5
+    nx = int(np.ceil(grid.res_x / dx)) + 1
+    ny = int(np.ceil(grid.res_y / dy)) + 1
+    out = np.zeros((grid.height, grid.width))
+    for s0 in range(0, grid.height, strip):
+        v = ve[s0:min(grid.height, s0 + strip) + 1]
+        acc = out[s0:s0 + len(v) - 1]
+        for oy in range(ny):
+            br = np.floor(v[:-1]) + oy
+            b0 = np.clip(v[:-1] - br, 0.0, 1.0)[:, None]
+            b1 = np.clip(v[1:] - br, 0.0, 1.0)[:, None]
+            if not (b1 > b0).any():
+                continue
+            pr = np.clip(br + 1, 0, rows).astype(np.intp)[:, None]
+            for ox in range(nx):
+                bc = np.floor(ue[:-1]) + ox
+                a0 = np.clip(ue[:-1] - bc, 0.0, 1.0)[None, :]
+                a1 = np.clip(ue[1:] - bc, 0.0, 1.0)[None, :]
+                if not (a1 > a0).any():
+                    continue
+                pc = np.clip(bc + 1, 0, cols).astype(np.intp)[None, :]
+                total = (a1 - a0) * (b1 - b0)
+                # the part with b >= a (south-west of the diagonal): the lower triangle
+                lower = (a1 - a0) * b1 - (_clamp_integral(a1, b0, b1)
+                                          - _clamp_integral(a0, b0, b1))
+                acc += (lower * lo[pr, pc] + (total - lower) * up[pr, pc]) * (dx * dy)
+    return out
+
+
+#: blocks of DEM cells a side of the tiles the polygon is cut into before the triangles
+#: on its boundary are clipped (each clipped against a small piece, not the whole)
+CLIP_TILE = 32
+
+
+def _clipped_areas(poly, polys, r, c, part, terrain) -> np.ndarray:
+    """Areas of polys[part] ∩ poly, with poly cut into tiles of CLIP_TILE blocks first
+    (a triangle of block (r, c) lies inside its tile, so clipping it with the tile's piece
+    of poly gives the same area at a cost that does not grow with the whole outline)."""
+    idx = np.flatnonzero(part)
+    tr, tc = r[idx] // CLIP_TILE, c[idx] // CLIP_TILE
+    out = np.zeros(len(idx))
+    x0, y0, dx, dy = terrain.x0, terrain.y0, terrain.dx, terrain.dy
+    key = tr * (int(tc.max()) + 1) + tc
+    order = np.argsort(key, kind="stable")
+    bounds = np.flatnonzero(np.r_[True, key[order][1:] != key[order][:-1], True])
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        sel = order[a:b]
+        i, j = int(tr[sel[0]]), int(tc[sel[0]])
+        left = x0 + (j * CLIP_TILE + 0.5) * dx
+        top = y0 - (i * CLIP_TILE + 0.5) * dy
+        piece = shapely.clip_by_rect(poly, left - dx, top - (CLIP_TILE + 1) * dy,
+                                     left + (CLIP_TILE + 1) * dx, top + dy)
+        out[sel] = shapely.area(shapely.intersection(polys[idx[sel]], piece))
+    return out
 
 
 def mask_geometry(path, crs=None):

@@ -397,8 +397,10 @@ def label_map(camera, terrain, labels: LabelImage, res=None, bounds=None,
 DOUBT_TOL_M = 0.05
 DOUBT_TOL_REL = 1e-4
 #: ... and is hidden when the DEM surface rises this far (m) above the segment from the
-#: camera to it, sampled every quarter of a DEM cell (the last 0.1 m before it excluded)
+#: camera to it, sampled every RAY_STEP DEM cells (the last 0.1 m before it excluded)
 HIDE_TOL_M = 1e-3
+RAY_STEP = 0.25
+OCCLUDER_MARGIN = 3.0
 
 
 def _hidden_labelled(camera, terrain, grid, codes, lut=None) -> np.ndarray:
@@ -435,39 +437,50 @@ def _hidden_labelled(camera, terrain, grid, codes, lut=None) -> np.ndarray:
         doubt = ~(smooth & (depth >= lo - tol) & (depth <= hi + tol))
     idx = np.flatnonzero(doubt)
     if idx.size:
-        hid = _blocked(camera, terrain, p[idx])
+        # what hides P is the nearer surface the 4 pixels see (around depth lo) or the
+        # ground just in front of P: the ray is sampled in those two windows, each
+        # OCCLUDER_MARGIN cells + 1 % of the depth deep (a feature thinner than a pixel
+        # between the 4 pixels' rays, elsewhere on the ray, is below the LUT's resolution)
+        d = depth[idx]
+        near = np.where(np.isfinite(lo[idx]), lo[idx], d)
+        m = OCCLUDER_MARGIN * max(terrain.dx, terrain.dy) + 0.01 * near
+        hid = _blocked(camera, terrain, p[idx], np.clip((near - m) / d, 0, 1),
+                       np.clip((near + m) / d, 0, 1))
+        hid |= _blocked(camera, terrain, p[idx], np.clip(1 - m / d, 0, 1), np.ones(len(d)))
         hidden[rr[idx[hid]], cc[idx[hid]]] = True
     return hidden
 
 
-def _blocked(camera, terrain, p, chunk: int = 2 ** 22) -> np.ndarray:
-    """(n,) bool: the surface rises above the segment camera → p (n, 3) (true heights)."""
+def _blocked(camera, terrain, p, t0, t1, chunk: int = 2 ** 22) -> np.ndarray:
+    """(n,) bool: the surface rises above the segment camera → p (n, 3) (true heights)
+    by more than HIDE_TOL_M, sampled every RAY_STEP DEM cells between the fractions t0
+    and t1 (n,) of the segment (0 = the camera, 1 = p)."""
     C = np.asarray(camera.center, dtype=float)
     c = camera.curvature_coefficient
     rel = p - C
     rel[:, 2] -= c * (rel[:, 0] ** 2 + rel[:, 1] ** 2)  # apparent height of p
-    horiz = np.hypot(rel[:, 0], rel[:, 1])
-    step = 0.25 * min(terrain.dx, terrain.dy)
+    t0 = np.asarray(t0, dtype=float)
+    span = np.maximum(np.asarray(t1, dtype=float) - t0, 0.0)
+    n_s = np.maximum(2, np.ceil(span * np.hypot(rel[:, 0], rel[:, 1]) /
+                                (RAY_STEP * min(terrain.dx, terrain.dy)))).astype(np.int64)
+    t_end = 1.0 - 0.1 / np.maximum(np.linalg.norm(rel, axis=1), 0.1)
     out = np.zeros(len(p), dtype=bool)
-    n_s = np.maximum(2, np.ceil(horiz / step).astype(np.int64))
+    ends = np.cumsum(n_s)
     start = 0
     while start < len(p):  # groups of points whose samples fit the chunk
-        stop = start + 1
-        total = n_s[start]
-        while stop < len(p) and total + n_s[stop] <= chunk:
-            total += n_s[stop]
-            stop += 1
+        base = ends[start] - n_s[start]
+        stop = max(start + 1, int(np.searchsorted(ends, base + chunk, side="right")))
         k = n_s[start:stop]
-        owner = np.repeat(np.arange(start, stop), k)
-        first = np.repeat(np.cumsum(k) - k, k)
-        t = (np.arange(total) - first + 0.5) / k[owner - start]
-        t = np.minimum(t, 1.0 - 0.1 / np.maximum(np.linalg.norm(rel[owner], axis=1), 0.1))
-        q = rel[owner] * t[:, None]
+        owner = np.repeat(np.arange(stop - start), k)
+        t = (np.arange(int(k.sum())) - np.repeat(np.cumsum(k) - k, k) + 0.5) / k[owner]
+        t = np.minimum(t0[start:stop][owner] + t * span[start:stop][owner],
+                       t_end[start:stop][owner])
+        q = rel[start:stop][owner] * t[:, None]
         ground = terrain.height_at(q[:, 0] + C[0], q[:, 1] + C[1]) - C[2] \
             - c * (q[:, 0] ** 2 + q[:, 1] ** 2)
         with np.errstate(invalid="ignore"):
             above = ground - q[:, 2] > HIDE_TOL_M
-        out[start:stop] = np.bincount(owner[above] - start, minlength=stop - start) > 0
+        out[start:stop] = np.bincount(owner[above], minlength=stop - start) > 0
         start = stop
     return out
 
@@ -516,16 +529,16 @@ def _noded(regions):
 def label_polygons(lmap: LabelMap, terrain):
     """One feature per class present: a (Multi)Polygon Z in the DEM's CRS (the seen cells
     of the class; vertices on cell corners, Z = true height of the DEM surface) with the
-    fields class, name, colour, cells, planimetric_m2 and surface_m2 (glmono.area).
+    fields class, name, colour, cells, planimetric_m2 and surface_m2 (summed over the
+    cells: glmono.area.cell_surface_areas).
     Returns a glmono.vectors.Layer."""
-    from .area import areas
     from .vectors import Layer
 
     geoms = _class_geometries(lmap.codes, lmap.grid.transform, len(lmap.classes))
     keep = [k for k, g in enumerate(geoms) if g is not None]
     counts = np.bincount(lmap.codes.ravel(), minlength=len(lmap.classes) + 1)[1:]
     g2 = np.array([geoms[k] for k in keep], dtype=object)
-    table = areas(g2, terrain) if len(keep) else None
+    plan, surf = class_areas(lmap.codes, lmap.grid, terrain, len(lmap.classes))
     cls = [lmap.classes[k] for k in keep]
     g3 = np.array([_drape(g, terrain) for g in g2], dtype=object)
     cols = {
@@ -533,10 +546,23 @@ def label_polygons(lmap: LabelMap, terrain):
         "name": np.array([c.name for c in cls], dtype=object),
         "colour": np.array([c.colour for c in cls], dtype=object),
         "cells": counts[keep].astype(np.int64),
-        "planimetric_m2": table.planimetric if table else np.zeros(0),
-        "surface_m2": table.surface if table else np.zeros(0),
+        "planimetric_m2": plan[keep] if len(keep) else np.zeros(0),
+        "surface_m2": surf[keep] if len(keep) else np.zeros(0),
     }
     return Layer(g3, list(cols), list(cols.values()), lmap.crs.to_wkt(), "MultiPolygon Z")
+
+
+def class_areas(codes: np.ndarray, grid, terrain, n: int):
+    """(planimetric, surface) m² per code 1..n ((n,) arrays) of a class grid, summed cell
+    by cell (glmono.area.cell_surface_areas: the same surface area as glmono.area gives
+    for the cells' polygons)."""
+    from .area import cell_surface_areas
+
+    cell = cell_surface_areas(terrain, grid)
+    flat = codes.ravel().astype(np.intp)
+    plan = np.bincount(flat, minlength=n + 1)[1:n + 1] * grid.res_x * grid.res_y
+    surf = np.bincount(flat, weights=cell.ravel(), minlength=n + 1)[1:n + 1]
+    return plan.astype(float), surf
 
 
 def _drape(geometry, terrain):
@@ -636,12 +662,17 @@ def read_label_raster(path):
 def raster_class_polygons(values: np.ndarray, transform) -> tuple[list, list[int]]:
     """(geometries, class indices): one (Multi)Polygon per class of a class raster
     (values -1 = no class), from rasterio.features.shapes."""
+    codes, present = dense_codes(values)
+    return _class_geometries(codes, transform, len(present)), present
+
+
+def dense_codes(values: np.ndarray) -> tuple[np.ndarray, list[int]]:
+    """(codes, present): a class raster's values (int, -1 = no class) as codes 0 (no
+    class), 1..n for its n distinct class values ``present`` (sorted)."""
     present = [int(v) for v in np.unique(values[values >= 0])]
     code_of = np.zeros(int(values.max()) + 2 if values.size else 1, dtype=np.int32)
-    for k, v in enumerate(present):
-        code_of[v + 1] = k + 1
-    codes = code_of[values + 1]
-    return _class_geometries(codes, transform, len(present)), present
+    code_of[np.array(present, dtype=np.intp) + 1] = np.arange(1, len(present) + 1)
+    return code_of[values + 1], present
 
 
 # ======================================================================== map → photo

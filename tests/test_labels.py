@@ -166,6 +166,38 @@ def test_the_exact_check_drops_the_ground_just_behind_the_crest(ridge_scene):
     assert np.quantile(gap(sample), 0.99) < 0.05
 
 
+def test_every_cell_as_an_independent_ray_caster_classifies_it(ridge_scene):
+    """Each grid cell's class against Embree (+ float64 refinement): the cell centre's
+    surface point is seen when the ray through its projection hits it first, and then
+    has the class of the pixel nearest to its projection; else no class."""
+    from scenes import reference_lut
+
+    terrain, cam, _ = ridge_scene
+    W, H = cam.image_size
+    lab = rasterize([(p, k + 1) for k, p in enumerate(drawn_polygons())], out_shape=(H, W),
+                    transform=PHOTO, dtype="uint8")
+    lmap = label_map(cam, terrain, index_labels(lab, 3), res=2.5)
+    g = lmap.grid
+    r, c = np.mgrid[0:g.height, 0:g.width]
+    x, y = g.left + (c.ravel() + 0.5) * g.res_x, g.top - (r.ravel() + 0.5) * g.res_y
+    z = terrain.height_at(x, y)
+    on = np.isfinite(z)
+    p = np.column_stack([x, y, z])[on]
+    uv = cam.project(p)
+    hit = reference_lut(cam, terrain, uv)[:, :3]
+    seen = (np.linalg.norm(hit - p, axis=1) < 0.05) & cam.in_frame(uv)
+    ui = np.clip(np.rint(uv[:, 0]), 0, W - 1).astype(int)
+    vi = np.clip(np.rint(uv[:, 1]), 0, H - 1).astype(int)
+    want = np.where(seen, lab[vi, ui], 0)
+    got = lmap.codes.ravel()[on]
+    assert (want > 0).sum() > 30000
+    both = (got > 0) & (want > 0)
+    np.testing.assert_array_equal(got[both], want[both])  # the class: exact
+    # seen or not: the same for all but a few cells at the crest's silhouette, hidden or
+    # seen there by less than the checks resolve (measured: 50 of 41,187)
+    assert ((got > 0) != (want > 0)).sum() < 2e-3 * (want > 0).sum()
+
+
 # ------------------------------------------------------------------------ round trip
 def test_classified_map_to_photo_labels_and_back(ridge_scene, tmp_path):
     import rasterio
@@ -259,3 +291,52 @@ def test_bad_label_images(tmp_path):
         tmp_path / "f.tif")
     with pytest.raises(InputError, match="integer"):
         read_label_image(tmp_path / "f.tif", (80, 60))
+
+
+def test_cell_surface_areas_equal_clipping_the_class_polygons():
+    from glmono.area import cell_surface_areas
+    from glmono.grids import OutputGrid
+    from glmono.labels import class_areas, raster_class_polygons
+
+    t = ridge()
+    h = t.heights.copy()
+    h[40:44, 50:53] = np.nan  # a hole in the DEM
+    t = type(t)(h[:60, :80], t.x0, t.y0, t.dx, t.dy, t.crs, "synthetic")
+    # a class grid one cell larger than the DEM on every side (cells off the mesh)
+    g = OutputGrid(t.x0 - t.dx, t.y0 + t.dy, t.dx, t.dy, 82, 62)
+    rng = np.random.default_rng(3)
+    from scipy.ndimage import zoom
+
+    codes = np.clip(zoom(rng.integers(0, 4, (8, 9)), (62 / 8, 82 / 9), order=0), 0, 3)
+    codes = codes[:62, :82].astype(np.uint8)
+    plan, surf = class_areas(codes, g, t, 3)
+    geoms, present = raster_class_polygons(np.where(codes > 0, codes.astype(np.int64), -1),
+                                           g.transform)
+    table = areas(np.array(geoms, dtype=object), t)
+    assert present == [1, 2, 3]
+    np.testing.assert_allclose(plan, table.planimetric, rtol=1e-12)
+    np.testing.assert_allclose(surf, table.surface, rtol=1e-10)
+    assert (surf > plan).all()
+    assert cell_surface_areas(t, g).shape == codes.shape
+
+
+@pytest.mark.parametrize("k", [2, 3.3, 0.45])
+def test_other_grids_cell_surface_areas_equal_clipping(k):
+    from glmono.area import cell_surface_areas
+    from glmono.grids import OutputGrid
+    from glmono.labels import raster_class_polygons
+
+    t = ridge()
+    t = type(t)(t.heights[100:130, 100:140], t.x0 + 500.0, t.y0 - 500.0, t.dx, t.dy, t.crs,
+                "synthetic")
+    res = t.dx / k
+    g = OutputGrid(t.x0 - 2.3 * res, t.y0 + 3.1 * res, res, res, int(40 * k) + 5,
+                   int(30 * k) + 6)  # edges on neither the DEM's cells nor its centres
+    rng = np.random.default_rng(int(10 * k))
+    blocks = rng.integers(1, 4, (g.height // 5 + 1, g.width // 5 + 1))
+    codes = np.repeat(np.repeat(blocks, 5, 0), 5, 1)[:g.height, :g.width]
+    cell = cell_surface_areas(t, g)
+    geoms, present = raster_class_polygons(codes, g.transform)
+    table = areas(np.array(geoms, dtype=object), t)
+    want = [cell[codes == v].sum() for v in present]
+    np.testing.assert_allclose(want, table.surface, rtol=1e-10)

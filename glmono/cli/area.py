@@ -38,7 +38,8 @@ def command(vectors, dem_path, dem_crs, mask, by, output, overwrite, verbose, qu
     from ._vecio import to_crs
 
     check_output(output, overwrite)
-    if os.path.splitext(str(vectors))[1].lower() in (".tif", ".tiff"):
+    raster = os.path.splitext(str(vectors))[1].lower() in (".tif", ".tiff")
+    if raster:
         if by is not None:
             raise InputError("--by: only for vector input (a classified raster is "
                              "grouped by its class values)")
@@ -50,9 +51,11 @@ def command(vectors, dem_path, dem_crs, mask, by, output, overwrite, verbose, qu
     if mask is not None and not os.path.exists(mask):
         raise InputError(f"{mask}: mask file not found")
     terrain = load_dem(dem_path, dem_crs=dem_crs)
-    layer = to_crs(layer, terrain.crs, vectors)
-    m = mask_geometry(mask, terrain.crs) if mask is not None else None
-    table = areas(layer.geometry, terrain, mask=m, keys=keys, key_name=by or "feature")
+    table = _cell_table(vectors, terrain) if raster and mask is None else None
+    if table is None:
+        layer = to_crs(layer, terrain.crs, vectors)
+        m = mask_geometry(mask, terrain.crs) if mask is not None else None
+        table = areas(layer.geometry, terrain, mask=m, keys=keys, key_name=by or "feature")
     if not quiet:
         click.echo(table.format())
     with atomic_path(output, overwrite=overwrite) as tmp:
@@ -69,3 +72,23 @@ def _class_layer(path):
     values, transform, crs, _ = read_label_raster(path)
     geoms, present = raster_class_polygons(values, transform)
     return Layer(np.array(geoms, dtype=object), crs=crs.to_wkt()), np.array(present)
+
+
+def _cell_table(path, terrain):
+    """The AreaTable of a north-up classified raster in the DEM's CRS, summed cell by
+    cell (glmono.labels.class_areas, the same areas as clipping its polygons); None for
+    a raster in another CRS."""
+    import numpy as np
+    from pyproj import CRS
+
+    from ..area import AreaTable
+    from ..grids import OutputGrid
+    from ..labels import class_areas, dense_codes, read_label_raster
+
+    values, t, crs, _ = read_label_raster(path)
+    if t.e >= 0 or not CRS.from_wkt(crs.to_wkt()).equals(terrain.crs):
+        return None
+    grid = OutputGrid(t.c, t.f, t.a, -t.e, values.shape[1], values.shape[0])
+    codes, present = dense_codes(values)
+    plan, surf = class_areas(codes, grid, terrain, len(present))
+    return AreaTable("class", present, plan, surf, None, None, np.zeros(len(present)))
