@@ -113,23 +113,23 @@ def read_class_table(path) -> list[tuple[object, str | None, str | None]]:
 
     name = os.fspath(path)
     if not os.path.isfile(name):
-        raise InputError(f"{name}: class table not found")
+        raise InputError(f"{name}: class table not found", input="classes")
     with open(name, newline="", encoding="utf-8-sig") as fh:
         rows = list(csv.DictReader(fh))
     if not rows or "value" not in rows[0] or "name" not in rows[0]:
         raise InputError(f"{name}: a class table needs the columns value,name "
-                         "(optionally colour)")
+                         "(optionally colour)", input="classes")
     out, seen = [], set()
     for i, r in enumerate(rows, start=2):
         v = (r.get("value") or "").strip()
         if not v:
-            raise InputError(f"{name}: line {i}: empty value")
+            raise InputError(f"{name}: line {i}: empty value", input="classes")
         try:
             value = int(v)
         except ValueError:
             value = _parse_colour(v, f"{name}: line {i}")
         if value in seen:
-            raise InputError(f"{name}: line {i}: value {v} listed twice")
+            raise InputError(f"{name}: line {i}: value {v} listed twice", input="classes")
         seen.add(value)
         colour = (r.get("colour") or r.get("color") or "").strip()
         colour = _hex(_parse_colour(colour, f"{name}: line {i}")) if colour else None
@@ -298,13 +298,14 @@ def _check_table(name, table, found, typ):
     if any(not isinstance(v, typ) for v in listed):
         want = "integer values" if typ is int else "colours (#rrggbb)"
         raise InputError(f"{name}: the class table does not match the label image: its "
-                         f"values must be {want} for this image")
+                         f"values must be {want} for this image", input="classes")
     missing = [v for v in found if v not in set(listed)]
     if missing:
         shown = ", ".join(_hex(v) if typ is tuple else str(v) for v in missing[:5])
         more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
         raise InputError(f"{name}: the class table does not match the label image: "
-                         f"value(s) {shown}{more} are in the image but not in the table")
+                         f"value(s) {shown}{more} are in the image but not in the table",
+                         input="classes")
     absent = [v for v in listed if v not in set(found)]
     if absent:
         log.info("%s: %d class(es) of the table do not occur in the image", name,
@@ -657,6 +658,16 @@ def read_label_raster(path):
                                   _hex(cmap[int(v)]) if int(v) in cmap else None)
                for v in present}
     return values, transform, crs, classes
+
+
+def class_layer(path):
+    """(glmono.vectors.Layer of one polygon per class, class values (n,)) of a classified
+    raster (:func:`read_label_raster`), in the raster's CRS."""
+    from .vectors import Layer
+
+    values, transform, crs, _ = read_label_raster(path)
+    geoms, present = raster_class_polygons(values, transform)
+    return Layer(np.array(geoms, dtype=object), crs=crs.to_wkt()), np.array(present)
 
 
 def raster_class_polygons(values: np.ndarray, transform) -> tuple[list, list[int]]:

@@ -10,7 +10,8 @@ calls below and presents what they return; the steps themselves are written once
 * :func:`calibrate_from_files`: read the GCP table, transform it, fill its heights from
   the DEM, calibrate, check the GCPs on the ground and stamp the camera;
 * :func:`make_ortho`, :func:`make_lut`, :func:`make_viewshed`, :func:`make_error_map`,
-  :func:`make_monoplot`: compute a product and write its file(s).
+  :func:`make_monoplot`, :func:`make_label_polygons`, :func:`make_label_ortho`,
+  :func:`make_photo_labels`: compute a product and write its file(s).
 
 Errors carry the input they are about (:attr:`glmono.errors.GlmonoError.input`, the
 keyword names used here); each front end words them (:func:`glmono.errors.worded`).
@@ -482,6 +483,86 @@ def make_monoplot(output, camera: Camera, terrain, vectors, *, qgis_y: bool = Fa
         out = out.with_columns({"sigma_h_med_m": med[keep], "sigma_h_max_m": top[keep]})
     write_vectors(output, out, overwrite=overwrite)
     return layer, res
+
+
+# ------------------------------------------------------------------- label images
+def make_label_polygons(output, camera: Camera, terrain, labels, *, classes=None,
+                        nodata=None, res=None, max_distance=None, overwrite: bool = False,
+                        progress=None):
+    """Classes painted on the photo → map polygons (glmono.labels): the label image
+    ``labels`` (path, the photo's size; ``classes`` a class table path, ``nodata`` the
+    unlabelled value or colour) on a map grid of ``res`` (default the DEM's), one
+    MultiPolygon Z per class into the vector file ``output``. Returns (LabelMap, Layer)."""
+    from .labels import label_map, label_polygons, read_label_image
+    from .vectors import write_vectors
+
+    check_options(res=res, max_distance=max_distance)
+    img = read_label_image(labels, expected_size=camera.image_size, classes=classes,
+                           nodata=nodata)
+    if not img.classes or not img.codes.any():
+        raise InputError(f"{labels}: the label image has no labelled pixel", input="labels")
+    with _bar(progress, 2, "labels", "step") as bar:
+        lmap = label_map(camera, terrain, img, res=res, max_distance=max_distance)
+        bar.update(1)
+        layer = label_polygons(lmap, terrain)
+        bar.update(1)
+    if not len(layer):
+        log.warning("%s: no labelled pixel sees terrain", labels)
+    write_vectors(output, layer, overwrite=overwrite)
+    return lmap, layer
+
+
+def make_label_ortho(output, labels, camera: Camera, terrain, *, res=None, bounds=None,
+                     max_distance=None, overwrite: bool = False, progress=None):
+    """A classified orthophoto of a palette (label) image ``labels``: its indices
+    (nearest sampling) on the map grid, its palette as the colour map, nodata where not
+    seen (glmono.labels.write_label_raster). Returns the LabelMap."""
+    from .labels import label_map, read_label_image, write_label_raster
+
+    check_options(res=res, bounds=bounds, max_distance=max_distance)
+    img = read_label_image(labels, expected_size=camera.image_size, unlabelled_zero=False)
+    with _bar(progress, 1, "ortho", "step") as bar:
+        lmap = label_map(camera, terrain, img, res=res, bounds=bounds or None,
+                         max_distance=max_distance)
+        bar.update(1)
+    write_label_raster(output, lmap, overwrite=overwrite)
+    return lmap
+
+
+def make_photo_labels(output, camera: Camera, terrain, classified_map, *, lut=None,
+                      overwrite: bool = False, progress=None):
+    """A classified map raster → a label image in photo geometry into ``output`` (palette
+    PNG or TIFF; glmono.labels.drape_labels: exact per LUT pixel, 0 = no ground or no
+    class). Returns (values (H, W), classes)."""
+    from .labels import drape_labels, write_label_image
+    from .lookup import compute_lut
+
+    if lut is None:
+        W, H = camera.image_size
+        with _bar(progress, W * H, "labels", "px") as bar:
+            lut = compute_lut(camera, terrain, progress=bar.update)
+    values, classes = drape_labels(lut, classified_map, terrain.crs_wkt())
+    write_label_image(output, values, classes, overwrite=overwrite)
+    return values, classes
+
+
+def class_area_table(path, terrain):
+    """The glmono.area.AreaTable of a classified raster (one integer band) per class
+    value, summed cell by cell (glmono.labels.class_areas); None when the raster is in
+    another CRS than the terrain (then clip its polygons: glmono.labels.class_layer)."""
+    from pyproj import CRS
+
+    from .area import AreaTable
+    from .grids import OutputGrid
+    from .labels import class_areas, dense_codes, read_label_raster
+
+    values, t, crs, _ = read_label_raster(path)
+    if t.e >= 0 or not CRS.from_wkt(crs.to_wkt()).equals(terrain.crs):
+        return None
+    grid = OutputGrid(t.c, t.f, t.a, -t.e, values.shape[1], values.shape[0])
+    codes, present = dense_codes(values)
+    plan, surf = class_areas(codes, grid, terrain, len(present))
+    return AreaTable("class", present, plan, surf, None, None, np.zeros(len(present)))
 
 
 # ------------------------------------------------------------------------- helpers

@@ -33,8 +33,10 @@ def command(vectors, dem_path, dem_crs, mask, by, output, overwrite, verbose, qu
     from ..area import areas, mask_geometry
     from ..errors import InputError
     from ..io import atomic_path, check_output
+    from ..labels import class_layer
     from ..terrain import load_dem
     from ..vectors import read_vectors
+    from ..workflow import class_area_table
     from ._vecio import to_crs
 
     check_output(output, overwrite)
@@ -43,7 +45,7 @@ def command(vectors, dem_path, dem_crs, mask, by, output, overwrite, verbose, qu
         if by is not None:
             raise InputError("--by: only for vector input (a classified raster is "
                              "grouped by its class values)")
-        layer, keys = _class_layer(vectors)
+        layer, keys = class_layer(vectors)
         by = "class"
     else:
         layer = read_vectors(vectors)
@@ -51,7 +53,7 @@ def command(vectors, dem_path, dem_crs, mask, by, output, overwrite, verbose, qu
     if mask is not None and not os.path.exists(mask):
         raise InputError(f"{mask}: mask file not found")
     terrain = load_dem(dem_path, dem_crs=dem_crs)
-    table = _cell_table(vectors, terrain) if raster and mask is None else None
+    table = class_area_table(vectors, terrain) if raster and mask is None else None
     if table is None:
         layer = to_crs(layer, terrain.crs, vectors)
         m = mask_geometry(mask, terrain.crs) if mask is not None else None
@@ -61,34 +63,3 @@ def command(vectors, dem_path, dem_crs, mask, by, output, overwrite, verbose, qu
     with atomic_path(output, overwrite=overwrite) as tmp:
         table.to_csv(tmp)
 
-
-def _class_layer(path):
-    """(Layer of one polygon per class, class values) of a classified raster."""
-    import numpy as np
-
-    from ..labels import raster_class_polygons, read_label_raster
-    from ..vectors import Layer
-
-    values, transform, crs, _ = read_label_raster(path)
-    geoms, present = raster_class_polygons(values, transform)
-    return Layer(np.array(geoms, dtype=object), crs=crs.to_wkt()), np.array(present)
-
-
-def _cell_table(path, terrain):
-    """The AreaTable of a north-up classified raster in the DEM's CRS, summed cell by
-    cell (glmono.labels.class_areas, the same areas as clipping its polygons); None for
-    a raster in another CRS."""
-    import numpy as np
-    from pyproj import CRS
-
-    from ..area import AreaTable
-    from ..grids import OutputGrid
-    from ..labels import class_areas, dense_codes, read_label_raster
-
-    values, t, crs, _ = read_label_raster(path)
-    if t.e >= 0 or not CRS.from_wkt(crs.to_wkt()).equals(terrain.crs):
-        return None
-    grid = OutputGrid(t.c, t.f, t.a, -t.e, values.shape[1], values.shape[0])
-    codes, present = dense_codes(values)
-    plan, surf = class_areas(codes, grid, terrain, len(present))
-    return AreaTable("class", present, plan, surf, None, None, np.zeros(len(present)))

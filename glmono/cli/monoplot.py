@@ -86,28 +86,21 @@ def parse_nodata(nodata):
 
 def _monoplot_labels(cam, camera_path, labels_path, dem_path, dem_crs, max_distance,
                      output, overwrite, classes_path, nodata, res, with_sigma, quiet):
+    import functools
     import logging
 
     from ..errors import InputError
-    from ..labels import label_map, label_polygons, read_label_image
-    from ..vectors import write_vectors
-    from ..workflow import check_options, open_terrain
+    from ..workflow import make_label_polygons, open_terrain
+    from .options import progress
 
-    log = logging.getLogger("glmono")
     if with_sigma:
         raise InputError("--sigma: not available for label images (vector input only)")
-    check_options(res=res, max_distance=max_distance)
-    labels = read_label_image(labels_path, expected_size=cam.image_size,
-                              classes=classes_path, nodata=parse_nodata(nodata))
-    if not labels.classes or not labels.codes.any():
-        raise InputError(f"{labels_path}: the label image has no labelled pixel")
     terrain = open_terrain(dem_path, cam, camera_paths=camera_path, dem_crs=dem_crs,
                            max_distance=max_distance)
-    lmap = label_map(cam, terrain, labels, res=res, max_distance=max_distance)
-    layer = label_polygons(lmap, terrain)
-    if not len(layer):
-        log.warning("%s: no labelled pixel sees terrain", labels_path)
-    write_vectors(output, layer, overwrite=overwrite)
-    if not quiet:
-        log.info("%s: %d class(es) on a %g m grid -> %s", labels_path, len(layer),
-                 lmap.grid.res_x, output)
+    lmap, layer = make_label_polygons(output, cam, terrain, labels_path,
+                                      classes=classes_path, nodata=parse_nodata(nodata),
+                                      res=res, max_distance=max_distance,
+                                      overwrite=overwrite,
+                                      progress=functools.partial(progress, quiet=quiet))
+    logging.getLogger("glmono").info("%s: %d class(es) on a %g m grid -> %s", labels_path,
+                                     len(layer), lmap.grid.res_x, output)

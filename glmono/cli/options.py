@@ -21,7 +21,7 @@ FLAGS = {
     "memory_limit": "--memory-limit", "stride": "--stride", "pixel_sigma": "--pixel-sigma",
     "dem_sigma": "--dem-sigma", "draws": "--draws", "components": "--components",
     "preview": "--preview", "columns": "--columns", "fixed": "--fix", "free": "--free",
-    "nodata": "--nodata", "token": "--token", "max_upload": "--max-upload",
+    "nodata": "--nodata", "classes": "--classes", "token": "--token", "max_upload": "--max-upload",
     "fov": "{message} (--fov MIN MAX, --gcps)", "position_sigma": "--position-sigma",
     "gcps": "{message} (--gcps, --mask)",
     "overwrite": "{message} (--overwrite replaces it)",

@@ -75,7 +75,7 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
             raise InputError(f"{photo_path}: --quality and --cog are not available for "
                              "a palette (label) image")
         return _label_ortho(photo_path, cam, camera_path, dem_path, dem_crs, max_distance,
-                            budget, output, overwrite, res, bounds, log)
+                            budget, output, overwrite, res, bounds, log, quiet)
     resampling = resampling or "bilinear"
     photo = open_photo_for(photo_path, cam)  # TIFF: by photo tile
     terrain = open_terrain(dem_path, cam, camera_paths=camera_path, dem_crs=dem_crs,
@@ -88,16 +88,15 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
 
 
 def _label_ortho(photo_path, cam, camera_path, dem_path, dem_crs, max_distance, budget,
-                 output, overwrite, res, bounds, log):
-    from ..labels import label_map, read_label_image, write_label_raster
-    from ..workflow import open_terrain
+                 output, overwrite, res, bounds, log, quiet):
+    import functools
 
-    labels = read_label_image(photo_path, expected_size=cam.image_size,
-                              unlabelled_zero=False)
+    from ..workflow import make_label_ortho, open_terrain
+
     terrain = open_terrain(dem_path, cam, camera_paths=camera_path, dem_crs=dem_crs,
                            max_distance=max_distance, memory_limit=budget)
-    lmap = label_map(cam, terrain, labels, res=res, bounds=bounds or None,
-                     max_distance=max_distance)
-    write_label_raster(output, lmap, overwrite=overwrite)
+    lmap = make_label_ortho(output, photo_path, cam, terrain, res=res, bounds=bounds or None,
+                            max_distance=max_distance, overwrite=overwrite,
+                            progress=functools.partial(progress, quiet=quiet))
     log.info("wrote %s: %d x %d cells of %g m, %d classes", output, lmap.grid.width,
              lmap.grid.height, lmap.grid.res_x, len(lmap.classes))

@@ -68,12 +68,12 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, photo, b
     if not lut.hit.any():
         log.warning("no pixel of the photo sees the terrain")
     if drape_labels:
-        from ..labels import drape_labels as labels_on_photo
-        from ..labels import write_label_image
+        from ..workflow import make_photo_labels
 
-        values, classes = labels_on_photo(lut, drape_labels, terrain.crs_wkt())
-        write_label_image(output, values, classes, overwrite=overwrite)
-        log.info("wrote %s: %d class(es) on the photo", output, len(np.unique(values[values > 0])))
+        values, _ = make_photo_labels(output, cam, terrain, drape_labels, lut=lut,
+                                      overwrite=overwrite)
+        log.info("wrote %s: %d class(es) on the photo", output,
+                 len(np.unique(values[values > 0])))
         return
     colours = read_drape(drape, lut, terrain.crs_wkt()) if drape else None
     view = synthetic_view(lut, terrain, drape=colours, photo=photo_rgb, blend=blend,
