@@ -25,11 +25,23 @@ pixel_sigma, dem_sigma, stride, error_ortho_grid   error map options
 gcp_columns, gcp_crs, robust, free, fix, loo      calibration options
 timelapse      a group name: the jobs of a group are frames of one fixed camera (same
                camera file, DEM and ortho options); their orthos are made by lookup
+reorient       true: the group's frames are re-oriented first (:mod:`glmono.reorient`)
+               against its reference frame: the photo of its one row with a camera, or
+               ``reference`` (then every row may carry the camera); frames without a
+               camera take the group's
+reference      the reference photo of a re-oriented time-lapse group (its camera's)
+reorient_threshold_px   a frame turned by less than this (the largest pixel shift its
+               rotation causes; default 0.25) keeps the group's shared lookup; the
+               others are rendered with their own camera
 =============  ==========================================================================
 
 Outputs: OUTDIR/<id>/{camera.json, lut.tif|lut.npz, ortho.tif (+ ortho_quality.tif),
 viewshed.tif, error.tif, monoplot_<vector stem>.gpkg} and OUTDIR/results.csv (job,
-product, status, error, seconds, output, worker). Every file is written to a temporary
+product, status, error, seconds, output, worker; for re-oriented frames also the rotation
+against the reference in degrees (rotation_pan, rotation_tilt, rotation_roll: frame minus
+reference), shift_px, residual_px, inlier_share, and for their orthos ortho_from:
+``lookup`` (the group's shared lookup) or ``own camera``). A re-oriented frame's camera is
+OUTDIR/<id>/camera.json (product ``camera``). Every file is written to a temporary
 name and renamed when complete (:func:`glmono.io.atomic_path`).
 
 On the workers: one GL context per worker process (:func:`glmono.gl.context.get_context`,
@@ -79,7 +91,11 @@ from .errors import GlmonoError, InputError, ManifestError, worded
 log = logging.getLogger("glmono")
 
 PRODUCTS = ("lut", "ortho", "viewshed", "monoplot", "error")
-RESULT_FIELDS = ("job", "product", "status", "error", "seconds", "output", "worker")
+#: results-table columns of a re-oriented time-lapse frame (camera and product rows)
+REORIENT_FIELDS = ("rotation_pan", "rotation_tilt", "rotation_roll", "shift_px",
+                   "residual_px", "inlier_share")
+RESULT_FIELDS = ("job", "product", "status", "error", "seconds", "output", "worker",
+                 *REORIENT_FIELDS, "ortho_from")
 #: manifest keys and their types (str, float, int, bool, list, bounds)
 KEYS = {
     "id": str, "photo": "path", "camera": "path", "gcps": "path", "dem": "path",
@@ -88,15 +104,17 @@ KEYS = {
     "lut_format": str, "vectors": "paths", "qgis_y": bool, "depth_jump": float,
     "pixel_sigma": float, "dem_sigma": float, "stride": int, "error_ortho_grid": bool,
     "gcp_columns": str, "gcp_crs": str, "robust": bool, "free": str, "fix": str,
-    "loo": bool, "timelapse": str, "_crash_once": str,
+    "loo": bool, "timelapse": str, "reorient": bool, "reference": "path",
+    "reorient_threshold_px": float, "_crash_once": str,
 }
 DEFAULTS = {"resampling": "bilinear", "lut_format": "tif", "depth_jump": 0.05,
             "pixel_sigma": 1.0, "dem_sigma": 0.5, "stride": 4, "no_curvature": False,
             "cog": False, "quality": False, "qgis_y": False, "error_ortho_grid": False,
-            "robust": False, "loo": False}
+            "robust": False, "loo": False, "reorient": False,
+            "reorient_threshold_px": 0.25}
 #: options that every frame of a time-lapse group must share
 TIMELAPSE_SHARED = ("camera", "dem", "dem_crs", "max_distance", "no_curvature", "res",
-                    "bounds", "resampling")
+                    "bounds", "resampling", "reorient_threshold_px")
 _ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 _TRUE = {"1", "true", "yes", "y", "on"}
 _FALSE = {"0", "false", "no", "n", "off", ""}
@@ -232,7 +250,8 @@ def read_manifest(path) -> list[Job]:
         if "camera" in opts and "gcps" in opts:
             raise ManifestError(f"{where}: give either camera or gcps (to calibrate), "
                                 "not both")
-        if "camera" not in opts and "gcps" not in opts:
+        if "camera" not in opts and "gcps" not in opts and not (
+                opts.get("timelapse") and opts.get("reorient")):
             raise ManifestError(f"{where}: no camera (give camera, or gcps to calibrate)")
         if "photo" not in opts and ("ortho" in products or "gcps" in opts):
             need = "ortho" if "ortho" in products else "calibration"
@@ -256,8 +275,52 @@ def read_manifest(path) -> list[Job]:
                                 "(give each job its own id)")
         seen_ids[job_id] = i
         jobs.append(Job(i, job_id, products, opts))
+    jobs = _reoriented_groups(path, jobs)
     _check_timelapse(path, jobs)
     return jobs
+
+
+def _reoriented_groups(path, jobs) -> list[Job]:
+    """Re-oriented time-lapse groups: each frame gets the group's camera and reference
+    photo (the ``reference`` key, else the photo of the group's one row with a camera)."""
+    groups: dict[str, list[Job]] = {}
+    for job in jobs:
+        if job.get("timelapse") and job.get("reorient"):
+            groups.setdefault(job.get("timelapse"), []).append(job)
+        elif job.get("reorient") or job.get("reference"):
+            raise ManifestError(f"{path.name} row {job.row}: reorient and reference are "
+                                "options of time-lapse groups (give timelapse)")
+    filled = {}
+    for group, members in groups.items():
+        where = f"{path.name} time-lapse group {group!r}"
+        if any(not j.get("reorient") for j in jobs if j.get("timelapse") == group):
+            raise ManifestError(f"{where}: reorient must be the same on every row")
+        with_camera = [j for j in members if "camera" in j.options]
+        references = {j.get("reference") for j in members if j.get("reference")}
+        if not with_camera:
+            raise ManifestError(f"{where}: no row has the camera of the reference frame")
+        if len(references) > 1:
+            raise ManifestError(f"{where}: rows name different reference photos")
+        if references:
+            reference = references.pop()
+        elif len(with_camera) == 1:
+            reference = with_camera[0].get("photo")
+        else:
+            raise ManifestError(f"{where}: {len(with_camera)} rows have a camera: give the "
+                                "camera on the reference frame's row only, or a reference "
+                                "column (the photo the camera was calibrated on)")
+        if reference is None:
+            raise ManifestError(f"{where}: the reference frame (row "
+                                f"{with_camera[0].row}) has no photo")
+        camera = with_camera[0].get("camera")
+        for j in members:
+            if "photo" not in j.options:
+                raise ManifestError(f"{path.name} row {j.row}: no photo (re-orientation "
+                                    "needs one)")
+            filled[j.row] = Job(j.row, j.id, j.products, {
+                **j.options, "camera": j.options.get("camera", camera),
+                "reference": reference})
+    return [filled.get(j.row, j) for j in jobs]
 
 
 def _check_timelapse(path, jobs) -> None:
@@ -286,7 +349,7 @@ def output_paths(job: Job, outdir) -> dict[str, list[Path]]:
     """The files each product of ``job`` writes, by product (camera = calibration)."""
     d = Path(outdir) / job.id
     out: dict[str, list[Path]] = {}
-    if "gcps" in job.options:
+    if "gcps" in job.options or job.get("reorient"):
         out["camera"] = [d / "camera.json"]
     for p in job.products:
         if p == "lut":
@@ -562,15 +625,20 @@ def _crash_hook(job: Job):
     return hook
 
 
-def _make(job: Job, product: str, camera_path: str, paths: list[Path]) -> None:
+def _make(job: Job, product: str, camera_path: str, paths: list[Path],
+          lookup: bool = True) -> None:
     """Make one product of one job (on a worker) through glmono.workflow; raises on
-    failure."""
+    failure. lookup: a time-lapse frame's ortho by the group's shared lookup (False:
+    rendered with its camera)."""
     from . import workflow
     from .photo import read_photo
 
     job_dir = paths[0].parent
     job_dir.mkdir(parents=True, exist_ok=True)
     if product == "camera":
+        if job.get("reorient"):
+            _reorient(job, paths[0])
+            return
         with _LOCK:  # the GCPs' ground checks use the process's GL context
             _calibrate(job, paths[0])
         return
@@ -581,7 +649,8 @@ def _make(job: Job, product: str, camera_path: str, paths: list[Path]) -> None:
     budget = workflow.DEFAULT_MEMORY_LIMIT if product in ("ortho", "lut") else None
     ortho = dict(res=job.get("res"), bounds=job.get("bounds"), max_distance=md,
                  resampling=job.get("resampling"), cog=job.get("cog"), overwrite=True)
-    if product == "ortho" and job.get("timelapse") and job.get("resampling") != "area":
+    if product == "ortho" and job.get("timelapse") and job.get("resampling") != "area" \
+            and lookup:
         photo = read_photo(job.get("photo"), expected_size=cam.image_size)  # no GL
         with _LOCK:
             terrain = _terrain(job, cam, budget)
@@ -597,9 +666,10 @@ def _make(job: Job, product: str, camera_path: str, paths: list[Path]) -> None:
         scene = _scene(terrain, cam)
         bars = (lambda total=None, desc="", unit="": _Bar(hook)) if hook else None
         if product == "ortho":
-            workflow.make_ortho(paths[0], job.get("photo"), cam, terrain,
-                                grid=_ortho_grid(job, cam, terrain, scene), scene=scene,
-                                quality=paths[1] if len(paths) > 1 else None,
+            grid = _group_grid(job, no_curv, budget) if job.get("reorient") else \
+                _ortho_grid(job, cam, terrain, scene)
+            workflow.make_ortho(paths[0], job.get("photo"), cam, terrain, grid=grid,
+                                scene=scene, quality=paths[1] if len(paths) > 1 else None,
                                 progress=bars, **ortho)
         elif product == "lut":
             workflow.make_lut(paths[0], cam, terrain, overwrite=True, scene=scene,
@@ -639,6 +709,16 @@ class _Bar:
         self.hook(n)
 
 
+def _group_grid(job: Job, no_curv: bool, budget):
+    """A re-oriented time-lapse group's ortho grid: its reference camera's (the grid of
+    the shared lookup), so that the orthos of frames rendered with their own camera
+    stack on it too."""
+    cam = _camera(job.get("camera"), no_curv)
+    terrain = _terrain(job, cam, budget)
+    return _cached("grid", _timelapse_key(job, terrain),
+                   lambda: _ortho_grid(job, cam, terrain, _scene(terrain, cam)))
+
+
 def _ortho_grid(job: Job, camera, terrain, scene):
     from .ortho import ortho_grid
 
@@ -660,6 +740,28 @@ def _calibrate(job: Job, path: Path) -> None:
     save_camera(path, done.camera, overwrite=True)
 
 
+def _reorient(job: Job, path: Path) -> None:
+    """glmono reorient PHOTO --reference REFERENCE CAMERA -o OUTDIR/<id>/camera.json."""
+    from .reorient import reorient
+
+    ref_camera = _camera(job.get("camera"), bool(job.get("no_curvature")))
+    result = reorient(job.get("photo"), job.get("reference"), ref_camera)
+    record = dict(result.camera.calibration,
+                  reference={"photo": job.get("reference"), "camera": job.get("camera")})
+    result.camera.replace(calibration=record).save(path)
+
+
+def reorient_fields(camera_path) -> dict:
+    """The results-table columns of a re-oriented frame, from its camera.json."""
+    from .camera import Camera
+
+    rec = Camera.load(camera_path).calibration or {}
+    rot = rec.get("rotation_deg", {})
+    return {"rotation_pan": rot.get("pan"), "rotation_tilt": rot.get("tilt"),
+            "rotation_roll": rot.get("roll"), "shift_px": rec.get("shift_px"),
+            "residual_px": rec.get("rmse_px"), "inlier_share": rec.get("inlier_share")}
+
+
 def run_product(job: Job, product: str, outdir: str, camera=None) -> dict:
     """Dask task: make one product; returns its results-table row.
 
@@ -676,13 +778,26 @@ def run_product(job: Job, product: str, outdir: str, camera=None) -> dict:
                worker=f"{os.uname().nodename}:{os.getpid()}")
     if isinstance(camera, dict):
         if camera["status"] == "failed":
-            row.update(status="failed", error=f"calibration failed: {camera['error']}",
+            how = "re-orientation" if job.get("reorient") else "calibration"
+            row.update(status="failed", error=f"{how} failed: {camera['error']}",
                        seconds=0.0)
             return row
         camera = str(Path(outdir) / camera["output"])
     camera = camera or job.get("camera")
+    lookup = True
     try:
-        _make(job, product, camera, paths)
+        if job.get("reorient") and product == "camera":
+            _make(job, product, camera, paths)
+            row.update(reorient_fields(paths[0]))
+        else:
+            if job.get("reorient"):  # camera: this frame's re-oriented camera.json
+                row.update(reorient_fields(camera))
+                if product == "ortho":
+                    lookup = row["shift_px"] < job.get("reorient_threshold_px")
+                    row["ortho_from"] = "lookup" if lookup else "own camera"
+                    if lookup:  # turned by less than the threshold: the group's camera
+                        camera = job.get("camera")
+            _make(job, product, camera, paths, lookup=lookup)
     except GlmonoError as exc:
         row.update(status="failed", error=worded(exc, COLUMNS))
     row["seconds"] = round(time.perf_counter() - t0, 3)

@@ -10,6 +10,7 @@ between the found and the true relative rotation.
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -223,3 +224,112 @@ def test_finse_turned_copies(finse_photo):
         errs.append(angle_between_deg(r.rotation, relative_rotation(ref, cam)))
         assert r.camera.position == ref.position and r.camera.k1 == ref.k1
     assert np.median(errs) < MEDIAN_TOL_DEG and max(errs) < WORST_TOL_DEG, errs
+
+
+# ------------------------------------------------------------------ time-lapse batches
+
+def _ortho_shifts_cells(a_path, b_path, patch=16, search=5) -> np.ndarray:
+    """Displacements (cells) between two orthos of one grid: 16-cell patches of ``a``
+    seen in both, found in ``b`` by normalised cross-correlation (insensitive to gain and
+    bias) within ±5 cells, sub-cell by a parabola through the peak; inf where the peak is
+    at the search's edge or weak (misaligned by more than the search)."""
+    import cv2
+    import rasterio
+
+    def grey(path):
+        with rasterio.open(path) as src:
+            data = src.read()
+        return data[:3].astype(np.float32).mean(axis=0), data[-1] > 0
+
+    (ga, ma), (gb, mb) = grey(a_path), grey(b_path)
+    assert ga.shape == gb.shape
+    H, W = ga.shape
+    out = []
+    for r in range(search, H - patch - search, patch // 2):
+        for c in range(search, W - patch - search, patch // 2):
+            window = (slice(r - search, r + patch + search), slice(c - search,
+                                                                   c + patch + search))
+            t = ga[r:r + patch, c:c + patch]
+            if not (ma[r:r + patch, c:c + patch].all() and mb[window].all()) or t.std() < 3:
+                continue
+            ncc = cv2.matchTemplate(gb[window], t, cv2.TM_CCOEFF_NORMED)
+            _, peak, _, (x, y) = cv2.minMaxLoc(ncc)
+            if peak < 0.5 or x in (0, 2 * search) or y in (0, 2 * search):
+                out.append(np.inf)
+                continue
+            lx, mx, rx = ncc[y, x - 1:x + 2]
+            ly, my, ry = ncc[y - 1:y + 2, x]
+            dx = x - search + 0.5 * (lx - rx) / (lx - 2 * mx + rx)
+            dy = y - search + 0.5 * (ly - ry) / (ly - 2 * my + ry)
+            out.append(math.hypot(dx, dy))
+    assert len(out) >= 10
+    return np.array(out)
+
+
+@pytest.mark.slow
+def test_reoriented_batch_orthos_align_with_the_reference(tmp_path):
+    """Frames of the demo photo turned through the camera model: the re-oriented group's
+    orthos line up with the reference frame's ortho, the fixed-camera group's do not."""
+    import csv
+
+    pytest.importorskip("distributed")
+    from glmono.demo import make_scene
+
+    s = make_scene(tmp_path / "scene", image_size=(800, 544))
+    ref = s.truth
+    photo = np.asarray(Image.open(s.photo))
+    rng = np.random.default_rng(4)
+    turns = {"ref": None, "still": (0.001, 0.0, 0.0), "turn1": (0.6, -0.3, 0.2),
+             "turn2": (-0.5, 0.25, -0.25)}
+    for name, turn in turns.items():
+        img = photo if turn is None else change_appearance(
+            warp_frame(photo, ref, turned(ref, *turn)), rng, **_looks(rng))
+        _save(tmp_path / f"{name}.png", img)
+    _save(tmp_path / "fog.png", fog(photo.astype(float), rng, 1.0))
+    jobs = []
+    for group in ("fixed", "moving"):
+        for name in [*turns, "fog"]:
+            if group == "fixed" and name == "fog":
+                continue
+            job = dict(id=f"{group}_{name}", photo=f"{name}.png", timelapse=group,
+                       products="ortho", res=10, resampling="bilinear")
+            if group == "fixed" or name == "ref":
+                job["camera"] = str(s.folder / "truth_camera.json")
+            if group == "moving":
+                job["reorient"] = True
+            jobs.append(job)
+    manifest = tmp_path / "m.json"
+    manifest.write_text(json.dumps({"defaults": {"dem": str(s.dem), "dem_crs": "EPSG:32632"},
+                                    "jobs": jobs}))
+    out = tmp_path / "out"
+    r = CliRunner().invoke(cli, ["batch", str(manifest), "-o", str(out), "--workers", "2",
+                                 "-q"])
+    assert r.exit_code == 1, r.output  # the fog frame fails, alone
+    with open(out / "results.csv", newline="") as fh:
+        rows = {(row["job"], row["product"]): row for row in csv.DictReader(fh)}
+    fog_row = rows[("moving_fog", "camera")]
+    assert fog_row["status"] == "failed" and "cannot align" in fog_row["error"]
+    assert rows[("moving_fog", "ortho")]["error"].startswith("re-orientation failed")
+    for name, turn in turns.items():
+        cam_row, ortho_row = rows[(f"moving_{name}", "camera")], rows[(f"moving_{name}",
+                                                                       "ortho")]
+        assert cam_row["status"] == ortho_row["status"] == "ok", (cam_row, ortho_row)
+        truth = (0.0, 0.0, 0.0) if turn is None else turn
+        found = [float(cam_row[f"rotation_{k}"]) for k in ("pan", "tilt", "roll")]
+        assert found == pytest.approx(truth, abs=WORST_TOL_DEG)
+        assert float(ortho_row["rotation_pan"]) == pytest.approx(found[0])
+        assert float(cam_row["residual_px"]) < 1.0 and float(cam_row["inlier_share"]) > 0.5
+        moved = turn is not None and max(abs(t) for t in turn) > 0.01
+        assert ortho_row["ortho_from"] == ("own camera" if moved else "lookup"), name
+        camera = Camera.load(out / f"moving_{name}" / "camera.json")
+        assert camera.calibration["method"] == "reorient"
+        assert camera.position == ref.position and camera.f == ref.f
+    reference = out / "moving_ref" / "ortho.tif"
+    for name in ("turn1", "turn2"):
+        moving = _ortho_shifts_cells(reference, out / f"moving_{name}" / "ortho.tif")
+        fixed = _ortho_shifts_cells(reference, out / f"fixed_{name}" / "ortho.tif")
+        assert np.median(moving) < 0.1 and np.percentile(moving, 90) < 0.5, moving
+        assert np.median(fixed) > 1.0, fixed
+    # the still frame took the shared lookup: aligned as well
+    still = _ortho_shifts_cells(reference, out / "moving_still" / "ortho.tif")
+    assert np.percentile(still, 90) < 0.5, still

@@ -27,7 +27,9 @@ def command(manifest, outdir, scheduler, workers, resume, retries, verbose, quie
 
     Each job names a photo, a camera (or GCPs to calibrate first), a DEM and the products
     to make (lut, ortho, viewshed, monoplot, error) with their options; jobs sharing a
-    `timelapse` group are frames of one fixed camera, orthorectified by lookup. A job
+    `timelapse` group are frames of one fixed camera, orthorectified by lookup (with
+    `reorient`, each frame's rotation is found first and frames that turned are rendered
+    with their own camera). A job
     that fails is reported in OUTDIR/results.csv and the others go on. See the glmono.batch
     module documentation for the manifest's columns.
     """
@@ -49,7 +51,8 @@ def command(manifest, outdir, scheduler, workers, resume, retries, verbose, quie
     if os.path.exists(outdir) and not os.path.isdir(outdir):
         raise InputError(f"{outdir}: the output is a file, not a folder")
     os.makedirs(outdir, exist_ok=True)
-    n_products = sum(len(j.products) + ("gcps" in j.options) for j in jobs)
+    n_products = sum(len(j.products) + ("gcps" in j.options or bool(j.get("reorient")))
+                     for j in jobs)
     log.info("%s: %d jobs, %d products", manifest, len(jobs), n_products)
     with dask_client(scheduler, workers, dashboard=verbose) as client:
         if verbose:
