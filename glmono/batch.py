@@ -399,7 +399,7 @@ def is_complete(path) -> bool:
 # --------------------------------------------------------------- per-worker state (caches)
 
 _LOCK = threading.RLock()  # one GL context per process: GL work of threads is serialised
-_CACHE_SIZE = {"terrain": 4, "scene": 4, "sampling": 2, "grid": 16}
+_CACHE_SIZE = {"terrain": 4, "scene": 4, "sampling": 2, "grid": 16, "reference": 2}
 _caches: dict[str, collections.OrderedDict] = {k: collections.OrderedDict()
                                                for k in _CACHE_SIZE}
 
@@ -742,10 +742,16 @@ def _calibrate(job: Job, path: Path) -> None:
 
 def _reorient(job: Job, path: Path) -> None:
     """glmono reorient PHOTO --reference REFERENCE CAMERA -o OUTDIR/<id>/camera.json."""
-    from .reorient import reorient
+    from .reorient import Reference, reorient
 
-    ref_camera = _camera(job.get("camera"), bool(job.get("no_curvature")))
-    result = reorient(job.get("photo"), job.get("reference"), ref_camera)
+    ref_photo, ref_cam = job.get("reference"), job.get("camera")
+    no_curv = bool(job.get("no_curvature"))
+    key = (ref_photo, os.stat(ref_photo).st_mtime_ns, ref_cam, os.stat(ref_cam).st_mtime_ns,
+           no_curv)
+    # the reference's features once per worker and group
+    ref = _cached("reference", key,
+                  lambda: Reference.prepare(ref_photo, _camera(ref_cam, no_curv)))
+    result = reorient(job.get("photo"), ref)
     record = dict(result.camera.calibration,
                   reference={"photo": job.get("reference"), "camera": job.get("camera")})
     result.camera.replace(calibration=record).save(path)

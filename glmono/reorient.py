@@ -19,11 +19,14 @@ Steps (:func:`reorient`):
 3. matched pixels -> undistorted bearings through the camera model (:class:`Camera`);
 4. RANSAC over rotations from 2 matches (Kabsch), inliers by the reprojection error in
    pixels (clouds, people and vehicles move and fall out here);
-5. Gauss–Newton refinement of the rotation vector on the inliers' reprojection errors in
+5. least-squares refinement of the rotation vector on the inliers' reprojection errors in
    pixels (a soft-L1 loss, then plain least squares on the final inliers); with a DEM the
    reference pixels that see no terrain (sky, clouds) are dropped and near ground is
    down-weighted (w = D / (D + D_median): a mast that sways a few centimetres moves near
    ground by parallax, distant terrain not).
+
+The reference's features (and DEM weights) can be prepared once for many frames
+(:meth:`Reference.prepare`), as ``glmono batch`` does per worker.
 
 The frame is refused (:class:`~glmono.errors.CalibrationError`, one line) when it cannot
 be aligned: fewer than :data:`MIN_INLIERS` inliers, an inlier share below
@@ -62,7 +65,7 @@ RATIO = 0.8
 RANSAC_PX = 3.0
 RANSAC_ITERATIONS = 400
 #: the final inliers: reprojection error below this many robust standard deviations
-#: of the refined fit (and at most RANSAC_PX)
+#: (per axis) of the refined fit, and at most RANSAC_PX
 FINAL_SIGMAS = 3.0
 #: refusal: fewer inliers than this
 MIN_INLIERS = 40
@@ -345,47 +348,92 @@ def _distance_weights(camera: Camera, terrain, uv: np.ndarray) -> np.ndarray:
     return np.where(hit, d / (d + med), 0.0)
 
 
-def reorient(photo, reference_photo, reference_camera, mask=None, terrain=None,
+@dataclass(frozen=True)
+class Reference:
+    """A reference frame prepared once for many frames (:meth:`prepare`).
+
+    camera : the reference Camera. uv : (n, 2) its SIFT keypoints' pixels; descriptors :
+    (n, 128) float32; bearings : (n, 3) their undistorted unit bearings; weights : (n,)
+    1, or with a DEM D / (D + median D) (0 = sees no terrain: such keypoints are dropped);
+    mask : (H, W) bool feature mask or None; name, camera_path : for the record.
+    """
+
+    camera: Camera
+    uv: np.ndarray
+    descriptors: np.ndarray | None
+    bearings: np.ndarray
+    weights: np.ndarray
+    mask: np.ndarray | None
+    name: str
+    camera_path: str | None = None
+
+    @classmethod
+    def prepare(cls, reference_photo, reference_camera, mask=None,
+                terrain=None) -> Reference:
+        """Features of the reference photo (arguments as :func:`reorient`'s)."""
+        cam = reference_camera if isinstance(reference_camera, Camera) else \
+            Camera.load(reference_camera)
+        cam_path = None if isinstance(reference_camera, Camera) else \
+            os.fspath(reference_camera)
+        ref, name = _as_array(reference_photo, "reference photo")
+        _check_size(ref, name, cam)
+        use = read_mask(mask, cam.image_size)
+        uv, desc = _features(grey_for_features(ref, use), use)
+        b = bearings(cam, uv)
+        keep = np.all(np.isfinite(b), axis=1)
+        w = np.ones(len(uv))
+        if terrain is not None and keep.any():
+            w[keep] = _distance_weights(cam, terrain, uv[keep])
+            keep &= w > 0
+        return cls(cam, uv[keep], None if desc is None else desc[keep], b[keep], w[keep],
+                   use, name, cam_path)
+
+
+def _check_size(arr: np.ndarray, name: str, cam: Camera) -> None:
+    if (arr.shape[1], arr.shape[0]) != cam.image_size:
+        raise InputError(f"{name}: the photo is {arr.shape[1]}x{arr.shape[0]} pixels but the "
+                         f"reference camera's image_size is {cam.image_size[0]}x"
+                         f"{cam.image_size[1]}")
+
+
+def reorient(photo, reference_photo, reference_camera=None, mask=None, terrain=None,
              seed: int = 0) -> ReorientResult:
     """The frame's camera: the reference's position and lens, the frame's own rotation.
 
     photo, reference_photo : paths, :class:`~glmono.photo.Photo` or (H, W[, bands])
-        arrays of the same size as ``reference_camera.image_size``.
+        arrays of the same size as ``reference_camera.image_size``; reference_photo may
+        also be a :class:`Reference` prepared once for many frames (then
+        reference_camera, mask and terrain are the Reference's and must be None).
     reference_camera : the calibrated reference :class:`Camera` or its camera.json path.
     mask : features are used only where it is nonzero (path, array (H, W) or None); the
         same mask applies to both photos (a timestamp overlay, the mast).
-    terrain : optional :class:`~glmono.terrain.Terrain` (or DemSampler-like) of the
-        reference camera: drops features that see no terrain, down-weights near ground.
+    terrain : optional :class:`~glmono.terrain.Terrain` seen by the reference camera:
+        drops features that see no terrain, down-weights near ground.
     seed : RANSAC's random seed (results are reproducible).
 
     Raises CalibrationError (one line) when the frame cannot be aligned, InputError for
     inputs of the wrong size.
     """
-    cam = reference_camera if isinstance(reference_camera, Camera) else \
-        Camera.load(reference_camera)
-    ref_path = None if isinstance(reference_camera, Camera) else os.fspath(reference_camera)
-    frame, frame_name = _as_array(photo, "photo")
-    ref, ref_name = _as_array(reference_photo, "reference photo")
-    for arr, name in ((frame, frame_name), (ref, ref_name)):
-        if (arr.shape[1], arr.shape[0]) != cam.image_size:
-            raise InputError(f"{name}: the photo is {arr.shape[1]}x{arr.shape[0]} pixels but "
-                             f"the reference camera's image_size is "
-                             f"{cam.image_size[0]}x{cam.image_size[1]}")
-    use = read_mask(mask, cam.image_size)
-
-    uv_r, d_r = _features(grey_for_features(ref, use), use)
-    uv_f, d_f = _features(grey_for_features(frame, use), use)
-    pairs = _match(d_r, d_f)
-    uv_r, uv_f = uv_r[pairs[:, 0]], uv_f[pairs[:, 1]]
-    b_r, b_f = bearings(cam, uv_r), bearings(cam, uv_f)
-    ok = np.all(np.isfinite(b_r), axis=1) & np.all(np.isfinite(b_f), axis=1)
-    w = np.ones(len(uv_r))
-    if terrain is not None and ok.any():
-        w[ok] = _distance_weights(cam, terrain, uv_r[ok])
-        ok &= w > 0
-    uv_r, uv_f, b_r, b_f, w = uv_r[ok], uv_f[ok], b_r[ok], b_f[ok], w[ok]
-    n_matches = len(uv_r)
-    name = frame_name
+    if isinstance(reference_photo, Reference):
+        if reference_camera is not None or mask is not None or terrain is not None:
+            raise InputError("reorient: a prepared Reference carries its camera, mask and "
+                             "terrain (give them to Reference.prepare)")
+        ref = reference_photo
+    else:
+        if reference_camera is None:
+            raise InputError("reorient: the reference camera is missing")
+        ref = Reference.prepare(reference_photo, reference_camera, mask, terrain)
+    cam = ref.camera
+    frame, name = _as_array(photo, "photo")
+    _check_size(frame, name, cam)
+    uv_f, d_f = _features(grey_for_features(frame, ref.mask), ref.mask)
+    pairs = _match(ref.descriptors, d_f)
+    uv_f = uv_f[pairs[:, 1]]
+    b_r, w = ref.bearings[pairs[:, 0]], ref.weights[pairs[:, 0]]
+    b_f = bearings(cam, uv_f)
+    ok = np.all(np.isfinite(b_f), axis=1)
+    uv_f, b_r, b_f, w = uv_f[ok], b_r[ok], b_f[ok], w[ok]
+    n_matches = len(uv_f)
     if n_matches < MIN_INLIERS:
         raise CalibrationError(f"{name}: cannot align with the reference: only {n_matches} "
                                f"feature matches (fog, a covered lens or another scene?)")
@@ -397,17 +445,19 @@ def reorient(photo, reference_photo, reference_camera, mask=None, terrain=None,
     Q = kabsch(b_r[inl], b_f[inl], w[inl])
     Q, _ = _refine(cam, Q, b_r[inl], uv_f[inl], w[inl], "soft_l1")
     err = _reprojection(cam, Q, b_r, uv_f)
+    J = None
     for _ in range(2):  # final inliers from the robust scale of the refined fit
-        mad = 1.4826 * float(np.median(err[err < RANSAC_PX])) if (err < RANSAC_PX).any() \
-            else RANSAC_PX
-        inl = err < min(RANSAC_PX, max(FINAL_SIGMAS * mad, 0.5))
-        if inl.sum() < 3:
+        near = err < RANSAC_PX
+        # sigma per axis from the median error length (Rayleigh: median = 1.1774 sigma)
+        sigma = float(np.median(err[near])) / 1.1774 if near.any() else RANSAC_PX
+        inl = err < min(RANSAC_PX, max(FINAL_SIGMAS * sigma, 0.5))
+        if inl.sum() < MIN_INLIERS:
             break
         Q, J = _refine(cam, Q, b_r[inl], uv_f[inl], w[inl], "linear")
         err = _reprojection(cam, Q, b_r, uv_f)
     n_inl = int(inl.sum())
     share = n_inl / n_matches
-    if n_inl < MIN_INLIERS:
+    if n_inl < MIN_INLIERS or J is None:
         raise CalibrationError(f"{name}: cannot align with the reference: {n_inl} consistent "
                                f"matches of {n_matches} (at least {MIN_INLIERS} needed; fog, "
                                f"a covered lens or another scene?)")
@@ -442,7 +492,7 @@ def reorient(photo, reference_photo, reference_camera, mask=None, terrain=None,
                         "check that it is the same camera")
     record = {
         "method": "reorient",
-        "reference": {"photo": ref_name, "camera": ref_path},
+        "reference": {"photo": ref.name, "camera": ref.camera_path},
         "rotation_deg": {"pan": delta[0], "tilt": delta[1], "roll": delta[2]},
         "rotation_vector_deg": rvec.tolist(),
         "rotation_axes": "rotation_deg: frame minus reference pan (about the vertical), tilt "

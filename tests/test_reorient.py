@@ -333,3 +333,38 @@ def test_reoriented_batch_orthos_align_with_the_reference(tmp_path):
     # the still frame took the shared lookup: aligned as well
     still = _ortho_shifts_cells(reference, out / "moving_still" / "ortho.tif")
     assert np.percentile(still, 90) < 0.5, still
+
+
+def test_manifest_reorient_groups(tmp_path):
+    from glmono.batch import ManifestError, read_manifest
+
+    for name in ("a.png", "b.png", "c.png", "dem.tif"):
+        (tmp_path / name).write_bytes(b"")  # read_manifest checks paths exist only
+    FINSE_CAMERA.save(tmp_path / "cam.json")
+    head = "id,photo,camera,dem,products,timelapse,reorient,reference\n"
+
+    def read(*rows):
+        (tmp_path / "m.csv").write_text(head + "".join(r + "\n" for r in rows))
+        return read_manifest(tmp_path / "m.csv")
+
+    jobs = read("a,a.png,cam.json,dem.tif,ortho,t,1,", "b,b.png,,dem.tif,ortho,t,1,",
+                "c,c.png,,dem.tif,ortho,t,1,")
+    for job in jobs:  # the reference frame: the one row with the camera
+        assert job.get("camera") == str(tmp_path / "cam.json")
+        assert job.get("reference") == str(tmp_path / "a.png")
+        assert job.get("reorient_threshold_px") == 0.25
+    jobs = read("a,a.png,cam.json,dem.tif,ortho,t,1,c.png", "b,b.png,cam.json,dem.tif,ortho,t,1,")
+    assert {j.get("reference") for j in jobs} == {str(tmp_path / "c.png")}
+    for rows, message in [
+        (("a,a.png,cam.json,dem.tif,ortho,t,1,", "b,b.png,cam.json,dem.tif,ortho,t,1,"),
+         "2 rows have a camera: give the camera on the reference frame's row only"),
+        (("a,a.png,,dem.tif,ortho,t,1,", "b,b.png,,dem.tif,ortho,t,1,"),
+         "no row has the camera of the reference frame"),
+        (("a,a.png,cam.json,dem.tif,ortho,,1,",), "row 1: reorient and reference are "
+         "options of time-lapse groups"),
+        (("a,a.png,cam.json,dem.tif,ortho,t,1,", "b,b.png,cam.json,dem.tif,ortho,t,0,"),
+         "reorient must be the same on every row"),
+        (("a,a.png,,dem.tif,ortho,,,",), "row 1: no camera"),
+    ]:
+        with pytest.raises(ManifestError, match=message):
+            read(*rows)
