@@ -30,6 +30,8 @@ reorient       true: the group's frames are re-oriented first (:mod:`glmono.reor
                ``reference`` (then every row may carry the camera); frames without a
                camera take the group's
 reference      the reference photo of a re-oriented time-lapse group (its camera's)
+mask           re-orientation: an image of the photo's size, features only where it is
+               not 0 (black = ignore a timestamp overlay)
 reorient_threshold_px   a frame turned by less than this (the largest pixel shift its
                rotation causes; default 0.25) keeps the group's shared lookup; the
                others are rendered with their own camera
@@ -105,7 +107,7 @@ KEYS = {
     "pixel_sigma": float, "dem_sigma": float, "stride": int, "error_ortho_grid": bool,
     "gcp_columns": str, "gcp_crs": str, "robust": bool, "free": str, "fix": str,
     "loo": bool, "timelapse": str, "reorient": bool, "reference": "path",
-    "reorient_threshold_px": float, "_crash_once": str,
+    "reorient_threshold_px": float, "mask": "path", "_crash_once": str,
 }
 DEFAULTS = {"resampling": "bilinear", "lut_format": "tif", "depth_jump": 0.05,
             "pixel_sigma": 1.0, "dem_sigma": 0.5, "stride": 4, "no_curvature": False,
@@ -114,7 +116,7 @@ DEFAULTS = {"resampling": "bilinear", "lut_format": "tif", "depth_jump": 0.05,
             "reorient_threshold_px": 0.25}
 #: options that every frame of a time-lapse group must share
 TIMELAPSE_SHARED = ("camera", "dem", "dem_crs", "max_distance", "no_curvature", "res",
-                    "bounds", "resampling", "reorient_threshold_px")
+                    "bounds", "resampling", "reorient_threshold_px", "mask")
 _ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 _TRUE = {"1", "true", "yes", "y", "on"}
 _FALSE = {"0", "false", "no", "n", "off", ""}
@@ -287,9 +289,10 @@ def _reoriented_groups(path, jobs) -> list[Job]:
     for job in jobs:
         if job.get("timelapse") and job.get("reorient"):
             groups.setdefault(job.get("timelapse"), []).append(job)
-        elif job.get("reorient") or job.get("reference"):
-            raise ManifestError(f"{path.name} row {job.row}: reorient and reference are "
-                                "options of time-lapse groups (give timelapse)")
+        elif job.get("reorient") or job.get("reference") or job.get("mask"):
+            raise ManifestError(f"{path.name} row {job.row}: reorient, reference and mask "
+                                "are options of re-oriented time-lapse groups (give "
+                                "timelapse and reorient)")
     filled = {}
     for group, members in groups.items():
         where = f"{path.name} time-lapse group {group!r}"
@@ -741,20 +744,17 @@ def _calibrate(job: Job, path: Path) -> None:
 
 
 def _reorient(job: Job, path: Path) -> None:
-    """glmono reorient PHOTO --reference REFERENCE CAMERA -o OUTDIR/<id>/camera.json."""
-    from .reorient import Reference, reorient
+    """What ``glmono reorient PHOTO --reference REFERENCE CAMERA`` does, the reference
+    prepared once per worker and group."""
+    from .workflow import prepare_reference, reorient_frame
 
-    ref_photo, ref_cam = job.get("reference"), job.get("camera")
+    ref_photo, ref_cam, mask = job.get("reference"), job.get("camera"), job.get("mask")
     no_curv = bool(job.get("no_curvature"))
-    key = (ref_photo, os.stat(ref_photo).st_mtime_ns, ref_cam, os.stat(ref_cam).st_mtime_ns,
-           no_curv)
-    # the reference's features once per worker and group
-    ref = _cached("reference", key,
-                  lambda: Reference.prepare(ref_photo, _camera(ref_cam, no_curv)))
-    result = reorient(job.get("photo"), ref)
-    record = dict(result.camera.calibration,
-                  reference={"photo": job.get("reference"), "camera": job.get("camera")})
-    result.camera.replace(calibration=record).save(path)
+    key = tuple((p, os.stat(p).st_mtime_ns) for p in (ref_photo, ref_cam, mask) if p) + (
+        mask, no_curv)
+    ref = _cached("reference", key, lambda: prepare_reference(
+        ref_photo, ref_cam, mask=mask, no_curvature=no_curv))
+    reorient_frame(job.get("photo"), ref, path, overwrite=True)
 
 
 def reorient_fields(camera_path) -> dict:

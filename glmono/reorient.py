@@ -328,10 +328,10 @@ def read_mask(mask, size: tuple[int, int]) -> np.ndarray | None:
         arr = arr[..., 0]
     if (arr.shape[1], arr.shape[0]) != tuple(size):
         raise InputError(f"{name}: the mask is {arr.shape[1]}x{arr.shape[0]} pixels but the "
-                         f"photo is {size[0]}x{size[1]}")
+                         f"photo is {size[0]}x{size[1]}", input="mask")
     m = arr != 0
     if not m.any():
-        raise InputError(f"{name}: the mask leaves no pixel to use (all 0)")
+        raise InputError(f"{name}: the mask leaves no pixel to use (all 0)", input="mask")
     return m
 
 

@@ -9,6 +9,8 @@ calls below and presents what they return; the steps themselves are written once
   stride, sigmas, distance, memory budget);
 * :func:`calibrate_from_files`: read the GCP table, transform it, fill its heights from
   the DEM, calibrate, check the GCPs on the ground and stamp the camera;
+* :func:`prepare_reference`, :func:`reorient_frame`: a time-lapse frame's own rotation
+  against a calibrated reference frame (:mod:`glmono.reorient`);
 * :func:`make_ortho`, :func:`make_lut`, :func:`make_viewshed`, :func:`make_error_map`,
   :func:`make_monoplot`, :func:`make_label_polygons`, :func:`make_label_ortho`,
   :func:`make_photo_labels`: compute a product and write its file(s).
@@ -24,6 +26,7 @@ silently.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import math
 import os
@@ -264,6 +267,38 @@ def save_camera(path, camera: Camera, *, overwrite: bool = False) -> None:
 
     check_output(path, overwrite)
     camera.save(path)
+
+
+def prepare_reference(reference_photo, reference_camera, *, mask=None, dem=None,
+                      dem_crs=None, no_curvature: bool = False):
+    """The reference frame of a time-lapse, prepared once for re-orienting its frames
+    (:class:`glmono.reorient.Reference`: its features, and with a DEM the weights that
+    drop the sky and favour distant terrain). reference_camera : its camera.json."""
+    from .reorient import Reference
+
+    camera = load_camera(reference_camera, no_curvature=no_curvature)
+    terrain = None
+    if dem is not None:
+        terrain = open_terrain(dem, camera, camera_paths=reference_camera, dem_crs=dem_crs)
+    ref = Reference.prepare(reference_photo, camera, mask=mask, terrain=terrain)
+    return dataclasses.replace(ref, name=os.fspath(reference_photo),
+                               camera_path=os.fspath(reference_camera))
+
+
+def reorient_frame(photo, reference, output=None, *, overwrite: bool = False):
+    """Re-orient one frame against a prepared reference (:func:`prepare_reference`);
+    writes its camera.json to ``output`` when given. Returns the ReorientResult;
+    CalibrationError when the frame cannot be aligned (nothing written)."""
+    from .reorient import reorient
+
+    if output is not None:
+        from .io import check_output
+
+        check_output(output, overwrite)
+    result = reorient(photo, reference)
+    if output is not None:
+        save_camera(output, result.camera, overwrite=overwrite)
+    return result
 
 
 # ----------------------------------------------------------------------- products

@@ -360,8 +360,8 @@ def test_manifest_reorient_groups(tmp_path):
          "2 rows have a camera: give the camera on the reference frame's row only"),
         (("a,a.png,,dem.tif,ortho,t,1,", "b,b.png,,dem.tif,ortho,t,1,"),
          "no row has the camera of the reference frame"),
-        (("a,a.png,cam.json,dem.tif,ortho,,1,",), "row 1: reorient and reference are "
-         "options of time-lapse groups"),
+        (("a,a.png,cam.json,dem.tif,ortho,,1,",), "row 1: reorient, reference and mask "
+         "are options of re-oriented time-lapse groups"),
         (("a,a.png,cam.json,dem.tif,ortho,t,1,", "b,b.png,cam.json,dem.tif,ortho,t,0,"),
          "reorient must be the same on every row"),
         (("a,a.png,,dem.tif,ortho,,,",), "row 1: no camera"),

@@ -37,20 +37,14 @@ def command(photo, reference, mask_path, dem_path, dem_crs, output, overwrite, v
     import logging
 
     from ..io import check_output
-    from ..reorient import reorient
-    from ..workflow import load_camera, open_terrain
+    from ..workflow import prepare_reference, reorient_frame
 
     log = logging.getLogger("glmono")
     check_output(output, overwrite)
-    ref_photo, ref_camera_path = reference
-    ref_camera = load_camera(ref_camera_path)
-    terrain = None
-    if dem_path is not None:
-        terrain = open_terrain(dem_path, ref_camera, camera_paths=ref_camera_path,
-                               dem_crs=dem_crs)
-    result = reorient(photo, ref_photo, ref_camera, mask=mask_path, terrain=terrain)
-    record = dict(result.camera.calibration)
-    record["reference"] = {"photo": str(ref_photo), "camera": str(ref_camera_path)}
+    ref_photo, ref_camera = reference
+    ref = prepare_reference(ref_photo, ref_camera, mask=mask_path, dem=dem_path,
+                            dem_crs=dem_crs)
+    result = reorient_frame(photo, ref, output, overwrite=overwrite)
     dpan, dtilt, droll = result.rotation_deg
     click.echo(f"rotation: pan {dpan:+.4f}°, tilt {dtilt:+.4f}°, roll {droll:+.4f}° "
                f"({result.angle_deg:.4f}°, up to {result.shift_px:.2f} px)")
@@ -58,5 +52,4 @@ def command(photo, reference, mask_path, dem_path, dem_crs, output, overwrite, v
                f"matches agree ({100 * result.inlier_share:.0f} %)")
     for w in result.warnings:
         log.warning(w)
-    result.camera.replace(calibration=record).save(output)
     log.info("wrote %s", output)
