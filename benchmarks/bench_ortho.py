@@ -23,11 +23,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from glmono.camera import Camera  # noqa: E402
 from glmono.gl.context import get_context, renderer_name  # noqa: E402
-from glmono.gl.topdown import visibility_tolerance  # noqa: E402
 from glmono.lookup import compute_lut  # noqa: E402
 from glmono.ortho import ortho_grid, orthorectify, write_ortho  # noqa: E402
 from glmono.photo import Photo, read_photo  # noqa: E402
 from glmono.terrain import Terrain, load_dem_for_cameras  # noqa: E402
+from glmono.visibility import VISIBILITY  # noqa: E402
 
 FINSE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "finse"
 #: glmono's timings are the median of this many runs (the peer runs once: ~30 s)
@@ -56,7 +56,7 @@ def peer(photo, cam, ter, grid, rows=None, chunk=2_000_000):
         ui = np.clip(np.rint(np.nan_to_num(uv[:, 0])), 0, W - 1).astype(int)
         vi = np.clip(np.rint(np.nan_to_num(uv[:, 1])), 0, H - 1).astype(int)
         ref = depth[vi, ui]
-        ok &= ~(zc > ref + visibility_tolerance(ter.dx, zc))
+        ok &= ~(zc > ref + VISIBILITY.tolerance(ter.dx, zc))
         out[s:s + chunk][ok] = photo.array[vi[ok], ui[ok]]
     return time.perf_counter() - t0, t_lut, n_rows / grid.height
 

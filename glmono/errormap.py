@@ -51,29 +51,23 @@ def write_error_map(path, emap, *, overwrite: bool = False) -> None:
 def ortho_values(cam, terrain, emap, *, scene=None):
     """The map's bands on the DEM grid: (nb, rows, cols) float32, NaN where unseen.
 
-    Each valid cell centre (a vertex of the DEM mesh) is projected into the photo; it is
-    seen when the exact ray through that position first meets the terrain at the cell
-    (depth within 0.5 m + 0.2 %), and takes the photo-geometry map's value there.
+    A cell is seen as the viewshed sees it (viewshed.visible_cells: its centre, a vertex
+    of the DEM mesh, by the one visibility rule of glmono.visibility); a seen cell takes
+    the photo-geometry map's value where its centre projects.
     """
     import numpy as np
 
-    from .lookup import pixel_to_world
+    from .viewshed import visible_cells
 
     rows, cols = terrain.shape
     xs, ys = terrain.cell_centres()
     X, Y = np.meshgrid(xs, ys)
     xyz = np.stack([X.ravel(), Y.ravel(), terrain.heights.ravel()], 1)
     out = np.full((len(emap.band_names), rows * cols), np.nan, dtype=np.float32)
-    valid = np.flatnonzero(np.isfinite(xyz[:, 2]))
-    uv, depth = cam.project(xyz[valid], return_depth=True)
-    inframe = np.all(np.isfinite(uv), axis=1) & cam.in_frame(uv)
-    sel, uv, depth = valid[inframe], uv[inframe], depth[inframe]
+    sel = np.flatnonzero(visible_cells(cam, terrain, scene=scene).ravel()
+                         & np.isfinite(xyz[:, 2]))
     if sel.size:
-        hit = pixel_to_world(cam, terrain, uv, scene=scene)
-        with np.errstate(invalid="ignore"):
-            seen = hit[:, 3] >= depth - (0.5 + 2e-3 * depth)
-        vals = emap.sample(uv[seen])
-        out[:, sel[seen]] = vals.T
+        out[:, sel] = emap.sample(cam.project(xyz[sel])).T
     return out.reshape(-1, rows, cols)
 
 

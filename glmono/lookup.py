@@ -31,11 +31,14 @@ class Lut:
     crs_wkt : WKT of the world CRS ('' if unknown).
     clearance : the camera's clearance the LUT was computed with (metres: the DEM within
         it of the camera was ignored, Camera.clearance), None if unknown.
+    cell_size : the DEM cell size (metres, the larger of the two) it was computed on,
+        which sets the visibility tolerance (glmono.visibility); None if unknown.
     """
 
     data: np.ndarray
     crs_wkt: str = ""
     clearance: float | None = None
+    cell_size: float | None = None
 
     @property
     def x(self) -> np.ndarray:
@@ -100,7 +103,7 @@ def compute_lut(camera: Camera, terrain: Terrain, progress=None, scene=None,
     if not camera.is_one_to_one():
         log.warning("the camera's distortion folds inside the frame: pixels past the fold "
                     "have no ray and are NaN")
-    return Lut(out, terrain.crs_wkt(), clearance)
+    return Lut(out, terrain.crs_wkt(), clearance, float(max(terrain.dx, terrain.dy)))
 
 
 #: GL memory per photo pixel of a rendered LUT tile (uint32 ids + 24/32-bit depth)
@@ -191,22 +194,17 @@ def pixel_to_world(camera: Camera, terrain: Terrain, uv, scene=None) -> np.ndarr
             scene.release()
 
 
-def visible_pixels(camera: Camera, lut: Lut, xyz, rel_tol: float = 2e-3,
-                   abs_tol: float = 0.5):
+def visible_pixels(camera: Camera, lut: Lut, xyz, *, cell_size: float | None = None):
     """World points (n, 3) → pixels (n, 2) and a visibility flag (n,).
 
-    A point is visible when it projects inside the frame and its depth agrees with the
-    LUT's depth at the nearest pixel within ``abs_tol + rel_tol * depth`` metres (it is the
-    surface the camera sees there, not something hidden behind it).
+    The one visibility rule (glmono.visibility.VISIBILITY) against the LUT's depth: in
+    the frame and not behind what the camera sees there by more than the tolerance.
+    cell_size : the DEM cell size of the tolerance (default: the LUT's; 1 m if unknown).
     """
-    uv, depth = camera.project(np.asarray(xyz, dtype=float), return_depth=True)
-    ok = np.all(np.isfinite(uv), axis=1) & camera.in_frame(uv)
-    W, H = camera.image_size
-    ui = np.clip(np.rint(np.nan_to_num(uv[:, 0])), 0, W - 1).astype(int)
-    vi = np.clip(np.rint(np.nan_to_num(uv[:, 1])), 0, H - 1).astype(int)
-    seen = lut.depth[vi, ui]
-    with np.errstate(invalid="ignore"):
-        ok &= np.abs(depth - seen) <= abs_tol + rel_tol * depth
+    from .visibility import VISIBILITY
+
+    cell = cell_size if cell_size is not None else lut.cell_size or 1.0
+    uv, _, ok = VISIBILITY.seen(camera, lut.depth, xyz, cell)
     return uv, ok
 
 
@@ -226,7 +224,9 @@ def write_lut(lut: Lut, path, overwrite: bool = True) -> None:
             with open(tmp, "wb") as fh:
                 np.savez(fh, x=lut.x, y=lut.y, z=lut.z, depth=lut.depth,
                          crs=np.array(lut.crs_wkt), clearance=np.array(
-                             np.nan if lut.clearance is None else lut.clearance))
+                             np.nan if lut.clearance is None else lut.clearance),
+                         cell_size=np.array(np.nan if lut.cell_size is None
+                                            else lut.cell_size))
         else:
             _write_lut_tiff(lut, tmp)
 
@@ -270,7 +270,9 @@ def read_lut(path) -> Lut:
         with np.load(path) as f:
             data = np.stack([f["x"], f["y"], f["z"], f["depth"]], axis=-1)
             clearance = float(f["clearance"]) if "clearance" in f else np.nan
-            return Lut(data, str(f["crs"]), None if np.isnan(clearance) else clearance)
+            cell = float(f["cell_size"]) if "cell_size" in f else np.nan
+            return Lut(data, str(f["crs"]), None if np.isnan(clearance) else clearance,
+                       None if np.isnan(cell) else cell)
     import warnings
 
     import rasterio

@@ -552,29 +552,12 @@ def drape(geometry, terrain: Terrain):
 
 
 # ============================================================================ project
-def _visible(camera, lut, xyz, rel_tol=2e-3, abs_tol=0.5):
-    """Pixels (n, 2) and visibility (n,): in the frame and not behind the seen surface.
+def _visible(camera, lut, xyz):
+    """Pixels (n, 2) and visibility (n,): the one visibility rule against the LUT
+    (glmono.lookup.visible_pixels)."""
+    from .lookup import visible_pixels
 
-    A point is hidden when its depth exceeds the LUT depth of all four pixel centres
-    around it by more than ``abs_tol + rel_tol * depth`` metres (sky counts as infinitely
-    far). Using the four neighbours, not the nearest pixel, keeps points on a steep
-    continuous surface visible although their depth differs from the nearest centre's.
-    """
-    uv, depth = camera.project(xyz, return_depth=True)
-    ok = np.all(np.isfinite(uv), axis=1) & camera.in_frame(uv)
-    W, H = camera.image_size
-    u0 = np.floor(np.nan_to_num(uv[:, 0]))
-    v0 = np.floor(np.nan_to_num(uv[:, 1]))
-    far = np.full(len(uv), -np.inf)
-    for du in (0, 1):
-        for dv in (0, 1):
-            ui = np.clip(u0 + du, 0, W - 1).astype(int)
-            vi = np.clip(v0 + dv, 0, H - 1).astype(int)
-            seen = lut.depth[vi, ui]
-            far = np.maximum(far, np.where(np.isnan(seen), np.inf, seen))
-    with np.errstate(invalid="ignore"):
-        ok &= depth <= far + abs_tol + rel_tol * depth
-    return uv, ok
+    return visible_pixels(camera, lut, xyz)
 
 
 def _world_xyz(coords, has_z, terrain):

@@ -16,8 +16,8 @@ import numpy as np
 from scenes import X0, Y0, embree_mesh, grid, reference_lut
 
 from glmono.camera import Camera
-from glmono.gl.topdown import visibility_tolerance
 from glmono.photo import Photo
+from glmono.visibility import VISIBILITY
 
 CELL = 5.0
 ROWS, COLS = 160, 160   # 800 m x 800 m
@@ -64,7 +64,7 @@ def exact_visibility(cam: Camera, terrain, xyz: np.ndarray, cell: float) -> np.n
     """(n,) bool: point in front of the camera, inside the frame and not occluded.
 
     Occluded: the first hit of the ray camera -> point (in apparent space, the same mesh)
-    lies more than visibility_tolerance(cell, z_cam) before the point.
+    lies more than VISIBILITY.tolerance(cell, z_cam) before the point.
     """
     xyz = np.asarray(xyz, float)
     uv, zc = cam.project(xyz, return_depth=True)
@@ -78,7 +78,7 @@ def exact_visibility(cam: Camera, terrain, xyz: np.ndarray, cell: float) -> np.n
     dirs = d / np.maximum(dist, 1e-9)[:, None]
     res = scene.run(np.zeros_like(dirs, np.float32), dirs.astype(np.float32), output=1)
     t = np.where(res["geomID"] >= 0, res["tfar"], np.inf)
-    tol = visibility_tolerance(cell, np.nan_to_num(zc)) * dist / np.maximum(
+    tol = VISIBILITY.tolerance(cell, np.nan_to_num(zc)) * dist / np.maximum(
         np.nan_to_num(zc), 1e-9)
     return ok & (t >= dist - tol)
 

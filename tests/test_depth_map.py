@@ -9,8 +9,9 @@ from scenes import X0, Y0, depth_edges, grid, hills, hills_camera, reference_lut
 
 from glmono.camera import Camera
 from glmono.gl.passes import Scene
-from glmono.gl.topdown import TOLERANCE_RELATIVE, DepthView
+from glmono.gl.topdown import DepthView
 from glmono.lookup import compute_lut
+from glmono.visibility import VISIBILITY
 
 
 def _check(cam, ter, edge_frac):
@@ -34,7 +35,7 @@ def _check(cam, ter, edge_frac):
     ok = hit_ref & hit & ~edges
     rel = np.abs(d[ok] - ref[ok]) / ref[ok]
     stats = np.percentile(rel, [50, 99.9])
-    assert stats[0] < 1e-4 and stats[1] < TOLERANCE_RELATIVE, stats
+    assert stats[0] < 1e-4 and stats[1] < VISIBILITY.relative, stats
     return large
 
 

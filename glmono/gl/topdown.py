@@ -21,6 +21,7 @@ from ..errors import InputError
 from ..frustum import view_blocks
 from ..grids import OutputGrid
 from ..tessellate import tessellate
+from ..visibility import VISIBILITY
 from .context import GLResources
 from .passes import (
     MAX_TILE,
@@ -53,17 +54,6 @@ LARGE_PX = 1024
 LARGE_CAPACITY = 65536
 _TEXTURE_DTYPES = {np.dtype(np.uint8): "f1", np.dtype(np.uint16): "nu2",
                    np.dtype(np.float32): "f4"}
-
-#: visibility tolerance: a point is seen when its z_cam <= the depth map's z_cam + tol,
-#: tol = CELL_FACTOR * DEM cell size + RELATIVE * z_cam (metres)
-TOLERANCE_CELL_FACTOR = 0.5
-TOLERANCE_RELATIVE = 0.002
-
-
-def visibility_tolerance(cell_size: float, depth):
-    """The visibility tolerance in metres at z_cam ``depth`` (array or scalar, metres)."""
-    return TOLERANCE_CELL_FACTOR * cell_size + TOLERANCE_RELATIVE * np.asarray(depth)
-
 
 @dataclass(frozen=True)
 class TopDownTile:
@@ -363,7 +353,8 @@ class TopDownPass(GLResources):
         scene.set_camera_uniforms(prog, camera)
         scene.set_grid_uniforms(prog)
         cell = max(t.dx, t.dy)
-        _set(prog, "vis_tol", (TOLERANCE_CELL_FACTOR * cell, TOLERANCE_RELATIVE))
+        # the one visibility rule (glmono.visibility), applied by the shader
+        _set(prog, "vis_tol", (VISIBILITY.cell_factor * cell, VISIBILITY.relative))
         _set(prog, "far_m", depth.far)
         _set(prog, "photo_size", tuple(float(v) for v in camera.image_size))
         if max_distance:
