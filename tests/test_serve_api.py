@@ -754,3 +754,48 @@ def test_serve_has_dem_crs_option():
 
     res = CliRunner().invoke(cli, ["serve", "--help"])
     assert res.exit_code == 0 and "--dem-crs" in res.output
+
+
+def test_import_label_image_maps_its_classes(calibrated_copy, tmp_path):
+    """A label image on the photo (palette PNG) → one map feature per class, equal to what
+    glmono monoplot makes of it (glmono.labels), its photo counterpart inside the frame."""
+    import shapely
+    from PIL import Image
+
+    from glmono.camera import Camera
+    from glmono.labels import label_map, label_polygons, read_label_image
+    from glmono.workflow import open_terrain
+
+    c, folder = calibrated_copy
+    cam = Camera.load(folder / "camera.json")
+    W, H = cam.image_size
+    u, v = np.meshgrid(np.arange(W), np.arange(H))
+    lab = np.where(v < H // 2, 0, 1 + (u >= W // 2)).astype(np.uint8)
+    img = Image.fromarray(lab, mode="P")
+    img.putpalette([0, 0, 0, 20, 160, 20, 200, 200, 200])
+    img.save(tmp_path / "labels.png")
+    r = c.post("/api/features/labels/import",
+               files={"file": ("labels.png", (tmp_path / "labels.png").read_bytes(),
+                               "image/png")})
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert body["imported"] == 2 and [f["class"] for f in body["features"]] == ["1", "2"]
+    assert body["features"][0]["attributes"]["colour"] == "#14a014"
+    terrain = open_terrain(folder / "dem.tif", cam)
+    ref = label_polygons(label_map(cam, terrain, read_label_image(tmp_path / "labels.png",
+                                                                  cam.image_size)), terrain)
+    for f, g, a in zip(body["features"], ref.geometry, ref.column("surface_m2"), strict=True):
+        got = shapely.geometry.shape(f["geometry"])
+        assert abs(got.area - shapely.area(g)) < 1e-6 * g.area
+        assert f["attributes"]["surface_m2"] == pytest.approx(a)
+        # back on the photo: inside the frame, in the lower half the classes were painted
+        # on (to the few pixels half a map cell spans there)
+        u0, v0, u1, v1 = shapely.geometry.shape(f["counterpart"]).bounds
+        assert -0.5 <= u0 and u1 <= W - 0.5 + 1e-6 and H // 2 - 6 <= v0 and v1 <= H
+    # a label image of another size: one message, nothing added
+    Image.fromarray(lab[:, :-1]).save(tmp_path / "small.png")
+    r = c.post("/api/features/labels/import",
+               files={"file": ("small.png", (tmp_path / "small.png").read_bytes(),
+                               "image/png")})
+    assert r.status_code == 400 and "image_size" in r.json()["error"]
+    assert len(c.get("/api/features").json()["map"]) == 2

@@ -395,6 +395,26 @@ def create_app(project_dir, access: Access | None = None, dem_crs=None) -> FastA
             if project.camera is not None else None
         return out
 
+    @app.post("/api/features/labels/import")
+    async def import_label_image(file: Annotated[UploadFile, File()]):
+        """A label image on the photo (classes painted on it: PNG/TIFF of the photo's
+        size) → one map feature per class, the ground the camera saw of it."""
+        name = safe_upload_name(file.filename, "label image")
+        if Path(name).suffix.lower() not in (".png", ".tif", ".tiff"):
+            raise InputError(f"{name}: not a label image (expected a PNG or TIFF of the "
+                             "photo's size, one class per pixel)")
+        await run_in_threadpool(project.require_camera)  # 'calibrate first' before reading
+        with tempfile.TemporaryDirectory() as d:
+            tmp = Path(d) / name
+            await _stream_upload(file, tmp, name)
+            try:
+                res = await run_in_threadpool(project.import_label_image, tmp, name)
+            except GlmonoError as exc:  # no temporary paths in the message
+                raise type(exc)(str(exc).replace(str(Path(d)) + "/", "")) from None
+        return {"imported": len(res["features"]), "skipped": {},
+                "features": [feature_json("map", f) for f in res["features"]],
+                "hidden": sum(1 for f in res["features"] if f["other"] is None)}
+
     @app.post("/api/features/{space}")
     def add_feature(space: str, body: dict):
         _space(space)

@@ -985,6 +985,12 @@ class Project:
                     f"{x0:.0f}, {y0:.0f} – {x1:.0f}, {y1:.0f} in {terrain.crs.name})")
             why = ", ".join(f"{n} {k}" for k, n in skipped.items() if n)
             raise InputError(f"{source}: no feature could be imported ({why})")
+        out = self._append_map_features(new, source)
+        return {"features": out, "skipped": {k: n for k, n in skipped.items() if n}}
+
+    def _append_map_features(self, new: list[dict], source: str) -> list[dict]:
+        """Add features {class, geometry, attrs} to the map layer (with their photo
+        counterparts, attributes merged case-insensitively, imported_from = source)."""
         others = self._counterpart("map", [f["geometry"] for f in new])
         with self.lock:
             feats = self.features["map"]
@@ -999,7 +1005,36 @@ class Project:
                 feats.append(feat)
                 out.append(feat)
             self._save_layer("map")
-        return {"features": out, "skipped": {k: n for k, n in skipped.items() if n}}
+        return out
+
+    def import_label_image(self, path, source: str) -> dict:
+        """Classes painted on the photo (a label image of the photo's size: palette,
+        one-band integer or RGB colours; glmono.labels) → one map feature per class: the
+        ground the camera saw of it on the DEM's grid, class = its index (name unknown
+        here), attributes colour, cells, planimetric_m2, surface_m2. Needs a camera."""
+        from ..labels import label_map, label_polygons, read_label_image
+
+        cam = self.require_camera()
+        terrain = self.camera_terrain(cam)
+        img = read_label_image(path, expected_size=cam.image_size)
+        if not img.classes or not img.codes.any():
+            raise InputError(f"{source}: the label image has no labelled pixel")
+
+        def run():
+            self._drop_scene()
+            return label_polygons(label_map(cam, terrain, img), terrain)
+
+        layer = self.gl(run)
+        if not len(layer):
+            raise InputError(f"{source}: no labelled pixel sees the terrain")
+        new = []
+        for i, g in enumerate(layer.geometry):
+            attrs = {f: _json_value(c[i]) for f, c in zip(layer.fields, layer.columns,
+                                                            strict=True)
+                     if f not in ("class", "name")}
+            new.append({"class": str(layer.column("class")[i]), "geometry": g,
+                        "attrs": attrs})
+        return {"features": self._append_map_features(new, source), "skipped": {}}
 
 
 MAX_IMPORT_FEATURES = 20_000

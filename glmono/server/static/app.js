@@ -540,6 +540,14 @@ $("import-map-layer").onchange = (e) => {
     banner(msg, "info");
   });
 };
+$("import-labels").onchange = (e) => {
+  const name = e.target.files[0] && e.target.files[0].name;
+  upload(e.target, "/api/features/labels/import", async (res) => {
+    await loadFeatures(); redrawAll();
+    banner(`${res.imported} class${res.imported === 1 ? "" : "es"} of ${name} mapped: ` +
+      "one polygon per class on the map, the ground the camera saw.", "info");
+  });
+};
 $("upload-layer").onchange = (e) => upload(e.target, "/api/map/layers", (res) => { setMapLayers(res.map_layers); banner(`Base layer ${res.added.name} added.`, "info"); });
 $("import-gcps").onchange = (e) => upload(e.target, "/api/gcps/import", async (res) => { await refreshGcps(); banner(`${res.imported} GCPs imported.`, "info"); });
 
