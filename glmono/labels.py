@@ -10,7 +10,11 @@ Photo → map (:func:`label_map`, :func:`label_polygons`): the codes are mapped 
 north-up map grid through the orthophoto engine (glmono.ortho) with NEAREST sampling:
 each cell takes the class of the photo pixel whose centre is nearest to the exact
 projection of the cell centre's DEM surface point, and only when the camera saw that
-point (the top-down pass's visibility test against the view depth map). The class
+point: the one visibility rule of every product (glmono.visibility, the top-down pass's
+test against the view depth map), then, for the labelled cells only, a float64 check
+along the ray of the cells that rule lets through within its tolerance although the
+exact surface hides them (:func:`_hidden_labelled`: the back of a crest seen at a
+grazing angle; measured on the ridge scene: +0.4..0.7 % of area otherwise). The class
 grid is vectorised with rasterio.features.shapes, so the classes' polygons are a clean
 coverage by construction (shared cell edges, no slivers, no overlaps, holes where the
 ground is hidden) with vertices on the grid's cell corners and true heights (Z from the
