@@ -20,7 +20,9 @@ products       what to make, separated by ``;`` ``,`` or spaces (a list in JSON)
 max_distance, no_curvature    as the single-photo commands
 res, bounds, resampling, cog, quality     ortho options (bounds: "left bottom right top")
 lut_format     tif (default) or npz
-vectors, qgis_y, depth_jump   monoplot: photo-space vector file(s), ``;``-separated
+vectors, qgis_y, depth_jump   monoplot: photo-space vector file(s), ``;``-separated;
+               label images (.png/.tif: classes painted on the photo) give one polygon
+               per class on a grid of ``res`` (glmono.labels), ``classes`` their table
 pixel_sigma, dem_sigma, stride, error_ortho_grid   error map options
 gcp_columns, gcp_crs, robust, free, fix, loo      calibration options
 timelapse      a group name: the jobs of a group are frames of one fixed camera (same
@@ -107,7 +109,8 @@ KEYS = {
     "pixel_sigma": float, "dem_sigma": float, "stride": int, "error_ortho_grid": bool,
     "gcp_columns": str, "gcp_crs": str, "robust": bool, "free": str, "fix": str,
     "loo": bool, "timelapse": str, "reorient": bool, "reference": "path",
-    "reorient_threshold_px": float, "mask": "path", "_crash_once": str,
+    "reorient_threshold_px": float, "mask": "path", "classes": "path",
+    "_crash_once": str,
 }
 DEFAULTS = {"resampling": "bilinear", "lut_format": "tif", "depth_jump": 0.05,
             "pixel_sigma": 1.0, "dem_sigma": 0.5, "stride": 4, "no_curvature": False,
@@ -688,7 +691,15 @@ def _make(job: Job, product: str, camera_path: str, paths: list[Path],
                                     ortho_grid=job.get("error_ortho_grid"), overwrite=True,
                                     require_seen=True, scene=scene)
         elif product == "monoplot":
+            from .labels import is_label_image_path
+
             for vec, out in zip(job.get("vectors"), paths, strict=True):
+                if is_label_image_path(vec):
+                    workflow.make_label_polygons(out, cam, terrain, vec,
+                                                 classes=job.get("classes"),
+                                                 res=job.get("res"), max_distance=md,
+                                                 overwrite=True)
+                    continue
                 workflow.make_monoplot(out, cam, terrain, vec, qgis_y=job.get("qgis_y"),
                                        depth_jump=job.get("depth_jump"), overwrite=True,
                                        scene=scene)

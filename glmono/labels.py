@@ -344,6 +344,12 @@ def _rgb_labels(arr, name, table, nodata, unlabelled_zero) -> LabelImage:
     return LabelImage(_codes(per_value[inverse], len(cls)), cls, "rgb", name)
 
 
+def is_label_image_path(path) -> bool:
+    """A raster image (a label image) rather than a vector file, by its extension."""
+    return os.path.splitext(os.fspath(path))[1].lower() in (".png", ".tif", ".tiff", ".gif",
+                                                            ".bmp")
+
+
 def is_palette_image(path) -> bool:
     """True for an indexed-colour (palette) PNG/GIF or a one-band TIFF with a colour map."""
     name = os.fspath(path)

@@ -131,3 +131,22 @@ def test_bad_label_input(files):
     r = run("ortho", tmp / "labels.png", cam, "--dem", dem, "--resampling", "bilinear",
             "-o", tmp / "bad.tif")
     assert r.exit_code == 1 and "nearest" in r.output and not (tmp / "bad.tif").exists()
+
+
+def test_batch_monoplots_a_label_image_like_the_cli(files):
+    """A manifest row with a label image in ``vectors`` (and ``classes``): the same file
+    as glmono monoplot writes (run in this process, no cluster)."""
+    from glmono.batch import read_manifest, run_product
+
+    tmp, dem, cam, c, t = files
+    (tmp / "jobs.csv").write_text("id,camera,dem,products,vectors,classes\n"
+                                  f"j1,{cam},{dem},monoplot,{tmp / 'labels.png'},"
+                                  f"{tmp / 'classes.csv'}\n")
+    (job,) = read_manifest(tmp / "jobs.csv")
+    row = run_product(job, "monoplot", str(tmp / "out"))
+    assert row["status"] == "ok", row
+    got = read_vectors(tmp / "out" / row["output"])
+    want = read_vectors(tmp / "classes.gpkg")
+    assert list(got.column("name")) == list(want.column("name"))
+    assert all(shapely.equals(a, b) for a, b in zip(got.geometry, want.geometry, strict=True))
+    np.testing.assert_allclose(got.column("surface_m2"), want.column("surface_m2"))

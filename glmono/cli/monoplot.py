@@ -53,7 +53,9 @@ def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, outp
     check_output_path(output, overwrite)
     check_options(pixel_sigma=pixel_sigma, dem_sigma=dem_sigma, max_distance=max_distance)
     cam = load_camera(camera, no_curvature=no_curvature)
-    if is_label_path(vectors):
+    from ..labels import is_label_image_path
+
+    if is_label_image_path(vectors):
         return _monoplot_labels(cam, camera, vectors, dem_path, dem_crs, max_distance,
                                 output, overwrite, classes_path, nodata, res, with_sigma,
                                 quiet)
@@ -64,14 +66,6 @@ def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, outp
                                pixel_sigma=pixel_sigma, dem_sigma=dem_sigma,
                                overwrite=overwrite)
     report(res, "see no terrain", len(layer))
-
-
-def is_label_path(path) -> bool:
-    """A raster image (label image) rather than a vector file, by its extension."""
-    import os
-
-    return os.path.splitext(str(path))[1].lower() in (".png", ".tif", ".tiff", ".gif",
-                                                       ".bmp")
 
 
 def parse_nodata(nodata):
