@@ -257,6 +257,9 @@ def read_label_image(path, expected_size=None, classes=None, nodata=None,
     name = os.fspath(path)
     if not os.path.isfile(name):
         raise InputError(f"{name}: label image not found")
+    if os.path.splitext(name)[1].lower() in (".jpg", ".jpeg"):
+        raise InputError(f"{name}: a label image must be PNG or TIFF (JPEG compression "
+                         "blurs the class boundaries into new values)")
     arr, palette, transparent = _read_pixels(name)
     H, W = arr.shape[:2]
     if expected_size is not None and (W, H) != tuple(expected_size):
@@ -347,7 +350,7 @@ def _rgb_labels(arr, name, table, nodata, unlabelled_zero) -> LabelImage:
 def is_label_image_path(path) -> bool:
     """A raster image (a label image) rather than a vector file, by its extension."""
     return os.path.splitext(os.fspath(path))[1].lower() in (".png", ".tif", ".tiff", ".gif",
-                                                            ".bmp")
+                                                            ".bmp", ".jpg", ".jpeg")
 
 
 def is_palette_image(path) -> bool:

@@ -270,6 +270,9 @@ def test_bad_label_images(tmp_path):
     Image.fromarray(photo).save(tmp_path / "photo.png")
     with pytest.raises(InputError, match="distinct colours.*looks like a photo"):
         read_label_image(tmp_path / "photo.png", (80, 60))
+    Image.fromarray(photo).save(tmp_path / "photo.jpg")
+    with pytest.raises(InputError, match="must be PNG or TIFF"):
+        read_label_image(tmp_path / "photo.jpg", (80, 60))
     lab = np.zeros((60, 80), np.uint8)
     lab[10:, :] = 3
     img = Image.fromarray(lab, mode="P")
