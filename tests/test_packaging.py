@@ -21,6 +21,11 @@ def test_wheel_contains_and_finds_its_shaders(tmp_path):
     shipped = {Path(n).name for n in names if n.startswith("glmono/shaders/")}
     expected = {p.name for p in (ROOT / "shaders").glob("*.glsl")}
     assert expected and expected <= shipped
+    plugin = {n[len("glmono/qgis_plugin/"):] for n in names
+              if n.startswith("glmono/qgis_plugin/")}  # `glmono qgis-plugin` copies it
+    assert {"__init__.py", "metadata.txt", "provider.py", "algorithm.py", "spec.py",
+            "runner.py", "icon.svg", "styles/viewshed.qml", "styles/error.qml",
+            "styles/ortho_quality.qml"} <= plugin
     target = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target",
                     str(target), str(wheel)], check=True)

@@ -1,8 +1,9 @@
 """The ``glmono`` command: one click group, one module per subcommand (like rasterio's rio).
 
-Each subcommand lives in ``glmono/cli/<name>.py`` and exposes a click command named
-``command``; :data:`SUBCOMMANDS` lists them. Modules are imported when the group is built,
-but heavy libraries are imported inside the command functions so ``glmono --help`` is fast.
+Each subcommand lives in ``glmono/cli/<name>.py`` (``-`` in a name is ``_`` there) and
+exposes a click command named ``command``; :data:`SUBCOMMANDS` lists them. Modules are
+imported when the group is built, but heavy libraries are imported inside the command
+functions so ``glmono --help`` is fast.
 """
 
 from __future__ import annotations
@@ -13,7 +14,13 @@ import click
 
 #: subcommand modules in glmono/cli, in the order ``--help`` shows them
 SUBCOMMANDS = ["demo", "calibrate", "register", "reorient", "render", "lut", "ortho",
-               "viewshed", "monoplot", "project", "transfer", "area", "error", "batch", "serve"]
+               "viewshed", "monoplot", "project", "transfer", "area", "error", "batch", "serve",
+               "qgis-plugin"]
+
+
+def _module(name: str) -> str:
+    """The module of a subcommand: its name with - as _ (qgis-plugin -> qgis_plugin)."""
+    return name.replace("-", "_")
 
 
 class GlmonoGroup(click.Group):
@@ -26,9 +33,9 @@ class GlmonoGroup(click.Group):
         if name not in SUBCOMMANDS:
             return None
         try:
-            module = importlib.import_module(f"glmono.cli.{name}")
+            module = importlib.import_module(f"glmono.cli.{_module(name)}")
         except ModuleNotFoundError as exc:
-            if exc.name == f"glmono.cli.{name}":
+            if exc.name == f"glmono.cli.{_module(name)}":
                 return None
             raise
         return module.command

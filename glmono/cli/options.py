@@ -160,9 +160,20 @@ def handle_errors(f):
     return wrapper
 
 
+#: environment variable: "1" shows the progress bars on stderr even when it is not a
+#: terminal, for front ends that read them (the QGIS plugin's runner); -q still hides them
+PROGRESS_ENV = "GLMONO_PROGRESS"
+
+
 def progress(iterable=None, total=None, desc="", quiet=False, unit="it"):
-    """A tqdm progress bar on a terminal (stderr), silent with -q or when not a tty."""
+    """A tqdm progress bar on a terminal (stderr), silent with -q or when not a tty
+    (unless $GLMONO_PROGRESS is 1: then a plain bar, updated at most 4 times a second)."""
+    import os
+
     from tqdm import tqdm
 
-    disable = quiet or not sys.stderr.isatty()
-    return tqdm(iterable, total=total, desc=desc, disable=disable, unit=unit, leave=False)
+    forced = os.environ.get(PROGRESS_ENV) == "1"
+    disable = quiet or not (forced or sys.stderr.isatty())
+    extra = dict(mininterval=0.25, ascii=True, ncols=80) if forced else {}
+    return tqdm(iterable, total=total, desc=desc, disable=disable, unit=unit, leave=False,
+                **extra)
