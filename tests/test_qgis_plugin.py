@@ -78,7 +78,9 @@ def test_parameters_follow_the_cli(command):
     opts = {o: p for p in cmd.params if isinstance(p, click.Option)
             for o in p.opts + p.secondary_opts}
     positional = [p for p in command.params if p.cli is None]
-    assert [p.name for p in positional] == [(a.metavar or a.name).upper() for a in args]
+    # a metavar of alternatives (VECTORS|LABELS): named by the first
+    assert [p.name for p in positional] == [(a.metavar or a.name).split("|")[0].upper()
+                                            for a in args]
     covered = set()
     for p in command.params:
         if p.cli is None:
@@ -98,14 +100,14 @@ def test_parameters_follow_the_cli(command):
             choices = tuple(o.type.choices) if p.kind == "enum" else \
                 tuple(_components_choices())
             assert p.choices == choices
-        if p.kind == "numbers":
-            assert o.nargs == p.count
+        if p.kind == "numbers":  # a (min, max) count: one value holding the numbers
+            assert o.nargs == (1 if isinstance(p.count, tuple) else p.count)
         if p.kind == "extent":
             assert o.nargs == 4
         if p.kind == "triples":
             assert o.multiple and o.nargs == 3
         if p.kind == "files":
-            assert o.multiple
+            assert (o.nargs == p.count and not o.multiple) if p.count else o.multiple
         if p.kind in ("number", "int", "enum", "bool") and p.default is not None:
             expected = QGIS_DEFAULTS.get((command.name, p.name),
                                          o.get_default(click.Context(cmd), call=False))
@@ -124,10 +126,10 @@ def _components_choices():
 def _sample(p):
     """A value of the kind the algorithm resolves for p, and what click should parse."""
     k = p.kind
-    if k in ("raster", "vector", "file", "raster_out", "vector_out", "file_out"):
+    if k in ("raster", "vector", "layer", "file", "raster_out", "vector_out", "file_out"):
         return f"/data/{p.name.lower()}.x", f"/data/{p.name.lower()}.x"
     if k == "files":
-        return ["/a.json", "/b.json"], ("/a.json", "/b.json")
+        return ["/a.jpg", "/b.json"], ("/a.jpg", "/b.json")
     if k == "crs":
         return "EPSG:32633", "EPSG:32633"
     if k == "extent":
@@ -144,7 +146,9 @@ def _sample(p):
     if k == "enums":
         return list(p.choices[:2]), ",".join(p.choices[:2])
     if k == "numbers":
-        nums = [float(i + 1) for i in range(p.count)]
+        nums = [float(i + 1) for i in range(max(np.atleast_1d(p.count)))]
+        if isinstance(p.count, tuple):  # one option value (register's --position)
+            return ", ".join(map(str, nums)), " ".join(str(int(x)) for x in nums)
         return ", ".join(map(str, nums)), tuple(nums)
     if k == "triples":
         return "f 1480 50; k1 0 0.1", (("f", 1480.0, 50.0), ("k1", 0.0, 0.1))
@@ -167,8 +171,8 @@ def test_command_line_parses_as_intended(command):
         by_cli.update({o: param.name for o in getattr(param, "opts", [])})
     for p in command.params:
         key = by_cli[p.cli] if p.cli else next(
-            a.name for a in cmd.params if (getattr(a, "metavar", None) or a.name.upper())
-            == p.name)
+            a.name for a in cmd.params
+            if (getattr(a, "metavar", None) or a.name).split("|")[0].upper() == p.name)
         got = ctx.params[key]
         want = expected[p.name]
         if isinstance(got, tuple) and got and isinstance(got[0], tuple):

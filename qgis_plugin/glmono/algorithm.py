@@ -23,6 +23,7 @@ from qgis.core import (
     QgsProcessingParameterField,
     QgsProcessingParameterFile,
     QgsProcessingParameterFileDestination,
+    QgsProcessingParameterMapLayer,
     QgsProcessingParameterMultipleLayers,
     QgsProcessingParameterNumber,
     QgsProcessingParameterRasterDestination,
@@ -64,6 +65,8 @@ def make_parameter(p):
     elif k == "vector":
         q = QgsProcessingParameterFeatureSource(
             p.name, label, [QgsProcessing.TypeVectorAnyGeometry], optional=opt)
+    elif k == "layer":
+        q = QgsProcessingParameterMapLayer(p.name, label, optional=opt)
     elif k == "file":
         q = QgsProcessingParameterFile(p.name, label, optional=opt, fileFilter=p.ext)
     elif k == "files":
@@ -270,7 +273,11 @@ class GlmonoAlgorithm(QgsProcessingAlgorithm):
         name = p.name
         if p.kind == "raster":
             return raster_path(self.parameterAsRasterLayer(parameters, name, context), name)
-        if p.kind == "vector":
+        if p.kind == "layer":
+            layer = self.parameterAsLayer(parameters, name, context)
+            if isinstance(layer, QgsRasterLayer):
+                return raster_path(layer, name)
+        if p.kind in ("vector", "layer"):
             return self.parameterAsCompatibleSourceLayerPath(
                 parameters, name, context, SINGLE_LAYER_FORMATS, "gpkg", feedback)
         if p.kind == "file":

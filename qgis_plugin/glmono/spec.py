@@ -19,8 +19,10 @@ from dataclasses import dataclass, field
 KINDS = {
     "raster": "QgsProcessingParameterRasterLayer (a layer or a file; its source path)",
     "vector": "QgsProcessingParameterFeatureSource (exported to a GeoPackage if needed)",
+    "layer": "QgsProcessingParameterMapLayer: a raster (its file) or a vector (as vector)",
     "file": "QgsProcessingParameterFile (ext: the file filter)",
-    "files": "QgsProcessingParameterMultipleLayers of files (the option repeated)",
+    "files": "QgsProcessingParameterMultipleLayers of files (the option repeated; with "
+             "`count`, that many files after one option)",
     "crs": "QgsProcessingParameterCrs (passed as its authority id, else WKT)",
     "extent": "QgsProcessingParameterExtent (reprojected to the DEM's CRS)",
     "number": "QgsProcessingParameterNumber, double",
@@ -29,7 +31,8 @@ KINDS = {
     "enum": "QgsProcessingParameterEnum of choices (the choice passed by name)",
     "enums": "QgsProcessingParameterEnum, several choices (passed comma separated)",
     "string": "QgsProcessingParameterString",
-    "numbers": "QgsProcessingParameterString of `count` numbers (spaces or commas)",
+    "numbers": "QgsProcessingParameterString of `count` numbers (spaces or commas; a "
+               "(min, max) count: one option value of that many numbers)",
     "triples": "QgsProcessingParameterString of NAME VALUE SIGMA groups (`;` between)",
     "field": "QgsProcessingParameterField of the vector parameter `parent`",
     "raster_out": "QgsProcessingParameterRasterDestination (loaded, styled with `style`)",
@@ -46,7 +49,8 @@ class Param:
     cli : the option (``--dem-crs``), or None for a positional argument (then ``name``
     is required). off_cli : the negative flag of a ``--x/--no-x`` boolean. ext : file
     filter for file kinds, e.g. ``"GeoTIFF (*.tif *.tiff)"``. choices : enum values as the
-    CLI spells them. count : how many numbers a ``numbers`` parameter takes. style : the
+    CLI spells them. count : how many numbers a ``numbers`` parameter takes (or a (min,
+    max) range), how many files a ``files`` one (0 = any, the option repeated). style : the
     .qml in styles/ applied to a raster output when it loads. parent : the vector
     parameter a ``field`` belongs to.
     """
@@ -60,7 +64,7 @@ class Param:
     minimum: float | None = None
     maximum: float | None = None
     choices: tuple = ()
-    count: int = 0
+    count: int | tuple = 0
     ext: str = ""
     off_cli: str | None = None
     style: str | None = None
@@ -182,6 +186,55 @@ COMMANDS: tuple[Command, ...] = (
              Param("--report", "file_out", "Residual plot over the photo (PNG).",
                    optional=True, ext=PNG),
              Param("--output", "file_out", "Camera file (camera.json).", ext=CAMERA_FILE))),
+    Command("register", "Register photo to DEM (no GCPs)", "Camera",
+            "Find the camera of the photo from the DEM and a rough position, without GCPs: "
+            "skyline matched with a panorama of the DEM, then a synthetic view with the "
+            "photo. Refuses, with one line saying what to give, when it cannot register "
+            "with confidence.",
+            (Param(None, "raster", "The photo.", name="PHOTO"),
+             Param("--dem", "raster", "Digital elevation model (any GDAL raster)."),
+             Param("--dem-crs", "crs", "CRS of a DEM file that carries none.", optional=True),
+             Param("--position", "numbers", "Camera position X Y [Z] (the DEM's CRS, or "
+                   "POSITION_CRS); without Z the camera stands HEIGHT_ABOVE_GROUND over the "
+                   "DEM.", optional=True, count=(2, 3)),
+             Param("--position-sigma", "number", "Standard deviation of the position "
+                   "(metres).", default=10.0, minimum=0.0),
+             Param("--position-crs", "crs", "CRS of the position (e.g. EPSG:4326: X = "
+                   "longitude, Y = latitude).", optional=True),
+             Param("--position-from-exif", "bool", "Take the position from the photo's EXIF "
+                   "GPS tags.", default=False),
+             Param("--height-above-ground", "number", "Camera height over the DEM when Z is "
+                   "not given (metres).", default=1.7),
+             Param("--fov", "numbers", "Horizontal field-of-view search range MIN MAX "
+                   "(degrees; default 15 110).", optional=True, count=2, advanced=True),
+             Param("--gcps", "file", "Hand-picked GCPs fitted with the automatic ones.",
+                   optional=True, ext=GCP_FILE),
+             Param("--columns", "string", "GCP column mapping, e.g. name=id,x_img=u.",
+                   optional=True, advanced=True),
+             Param("--ortho", "raster", "A georeferenced image that colours the synthetic "
+                   "view (default: the DEM's hillshade).", optional=True),
+             Param("--mask", "raster", "Image whose white pixels are ignored (frame, "
+                   "caption, people).", optional=True),
+             Param("--no-curvature", "bool", "Turn off Earth curvature and refraction.",
+                   default=False, advanced=True),
+             Param("--max-distance", "number", "Ignore terrain farther than this from the "
+                   "position (metres).", optional=True, minimum=0.0, advanced=True),
+             Param("--report", "file_out", "PNG: skylines, automatic GCPs, heading scores.",
+                   optional=True, ext=PNG),
+             Param("--output", "file_out", "Camera file (camera.json).", ext=CAMERA_FILE))),
+    Command("reorient", "Re-orient a time-lapse frame", "Camera",
+            "The frame's own pan, tilt and roll against a calibrated reference frame of the "
+            "same camera (position and lens kept). Fails rather than writing a wrong camera "
+            "(fog, covered lens, another scene).",
+            (Param(None, "raster", "The frame.", name="PHOTO"),
+             Param("--reference", "files", "The reference frame and its calibrated "
+                   "camera.json, in this order.", count=2),
+             Param("--mask", "raster", "Image of the photo's size: features only where it is "
+                   "not 0.", optional=True),
+             Param("--dem", "raster", "DEM (optional): drop features on the sky, weight "
+                   "distant terrain.", optional=True),
+             Param("--dem-crs", "crs", "CRS of a DEM file that carries none.", optional=True),
+             Param("--output", "file_out", "Camera file (camera.json).", ext=CAMERA_FILE))),
     Command("render", "Synthetic view (alignment check)", "Camera",
             "Render the DEM as the camera sees it (photo size, distortion, occlusion), "
             "optionally blended with the photo, draped with a raster, with GCP markers.",
@@ -192,6 +245,9 @@ COMMANDS: tuple[Command, ...] = (
                    "photo.", default=0.5, minimum=0.0, maximum=1.0),
              Param("--drape", "raster", "Drape this georeferenced raster (ortho, scanned map) "
                    "on the terrain.", optional=True),
+             Param("--drape-labels", "raster", "Instead, write the classes of this classified "
+                   "map raster as a label image in photo geometry (0 = no ground or class).",
+                   optional=True),
              Param("--gcps", "file", "Mark these GCPs: observed pixel (ring) and projected "
                    "world position (cross).", optional=True, ext=GCP_FILE),
              Param("--columns", "string", "GCP column mapping, e.g. name=id,x_img=u.",
@@ -216,9 +272,9 @@ COMMANDS: tuple[Command, ...] = (
                    optional=True, minimum=0.0),
              Param("--bounds", "extent", "Extent (default: the part of the DEM the camera "
                    "sees).", optional=True),
-             Param("--resampling", "enum", "Photo sampling; area averages the photo over "
-                   "each cell's footprint.", choices=("nearest", "bilinear", "area"),
-                   default="bilinear"),
+             Param("--resampling", "enum", "Photo sampling (default: bilinear; nearest for a "
+                   "palette label image); area averages the photo over each cell's "
+                   "footprint.", choices=("nearest", "bilinear", "area"), optional=True),
              Param("--quality", "raster_out", "Quality bands: distance (m), incidence angle "
                    "(deg), ground size of a photo pixel (m).", optional=True,
                    style="ortho_quality.qml"),
@@ -236,8 +292,8 @@ COMMANDS: tuple[Command, ...] = (
     Command("monoplot", "Monoplot (photo vectors to map)", "Vectors",
             "Points, lines and polygons drawn on the photo (pixel coordinates) mapped onto "
             "the DEM, in its CRS with true heights as Z.",
-            (camera(), Param(None, "vector", "Vectors drawn on the photo (pixels).",
-                             name="VECTORS"), *dem_params(),
+            (camera(), Param(None, "layer", "Vectors drawn on the photo (pixels), or a label "
+                             "image of the photo's size.", name="VECTORS"), *dem_params(),
              Param("--output", "vector_out", "Georeferenced 3D vectors."),
              QGIS_Y,
              Param("--depth-jump", "number", "Relative depth step between neighbouring "
@@ -248,7 +304,14 @@ COMMANDS: tuple[Command, ...] = (
              Param("--pixel-sigma", "number", "Pointing precision of the drawing (pixels), "
                    "for the sigma fields.", default=1.0, minimum=0.0, advanced=True),
              Param("--dem-sigma", "number", "Vertical DEM error (metres), for the sigma "
-                   "fields.", default=0.0, minimum=0.0, advanced=True))),
+                   "fields.", default=0.0, minimum=0.0, advanced=True),
+             Param("--classes", "file", "Label image: CSV table value,name[,colour].",
+                   optional=True, ext="CSV (*.csv)"),
+             Param("--nodata", "string", "Label image: the unlabelled value (default 0 / "
+                   "black), a colour #rrggbb for RGB images.", optional=True),
+             Param("--res", "number", "Label image: cell size (m) of the map grid the "
+                   "classes are vectorised on (default: the DEM's).", optional=True,
+                   minimum=0.0))),
     Command("project", "Project map vectors into the photo", "Vectors",
             "World points, lines and polygons (2D: draped on the DEM; 3D: at their Z) "
             "projected into the photo, in pixel coordinates; hidden parts removed.",
@@ -274,7 +337,8 @@ COMMANDS: tuple[Command, ...] = (
     Command("area", "Planimetric and surface areas", "Vectors",
             "Planimetric and surface area of each polygon, or of each class, optionally "
             "inside a viewshed, with percentages (CSV).",
-            (Param(None, "vector", "Polygons (map coordinates).", name="VECTORS"),
+            (Param(None, "layer", "Polygons (map coordinates), or a classified GeoTIFF (one "
+                   "integer band).", name="VECTORS"),
              *dem_params(max_distance=False),
              Param("--mask", "raster", "Viewshed GeoTIFF (1 = seen): also give areas inside "
                    "it.", optional=True),
@@ -350,6 +414,10 @@ def _option(p: Param, v) -> list[str]:
     if p.kind == "extent":
         return [p.cli, *(_num(x) for x in v)]
     if p.kind == "files":
+        if p.count:
+            if len(v) != p.count:
+                raise ValueError(f"{p.name}: expected {p.count} files, got {len(v)}")
+            return [p.cli, *map(str, v)]
         return [s for path in v for s in (p.cli, str(path))]
     if p.kind == "enums":
         return [p.cli, ",".join(v)]
@@ -373,15 +441,18 @@ def _num(x) -> str:
     return text[:-2] if text.endswith(".0") else text
 
 
-def parse_numbers(text, count: int, name: str) -> list[float]:
-    """``"1 2 3"`` or ``"1, 2, 3"`` → floats; ValueError unless there are ``count``."""
+def parse_numbers(text, count, name: str) -> list[float]:
+    """``"1 2 3"`` or ``"1, 2, 3"`` → floats; ValueError unless there are ``count`` (an
+    int, or a (min, max) range)."""
+    lo, hi = count if isinstance(count, tuple) else (count, count)
+    want = f"{lo}" if lo == hi else f"{lo} to {hi}"
     parts = str(text).replace(",", " ").split()
     try:
         nums = [float(s) for s in parts]
     except ValueError:
-        raise ValueError(f"{name}: expected {count} numbers, got {text!r}") from None
-    if len(nums) != count:
-        raise ValueError(f"{name}: expected {count} numbers, got {text!r}")
+        raise ValueError(f"{name}: expected {want} numbers, got {text!r}") from None
+    if not lo <= len(nums) <= hi:
+        raise ValueError(f"{name}: expected {want} numbers, got {text!r}")
     return nums
 
 
