@@ -226,7 +226,8 @@ def test_progress_lines():
 def demo(tmp_path_factory):
     """The demo scene (`glmono demo`'s inputs, a 600 x 400 photo) with a camera
     calibrated by the CLI, and the CLI's own products for the comparisons."""
-    from glmono.demo import make_scene, run_cli
+    from glmono.cli.demo import run_cli
+    from glmono.demo import make_scene
 
     folder = tmp_path_factory.mktemp("demo")
     scene = make_scene(folder, image_size=(600, 400))
@@ -239,7 +240,7 @@ def demo(tmp_path_factory):
 
 def _cli_product(demo, name, args):
     """Run glmono (in this process) once per product; returns the output path."""
-    from glmono.demo import run_cli
+    from glmono.cli.demo import run_cli
 
     _, cli_dir = demo
     out = cli_dir / name
@@ -287,10 +288,10 @@ def test_runner_reports_progress_and_log(demo, tmp_path):
 def test_runner_cancel_stops_glmono_and_leaves_no_file(demo, tmp_path):
     scene, _ = demo
     out = tmp_path / "ortho.tif"
-    fb = Recorder(cancel_at_progress=True)
-    with pytest.raises(runner.Cancelled, match="cancelled"):
+    fb = Recorder(cancel_at_progress=True)  # at the bar's first line, before any tile
+    with pytest.raises(runner.Cancelled, match="cancelled"):  # 50 M cells: ~10 s to run
         runner.run(["ortho", scene.photo, scene.folder / "camera.json", "--dem", scene.dem,
-                    "--res", "2", "-o", out], fb, GLMONO)
+                    "--res", "0.5", "-o", out], fb, GLMONO)
     assert fb.cancelled
     assert list(tmp_path.iterdir()) == []  # neither the output nor a temporary file
 

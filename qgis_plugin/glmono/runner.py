@@ -141,11 +141,11 @@ def run(argv: list[str], feedback, executable: str | None = None, poll_s: float 
                for s, k in ((proc.stdout, "out"), (proc.stderr, "err"))]
     for t in threads:
         t.start()
-    stdout, stderr, open_streams, cancelled, stage = [], [], 2, False, None
+    stdout, stderr, open_streams, cancelled, asked, stage = [], [], 2, False, False, None
     while open_streams:
-        if not cancelled and feedback.isCanceled():
-            cancelled = True
-            _stop(proc, terminate_wait_s)
+        if not asked and feedback.isCanceled():
+            asked = True  # a run that has already ended is not undone
+            cancelled = _stop(proc, terminate_wait_s)
         try:
             kind, line = lines.get(timeout=poll_s)
         except queue.Empty:
@@ -192,12 +192,14 @@ def _stderr_line(line, feedback, stderr, stage):
     return stage
 
 
-def _stop(proc, wait_s):
-    """SIGTERM (glmono unwinds like Ctrl-C and removes its temporary files), then kill."""
+def _stop(proc, wait_s) -> bool:
+    """SIGTERM (glmono unwinds like Ctrl-C and removes its temporary files), then kill;
+    False if the process had already ended."""
     if proc.poll() is not None:
-        return
+        return False
     proc.terminate()
     try:
         proc.wait(timeout=wait_s)
     except subprocess.TimeoutExpired:
         proc.kill()
+    return True
