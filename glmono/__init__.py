@@ -42,6 +42,8 @@ _NAMES = {
     "areas": "area", "error_map": "uncertainty", "ground_sigma_at": "uncertainty",
     "ErrorMap": "uncertainty", "GroundUncertainty": "uncertainty",
     "Layer": "vectors", "MappedLayer": "vectors",
+    "read_label_image": "labels", "label_map": "labels", "label_polygons": "labels",
+    "drape_labels": "labels", "LabelImage": "labels", "LabelMap": "labels",
     "open_terrain": "workflow", "calibrate_from_files": "workflow",
     "GlmonoError": "errors", "CameraError": "errors", "DemError": "errors",
     "GcpError": "errors", "CalibrationError": "errors", "InputError": "errors",
