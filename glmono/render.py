@@ -202,3 +202,22 @@ def draw_gcps(image: np.ndarray, observed: np.ndarray, projected: np.ndarray | N
         if labels is not None:
             draw.text((u + r + 2, v - r - 2), str(labels[i]), fill=(255, 230, 0))
     return np.asarray(im)
+
+
+def save_metadata(path, tags: dict) -> dict:
+    """Keyword arguments for PIL's Image.save that store ``tags`` ({name: text}) in the
+    picture: PNG text chunks, the TIFF ImageDescription, the JPEG comment."""
+    ext = os.path.splitext(os.fspath(path))[1].lower()
+    text = " ".join(f"{k}={v}" for k, v in tags.items())
+    if ext == ".png":
+        from PIL.PngImagePlugin import PngInfo
+
+        info = PngInfo()
+        for k, v in tags.items():
+            info.add_text(k, str(v))
+        return {"pnginfo": info}
+    if ext in (".tif", ".tiff"):
+        return {"description": text}
+    if ext in (".jpg", ".jpeg"):
+        return {"comment": text}
+    return {}

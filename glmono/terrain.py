@@ -286,7 +286,7 @@ def resolve_clearance(camera, terrain: Terrain) -> float:
     return ground_at_camera(terrain, camera.position).clearance
 
 
-def check_camera_ground(terrain, camera, what: str = "the camera",
+def check_camera_ground(terrain, camera, name: str = "camera",
                         dem: str | None = None) -> GroundAtCamera | None:
     """Check a camera against the DEM surface at its own position.
 
@@ -302,14 +302,18 @@ def check_camera_ground(terrain, camera, what: str = "the camera",
     if -ground.above > max(UNDER_TERRAIN_TOLERANCE_M, ground.relief):
         from .errors import CameraError
 
-        raise CameraError(f"{what}: the camera is {-ground.above:.1f} m under the terrain of "
+        raise CameraError(f"{name}: the camera is {-ground.above:.1f} m under the terrain of "
                           f"{dem or getattr(terrain, 'source', 'the DEM')} (more than the "
                           f"{ground.relief:.1f} m of relief of the cells around it: check "
                           "its height and CRS)", input="camera")
     clearance = camera.clearance if camera.clearance is not None else ground.clearance
-    effect = (f"; the products ignore the DEM within {clearance:.1f} m of it (the "
-              "clearance)" if clearance > 0 else "")
-    log.warning("%s%s", ground.warning(what), effect)
+    if clearance > 0:
+        effect = f"; the products ignore the DEM within {clearance:.1f} m of it (the clearance)"
+    elif ground.under:
+        effect = "; with no clearance the products see the inside of the DEM's surface there"
+    else:
+        effect = ""
+    log.warning("%s: %s%s", name, ground.warning(), effect)
     return ground
 
 

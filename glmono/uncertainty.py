@@ -718,6 +718,7 @@ class ErrorMap:
     stride : sampling step in pixels. image_size : (W, H).
     crs_wkt : WKT of the world CRS. camera_params : parameters in the camera component.
     pixel_sigma, dem_sigma : the σ used (px, m).
+    clearance : the camera's clearance the map was made with (m; Camera.clearance).
 
     Full resolution values come from bilinear interpolation of the samples (weights of
     samples without terrain dropped and the rest renormalised), NaN where ``hit`` is
@@ -734,6 +735,7 @@ class ErrorMap:
     camera_params: tuple = ()
     pixel_sigma: float = 1.0
     dem_sigma: float = 0.0
+    clearance: float | None = None
 
     def _interp_axis(self, arr, pos, axis):
         """Linear interpolation of arr along axis at fractional sample positions pos."""
@@ -994,8 +996,9 @@ def error_map(camera: Camera, terrain: Terrain, *, pixel_sigma: float = 1.0,
                     for name in ("sigma_h", "sigma_h_major", "sigma_ray"):
                         flat[band_names.index(name), todo] = g.band(name)
                     flat[band_names.index("sigma_h_se"), todo] = se
+        clearance = scene.clearance(camera)
     finally:
         if own:
             scene.release()
     return ErrorMap(samples, band_names, hit, stride, camera.image_size, terrain.crs_wkt(),
-                    tuple(names), float(pixel_sigma), float(dem_sigma))
+                    tuple(names), float(pixel_sigma), float(dem_sigma), clearance)

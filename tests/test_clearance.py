@@ -133,3 +133,100 @@ def test_products_record_their_clearance(scene, tmp_path):
     write_viewshed(tmp_path / "v.tif", [camera, camera.replace(clearance=0.0)], dem)
     with rasterio.open(tmp_path / "v.tif") as src:
         assert src.tags()["GLMONO_CLEARANCE"] == "12.500,0.000"
+
+
+# ------------------------------------------------------------------ the commands
+def _files(tmp_path, terrain, camera, frame=0):
+    """The DEM (GeoTIFF; ``frame`` outer cells set to exactly 0, no nodata declared) and
+    camera.json of a scene."""
+    import rasterio
+
+    z = terrain.heights.copy()
+    if frame:
+        z[:frame] = z[-frame:] = 0.0
+        z[:, :frame] = z[:, -frame:] = 0.0
+    dem = tmp_path / "summit.tif"
+    with rasterio.open(dem, "w", driver="GTiff", width=z.shape[1], height=z.shape[0],
+                       count=1, dtype="float64", crs=terrain.crs.to_wkt(),
+                       transform=terrain.transform) as dst:
+        dst.write(z, 1)
+    cam = tmp_path / "camera.json"
+    camera.save(cam)
+    return dem, cam
+
+
+def _run(*args):
+    from click.testing import CliRunner
+
+    from glmono.cli.main import cli
+
+    return CliRunner().invoke(cli, [str(a) for a in args])
+
+
+def test_commands_warn_see_past_the_summit_and_clearance_0_is_blind(scene, tmp_path):
+    from glmono.lookup import read_lut
+
+    terrain, camera, ground = scene
+    dem, cam = _files(tmp_path, terrain, camera)
+    r = _run("lut", cam, "--dem", dem, "-o", tmp_path / "lut.tif")
+    assert r.exit_code == 0, r.output
+    assert "the camera is 8.0 m under the DEM's surface" in r.output
+    assert "57.4 m of relief" in r.output and "within 12.5 m of it" in r.output
+    lut = read_lut(tmp_path / "lut.tif")
+    assert lut.clearance == pytest.approx(12.5, abs=1e-3)
+    d = np.linalg.norm(lut.xyz - camera.center, axis=-1)
+    assert np.mean(d[np.isfinite(d)] > 500) > 0.95
+    r = _run("lut", cam, "--dem", dem, "--clearance", "0", "-o", tmp_path / "blind.tif")
+    assert r.exit_code == 0 and "see the inside of the DEM's surface" in r.output
+    blind = read_lut(tmp_path / "blind.tif")
+    assert blind.clearance == 0.0
+    assert np.nanmax(np.linalg.norm(blind.xyz - camera.center, axis=-1)) < 15.0
+    r = _run("lut", cam, "--dem", dem, "--clearance", "-1", "-o", tmp_path / "bad.tif")
+    assert r.exit_code == 1 and "--clearance" in r.output and "Traceback" not in r.output
+    assert not (tmp_path / "bad.tif").exists()
+
+
+def test_calibrate_with_the_dem_warns_and_keeps_the_camera(scene, tmp_path):
+    """GCPs from the independent ray caster past the summit; calibrate --dem returns the
+    camera (8 m under the surface) with the warning in its table and camera.json."""
+    import json
+
+    terrain, camera, ground = scene
+    dem, _ = _files(tmp_path, terrain, camera)
+    uv = gcp_pixels(camera, n=12)
+    truth = reference_lut(camera, terrain, uv, clearance=ground.clearance)
+    gcps = tmp_path / "gcps.csv"
+    gcps.write_text("id,u,v,x,y,z\n" + "".join(
+        f"g{i},{a:.6f},{b:.6f},{x:.4f},{y:.4f},{z:.4f}\n"
+        for i, ((a, b), (x, y, z, _)) in enumerate(zip(uv, truth, strict=True))))
+    out = tmp_path / "fitted.json"
+    r = _run("calibrate", gcps, "--image-size", *camera.image_size, "--dem", dem, "-o", out)
+    assert r.exit_code == 0, r.output
+    assert "the camera is 8.0 m under the DEM's surface" in r.output
+    doc = json.loads(out.read_text())
+    assert abs(doc["position"][2] - camera.position[2]) < 0.05
+    assert doc["calibration"]["ground"]["above"] == pytest.approx(-8.0, abs=0.05)
+    assert any("under the DEM's surface" in w for w in doc["calibration"]["warnings"])
+    # the GCPs' rays land on them (the check in calibrate's table uses the clearance)
+    assert max(g["landing_m"] for g in doc["calibration"]["gcps"]) < 0.05
+
+
+def test_dem_nodata_declares_a_frame_of_zeros(scene, tmp_path):
+    import rasterio
+
+    terrain, camera, ground = scene
+    dem, cam = _files(tmp_path, terrain, camera, frame=10)
+    r = _run("viewshed", cam, "--dem", dem, "-o", tmp_path / "v.tif")
+    assert r.exit_code == 0, r.output
+    import re
+
+    found = re.search(r"([\d,]+) cells hold exactly 0 around terrain of (\d+) to", r.output)
+    # (the cells of the window the camera sees)
+    assert found and int(found[1].replace(",", "")) > 1000 and int(found[2]) > 1900
+    assert "--dem-nodata 0" in r.output
+    n = 200 * 200 - 180 * 180
+    r = _run("viewshed", cam, "--dem", dem, "--dem-nodata", "0", "-o", tmp_path / "v0.tif")
+    assert r.exit_code == 0 and "declares no nodata" not in r.output
+    with rasterio.open(tmp_path / "v0.tif") as src:
+        v = src.read(1)
+    assert np.count_nonzero(v == 255) == n

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .options import handle_errors, verbosity
+from .options import dem_nodata_option, handle_errors, verbosity
 
 
 @click.command("area", short_help="Planimetric and surface areas (table + CSV).")
@@ -12,6 +12,7 @@ from .options import handle_errors, verbosity
 @click.option("--dem", "dem_path", required=True, type=click.Path(dir_okay=False),
               help="Digital elevation model (any GDAL raster).")
 @click.option("--dem-crs", default=None, help="CRS of a DEM file that carries none.")
+@dem_nodata_option
 @click.option("--mask", type=click.Path(dir_okay=False), default=None,
               help="Viewshed GeoTIFF (uint8, 1 = seen): also give areas inside it.")
 @click.option("--by", "by", default=None, help="Group (dissolve) polygons by this field.")
@@ -20,7 +21,7 @@ from .options import handle_errors, verbosity
 @click.option("--overwrite", is_flag=True, help="Replace an existing output file.")
 @verbosity
 @handle_errors
-def command(vectors, dem_path, dem_crs, mask, by, output, overwrite, verbose, quiet):
+def command(vectors, dem_path, dem_crs, dem_nodata, mask, by, output, overwrite, verbose, quiet):
     """Planimetric and surface area (over the DEM's triangulated surface) of each polygon
     of VECTORS, or of each class with --by, optionally inside --mask, with percentages.
     Printed as a table and written as CSV. Geographic inputs are computed in a local UTM
@@ -52,7 +53,7 @@ def command(vectors, dem_path, dem_crs, mask, by, output, overwrite, verbose, qu
         keys = layer.column(by, vectors) if by is not None else None
     if mask is not None and not os.path.exists(mask):
         raise InputError(f"{mask}: mask file not found")
-    terrain = load_dem(dem_path, dem_crs=dem_crs)
+    terrain = load_dem(dem_path, dem_crs=dem_crs, nodata=dem_nodata)
     table = class_area_table(vectors, terrain) if raster and mask is None else None
     if table is None:
         layer = to_crs(layer, terrain.crs, vectors)

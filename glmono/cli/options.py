@@ -39,12 +39,27 @@ def verbosity(f):
     return f
 
 
+def dem_nodata_option(f):
+    """--dem-nodata VALUE: cells of this value are missing data (for a DEM file that
+    declares no nodata value)."""
+    return click.option("--dem-nodata", type=float, default=None, metavar="VALUE",
+                        help="Height value that marks missing DEM cells (for a file "
+                             "that declares none, e.g. 0 or -9999 around the data).")(f)
+
+
 def dem_options(f):
-    """--dem, --dem-crs, --no-curvature, --max-distance."""
+    """--dem, --dem-crs, --dem-nodata, --no-curvature, --max-distance, --clearance."""
+    f = click.option("--clearance", type=float, default=None, metavar="METRES",
+                     help="Ignore the DEM within this horizontal distance of the camera "
+                          "(its own ground, which a coarse DEM can put above a camera on "
+                          "a summit or roof; 0 = off). Default: derived from the DEM, 0 "
+                          "unless the camera stands under its surface or within its "
+                          "uncertainty.")(f)
     f = click.option("--max-distance", type=float, default=None,
                      help="Ignore terrain farther than this from the camera (metres).")(f)
     f = click.option("--no-curvature", is_flag=True,
                      help="Turn off Earth curvature and refraction for this run.")(f)
+    f = dem_nodata_option(f)
     f = click.option("--dem-crs", default=None,
                      help="CRS of a DEM file that carries none (e.g. EPSG:32632).")(f)
     f = click.option("--dem", "dem_path", required=True, type=click.Path(dir_okay=False),

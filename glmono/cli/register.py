@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .options import handle_errors, output_options, verbosity
+from .options import dem_nodata_option, handle_errors, output_options, verbosity
 
 
 class _RegisterCommand(click.Command):
@@ -36,6 +36,7 @@ def _is_number(text: str) -> bool:
               help="Digital elevation model (any GDAL raster).")
 @click.option("--dem-crs", default=None,
               help="CRS of a DEM file that carries none (e.g. EPSG:32632).")
+@dem_nodata_option
 @click.option("--position", "position_text", default=None, metavar="X Y [Z]",
               help="Camera position (the DEM's CRS, or --position-crs); without Z the "
                    "camera stands --height-above-ground over the DEM.")
@@ -65,7 +66,7 @@ def _is_number(text: str) -> bool:
 @output_options
 @verbosity
 @handle_errors
-def command(photo_path, dem_path, dem_crs, position_text, position_sigma,
+def command(photo_path, dem_path, dem_crs, dem_nodata, position_text, position_sigma,
             position_crs, position_from_exif, height_above_ground, fov, gcps_path, columns,
             ortho_path, mask_path, no_curvature, max_distance, report_path, output,
             overwrite, verbose, quiet):
@@ -108,7 +109,7 @@ def command(photo_path, dem_path, dem_crs, position_text, position_sigma,
                              f"{position_text!r}") from None
     xyz, terrain = _position_and_terrain(photo_path, dem_path, dem_crs, position_args,
                                          position_crs, position_from_exif,
-                                         height_above_ground, max_distance)
+                                         height_above_ground, max_distance, dem_nodata)
     gcps = None
     if gcps_path is not None:
         from ..gcps import fill_heights, read_gcps
@@ -149,7 +150,7 @@ def command(photo_path, dem_path, dem_crs, position_text, position_sigma,
 
 
 def _position_and_terrain(photo_path, dem_path, dem_crs, position_args, position_crs,
-                          from_exif, height_above_ground, max_distance):
+                          from_exif, height_above_ground, max_distance, dem_nodata=None):
     """The camera position (x, y, z) in the DEM's CRS and the DEM around it."""
     import math
 
@@ -191,7 +192,7 @@ def _position_and_terrain(photo_path, dem_path, dem_crs, position_args, position
         if not (max_distance > 0):
             raise InputError(f"--max-distance must be positive, got {max_distance}")
         window = (x - max_distance, y - max_distance, x + max_distance, y + max_distance)
-    terrain = load_dem(dem_path, dem_crs=dem_crs, bounds=window)
+    terrain = load_dem(dem_path, dem_crs=dem_crs, bounds=window, nodata=dem_nodata)
     ground = float(terrain.height_at(np.array([x]), np.array([y]))[0])
     if len(values) == 3:
         z = values[2]
