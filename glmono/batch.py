@@ -15,6 +15,8 @@ photo          the photo (needed by ortho and by calibration)
 camera         camera.json; or
 gcps           a GCP table: the job is calibrated first (OUTDIR/<id>/camera.json)
 dem, dem_crs   the DEM and the CRS of a DEM file that has none
+dem_nodata     a height that marks missing DEM cells (a file that declares none)
+clearance      metres of the camera's own ground ignored (default: from the DEM)
 products       what to make, separated by ``;`` ``,`` or spaces (a list in JSON):
                lut, ortho, viewshed, monoplot, error
 max_distance, no_curvature    as the single-photo commands
@@ -103,7 +105,8 @@ RESULT_FIELDS = ("job", "product", "status", "error", "seconds", "output", "work
 #: manifest keys and their types (str, float, int, bool, list, bounds)
 KEYS = {
     "id": str, "photo": "path", "camera": "path", "gcps": "path", "dem": "path",
-    "dem_crs": str, "products": list, "max_distance": float, "no_curvature": bool,
+    "dem_crs": str, "dem_nodata": float, "clearance": float, "products": list,
+    "max_distance": float, "no_curvature": bool,
     "res": float, "bounds": "bounds", "resampling": str, "cog": bool, "quality": bool,
     "lut_format": str, "vectors": "paths", "qgis_y": bool, "depth_jump": float,
     "pixel_sigma": float, "dem_sigma": float, "stride": int, "error_ortho_grid": bool,
@@ -118,8 +121,8 @@ DEFAULTS = {"resampling": "bilinear", "lut_format": "tif", "depth_jump": 0.05,
             "robust": False, "loo": False, "reorient": False,
             "reorient_threshold_px": 0.25}
 #: options that every frame of a time-lapse group must share
-TIMELAPSE_SHARED = ("camera", "dem", "dem_crs", "max_distance", "no_curvature", "res",
-                    "bounds", "resampling", "reorient_threshold_px", "mask")
+TIMELAPSE_SHARED = ("camera", "dem", "dem_crs", "dem_nodata", "clearance", "max_distance",
+                    "no_curvature", "res", "bounds", "resampling", "reorient_threshold_px", "mask")
 _ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 _TRUE = {"1", "true", "yes", "y", "on"}
 _FALSE = {"0", "false", "no", "n", "off", ""}
@@ -442,10 +445,10 @@ def clear_caches() -> None:
                     v.release()
 
 
-def _camera(path, no_curvature):
+def _camera(path, no_curvature, clearance=None):
     from .workflow import load_camera
 
-    return load_camera(path, no_curvature=no_curvature)
+    return load_camera(path, no_curvature=no_curvature, clearance=clearance)
 
 
 def _terrain(job: Job, camera, memory_limit=None):
@@ -459,11 +462,12 @@ def _terrain(job: Job, camera, memory_limit=None):
     st = os.stat(dem)
     _, extent = dem_extent(dem, dem_crs)
     view = camera_view_bounds(camera, extent, md)
-    key = (os.path.abspath(dem), st.st_mtime_ns, dem_crs, md, view, camera.crs,
+    nodata = job.get("dem_nodata")
+    key = (os.path.abspath(dem), st.st_mtime_ns, dem_crs, nodata, md, view, camera.crs,
            memory_limit, tuple(camera.to_vector()))
     return _cached("terrain", key, lambda: open_terrain(
         dem, camera, camera_paths=job.get("camera"), dem_crs=dem_crs, max_distance=md,
-        memory_limit=memory_limit))
+        memory_limit=memory_limit, dem_nodata=nodata))
 
 
 def _scene(terrain, camera):
@@ -650,7 +654,7 @@ def _make(job: Job, product: str, camera_path: str, paths: list[Path],
         return
     no_curv = bool(job.get("no_curvature"))
     md = job.get("max_distance")
-    cam = _camera(camera_path, no_curv)
+    cam = _camera(camera_path, no_curv, job.get("clearance"))
     hook = _crash_hook(job)
     budget = workflow.DEFAULT_MEMORY_LIMIT if product in ("ortho", "lut") else None
     ortho = dict(res=job.get("res"), bounds=job.get("bounds"), max_distance=md,
@@ -683,7 +687,8 @@ def _make(job: Job, product: str, camera_path: str, paths: list[Path],
         elif product == "viewshed":
             workflow.make_viewshed(paths[0], [cam], job.get("dem"),
                                    dem_crs=job.get("dem_crs"), max_distance=md,
-                                   overwrite=True, scenes=[scene], progress=bars)
+                                   overwrite=True, scenes=[scene], progress=bars,
+                                   dem_nodata=job.get("dem_nodata"))
         elif product == "error":
             workflow.make_error_map(paths[0], cam, terrain,
                                     pixel_sigma=job.get("pixel_sigma"),
@@ -747,7 +752,8 @@ def _calibrate(job: Job, path: Path) -> None:
 
     done = calibrate_from_files(
         job.get("gcps"), photo=job.get("photo"), dem=job.get("dem"),
-        dem_crs=job.get("dem_crs"), gcp_crs=job.get("gcp_crs"),
+        dem_crs=job.get("dem_crs"), dem_nodata=job.get("dem_nodata"),
+        gcp_crs=job.get("gcp_crs"),
         columns=job.get("gcp_columns"), free=job.get("free"), fixed=job.get("fix"),
         robust=job.get("robust"), curvature=not job.get("no_curvature"),
         loo=job.get("loo"))

@@ -9,7 +9,11 @@ from __future__ import annotations
 
 
 def _tags(emap, product):
-    return dict(GLMONO_CRS=emap.crs_wkt, GLMONO_PRODUCT=product,
+    from .lookup import clearance_tag
+
+    extra = {} if emap.clearance is None else {"GLMONO_CLEARANCE": clearance_tag(
+        emap.clearance)}
+    return dict(extra, GLMONO_CRS=emap.crs_wkt, GLMONO_PRODUCT=product,
                 GLMONO_HEADLINE="sigma_h = sqrt(trace) of the horizontal covariance, metres",
                 GLMONO_STRIDE=str(emap.stride), GLMONO_PIXEL_SIGMA=str(emap.pixel_sigma),
                 GLMONO_DEM_SIGMA=str(emap.dem_sigma),

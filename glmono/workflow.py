@@ -63,10 +63,17 @@ def _bar(progress, total=None, desc="", unit="it"):
 
 # ------------------------------------------------------------------------ inputs
 
-def load_camera(path, *, no_curvature: bool = False) -> Camera:
+def load_camera(path, *, no_curvature: bool = False, clearance: float | None = None) -> Camera:
     """Camera.load; ``no_curvature`` turns Earth curvature and refraction off for this run
-    (with a warning when the camera had them on)."""
+    (with a warning when the camera had them on); ``clearance`` (metres, Camera.clearance)
+    sets the camera's own ground that every pass ignores (None: derived from the DEM, 0:
+    none)."""
     cam = Camera.load(path)
+    if clearance is not None:
+        if not (_finite(clearance) and clearance >= 0):
+            raise InputError(f"the clearance must be a number of metres >= 0 (0 = off), got "
+                             f"{clearance}", input="clearance")
+        cam = cam.replace(clearance=float(clearance))
     if no_curvature and cam.curvature:
         how = "was calibrated" if cam.calibration else "is set"
         log.warning("%s: the camera %s with Earth curvature on; curvature is turned off "
@@ -88,7 +95,8 @@ def check_under_terrain(terrain, cameras, camera_paths=None, dem=None) -> None:
 
 
 def open_terrain(dem, cameras, *, camera_paths=None, dem_crs=None, max_distance=None,
-                 memory_limit: int | None = None, lod: bool | None = None):
+                 memory_limit: int | None = None, lod: bool | None = None,
+                 dem_nodata: float | None = None):
     """The DEM window that the camera(s) see, each camera checked against the surface
     (:func:`check_under_terrain`).
 
@@ -97,13 +105,15 @@ def open_terrain(dem, cameras, *, camera_paths=None, dem_crs=None, max_distance=
     (terrain.load_dem_for_cameras: decimated where that moves no surface point by more
     than terrain.LOD_BOUND_PX in the photo, and as much as the budget needs). lod : force
     (True) or refuse (False) the level of detail; None = on with a memory_limit.
+    dem_nodata : a value marking missing DEM cells besides the file's own nodata
+    (terrain.load_dem).
     """
     from .terrain import load_dem_for_cameras
 
     cameras = _as_list(cameras)
     terrain = load_dem_for_cameras(dem, cameras, dem_crs=dem_crs, max_distance=max_distance,
                                    lod=memory_limit is not None if lod is None else lod,
-                                   memory_limit=memory_limit)
+                                   memory_limit=memory_limit, nodata=dem_nodata)
     check_under_terrain(terrain, cameras, camera_paths, dem)
     return terrain
 
@@ -198,6 +208,7 @@ class Calibrated:
 
 
 def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
+                         dem_nodata: float | None = None,
                          terrain=None, crs=None, gcp_crs=None, columns=None,
                          use_all: bool = False, init: Camera | None = None, initial=None,
                          priors=None, free=None, fixed=None, robust: bool = False,
@@ -207,8 +218,8 @@ def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
 
     gcps : a GCP file (CSV/GeoJSON, ``columns`` maps its names) or a GcpTable.
     photo / size / init : where the image size comes from (:func:`image_size`).
-    dem, dem_crs : heights for GCPs without z and the check against cameras under the
-    terrain, sampled without reading a large DEM whole (terrain.DemSampler); or
+    dem, dem_crs, dem_nodata : heights for GCPs without z and the check against cameras
+    under the terrain, sampled without reading a large DEM whole (terrain.DemSampler); or
     ``terrain`` when already loaded. crs : the camera's world CRS (default: the DEM's,
     else init's). gcp_crs : the CRS of the GCPs' world coordinates (transformed).
     initial : {name: value} starting values over init's; priors : {name: (value, sigma)}.
@@ -223,7 +234,7 @@ def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
     if terrain is None and dem is not None:
         from .terrain import DemSampler
 
-        terrain = DemSampler(dem, dem_crs=dem_crs, crs=crs)
+        terrain = DemSampler(dem, dem_crs=dem_crs, crs=crs, nodata=dem_nodata)
     target = terrain.crs.to_string() if terrain is not None else crs
     if target is None and init is not None:
         target = init.crs
@@ -254,7 +265,7 @@ def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
         reach = 1.5 * float(np.max(np.hypot(*(table.xyz[:, :2]
                                               - result.camera.center[:2]).T)))
         view = load_dem_for_cameras(dem, result.camera, dem_crs=dem_crs,
-                                    max_distance=reach + 100.0)
+                                    max_distance=reach + 100.0, nodata=dem_nodata)
         ground = gcp_ground_checks(result, view)
         record["gcps"] = [dict(entry, landing_m=_json_num(land), ground_sigma_m=_json_num(s))
                           for entry, land, s in zip(record["gcps"], *ground, strict=True)]
@@ -270,7 +281,8 @@ def save_camera(path, camera: Camera, *, overwrite: bool = False) -> None:
 
 
 def prepare_reference(reference_photo, reference_camera, *, mask=None, dem=None,
-                      dem_crs=None, no_curvature: bool = False):
+                      dem_crs=None, no_curvature: bool = False,
+                      dem_nodata: float | None = None):
     """The reference frame of a time-lapse, prepared once for re-orienting its frames
     (:class:`glmono.reorient.Reference`: its features, and with a DEM the weights that
     drop the sky and favour distant terrain). reference_camera : its camera.json."""
@@ -279,7 +291,8 @@ def prepare_reference(reference_photo, reference_camera, *, mask=None, dem=None,
     camera = load_camera(reference_camera, no_curvature=no_curvature)
     terrain = None
     if dem is not None:
-        terrain = open_terrain(dem, camera, camera_paths=reference_camera, dem_crs=dem_crs)
+        terrain = open_terrain(dem, camera, camera_paths=reference_camera, dem_crs=dem_crs,
+                               dem_nodata=dem_nodata)
     ref = Reference.prepare(reference_photo, camera, mask=mask, terrain=terrain)
     return dataclasses.replace(ref, name=os.fspath(reference_photo),
                                camera_path=os.fspath(reference_camera))
@@ -400,7 +413,8 @@ def make_lut(output, camera: Camera, terrain, *, overwrite: bool = False,
 
 
 def make_viewshed(output, cameras, dem, *, dem_crs=None, max_distance=None,
-                  overwrite: bool = False, terrains=None, scenes=None, progress=None):
+                  overwrite: bool = False, terrains=None, scenes=None, progress=None,
+                  dem_nodata: float | None = None):
     """The (shared) viewshed of ``cameras`` on the DEM's grid into ``output``; returns
     the uint8 array (viewshed.write_viewshed). terrains / scenes : the cameras' DEM
     windows (:func:`open_terrain`) or their GL scenes, when already made."""
@@ -410,7 +424,8 @@ def make_viewshed(output, cameras, dem, *, dem_crs=None, max_distance=None,
     check_options(max_distance=max_distance)
     with _bar(progress, len(cameras), "viewshed", "camera") as bar:
         return write_viewshed(output, cameras, dem, dem_crs, max_distance, overwrite,
-                              progress=bar.update, terrains=terrains, scenes=scenes)
+                              progress=bar.update, terrains=terrains, scenes=scenes,
+                              dem_nodata=dem_nodata)
 
 
 def check_error_map_output(output, preview=None, *, overwrite: bool = False) -> None:
@@ -516,7 +531,7 @@ def make_monoplot(output, camera: Camera, terrain, vectors, *, qgis_y: bool = Fa
     if sigma:
         med, top = feature_sigma(camera, terrain, layer.geometry, pixel_sigma, dem_sigma)
         out = out.with_columns({"sigma_h_med_m": med[keep], "sigma_h_max_m": top[keep]})
-    write_vectors(output, out, overwrite=overwrite)
+    write_vectors(output, out, overwrite=overwrite, metadata=clearance_metadata(camera, terrain))
     return layer, res
 
 
@@ -543,7 +558,8 @@ def make_label_polygons(output, camera: Camera, terrain, labels, *, classes=None
         bar.update(1)
     if not len(layer):
         log.warning("%s: no labelled pixel sees terrain", labels)
-    write_vectors(output, layer, overwrite=overwrite)
+    write_vectors(output, layer, overwrite=overwrite,
+                  metadata=clearance_metadata(camera, terrain))
     return lmap, layer
 
 
@@ -598,6 +614,16 @@ def class_area_table(path, terrain):
     codes, present = dense_codes(values)
     plan, surf = class_areas(codes, grid, terrain, len(present))
     return AreaTable("class", present, plan, surf, None, None, np.zeros(len(present)))
+
+
+def clearance_metadata(cameras, terrain) -> dict:
+    """{"GLMONO_CLEARANCE": metres} of the camera(s) over ``terrain`` (comma separated):
+    the clearance a product was made with, for its metadata."""
+    from .lookup import clearance_tag
+    from .terrain import resolve_clearance
+
+    return {"GLMONO_CLEARANCE": ",".join(clearance_tag(resolve_clearance(c, terrain))
+                                         for c in _as_list(cameras))}
 
 
 # ------------------------------------------------------------------------- helpers

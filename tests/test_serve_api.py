@@ -799,3 +799,27 @@ def test_import_label_image_maps_its_classes(calibrated_copy, tmp_path):
                                "image/png")})
     assert r.status_code == 400 and "image_size" in r.json()["error"]
     assert len(c.get("/api/features").json()["map"]) == 2
+
+
+def test_dem_nodata_field(client, project):
+    """A DEM whose missing data is a frame of zeros (no nodata declared): the state names
+    the suspect value for the app to show; the nodata box (dem_nodata) declares it."""
+    import rasterio
+
+    with rasterio.open(project / "dem.tif") as src:
+        profile, data = src.profile, src.read(1).astype("float32")
+    data[:8], data[-8:], data[:, :8], data[:, -8:] = 0.0, 0.0, 0.0, 0.0
+    profile.update(dtype="float32", nodata=None)
+    framed = project / "framed_src.tif"
+    with rasterio.open(framed, "w", **profile) as dst:
+        dst.write(data, 1)
+    raw = framed.read_bytes()
+    r = client.post("/api/dem", files={"file": ("framed.tif", raw, "image/tiff")})
+    suspect = r.json()["dem"]["suspect_nodata"]
+    assert suspect["value"] == 0.0 and suspect["cells"] == int((data == 0).sum())
+    r = client.post("/api/dem?dem_nodata=0", files={"file": ("framed2.tif", raw, "image/tiff")})
+    assert r.status_code == 200, r.text
+    dem = r.json()["dem"]
+    assert dem["suspect_nodata"] is None and dem["nodata"] == 0.0 and dem["z_range"][0] > 0
+    assert json.loads((project / "project.json").read_text())["dem_nodata"] == 0.0
+    assert 'id="dem-nodata"' in client.get("/").text

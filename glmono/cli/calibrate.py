@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .options import handle_errors, output_options, verbosity
+from .options import dem_nodata_option, handle_errors, output_options, verbosity
 
 
 @click.command("calibrate")
@@ -17,6 +17,7 @@ from .options import handle_errors, output_options, verbosity
               help="DEM: heights for GCPs without z, and a check against cameras "
                    "under the terrain.")
 @click.option("--dem-crs", default=None, help="CRS of a DEM file that carries none.")
+@dem_nodata_option
 @click.option("--crs", default=None,
               help="World CRS of the camera (default: the DEM's, else the GCPs').")
 @click.option("--gcp-crs", default=None, help="CRS of the GCP world coordinates.")
@@ -51,7 +52,7 @@ from .options import handle_errors, output_options, verbosity
 @output_options
 @verbosity
 @handle_errors
-def command(gcps_path, photo, image_size, dem_path, dem_crs, crs, gcp_crs, columns,
+def command(gcps_path, photo, image_size, dem_path, dem_crs, dem_nodata, crs, gcp_crs, columns,
             free_names, fix_names, position, pan, tilt, roll, focal, init_path,
             prior_position, prior_items, robust, use_all, no_curvature, no_loo,
             report_path, output, overwrite, verbose, quiet):
@@ -90,6 +91,7 @@ def command(gcps_path, photo, image_size, dem_path, dem_crs, crs, gcp_crs, colum
     done = calibrate_from_files(
         gcps_path, photo=photo, size=image_size or None,
         init=Camera.load(init_path) if init_path else None, dem=dem_path, dem_crs=dem_crs,
+        dem_nodata=dem_nodata,
         crs=crs, gcp_crs=gcp_crs, columns=columns, use_all=use_all, initial=initial,
         priors=priors, free=free_names, fixed=fix_names, robust=robust,
         curvature=not no_curvature, loo=not no_loo)

@@ -41,9 +41,9 @@ from .options import dem_options, handle_errors, output_options, progress, verbo
               help="Also write a PNG colour map of the horizontal sigma (metres).")
 @verbosity
 @handle_errors
-def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, overwrite,
-            ortho_grid, components, pixel_sigma, dem_sigma, stride, method, draws, check,
-            preview, verbose, quiet):
+def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, dem_nodata, clearance,
+            output, overwrite, ortho_grid, components, pixel_sigma, dem_sigma, stride, method,
+            draws, check, preview, verbose, quiet):
     """Per-pixel 1-sigma ground uncertainty of the photo seen by CAMERA, into OUTPUT (.tif).
 
     Sources (independent, summed): the camera calibration covariance (camera.json
@@ -82,9 +82,9 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, 
     check_options(stride=stride, pixel_sigma=pixel_sigma, dem_sigma=dem_sigma, draws=draws,
                   max_distance=max_distance)
     sources = parse_components(components)
-    cam = load_camera(camera_path, no_curvature=no_curvature)
+    cam = load_camera(camera_path, no_curvature=no_curvature, clearance=clearance)
     terrain = open_terrain(dem_path, cam, camera_paths=camera_path, dem_crs=dem_crs,
-                           max_distance=max_distance)
+                           max_distance=max_distance, dem_nodata=dem_nodata)
     emap = make_error_map(output, cam, terrain, pixel_sigma=pixel_sigma, dem_sigma=dem_sigma,
                           stride=stride, components=sources, method=method, check=check,
                           draws=draws, ortho_grid=ortho_grid, preview=preview,

@@ -22,8 +22,8 @@ from .options import (
 @memory_option
 @verbosity
 @handle_errors
-def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, overwrite,
-            memory_limit, verbose, quiet):
+def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, dem_nodata, clearance,
+            output, overwrite, memory_limit, verbose, quiet):
     """Per-pixel world X, Y, Z of the photo seen by CAMERA, into OUTPUT (.tif or .npz).
 
     Float64, NaN where a pixel sees no terrain. The TIFF has 3 bands (X, Y, Z) in photo
@@ -40,10 +40,10 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, 
     log = logging.getLogger("glmono")
     check_output(output, overwrite)
     budget = memory_bytes(memory_limit)
-    cam = load_camera(camera_path, no_curvature=no_curvature)
+    cam = load_camera(camera_path, no_curvature=no_curvature, clearance=clearance)
     check_lut_output(output, cam, memory_limit=budget, overwrite=overwrite)
     terrain = open_terrain(dem_path, cam, camera_paths=camera_path, dem_crs=dem_crs,
-                           max_distance=max_distance, memory_limit=budget)
+                           max_distance=max_distance, memory_limit=budget, dem_nodata=dem_nodata)
     stats = make_lut(output, cam, terrain, overwrite=overwrite, memory_limit=budget,
                      progress=functools.partial(progress, quiet=quiet))
     W, H = cam.image_size

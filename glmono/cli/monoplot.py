@@ -35,9 +35,9 @@ from .options import dem_options, handle_errors, output_options, verbosity
                    "on (default: the DEM's); the polygons' resolution.")
 @verbosity
 @handle_errors
-def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, output,
-            overwrite, qgis_y, depth_jump, with_sigma, pixel_sigma, dem_sigma,
-            classes_path, nodata, res, verbose, quiet):
+def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, dem_nodata, clearance,
+            output, overwrite, qgis_y, depth_jump, with_sigma, pixel_sigma, dem_sigma, classes_path,
+            nodata, res, verbose, quiet):
     """Map points, lines and polygons drawn on the photo (pixel coordinates, v down) onto
     the DEM. Writes them in the DEM's CRS with true heights as Z (.gpkg, .shp, .geojson).
     Polygons keep only the ground the camera saw inside them; lines are split where they
@@ -52,15 +52,15 @@ def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, outp
 
     check_output_path(output, overwrite)
     check_options(pixel_sigma=pixel_sigma, dem_sigma=dem_sigma, max_distance=max_distance)
-    cam = load_camera(camera, no_curvature=no_curvature)
+    cam = load_camera(camera, no_curvature=no_curvature, clearance=clearance)
     from ..labels import is_label_image_path
 
     if is_label_image_path(vectors):
         return _monoplot_labels(cam, camera, vectors, dem_path, dem_crs, max_distance,
                                 output, overwrite, classes_path, nodata, res, with_sigma,
-                                quiet)
+                                quiet, dem_nodata)
     terrain = open_terrain(dem_path, cam, camera_paths=camera, dem_crs=dem_crs,
-                           max_distance=max_distance)
+                           max_distance=max_distance, dem_nodata=dem_nodata)
     layer, res = make_monoplot(output, cam, terrain, vectors, qgis_y=qgis_y,
                                depth_jump=depth_jump, sigma=with_sigma,
                                pixel_sigma=pixel_sigma, dem_sigma=dem_sigma,
@@ -79,7 +79,8 @@ def parse_nodata(nodata):
 
 
 def _monoplot_labels(cam, camera_path, labels_path, dem_path, dem_crs, max_distance,
-                     output, overwrite, classes_path, nodata, res, with_sigma, quiet):
+                     output, overwrite, classes_path, nodata, res, with_sigma, quiet,
+                     dem_nodata=None):
     import functools
     import logging
 
@@ -90,7 +91,7 @@ def _monoplot_labels(cam, camera_path, labels_path, dem_path, dem_crs, max_dista
     if with_sigma:
         raise InputError("--sigma: not available for label images (vector input only)")
     terrain = open_terrain(dem_path, cam, camera_paths=camera_path, dem_crs=dem_crs,
-                           max_distance=max_distance)
+                           max_distance=max_distance, dem_nodata=dem_nodata)
     lmap, layer = make_label_polygons(output, cam, terrain, labels_path,
                                       classes=classes_path, nodata=parse_nodata(nodata),
                                       res=res, max_distance=max_distance,

@@ -23,6 +23,7 @@ FLAGS = {
     "preview": "--preview", "columns": "--columns", "fixed": "--fix", "free": "--free",
     "nodata": "--nodata", "classes": "--classes", "token": "--token",
     "max_upload": "--max-upload", "mask": "--mask",
+    "clearance": "--clearance", "dem_nodata": "--dem-nodata",
     "fov": "{message} (--fov MIN MAX, --gcps)", "position_sigma": "--position-sigma",
     "gcps": "{message} (--gcps, --mask)",
     "overwrite": "{message} (--overwrite replaces it)",

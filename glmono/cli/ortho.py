@@ -36,9 +36,9 @@ from .options import (
 @memory_option
 @verbosity
 @handle_errors
-def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distance, output,
-            overwrite, res, bounds, resampling, quality_path, cog, memory_limit, verbose,
-            quiet):
+def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distance, dem_nodata,
+            clearance, output, overwrite, res, bounds, resampling, quality_path, cog, memory_limit,
+            verbose, quiet):
     """Orthophoto of PHOTO taken by CAMERA, on the DEM, into OUTPUT (GeoTIFF).
 
     The photo's bands and sample type (8/16-bit, gray or RGB) plus an alpha band:
@@ -63,7 +63,7 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
     check_options(res=res, bounds=bounds or None, dem=dem_path, dem_crs=dem_crs,
                   max_distance=max_distance)
     budget = memory_bytes(memory_limit)
-    cam = load_camera(camera_path, no_curvature=no_curvature)
+    cam = load_camera(camera_path, no_curvature=no_curvature, clearance=clearance)
     from ..labels import is_palette_image
 
     if is_palette_image(photo_path):
@@ -75,11 +75,11 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
             raise InputError(f"{photo_path}: --quality and --cog are not available for "
                              "a palette (label) image")
         return _label_ortho(photo_path, cam, camera_path, dem_path, dem_crs, max_distance,
-                            budget, output, overwrite, res, bounds, log, quiet)
+                            budget, output, overwrite, res, bounds, log, quiet, dem_nodata)
     resampling = resampling or "bilinear"
     photo = open_photo_for(photo_path, cam)  # TIFF: by photo tile
     terrain = open_terrain(dem_path, cam, camera_paths=camera_path, dem_crs=dem_crs,
-                           max_distance=max_distance, memory_limit=budget)
+                           max_distance=max_distance, memory_limit=budget, dem_nodata=dem_nodata)
     grid = make_ortho(output, photo, cam, terrain, res=res, bounds=bounds or None,
                       max_distance=max_distance, resampling=resampling,
                       quality=quality_path, cog=cog, overwrite=overwrite,
@@ -88,13 +88,14 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
 
 
 def _label_ortho(photo_path, cam, camera_path, dem_path, dem_crs, max_distance, budget,
-                 output, overwrite, res, bounds, log, quiet):
+                 output, overwrite, res, bounds, log, quiet, dem_nodata=None):
     import functools
 
     from ..workflow import make_label_ortho, open_terrain
 
     terrain = open_terrain(dem_path, cam, camera_paths=camera_path, dem_crs=dem_crs,
-                           max_distance=max_distance, memory_limit=budget)
+                           max_distance=max_distance, memory_limit=budget,
+                           dem_nodata=dem_nodata)
     lmap = make_label_ortho(output, photo_path, cam, terrain, res=res, bounds=bounds or None,
                             max_distance=max_distance, overwrite=overwrite,
                             progress=functools.partial(progress, quiet=quiet))

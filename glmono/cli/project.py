@@ -20,8 +20,8 @@ from .options import dem_options, handle_errors, output_options, verbosity
 @click.option("--by", "by", default=None, help="Colour the overlay by this field (legend).")
 @verbosity
 @handle_errors
-def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, output,
-            overwrite, qgis_y, photo, overlay_output, by, verbose, quiet):
+def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, dem_nodata, clearance,
+            output, overwrite, qgis_y, photo, overlay_output, by, verbose, quiet):
     """Project world points, lines and polygons (2D: draped on the DEM; 3D: at their Z)
     into the photo. The output is in pixel coordinates (v down, no CRS); what the terrain
     hides is removed, features wholly hidden are left out."""
@@ -33,7 +33,7 @@ def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, outp
     from ..io import check_output
     from ..overlay import draw_overlay
     from ..vectors import project, read_vectors, write_vectors
-    from ..workflow import load_camera, open_terrain
+    from ..workflow import clearance_metadata, load_camera, open_terrain
     from ._vecio import check_output_path, report, to_crs
 
     check_output_path(output, overwrite)
@@ -44,17 +44,18 @@ def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, outp
             raise InputError(f"{photo}: photo not found")
         overlay_output = overlay_output or os.path.splitext(output)[0] + ".png"
         check_output(overlay_output, overwrite)
-    cam = load_camera(camera, no_curvature=no_curvature)
+    cam = load_camera(camera, no_curvature=no_curvature, clearance=clearance)
     layer = read_vectors(vectors)
     if by is not None:
         layer.column(by, vectors)
     terrain = open_terrain(dem_path, cam, camera_paths=camera, dem_crs=dem_crs,
-                           max_distance=max_distance)
+                           max_distance=max_distance, dem_nodata=dem_nodata)
     layer = to_crs(layer, terrain.crs, vectors)
     res = project(cam, terrain, layer.geometry)
     report(res, "are not visible from the camera", len(layer))
     keep = np.array([g is not None for g in res.geometry], dtype=bool)
     out = layer.replace(res.geometry, keep=keep, crs=None)
-    write_vectors(output, out, overwrite=overwrite, qgis_y=qgis_y)
+    write_vectors(output, out, overwrite=overwrite, qgis_y=qgis_y,
+                  metadata=clearance_metadata(cam, terrain))
     if photo is not None:
         draw_overlay(photo, out, overlay_output, by=by, overwrite=overwrite)

@@ -28,8 +28,9 @@ from .options import dem_options, handle_errors, output_options, progress, verbo
 @output_options
 @verbosity
 @handle_errors
-def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, photo, blend, drape,
-            drape_labels, gcps_path, columns, no_edges, output, overwrite, verbose, quiet):
+def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, dem_nodata, clearance,
+            photo, blend, drape, drape_labels, gcps_path, columns, no_edges, output, overwrite,
+            verbose, quiet):
     """Render the DEM as CAMERA sees it (photo size, distortion, occlusion) to a PNG.
 
     Hillshaded by default; --drape colours it with any georeferenced raster (the
@@ -44,8 +45,8 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, photo, b
     from ..errors import InputError
     from ..io import atomic_path, check_output
     from ..lookup import compute_lut
-    from ..render import draw_gcps, read_drape, synthetic_view
-    from ..workflow import load_camera, open_terrain
+    from ..render import draw_gcps, read_drape, save_metadata, synthetic_view
+    from ..workflow import clearance_metadata, load_camera, open_terrain
 
     log = logging.getLogger("glmono")
     check_output(output, overwrite)
@@ -54,14 +55,14 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, photo, b
     if drape_labels and (drape or photo or gcps_path):
         raise InputError("--drape-labels: writes a label image; it cannot be combined with "
                          "--drape, --photo or --gcps")
-    cam = load_camera(camera_path, no_curvature=no_curvature)
+    cam = load_camera(camera_path, no_curvature=no_curvature, clearance=clearance)
     photo_rgb = None
     if photo is not None:
         from ..photo import read_photo
 
         photo_rgb = read_photo(photo, expected_size=cam.image_size).as_rgb8()
     terrain = open_terrain(dem_path, cam, camera_paths=camera_path, dem_crs=dem_crs,
-                           max_distance=max_distance)
+                           max_distance=max_distance, dem_nodata=dem_nodata)
     W, H = cam.image_size
     with progress(total=W * H, desc="render", quiet=quiet, unit="px") as bar:
         lut = compute_lut(cam, terrain, progress=bar.update)
@@ -84,5 +85,6 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, photo, b
         table = read_gcps(gcps_path, columns=columns)
         view = draw_gcps(view, table.uv, cam.project(table.xyz), labels=table.ids)
     with atomic_path(output, overwrite=overwrite) as tmp:
-        Image.fromarray(view).save(tmp)
+        Image.fromarray(view).save(tmp, **save_metadata(output,
+                                                        clearance_metadata(cam, terrain)))
     log.info("wrote %s", output)

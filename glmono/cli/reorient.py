@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .options import handle_errors, output_options, verbosity
+from .options import dem_nodata_option, handle_errors, output_options, verbosity
 
 
 @click.command("reorient")
@@ -19,10 +19,11 @@ from .options import handle_errors, output_options, verbosity
               help="DEM (optional): drop features on the sky and clouds, weight distant "
                    "terrain over near ground.")
 @click.option("--dem-crs", default=None, help="CRS of a DEM file that carries none.")
+@dem_nodata_option
 @output_options
 @verbosity
 @handle_errors
-def command(photo, reference, mask_path, dem_path, dem_crs, output, overwrite, verbose,
+def command(photo, reference, mask_path, dem_path, dem_crs, dem_nodata, output, overwrite, verbose,
             quiet):
     """Find PHOTO's rotation against a calibrated reference frame; write its camera.
 
@@ -43,7 +44,7 @@ def command(photo, reference, mask_path, dem_path, dem_crs, output, overwrite, v
     check_output(output, overwrite)
     ref_photo, ref_camera = reference
     ref = prepare_reference(ref_photo, ref_camera, mask=mask_path, dem=dem_path,
-                            dem_crs=dem_crs)
+                            dem_crs=dem_crs, dem_nodata=dem_nodata)
     result = reorient_frame(photo, ref, output, overwrite=overwrite)
     dpan, dtilt, droll = result.rotation_deg
     click.echo(f"rotation: pan {dpan:+.4f}°, tilt {dtilt:+.4f}°, roll {droll:+.4f}° "

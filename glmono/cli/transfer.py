@@ -16,26 +16,27 @@ from .options import dem_options, handle_errors, output_options, verbosity
 @click.option("--qgis-y", is_flag=True, help="Input and output use y = -row (QGIS).")
 @verbosity
 @handle_errors
-def command(camera_a, camera_b, vectors, dem_path, dem_crs, no_curvature, max_distance,
-            output, overwrite, qgis_y, verbose, quiet):
+def command(camera_a, camera_b, vectors, dem_path, dem_crs, no_curvature, max_distance, dem_nodata,
+            clearance, output, overwrite, qgis_y, verbose, quiet):
     """Monoplot VECTORS (drawn on photo A) onto the DEM, then project that ground into
     photo B, removing what B cannot see."""
     import numpy as np
 
     from ..vectors import monoplot, project, read_vectors, write_vectors
-    from ..workflow import load_camera, open_terrain
+    from ..workflow import clearance_metadata, load_camera, open_terrain
     from ._vecio import check_output_path, report
 
     check_output_path(output, overwrite)
-    cam_a = load_camera(camera_a, no_curvature=no_curvature)
-    cam_b = load_camera(camera_b, no_curvature=no_curvature)
+    cam_a = load_camera(camera_a, no_curvature=no_curvature, clearance=clearance)
+    cam_b = load_camera(camera_b, no_curvature=no_curvature, clearance=clearance)
     layer = read_vectors(vectors, qgis_y=qgis_y)
     terrain = open_terrain(dem_path, [cam_a, cam_b], camera_paths=[camera_a, camera_b],
-                           dem_crs=dem_crs, max_distance=max_distance)
+                           dem_crs=dem_crs, max_distance=max_distance, dem_nodata=dem_nodata)
     ground = monoplot(cam_a, terrain, layer.geometry)
     report(ground, "see no terrain in photo A", len(layer))
     res = project(cam_b, terrain, ground.geometry)
     report(res, "are not visible in photo B", len(layer))
     keep = np.array([g is not None for g in res.geometry], dtype=bool)
     write_vectors(output, layer.replace(res.geometry, keep=keep, crs=None),
-                  overwrite=overwrite, qgis_y=qgis_y)
+                  overwrite=overwrite, qgis_y=qgis_y,
+                  metadata=clearance_metadata([cam_a, cam_b], terrain))

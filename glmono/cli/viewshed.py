@@ -16,8 +16,8 @@ from .options import dem_options, handle_errors, output_options, progress, verbo
                                       "(repeat the option for more).")
 @verbosity
 @handle_errors
-def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, overwrite,
-            others, verbose, quiet):
+def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, dem_nodata, clearance,
+            output, overwrite, others, verbose, quiet):
     """Viewshed of CAMERA on the DEM's grid into OUTPUT (uint8 GeoTIFF).
 
     1 = seen inside the photo frame, 0 = not seen, 255 = no DEM (nodata).
@@ -32,10 +32,11 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, output, 
     check_output(output, overwrite)
     check_options(max_distance=max_distance)
     paths = [camera_path, *others]
-    cams = [load_camera(p, no_curvature=no_curvature) for p in paths]
+    cams = [load_camera(p, no_curvature=no_curvature, clearance=clearance) for p in paths]
     terrains = [open_terrain(dem_path, c, camera_paths=p, dem_crs=dem_crs,
-                             max_distance=max_distance) for c, p in zip(cams, paths, strict=True)]
+                             max_distance=max_distance, dem_nodata=dem_nodata)
+                for c, p in zip(cams, paths, strict=True)]
     out = make_viewshed(output, cams, dem_path, dem_crs=dem_crs, max_distance=max_distance,
                         overwrite=overwrite, terrains=terrains,
-                        progress=functools.partial(progress, quiet=quiet))
+                        progress=functools.partial(progress, quiet=quiet), dem_nodata=dem_nodata)
     log.info("wrote %s: %d cells seen", output, int((out == 1).sum()))

@@ -199,10 +199,11 @@ def create_app(project_dir, access: Access | None = None, dem_crs=None) -> FastA
 
     @app.post("/api/dem")
     async def upload_dem(file: Annotated[UploadFile, File()],
-                         dem_crs: Annotated[str | None, Query()] = None):
+                         dem_crs: Annotated[str | None, Query()] = None,
+                         dem_nodata: Annotated[float | None, Query()] = None):
         dest = await _save_upload(file, RASTER_EXTENSIONS, "DEM")
         try:
-            project.set_dem(dest, (dem_crs or "").strip() or None)
+            project.set_dem(dest, (dem_crs or "").strip() or None, dem_nodata)
         except GlmonoError as exc:
             dest.unlink(missing_ok=True)
             exc.args = (str(exc).replace(str(dest), dest.name),)

@@ -53,6 +53,7 @@ WORK_PIXELS = 4_000_000
 FIELDS = {
     "dem_crs": "{message}: enter it in the Project dialog's DEM CRS field (the CRS box "
                "next to DEM…) and upload the DEM again",
+    "dem_nodata": "{message} (the nodata box next to DEM…)",
     "overwrite": "{message}",
 }
 GEOMETRY_TYPES = ("Point", "LineString", "Polygon", "MultiPoint", "MultiLineString",
@@ -148,6 +149,7 @@ class Project:
         doc.setdefault("glmono_project", 1)
         doc.setdefault("base_layers", [])
         doc.setdefault("dem_crs", None)
+        doc.setdefault("dem_nodata", None)
         if not doc.get("photo"):
             doc["photo"] = self._find_photo()
         if not doc.get("dem"):
@@ -253,16 +255,20 @@ class Project:
                 p = self.dem_path
                 if p is None:
                     raise InputError("the project has no DEM yet: add one")
-                self._terrain = load_dem(p, dem_crs=self.config.get("dem_crs"))
+                self._terrain = load_dem(p, dem_crs=self.config.get("dem_crs"),
+                                         nodata=self.config.get("dem_nodata"))
             return self._terrain
 
-    def set_dem(self, path: Path, dem_crs=None) -> None:
+    def set_dem(self, path: Path, dem_crs=None, dem_nodata: float | None = None) -> None:
+        """Use the DEM file ``path``; dem_crs : its CRS when it carries none; dem_nodata :
+        a height that marks its missing cells when it declares none."""
         from ..terrain import load_dem
 
-        load_dem(path, dem_crs=dem_crs)  # DemError when unreadable / no CRS
+        load_dem(path, dem_crs=dem_crs, nodata=dem_nodata)  # DemError: unreadable / no CRS
         with self.lock:
             self.config["dem"] = self.rel(path)
             self.config["dem_crs"] = dem_crs
+            self.config["dem_nodata"] = dem_nodata
             self.save_config()
             self._terrain = None
             self._lut = None
@@ -295,16 +301,32 @@ class Project:
         if self.dem_path is None:
             raise InputError("the project has no DEM yet: add one")
         return open_terrain(self.dem_path, cam, camera_paths=CAMERA_FILE,
-                            dem_crs=self.config.get("dem_crs"), memory_limit=memory_limit)
+                            dem_crs=self.config.get("dem_crs"), memory_limit=memory_limit,
+                            dem_nodata=self.config.get("dem_nodata"))
 
     def dem_info(self) -> dict | None:
         if self.dem_path is None or self.dem_error() is not None:
             return None
+        from ..terrain import suspect_nodata
+
         t = self.terrain()
+        nodata = self.config.get("dem_nodata")
+        suspect = None
+        if nodata is None and self._file_nodata() is None:
+            found = suspect_nodata(t.heights)
+            if found is not None:  # what the CLI warns about, shown by the app
+                suspect = dict(zip(("value", "cells", "low", "high"), found, strict=True))
         return {"path": self.config.get("dem"), "crs": t.crs.to_string(),
                 "crs_name": t.crs.name, "bounds": list(t.bounds), "cell": [t.dx, t.dy],
-                "shape": list(t.shape),
+                "shape": list(t.shape), "nodata": nodata, "suspect_nodata": suspect,
                 "z_range": [float(np.nanmin(t.heights)), float(np.nanmax(t.heights))]}
+
+    def _file_nodata(self):
+        """The nodata value the DEM file declares (None: none)."""
+        from ..terrain import open_dem
+
+        with open_dem(str(self.dem_path)) as src:
+            return src.nodata
 
     def height_at(self, x: float, y: float) -> float | None:
         z = float(self.terrain().height_at(np.array([x]), np.array([y]))[0])
@@ -362,7 +384,7 @@ class Project:
         cam = self.require_camera()
         terrain = self.camera_terrain(cam)
         self.gl(make_viewshed, path, [cam], self.dem_path, dem_crs=self.config.get("dem_crs"),
-                overwrite=True, terrains=[terrain])
+                overwrite=True, terrains=[terrain], dem_nodata=self.config.get("dem_nodata"))
 
     def _base_file(self, name: str) -> Path:
         for layer in self.config["base_layers"]:

@@ -102,6 +102,8 @@ async function load() {
     const [l, b, r, t] = p.dem.bounds;
     mapView.fit(l, b, r, t);
     $("map-info").textContent = `${p.dem.crs}`;
+    const s = p.dem.suspect_nodata;
+    if (s) banner(`The DEM declares no nodata value but ${s.cells.toLocaleString()} cells hold exactly ${s.value} around terrain of ${Math.round(s.low)} to ${Math.round(s.high)} m: if they are missing data, enter ${s.value} in the nodata box next to DEM… and upload the DEM again.`, "info");
   } else if (p.dem_error) {
     $("map-info").textContent = "the DEM cannot be used: Project → DEM…";
     banner(p.dem_error);
@@ -524,8 +526,11 @@ async function upload(input, url, after) {
 }
 $("upload-photo").onchange = (e) => upload(e.target, "/api/photo", load);
 $("upload-dem").onchange = (e) => {
-  const crs = $("dem-crs").value.trim();
-  upload(e.target, "/api/dem" + (crs ? `?dem_crs=${encodeURIComponent(crs)}` : ""), load);
+  const crs = $("dem-crs").value.trim(), nodata = $("dem-nodata").value.trim();
+  const q = new URLSearchParams();
+  if (crs) q.set("dem_crs", crs);
+  if (nodata) q.set("dem_nodata", nodata);
+  upload(e.target, "/api/dem" + (q.toString() ? "?" + q : ""), load);
 };
 $("import-map-layer").onchange = (e) => {
   const name = e.target.files[0] && e.target.files[0].name;
