@@ -602,10 +602,12 @@ def _nodata_for(indices, dtype_max=255) -> int:
     return free[0] if free else -1
 
 
-def write_label_raster(path, lmap: LabelMap, overwrite: bool = False) -> None:
+def write_label_raster(path, lmap: LabelMap, overwrite: bool = False,
+                       tags: dict | None = None) -> None:
     """A classified GeoTIFF of ``lmap``: one band of class indices (uint8 when they fit,
     else uint16), nodata where not seen or unlabelled, the classes' colours as its colour
-    map, their names in the tag GLMONO_CLASSES (JSON), GLMONO_PRODUCT=label-ortho."""
+    map, their names in the tag GLMONO_CLASSES (JSON), GLMONO_PRODUCT=label-ortho, and
+    ``tags`` ({name: text}, e.g. GLMONO_CLEARANCE)."""
     import json
 
     import rasterio
@@ -632,7 +634,7 @@ def write_label_raster(path, lmap: LabelMap, overwrite: bool = False) -> None:
                 dst.write_colormap(1, cmap)
             dst.set_band_description(1, "class")
             dst.update_tags(GLMONO_PRODUCT="label-ortho", GLMONO_CLASSES=json.dumps(
-                {str(c.index): c.name for c in lmap.classes if c.name}))
+                {str(c.index): c.name for c in lmap.classes if c.name}), **(tags or {}))
 
 
 def _rgb(colour: str) -> tuple[int, int, int]:

@@ -576,7 +576,8 @@ def make_label_ortho(output, labels, camera: Camera, terrain, *, res=None, bound
         lmap = label_map(camera, terrain, img, res=res, bounds=bounds or None,
                          max_distance=max_distance)
         bar.update(1)
-    write_label_raster(output, lmap, overwrite=overwrite)
+    write_label_raster(output, lmap, overwrite=overwrite,
+                       tags=clearance_metadata(camera, terrain))
     return lmap
 
 

@@ -181,6 +181,21 @@ def test_commands_warn_see_past_the_summit_and_clearance_0_is_blind(scene, tmp_p
     blind = read_lut(tmp_path / "blind.tif")
     assert blind.clearance == 0.0
     assert np.nanmax(np.linalg.norm(blind.xyz - camera.center, axis=-1)) < 15.0
+    # the render and a monoplotted layer record it too
+    from PIL import Image
+
+    assert _run("render", cam, "--dem", dem, "-o", tmp_path / "r.png").exit_code == 0
+    assert Image.open(tmp_path / "r.png").text["GLMONO_CLEARANCE"] == "12.500"
+    pts = tmp_path / "pts.geojson"
+    pts.write_text('{"type": "FeatureCollection", "features": [{"type": "Feature", '
+                   '"properties": {}, "geometry": {"type": "Point", "coordinates": '
+                   '[160, 150]}}]}')
+    r = _run("monoplot", cam, pts, "--dem", dem, "--clearance", "30", "-o", tmp_path / "m.gpkg")
+    assert r.exit_code == 0, r.output
+    import pyogrio
+
+    assert pyogrio.read_info(tmp_path / "m.gpkg")["layer_metadata"] == {
+        "GLMONO_CLEARANCE": "30.000"}
     r = _run("lut", cam, "--dem", dem, "--clearance", "-1", "-o", tmp_path / "bad.tif")
     assert r.exit_code == 1 and "--clearance" in r.output and "Traceback" not in r.output
     assert not (tmp_path / "bad.tif").exists()
