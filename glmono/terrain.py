@@ -15,6 +15,7 @@ intersection and the tests all use this one triangulation.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import math
 import os
@@ -327,7 +328,6 @@ def ground_at_camera(terrain: Terrain, position) -> GroundAtCamera:
     x, y, z = (float(v) for v in position[:3])
     cell = float(max(terrain.dx, terrain.dy))
     surface = float(terrain.height_at(np.array([x]), np.array([y]))[0])
-    rows, cols = terrain.shape
     c = int(round((x - terrain.x0) / terrain.dx - 0.5))
     r = int(round((terrain.y0 - y) / terrain.dy - 0.5))
     H = terrain.heights
@@ -342,9 +342,7 @@ def ground_at_camera(terrain: Terrain, position) -> GroundAtCamera:
                             cell_size=cell, uncertainty=0.5 * relief)
     if not ground.doubtful:
         return ground
-    return GroundAtCamera(surface=surface, above=z - surface, relief=relief, cell_size=cell,
-                          uncertainty=0.5 * relief,
-                          clearance=_patch_above(terrain, x, y, z, r, c))
+    return dataclasses.replace(ground, clearance=_patch_above(terrain, x, y, z, r, c))
 
 
 def _patch_above(terrain: Terrain, x: float, y: float, z: float, r: int, c: int) -> float:
