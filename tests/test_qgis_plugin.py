@@ -180,6 +180,13 @@ def test_command_line_parses_as_intended(command):
         assert got == want, f"{command.name} {p.name}: {got!r} != {want!r}"
 
 
+def test_labels_are_short_and_name_real_parameters():
+    for (name, param), text in spec.LABELS.items():
+        spec.BY_NAME[name].param(param)  # exists
+        assert len(text) <= 80
+    assert all(len(spec.label(c, p)) <= 90 for c in spec.COMMANDS for p in c.params)
+
+
 def test_command_line_leaves_unset_values_to_the_cli():
     ortho = spec.BY_NAME["ortho"]
     argv = spec.command_line(ortho, {"PHOTO": "p.jpg", "CAMERA": "c.json", "DEM": "d.tif",

@@ -53,13 +53,9 @@ def _given(parameters, name):
     return not (isinstance(v, str) and v.strip() == "")
 
 
-def _label(p):
-    return p.help.rstrip(".")
-
-
-def make_parameter(p):
-    """The QgsProcessingParameterDefinition of one spec.Param."""
-    k, opt, label = p.kind, p.optional, _label(p)
+def make_parameter(p, label):
+    """The QgsProcessingParameterDefinition of one spec.Param, with its dialog label."""
+    k, opt = p.kind, p.optional
     if k == "raster":
         q = QgsProcessingParameterRasterLayer(p.name, label, optional=opt)
     elif k == "vector":
@@ -194,7 +190,7 @@ class GlmonoAlgorithm(QgsProcessingAlgorithm):
 
     def initAlgorithm(self, config=None):  # noqa: N802
         for p in self.command.params:
-            self.addParameter(make_parameter(p))
+            self.addParameter(make_parameter(p, spec.label(self.command, p)))
 
     def checkParameterValues(self, parameters, context):  # noqa: N802
         ok, msg = super().checkParameterValues(parameters, context)

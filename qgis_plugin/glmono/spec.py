@@ -52,7 +52,8 @@ class Param:
     CLI spells them. count : how many numbers a ``numbers`` parameter takes (or a (min,
     max) range), how many files a ``files`` one (0 = any, the option repeated). style : the
     .qml in styles/ applied to a raster output when it loads. parent : the vector
-    parameter a ``field`` belongs to.
+    parameter a ``field`` belongs to. The dialog's label is the help without its final
+    period, or a shorter one from :data:`LABELS`; the help is the tooltip.
     """
 
     cli: str | None
@@ -372,6 +373,28 @@ COMMANDS: tuple[Command, ...] = (
              Param("--preview", "file_out", "Also write a PNG colour map of sigma_h.",
                    optional=True, ext=PNG))),
 )
+
+#: short dialog labels where the help is too long for one
+LABELS = {
+    ("calibrate", "DEM"): "DEM (heights of GCPs without z; checks the camera's height)",
+    ("calibrate", "COLUMNS"): "Column names of the GCP table (e.g. name=id,x_img=u,...)",
+    ("calibrate", "FREE"): "Free parameters, comma separated (default: from the GCP count)",
+    ("calibrate", "PRIOR"): "Priors: NAME VALUE SIGMA; NAME VALUE SIGMA; ...",
+    ("register", "POSITION"): "Camera position X Y [Z] (without Z: HEIGHT_ABOVE_GROUND over "
+                              "the DEM)",
+    ("render", "DRAPE_LABELS"): "Classified map raster: write its classes as a label image",
+    ("ortho", "RESAMPLING"): "Photo sampling (default: bilinear; nearest for a label image)",
+    ("ortho", "QUALITY"): "Quality bands: distance, incidence angle, pixel ground size",
+    ("monoplot", "SIGMA"): "Add each feature's 1-sigma ground error (sigma_h_med_m, ...)",
+    ("monoplot", "NODATA"): "Label image: the unlabelled value (default 0 / black)",
+    ("monoplot", "RES"): "Label image: cell size of the map grid (m; default: the DEM's)",
+}
+
+
+def label(command: Command, p: Param) -> str:
+    """The parameter's label in the algorithm dialog."""
+    return LABELS.get((command.name, p.name)) or p.help.rstrip(".")
+
 
 #: flags every algorithm passes and that are not parameters: outputs are replaced (the
 #: Processing dialog has already asked), progress and notices reach the log
