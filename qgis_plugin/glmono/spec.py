@@ -115,16 +115,27 @@ def camera(name="CAMERA", help="Camera file written by glmono calibrate (camera.
     return Param(None, "file", help, name=name, ext=CAMERA_FILE)
 
 
+def dem_nodata():
+    """--dem-nodata (glmono.cli.options.dem_nodata_option)."""
+    return Param("--dem-nodata", "number", "Height value of missing DEM cells (for a file "
+                 "that declares none, e.g. -9999).", optional=True, advanced=True)
+
+
 def dem_params(max_distance=True):
-    """--dem, --dem-crs, --no-curvature[, --max-distance] (glmono.cli.options.dem_options)."""
+    """--dem, --dem-crs, --dem-nodata[, --no-curvature, --max-distance, --clearance]
+    (glmono.cli.options.dem_options; area takes the first three)."""
     ps = [Param("--dem", "raster", "Digital elevation model (any GDAL raster)."),
-          Param("--dem-crs", "crs", "CRS of a DEM file that carries none.", optional=True)]
+          Param("--dem-crs", "crs", "CRS of a DEM file that carries none.", optional=True),
+          dem_nodata()]
     if max_distance:
         ps += [Param("--no-curvature", "bool", "Turn off Earth curvature and refraction.",
                      default=False, advanced=True),
                Param("--max-distance", "number",
                      "Ignore terrain farther than this from the camera (metres).",
-                     optional=True, minimum=0.0, advanced=True)]
+                     optional=True, minimum=0.0, advanced=True),
+               Param("--clearance", "number", "Ignore the DEM within this distance of the "
+                     "camera (m; 0 = off; default: from the DEM).", optional=True,
+                     minimum=0.0, advanced=True)]
     return tuple(ps)
 
 
@@ -149,6 +160,7 @@ COMMANDS: tuple[Command, ...] = (
              Param("--dem", "raster", "DEM: heights for GCPs without z, and a check against "
                    "cameras under the terrain.", optional=True),
              Param("--dem-crs", "crs", "CRS of a DEM file that carries none.", optional=True),
+             dem_nodata(),
              Param("--crs", "crs", "World CRS of the camera (default: the DEM's, else the "
                    "GCPs').", optional=True),
              Param("--gcp-crs", "crs", "CRS of the GCP world coordinates.", optional=True),
@@ -195,6 +207,7 @@ COMMANDS: tuple[Command, ...] = (
             (Param(None, "raster", "The photo.", name="PHOTO"),
              Param("--dem", "raster", "Digital elevation model (any GDAL raster)."),
              Param("--dem-crs", "crs", "CRS of a DEM file that carries none.", optional=True),
+             dem_nodata(),
              Param("--position", "numbers", "Camera position X Y [Z] (the DEM's CRS, or "
                    "POSITION_CRS); without Z the camera stands HEIGHT_ABOVE_GROUND over the "
                    "DEM.", optional=True, count=(2, 3)),
@@ -235,6 +248,7 @@ COMMANDS: tuple[Command, ...] = (
              Param("--dem", "raster", "DEM (optional): drop features on the sky, weight "
                    "distant terrain.", optional=True),
              Param("--dem-crs", "crs", "CRS of a DEM file that carries none.", optional=True),
+             dem_nodata(),
              Param("--output", "file_out", "Camera file (camera.json).", ext=CAMERA_FILE))),
     Command("render", "Synthetic view (alignment check)", "Camera",
             "Render the DEM as the camera sees it (photo size, distortion, occlusion), "
