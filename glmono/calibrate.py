@@ -5,9 +5,11 @@ curvature and refraction included when on): for each used GCP i,
 
     r_i = (project(X_i) - uv_i) / sigma_px_i          (two rows, unitless)
 
-plus one row (p - p_prior) / sigma_prior for each prior. Any of the 14 parameters
+plus one row (p - p_prior) / sigma_prior for each prior. Any of the 15 parameters
 (:data:`~glmono.camera.PARAMETER_NAMES`: x, y, z in metres, pan, tilt, roll in degrees,
-f, cx, cy in pixels, k1, k2, k3, p1, p2 unitless) may be free or fixed. The optimiser
+f, cx, cy in pixels, k1, k2, k3, p1, p2 unitless, fy in pixels) may be free or fixed;
+fy (non-square pixels) is free only when named: while it is fixed and was not given,
+the pixels are square (fy follows f). The optimiser
 (:func:`scipy.optimize.least_squares`) works on scaled parameters
 (p - p_start) / scale, so every unknown is of order one; its Jacobian is a forward
 difference on those scaled values.
@@ -45,13 +47,21 @@ POSE = ("x", "y", "z", "pan", "tilt", "roll")
 #: aliases accepted wherever parameter names are
 GROUPS = {"position": ("x", "y", "z"), "orientation": ("pan", "tilt", "roll"),
           "pose": POSE, "principal_point": ("cx", "cy"),
-          "distortion": ("k1", "k2", "k3", "p1", "p2"), "all": PARAMETER_NAMES}
+          "distortion": ("k1", "k2", "k3", "p1", "p2"),
+          # the seed paper's 14; fy (non-square pixels) is freed only by name
+          "all": tuple(n for n in PARAMETER_NAMES if n != "fy")}
 INDEX = {n: i for i, n in enumerate(PARAMETER_NAMES)}
 
 #: used-GCP counts at which more parameters are freed by default (see default_free)
 DEFAULT_FREE_STEPS = ((4, POSE + ("f",)), (8, ("k1",)), (12, ("k2",)))
 PRINCIPAL_POINT_MIN_GCPS = 20
 PRINCIPAL_POINT_MIN_FOV_DEG = 40.0
+#: groups of terms the default calibration may free beyond pose + f, in the order they
+#: are offered (a group needs the one named after it to be free already), and the fewest
+#: used GCPs for each to be considered at all; the data then decide (see select_free)
+SELECTABLE = (("k1", ("k1",), None, 6), ("k2", ("k2",), "k1", 8),
+              ("principal_point", ("cx", "cy"), None, 10), ("k3", ("k3",), "k2", 15),
+              ("tangential", ("p1", "p2"), "k1", 15))
 #: a camera this far (m) under the lowest terrain within UNDERGROUND_RADIUS is rejected
 UNDERGROUND_TOLERANCE_M = 5.0
 UNDERGROUND_RADIUS_M = 25.0
@@ -168,7 +178,8 @@ class _Problem:
         self.constrain_fold = constrain_fold
         dist = float(np.mean(np.linalg.norm(xyz - base.center, axis=1))) if len(xyz) else 1.0
         scale = np.array([0.01 * dist] * 3 + [1.0] * 3 + [0.01 * base.f]
-                         + [0.01 * base.width] * 2 + [0.01] * 3 + [0.001] * 2)
+                         + [0.01 * base.width] * 2 + [0.01] * 3 + [0.001] * 2
+                         + [0.01 * base.f])
         self.scale = np.maximum(scale, 1e-6)[self.idx]
 
     def vector(self, p) -> np.ndarray:
@@ -295,21 +306,120 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
     use = gcps.use.copy()
     loss = "soft_l1" if robust else "linear"
     cam, method = fitter.best_start(use, loss)
-    if free is None:
-        fov = math.degrees(2.0 * math.atan(W / (2.0 * cam.f)))
-        wider = tuple(n for n in default_free(gcps.n_used, fov) if n not in fixed_names)
-        if wider != fitter.free:
-            fitter.free = wider
-            cam, _ = fitter.fit(cam, use, wider, loss)
     outlier = np.zeros(len(gcps), bool)
     if robust:
         cam, outlier = fitter.robust(cam, use)
         use &= ~outlier
-    cam, _ = fitter.fit(cam, use, free_names)
+    selection: list[dict] = []
+    if free is None:
+        fitter.free_before_selection = fitter.free
+        cam, selection = select_free(fitter, cam, use, fixed_names)
+    cam, _ = fitter.fit(cam, use, fitter.free)
     if not cam.is_one_to_one():
         raise CalibrationError(f"{gcps.source}: the fitted distortion folds inside the "
                                "frame; fix k1/k2 or add GCPs near the image corners")
-    return _result(fitter, cam, use, outlier, method, loo)
+    return _result(fitter, cam, use, outlier, method, loo, selection)
+
+
+# ---------------------------------------------------------------------- free set
+def select_free(fitter: _Fitter, cam: Camera, use, fixed=()) -> tuple[Camera, list[dict]]:
+    """Choose the default free set from the data; (camera fitted with it, the record).
+
+    From pose + f, groups of lens terms (:data:`SELECTABLE`) are offered one step at a
+    time (with the groups they need, so k1 + k2 can come in together where k1 alone
+    cannot fit a strong lens); each trial is fitted from ``cam`` (the start's fit).
+    The criterion is each GCP's leave-one-out residual, e_i = (I - H_ii)⁻¹ r_i
+    (H_ii the GCP's 2x2 block of the hat matrix J (JᵀJ)⁻¹ Jᵀ: the PRESS residual, the
+    linearised leave-one-out prediction, within a few % of real refits). A step frees
+    the group whose paired change of |e_i|² is most negative, and only when its mean
+    is below minus one standard error of that mean (the one-standard-error rule): a
+    term that does not predict held-out GCPs better, beyond the scatter of that
+    estimate, stays fixed. The steps stop at the first group that fails.
+
+    Each record entry: {"group", "terms", "freed", "loo_px" (the leave-one-out RMS
+    with the group free), "loo_before_px", "se_px2", "reason"}.
+    """
+    n_used = int(np.count_nonzero(use))
+    names = [n for n in POSE + ("f",) if n not in fixed]
+    fitter.free = tuple(names)
+    cur, _ = fitter.fit(fitter.reset(cam, names), use, names)
+    if not fitter.valid(cur, use):  # the simple model lost the view: start from the lens
+        names = list(fitter.free_before_selection)
+        fitter.free = tuple(names)
+        cur = cam
+    e_cur = _press(fitter, cur, use, names)
+    record: list[dict] = []
+    offered = [g for g in SELECTABLE if n_used >= g[3] and not set(g[1]) & set(fixed)]
+    while True:
+        best = None
+        for group in offered:
+            label, terms = _with_needs(group[0], names)
+            if not terms:
+                continue
+            trial_names = sorted(names + list(terms), key=INDEX.get)
+            if 2 * n_used + len(fitter.prior_idx) - len(trial_names) < 4:
+                continue
+            fitter.free = tuple(trial_names)
+            try:
+                trial, _ = fitter.fit(fitter.reset(cam, trial_names), use, trial_names)
+            except (CameraError, ValueError, np.linalg.LinAlgError):
+                continue
+            if not (trial.is_one_to_one() and fitter.valid(trial, use)):
+                continue
+            e = _press(fitter, trial, use, trial_names)
+            d = e - e_cur
+            se = float(np.std(d, ddof=1) / math.sqrt(len(d))) if len(d) > 1 else math.inf
+            score = float(np.mean(d)) + se
+            if best is None or score < best[0]:
+                best = (score, label, terms, trial, trial_names, e, se)
+        if best is None:
+            break
+        score, label, terms, trial, trial_names, e, se = best
+        freed = bool(score < 0)
+        before, after = math.sqrt(np.mean(e_cur)), math.sqrt(np.mean(e))
+        reason = (f"leave-one-out {before:.3f} -> {after:.3f} (sigma units), "
+                  + ("better by more than one standard error" if freed else
+                     "not better by more than one standard error"))
+        record.append({"group": label, "terms": list(terms), "freed": freed,
+                       "loo_before": before, "loo_after": after, "se": se,
+                       "reason": reason})
+        if not freed:
+            break
+        names, cur, e_cur = trial_names, trial, e
+    fitter.free = tuple(names)
+    return cur, record
+
+
+def _with_needs(label: str, names) -> tuple[str, list[str]]:
+    """("k1+k2"-style label, terms) of group ``label`` with the groups it needs that
+    are not in ``names`` yet."""
+    groups = {g[0]: g for g in SELECTABLE}
+    labels: list[str] = []
+    terms: list[str] = []
+    while label is not None:
+        _, own, needs, _ = groups[label]
+        if not set(own) <= set(names):
+            terms = [t for t in own if t not in names] + terms
+            labels.insert(0, label)
+        label = needs
+    return "+".join(labels), terms
+
+
+def _press(fitter: _Fitter, cam: Camera, use, names) -> np.ndarray:
+    """(n_used,) squared leave-one-out residuals |e_i|² (sigma units) of a fitted camera.
+
+    e_i = (I - H_ii)⁻¹ r_i over the GCP's two weighted rows; H from the QR factor of
+    the weighted Jacobian (GCP and prior rows).
+    """
+    prob = fitter.problem(cam, use, names)
+    J = prob.jacobian(cam)
+    r = prob.rows(np.zeros(len(prob.idx)))[:J.shape[0]]
+    Q, _ = np.linalg.qr(J)
+    n = int(np.count_nonzero(use))
+    Qi = Q[:2 * n].reshape(n, 2, -1)
+    H = np.einsum("nak,nbk->nab", Qi, Qi)
+    e = np.linalg.solve(np.eye(2) - H, r[:2 * n].reshape(n, 2, 1))[..., 0]
+    return np.sum(e * e, axis=1)
 
 
 # ---------------------------------------------------------------------- inputs
@@ -317,7 +427,7 @@ def _initial_values(initial) -> dict[str, float]:
     if initial is None:
         return {}
     if isinstance(initial, Camera):
-        return dict(zip(PARAMETER_NAMES, initial.to_vector().tolist(), strict=True))
+        return camera_values(initial)
     out = {}
     for key, value in initial.items():
         if value is None:
@@ -329,6 +439,14 @@ def _initial_values(initial) -> dict[str, float]:
         else:
             raise GcpError(f"initial values: unknown parameter '{key}'")
     return out
+
+
+def camera_values(cam: Camera) -> dict[str, float]:
+    """{name: value} of a camera's parameters; fy only when its pixels are not square."""
+    values = dict(zip(PARAMETER_NAMES, cam.to_vector().tolist(), strict=True))
+    if cam.fy is None:
+        del values["fy"]
+    return values
 
 
 def _prior_values(priors) -> dict[int, tuple[float, float]]:
@@ -377,6 +495,16 @@ class _Fitter:
             back = cam if cam.is_one_to_one() else new
             new, cost = self.problem(back, use, names, True).solve(loss, max_nfev)
         return _tidy(new), cost
+
+    free_before_selection: tuple[str, ...] = ()
+
+    def reset(self, cam: Camera, names) -> Camera:
+        """``cam`` with the parameters outside ``names`` back at their start values."""
+        vec, ref = cam.to_vector(), self.template.to_vector()
+        for n in PARAMETER_NAMES:
+            if n not in names and n != "fy":
+                vec[INDEX[n]] = ref[INDEX[n]]
+        return cam.with_vector(vec)
 
     def valid(self, cam: Camera, use) -> bool:
         _, depth = cam.project(self.gcps.xyz[use], return_depth=True)
@@ -435,14 +563,18 @@ class _Fitter:
         vec = self.template.to_vector()
         new = dict(zip(POSE, [*pose.C, pan, tilt, roll], strict=True))
         new["f"] = pose.f
+        if "fy" in self.free:
+            new["fy"] = pose.f
         for n, value in new.items():
             if n in self.free or n not in self.start:
                 vec[INDEX[n]] = value
-        return self.template.with_vector(vec)
+        cam = self.template.with_vector(vec)
+        # a free fy is the camera's own (else with_vector would tie it to f again)
+        return cam.replace(fy=cam.focal_y) if "fy" in self.free else cam
 
     def refine_starts(self, starts, use, loss) -> list:
         """(cost, method, camera) of each start refined in stages (pose, then + f)."""
-        stages = [POSE, POSE + ("f",)]
+        stages = [POSE, POSE + ("f", "fy")]
         refined = []
         for pose in starts:
             cam = self.camera_from_pose(pose)
@@ -551,7 +683,8 @@ def _rms(r) -> float | None:
     return float(np.sqrt(np.mean(np.sum(r * r, axis=-1)))) if len(r) else None
 
 
-def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo) -> CalibrationResult:
+def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo,
+            selection=()) -> CalibrationResult:
     g = fitter.gcps
     free = fitter.free
     warnings: list[str] = []
@@ -606,6 +739,7 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo) -> Calibrat
                                                    strict=True)],
         "free": _group_label(free), "sigma": sigma, "covariance": cov.tolist(),
         "covariance_params": list(free), "warnings": warnings,
+        "selection": list(selection),
     }
     if ground is not None:
         record["ground"] = ground.to_dict()

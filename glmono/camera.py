@@ -36,9 +36,10 @@ from .errors import CameraError
 EARTH_RADIUS_M = 6371000.0
 DEFAULT_REFRACTION = 0.13
 
-#: The 14 adjustable parameters, in the order of :meth:`Camera.to_vector`.
+#: The adjustable parameters, in the order of :meth:`Camera.to_vector`: the seed paper's
+#: 14 and the vertical focal length fy (non-square pixels), last.
 PARAMETER_NAMES = ("x", "y", "z", "pan", "tilt", "roll", "f", "cx", "cy",
-                   "k1", "k2", "k3", "p1", "p2")
+                   "k1", "k2", "k3", "p1", "p2", "fy")
 DISTORTION_NAMES = ("k1", "k2", "k3", "p1", "p2")
 
 
@@ -390,16 +391,25 @@ class Camera:
 
     # ------------------------------------------------------------------ parameters
     def to_vector(self) -> np.ndarray:
-        """The 14 parameters in :data:`PARAMETER_NAMES` order, float64."""
+        """The 15 parameters in :data:`PARAMETER_NAMES` order, float64 (fy = focal_y)."""
         return np.array([*self.position, self.pan, self.tilt, self.roll, self.f,
-                         self.cx, self.cy, self.k1, self.k2, self.k3, self.p1, self.p2])
+                         self.cx, self.cy, self.k1, self.k2, self.k3, self.p1, self.p2,
+                         self.focal_y])
 
     def with_vector(self, vec) -> Camera:
-        """A copy with the 14 parameters replaced (PARAMETER_NAMES order)."""
+        """A copy with the parameters replaced (PARAMETER_NAMES order; 14 or 15 values).
+
+        Square pixels stay square: when this camera has no fy of its own and the fy value
+        is left at its focal_y (or not given), fy keeps following f. Any other fy value
+        sets a separate vertical focal length.
+        """
         v = [float(x) for x in vec]
+        fy = self.fy
+        if len(v) > 14 and not (self.fy is None and v[14] == self.focal_y):
+            fy = v[14]
         return self.replace(position=tuple(v[0:3]), pan=v[3], tilt=v[4], roll=v[5],
                             f=v[6], cx=v[7], cy=v[8], k1=v[9], k2=v[10], k3=v[11],
-                            p1=v[12], p2=v[13])
+                            p1=v[12], p2=v[13], fy=fy)
 
     # ------------------------------------------------------------------ OpenCV
     def opencv(self) -> dict:

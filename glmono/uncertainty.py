@@ -176,7 +176,7 @@ def _resolve_covariance(camera, covariance):
 #: central-difference steps of the parameters (their units: m, deg, px, unitless)
 FD_STEPS = {"x": 1e-3, "y": 1e-3, "z": 1e-3, "pan": 1e-5, "tilt": 1e-5, "roll": 1e-5,
             "f": 1e-3, "cx": 1e-3, "cy": 1e-3, "k1": 1e-6, "k2": 1e-6, "k3": 1e-6,
-            "p1": 1e-7, "p2": 1e-7}
+            "p1": 1e-7, "p2": 1e-7, "fy": 1e-3}
 
 
 def projection_jacobians(camera: Camera, xyz, names=PARAMETER_NAMES,
@@ -240,6 +240,8 @@ def projection_jacobians(camera: Camera, xyz, names=PARAMETER_NAMES,
             col = np.einsum("nij,nj->ni", dPdpc, app @ dR.T)
         elif name == "f":
             col = np.stack([xd, yd if camera.fy is None else np.zeros_like(yd)], 1)
+        elif name == "fy":
+            col = np.stack([np.zeros_like(yd), yd], 1)
         elif name == "cx":
             col = np.tile([1.0, 0.0], (n, 1))
         elif name == "cy":

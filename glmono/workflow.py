@@ -226,8 +226,7 @@ def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
     ground_checks : with a DEM, where each GCP's measured ray lands (needs GL).
     gcp_file : the name stamped in calibration.gcp_file (default: the GCP file's path).
     """
-    from .calibrate import calibrate
-    from .camera import PARAMETER_NAMES
+    from .calibrate import calibrate, camera_values
     from .gcps import GcpTable, fill_heights, read_gcps, transform_gcps
 
     W, H = image_size(photo=photo, size=size, camera=init)
@@ -249,7 +248,7 @@ def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
         table = table.with_use(np.ones(len(table), bool))
     start: dict = {}
     if init is not None:
-        start.update(zip(PARAMETER_NAMES, init.to_vector().tolist(), strict=True))
+        start.update(camera_values(init))  # square pixels stay square (no fixed fy)
     start.update(initial or {})
     result = calibrate(table, (W, H), free=free, fixed=fixed, initial=start,
                        priors=priors or {}, robust=robust, terrain=terrain,

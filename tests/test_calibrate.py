@@ -1,5 +1,6 @@
 """Calibration: synthetic recovery, sigma coverage, robustness, mirrored views, Finse."""
 
+import json
 import math
 from pathlib import Path
 
@@ -7,7 +8,7 @@ import numpy as np
 import pytest
 from synthetic import HillTerrain, random_terrain_scene, scene, true_camera
 
-from glmono.calibrate import _under_terrain, calibrate, default_free
+from glmono.calibrate import _Fitter, _press, _under_terrain, calibrate, default_free
 from glmono.camera import PARAMETER_NAMES, Camera
 from glmono.errors import GcpError
 from glmono.gcps import GcpTable, read_gcps
@@ -197,3 +198,45 @@ def test_finse_dsm_keeps_the_camera_on_the_roof(finse_gcps, finse_fit):
     np.testing.assert_allclose(res.camera.center, finse_fit.camera.center, atol=1e-3)
     roof = float(ter.height_at(MEASURED[0], MEASURED[1]))
     assert math.isfinite(roof)
+
+
+# ---------------------------------------------------------------------- fy, the free set
+def test_fy_frees_non_square_pixels_with_an_honest_sigma():
+    """Truth fy = 1.015 f; fy free: within 2 sigma in >= 17 of 20 noisy trials (95 % for a
+    right sigma); square pixels by default; the OpenCV block and the JSON carry fy."""
+    truth = true_camera(fy=1428.0 * 1.015, k3=0.0, p1=0.0, p2=0.0)
+    rng = np.random.default_rng(7)
+    inside = 0
+    for _ in range(20):
+        gcps = scene(truth, 40, rng, noise_px=0.5)
+        res = calibrate(gcps, truth.image_size, free="pose,f,fy,k1,k2,cx,cy",
+                        initial=truth.replace(fy=None), loo=False)
+        inside += abs(res.camera.fy - truth.fy) <= 2.0 * res.sigma["fy"]
+    assert inside >= 17, inside
+    assert "fy" in res.camera.calibration["covariance_params"]
+    assert res.camera.opencv()["K"][1][1] == res.camera.fy
+    back = Camera.from_dict(json.loads(res.camera.to_json()))
+    assert back.fy == res.camera.fy
+    square = calibrate(gcps, truth.image_size, free="pose,f,k1,k2,cx,cy", loo=False)
+    assert square.camera.fy is None and square.rmse_px > 3 * res.rmse_px
+
+
+def test_the_default_free_set_follows_leave_one_out():
+    """A lens with k1 only and the principal point at the centre: k1 freed, the rest
+    not; a lens with k1, k2 and a principal point 40 px off: all three groups freed.
+    The linearised leave-one-out of the selection matches real refits to 5 %."""
+    plain = true_camera(k1=-0.12, k2=0.0, k3=0.0, p1=0.0, p2=0.0, cx=None, cy=None)
+    gcps = scene(plain, 30, np.random.default_rng(4), noise_px=0.5)
+    res = calibrate(gcps, plain.image_size)
+    assert "k1" in res.free and not {"k2", "cx", "k3", "p1"} & set(res.free)
+    sel = res.camera.calibration["selection"]
+    assert sel[0]["group"] == "k1" and sel[0]["freed"] and not sel[-1]["freed"]
+    assert all(s["reason"] for s in sel)
+    strong = true_camera(k3=0.0, p1=0.0, p2=0.0, cx=1000.0, cy=500.0)
+    gcps = scene(strong, 40, np.random.default_rng(5), noise_px=0.5)
+    res = calibrate(gcps, strong.image_size)
+    assert {"k1", "k2", "cx", "cy"} <= set(res.free)
+    fitter = _Fitter(res.gcps, res.camera, res.free, {}, {}, None)
+    use = res.gcps.use
+    press = np.sqrt(np.mean(_press(fitter, res.camera, use, res.free)))
+    assert press == pytest.approx(res.loo_rmse_px, rel=0.05)

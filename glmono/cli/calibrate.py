@@ -26,8 +26,9 @@ from .options import dem_nodata_option, handle_errors, output_options, verbosity
                    "z_world=z,lstsq_IO=use'.")
 @click.option("--free", "free_names", default=None, metavar="NAMES",
               help="Free parameters (comma separated: x,y,z,pan,tilt,roll,f,cx,cy,k1,k2,"
-                   "k3,p1,p2 or position, orientation, pose, principal_point, distortion, "
-                   "all). Default: chosen from the number of GCPs.")
+                   "k3,p1,p2,fy or position, orientation, pose, principal_point, distortion, "
+                   "all = the 14 without fy). fy frees a separate vertical focal length "
+                   "(non-square pixels). Default: chosen from the GCPs.")
 @click.option("--fix", "fix_names", default=None, metavar="NAMES",
               help="Parameters to hold at their initial values.")
 @click.option("--position", nargs=3, type=float, default=None, metavar="X Y Z",
