@@ -18,8 +18,11 @@ Without initial values the start is found automatically (:mod:`glmono.initial`):
 when there are 6 or more non-coplanar GCPs, and P3P poses over a sweep of focal lengths
 (horizontal field of view 5°–120°), which include both members of mirrored pose pairs.
 Candidates are refined in stages (pose, then f, then the rest of the free set) and the
-one with the lowest cost wins among those that put every GCP in front of the camera and,
-with a DEM, the camera not far under the terrain around it.
+one with the lowest cost wins among those that put every GCP in front of the camera.
+With a DEM the cost holds one more row, a soft one-sided prior that keeps the camera from
+standing far under the DEM's surface, "far" measured by that surface's own uncertainty
+at the camera (:class:`_Ground`); it weighs candidates and the final adjustment alike and
+never rejects a camera.
 
 The distortion is kept one-to-one over the frame by a penalty row that grows when the
 radial function's maximum r·s(r) (at the fold radius) comes within 1 % of the frame's
@@ -57,14 +60,23 @@ DEFAULT_FREE_STEPS = ((4, POSE + ("f",)), (8, ("k1",)), (12, ("k2",)))
 PRINCIPAL_POINT_MIN_GCPS = 20
 PRINCIPAL_POINT_MIN_FOV_DEG = 40.0
 #: groups of terms the default calibration may free beyond pose + f, in the order they
-#: are offered (a group needs the one named after it to be free already), and the fewest
-#: used GCPs for each to be considered at all; the data then decide (see select_free)
-SELECTABLE = (("k1", ("k1",), None, 6), ("k2", ("k2",), "k1", 8),
-              ("principal_point", ("cx", "cy"), None, 10), ("k3", ("k3",), "k2", 15),
-              ("tangential", ("p1", "p2"), "k1", 15))
-#: a camera this far (m) under the lowest terrain within UNDERGROUND_RADIUS is rejected
-UNDERGROUND_TOLERANCE_M = 5.0
-UNDERGROUND_RADIUS_M = 25.0
+#: are offered: (label, terms, the group it needs free first, the fewest used GCPs for it
+#: to be offered, the narrowest horizontal field of view (deg) for it to be offered, and
+#: how many standard errors its leave-one-out gain must reach); the data then decide
+#: (see select_free). The principal point is offered only where it can be told from pan
+#: and tilt (wide enough lenses, enough GCPs); k3 and p1/p2, rarely needed and the worst
+#: to extrapolate, must show a clear gain.
+SELECTABLE = (("k1", ("k1",), None, 6, 0.0, 0.0), ("k2", ("k2",), "k1", 8, 0.0, 0.0),
+              ("principal_point", ("cx", "cy"), None, PRINCIPAL_POINT_MIN_GCPS,
+               PRINCIPAL_POINT_MIN_FOV_DEG, 0.0),
+              ("k3", ("k3",), "k2", 20, 0.0, 2.0), ("tangential", ("p1", "p2"), "k1", 20, 0.0, 2.0))
+#: the surface's uncertainty at a camera is never taken below this (m): the DEM's own
+#: height error, a camera on a mast
+GROUND_SIGMA_MIN_M = 2.0
+#: spacing (m) of the 3x3 relief sample of a terrain that is no grid (an analytic height_at)
+GROUND_SAMPLE_M = 25.0
+#: the DEM window cached around a camera by the terrain prior, cells each way
+GROUND_WINDOW_CELLS = 24
 #: correlation above which a warning is given
 CORRELATION_WARNING = 0.95
 #: family-wise false-alarm rate of the outlier test (see _Fitter.robust)
@@ -96,7 +108,10 @@ class CalibrationResult:
     sigma0 : a-posteriori standard deviation of unit weight (1 = sigma_px right).
     rmse_px, check_rmse_px, loo_rmse_px : root mean square of |r| in pixels over the
         fitted GCPs, the check points (None if none), and the leave-one-out predictions
-        (None when not computed).
+        (None when not computed): the leave-one-out figure is the headline one, what a
+        new point picked in the photo can expect (the RMSE flatters the fit).
+    loo_residuals_px : (n, 2) each fitted GCP's residual when the camera is fitted
+        without it (NaN for the others, or all NaN when not computed).
     warnings : human-readable warnings.
     """
 
@@ -116,6 +131,7 @@ class CalibrationResult:
     redundancy: int
     start_method: str
     warnings: list = field(default_factory=list)
+    loo_residuals_px: np.ndarray | None = None
 
 
 # ---------------------------------------------------------------------- names
@@ -169,8 +185,12 @@ class _Problem:
     """Weighted residual rows for a set of free parameters around a start vector."""
 
     def __init__(self, base: Camera, free_idx: np.ndarray, uv, xyz, sigma_px,
-                 priors: dict[int, tuple[float, float]], constrain_fold: bool):
+                 priors: dict[int, tuple[float, float]], constrain_fold: bool,
+                 ground: _Ground | None = None):
         self.base = base
+        self.ground = ground
+        # the surface's uncertainty is taken once, at the start camera of the solve
+        self.ground_sigma = ground.at(base.center)[1] if ground is not None else math.nan
         self.v0 = base.to_vector()
         self.idx = np.asarray(free_idx, int)
         self.uv, self.xyz, self.w = uv, xyz, 1.0 / np.repeat(sigma_px, 2)
@@ -213,14 +233,21 @@ class _Problem:
         gap = (1.0 + FOLD_MARGIN) * cam.frame_radius() - reach
         return np.array([FOLD_WEIGHT * max(gap, 0.0)])
 
+    def ground_row(self, cam: Camera) -> np.ndarray:
+        if self.ground is None:
+            return np.zeros(0)
+        return np.array([self.ground.row(cam.center, self.ground_sigma)])
+
     def rows(self, p) -> np.ndarray:
         v = self.vector(p)
         try:
             cam = self.base.with_vector(v)
         except CameraError:  # f <= 0: far from any solution
-            n = 2 * len(self.uv) + len(self.priors) + int(self.constrain_fold)
+            n = (2 * len(self.uv) + len(self.priors) + int(self.constrain_fold)
+                 + int(self.ground is not None))
             return np.full(n, BEHIND_RESIDUAL)
-        return np.concatenate([self.gcp_rows(cam), self.prior_rows(v), self.fold_row(cam)])
+        return np.concatenate([self.gcp_rows(cam), self.prior_rows(v), self.fold_row(cam),
+                               self.ground_row(cam)])
 
     def solve(self, loss="linear", max_nfev=None, tol=1e-12):
         from scipy.optimize import least_squares  # imported here: a slow import
@@ -270,7 +297,10 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
     robust : start from a soft-L1 fit, then flag outlier GCPs one at a time (worst
         |r| / sigma0 above sqrt(2 ln(n / 0.05)), about 3.7 for 45 GCPs; sigma0 from the
         remaining GCPs) and refit without them.
-    terrain : object with ``height_at(x, y)``; rejects starts far under the terrain.
+    terrain : a DEM (:class:`~glmono.terrain.Terrain`, :class:`~glmono.terrain.DemSampler`
+        or any object with ``height_at(x, y)``): a soft one-sided prior keeps the camera
+        from standing far under its surface (see :class:`_Ground`); it never rejects a
+        camera, and ``calibration.terrain_prior`` records whether it acted.
     curvature, refraction : Earth curvature and refraction in the projection.
     crs : the world CRS recorded in the camera.
     loo : compute the leave-one-out RMSE (one refit per used GCP).
@@ -312,7 +342,6 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
         use &= ~outlier
     selection: list[dict] = []
     if free is None:
-        fitter.free_before_selection = fitter.free
         cam, selection = select_free(fitter, cam, use, fixed_names)
     cam, _ = fitter.fit(cam, use, fitter.free)
     if not cam.is_one_to_one():
@@ -325,61 +354,75 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
 def select_free(fitter: _Fitter, cam: Camera, use, fixed=()) -> tuple[Camera, list[dict]]:
     """Choose the default free set from the data; (camera fitted with it, the record).
 
-    From pose + f, groups of lens terms (:data:`SELECTABLE`) are offered one step at a
-    time (with the groups they need, so k1 + k2 can come in together where k1 alone
-    cannot fit a strong lens); each trial is fitted from ``cam`` (the start's fit).
+    From pose + f (those of them in the start's free set), groups of lens terms
+    (:data:`SELECTABLE`) are offered one step at a time, with the groups they need when
+    those do not fit on their own (k1 + k2 come in together where k1 alone cannot fit
+    a strong lens without folding). Each trial is fitted from the last step's camera or
+    from ``cam`` (the start's fit), whichever fits the trial's GCPs better to begin with.
+
     The criterion is each GCP's leave-one-out residual, e_i = (I - H_ii)⁻¹ r_i
     (H_ii the GCP's 2x2 block of the hat matrix J (JᵀJ)⁻¹ Jᵀ: the PRESS residual, the
     linearised leave-one-out prediction, within a few % of real refits). A step frees
-    the group whose paired change of |e_i|² is most negative, and only when its mean
-    is below minus one standard error of that mean (the one-standard-error rule): a
-    term that does not predict held-out GCPs better, beyond the scatter of that
-    estimate, stays fixed. The steps stop at the first group that fails.
+    the group that lowers the mean of |e_i|² most, and only when it lowers it (k1, k2,
+    the principal point) or lowers it by more than two standard errors of that mean
+    (k3, p1/p2): a term that does not predict held-out GCPs better stays fixed. The
+    steps stop at the first group that fails. (The one-standard-error rule for all
+    groups makes the principal point flip from fold to fold on real photos: on Finse
+    it gives a whole-pipeline leave-one-out of 4.44 px against 4.24 px for this rule and
+    4.28 px for a plain pinhole + k1, k2 fit.)
 
-    Each record entry: {"group", "terms", "freed", "loo_px" (the leave-one-out RMS
-    with the group free), "loo_before_px", "se_px2", "reason"}.
+    Each record entry: {"group", "terms", "freed", "loo_before", "loo_after" (the
+    leave-one-out RMS without and with the group, sigma units), "se" (standard error of
+    the mean paired change, sigma units²), "reason"}.
     """
     n_used = int(np.count_nonzero(use))
-    names = [n for n in POSE + ("f",) if n not in fixed]
+    start_free = fitter.free
+    names = [n for n in fitter.free if n in POSE + ("f",) and n not in fixed]
     fitter.free = tuple(names)
     cur, _ = fitter.fit(fitter.reset(cam, names), use, names)
     if not fitter.valid(cur, use):  # the simple model lost the view: start from the lens
-        names = list(fitter.free_before_selection)
+        names = list(start_free)
         fitter.free = tuple(names)
         cur = cam
     e_cur = _press(fitter, cur, use, names)
     record: list[dict] = []
     offered = [g for g in SELECTABLE if n_used >= g[3] and not set(g[1]) & set(fixed)]
     while True:
-        best = None
+        best, failed = None, set()
         for group in offered:
             label, terms = _with_needs(group[0], names)
-            if not terms:
+            if not terms or (len(terms) > len(group[1]) and group[2] not in failed):
+                continue  # nothing new, or it needs a group that fits on its own first
+            if math.degrees(2.0 * math.atan(cur.width / (2.0 * cur.f))) < group[4]:
                 continue
+            failed.add(group[0])
             trial_names = sorted(names + list(terms), key=INDEX.get)
             if 2 * n_used + len(fitter.prior_idx) - len(trial_names) < 4:
                 continue
             fitter.free = tuple(trial_names)
             try:
-                trial, _ = fitter.fit(fitter.reset(cam, trial_names), use, trial_names)
+                trial, _ = fitter.fit(fitter.nearer(cur, fitter.reset(cam, trial_names), use,
+                                                    trial_names), use, trial_names)
             except (CameraError, ValueError, np.linalg.LinAlgError):
                 continue
             if not (trial.is_one_to_one() and fitter.valid(trial, use)):
                 continue
+            failed.discard(group[0])
             e = _press(fitter, trial, use, trial_names)
             d = e - e_cur
             se = float(np.std(d, ddof=1) / math.sqrt(len(d))) if len(d) > 1 else math.inf
-            score = float(np.mean(d)) + se
+            score = float(np.mean(d)) + group[5] * se
             if best is None or score < best[0]:
-                best = (score, label, terms, trial, trial_names, e, se)
+                best = (score, label, terms, trial, trial_names, e, se, group[5])
         if best is None:
             break
-        score, label, terms, trial, trial_names, e, se = best
+        score, label, terms, trial, trial_names, e, se, z = best
         freed = bool(score < 0)
         before, after = math.sqrt(np.mean(e_cur)), math.sqrt(np.mean(e))
-        reason = (f"leave-one-out {before:.3f} -> {after:.3f} (sigma units), "
-                  + ("better by more than one standard error" if freed else
-                     "not better by more than one standard error"))
+        need = f"below -{z:g} standard errors" if z else "below 0"
+        reason = (f"leave-one-out {before:.3f} -> {after:.3f} (sigma units); mean paired "
+                  f"change {score - z * se:+.3f} +- {se:.3f}, {'' if freed else 'not '}"
+                  f"{need}")
         record.append({"group": label, "terms": list(terms), "freed": freed,
                        "loo_before": before, "loo_after": after, "se": se,
                        "reason": reason})
@@ -397,7 +440,7 @@ def _with_needs(label: str, names) -> tuple[str, list[str]]:
     labels: list[str] = []
     terms: list[str] = []
     while label is not None:
-        _, own, needs, _ = groups[label]
+        own, needs = groups[label][1:3]
         if not set(own) <= set(names):
             terms = [t for t in own if t not in names] + terms
             labels.insert(0, label)
@@ -474,13 +517,14 @@ class _Fitter:
     def __init__(self, gcps, template, free_names, start, prior_idx, terrain):
         self.gcps, self.template, self.free = gcps, template, tuple(free_names)
         self.start, self.prior_idx, self.terrain = start, prior_idx, terrain
+        self.ground = _Ground(terrain) if terrain is not None else None
 
     def problem(self, cam: Camera, use, names, constrain_fold=False) -> _Problem:
         idx = np.array([INDEX[n] for n in names if n in self.free], int)
         g = self.gcps
         priors = {i: p for i, p in self.prior_idx.items() if i in idx}
         return _Problem(cam, idx, g.uv[use], g.xyz[use], g.sigma_px[use], priors,
-                        constrain_fold)
+                        constrain_fold, self.ground)
 
     def fit(self, cam, use, names, loss="linear", max_nfev=None):
         """Fit ``names`` (those free) from ``cam``; (camera, cost).
@@ -496,8 +540,6 @@ class _Fitter:
             new, cost = self.problem(back, use, names, True).solve(loss, max_nfev)
         return _tidy(new), cost
 
-    free_before_selection: tuple[str, ...] = ()
-
     def reset(self, cam: Camera, names) -> Camera:
         """``cam`` with the parameters outside ``names`` back at their start values."""
         vec, ref = cam.to_vector(), self.template.to_vector()
@@ -506,11 +548,16 @@ class _Fitter:
                 vec[INDEX[n]] = ref[INDEX[n]]
         return cam.with_vector(vec)
 
+    def nearer(self, a: Camera, b: Camera, use, names) -> Camera:
+        """Of two starts, the one with the lower cost for ``names`` (before fitting)."""
+        probs = [self.problem(c, use, names) for c in (a, b)]
+        cost = [float(np.sum(p.rows(np.zeros(len(p.idx))) ** 2)) for p in probs]
+        return a if cost[0] <= cost[1] else b
+
     def valid(self, cam: Camera, use) -> bool:
+        """Every used GCP in front of the camera (the terrain only weighs, see _Ground)."""
         _, depth = cam.project(self.gcps.xyz[use], return_depth=True)
-        if not np.all(depth > 0):
-            return False
-        return not _under_terrain(cam, self.terrain)
+        return bool(np.all(depth > 0))
 
     # -- the automatic start
     def pinhole_starts(self, use, sweep=None) -> list[init.Pose]:
@@ -592,7 +639,7 @@ class _Fitter:
         starts = self.pinhole_starts(use)
         refined = self.refine_starts(starts, use, loss)
         if not refined and starts and starts[0].method == "initial values":
-            # the given start was rejected (GCPs behind it, under the terrain): search
+            # the given start was rejected (GCPs behind it): search
             refined = self.refine_starts(self.pinhole_starts(use, sweep=True)[1:], use, loss)
         if not refined:
             raise CalibrationError(f"{self.gcps.source}: no camera found that sees all GCPs "
@@ -606,7 +653,7 @@ class _Fitter:
                 best = (cost, method, cam)
         if best is None:
             raise CalibrationError(f"{self.gcps.source}: the adjustment left GCPs behind the "
-                                   "camera or the camera under the terrain")
+                                   "camera")
         return best[2], best[1]
 
     def robust(self, cam, use) -> tuple[Camera, np.ndarray]:
@@ -652,17 +699,85 @@ def _noncoplanar(xyz) -> bool:
     return bool(s[0] > 0 and s[2] / s[0] > 0.01)
 
 
-def _under_terrain(cam: Camera, terrain) -> bool:
-    """True when the camera is far (tolerance) under the lowest terrain around it."""
-    if terrain is None:
-        return False
-    r = UNDERGROUND_RADIUS_M
-    g = np.linspace(-r, r, 11)
-    dx, dy = np.meshgrid(g, g)
-    h = np.asarray(terrain.height_at(cam.center[0] + dx.ravel(), cam.center[1] + dy.ravel()),
-                   dtype=float)
-    h = h[np.isfinite(h)]
-    return bool(len(h) and cam.center[2] < h.min() - UNDERGROUND_TOLERANCE_M)
+class _Ground:
+    """The terrain as a soft, one-sided prior on the camera's height.
+
+    At a camera position C: the surface s(C) and its own uncertainty there, sigma_s =
+    max(half the relief of the 3x3 cell centres around C (:func:`glmono.terrain.
+    ground_at_camera`: a coarse DEM's summit cell can stand tens of metres above the
+    real viewpoint, a DSM roof a metre or two), GROUND_SIGMA_MIN_M). The camera's depth
+    under the surface b = s(C) - z_C enters as one row, max(0, b - sigma_s) / sigma_s:
+    nothing while the camera is above the surface or under it by no more than the
+    surface's own uncertainty, then a normal prior of that scale. No camera is ever
+    rejected for it; the data can overrule it (and :func:`calibrate` then warns).
+
+    A terrain that is no grid (only ``height_at``) gets its relief from a 3x3 sample
+    GROUND_SAMPLE_M apart.
+    """
+
+    def __init__(self, terrain):
+        self.terrain = terrain
+        self._window = None  # (Terrain or None, x, y, reach) around the last camera
+
+    def _grid(self, x: float, y: float):
+        """A Terrain grid holding (x, y) (a cached window of a DemSampler), or None."""
+        from .terrain import DemSampler, Terrain
+
+        t = self.terrain
+        if isinstance(t, Terrain):
+            return t
+        if not isinstance(t, DemSampler):
+            return None
+        w = self._window
+        if w is None or max(abs(x - w[1]), abs(y - w[2])) > w[3]:
+            grid = t.window_at(x, y, GROUND_WINDOW_CELLS)
+            reach = (GROUND_WINDOW_CELLS - 4) * max(grid.dx, grid.dy) if grid else 0.0
+            self._window = w = (grid, x, y, reach)
+        return w[0]
+
+    def surface(self, C) -> float:
+        """The surface height (m) at C's (x, y); NaN off the DEM."""
+        x, y = float(C[0]), float(C[1])
+        grid = self._grid(x, y)
+        src = grid if grid is not None else self.terrain
+        return float(np.asarray(src.height_at(np.array([x]), np.array([y])), float)[0])
+
+    def at(self, C) -> tuple[float, float]:
+        """(surface, sigma_s) in metres at C; (NaN, NaN) off the DEM."""
+        from .terrain import ground_at_camera
+
+        x, y = float(C[0]), float(C[1])
+        grid = self._grid(x, y)
+        if grid is not None:
+            g = ground_at_camera(grid, (x, y, float(C[2])))
+            surface, sigma = g.surface, g.uncertainty
+        else:
+            d = GROUND_SAMPLE_M * np.array([-1.0, 0.0, 1.0])
+            gx, gy = np.meshgrid(x + d, y + d)
+            h = np.asarray(self.terrain.height_at(gx.ravel(), gy.ravel()), float)
+            surface = float(h[4])
+            h = h[np.isfinite(h)]
+            sigma = 0.5 * float(np.ptp(h)) if len(h) else math.nan
+        if not math.isfinite(surface):
+            return math.nan, math.nan
+        return surface, max(sigma if math.isfinite(sigma) else 0.0, GROUND_SIGMA_MIN_M)
+
+    def row(self, C, sigma: float) -> float:
+        """The prior's weighted row at C with the surface uncertainty ``sigma``."""
+        s = self.surface(C)
+        if not (math.isfinite(s) and math.isfinite(sigma)):
+            return 0.0
+        return max(0.0, s - float(C[2]) - sigma) / sigma
+
+    def report(self, cam: Camera) -> dict:
+        """calibration.terrain_prior: the surface (m), its sigma (m), the camera's depth
+        under it (m, negative above), whether the prior acts (depth beyond sigma)."""
+        surface, sigma = self.at(cam.center)
+        if not math.isfinite(surface):
+            return {"on_dem": False, "active": False}
+        under = surface - float(cam.center[2])
+        return {"on_dem": True, "surface_m": surface, "sigma_m": sigma, "under_m": under,
+                "active": bool(under > sigma)}
 
 
 # ---------------------------------------------------------------------- diagnostics
@@ -715,17 +830,28 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo,
             if abs(corr[i, j]) > CORRELATION_WARNING:
                 warnings.append(f"{free[i]} and {free[j]} are strongly correlated "
                                 f"(rho = {corr[i, j]:+.3f}): the GCPs hardly separate them")
-    warnings += _spread_warnings(g.subset(use), cam)
+    hull = gcp_hull(g.uv[use])
+    warnings += _spread_warnings(g.subset(use), cam, hull)
+    warnings += _coverage_warnings(hull, g.uv[~g.use], g.ids[~g.use], cam, free)
     if prob.constrain_fold and prob.fold_row(cam)[0] > 0:
         warnings.append("the distortion is held at the one-to-one limit of the frame")
-
+    prior = fitter.ground.report(cam) if fitter.ground is not None else None
+    held = ("more than expected: the terrain prior pulled it up and the GCPs held it "
+            "there (check the GCP heights and the DEM's vertical datum)")
     ground = _ground(cam, fitter.terrain)
     if ground is not None and ground.doubtful:
-        warnings.append(ground.warning())
+        warnings.append(ground.warning() + ("; " + held if prior["active"] else ""))
+    elif prior is not None and prior["active"]:  # a terrain that is no grid
+        warnings.append(f"the camera is {prior['under_m']:.1f} m under the DEM's surface "
+                        f"at its position (surface {prior['surface_m']:.1f} m, uncertain "
+                        f"there by ~{prior['sigma_m']:.1f} m); {held}")
     res_px = cam.project(g.xyz) - g.uv
     res_m = residuals_m(cam, g.uv, g.xyz)
     check = ~g.use
-    loo_rmse = _leave_one_out(fitter, cam, use) if loo else None
+    loo_res = _leave_one_out(fitter, cam, use) if loo else None
+    loo_rmse = _rms(loo_res[use]) if loo_res is not None else None
+    if loo_res is None:
+        loo_res = np.full((len(g), 2), np.nan)
     rmse = _rms(res_px[use])
     check_rmse = _rms(res_px[check]) if check.any() else None
     record = {
@@ -733,13 +859,15 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo,
         "sigma0": sigma0, "redundancy": redundancy, "start": method,
         "n_used": int(np.count_nonzero(use)), "n_check": int(np.count_nonzero(check)),
         "gcps": [{"id": str(i), "residual_px": [float(a), float(b)],
+                  "loo_residual_px": [float(x), float(y)] if np.isfinite(x) else None,
                   "residual_m": float(m), "used": bool(u), "outlier": bool(o),
                   "check": bool(c)}
-                 for i, (a, b), m, u, o, c in zip(g.ids, res_px, res_m, use, outlier, check,
-                                                   strict=True)],
+                 for i, (a, b), (x, y), m, u, o, c in zip(g.ids, res_px, loo_res, res_m, use,
+                                                          outlier, check, strict=True)],
         "free": _group_label(free), "sigma": sigma, "covariance": cov.tolist(),
         "covariance_params": list(free), "warnings": warnings,
-        "selection": list(selection),
+        "selection": list(selection), "terrain_prior": prior,
+        "gcp_hull_px": hull.tolist(),
     }
     if ground is not None:
         record["ground"] = ground.to_dict()
@@ -748,7 +876,8 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo,
                              check=check, free=free, covariance=cov, sigma=sigma,
                              sigma0=sigma0, rmse_px=rmse, check_rmse_px=check_rmse,
                              loo_rmse_px=loo_rmse, redundancy=redundancy,
-                             start_method=method, warnings=warnings)
+                             start_method=method, warnings=warnings,
+                             loo_residuals_px=loo_res)
 
 
 def _ground(cam: Camera, terrain):
@@ -759,15 +888,10 @@ def _ground(cam: Camera, terrain):
     return camera_ground(terrain, cam) if terrain is not None else None
 
 
-def _spread_warnings(used: GcpTable, cam: Camera) -> list[str]:
+def _spread_warnings(used: GcpTable, cam: Camera, hull) -> list[str]:
     out = []
     W, H = cam.image_size
-    from scipy.spatial import ConvexHull, QhullError
-
-    try:
-        area = ConvexHull(used.uv).volume / (W * H)
-    except (QhullError, ValueError):
-        area = 0.0
+    area = _polygon_area(hull) / (W * H)
     if area < 0.15:
         out.append(f"the GCPs cover only {100 * area:.0f} % of the frame (convex hull): "
                    "the lens parameters and the fit away from them are poorly constrained")
@@ -780,8 +904,61 @@ def _spread_warnings(used: GcpTable, cam: Camera) -> list[str]:
     return out
 
 
-def _leave_one_out(fitter: _Fitter, cam: Camera, use) -> float | None:
-    """RMS of each used GCP's residual when the camera is fitted without it."""
+def gcp_hull(uv) -> np.ndarray:
+    """(k, 2) the convex hull of the pixels (counter-clockwise vertices; fewer than 3
+    points or a degenerate set: the points themselves)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    try:
+        return uv[ConvexHull(uv).vertices]
+    except (QhullError, ValueError):
+        return uv
+
+
+def inside_hull(hull, uv) -> np.ndarray:
+    """(n,) True for pixels inside (or on) the convex polygon ``hull`` (k, 2)."""
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    if len(hull) < 3:
+        return np.zeros(len(uv), bool)
+    a, b = hull, np.roll(hull, -1, axis=0)
+    cross = ((b[:, 0] - a[:, 0])[None] * (uv[:, 1:2] - a[:, 1][None])
+             - (b[:, 1] - a[:, 1])[None] * (uv[:, 0:1] - a[:, 0][None]))
+    tol = 1e-9 * float(np.ptp(hull))
+    return np.all(cross >= -tol, axis=1) | np.all(cross <= tol, axis=1)
+
+
+def _coverage_warnings(hull, check_uv, check_ids, cam: Camera, free) -> list[str]:
+    """Check points, and (with lens terms free) frame corners, outside the GCPs' hull."""
+    out = []
+    outside = ~inside_hull(hull, check_uv)
+    if outside.any():
+        out.append(f"check point(s) {', '.join(map(str, check_ids[outside]))} lie outside "
+                   "the region the GCPs cover (their convex hull): there the camera model "
+                   "is extrapolated, so their residuals test the extrapolation")
+    lens = {"k1", "k2", "k3", "p1", "p2", "cx", "cy", "fy"} & set(free)
+    W, H = cam.image_size
+    corners = np.array([[-0.5, -0.5], [W - 0.5, -0.5], [W - 0.5, H - 0.5], [-0.5, H - 0.5]])
+    n_out = int(np.count_nonzero(~inside_hull(hull, corners)))
+    if lens and n_out:
+        area = _polygon_area(hull) / (W * H)
+        out.append(f"{n_out} of the frame's 4 corners lie outside the GCPs' hull (it covers "
+                   f"{100 * area:.0f} % of the frame): the lens terms "
+                   f"({', '.join(sorted(lens, key=INDEX.get))}) are extrapolated there; add "
+                   "GCPs near the corners if they matter")
+    return out
+
+
+def _polygon_area(p) -> float:
+    if len(p) < 3:
+        return 0.0
+    x, y = p[:, 0], p[:, 1]
+    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
+def _leave_one_out(fitter: _Fitter, cam: Camera, use) -> np.ndarray | None:
+    """(n, 2) each used GCP's residual (px) when the camera is fitted without it, NaN
+    for the others; None when one GCP fewer cannot hold the free set."""
     idx = np.nonzero(use)[0]
     try:
         check_geometry(fitter.gcps.subset(np.setdiff1d(idx, idx[:1])), len(fitter.free),
@@ -789,10 +966,10 @@ def _leave_one_out(fitter: _Fitter, cam: Camera, use) -> float | None:
     except GcpError:
         return None
     g = fitter.gcps
-    preds = []
+    out = np.full((len(g), 2), np.nan)
     for i in idx:
         sub = use.copy()
         sub[i] = False
         c, _ = fitter.fit(cam, sub, fitter.free, max_nfev=200)
-        preds.append(c.project(g.xyz[i:i + 1])[0] - g.uv[i])
-    return _rms(np.array(preds))
+        out[i] = c.project(g.xyz[i:i + 1])[0] - g.uv[i]
+    return out

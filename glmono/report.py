@@ -7,7 +7,7 @@ import os
 
 import numpy as np
 
-from .calibrate import CalibrationResult
+from .calibrate import CalibrationResult, gcp_hull
 
 UNITS = {"x": "m", "y": "m", "z": "m", "pan": "deg", "tilt": "deg", "roll": "deg",
          "f": "px", "cx": "px", "cy": "px", "k1": "", "k2": "", "k3": "", "p1": "",
@@ -17,7 +17,8 @@ UNITS = {"x": "m", "y": "m", "z": "m", "pan": "deg", "tilt": "deg", "roll": "deg
 def residual_table(result: CalibrationResult, on_dem=None) -> str:
     """The per-GCP table, RMSEs, parameters with sigma, and warnings, as text lines.
 
-    du, dv: projected minus measured pixel position; |r| its length; ground m: the
+    du, dv: projected minus measured pixel position; |r| its length; loo: |r| when the
+    camera is fitted without that GCP (its leave-one-out prediction); ground m: the
     cross-range error at the GCP's distance (see :func:`glmono.calibrate.residuals_m`).
     on_dem : optional (landing_m, sigma_m) arrays from a DEM (:func:`gcp_ground_checks`):
     the distance from the GCP to where its measured pixel lands on the DEM, and the
@@ -26,7 +27,10 @@ def residual_table(result: CalibrationResult, on_dem=None) -> str:
     g = result.gcps
     width = max([2] + [len(i) for i in g.ids])
     extra = "  on DEM m  sigma m" if on_dem is not None else ""
-    lines = [f"{'id':<{width}}  role     du px    dv px   |r| px  ground m{extra}  flag"]
+    lines = [f"{'id':<{width}}  role     du px    dv px   |r| px   loo px  ground m{extra}"
+             "  flag"]
+    loo = result.loo_residuals_px
+    loo = np.hypot(loo[:, 0], loo[:, 1]) if loo is not None else np.full(len(g), np.nan)
     land, sig = on_dem if on_dem is not None else (None, None)
     for k, (i, (du, dv), m, used, chk, out) in enumerate(zip(
             g.ids, result.residuals_px, result.residuals_m, g.use, result.check,
@@ -34,18 +38,29 @@ def residual_table(result: CalibrationResult, on_dem=None) -> str:
         role = "check" if chk and not used else "used" if used else "unused"
         flag = "OUTLIER" if out else ""
         cols = f" {land[k]:9.3f} {sig[k]:8.3f}" if on_dem is not None else ""
+        loo_txt = f"{loo[k]:8.2f}" if np.isfinite(loo[k]) else f"{'':8}"
         lines.append(f"{i:<{width}}  {role:<6} {du:8.2f} {dv:8.2f} {math.hypot(du, dv):8.2f}"
-                     f" {m:9.3f}{cols}  {flag}")
+                     f" {loo_txt} {m:9.3f}{cols}  {flag}")
     lines.append("")
-    lines.append(f"RMSE {result.rmse_px:.3f} px over {g.n_used} GCPs"
+    lines.append((f"leave-one-out {result.loo_rmse_px:.3f} px (what a new point can "
+                  "expect); " if result.loo_rmse_px is not None else "")
+                 + f"RMSE {result.rmse_px:.3f} px over {g.n_used} GCPs"
                  + (f"; check points {result.check_rmse_px:.3f} px"
-                    if result.check_rmse_px is not None else "")
-                 + (f"; leave-one-out {result.loo_rmse_px:.3f} px"
-                    if result.loo_rmse_px is not None else ""))
+                    if result.check_rmse_px is not None else ""))
     lines.append(f"sigma0 {result.sigma0:.3f} (unit weight), redundancy {result.redundancy},"
                  f" start: {result.start_method}")
     if result.outlier.any():
         lines.append("outliers (not fitted): " + ", ".join(g.ids[result.outlier]))
+    cal = result.camera.calibration or {}
+    for step in cal.get("selection") or []:
+        verb = "freed" if step["freed"] else "kept fixed"
+        lines.append(f"lens terms {step['group']}: {verb} ({step['reason']})")
+    prior = cal.get("terrain_prior")
+    if prior and prior.get("on_dem"):
+        where = "under" if prior["under_m"] > 0 else "above"
+        lines.append(f"terrain: camera {abs(prior['under_m']):.1f} m {where} the DEM's "
+                     f"surface (uncertain there by {prior['sigma_m']:.1f} m); the terrain "
+                     f"prior {'acts' if prior['active'] else 'does not act'}")
     cam = result.camera
     values = dict(zip(("x", "y", "z"), cam.position, strict=True))
     values.update(pan=cam.pan, tilt=cam.tilt, roll=cam.roll, f=cam.f, cx=cam.cx, cy=cam.cy,
@@ -98,7 +113,8 @@ def plot_residuals(result: CalibrationResult, path: str | os.PathLike, photo=Non
 
     Fitted GCPs in blue, check points in orange, outliers as red crosses; each arrow goes
     from the measured pixel towards the projected one, magnified by the factor in the
-    legend (chosen so the largest arrow spans about a tenth of the frame).
+    legend (chosen so the largest arrow spans about a tenth of the frame). A dashed line
+    outlines the GCPs' convex hull: outside it the lens model is extrapolated.
     """
     import matplotlib
 
@@ -122,6 +138,12 @@ def plot_residuals(result: CalibrationResult, path: str | os.PathLike, photo=Non
                 ax.imshow(np.asarray(im.convert("RGB")), extent=(-0.5, W - 0.5, H - 0.5, -0.5))
         else:
             ax.add_patch(plt.Rectangle((-0.5, -0.5), W, H, color="0.92"))
+        hull = gcp_hull(g.uv[g.use])
+        if len(hull) >= 3:  # where the GCPs reach; outside it the lens is extrapolated
+            ax.add_patch(plt.Polygon(hull, closed=True, fill=False, linestyle="--",
+                                     linewidth=1.2, edgecolor="yellow" if photo else "0.3",
+                                     label="GCP coverage (hull): the lens model is "
+                                           "extrapolated outside"))
         r = result.residuals_px
         longest = float(np.nanmax(np.hypot(r[:, 0], r[:, 1]))) if len(r) else 0.0
         scale = _nice_scale(0.1 * max(W, H) / longest) if longest > 0 else 1.0
@@ -146,11 +168,11 @@ def plot_residuals(result: CalibrationResult, path: str | os.PathLike, photo=Non
         ax.set_ylim(H - 0.5, -0.5)
         ax.set_xlabel("u (px)")
         ax.set_ylabel("v (px)")
-        title = f"RMSE {result.rmse_px:.2f} px ({g.n_used} GCPs)"
+        title = (f"leave-one-out {result.loo_rmse_px:.2f} px, "
+                 if result.loo_rmse_px is not None else "")
+        title += f"RMSE {result.rmse_px:.2f} px ({g.n_used} GCPs)"
         if result.check_rmse_px is not None:
             title += f", check points {result.check_rmse_px:.2f} px"
-        if result.loo_rmse_px is not None:
-            title += f", leave-one-out {result.loo_rmse_px:.2f} px"
         ax.set_title(title)
         ax.legend(loc="lower right", fontsize=8, framealpha=0.85)
         fig.tight_layout()

@@ -886,19 +886,26 @@ class DemSampler:
         return out
 
 
+    def window_at(self, x: float, y: float, cells: int) -> Terrain | None:
+        """The DEM around (x, y), ``cells`` cells each way (the whole DEM when it was
+        loaded whole); None when no cell there holds data."""
+        if self._whole is not None:
+            return self._whole
+        dx, dy = self._cell
+        try:
+            return load_dem(self.path, dem_crs=self.dem_crs, nodata=self.nodata,
+                            bounds=(x - cells * dx, y - cells * dy, x + cells * dx,
+                                    y + cells * dy))
+        except DemError:  # no cells there
+            return None
+
     def ground_at_camera(self, position) -> GroundAtCamera:
         """:func:`ground_at_camera` from a small window of the DEM around position."""
-        if self._whole is not None:
-            return ground_at_camera(self._whole, position)
-        x, y = float(position[0]), float(position[1])
-        dx, dy = self._cell
-        pad = CLEARANCE_SEARCH_CELLS + 2
-        try:
-            window = load_dem(self.path, dem_crs=self.dem_crs, nodata=self.nodata,
-                              bounds=(x - pad * dx, y - pad * dy, x + pad * dx, y + pad * dy))
-        except DemError:  # no cells there
+        window = self.window_at(float(position[0]), float(position[1]),
+                                CLEARANCE_SEARCH_CELLS + 2)
+        if window is None:
             nan = math.nan
-            return GroundAtCamera(nan, nan, nan, max(dx, dy), nan)
+            return GroundAtCamera(nan, nan, nan, max(self._cell), nan)
         return ground_at_camera(window, position)
 
 

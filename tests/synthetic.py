@@ -129,3 +129,30 @@ def random_terrain_scene(rng, n_gcps: int, n_check: int = 10, noise_px: float = 
     use = np.arange(len(idx)) < n_gcps
     table = GcpTable.from_arrays(uv, xyz, use=use, source="synthetic")
     return cam, terrain, table
+
+
+def wide_angle_scene(rng, n_gcps: int = 39, n_check: int = 5, noise_px: float = 0.5):
+    """The wide-angle case: 6000x4000 px, f 2000-2400 px, k1 -0.16..-0.12 with the
+    k2 = 0.6 k1² that keeps the lens one-to-one over the frame, GCPs spread over the
+    whole frame (3 % margin) and the check points near the corners (within 4 % of the
+    frame's size; the fifth near the top edge's middle). Points at 150-3000 m along the
+    rays (no terrain needed). Returns (camera, table)."""
+    k1 = float(rng.uniform(-0.16, -0.12))
+    cam = Camera(image_size=(6000, 4000), position=(0.0, 0.0, 1500.0),
+                 pan=float(rng.uniform(0, 360)), tilt=float(rng.uniform(-20, -3)),
+                 roll=float(rng.uniform(-5, 5)), f=float(rng.uniform(2000, 2400)), k1=k1,
+                 k2=0.6 * k1 * k1)
+    W, H = cam.image_size
+    uv = np.column_stack([rng.uniform(0.03 * W, 0.97 * W, n_gcps),
+                          rng.uniform(0.03 * H, 0.97 * H, n_gcps)])
+    spots = np.array([[0.02, 0.02], [0.98, 0.02], [0.02, 0.98], [0.98, 0.98], [0.5, 0.02]])
+    spots = np.resize(spots, (n_check, 2))
+    near = (spots + rng.uniform(-0.02, 0.02, spots.shape)).clip(0.005, 0.995) * [W, H]
+    uv = np.vstack([uv, near])
+    t = np.exp(rng.uniform(np.log(150.0), np.log(3000.0), len(uv)))
+    app = cam.center + t[:, None] * cam.rays(uv)
+    xyz = app.copy()
+    xyz[:, 2] += cam.curvature_coefficient * np.sum((app[:, :2] - cam.center[:2]) ** 2, 1)
+    uv = cam.project(xyz) + rng.normal(0.0, noise_px, uv.shape)
+    use = np.arange(len(uv)) < n_gcps
+    return cam, GcpTable.from_arrays(uv, xyz, use=use, source="wide-angle")

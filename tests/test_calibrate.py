@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from synthetic import HillTerrain, random_terrain_scene, scene, true_camera
 
-from glmono.calibrate import _Fitter, _press, _under_terrain, calibrate, default_free
+from glmono.calibrate import _Fitter, _Ground, _press, calibrate, default_free
 from glmono.camera import PARAMETER_NAMES, Camera
 from glmono.errors import GcpError
 from glmono.gcps import GcpTable, read_gcps
@@ -119,19 +119,21 @@ def test_a_wrong_initial_camera_behind_the_gcps_is_replaced_by_the_search():
     assert_recovered(res.camera, truth)
 
 
-def test_camera_under_the_terrain_is_rejected_but_not_one_on_a_roof():
+def test_the_terrain_prior_weighs_a_camera_far_under_it_but_not_one_on_a_roof():
     class Roof(HillTerrain):  # a 12 m building around the origin
         def height_at(self, x, y):
             z = super().height_at(x, y)
             on = (np.abs(np.asarray(x)) < 8) & (np.abs(np.asarray(y)) < 8)
             return np.where(on, z + 12.0, z)
 
-    ter = Roof(seed=1)
-    roof = float(ter.height_at(0.0, 0.0))
-    cam = Camera((100, 100), (0.0, 0.0, roof - 1.8), 0, 0, 0, 100)
-    assert not _under_terrain(cam, ter)  # 1.8 m below the roof cell
-    assert _under_terrain(cam.replace(position=(0.0, 0.0, roof - 40.0)), ter)
-    assert not _under_terrain(cam.replace(position=(1e6, 0, 0)), ter)  # off the DEM
+    ground = _Ground(Roof(seed=1))
+    roof = ground.surface((0.0, 0.0))
+    surface, sigma = ground.at((0.0, 0.0, roof))
+    assert surface == roof and sigma >= 6.0  # the roof's 12 m step is within the sample
+    assert ground.row((0.0, 0.0, roof - 1.8), sigma) == 0.0  # 1.8 m below the roof cell
+    row = ground.row((0.0, 0.0, roof - 40.0), sigma)
+    assert row == pytest.approx((40.0 - sigma) / sigma)
+    assert ground.row((1e6, 0.0, 0.0), sigma) == 0.0  # off the DEM
 
 
 def test_too_few_gcps_and_collinear_gcps_fail_clearly():
@@ -240,3 +242,79 @@ def test_the_default_free_set_follows_leave_one_out():
     use = res.gcps.use
     press = np.sqrt(np.mean(_press(fitter, res.camera, use, res.free)))
     assert press == pytest.approx(res.loo_rmse_px, rel=0.05)
+
+
+# ---------------------------------------------------------------------- the terrain prior
+def _summit_dem(cell=25.0, n=41, top=3000.0, slope=0.7):
+    """A sharp cone on a coarse grid: top - slope * distance from the centre cell's centre."""
+    from scenes import X0, Y0, grid
+
+    cx, cy = X0 + (n // 2 + 0.5) * cell, Y0 - (n // 2 + 0.5) * cell
+    return grid(n, n, cell, lambda x, y: top - slope * np.hypot(x - cx, y - cy)), (cx, cy)
+
+
+def test_a_camera_under_a_coarse_summit_cell_comes_back_with_a_warning(tmp_path):
+    """The viewpoint stands 40 m under the summit cell of a 25 m DEM (the 3x3 cells span
+    24.7 m of relief there, so 12.4 m is expected); exact GCPs. With the DEM (in memory,
+    and read by windows from a GeoTIFF) the camera comes back, and
+    a warning says it is under the surface by more than expected. (The prior, which
+    asks for 27.6 m more height, moves it by less than 0.5 m: the GCPs hold it.)"""
+    import rasterio
+    from rasterio.transform import from_origin
+
+    from glmono.terrain import DemSampler
+
+    dem, (cx, cy) = _summit_dem()
+    truth = true_camera(position=(cx, cy, 2960.0), k3=0.0, p1=0.0, p2=0.0, cx=None,
+                        cy=None)
+    gcps = scene(truth, 20, np.random.default_rng(8), ranges=(400.0, 4000.0))
+    bare = calibrate(gcps, truth.image_size, loo=False)
+    assert np.linalg.norm(bare.camera.center - truth.center) < 1e-3
+    path = tmp_path / "summit.tif"
+    with rasterio.open(path, "w", driver="GTiff", width=41, height=41, count=1,
+                       dtype="float64", crs=dem.crs.to_wkt(),
+                       transform=from_origin(dem.x0, dem.y0, 25.0, 25.0)) as dst:
+        dst.write(dem.heights, 1)
+    for terrain in (dem, DemSampler(path)):
+        res = calibrate(gcps, truth.image_size, terrain=terrain, loo=False)
+        assert np.linalg.norm(res.camera.center - truth.center) < 0.5
+        assert abs(res.camera.center[2] - truth.center[2]) < 0.05
+        rec = res.camera.calibration["terrain_prior"]
+        assert rec["active"] and rec["under_m"] == pytest.approx(40.0, abs=0.5)
+        assert rec["sigma_m"] == pytest.approx(0.35 * 25.0 * math.sqrt(2), abs=1e-6)
+        warning = [w for w in res.warnings if "under the DEM's surface" in w]
+        assert len(warning) == 1 and f"{rec['under_m']:.1f} m under" in warning[0]
+        assert "more than expected" in warning[0]
+        assert res.camera.calibration["ground"]["above"] == pytest.approx(-rec["under_m"], abs=1e-3)
+    assert bare.camera.calibration["terrain_prior"] is None
+
+
+def test_check_points_and_corners_outside_the_gcps_hull_are_warned_about():
+    """GCPs in the middle half of the frame, check points at two corners and one in the
+    middle: the corner ones and the frame's 4 corners are named, the middle one not;
+    the hull is recorded and equals scipy's."""
+    from scipy.spatial import ConvexHull
+
+    from glmono.calibrate import gcp_hull, inside_hull
+
+    truth = true_camera(k2=0.0, k3=0.0, p1=0.0, p2=0.0, cx=None, cy=None)
+    rng = np.random.default_rng(9)
+    uv = np.column_stack([rng.uniform(480, 1440, 30), rng.uniform(270, 810, 30)])
+    uv = np.vstack([uv, [[40.0, 30.0], [1880.0, 1050.0], [960.0, 540.0]]])
+    t = rng.uniform(300.0, 3000.0, len(uv))
+    app = truth.center + t[:, None] * truth.rays(uv)
+    xyz = app.copy()
+    xyz[:, 2] += truth.curvature_coefficient * np.sum((app[:, :2] - truth.center[:2]) ** 2, 1)
+    ids = [f"g{i}" for i in range(30)] + ["c1", "c2", "mid"]
+    gcps = GcpTable.from_arrays(truth.project(xyz), xyz, ids=ids,
+                                use=np.arange(33) < 30)
+    res = calibrate(gcps, truth.image_size, loo=False)
+    text = " ".join(res.warnings)
+    assert "check point(s) c1, c2 lie outside" in text and "mid" not in text
+    assert "4 of the frame's 4 corners lie outside the GCPs' hull" in text
+    hull = np.array(res.camera.calibration["gcp_hull_px"])
+    ref = ConvexHull(uv[:30])
+    assert len(hull) == len(ref.vertices)
+    np.testing.assert_allclose(np.sort(hull, axis=0), np.sort(uv[ref.vertices], axis=0))
+    np.testing.assert_array_equal(inside_hull(gcp_hull(uv[:30]), uv[30:]),
+                                  [False, False, True])

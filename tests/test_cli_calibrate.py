@@ -131,3 +131,33 @@ def test_missing_image_size_and_bad_photo(tmp_path, synthetic_csv):
     bad.write_text("not an image")
     assert_clean_failure(run("calibrate", csv, "--photo", bad, "-o", out), out,
                          "not a readable image")
+
+
+def test_a_camera_under_a_coarse_summit_comes_back_from_the_command_line(tmp_path):
+    """The summit case of tests/test_calibrate.py through --dem: a camera, exit 0, the
+    warning, the terrain record, and the leave-one-out figure leading the summary."""
+    import rasterio
+    from rasterio.transform import from_origin
+    from test_calibrate import _summit_dem
+
+    dem, (cx, cy) = _summit_dem()
+    path = tmp_path / "summit.tif"
+    with rasterio.open(path, "w", driver="GTiff", width=41, height=41, count=1,
+                       dtype="float64", crs=dem.crs.to_wkt(),
+                       transform=from_origin(dem.x0, dem.y0, 25.0, 25.0)) as dst:
+        dst.write(dem.heights, 1)
+    truth = true_camera(position=(cx, cy, 2960.0), k3=0.0, p1=0.0, p2=0.0, cx=None,
+                        cy=None)
+    gcps = scene(truth, 20, np.random.default_rng(8), ranges=(400.0, 4000.0))
+    csv = write_csv(tmp_path / "gcps.csv", gcps)
+    out = tmp_path / "camera.json"
+    r = run("calibrate", csv, "--image-size", 1920, 1080, "--dem", path, "-o", out)
+    assert r.exit_code == 0, r.output
+    assert "m under the DEM's surface" in r.output and "terrain prior acts" in r.output
+    summary = next(ln for ln in r.output.splitlines() if "RMSE" in ln)
+    assert summary.startswith("leave-one-out ")
+    assert "lens terms k1: freed" in r.output
+    doc = json.loads(out.read_text())["calibration"]
+    assert doc["terrain_prior"]["active"] and abs(doc["terrain_prior"]["under_m"] - 40.0) < 0.5
+    assert all(len(g["loo_residual_px"]) == 2 for g in doc["gcps"])
+    assert abs(Camera.load(out).center[2] - 2960.0) < 0.05

@@ -14,8 +14,10 @@ from .options import dem_nodata_option, handle_errors, output_options, verbosity
 @click.option("--image-size", nargs=2, type=int, default=None, metavar="W H",
               help="Image size in pixels when no --photo is given.")
 @click.option("--dem", "dem_path", type=click.Path(dir_okay=False), default=None,
-              help="DEM: heights for GCPs without z, and a check against cameras "
-                   "under the terrain.")
+              help="DEM: heights for GCPs without z, and a soft prior that keeps the "
+                   "camera from standing far under its surface (far: beyond the "
+                   "surface's own uncertainty there, from the local relief); never a "
+                   "reason to return no camera.")
 @click.option("--dem-crs", default=None, help="CRS of a DEM file that carries none.")
 @dem_nodata_option
 @click.option("--crs", default=None,
@@ -28,7 +30,9 @@ from .options import dem_nodata_option, handle_errors, output_options, verbosity
               help="Free parameters (comma separated: x,y,z,pan,tilt,roll,f,cx,cy,k1,k2,"
                    "k3,p1,p2,fy or position, orientation, pose, principal_point, distortion, "
                    "all = the 14 without fy). fy frees a separate vertical focal length "
-                   "(non-square pixels). Default: chosen from the GCPs.")
+                   "(non-square pixels). Default: pose and f, plus the lens terms "
+                   "(k1, k2, principal point, k3, p1/p2) that lower the leave-one-out "
+                   "error (the table says which and why).")
 @click.option("--fix", "fix_names", default=None, metavar="NAMES",
               help="Parameters to hold at their initial values.")
 @click.option("--position", nargs=3, type=float, default=None, metavar="X Y Z",
@@ -60,9 +64,13 @@ def command(gcps_path, photo, image_size, dem_path, dem_crs, dem_nodata, crs, gc
     """Fit a camera to the control points in GCPS and write it to OUTPUT (camera.json).
 
     GCPS is a CSV (id,u,v,x,y,z[,use][,sigma_px]) or GeoJSON table. Prints each GCP's
-    residual (projected minus measured, px), the RMSE of the fitted GCPs and of the
-    check points (use=0), the free parameters with their standard deviations, and
-    warnings. Starts automatically when no initial values are given.
+    residual (projected minus measured, px) and its leave-one-out residual (the camera
+    fitted without it), the leave-one-out RMSE (what a new point can expect), the RMSE
+    of the fitted GCPs and of the check points (use=0), which lens terms were freed and
+    why, the free parameters with their standard deviations, and warnings (check points
+    or frame corners outside the GCPs' hull, a camera under the DEM). Starts
+    automatically when no initial values are given. --report draws the residuals and
+    the GCPs' hull over the photo.
     """
     import logging
 

@@ -658,10 +658,12 @@ class Project:
             return None if v is None or not math.isfinite(v) else float(v)
 
         rows = []
+        loo = result.loo_residuals_px
         for i, gid in enumerate(result.gcps.ids):
             du, dv = result.residuals_px[i]
             rows.append({"id": str(gid), "du": num(du), "dv": num(dv),
                          "residual_px": num(math.hypot(du, dv)),
+                         "loo_px": None if loo is None else num(math.hypot(*loo[i])),
                          "residual_m": num(float(result.residuals_m[i])),
                          "check": bool(result.check[i]), "outlier": bool(result.outlier[i]),
                          "used": bool(result.gcps.use[i])})
@@ -688,8 +690,10 @@ class Project:
         for g in cal.get("gcps", []):
             r = g.get("residual_px") or [None, None]
             ok = all(isinstance(a, (int, float)) for a in r)
+            lo = g.get("loo_residual_px")
             rows.append({"id": str(g.get("id")), "du": r[0], "dv": r[1],
                          "residual_px": math.hypot(*r) if ok else None,
+                         "loo_px": math.hypot(*lo) if lo else None,
                          "residual_m": None, "check": not g.get("used", True),
                          "outlier": bool(g.get("outlier", False)),
                          "used": bool(g.get("used", True))})

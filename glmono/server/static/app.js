@@ -232,7 +232,8 @@ function renderGcps() {
     const c1 = document.createElement("td"); c1.className = "name"; c1.append(name);
     const c9 = document.createElement("td"); c9.append(del);
     tr.append(c0, c1, td(g.u.toFixed(1)), td(g.v.toFixed(1)), td(g.x.toFixed(0)), td(g.y.toFixed(0)),
-      td(g.z == null ? "—" : g.z.toFixed(1)), td(r && r.residual_px != null ? r.residual_px.toFixed(2) : "", "res"), c9);
+      td(g.z == null ? "—" : g.z.toFixed(1)), td(r && r.residual_px != null ? r.residual_px.toFixed(2) : "", "res"),
+      td(r && r.loo_px != null ? r.loo_px.toFixed(2) : "", "res loo"), c9);
     tr.onclick = (e) => {
       if (e.target.tagName === "INPUT" || e.target.tagName === "BUTTON") return;
       S.selected = g.id; renderGcps();
@@ -251,7 +252,7 @@ function renderCalib() {
   const cam = c.camera;
   box.innerHTML = "";
   const lines = [
-    `RMSE ${f(c.rmse_px)} px · check ${f(c.check_rmse_px)} px · leave-one-out ${f(c.loo_rmse_px)} px`,
+    `leave-one-out ${f(c.loo_rmse_px)} px (what a new point can expect) · RMSE ${f(c.rmse_px)} px · check ${f(c.check_rmse_px)} px`,
     `camera (${f(cam.position[0], 1)}, ${f(cam.position[1], 1)}, ${f(cam.position[2], 1)}) pan ${f(cam.pan)}° tilt ${f(cam.tilt)}° roll ${f(cam.roll)}° f ${f(cam.f, 1)} px`,
     `free: ${(c.free || []).join(", ")}`,
   ];
@@ -269,7 +270,8 @@ $("calibrate").onclick = async () => {
     await refreshGcps();
     renderCalib(); await loadFeatures();
     S.overlayImg = null; loadOverlay();
-    hint(`Calibrated: RMSE ${res.calibration.rmse_px.toFixed(2)} px. Residual vectors (×20) are drawn on the photo.`);
+    const loo = res.calibration.loo_rmse_px;
+    hint(`Calibrated: leave-one-out ${loo == null ? "—" : loo.toFixed(2)} px, RMSE ${res.calibration.rmse_px.toFixed(2)} px. Residual vectors (×20) are drawn on the photo.`);
   } catch (e) { hint(""); }
 };
 
