@@ -98,6 +98,24 @@ def main(plugins, scene, out):
         suffix=fn.legendSettings().suffix(),
         legend=legend_labels(layer))
 
+    # 2b. ortho with its quality raster: the quality style (pseudocolour, metres)
+    quality_path = os.path.join(out, "quality.tif")
+    processing.runAndLoadResults("glmono:ortho", {
+        "PHOTO": QgsRasterLayer(os.path.join(scene, "photo.jpg"), "photo"), "CAMERA": camera,
+        "DEM": dem, "RES": 20.0, "OUTPUT": os.path.join(out, "ortho.tif"),
+        "QUALITY": quality_path}, feedback=Log())
+    layer = loaded(quality_path)
+    r = layer.renderer()
+    facts["quality"] = dict(
+        crs=layer.crs().authid(), renderer=r.type(), band=r.band(),
+        minimum=r.classificationMin(), maximum=r.classificationMax(),
+        suffix=r.shader().rasterShaderFunction().legendSettings().suffix(),
+        ortho_crs=loaded(os.path.join(out, "ortho.tif")).crs().authid())
+
+    # 2c. a model (the graphical modeller's object): calibrate, then the viewshed of the
+    # camera it wrote
+    facts["model"] = run_model(scene, dem, os.path.join(out, "model_viewshed.tif"))
+
     # 3. monoplot with a memory layer (exported to a GeoPackage for glmono)
     feedback = Log()
     drawn = QgsVectorLayer(os.path.join(scene, "drawn_on_photo.geojson"), "drawn", "ogr")
@@ -125,6 +143,46 @@ def main(plugins, scene, out):
     Processing.deinitialize()
     print("FACTS " + json.dumps(facts), flush=True)
     return app
+
+
+def run_model(scene, dem, out_path):
+    """calibrate -> viewshed as a Processing model; returns what it wrote."""
+    import processing
+    from qgis.core import (
+        QgsProcessingModelAlgorithm,
+        QgsProcessingModelChildAlgorithm,
+        QgsProcessingModelChildParameterSource,
+        QgsProcessingModelOutput,
+        QgsProcessingModelParameter,
+        QgsProcessingParameterFile,
+        QgsProcessingParameterRasterLayer,
+    )
+
+    src = QgsProcessingModelChildParameterSource
+    model = QgsProcessingModelAlgorithm("calibrate_viewshed", "glmono")
+    for param in (QgsProcessingParameterFile("gcps", "GCPs"),
+                  QgsProcessingParameterRasterLayer("dem", "DEM"),
+                  QgsProcessingParameterRasterLayer("photo", "Photo")):
+        model.addModelParameter(param, QgsProcessingModelParameter(param.name()))
+    cal = QgsProcessingModelChildAlgorithm("glmono:calibrate")
+    cal.setChildId("cal")
+    for name, source in (("GCPS", "gcps"), ("PHOTO", "photo"), ("DEM", "dem")):
+        cal.addParameterSources(name, [src.fromModelParameter(source)])
+    cal.addParameterSources("NO_LOO", [src.fromStaticValue(True)])
+    model.addChildAlgorithm(cal)
+    vs = QgsProcessingModelChildAlgorithm("glmono:viewshed")
+    vs.setChildId("vs")
+    vs.addParameterSources("CAMERA", [src.fromChildOutput("cal", "OUTPUT")])
+    vs.addParameterSources("DEM", [src.fromModelParameter("dem")])
+    output = QgsProcessingModelOutput("viewshed", "Viewshed")
+    output.setChildId("vs")
+    output.setChildOutputName("OUTPUT")
+    vs.setModelOutputs({"viewshed": output})
+    model.addChildAlgorithm(vs)
+    res = processing.run(model, {"gcps": os.path.join(scene, "gcps.csv"), "dem": dem,
+                                 "photo": os.path.join(scene, "photo.jpg"),
+                                 "vs:viewshed": out_path})
+    return dict(result=res.get("vs:viewshed"), children=sorted(model.childAlgorithms()))
 
 
 def legend_labels(layer):

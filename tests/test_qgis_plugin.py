@@ -515,8 +515,9 @@ def test_qgis_process_calibrate_writes_the_clis_camera(qgis_env, demo, tmp_path)
 @pytest.mark.slow
 def test_pyqgis_processing_run_with_layers(qgis_env, demo, tmp_path):
     """processing.run / runAndLoadResults with layer objects: the outputs load in their
-    CRS with the plugin's styles, and a bad input is a Processing error carrying
-    glmono's one-line message, without a traceback."""
+    CRS with the plugin's styles, a Processing model chains calibrate and viewshed, and
+    a bad input is a Processing error carrying glmono's one-line message, without a
+    traceback."""
     import rasterio
 
     env, profile = qgis_env
@@ -550,6 +551,23 @@ def test_pyqgis_processing_run_with_layers(qgis_env, demo, tmp_path):
     assert err["maximum"] == pytest.approx(hi, abs=0.02 * (hi - lo))
     assert err["items"][0][0] == err["minimum"] and err["items"][-1][0] == \
         pytest.approx(err["maximum"])
+
+    q = facts["quality"]
+    assert q["crs"] == q["ortho_crs"] == "EPSG:32632"
+    assert q["renderer"] == "singlebandpseudocolor" and q["suffix"] == " m"
+    assert q["band"] == 3  # the ground size of a photo pixel (m)
+    with rasterio.open(tmp_path / "quality.tif") as src:
+        assert src.descriptions[2] == "pixel_ground_size_m"
+        lo, hi = np.nanpercentile(src.read(3), [2, 98])
+    assert q["minimum"] == pytest.approx(lo, abs=0.02 * (hi - lo))
+    assert q["maximum"] == pytest.approx(hi, abs=0.02 * (hi - lo))
+
+    # the model calibrate -> viewshed writes the CLI's viewshed of the CLI's camera
+    assert facts["model"]["children"] == ["cal", "vs"]
+    assert facts["model"]["result"] == str(tmp_path / "model_viewshed.tif")
+    ref = _cli_product(demo, "viewshed.tif", ["viewshed", scene.folder / "camera.json",
+                                              "--dem", scene.dem, "--dem-crs", "EPSG:32632"])
+    _same_raster(ref, tmp_path / "model_viewshed.tif")
 
     mp = facts["monoplot"]
     assert mp["crs"] == "EPSG:32632" and mp["count"] == 3
