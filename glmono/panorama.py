@@ -49,13 +49,15 @@ class Panorama:
     def elevation_at(self, az) -> np.ndarray:
         """Skyline elevation (degrees) at azimuths ``az`` (any shape; linear between grid
         points, NaN next to a gap)."""
-        az = np.mod(np.asarray(az, dtype=float), 360.0)
+        az = np.asarray(az, dtype=float)
+        bad = ~np.isfinite(az)
+        az = np.mod(np.where(bad, 0.0, az), 360.0)
         n = len(self.az)
         x = az / AZ_STEP
         i0 = np.floor(x).astype(int) % n
         i1 = (i0 + 1) % n
         t = x - np.floor(x)
-        return self.el[i0] * (1 - t) + self.el[i1] * t
+        return np.where(bad, np.nan, self.el[i0] * (1 - t) + self.el[i1] * t)
 
 
 def view_cameras(position, curvature: bool = True, refraction: float = DEFAULT_REFRACTION,

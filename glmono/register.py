@@ -59,9 +59,15 @@ TILT_STEP = 6.0
 TILT_GRID = np.arange(-60.0, 60.1, TILT_STEP)
 ROLL_GRID = np.arange(-6.0, 6.1, 3.0)
 #: truncation of the search score (fraction of the photo width) and of the refined
-#: score (pixels)
+#: score (pixels, at least; or FINE_TOL of the width)
 COARSE_TOL = 0.012
 FINE_TOL_PX = 4.0
+FINE_TOL = 0.004
+#: truncation of the score that ranks the refined headings (fraction of the width): wide
+#: enough for a coarse DEM's skyline (a few pixels off all along)
+RANK_TOL = 0.01
+#: bounds of k1 in the heading refinement
+K1_RANGE = (-0.45, 0.2)
 #: skyline points used by the search
 SEARCH_POINTS = 120
 #: refusals
@@ -179,30 +185,43 @@ def _f_range(size, fov) -> tuple[float, float]:
             (W / 2.0) / math.tan(math.radians(fov[0]) / 2.0))
 
 
-def _refine_angles(points, pano: Panorama, size, fov, pan, tilt, roll, f, tol_px):
-    """Least squares on (pan, tilt, roll, f) of the photo-skyline-to-panorama elevation
-    residuals (px); returns the refined values and the score S (truncation tol_px)."""
+def _angle_residuals(points, pano: Panorama, size, p) -> np.ndarray:
+    """Panorama minus photo skyline elevation (in px: radians x f) at the photo's skyline
+    points (n, 2) for p = (pan, tilt, roll, f, k1); NaN where either is unknown."""
+    cam = Camera(image_size=size, position=(0.0, 0.0, 0.0), pan=p[0], tilt=p[1],
+                 roll=p[2], f=p[3], k1=p[4], curvature=False)
+    d = cam.rays(points)
+    az = np.degrees(np.arctan2(d[:, 0], d[:, 1]))
+    el = np.degrees(np.arctan2(d[:, 2], np.hypot(d[:, 0], d[:, 1])))
+    return (pano.elevation_at(az) - el) * math.radians(1.0) * p[3]
+
+
+def _score(r: np.ndarray, tol_px: float) -> float:
+    """Truncated quadratic score in [0, 1] of residuals r (px); NaN counts as a miss."""
+    q = r / tol_px
+    return float(np.mean(np.where(np.isfinite(q), 1.0 - np.minimum(q * q, 1.0), 0.0)))
+
+
+def _refine_angles(points, pano: Panorama, size, fov, pan, tilt, roll, f, tols, rank_tol):
+    """Least squares on (pan, tilt, roll, f, k1) of the photo-skyline-to-panorama
+    elevation residuals (px), robust (soft L1) at each tolerance of ``tols`` (px, coarse
+    to fine) in turn; returns the refined values and the score S at ``rank_tol`` (px)."""
     from scipy.optimize import least_squares
 
-    W, H = size
-    cx, cy = (W - 1) / 2.0, (H - 1) / 2.0
-
-    def resid(p):
-        az, el = _photo_angles(points, p[3], cx, cy, p[1], p[2])
-        r = (pano.elevation_at(az + p[0]) - el) * math.radians(1.0) * p[3]
-        return np.where(np.isfinite(r), r, 0.0)
-
     f_lo, f_hi = _f_range(size, fov)
-    x0 = np.array([pan, tilt, roll, float(np.clip(f, f_lo, f_hi))])
-    lo = np.array([pan - 5.0, tilt - 10.0, roll - 10.0, f_lo])
-    hi = np.array([pan + 5.0, tilt + 10.0, roll + 10.0, f_hi])
-    sol = least_squares(resid, x0, loss="soft_l1", f_scale=tol_px, bounds=(lo, hi),
-                        x_scale=np.array([0.1, 0.1, 0.1, 0.01 * f]), max_nfev=200)
-    p = sol.x
-    az, el = _photo_angles(points, p[3], cx, cy, p[1], p[2])
-    r = (pano.elevation_at(az + p[0]) - el) * math.radians(1.0) * p[3] / tol_px
-    score = float(np.mean(np.where(np.isfinite(r), 1.0 - np.minimum(r * r, 1.0), 0.0)))
-    return p, score
+    p = np.array([pan, tilt, roll, float(np.clip(f, f_lo, f_hi)), 0.0])
+    lo = np.array([pan - 5.0, tilt - 10.0, roll - 10.0, f_lo, K1_RANGE[0]])
+    hi = np.array([pan + 5.0, tilt + 10.0, roll + 10.0, f_hi, K1_RANGE[1]])
+    for tol in tols:
+        def resid(q, tol=tol):
+            r = _angle_residuals(points, pano, size, q)
+            prior = q[4] / K1_PRIOR_SIGMA * tol / math.sqrt(len(points))
+            return np.append(np.where(np.isfinite(r), r, 2.0 * tol), prior)
+
+        p = least_squares(resid, p, loss="soft_l1", f_scale=tol, bounds=(lo, hi),
+                          x_scale=np.array([0.1, 0.1, 0.1, 0.01 * f, 0.01]),
+                          max_nfev=200).x
+    return p, _score(_angle_residuals(points, pano, size, p), rank_tol)
 
 
 def _candidates(pans, curve, count=6, separation=3.0) -> list[int]:
@@ -430,6 +449,7 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
 
     H, W = photo_rgb.shape[:2]
     size = (W, H)
+    fine_tol = max(FINE_TOL_PX, FINE_TOL * W)
     C = np.asarray(position, dtype=float)
     fov = (float(fov[0]), float(fov[1]))
     if not (0 < fov[0] < fov[1] < 180):
@@ -467,7 +487,7 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
         for i in _candidates(pans, curve):
             tilt, roll, f = extra["params"][i]
             p, s = _refine_angles(search_pts, pano, size, fov, pans[i], tilt, roll, f,
-                                  FINE_TOL_PX)
+                                  (COARSE_TOL * W, fine_tol), RANK_TOL * W)
             refined.append((s, p))
         tick("refine headings")
         if not refined:
@@ -475,6 +495,9 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                                     "the position and the field of view range, or give "
                                     "GCPs", input="fov")
         refined.sort(key=lambda t: -t[0])
+        for s_, p_ in refined:
+            log.debug("heading candidate: pan %.2f tilt %.2f roll %.2f f %.1f k1 %.3f: "
+                      "score %.3f", *p_, s_)
         best_s, best_p = refined[0]
         best_pan = best_p[0] % 360.0
         runner = [(s, p[0] % 360.0) for s, p in refined[1:]
@@ -492,12 +515,13 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                 f"{runner_pan:.1f}°, scores {best_s:.2f} and {runner_s:.2f}); give two GCPs, "
                 "or mask the part of the photo that misleads", input="gcps")
         cam = Camera(image_size=size, position=tuple(C), pan=best_pan, tilt=best_p[1],
-                     roll=best_p[2], f=best_p[3], curvature=curvature,
+                     roll=best_p[2], f=best_p[3], k1=best_p[4], curvature=curvature,
                      refraction=refraction, crs=crs)
         for _ in range(2):
             _, xyz = dem_skyline(cam, terrain, scene=scene)
-            cam = _fit_skyline(cam, xyz, sky, FINE_TOL_PX)
-        sky_rmse, sky_match, _ = skyline_agreement(cam, terrain, sky, scene=scene)
+            cam = _fit_skyline(cam, xyz, sky, fine_tol)
+        sky_rmse, sky_match, _ = skyline_agreement(cam, terrain, sky, scene=scene,
+                                                   tol_px=fine_tol)
         tick("skyline fit")
         log.info("skyline fit: pan %.2f tilt %.2f roll %.2f f %.1f k1 %.3f; skyline RMS "
                  "%.2f px over %.0f %% of it; ambiguity %.2f", cam.pan, cam.tilt, cam.roll,
@@ -512,7 +536,8 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                                                 curvature, refraction)
         tick("matching + calibration")
         if result is not None:
-            rmse2, match2, _ = skyline_agreement(result.camera, terrain, sky, scene=scene)
+            rmse2, match2, _ = skyline_agreement(result.camera, terrain, sky, scene=scene,
+                                              tol_px=fine_tol)
             if match2 + 0.05 >= sky_match and rmse2 <= 2.0 * sky_rmse + 1.0:
                 cam, sky_rmse, sky_match = result.camera, rmse2, match2
             else:
@@ -522,7 +547,8 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                 result = None
         if result is None:
             result = _skyline_only_result(cam, table)
-        _, _, dem_uv = skyline_agreement(result.camera, terrain, sky, scene=scene)
+        _, _, dem_uv = skyline_agreement(result.camera, terrain, sky, scene=scene,
+                                              tol_px=fine_tol)
         tick("check")
     finally:
         scene.release()

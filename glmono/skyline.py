@@ -33,6 +33,11 @@ WORK_WIDTH = 640
 LAMBDA_ABOVE = 1.0
 LAMBDA_BELOW = 0.5
 SMOOTH = 0.05
+#: weight of the second pass's sky-colour term, the part of each column's first-pass sky
+#: that samples the sky's colours, and how many colours (k-means clusters) it has
+LAMBDA_COLOUR = 1.0
+SKY_SAMPLE = 0.6
+SKY_CLUSTERS = 4
 #: largest row step between neighbouring columns of the path (working px)
 MAX_STEP = 12
 #: a column is trusted when its sky is this much smoother than its ground...
@@ -172,6 +177,17 @@ def detect_skyline(rgb: np.ndarray, mask: np.ndarray | None = None,
             - LAMBDA_BELOW * below_t / t_scale)
     cost[0] = LAMBDA_ABOVE * 0.0 - LAMBDA_BELOW * below_t[0] / t_scale  # no sky at all
     path = _dp_path(cost, MAX_STEP, SMOOTH)
+    # second pass: the sky's own colours (from the upper part of what the first pass
+    # calls sky) penalise pixels of other colours above the boundary (snow or a pale
+    # slope under a grey sky), and reward them below it
+    nonsky = _non_sky_colour(blur, path, ignore)
+    if nonsky is not None:
+        cum_c = np.vstack([np.zeros((1, w)), np.cumsum(nonsky * valid, axis=0)])
+        above_c = cum_c[:h] / np.maximum(cum_n[:h], 1.0)
+        below_c = (cum_c[idx] - cum_c[:h]) / np.maximum(cum_n[idx] - cum_n[:h], 1.0)
+        cost2 = cost + LAMBDA_COLOUR * (above_c - below_c)
+        cost2[0] = cost[0] - LAMBDA_COLOUR * below_c[0]
+        path = _dp_path(cost2, MAX_STEP, SMOOTH)
     # trust: smooth sky above, rougher ground below, enough sky rows
     cols = np.arange(w)
     n_above = cum_n[path, cols]
@@ -190,6 +206,31 @@ def detect_skyline(rgb: np.ndarray, mask: np.ndarray | None = None,
     u = (cols + 0.5) * sx - 0.5
     v = np.where(ok, v, np.nan)
     return Skyline(u=u, v=_refine_rows(img, u, v, sy), image_size=(W, H), scale=float(sx))
+
+
+def _non_sky_colour(blur: np.ndarray, path: np.ndarray, ignore: np.ndarray):
+    """(h, w) in [0, 1]: how unlike the sky's colours each pixel is, or None when the
+    first pass found too little sky. The sky's colours: SKY_CLUSTERS k-means centres of
+    the pixels in the upper SKY_SAMPLE part of each column's sky."""
+    import cv2
+
+    h, w = blur.shape[:2]
+    rows = np.arange(h)[:, None]
+    sample = (rows < SKY_SAMPLE * path[None, :]) & ~ignore
+    pix = blur[sample].reshape(-1, 3).astype(np.float32)
+    if len(pix) < 200:
+        return None
+    if len(pix) > 20000:
+        pix = pix[np.random.default_rng(0).choice(len(pix), 20000, replace=False)]
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 1.0)
+    cv2.setRNGSeed(0)  # k-means++ seeding: the same skyline on every run
+    k = min(SKY_CLUSTERS, len(pix) // 50)
+    _, _, centres = cv2.kmeans(pix, k, None, crit, 2, cv2.KMEANS_PP_CENTERS)
+    flat = blur.reshape(-1, 3)
+    dist = np.min(np.linalg.norm(flat[:, None, :] - centres[None, :, :], axis=2), axis=1)
+    d_sky = np.min(np.linalg.norm(pix[:, None, :] - centres[None, :, :], axis=2), axis=1)
+    spread = float(np.percentile(d_sky, 90)) + 3.0
+    return np.clip((dist.reshape(h, w) / spread - 1.0) / 2.0, 0.0, 1.0)
 
 
 def _dp_path(cost: np.ndarray, max_step: int, smooth: float) -> np.ndarray:
