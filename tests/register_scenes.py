@@ -95,9 +95,10 @@ def make_register_scene(folder: Path, seed: int = 1, image_size=(1600, 1200), pa
 
 
 def terrain_point_errors(found: Camera, truth: Camera, terrain: Terrain,
-                         step: int = 20) -> np.ndarray:
+                         step: int = 20, min_distance: float = 0.0) -> np.ndarray:
     """Pixel distances (n,) between where ``found`` and ``truth`` put the terrain points
-    the true camera sees on a grid of every ``step``-th pixel."""
+    the true camera sees on a grid of every ``step``-th pixel (those farther than
+    ``min_distance`` metres from it)."""
     from glmono.lookup import pixel_to_world
 
     W, H = truth.image_size
@@ -105,4 +106,5 @@ def terrain_point_errors(found: Camera, truth: Camera, terrain: Terrain,
     uv = np.column_stack([uu.ravel(), vv.ravel()]).astype(float)
     xyz = pixel_to_world(truth, terrain, uv)[:, :3]
     ok = np.all(np.isfinite(xyz), axis=1)
+    ok[ok] = np.linalg.norm(xyz[ok] - truth.center, axis=1) > min_distance
     return np.linalg.norm(found.project(xyz[ok]) - truth.project(xyz[ok]), axis=1)

@@ -85,22 +85,10 @@ def test_register_position_off_by_5_m(scene):
     reg = register_photo(_photo(scene.photo), scene.terrain, C, position_sigma=10.0,
                          fov=(30, 90), drape_path=scene.texture, crs=scene.truth.crs)
     cam = reg.result.camera
-    far = _far_errors(cam, scene, 300.0)
+    far = terrain_point_errors(cam, scene.truth, scene.terrain, step=10, min_distance=300.0)
     # 12 px at 1600x1200 for terrain farther than 300 m (a position 5 m off moves the
     # nearby ground by far more than that: see the README)
     assert np.median(far) < 12.0 * SIZE[0] / 1600, np.median(far)
-
-
-def _far_errors(cam, scene, min_dist):
-    from glmono.lookup import pixel_to_world
-
-    W, H = SIZE
-    uu, vv = np.meshgrid(np.arange(5, W, 10), np.arange(5, H, 10))
-    uv = np.column_stack([uu.ravel(), vv.ravel()]).astype(float)
-    xyz = pixel_to_world(scene.truth, scene.terrain, uv)[:, :3]
-    ok = np.all(np.isfinite(xyz), axis=1)
-    ok[ok] = np.linalg.norm(xyz[ok] - scene.truth.center, axis=1) > min_dist
-    return np.linalg.norm(cam.project(xyz[ok]) - scene.truth.project(xyz[ok]), axis=1)
 
 
 def test_refuses_a_photo_without_sky(tmp_path):

@@ -1,0 +1,81 @@
+"""Success rate and accuracy of glmono register over random synthetic scenes.
+
+Each scene (tests/register_scenes.py): a ridged fractal terrain with land cover, haze and
+a sky gradient; a camera 3 m above a summit with a random heading, tilt in -8..4°, roll
+in ±3°, horizontal field of view 35–75° and mild barrel distortion (k1 in -0.08..-0.02).
+Registered with the true position (σ 10 m) and, with --offset, with the position 5 m off.
+Prints, per scene, the median pixel distance between where the found and the true camera
+put the terrain points (all of them, and those beyond 300 m), the ambiguity and the time;
+then the share of scenes registered within the issue's bound (1.5 px at 1600 × 1200,
+scaled to the photo's width). A refusal counts as not registered (never as wrong).
+
+    python benchmarks/bench_register.py --scenes 4 --size 800 600
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from register_scenes import make_register_scene, terrain_point_errors  # noqa: E402
+
+from glmono.errors import RegistrationError  # noqa: E402
+from glmono.gl.context import renderer_name  # noqa: E402
+from glmono.register import register_photo  # noqa: E402
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", type=int, default=4)
+    ap.add_argument("--size", type=int, nargs=2, default=(800, 600))
+    ap.add_argument("--offset", type=float, default=0.0,
+                    help="horizontal position error given to register (m)")
+    ap.add_argument("--seed", type=int, default=100)
+    args = ap.parse_args(argv)
+    rng = np.random.default_rng(args.seed)
+    W, H = args.size
+    bound = 1.5 * W / 1600
+    print(f"{platform.node()} {platform.machine()}, {renderer_name()}; photos {W}x{H}; "
+          f"position offset {args.offset} m (sigma 10 m); bound {bound:.2f} px")
+    ok = 0
+    for k in range(args.scenes):
+        p = dict(pan=float(rng.uniform(0, 360)), tilt=float(rng.uniform(-8, 4)),
+                 roll=float(rng.uniform(-3, 3)), hfov=float(rng.uniform(35, 75)),
+                 k1=float(rng.uniform(-0.08, -0.02)), seed=int(rng.integers(1, 1000)))
+        with tempfile.TemporaryDirectory() as tmp:
+            sc = make_register_scene(Path(tmp), image_size=(W, H), **p)
+            a = rng.uniform(0, 2 * np.pi)
+            C = np.array(sc.truth.position) + args.offset * np.array([np.cos(a), np.sin(a),
+                                                                       0.0])
+            from PIL import Image
+
+            rgb = np.asarray(Image.open(sc.photo).convert("RGB"))
+            t = time.perf_counter()
+            try:
+                reg = register_photo(rgb, sc.terrain, C, position_sigma=10.0,
+                                     drape_path=sc.texture, crs=sc.truth.crs)
+            except RegistrationError as exc:
+                print(f"scene {k}: {p} refused in {time.perf_counter() - t:.1f} s: {exc}")
+                continue
+            dt = time.perf_counter() - t
+            err = terrain_point_errors(reg.result.camera, sc.truth, sc.terrain, step=10)
+            far = terrain_point_errors(reg.result.camera, sc.truth, sc.terrain, step=10,
+                                       min_distance=300.0)
+            good = np.median(err) < bound
+            ok += good
+            print(f"scene {k}: {p}: median {np.median(err):.2f} px (beyond 300 m "
+                  f"{np.median(far):.2f} px), ambiguity {reg.ambiguity:.2f}, "
+                  f"{dt:.1f} s {'ok' if good else 'OFF'}")
+    print(f"registered within {bound:.2f} px: {ok} of {args.scenes}")
+
+
+if __name__ == "__main__":
+    main()
