@@ -13,7 +13,10 @@ Relative paths are relative to the manifest's folder. Columns / keys:
 id             job name, also its output folder OUTDIR/<id>/ (default: the photo's stem)
 photo          the photo (needed by ortho and by calibration)
 camera         camera.json; or
-gcps           a GCP table: the job is calibrated first (OUTDIR/<id>/camera.json)
+gcps           a GCP table: the job is calibrated first (OUTDIR/<id>/camera.json); or
+position       "X Y [Z]" (the DEM's CRS, or position_crs): with neither camera nor gcps
+               the job is registered first (glmono register: OUTDIR/<id>/camera.json and
+               camera_gcps.csv); position_sigma (m, default 10) weights it
 dem, dem_crs   the DEM and the CRS of a DEM file that has none
 dem_nodata     a height that marks missing DEM cells (a file that declares none)
 clearance      metres of the camera's own ground ignored (default: from the DEM)
@@ -113,6 +116,7 @@ KEYS = {
     "gcp_columns": str, "gcp_crs": str, "robust": bool, "free": str, "fix": str,
     "loo": bool, "timelapse": str, "reorient": bool, "reference": "path",
     "reorient_threshold_px": float, "mask": "path", "classes": "path",
+    "position": str, "position_sigma": float, "position_crs": str,
     "_crash_once": str,
 }
 DEFAULTS = {"resampling": "bilinear", "lut_format": "tif", "depth_jump": 0.05,
@@ -255,14 +259,26 @@ def read_manifest(path) -> list[Job]:
         products = tuple(dict.fromkeys(products))
         if "dem" not in opts:
             raise ManifestError(f"{where}: no dem")
-        if "camera" in opts and "gcps" in opts:
-            raise ManifestError(f"{where}: give either camera or gcps (to calibrate), "
-                                "not both")
-        if "camera" not in opts and "gcps" not in opts and not (
-                opts.get("timelapse") and opts.get("reorient")):
-            raise ManifestError(f"{where}: no camera (give camera, or gcps to calibrate)")
-        if "photo" not in opts and ("ortho" in products or "gcps" in opts):
-            need = "ortho" if "ortho" in products else "calibration"
+        given = [k for k in ("camera", "gcps", "position") if k in opts]
+        if len(given) > 1:
+            raise ManifestError(f"{where}: give one of camera, gcps (to calibrate) or "
+                                f"position (to register), not {' and '.join(given)}")
+        if not given and not (opts.get("timelapse") and opts.get("reorient")):
+            raise ManifestError(f"{where}: no camera (give camera, gcps to calibrate, or "
+                                "position to register)")
+        if "position" in opts:
+            try:
+                numbers = [float(v) for v in opts["position"].replace(",", " ").split()]
+            except ValueError:
+                numbers = []
+            if len(numbers) not in (2, 3) or not all(math.isfinite(v) for v in numbers):
+                raise ManifestError(f"{where}: position must be 2 or 3 numbers (X Y [Z]), "
+                                    f"got {opts['position']!r}")
+            opts["position"] = tuple(numbers)
+        if "photo" not in opts and ("ortho" in products or "gcps" in opts
+                                    or "position" in opts):
+            need = ("ortho" if "ortho" in products else "calibration" if "gcps" in opts
+                    else "registration")
             raise ManifestError(f"{where}: no photo ({need} needs one)")
         if "monoplot" in products and not opts.get("vectors"):
             raise ManifestError(f"{where}: monoplot needs vectors (vector files drawn on "
@@ -358,7 +374,7 @@ def output_paths(job: Job, outdir) -> dict[str, list[Path]]:
     """The files each product of ``job`` writes, by product (camera = calibration)."""
     d = Path(outdir) / job.id
     out: dict[str, list[Path]] = {}
-    if "gcps" in job.options or job.get("reorient"):
+    if "gcps" in job.options or "position" in job.options or job.get("reorient"):
         out["camera"] = [d / "camera.json"]
     for p in job.products:
         if p == "lut":
@@ -649,8 +665,11 @@ def _make(job: Job, product: str, camera_path: str, paths: list[Path],
         if job.get("reorient"):
             _reorient(job, paths[0])
             return
-        with _LOCK:  # the GCPs' ground checks use the process's GL context
-            _calibrate(job, paths[0])
+        with _LOCK:  # the GCPs' ground checks (and registration) use the GL context
+            if "position" in job.options:
+                _register(job, paths[0])
+            else:
+                _calibrate(job, paths[0])
         return
     no_curv = bool(job.get("no_curvature"))
     md = job.get("max_distance")
@@ -785,6 +804,19 @@ def reorient_fields(camera_path) -> dict:
             "residual_px": rec.get("rmse_px"), "inlier_share": rec.get("inlier_share")}
 
 
+def _register(job: Job, path: Path) -> None:
+    """What ``glmono register PHOTO --dem DEM --position X Y [Z]`` does, with the job's
+    dem_crs, position_crs, position_sigma, max_distance and no_curvature."""
+    from .workflow import register_from_files, save_registration
+
+    reg, _ = register_from_files(
+        job.get("photo"), job.get("dem"), position=job.get("position"),
+        position_crs=job.get("position_crs"),
+        position_sigma=job.get("position_sigma") or 10.0, dem_crs=job.get("dem_crs"),
+        max_distance=job.get("max_distance"), curvature=not job.get("no_curvature"))
+    save_registration(path, reg, photo=job.get("photo"), overwrite=True)
+
+
 def run_product(job: Job, product: str, outdir: str, camera=None) -> dict:
     """Dask task: make one product; returns its results-table row.
 
@@ -801,7 +833,8 @@ def run_product(job: Job, product: str, outdir: str, camera=None) -> dict:
                worker=f"{os.uname().nodename}:{os.getpid()}")
     if isinstance(camera, dict):
         if camera["status"] == "failed":
-            how = "re-orientation" if job.get("reorient") else "calibration"
+            how = ("re-orientation" if job.get("reorient") else "registration"
+                   if "position" in job.options else "calibration")
             row.update(status="failed", error=f"{how} failed: {camera['error']}",
                        seconds=0.0)
             return row

@@ -63,8 +63,9 @@ ROLL_GRID = np.arange(-6.0, 6.1, 3.0)
 COARSE_TOL = 0.012
 FINE_TOL_PX = 4.0
 FINE_TOL = 0.004
-#: truncation of the score that ranks the refined headings (fraction of the width): wide
-#: enough for a coarse DEM's skyline (a few pixels off all along)
+#: largest truncation of the score that ranks the refined headings (fraction of the
+#: width): wide enough for a coarse DEM's skyline (a few pixels off all along); the
+#: ranking uses three times the best heading's median residual, at least the fine one
 RANK_TOL = 0.01
 #: bounds of k1 in the heading refinement
 K1_RANGE = (-0.45, 0.2)
@@ -74,8 +75,8 @@ SEARCH_POINTS = 120
 MIN_COVERAGE = 0.3
 MIN_RELIEF_PX = 4.0
 AMBIGUITY_SEPARATION_DEG = 10.0
-AMBIGUITY_LIMIT = 0.9
-MIN_SKYLINE_SCORE = 0.5
+AMBIGUITY_LIMIT = 0.75
+MIN_SKYLINE_SCORE = 0.75
 #: cells next to the camera that reach its height are left out (see clear_around)
 CLEAR_CELLS = 3
 CLEAR_MIN_M = 12.0
@@ -494,7 +495,16 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
             raise RegistrationError("no heading fits the photo's skyline to the DEM; check "
                                     "the position and the field of view range, or give "
                                     "GCPs", input="fov")
+        # rescore at a tolerance that follows how well the best candidate fits: three
+        # times its median residual, between the fine tolerance and RANK_TOL of the width
+        resid = [_angle_residuals(search_pts, pano, size, p) for _, p in refined]
+        best_med = min(float(np.nanmedian(np.abs(r))) if np.isfinite(r).any() else np.inf
+                       for r in resid)
+        rank_tol = float(np.clip(3.0 * best_med, fine_tol, RANK_TOL * W))
+        refined = [(_score(r, rank_tol), p) for r, (_, p) in zip(resid, refined,
+                                                                strict=True)]
         refined.sort(key=lambda t: -t[0])
+        log.debug("headings ranked at %.1f px", rank_tol)
         for s_, p_ in refined:
             log.debug("heading candidate: pan %.2f tilt %.2f roll %.2f f %.1f k1 %.3f: "
                       "score %.3f", *p_, s_)

@@ -31,6 +31,7 @@ import logging
 import math
 import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -311,6 +312,145 @@ def reorient_frame(photo, reference, output=None, *, overwrite: bool = False):
     if output is not None:
         save_camera(output, result.camera, overwrite=overwrite)
     return result
+
+
+def register_position(photo, dem, *, position=None, position_crs=None,
+                      from_exif: bool = False, height_above_ground: float = 1.7,
+                      dem_crs=None, dem_nodata=None, max_distance=None):
+    """The camera position (x, y, z) in the DEM's CRS and the DEM window around it.
+
+    position : 2 or 3 numbers (x y [z]) in the DEM's CRS or ``position_crs``; without z
+    the camera stands ``height_above_ground`` over the DEM. from_exif : take it from
+    the photo's EXIF GPS tags (longitude, latitude, altitude) instead. dem_nodata : a
+    value marking missing DEM cells besides the file's own nodata.
+    """
+    from .terrain import dem_extent, load_dem
+
+    if from_exif and position is not None:
+        raise InputError("give either a position or take it from EXIF, not both",
+                         input="position")
+    if from_exif:
+        lon, lat, alt = exif_position(photo)
+        values, position_crs = [lon, lat] + ([alt] if alt is not None else []), "EPSG:4326"
+    elif position is not None:
+        values = [float(v) for v in position]
+    else:
+        raise InputError("give the camera position (X Y [Z], or take it from EXIF)",
+                         input="position")
+    if len(values) not in (2, 3) or not all(math.isfinite(v) for v in values):
+        raise InputError("the position takes 2 or 3 numbers (X Y [Z]), got "
+                         f"{' '.join(map(str, values))}", input="position")
+    dem_crs_obj, bounds = dem_extent(dem, dem_crs)
+    x, y = values[0], values[1]
+    if position_crs is not None:
+        from pyproj import CRS, Transformer
+
+        try:
+            src = CRS.from_user_input(position_crs)
+        except Exception:
+            raise InputError(f"not a CRS: {position_crs!r}", input="position_crs") from None
+        x, y = Transformer.from_crs(src, dem_crs_obj, always_xy=True).transform(x, y)
+    left, bottom, right, top = bounds
+    if not (left <= x <= right and bottom <= y <= top):
+        raise InputError(f"the position {x:.2f} {y:.2f} is outside the DEM {dem} "
+                         f"({left:.0f}..{right:.0f}, {bottom:.0f}..{top:.0f}); check its "
+                         "CRS and the DEM's", input="position")
+    window = None
+    if max_distance is not None:
+        if not (max_distance > 0):
+            raise InputError(f"the maximum distance must be positive, got {max_distance}",
+                             input="max_distance")
+        window = (x - max_distance, y - max_distance, x + max_distance, y + max_distance)
+    terrain = load_dem(dem, dem_crs=dem_crs, bounds=window, nodata=dem_nodata)
+    ground = float(terrain.height_at(np.array([x]), np.array([y]))[0])
+    if len(values) == 3:
+        z = values[2]
+    elif math.isfinite(ground):
+        z = ground + height_above_ground
+    else:
+        raise InputError(f"the DEM has no height at the position {x:.2f} {y:.2f}; give Z",
+                         input="position")
+    return np.array([x, y, z]), terrain
+
+
+def exif_position(photo):
+    """(longitude, latitude, altitude or None) from a photo's EXIF GPS tags."""
+    from PIL import Image
+
+    try:
+        with Image.open(photo) as im:
+            gps = im.getexif().get_ifd(0x8825)
+    except OSError as exc:
+        raise InputError(f"{photo}: cannot read EXIF ({exc})", input="photo") from None
+    if not gps or 2 not in gps or 4 not in gps:
+        raise InputError(f"{photo}: the photo has no EXIF GPS position; give the position",
+                         input="position")
+
+    def degrees(dms, ref):
+        d, m, sec = (float(v) for v in dms)
+        value = d + m / 60.0 + sec / 3600.0
+        return -value if str(ref).upper() in ("S", "W") else value
+
+    lat = degrees(gps[2], gps.get(1, "N"))
+    lon = degrees(gps[4], gps.get(3, "E"))
+    alt = float(gps[6]) * (-1.0 if gps.get(5) == 1 else 1.0) if 6 in gps else None
+    return lon, lat, alt
+
+
+def register_from_files(photo, dem, *, position=None, position_crs=None,
+                        from_exif: bool = False, position_sigma: float = 10.0,
+                        height_above_ground: float = 1.7, fov=(15.0, 110.0), gcps=None,
+                        columns=None, ortho=None, mask=None, curvature: bool = True,
+                        dem_crs=None, dem_nodata=None, max_distance=None, progress=None):
+    """Read the photo, the DEM around the position, the mask and any GCPs, then
+    :func:`glmono.register.register_photo`: the registration of every front end.
+    Returns the :class:`glmono.register.Registration`."""
+    from .photo import read_photo
+    from .register import register_photo
+    from .skyline import read_mask
+
+    rgb = read_photo(photo).as_rgb8()
+    H, W = rgb.shape[:2]
+    mask_px = read_mask(mask, (W, H)) if mask else None
+    xyz, terrain = register_position(photo, dem, position=position,
+                                     position_crs=position_crs, from_exif=from_exif,
+                                     height_above_ground=height_above_ground,
+                                     dem_crs=dem_crs, dem_nodata=dem_nodata,
+                                     max_distance=max_distance)
+    table = None
+    if gcps is not None:
+        from .gcps import fill_heights, read_gcps
+
+        table = fill_heights(read_gcps(gcps, columns), terrain)
+    reg = register_photo(rgb, terrain, xyz, position_sigma=position_sigma, fov=fov,
+                         gcps=table, drape_path=ortho, mask=mask_px, curvature=curvature,
+                         crs=terrain.crs.to_string(), progress=progress)
+    return reg, rgb
+
+
+def registration_gcp_path(output) -> Path:
+    """Where the automatic GCPs of a registration written to ``output`` go."""
+    out = Path(output)
+    return out.with_name(out.stem + "_gcps.csv")
+
+
+def save_registration(output, reg, *, photo=None, overwrite: bool = False) -> Camera:
+    """Write a registration: camera.json (``output``) and its GCPs beside it as a CSV
+    that ``glmono calibrate`` reads (when it has any). Returns the camera written."""
+    from .io import check_output
+    from .register import write_gcps_csv
+
+    csv_path = registration_gcp_path(output)
+    check_output(output, overwrite)
+    check_output(csv_path, overwrite)
+    cam = reg.result.camera
+    record = dict(cam.calibration, photo=None if photo is None else str(photo),
+                  gcp_file=str(csv_path) if reg.auto_gcps is not None else None)
+    if reg.auto_gcps is not None:
+        write_gcps_csv(reg.result, csv_path, overwrite=overwrite)
+    cam = cam.replace(calibration=record)
+    cam.save(output)
+    return cam
 
 
 # ----------------------------------------------------------------------- products

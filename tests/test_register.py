@@ -98,10 +98,41 @@ def test_refuses_a_photo_without_sky(tmp_path):
         register_photo(_photo(sc.photo), sc.terrain, sc.truth.position)
 
 
-def test_refuses_two_equally_good_headings(tmp_path):
-    sc = make_register_scene(tmp_path, image_size=(400, 300), symmetric=True, hfov=60.0)
+@pytest.fixture(scope="module")
+def symmetric(tmp_path_factory):
+    return make_register_scene(tmp_path_factory.mktemp("symmetric"), image_size=(400, 300),
+                               symmetric=True, hfov=60.0)
+
+
+def test_refuses_two_equally_good_headings(symmetric):
+    sc = symmetric
     with pytest.raises(RegistrationError, match="two headings"):
         register_photo(_photo(sc.photo), sc.terrain, sc.truth.position, fov=(45, 75))
+
+
+def test_batch_registers_jobs_with_a_position(symmetric, tmp_path):
+    from glmono.batch import output_paths, read_manifest, run_product
+    from glmono.errors import ManifestError
+
+    sc = symmetric
+    x, y, z = sc.truth.position
+    manifest = tmp_path / "jobs.csv"
+    manifest.write_text(f"id,photo,dem,position,products\nsym,{sc.photo},{sc.dem},"
+                        f"{x} {y} {z},lut\n")
+    (job,) = read_manifest(manifest)
+    assert job.get("position") == (x, y, z)
+    assert [p.name for p in output_paths(job, tmp_path)["camera"]] == ["camera.json"]
+    row = run_product(job, "camera", str(tmp_path))
+    # the symmetric scene is refused: a failed row with the reason, no camera written
+    assert row["status"] == "failed" and "two headings" in row["error"]
+    assert not (tmp_path / "sym" / "camera.json").exists()
+    row = run_product(job, "lut", str(tmp_path), camera=row)
+    assert row["status"] == "failed" and row["error"].startswith("registration failed")
+    bad = tmp_path / "bad.csv"
+    bad.write_text(f"photo,dem,position,gcps,products\n{sc.photo},{sc.dem},1 2,"
+                   f"{manifest},lut\n")
+    with pytest.raises(ManifestError, match="not gcps and position"):
+        read_manifest(bad)
 
 
 def test_cli_errors_are_one_line(scene, tmp_path):
@@ -110,6 +141,7 @@ def test_cli_errors_are_one_line(scene, tmp_path):
         (["--position", "1", "2"], "outside the DEM"),
         (["--position", "1"], "2 or 3 numbers"),
         ([], "give the camera position"),
+        (["--position", "1", "2", "--position-crs", "nonsense"], "--position-crs"),
         (["--position-from-exif"], "no EXIF GPS"),
     ]:
         res = CliRunner().invoke(cli, ["register", str(scene.photo), "--dem", str(scene.dem),
@@ -121,19 +153,18 @@ def test_cli_errors_are_one_line(scene, tmp_path):
 
 
 def test_position_without_z_stands_on_the_dem(scene):
-    from glmono.cli.register import _position_and_terrain
+    from glmono.workflow import register_position
 
     x, y, _ = scene.truth.position
-    xyz, terrain = _position_and_terrain(scene.photo, scene.dem, None, [x, y], None, False,
-                                         1.7, None)
+    xyz, terrain = register_position(scene.photo, scene.dem, position=[x, y])
     ground = float(terrain.height_at(np.array([x]), np.array([y]))[0])
     assert xyz[2] == pytest.approx(ground + 1.7, abs=1e-9)
     # a position in longitude/latitude is transformed to the DEM's CRS
     from pyproj import Transformer
 
     lon, lat = Transformer.from_crs("EPSG:32632", "EPSG:4326", always_xy=True).transform(x, y)
-    xyz2, _ = _position_and_terrain(scene.photo, scene.dem, None, [lon, lat, 1000.0],
-                                    "EPSG:4326", False, 1.7, None)
+    xyz2, _ = register_position(scene.photo, scene.dem, position=[lon, lat, 1000.0],
+                                position_crs="EPSG:4326")
     assert np.allclose(xyz2, [x, y, 1000.0], atol=1e-3)
 
 

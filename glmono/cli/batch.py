@@ -36,7 +36,7 @@ def command(manifest, outdir, scheduler, workers, resume, retries, verbose, quie
     import logging
     import os
 
-    from ..batch import dask_client, read_manifest, run_batch
+    from ..batch import dask_client, output_paths, read_manifest, run_batch
     from ..errors import InputError
     from .options import progress
 
@@ -51,8 +51,7 @@ def command(manifest, outdir, scheduler, workers, resume, retries, verbose, quie
     if os.path.exists(outdir) and not os.path.isdir(outdir):
         raise InputError(f"{outdir}: the output is a file, not a folder")
     os.makedirs(outdir, exist_ok=True)
-    n_products = sum(len(j.products) + ("gcps" in j.options or bool(j.get("reorient")))
-                     for j in jobs)
+    n_products = sum(len(j.products) + ("camera" in output_paths(j, ".")) for j in jobs)
     log.info("%s: %d jobs, %d products", manifest, len(jobs), n_products)
     with dask_client(scheduler, workers, dashboard=verbose) as client:
         if verbose:

@@ -79,52 +79,37 @@ def command(photo_path, dem_path, dem_crs, dem_nodata, position_text, position_s
     saying what to give, when the photo cannot be registered with confidence.
     """
     import logging
-    from pathlib import Path
 
     from ..errors import InputError
     from ..io import check_output
-    from ..photo import read_photo
-    from ..register import register_photo, write_gcps_csv
-    from ..skyline import read_mask
+    from ..workflow import register_from_files, registration_gcp_path, save_registration
     from .options import progress
 
     log = logging.getLogger("glmono")
     check_output(output, overwrite)
-    csv_path = Path(output).with_name(Path(output).stem + "_gcps.csv")
-    check_output(csv_path, overwrite)
+    check_output(registration_gcp_path(output), overwrite)
     if report_path is not None:
         check_output(report_path, overwrite)
         if not str(report_path).lower().endswith(".png"):
             raise InputError(f"{report_path}: the report is written as PNG (.png)")
-    photo = read_photo(photo_path)
-    rgb = photo.as_rgb8()
-    H, W = rgb.shape[:2]
-    mask = read_mask(mask_path, (W, H)) if mask_path else None
-    position_args = None
+    position = None
     if position_text is not None:
         try:
-            position_args = [float(v) for v in position_text.split()]
+            position = [float(v) for v in position_text.split()]
         except ValueError:
             raise InputError(f"--position takes 2 or 3 numbers (X Y [Z]), got "
                              f"{position_text!r}") from None
-    xyz, terrain = _position_and_terrain(photo_path, dem_path, dem_crs, position_args,
-                                         position_crs, position_from_exif,
-                                         height_above_ground, max_distance, dem_nodata)
-    gcps = None
-    if gcps_path is not None:
-        from ..gcps import fill_heights, read_gcps
-
-        gcps = fill_heights(read_gcps(gcps_path, columns), terrain)
-    crs = terrain.crs.to_string()
     stages = ["skyline", "panorama", "search", "refine headings", "skyline fit",
               "matching + calibration", "check"]
     with progress(total=len(stages), desc="register", quiet=quiet, unit="stage") as bar:
-        reg = register_photo(rgb, terrain, xyz, position_sigma=position_sigma, fov=fov,
-                             gcps=gcps, drape_path=ortho_path, mask=mask,
-                             curvature=not no_curvature, crs=crs,
-                             progress=lambda name: bar.update(1))
+        reg, rgb = register_from_files(
+            photo_path, dem_path, position=position, position_crs=position_crs,
+            from_exif=position_from_exif, position_sigma=position_sigma,
+            height_above_ground=height_above_ground, fov=fov, gcps=gcps_path,
+            columns=columns, ortho=ortho_path, mask=mask_path,
+            curvature=not no_curvature, dem_crs=dem_crs, dem_nodata=dem_nodata,
+            max_distance=max_distance, progress=lambda name: bar.update(1))
     cam = reg.result.camera
-    record = dict(cam.calibration, photo=str(photo_path), gcp_file=str(csv_path))
     click.echo(f"pan {cam.pan:.2f}°, tilt {cam.tilt:.2f}°, roll {cam.roll:.2f}°, "
                f"f {cam.f:.1f} px, k1 {cam.k1:.4f}, position "
                f"{cam.position[0]:.2f} {cam.position[1]:.2f} {cam.position[2]:.2f}")
@@ -140,90 +125,5 @@ def command(photo_path, dem_path, dem_crs, dem_nodata, position_text, position_s
 
         plot_registration(reg, rgb, report_path, overwrite=overwrite)
         log.info("wrote %s", report_path)
-    if reg.auto_gcps is not None:
-        write_gcps_csv(reg.result, csv_path, overwrite=overwrite)
-        log.info("wrote %s", csv_path)
-    else:
-        record["gcp_file"] = None
-    cam.replace(calibration=record).save(output)
+    save_registration(output, reg, photo=photo_path, overwrite=overwrite)
     log.info("wrote %s", output)
-
-
-def _position_and_terrain(photo_path, dem_path, dem_crs, position_args, position_crs,
-                          from_exif, height_above_ground, max_distance, dem_nodata=None):
-    """The camera position (x, y, z) in the DEM's CRS and the DEM around it."""
-    import math
-
-    import numpy as np
-
-    from ..errors import InputError
-    from ..terrain import dem_extent, load_dem
-
-    if from_exif and position_args:
-        raise InputError("give either --position or --position-from-exif, not both")
-    if from_exif:
-        lon, lat, alt = _exif_position(photo_path)
-        values, position_crs = [lon, lat] + ([alt] if alt is not None else []), "EPSG:4326"
-    elif position_args:
-        values = list(position_args)
-    else:
-        raise InputError("give the camera position: --position X Y [Z] (or "
-                         "--position-from-exif)")
-    if len(values) not in (2, 3) or not all(math.isfinite(v) for v in values):
-        raise InputError(f"--position takes 2 or 3 numbers (X Y [Z]), got "
-                         f"{' '.join(map(str, values))}")
-    dem_crs_obj, bounds = dem_extent(dem_path, dem_crs)
-    x, y = values[0], values[1]
-    if position_crs is not None:
-        from pyproj import CRS, Transformer
-
-        try:
-            src = CRS.from_user_input(position_crs)
-        except Exception:
-            raise InputError(f"--position-crs: not a CRS: {position_crs!r}") from None
-        x, y = Transformer.from_crs(src, dem_crs_obj, always_xy=True).transform(x, y)
-    left, bottom, right, top = bounds
-    if not (left <= x <= right and bottom <= y <= top):
-        raise InputError(f"--position {x:.2f} {y:.2f} is outside the DEM {dem_path} "
-                         f"({left:.0f}..{right:.0f}, {bottom:.0f}..{top:.0f}); check "
-                         "--position-crs and --dem-crs")
-    window = None
-    if max_distance is not None:
-        if not (max_distance > 0):
-            raise InputError(f"--max-distance must be positive, got {max_distance}")
-        window = (x - max_distance, y - max_distance, x + max_distance, y + max_distance)
-    terrain = load_dem(dem_path, dem_crs=dem_crs, bounds=window, nodata=dem_nodata)
-    ground = float(terrain.height_at(np.array([x]), np.array([y]))[0])
-    if len(values) == 3:
-        z = values[2]
-    elif math.isfinite(ground):
-        z = ground + height_above_ground
-    else:
-        raise InputError(f"--position {x:.2f} {y:.2f}: the DEM has no height there; give Z")
-    return np.array([x, y, z]), terrain
-
-
-def _exif_position(photo_path):
-    """(longitude, latitude, altitude or None) from the photo's EXIF GPS tags."""
-    from PIL import Image
-
-    from ..errors import InputError
-
-    try:
-        with Image.open(photo_path) as im:
-            gps = im.getexif().get_ifd(0x8825)
-    except OSError as exc:
-        raise InputError(f"{photo_path}: cannot read EXIF ({exc})") from None
-    if not gps or 2 not in gps or 4 not in gps:
-        raise InputError(f"{photo_path}: the photo has no EXIF GPS position; give "
-                         "--position X Y [Z]")
-
-    def degrees(dms, ref):
-        d, m, s = (float(v) for v in dms)
-        value = d + m / 60.0 + s / 3600.0
-        return -value if str(ref).upper() in ("S", "W") else value
-
-    lat = degrees(gps[2], gps.get(1, "N"))
-    lon = degrees(gps[4], gps.get(3, "E"))
-    alt = float(gps[6]) * (-1.0 if gps.get(5) == 1 else 1.0) if 6 in gps else None
-    return lon, lat, alt
