@@ -260,6 +260,9 @@ def read_manifest(path) -> list[Job]:
         if "dem" not in opts:
             raise ManifestError(f"{where}: no dem")
         given = [k for k in ("camera", "gcps", "position") if k in opts]
+        if given == ["camera", "gcps"]:
+            raise ManifestError(f"{where}: give either camera or gcps (to calibrate), "
+                                "not both")
         if len(given) > 1:
             raise ManifestError(f"{where}: give one of camera, gcps (to calibrate) or "
                                 f"position (to register), not {' and '.join(given)}")
