@@ -8,15 +8,13 @@ user would write without glmono.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
+from conftest import FINSE  # noqa: F401 - re-exported to the tests
 from pyproj import CRS
 
 from glmono.camera import Camera
 from glmono.terrain import Terrain
 
-FINSE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "finse"
 UTM32 = CRS.from_epsg(32632)
 X0, Y0 = 419000.0, 6719000.0  # UTM-sized coordinates (precision test built in)
 

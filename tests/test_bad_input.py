@@ -13,37 +13,15 @@ import math
 import numpy as np
 import pytest
 import rasterio
-from click.testing import CliRunner
+from conftest import assert_clean_failure, run_cli, write_dem
 from PIL import Image
 from scenes import hills, hills_camera
-from test_cli_core import write_dem
-
-from glmono.cli.main import cli
 
 #: commands that take a DEM and a camera, with the output extension each writes
 DEM_COMMANDS = ["lut", "render", "ortho", "viewshed", "monoplot", "error", "calibrate"]
 CAMERA_COMMANDS = ["lut", "render", "ortho", "viewshed", "monoplot", "error"]
 OUT_EXT = {"lut": ".tif", "render": ".png", "ortho": ".tif", "viewshed": ".tif",
            "monoplot": ".gpkg", "error": ".tif", "calibrate": ".json"}
-
-
-def run(args):
-    return CliRunner().invoke(cli, [str(a) for a in args])
-
-
-def assert_clean_failure(result, out_path, *words):
-    """Exit != 0, no traceback, ONE error line holding ``words`` (warnings printed before
-    it allowed), and neither the output nor a temporary file of it left behind."""
-    assert result.exit_code != 0, result.output
-    text = result.output.strip()
-    assert "Traceback" not in text
-    lines = [x for x in text.splitlines() if x.strip() and not x.startswith("Warning: ")]
-    assert len(lines) == 1, text
-    assert lines[0].startswith("Error: "), text
-    for w in words:
-        assert w in lines[0], lines[0]
-    assert not out_path.exists()
-    assert not list(out_path.parent.glob(f".{out_path.stem}.tmp-*"))
 
 
 @pytest.fixture(scope="module")
@@ -137,7 +115,7 @@ DEM_CASES = {"missing": "not found", "empty": "DEM", "not_a_raster": "DEM",
 def test_bad_dem(inputs, tmp_path, cmd, kind):
     dem = _bad_dem(kind, inputs, tmp_path)
     out = out_path(tmp_path, cmd)
-    assert_clean_failure(run(command_args(cmd, inputs, out, dem=dem)), out, dem.name,
+    assert_clean_failure(run_cli(*command_args(cmd, inputs, out, dem=dem)), out, dem.name,
                          DEM_CASES[kind])
 
 
@@ -179,7 +157,7 @@ def write_bad_camera(inputs, tmp_path, case):
 def test_bad_camera(inputs, tmp_path, cmd, case):
     cam, expect = write_bad_camera(inputs, tmp_path, case)
     out = out_path(tmp_path, cmd)
-    assert_clean_failure(run(command_args(cmd, inputs, out, camera=cam)), out,
+    assert_clean_failure(run_cli(*command_args(cmd, inputs, out, camera=cam)), out,
                          "badcam.json", expect)
 
 
@@ -196,7 +174,7 @@ def test_bad_photo(inputs, tmp_path, cmd, case):
             pytest.skip("calibrate takes the image size from the photo")
         Image.fromarray(np.zeros((100, 160, 3), np.uint8)).save(photo)
     out = out_path(tmp_path, cmd)
-    assert_clean_failure(run(command_args(cmd, inputs, out, photo=photo)), out, "badphoto.png",
+    assert_clean_failure(run_cli(*command_args(cmd, inputs, out, photo=photo)), out, "badphoto.png",
                          expect)
 
 
@@ -241,14 +219,14 @@ def test_bad_gcps(inputs, tmp_path, case):
     gcps = tmp_path / "badgcps.csv"
     gcps.write_text(text)
     out = out_path(tmp_path, "calibrate")
-    assert_clean_failure(run(command_args("calibrate", inputs, out, gcps=gcps)), out,
+    assert_clean_failure(run_cli(*command_args("calibrate", inputs, out, gcps=gcps)), out,
                          "badgcps.csv", expect)
 
 
 def test_missing_gcp_file(inputs, tmp_path):
     out = out_path(tmp_path, "calibrate")
     gcps = tmp_path / "nogcps.csv"
-    assert_clean_failure(run(command_args("calibrate", inputs, out, gcps=gcps)), out,
+    assert_clean_failure(run_cli(*command_args("calibrate", inputs, out, gcps=gcps)), out,
                          "nogcps.csv", "not found")
 
 
@@ -256,7 +234,7 @@ def test_missing_gcp_file(inputs, tmp_path):
 @pytest.mark.parametrize("cmd", ["lut", "render", "ortho", "viewshed", "monoplot", "error"])
 def test_negative_max_distance(inputs, tmp_path, cmd):
     out = out_path(tmp_path, cmd)
-    assert_clean_failure(run(command_args(cmd, inputs, out, extra=["--max-distance", "-5"])),
+    assert_clean_failure(run_cli(*command_args(cmd, inputs, out, extra=["--max-distance", "-5"])),
                          out, "--max-distance")
 
 
@@ -269,12 +247,12 @@ def test_negative_max_distance(inputs, tmp_path, cmd):
 ])
 def test_bad_ortho_options(inputs, tmp_path, extra, expect):
     out = out_path(tmp_path, "ortho")
-    assert_clean_failure(run(command_args("ortho", inputs, out, extra=extra)), out, expect)
+    assert_clean_failure(run_cli(*command_args("ortho", inputs, out, extra=extra)), out, expect)
 
 
 def test_bad_lut_memory_limit(inputs, tmp_path):
     out = out_path(tmp_path, "lut")
-    assert_clean_failure(run(command_args("lut", inputs, out, extra=["--memory-limit", "0"])),
+    assert_clean_failure(run_cli(*command_args("lut", inputs, out, extra=["--memory-limit", "0"])),
                          out, "--memory-limit")
 
 
@@ -282,14 +260,14 @@ def test_bad_lut_memory_limit(inputs, tmp_path):
 @pytest.mark.parametrize("cmd", DEM_COMMANDS)
 def test_output_folder_missing(inputs, tmp_path, cmd):
     out = tmp_path / "nodir" / f"out{OUT_EXT[cmd]}"
-    assert_clean_failure(run(command_args(cmd, inputs, out)), out, "does not exist")
+    assert_clean_failure(run_cli(*command_args(cmd, inputs, out)), out, "does not exist")
 
 
 @pytest.mark.parametrize("cmd", DEM_COMMANDS)
 def test_existing_output_without_overwrite(inputs, tmp_path, cmd):
     out = out_path(tmp_path, cmd)
     out.write_bytes(b"old")
-    result = run(command_args(cmd, inputs, out))
+    result = run_cli(*command_args(cmd, inputs, out))
     assert result.exit_code != 0
     lines = [x for x in result.output.strip().splitlines() if x.strip()]
     assert len(lines) == 1 and "--overwrite" in lines[0], result.output
@@ -303,7 +281,7 @@ def test_camera_looking_at_the_sky_succeeds_with_a_warning(inputs, tmp_path, cmd
     sky = tmp_path / "sky.json"
     inputs["cam"].replace(tilt=60.0).save(sky)
     out = out_path(tmp_path, cmd)
-    result = run(command_args(cmd, inputs, out, camera=sky))
+    result = run_cli(*command_args(cmd, inputs, out, camera=sky))
     assert result.exit_code == 0, result.output
     assert "Warning" in result.output
     assert out.exists()
@@ -370,7 +348,7 @@ def vec_out(tmp_path, cmd):
 @pytest.mark.parametrize("cmd", VECTOR_COMMANDS)
 def test_vector_commands_good_inputs_succeed(inputs, world, tmp_path, cmd):
     out = vec_out(tmp_path, cmd)
-    result = run(vector_args(cmd, inputs, world, out))
+    result = run_cli(*vector_args(cmd, inputs, world, out))
     assert result.exit_code == 0, result.output
     assert out.exists()
 
@@ -387,7 +365,7 @@ def test_bad_vector_file(inputs, world, tmp_path, cmd, case):
     elif case == "missing":
         expect = "not found"
     out = vec_out(tmp_path, cmd)
-    result = run(vector_args(cmd, inputs, world, out, vectors=bad))
+    result = run_cli(*vector_args(cmd, inputs, world, out, vectors=bad))
     assert_clean_failure(result, out, "badvec.geojson", expect)
 
 
@@ -397,11 +375,11 @@ def test_project_vectors_without_crs_assume_the_dems(inputs, world, tmp_path):
     from glmono.vectors import read_vectors
 
     out = tmp_path / "nocrs.gpkg"
-    result = run(vector_args("project", inputs, world, out, vectors=world["nocrs"]))
+    result = run_cli(*vector_args("project", inputs, world, out, vectors=world["nocrs"]))
     assert result.exit_code == 0, result.output
     assert "Warning: " in result.output and "no CRS" in result.output
     ref = tmp_path / "ref.gpkg"
-    assert run(vector_args("project", inputs, world, ref)).exit_code == 0
+    assert run_cli(*vector_args("project", inputs, world, ref)).exit_code == 0
     a, b = read_vectors(out), read_vectors(ref)
     assert len(a) == len(b) > 0
     for ga, gb in zip(a.geometry, b.geometry, strict=True):
@@ -413,21 +391,21 @@ def test_geojson_of_projected_coordinates_without_crs(inputs, world, tmp_path, c
     """A GeoJSON without a 'crs' member is WGS 84 by its rules; UTM coordinates in it are
     refused in one line (not transformed into garbage)."""
     out = vec_out(tmp_path, cmd)
-    result = run(vector_args(cmd, inputs, world, out, vectors=world["utm_geojson"]))
+    result = run_cli(*vector_args(cmd, inputs, world, out, vectors=world["utm_geojson"]))
     assert_clean_failure(result, out, "world_utm.geojson", "WGS 84", "CRS")
 
 
 @pytest.mark.parametrize("cmd", VECTOR_COMMANDS)
 def test_vector_output_folder_missing(inputs, world, tmp_path, cmd):
     out = tmp_path / "nodir" / f"out{VEC_EXT[cmd]}"
-    assert_clean_failure(run(vector_args(cmd, inputs, world, out)), out, "does not exist")
+    assert_clean_failure(run_cli(*vector_args(cmd, inputs, world, out)), out, "does not exist")
 
 
 @pytest.mark.parametrize("cmd", VECTOR_COMMANDS)
 def test_vector_existing_output_without_overwrite(inputs, world, tmp_path, cmd):
     out = vec_out(tmp_path, cmd)
     out.write_bytes(b"old")
-    result = run(vector_args(cmd, inputs, world, out))
+    result = run_cli(*vector_args(cmd, inputs, world, out))
     assert result.exit_code != 0
     lines = [x for x in result.output.strip().splitlines() if x.strip()]
     assert len(lines) == 1 and "--overwrite" in lines[0], result.output
@@ -438,18 +416,18 @@ def test_vector_existing_output_without_overwrite(inputs, world, tmp_path, cmd):
 @pytest.mark.parametrize("cmd", ["project", "transfer"])
 def test_vector_output_bad_extension(inputs, world, tmp_path, cmd):
     out = tmp_path / "out.txt"
-    assert_clean_failure(run(vector_args(cmd, inputs, world, out)), out, "out.txt")
+    assert_clean_failure(run_cli(*vector_args(cmd, inputs, world, out)), out, "out.txt")
 
 
 def test_area_unknown_by_field(inputs, world, tmp_path):
     out = vec_out(tmp_path, "area")
-    result = run(vector_args("area", inputs, world, out, extra=["--by", "nope"]))
+    result = run_cli(*vector_args("area", inputs, world, out, extra=["--by", "nope"]))
     assert_clean_failure(result, out, "nope", "cls")
 
 
 def test_project_unknown_by_field(inputs, world, tmp_path):
     out = vec_out(tmp_path, "project")
-    result = run(vector_args("project", inputs, world, out,
+    result = run_cli(*vector_args("project", inputs, world, out,
                              extra=["--overlay", inputs["photo"], "--by", "nope"]))
     assert_clean_failure(result, out, "nope")
     assert not (tmp_path / "out.png").exists()
@@ -467,7 +445,7 @@ def test_area_bad_mask(inputs, world, tmp_path, case):
         data = world["mask"].read_bytes()
         mask.write_bytes(data[: len(data) // 2])
     out = vec_out(tmp_path, "area")
-    result = run(vector_args("area", inputs, world, out, extra=["--mask", mask]))
+    result = run_cli(*vector_args("area", inputs, world, out, extra=["--mask", mask]))
     assert_clean_failure(result, out, "badmask.tif", expect)
 
 
@@ -476,7 +454,7 @@ def test_area_bad_mask(inputs, world, tmp_path, case):
 def test_vector_bad_dem(inputs, world, tmp_path, cmd, kind):
     dem = _bad_dem(kind, inputs, tmp_path)
     out = vec_out(tmp_path, cmd)
-    assert_clean_failure(run(vector_args(cmd, inputs, world, out, dem=dem)), out, dem.name,
+    assert_clean_failure(run_cli(*vector_args(cmd, inputs, world, out, dem=dem)), out, dem.name,
                          DEM_CASES[kind])
 
 
@@ -485,5 +463,5 @@ def test_vector_bad_dem(inputs, world, tmp_path, cmd, kind):
 def test_vector_bad_camera(inputs, world, tmp_path, cmd, case):
     cam, expect = write_bad_camera(inputs, tmp_path, case)
     out = vec_out(tmp_path, cmd)
-    assert_clean_failure(run(vector_args(cmd, inputs, world, out, camera=cam)), out,
+    assert_clean_failure(run_cli(*vector_args(cmd, inputs, world, out, camera=cam)), out,
                          "badcam.json", expect)

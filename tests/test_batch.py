@@ -11,22 +11,20 @@ import numpy as np
 import pytest
 import rasterio
 from click.testing import CliRunner
+from conftest import FINSE
+from conftest import cli_ok as cli_run
 from PIL import Image
 
-from glmono.batch import ManifestError, read_manifest, run_batch
+from glmono.batch import read_manifest, run_batch
 from glmono.camera import Camera
 from glmono.cli.main import cli
+from glmono.errors import ManifestError
 
 distributed = pytest.importorskip("distributed")
 
-FINSE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "finse"
 FRAMES = 8  # per time-lapse group
 
 
-def cli_run(*args):
-    r = CliRunner().invoke(cli, [str(a) for a in args] + ["-q"])
-    assert r.exit_code == 0, r.output
-    return r
 
 
 def read_tif(path):

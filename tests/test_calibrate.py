@@ -2,10 +2,10 @@
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import FINSE
 from synthetic import HillTerrain, random_terrain_scene, scene, true_camera
 
 from glmono.calibrate import _Fitter, _Ground, _press, calibrate, default_free
@@ -13,7 +13,6 @@ from glmono.camera import PARAMETER_NAMES, Camera
 from glmono.errors import GcpError
 from glmono.gcps import GcpTable, read_gcps
 
-FINSE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "finse"
 MEASURED = np.array([419169.2, 6718421.3, 1212.47])
 
 

@@ -1,21 +1,14 @@
 """glmono calibrate from the command line: outputs, report, Finse, bad input."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
+from conftest import FINSE_CRS, FINSE_DSM, FINSE_GCPS, FINSE_PHOTO, assert_clean_failure, need_finse
+from conftest import run_cli as run
 from synthetic import scene, true_camera
 
 from glmono.camera import Camera
-from glmono.cli.main import cli
-
-FINSE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "finse"
-
-
-def run(*args):
-    return CliRunner().invoke(cli, [str(a) for a in args])
 
 
 def write_csv(path, gcps, extra=""):
@@ -67,12 +60,10 @@ def test_fixed_and_initial_options(tmp_path, synthetic_csv):
 
 
 def test_finse_from_the_command_line(tmp_path):
-    if not (FINSE / "GCPs_pointagev4.csv").exists():
-        pytest.skip(f"Finse data not found at {FINSE} (../shared/data/finse)")
+    need_finse(FINSE_GCPS, FINSE_PHOTO, FINSE_DSM)
     out = tmp_path / "finse.json"
-    r = run("calibrate", FINSE / "GCPs_pointagev4.csv", "--photo",
-            FINSE / "2019-05-24_12-00_ori.jpg", "--dem",
-            FINSE / "time_lapse_finse_DSM_midfilled.tif", "--dem-crs", "EPSG:32632",
+    r = run("calibrate", FINSE_GCPS, "--photo", FINSE_PHOTO, "--dem", FINSE_DSM,
+            "--dem-crs", FINSE_CRS,
             "--use-all", "--robust", "--no-loo", "-o", out)
     assert r.exit_code == 0, r.output
     flagged = {line.split()[0] for line in r.output.splitlines() if "OUTLIER" in line}
@@ -87,15 +78,6 @@ BAD = {
     "duplicate": ("id,u,v,x,y,z\na,1,2,3,4,5\na,5,6,7,8,9\n", "duplicate GCP id"),
     "outside": ("id,u,v,x,y,z\na,1,2,3,4,5\nb,2000,6,7,8,9\n", "outside the 1920x1080"),
 }
-
-
-def assert_clean_failure(r, out, words):
-    assert r.exit_code != 0
-    assert "Traceback" not in r.output
-    lines = [ln for ln in r.output.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("Error: "), r.output
-    assert words in lines[0]
-    assert not out.exists()
 
 
 @pytest.mark.parametrize("case", sorted(BAD))

@@ -5,29 +5,11 @@ import json
 import numpy as np
 import pytest
 import rasterio
-from click.testing import CliRunner
-from rasterio.transform import from_origin
-from scenes import FINSE, UTM32, hills, hills_camera
+from conftest import FINSE_CRS, FINSE_DSM, assert_clean_failure, need_finse, write_dem
+from conftest import run_cli as run
+from scenes import hills, hills_camera
 
-from glmono.cli.main import cli
 from glmono.lookup import compute_lut, read_lut
-
-
-def run(*args):
-    result = CliRunner().invoke(cli, [str(a) for a in args])
-    return result
-
-
-def write_dem(path, terrain, crs=True, nodata=None):
-    rows, cols = terrain.shape
-    profile = dict(driver="GTiff", width=cols, height=rows, count=1, dtype="float32",
-                   transform=from_origin(terrain.x0, terrain.y0, terrain.dx, terrain.dy))
-    if crs:
-        profile["crs"] = UTM32.to_wkt()
-    if nodata is not None:
-        profile["nodata"] = nodata
-    with rasterio.open(path, "w", **profile) as dst:
-        dst.write(terrain.heights.astype("float32"), 1)
 
 
 @pytest.fixture
@@ -39,18 +21,6 @@ def scene(tmp_path):
     campath = tmp_path / "camera.json"
     cam.save(campath)
     return tmp_path, dem, campath, cam, terrain
-
-
-def assert_clean_failure(result, out_path, *words):
-    assert result.exit_code != 0
-    text = result.output.strip()
-    assert "Traceback" not in text
-    lines = [line for line in text.splitlines() if line.strip()]
-    assert len(lines) == 1, text
-    for w in words:
-        assert w in lines[0], lines[0]
-    assert not out_path.exists()
-    assert not list(out_path.parent.glob(f".{out_path.stem}.tmp-*"))
 
 
 @pytest.mark.parametrize("ext", ["tif", "npz"])
@@ -144,16 +114,15 @@ def test_camera_looking_at_the_sky_succeeds_with_a_warning(scene):
 
 @pytest.mark.finse
 def test_finse_dsm_loads_with_dem_crs():
-    dsm = FINSE / "time_lapse_finse_DSM_midfilled.tif"
-    if not dsm.exists():
-        pytest.skip(f"Finse data not found at {FINSE}")
+    dsm = FINSE_DSM
+    need_finse(dsm)
     from glmono.errors import DemError
     from glmono.terrain import load_dem
 
     with pytest.raises(DemError, match="has no CRS") as err:
         load_dem(dsm)
     assert err.value.input == "dem_crs" and "--" not in str(err.value)
-    terrain = load_dem(dsm, dem_crs="EPSG:32632")
+    terrain = load_dem(dsm, dem_crs=FINSE_CRS)
     assert terrain.shape == (686, 595)
     assert terrain.dx == pytest.approx(4.0) and terrain.crs.to_epsg() == 32632
     # the camera's roof cell: the DSM holds the building (1214.23 m, DESIGN/issue facts)

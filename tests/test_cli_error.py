@@ -6,12 +6,11 @@ import warnings
 import numpy as np
 import pytest
 import rasterio
-from click.testing import CliRunner
+from conftest import run_cli as run
 from pyproj import CRS
 from rasterio.errors import NotGeoreferencedWarning
 from scenes import hills, hills_camera
 
-from glmono.cli.main import cli
 from glmono.lookup import compute_lut
 from glmono.uncertainty import BANDS, error_map
 
@@ -44,8 +43,6 @@ def read(path):
             return src.read(), src.descriptions, src.tags(), src.crs, src.transform
 
 
-def run(*args):
-    return CliRunner().invoke(cli, [str(a) for a in args])
 
 
 def test_photo_geometry_bands_and_nan(files):

@@ -4,12 +4,11 @@ import numpy as np
 import pytest
 import rasterio
 import shapely
-from click.testing import CliRunner
+from conftest import run_cli as run
 from PIL import Image
 from rasterio.transform import from_origin
 from vector_scenes import ridge, ridge_camera
 
-from glmono.cli.main import cli
 from glmono.labels import label_map, label_polygons, read_label_image
 from glmono.vectors import read_vectors
 
@@ -36,8 +35,6 @@ def files(tmp_path_factory):
     return tmp, dem, cam, c, t
 
 
-def run(*args):
-    return CliRunner().invoke(cli, [str(a) for a in args])
 
 
 def test_monoplot_label_image_to_class_polygons(files):

@@ -5,11 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import rasterio
-from click.testing import CliRunner
+from conftest import run_cli as run
 from ortho_truth import camera, render_photo, ridge_valley
 from PIL import Image
-
-from glmono.cli.main import cli
 
 
 @pytest.fixture(scope="module")
@@ -29,8 +27,6 @@ def files(tmp_path_factory):
     return d
 
 
-def run(*args):
-    return CliRunner().invoke(cli, [str(a) for a in args])
 
 
 def test_ortho_writes_a_georeferenced_rgba_like_tiff(files):

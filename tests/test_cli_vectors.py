@@ -4,11 +4,10 @@ import numpy as np
 import pytest
 import rasterio
 import shapely
-from click.testing import CliRunner
+from conftest import run_cli as run
 from rasterio.transform import from_origin
 from vector_scenes import ridge, ridge_camera
 
-from glmono.cli.main import cli
 from glmono.vectors import Layer, read_vectors, write_vectors
 
 
@@ -30,8 +29,6 @@ def files(tmp_path):
     return tmp_path, dem, cam, photo
 
 
-def run(*args):
-    return CliRunner().invoke(cli, [str(a) for a in args])
 
 
 def test_monoplot_project_transfer_area(files):

@@ -88,16 +88,11 @@ def test_lut_near_plane_triangles_under_strong_distortion():
 
 
 @pytest.mark.finse
-def test_finse_depth_map():
-    from scenes import FINSE
+def test_finse_depth_map(finse_camera):
+    from conftest import FINSE_CRS, FINSE_DSM
 
     from glmono.terrain import load_dem_for_cameras
 
-    if not FINSE.exists():
-        pytest.skip(f"Finse data not found at {FINSE}")
-    cam = Camera(image_size=(1920, 1080), position=(419169.2, 6718421.3, 1214.5),
-                 pan=62.3, tilt=-7.2, roll=0.6, f=1428, k1=-0.27, k2=0.06,
-                 crs="EPSG:32632")
-    ter = load_dem_for_cameras(FINSE / "time_lapse_finse_DSM_midfilled.tif", cam,
-                               dem_crs="EPSG:32632")
+    cam = finse_camera
+    ter = load_dem_for_cameras(FINSE_DSM, cam, dem_crs=FINSE_CRS)
     _check(cam, ter, 5e-3)

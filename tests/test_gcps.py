@@ -1,10 +1,10 @@
 """GCP tables: CSV/GeoJSON reading, column mapping, CRS transform, DEM heights, checks."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import FINSE
 
 from glmono.errors import GcpError, GlmonoError
 from glmono.gcps import (
@@ -15,8 +15,6 @@ from glmono.gcps import (
     read_gcps,
     transform_gcps,
 )
-
-FINSE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "finse"
 
 
 def write(tmp_path, text, name="gcps.csv"):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import FINSE, need_finse
 from ortho_truth import (
     X0,
     Y0,
@@ -15,7 +16,6 @@ from ortho_truth import (
     ridge_valley,
     texture,
 )
-from scenes import FINSE
 
 from glmono.ortho import orthorectify
 from glmono.photo import Photo
@@ -192,46 +192,16 @@ def test_quality_bands(scene, ortho5):
 
 
 # ------------------------------------------------------------------ Finse (real data)
-def fitted_finse_camera():
-    import csv
-
-    from scipy.optimize import least_squares
-
-    from glmono.camera import Camera
-
-    rows = list(csv.DictReader(open(FINSE / "GCPs_pointagev4.csv")))
-    xyz = np.array([[float(r["x_world"]), float(r["y_world"]), float(r["z_world"])]
-                    for r in rows])
-    uv = np.array([[float(r["x_img"]), float(r["y_img"])] for r in rows])
-    use = np.array([r["lstsq_IO"] == "1" for r in rows])
-
-    def cam(p):
-        return Camera(image_size=(1920, 1080), position=tuple(p[:3]), pan=p[3], tilt=p[4],
-                      roll=p[5], f=p[6], k1=p[7], k2=p[8], crs="EPSG:32632")
-
-    def res(p):
-        return (cam(p).project(xyz[use]) - uv[use]).ravel()
-
-    p0 = np.array([419169.2, 6718421.3, 1214.5, 62.3, -7.2, 0.6, 1428.0, -0.27, 0.06])
-    fit = least_squares(res, p0, x_scale=[1, 1, 1, 0.1, 0.1, 0.1, 10, 0.01, 0.01])
-    c = cam(fit.x)
-    if not c.is_one_to_one():
-        c = c.replace(k2=max(c.k2, 0.06))
-    rms = float(np.sqrt(np.mean(res(fit.x) ** 2)))
-    return c, rms
-
-
 @pytest.mark.finse
-def test_finse_against_the_peer_orthophoto():
-    if not (FINSE / "FinseRoof_2019-05-24_12-00.tif").exists():
-        pytest.skip(f"Finse data not found in {FINSE}")
+def test_finse_against_the_peer_orthophoto(finse_camera, finse_calibration):
+    need_finse(FINSE / "FinseRoof_2019-05-24_12-00.tif")
     import rasterio
 
     from glmono.photo import read_photo
     from glmono.terrain import load_dem
 
-    cam, rms = fitted_finse_camera()
-    assert cam.is_one_to_one() and rms < 10
+    cam, rms = finse_camera, finse_calibration.rmse_px
+    assert cam.is_one_to_one()
     ter = load_dem(FINSE / "time_lapse_finse_DSM_midfilled.tif", dem_crs="EPSG:32632")
     photo = read_photo(FINSE / "2019-05-24_12-00_ori.jpg", cam.image_size)
     o = orthorectify(photo, cam, ter, bounds=ter.bounds, resampling="bilinear")
@@ -247,5 +217,9 @@ def test_finse_against_the_peer_orthophoto():
     print(f"\nFinse: fit rms {rms:.2f} px; ours {o.alpha.sum()} cells, peer {peer_has.sum()}, "
           f"both {both.sum()} ({overlap_of_ours:.1%} of ours, {overlap_of_peer:.1%} of the "
           f"peer's); mean |colour difference| {diff:.1f} DN")
-    assert overlap_of_ours > 0.5
-    assert diff < 60
+    # measured (glmono.calibrate's camera, this DSM, bilinear): fit 3.62 px, 97.4 % of
+    # our cells in the peer's, 77.3 % of the peer's in ours (the peer's ortho also covers
+    # ground this camera's depth test hides), mean |difference| 43.6 DN; margins ~5 %
+    assert rms < 3.8
+    assert overlap_of_ours > 0.95 and overlap_of_peer > 0.75
+    assert diff < 46

@@ -8,11 +8,11 @@ the issue's 1.5 px median at 1600x1200 is 0.75 px here.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from conftest import FINSE
 from PIL import Image
 from register_scenes import make_register_scene, terrain_point_errors
 
@@ -168,7 +168,6 @@ def test_position_without_z_stands_on_the_dem(scene):
     assert np.allclose(xyz2, [x, y, 1000.0], atol=1e-3)
 
 
-FINSE = Path(__file__).resolve().parents[2] / "shared" / "data" / "finse"
 
 
 @pytest.mark.finse

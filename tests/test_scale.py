@@ -15,9 +15,9 @@ import time
 import numpy as np
 import pytest
 import rasterio
+from conftest import write_dem
 from PIL import Image
 from scenes import FINSE, UTM32, depth_edges, hills, hills_camera
-from test_cli_core import write_dem
 
 from glmono.camera import Camera
 from glmono.lookup import compute_lut, read_lut, write_lut_blocks

@@ -353,8 +353,10 @@ def finse_camera_with_covariance():
     return with_covariance(cam, FREE, sigma), sigma, float(np.sqrt(s02))
 
 
-@pytest.mark.finse
-def test_monte_carlo_finse_linear_limitation():
+@pytest.fixture(scope="module")
+def finse_monte_carlo():
+    """The linear σ of the Finse camera against a Monte Carlo of the exact intersection
+    at 96 pixels (mc_agreement, robust spreads too)."""
     from glmono.terrain import camera_view_bounds, load_dem
 
     cam, sigma, s0 = finse_camera_with_covariance()
@@ -369,14 +371,26 @@ def test_monte_carlo_finse_linear_limitation():
           f"sigma_h {frac_h:.3f}, sigma_ray {frac_r:.3f}, median |rel| {np.median(rel):.3f}; "
           f"against the robust MC spread (1.4826 MAD): within 15 % {robust[0]:.3f}, median "
           f"ratio {robust[1]:.3f}")
+    return keep, frac_h, robust
+
+
+@pytest.mark.finse
+def test_monte_carlo_finse_gaussian_core(finse_monte_carlo):
+    """The Gaussian core of the Monte Carlo (1.4826 MAD) is predicted to ~10-15 %."""
+    keep, _, robust = finse_monte_carlo
     assert keep.sum() >= 20
-    # the Gaussian core of the Monte Carlo is predicted to ~10-15 %
     assert 0.75 < robust[1] < 1.25
-    # ... but not its standard deviation: on the rough 4 m DSM at grazing rays the hit
-    # jumps between microrelief facets and the spread is heavy-tailed. This pins the
-    # limitation the README states (the linear σ is too small there; --method sampled
-    # is the remedy, test_monte_carlo_finse_sampled); if it fails, update the README.
-    assert frac_h < 0.5
+
+
+@pytest.mark.finse
+@pytest.mark.xfail(strict=True, reason="known limitation (README, Not supported yet): on "
+                   "the rough 4 m DSM at grazing rays the hit jumps between microrelief "
+                   "facets, the spread is heavy-tailed and the linear sigma_h is too small "
+                   "(--method sampled is the remedy, test_monte_carlo_finse_sampled)")
+def test_monte_carlo_finse_linear_sigma(finse_monte_carlo):
+    """The goal the synthetic scene meets (test above: 90 % within 15 %), on Finse."""
+    _, frac_h, _ = finse_monte_carlo
+    assert frac_h >= 0.9
 
 
 @pytest.mark.finse
@@ -448,5 +462,5 @@ def test_error_map_linear_ok_and_auto_synthetic():
     se = auto.samples[auto.band_names.index("sigma_h_se")]
     assert np.all(se[one] == 0)
     zero = seen & (okb == 0) & np.isfinite(auto.samples[i])
-    if zero.any():
-        assert np.all(se[zero] > 0)
+    assert zero.any()  # the hills' cliff and ridge give some pixels where linear fails
+    assert np.all(se[zero] > 0)

@@ -183,38 +183,12 @@ def test_qgis_y_round_trip(tmp_path):
     assert read_vectors(tmp_path / "q.geojson", qgis_y=True).geometry[0].y == 20.0
 
 
-def fit_finse_camera():
-    import csv
-
-    from scipy.optimize import least_squares
-
-    from glmono.camera import Camera
-
-    with open(FINSE / "GCPs_pointagev4.csv") as fh:
-        rows = list(csv.DictReader(fh))
-    xyz = np.array([[float(r["x_world"]), float(r["y_world"]), float(r["z_world"])]
-                    for r in rows])
-    uv = np.array([[float(r["x_img"]), float(r["y_img"])] for r in rows])
-
-    def make(p):
-        return Camera(image_size=(1920, 1080), position=p[:3], pan=p[3], tilt=p[4],
-                      roll=p[5], f=p[6], k1=p[7], k2=p[8], crs="EPSG:32632")
-
-    p0 = np.array([419169.2, 6718421.3, 1213.5, 62.0, -7.0, 0.0, 1430.0, -0.2, 0.0])
-    fit = least_squares(lambda p: (make(p).project(xyz) - uv).ravel(), p0,
-                        x_scale=[1, 1, 1, 1, 1, 1, 10, 0.01, 0.01])
-    cam = make(fit.x)
-    return cam, float(np.sqrt(np.mean(fit.fun ** 2)))
-
-
 @pytest.mark.finse
-def test_finse_polygon_and_line_to_geopackage(tmp_path):
-    if not (FINSE / "time_lapse_finse_DSM_midfilled.tif").exists():
-        pytest.skip(f"Finse data not found in {FINSE}")
+def test_finse_polygon_and_line_to_geopackage(tmp_path, finse_camera):
     from glmono.terrain import camera_view_bounds, load_dem
 
-    cam, rmse = fit_finse_camera()
-    assert cam.is_one_to_one() and rmse < 10.0
+    cam = finse_camera
+    assert cam.is_one_to_one()
     import rasterio
 
     path = FINSE / "time_lapse_finse_DSM_midfilled.tif"

@@ -54,6 +54,26 @@ def get_context():
     return ctx
 
 
+def release_framebuffer(fbo) -> None:
+    """Release a framebuffer after binding the context's default one (0) in its place.
+
+    moderngl restores "the bound framebuffer" whenever it makes a new one; a released
+    framebuffer left bound would then be rebound by its deleted name, which is
+    GL_INVALID_OPERATION (a GL error every later pass would carry)."""
+    ctx = fbo.ctx
+    rest = getattr(ctx, "_glmono_rest_fbo", None)
+    if rest is None:
+        rest = ctx.detect_framebuffer(0)
+        ctx._glmono_rest_fbo = rest
+    rest.use()
+    fbo.release()
+
+
+def current_context():
+    """This thread's shared context if get_context has made one, else None."""
+    return getattr(_local, "context", None)
+
+
 def contexts_made() -> int:
     """How many contexts get_context has made in this process (any thread)."""
     return _made

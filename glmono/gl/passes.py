@@ -26,7 +26,7 @@ import numpy as np
 
 from ..camera import Camera
 from ..terrain import Terrain
-from .context import GLResources, get_context
+from .context import GLResources, get_context, release_framebuffer
 from .programs import build_compute, build_program
 
 #: largest render target side we use (GL_MAX_TEXTURE_SIZE of llvmpipe and most GPUs)
@@ -318,7 +318,7 @@ class ViewPass(GLResources):
             scene.draw_mesh(vao)
             ctx.disable(ctx.DEPTH_TEST)
         finally:
-            fbo.release()
+            release_framebuffer(fbo)
 
     def lookup(self, camera: Camera, out: np.ndarray, progress=None,
                tile: int = LUT_TILE) -> None:

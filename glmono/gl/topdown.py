@@ -22,7 +22,7 @@ from ..frustum import view_blocks
 from ..grids import OutputGrid
 from ..tessellate import tessellate
 from ..visibility import VISIBILITY
-from .context import GLResources
+from .context import GLResources, release_framebuffer
 from .passes import (
     MAX_TILE,
     VIEW_MARGIN,
@@ -212,7 +212,7 @@ class DepthView(GLResources):
                     vao.release()
                     vbo.release()
         finally:
-            fbo.release()
+            release_framebuffer(fbo)
         return tris, n
 
     def texture_rect(self, k: int) -> tuple[int, int, int, int]:
@@ -486,7 +486,8 @@ class TopDownPass(GLResources):
     def _release_targets(self) -> None:
         if self._window_targets is not None:
             _, targets, fbo = self._window_targets
-            for obj in [fbo] + targets:
+            release_framebuffer(fbo)
+            for obj in targets:
                 obj.release()
             self._window_targets = None
 
