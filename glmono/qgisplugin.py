@@ -107,8 +107,8 @@ def install(profile: str | os.PathLike | None = None, enable: bool = True,
     else:
         profile_dir = Path(profile)
         if not profile_dir.is_dir():
-            raise InputError(f"{profile_dir}: --profile: no such folder (give a QGIS "
-                             "profile folder, e.g. .../QGIS3/profiles/default)")
+            raise InputError(f"{profile_dir}: no such folder (give a QGIS profile folder, "
+                             "e.g. .../QGIS3/profiles/default)", input="profile")
     plugins = profile_dir / "python" / "plugins"
     plugins.mkdir(parents=True, exist_ok=True)
     dest = plugins / PLUGIN_NAME

@@ -26,7 +26,7 @@ FLAGS = {
     "clearance": "--clearance", "dem_nodata": "--dem-nodata",
     "fov": "{message} (--fov MIN MAX, --gcps)", "position_sigma": "--position-sigma",
     "gcps": "{message} (--gcps, --mask)", "position": "{message} (--position X Y [Z])",
-    "position_crs": "--position-crs",
+    "position_crs": "--position-crs", "profile": "--profile",
     "overwrite": "{message} (--overwrite replaces it)",
     "initial": "{message} (--position, --pan, --tilt, --roll, --f or --init)",
     "image_size": "{message} (--photo or --image-size W H)",
