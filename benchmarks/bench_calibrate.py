@@ -155,18 +155,25 @@ def main(argv=None):
         err_cv = np.inf if pos is None else np.linalg.norm(pos - cam.center)
         rows.append((err_g / dist, check, err_cv / dist, t1 - t0, t2 - t1, err_g, err_cv,
                      err_g / position_bound(cam, gcps)))
-    a = np.array(rows)
-    wide = np.array(kinds) == "wide"
+    if rows:
+        report(np.array(rows), np.array(kinds) == "wide", args.seed, cv2.__version__)
+    if args.finse:
+        finse(args.finse_step)
+
+
+def report(a, wide, seed, cv_version) -> None:
+    """Print the synthetic study's lines (rows of main's table, wide-angle mask)."""
     success = (a[:, 0] < 0.01) & (a[:, 1] < 2.0)
     finite = np.isfinite(a[:, 5]) & np.isfinite(a[:, 6])
     print(f"machine: {platform.machine()} {platform.processor() or ''} "
           f"{os.cpu_count()} cores, Python {platform.python_version()}, "
-          f"numpy {np.__version__}, OpenCV {cv2.__version__}")
+          f"numpy {np.__version__}, OpenCV {cv_version}")
     print(f"scenes: {len(a)} ({int((~wide).sum())} terrain views, {int(wide.sum())} "
-          f"wide-angle; seed {args.seed})")
+          f"wide-angle; seed {seed})")
+    parts = [f"{label} {100 * success[m].mean():.1f} %"
+             for label, m in (("terrain views", ~wide), ("wide-angle", wide)) if m.any()]
     print(f"glmono success rate (pos err < 1 % of range, check RMSE < 2 px): "
-          f"{100 * success.mean():.1f} % (terrain views {100 * success[~wide].mean():.1f} %"
-          + (f", wide-angle {100 * success[wide].mean():.1f} %)" if wide.any() else ")"))
+          f"{100 * success.mean():.1f} % ({', '.join(parts)})")
     if wide.any():
         chk = a[wide, 1]
         print(f"wide-angle check points near the corners: RMS over the frames "
@@ -183,8 +190,6 @@ def main(argv=None):
     print(f"median time per scene: glmono {1e3 * np.median(a[:, 3]):.1f} ms (full model, "
           f"automatic start), OpenCV {1e3 * np.median(a[:, 4]):.2f} ms (pose only), "
           f"ratio {np.median(a[:, 3]) / np.median(a[:, 4]):.0f}x")
-    if args.finse:
-        finse(args.finse_step)
 
 
 if __name__ == "__main__":

@@ -731,7 +731,10 @@ class _Ground:
         w = self._window
         if w is None or max(abs(x - w[1]), abs(y - w[2])) > w[3]:
             grid = t.window_at(x, y, GROUND_WINDOW_CELLS)
-            reach = (GROUND_WINDOW_CELLS - 4) * max(grid.dx, grid.dy) if grid else 0.0
+            # reused while the camera stays this far from where it was read (an empty
+            # window too: no data there)
+            reach = (GROUND_WINDOW_CELLS - 4) * (max(grid.dx, grid.dy) if grid else
+                                                 max(t.cell_size))
             self._window = w = (grid, x, y, reach)
         return w[0]
 
@@ -739,6 +742,8 @@ class _Ground:
         """The surface height (m) at C's (x, y); NaN off the DEM."""
         x, y = float(C[0]), float(C[1])
         grid = self._grid(x, y)
+        if grid is None and self._window is not None:  # a DEM with no data there
+            return math.nan
         src = grid if grid is not None else self.terrain
         return float(np.asarray(src.height_at(np.array([x]), np.array([y])), float)[0])
 

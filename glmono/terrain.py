@@ -886,6 +886,13 @@ class DemSampler:
         return out
 
 
+    @property
+    def cell_size(self) -> tuple[float, float]:
+        """(dx, dy) of the DEM's cells, metres."""
+        if self._whole is not None:
+            return (self._whole.dx, self._whole.dy)
+        return self._cell
+
     def window_at(self, x: float, y: float, cells: int) -> Terrain | None:
         """The DEM around (x, y), ``cells`` cells each way (the whole DEM when it was
         loaded whole); None when no cell there holds data."""

@@ -317,3 +317,31 @@ def test_check_points_and_corners_outside_the_gcps_hull_are_warned_about():
     np.testing.assert_allclose(np.sort(hull, axis=0), np.sort(uv[ref.vertices], axis=0))
     np.testing.assert_array_equal(inside_hull(gcp_hull(uv[:30]), uv[30:]),
                                   [False, False, True])
+
+
+@pytest.mark.finse
+@pytest.mark.slow
+def test_finse_leave_one_out_with_the_dsm_beats_a_plain_scipy_fit(finse_gcps):
+    """With the DSM and the defaults: leave-one-out no worse than a plain scipy pinhole +
+    k1, k2 fit (principal point at the centre, tests/peer_calibration.py) on the same 42
+    folds; and the whole pipeline, started from nothing, returns a camera on every 7th
+    fold (benchmarks/bench_calibrate.py --finse runs them all)."""
+    import peer_calibration
+
+    from glmono.terrain import DemSampler
+
+    dem = DemSampler(FINSE / "time_lapse_finse_DSM_midfilled.tif", dem_crs="EPSG:32632")
+    res = calibrate(finse_gcps, (1920, 1080), terrain=dem, crs="EPSG:32632")
+    used = finse_gcps.subset(finse_gcps.use)
+    start = (*MEASURED, 62.0, -7.0, 0.0, 1484.0)  # camera_pos, WebCamInfo.txt
+    peer = peer_calibration.leave_one_out(used.uv, used.xyz, (1920, 1080), start)
+    peer_rms = float(np.sqrt(np.mean(np.sum(peer ** 2, axis=1))))
+    assert 4.2 < peer_rms < 4.4  # the plain fit's own figure (4.28 px)
+    assert res.loo_rmse_px <= peer_rms
+    np.testing.assert_allclose(res.loo_rmse_px, np.sqrt(np.nanmean(
+        np.sum(res.loo_residuals_px ** 2, axis=1))), rtol=1e-12)
+    for i in np.nonzero(finse_gcps.use)[0][::7]:
+        use = finse_gcps.use.copy()
+        use[i] = False
+        fold = calibrate(finse_gcps.with_use(use), (1920, 1080), terrain=dem, loo=False)
+        assert np.linalg.norm(fold.camera.center - MEASURED) < 6.0

@@ -207,6 +207,11 @@ def test_calibrate_writes_camera_and_residuals(calibrated):
     assert cal["rmse_px"] < 1.5 and cal["check_rmse_px"] < 2.5
     assert len(cal["gcps"]) == 30 and sum(g["check"] for g in cal["gcps"]) == 5
     assert all(g["residual_px"] is not None for g in cal["gcps"])
+    # leave-one-out: the headline figure and each fitted GCP's own
+    assert cal["loo_rmse_px"] >= cal["rmse_px"]
+    loo = [g["loo_px"] for g in cal["gcps"] if g["used"]]
+    assert all(v is not None for v in loo)
+    assert np.sqrt(np.mean(np.square(loo))) == pytest.approx(cal["loo_rmse_px"])
     from glmono.camera import Camera
 
     cam = Camera.load(folder / "camera.json")
