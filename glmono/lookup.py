@@ -87,19 +87,14 @@ def compute_lut(camera: Camera, terrain: Terrain, progress=None, scene=None,
     scene : an existing :class:`glmono.gl.passes.Scene` of this terrain (reused).
     tile : photo tile side of the view pass (passes.LUT_TILE when None).
     """
-    from .gl.passes import LUT_TILE, Scene, ViewPass
+    from .gl.passes import LUT_TILE, ViewPass, scene_for
 
     W, H = camera.image_size
     out = np.empty((H, W, 4), dtype=np.float64)
-    own = scene is None
-    scene = scene or Scene.create(terrain, origin=camera.center)
-    try:
+    with scene_for(terrain, camera.center, scene) as scene:
         clearance = scene.clearance(camera)
         with ViewPass(scene) as vp:
             vp.lookup(camera, out, progress=progress, tile=tile or LUT_TILE)
-    finally:
-        if own:
-            scene.release()
     if not camera.is_one_to_one():
         log.warning("the camera's distortion folds inside the frame: pixels past the fold "
                     "have no ray and are NaN")
@@ -125,16 +120,11 @@ def iter_lut(camera: Camera, terrain: Terrain, tile: int | None = None, progress
              scene=None):
     """The LUT of :func:`compute_lut` block by block (bounded memory): yields (u0, v0,
     block), block (h, w, 4) float64 x, y, z, depth of pixels (u0.., v0..)."""
-    from .gl.passes import LUT_TILE, Scene, ViewPass
+    from .gl.passes import LUT_TILE, ViewPass, scene_for
 
-    own = scene is None
-    scene = scene or Scene.create(terrain, origin=camera.center)
-    try:
+    with scene_for(terrain, camera.center, scene) as scene:
         with ViewPass(scene) as vp:
             yield from vp.lookup_blocks(camera, tile or LUT_TILE, progress=progress)
-    finally:
-        if own:
-            scene.release()
 
 
 def write_lut_blocks(camera: Camera, terrain: Terrain, path, overwrite: bool = True,
@@ -182,16 +172,11 @@ def pixel_to_world(camera: Camera, terrain: Terrain, uv, scene=None) -> np.ndarr
     pixel). Returns (n, 4) float64: x, y, z (TRUE height), depth (z_cam, m); NaN rows where
     the ray sees no terrain or the position lies outside the frame.
     """
-    from .gl.passes import Scene, ViewPass
+    from .gl.passes import ViewPass, scene_for
 
-    own = scene is None
-    scene = scene or Scene.create(terrain, origin=camera.center)
-    try:
+    with scene_for(terrain, camera.center, scene) as scene:
         with ViewPass(scene) as vp:
             return vp.lookup_points(camera, np.asarray(uv, dtype=float))
-    finally:
-        if own:
-            scene.release()
 
 
 def visible_pixels(camera: Camera, lut: Lut, xyz, *, cell_size: float | None = None):

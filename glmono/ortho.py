@@ -149,19 +149,20 @@ def _ortho_tiles(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGri
     """
     import contextlib
 
-    from .gl.passes import Scene
+    from .gl.passes import scene_for
     from .gl.topdown import DepthView, TopDownPass, photo_tile_layout
 
     check_photo_size(photo, camera.image_size)
     n = photo.color_bands
     dtype = photo.dtype
     windows = ortho_windows(grid, tile_size)
-    own = Scene.create(terrain, origin=camera.center) if scene is None else None
     layout = photo_tile_layout(*camera.image_size, photo_tile)
-    own_depth = DepthView(own or scene, camera, layout) if depth is None else None
-    with own or contextlib.nullcontext(), own_depth or contextlib.nullcontext(), \
-            TopDownPass(own or scene, camera, depth or own_depth, photo, resampling,
-                        max_distance, quality=quality) as td:
+    with contextlib.ExitStack() as stack:
+        scene = stack.enter_context(scene_for(terrain, camera.center, scene))
+        if depth is None:
+            depth = stack.enter_context(DepthView(scene, camera, layout))
+        td = stack.enter_context(TopDownPass(scene, camera, depth, photo, resampling,
+                                             max_distance, quality=quality))
         direct = td.band_dtype == dtype  # bands read back in the photo's own type
         for window in windows:
             c0, r0, w, h = window
@@ -229,12 +230,11 @@ def _scene_and_depth(stack, photo: Photo, camera: Camera, terrain: Terrain, scen
     of the camera with the photo tile layout, for the default extent and the rendering;
     what is made here is released by ``stack`` (a contextlib.ExitStack). The photo's
     size is checked first (before the depth map is computed)."""
-    from .gl.passes import Scene
+    from .gl.passes import scene_for
     from .gl.topdown import DepthView, photo_tile_layout
 
     check_photo_size(photo, camera.image_size)
-    if scene is None:
-        scene = stack.enter_context(Scene.create(terrain, origin=camera.center))
+    scene = stack.enter_context(scene_for(terrain, camera.center, scene))
     depth = stack.enter_context(DepthView(
         scene, camera, photo_tile_layout(*camera.image_size, photo_tile)))
     return scene, depth

@@ -84,14 +84,12 @@ def render_panorama(terrain: Terrain, position, curvature: bool = True,
                     refraction: float = DEFAULT_REFRACTION, scene=None,
                     progress=None) -> Panorama:
     """Render the skyline panorama of ``terrain`` from ``position`` (see the module)."""
-    from .gl.passes import Scene
+    from .gl.passes import scene_for
     from .lookup import compute_lut
 
     C = np.asarray(position, dtype=float)
-    own = scene is None
-    scene = scene or Scene.create(terrain, origin=C)
     azs, els, pts = [], [], []
-    try:
+    with scene_for(terrain, C, scene) as scene:
         for cam in view_cameras(C, curvature, refraction):
             lut = compute_lut(cam, terrain, scene=scene)
             hit = lut.hit
@@ -111,9 +109,6 @@ def render_panorama(terrain: Terrain, position, curvature: bool = True,
             pts.append(lut.xyz[top[sel], cols[sel]])
             if progress is not None:
                 progress(1)
-    finally:
-        if own:
-            scene.release()
     az = np.concatenate(azs) if azs else np.zeros(0)
     el = np.concatenate(els) if els else np.zeros(0)
     xyz = np.concatenate(pts) if pts else np.zeros((0, 3))

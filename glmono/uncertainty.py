@@ -672,16 +672,14 @@ def ground_sigma_exact(camera: Camera, terrain: Terrain, uv, covariance="camera"
     whose ``covariance`` is the chosen total (components stay linear), linear_ok (n,)
     bool, se_h (n,): the sampling standard error of σ_h, 0 where linear).
     """
-    from .gl.passes import Scene, ViewPass
+    from .gl.passes import ViewPass, scene_for
     from .gl.raycast import RayCaster
 
     if method not in ("linear", "sampled", "auto"):
         raise InputError(f"method must be linear, sampled or auto, got {method!r}")
     uv = np.asarray(uv, dtype=float).reshape(-1, 2)
     names, sig_t = _resolve_covariance(camera, covariance)
-    own = scene is None
-    scene = scene or Scene.create(terrain, origin=camera.center)
-    try:
+    with scene_for(terrain, camera.center, scene) as scene:
         with ViewPass(scene) as vp, RayCaster(scene) as caster:
             x0 = vp.lookup_points(camera, uv)[:, :3]
             g = propagate(camera, terrain, x0, (names, sig_t) if len(names) else None,
@@ -701,9 +699,6 @@ def ground_sigma_exact(camera: Camera, terrain: Terrain, uv, covariance="camera"
                 cov[todo] = cov_s
                 se[todo] = se_s
                 g = _replace_total(g, cov)
-    finally:
-        if own:
-            scene.release()
     return g, ok, se
 
 
@@ -935,7 +930,7 @@ def error_map(camera: Camera, terrain: Terrain, *, pixel_sigma: float = 1.0,
     """
     if method not in ("linear", "sampled", "auto"):
         raise InputError(f"method must be linear, sampled or auto, got {method!r}")
-    from .gl.passes import Scene
+    from .gl.passes import scene_for
     from .gl.raycast import RayCaster
     from .lookup import compute_lut
 
@@ -956,9 +951,7 @@ def error_map(camera: Camera, terrain: Terrain, *, pixel_sigma: float = 1.0,
     band_names += (("linear_ok",) if check else ()) + (
         ("sigma_h_se",) if method != "linear" else ())
     small = sample_camera(camera, stride)
-    own = scene is None
-    scene = scene or Scene.create(terrain, origin=camera.center)
-    try:
+    with scene_for(terrain, camera.center, scene) as scene:
         lut = compute_lut(small, terrain, scene=scene)
         hit = lut.hit if stride == 1 else _full_hit(camera, terrain, scene, lut.hit, stride)
         nv, nu = lut.hit.shape
@@ -999,8 +992,5 @@ def error_map(camera: Camera, terrain: Terrain, *, pixel_sigma: float = 1.0,
                         flat[band_names.index(name), todo] = g.band(name)
                     flat[band_names.index("sigma_h_se"), todo] = se
         clearance = scene.clearance(camera)
-    finally:
-        if own:
-            scene.release()
     return ErrorMap(samples, band_names, hit, stride, camera.image_size, terrain.crs_wkt(),
                     tuple(names), float(pixel_sigma), float(dem_sigma), clearance)

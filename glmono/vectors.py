@@ -301,15 +301,11 @@ class MappedLayer:
     empty: list[int] = field(default_factory=list)
 
 
-def _lut_and_scene(camera, terrain, lut, scene):
-    from .gl.passes import Scene
+def _lut_of(camera, terrain, lut, scene):
+    """``lut``, or the camera's LUT computed on ``scene`` (a Scene of the terrain)."""
     from .lookup import compute_lut
 
-    own = scene is None
-    scene = scene or Scene.create(terrain, origin=camera.center)
-    if lut is None:
-        lut = compute_lut(camera, terrain, scene=scene)
-    return lut, scene, own
+    return lut if lut is not None else compute_lut(camera, terrain, scene=scene)
 
 
 def monoplot(camera: Camera, terrain: Terrain, geometries, lut=None, scene=None,
@@ -344,8 +340,10 @@ def monoplot(camera: Camera, terrain: Terrain, geometries, lut=None, scene=None,
     parts, owner, kinds = _parts(geoms)
     if not len(parts):
         return MappedLayer(np.full(n, None, dtype=object), empty=list(range(n)))
-    lut, scene, own = _lut_and_scene(camera, terrain, lut, scene)
-    try:
+    from .gl.passes import scene_for
+
+    with scene_for(terrain, camera.center, scene) as scene:
+        lut = _lut_of(camera, terrain, lut, scene)
         pieces: list[tuple[int, object, str]] = []
         split = 0
         npieces = 0
@@ -375,9 +373,6 @@ def monoplot(camera: Camera, terrain: Terrain, geometries, lut=None, scene=None,
             for j, g in _monoplot_polygons(camera, terrain, parts[sel], lut, scene,
                                            depth_jump):
                 pieces.append((int(owner[sel[j]]), g, "polygon"))
-    finally:
-        if own:
-            scene.release()
     out = np.full(n, None, dtype=object)
     by_feature: dict[int, list] = {}
     for i, g, k in pieces:
@@ -595,9 +590,11 @@ def project(camera: Camera, terrain: Terrain, geometries, lut=None, scene=None
     parts, owner, kinds = _parts(geoms)
     if not len(parts):
         return MappedLayer(np.full(n, None, dtype=object), empty=list(range(n)))
-    lut, scene, own = _lut_and_scene(camera, terrain, lut, scene)
-    if own:
-        scene.release()
+    if lut is None:
+        from .gl.passes import scene_for
+
+        with scene_for(terrain, camera.center, scene) as scene:
+            lut = _lut_of(camera, terrain, lut, scene)
     pieces = []
     split = npieces = 0
     sel = kinds == "point"

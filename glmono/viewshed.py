@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import os
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -29,15 +30,13 @@ def visible_cells(camera: Camera, terrain: Terrain, max_distance: float | None =
     scene, depth : an existing passes.Scene of ``terrain`` and topdown.DepthView of the
     camera (reused when given).
     """
-    from .gl.passes import MAX_TILE, Scene
+    from .gl.passes import MAX_TILE, scene_for
     from .gl.topdown import DepthView, TopDownPass
 
     rows, cols = terrain.shape
     grid = OutputGrid(terrain.x0, terrain.y0, terrain.dx, terrain.dy, cols, rows)
-    own_scene = scene is None
-    scene = scene or Scene.create(terrain, origin=camera.center)
     own_depth = depth is None
-    try:
+    with scene_for(terrain, camera.center, scene) as scene:
         depth = depth or DepthView(scene, camera)
         out = np.zeros((rows, cols), bool)
         try:
@@ -47,9 +46,6 @@ def visible_cells(camera: Camera, terrain: Terrain, max_distance: float | None =
         finally:
             if own_depth:
                 depth.release()
-    finally:
-        if own_scene:
-            scene.release()
     return out
 
 
@@ -60,29 +56,49 @@ def viewshed(camera: Camera, terrain: Terrain, max_distance: float | None = None
     return out
 
 
-def write_viewshed(path, cameras: list[Camera], dem_path, dem_crs=None,
-                   max_distance: float | None = None, overwrite: bool = False,
-                   progress=None, terrains=None, scenes=None,
-                   dem_nodata: float | None = None) -> np.ndarray:
-    """Write the (shared) viewshed of ``cameras`` on the DEM's grid; returns it.
+@dataclass(frozen=True)
+class Viewshed:
+    """A (shared) viewshed on a DEM grid.
 
-    With several cameras a cell is 1 when every camera sees it. The output covers the
+    data : uint8 (rows, cols), 1 = seen (by every camera), 0 = not, 255 = no DEM;
+    grid : the OutputGrid (the DEM's cells); crs : pyproj CRS; clearances : each
+    camera's clearance (metres) the products used.
+    """
+
+    data: np.ndarray
+    grid: OutputGrid
+    crs: object
+    clearances: tuple[float, ...]
+
+    @property
+    def seen(self) -> np.ndarray:
+        """(rows, cols) bool: seen."""
+        return self.data == 1
+
+    @property
+    def cameras(self) -> int:
+        return len(self.clearances)
+
+
+def shared_viewshed(cameras: list[Camera], dem_path, *, dem_crs=None,
+                    max_distance: float | None = None, terrains=None, scenes=None,
+                    progress=None, dem_nodata: float | None = None) -> Viewshed:
+    """The (shared) viewshed of ``cameras`` on the DEM file's grid.
+
+    With several cameras a cell is 1 when every camera sees it. The result covers the
     whole DEM grid (each camera's DEM window is read around what it can see); cells
     outside every window are 0, DEM nodata is 255. A DEM in a geographic CRS is
-    reprojected (terrain.load_dem) and the output is on the reprojected grid.
+    reprojected (terrain.load_dem) and the result is on the reprojected grid.
     terrains : the cameras' DEM windows when already loaded (workflow.open_terrain).
     scenes : optional passes.Scene per camera (its terrain is that camera's DEM window,
     as load_dem_for_cameras reads it); reused instead of reading the DEM again.
-    dem_nodata : a value marking missing DEM cells besides the file's nodata (255 there).
-    The GLMONO_CLEARANCE tag lists each camera's clearance (metres, comma separated).
+    progress : callable(n) after each camera. dem_nodata : a value marking missing DEM
+    cells besides the file's nodata (255 there).
     """
     import rasterio
 
-    from .io import atomic_path, check_output
-    from .lookup import clearance_tag
     from .terrain import load_dem_for_cameras, resolve_clearance
 
-    check_output(path, overwrite)
     name = os.fspath(dem_path)
     if scenes is not None:
         terrains = [s.terrain for s in scenes]
@@ -128,20 +144,29 @@ def write_viewshed(path, cameras: list[Camera], dem_path, dem_crs=None,
     if not (out == 1).any():
         log.warning("%s: no DEM cell is seen by %s", name,
                     "the camera" if len(cameras) == 1 else "all the cameras")
+    return Viewshed(out, OutputGrid(x0, y0, dx, dy, cols, rows), terrains[0].crs,
+                    tuple(float(resolve_clearance(c, t))
+                          for c, t in zip(cameras, terrains, strict=True)))
+
+
+def write_viewshed(path, result: Viewshed, *, overwrite: bool = False) -> None:
+    """Write a :class:`Viewshed` as a uint8 GeoTIFF (nodata 255); the GLMONO_CLEARANCE
+    tag lists each camera's clearance (metres, comma separated)."""
+    import rasterio
     from rasterio.crs import CRS as RioCRS
-    from rasterio.transform import from_origin
 
-    from .io import GTIFF_OPTIONS
+    from .io import GTIFF_OPTIONS, atomic_path, check_output
+    from .lookup import clearance_tag
 
-    profile = dict(GTIFF_OPTIONS, width=cols, height=rows, count=1, dtype="uint8",
-                   nodata=NODATA, crs=RioCRS.from_wkt(terrains[0].crs.to_wkt()),
-                   transform=from_origin(x0, y0, dx, dy))
+    check_output(path, overwrite)
+    g = result.grid
+    profile = dict(GTIFF_OPTIONS, width=g.width, height=g.height, count=1, dtype="uint8",
+                   nodata=NODATA, crs=RioCRS.from_wkt(result.crs.to_wkt()),
+                   transform=g.transform)
     with atomic_path(path, overwrite=overwrite) as tmp, rasterio.open(tmp, "w", **profile) \
             as dst:
-        dst.write(out, 1)
+        dst.write(result.data, 1)
         dst.set_band_description(1, "seen (1), not seen (0), no DEM (255)")
-        dst.update_tags(GLMONO_PRODUCT="viewshed", GLMONO_CAMERAS=str(len(cameras)),
-                        GLMONO_CLEARANCE=",".join(
-                            clearance_tag(resolve_clearance(c, t))
-                            for c, t in zip(cameras, terrains, strict=True)))
-    return out
+        dst.update_tags(GLMONO_PRODUCT="viewshed", GLMONO_CAMERAS=str(result.cameras),
+                        GLMONO_CLEARANCE=",".join(clearance_tag(c)
+                                                  for c in result.clearances))

@@ -25,7 +25,6 @@ silently.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import logging
 import math
@@ -555,16 +554,20 @@ def make_viewshed(output, cameras, dem, *, dem_crs=None, max_distance=None,
                   overwrite: bool = False, terrains=None, scenes=None, progress=None,
                   dem_nodata: float | None = None):
     """The (shared) viewshed of ``cameras`` on the DEM's grid into ``output``; returns
-    the uint8 array (viewshed.write_viewshed). terrains / scenes : the cameras' DEM
-    windows (:func:`open_terrain`) or their GL scenes, when already made."""
-    from .viewshed import write_viewshed
+    the viewshed.Viewshed. terrains / scenes : the cameras' DEM windows
+    (:func:`open_terrain`) or their GL scenes, when already made."""
+    from .io import check_output
+    from .viewshed import shared_viewshed, write_viewshed
 
     cameras = _as_list(cameras)
+    check_output(output, overwrite)
     check_options(max_distance=max_distance)
     with _bar(progress, len(cameras), "viewshed", "camera") as bar:
-        return write_viewshed(output, cameras, dem, dem_crs, max_distance, overwrite,
-                              progress=bar.update, terrains=terrains, scenes=scenes,
-                              dem_nodata=dem_nodata)
+        result = shared_viewshed(cameras, dem, dem_crs=dem_crs, max_distance=max_distance,
+                                 terrains=terrains, scenes=scenes, progress=bar.update,
+                                 dem_nodata=dem_nodata)
+    write_viewshed(output, result, overwrite=overwrite)
+    return result
 
 
 def check_error_map_output(output, preview=None, *, overwrite: bool = False) -> None:
@@ -607,7 +610,9 @@ def make_error_map(output, camera: Camera, terrain, *, pixel_sigma: float = 1.0,
                               input="components")
         log.warning("no calibration covariance in the camera: its component of the "
                     "error is zero (calibrate it to get one)")
-    with _scene_of(terrain, camera, scene) as sc:
+    from .gl.passes import scene_for
+
+    with scene_for(terrain, camera.center, scene) as sc:
         with _bar(progress, None, "error", "px") as bar:
             emap = error_map(camera, terrain, pixel_sigma=pixel_sigma, dem_sigma=dem_sigma,
                              stride=stride, components=sources or False, scene=sc,
@@ -767,18 +772,6 @@ def clearance_metadata(cameras, terrain) -> dict:
 
 
 # ------------------------------------------------------------------------- helpers
-
-@contextlib.contextmanager
-def _scene_of(terrain, camera, scene=None):
-    """``scene`` when given, else a Scene of ``terrain`` around the camera, released."""
-    if scene is not None:
-        yield scene
-        return
-    from .gl.passes import Scene
-
-    with Scene.create(terrain, origin=camera.center) as made:
-        yield made
-
 
 def _as_list(x) -> list:
     return list(x) if isinstance(x, (list, tuple)) else [x]

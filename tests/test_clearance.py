@@ -112,7 +112,7 @@ def test_products_record_their_clearance(scene, tmp_path):
     from glmono.lookup import read_lut, write_lut
     from glmono.ortho import write_ortho
     from glmono.photo import Photo
-    from glmono.viewshed import write_viewshed
+    from glmono.viewshed import shared_viewshed, write_viewshed
 
     terrain, camera, ground = scene
     lut = compute_lut(camera, terrain)
@@ -130,7 +130,8 @@ def test_products_record_their_clearance(scene, tmp_path):
                        height=terrain.shape[0], count=1, dtype="float64",
                        crs=terrain.crs.to_wkt(), transform=terrain.transform) as dst:
         dst.write(terrain.heights, 1)
-    write_viewshed(tmp_path / "v.tif", [camera, camera.replace(clearance=0.0)], dem)
+    write_viewshed(tmp_path / "v.tif", shared_viewshed([camera, camera.replace(clearance=0.0)],
+                                                      dem))
     with rasterio.open(tmp_path / "v.tif") as src:
         assert src.tags()["GLMONO_CLEARANCE"] == "12.500,0.000"
 

@@ -39,4 +39,4 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, dem_noda
     out = make_viewshed(output, cams, dem_path, dem_crs=dem_crs, max_distance=max_distance,
                         overwrite=overwrite, terrains=terrains,
                         progress=functools.partial(progress, quiet=quiet), dem_nodata=dem_nodata)
-    log.info("wrote %s: %d cells seen", output, int((out == 1).sum()))
+    log.info("wrote %s: %d cells seen", output, int(out.seen.sum()))

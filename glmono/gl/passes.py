@@ -19,12 +19,14 @@ memory needs: results do not depend on --memory-limit or any other tile size.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..camera import Camera
+from ..errors import InputError
 from ..terrain import Terrain
 from .context import GLResources, get_context, release_framebuffer
 from .programs import build_compute, build_program
@@ -219,6 +221,20 @@ class Scene(GLResources):
         _set(prog, "heights_inv_size", (1.0 / t.shape[1], 1.0 / t.shape[0]))
 
 
+@contextlib.contextmanager
+def scene_for(terrain: Terrain, origin, scene: Scene | None = None):
+    """Use ``scene`` (a Scene of ``terrain``) when given, else make one around ``origin``
+    (world metres, usually the camera's centre) and release it on exit."""
+    if scene is not None:
+        yield scene
+        return
+    made = Scene.create(terrain, origin=origin)
+    try:
+        yield made
+    finally:
+        made.release()
+
+
 def row_indices(cols: int) -> np.ndarray:
     """Index buffer of one row of cells, shared by every row (view_ids.glsl).
 
@@ -331,7 +347,7 @@ class ViewPass(GLResources):
         """
         W, H = camera.image_size
         if out.shape != (H, W, 4) or out.dtype != np.float64:
-            raise ValueError("out must be (H, W, 4) float64")
+            raise InputError("out must be (H, W, 4) float64")
         for u0, v0, block in self.lookup_blocks(camera, tile, progress, out=out):
             if not np.shares_memory(block, out):
                 out[v0:v0 + block.shape[0], u0:u0 + block.shape[1]] = block

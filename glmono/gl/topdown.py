@@ -225,7 +225,7 @@ class DepthView(GLResources):
     def texture(self):
         """The depth texture of an untiled photo."""
         if len(self.textures) != 1:
-            raise ValueError("the depth map is tiled: use .textures")
+            raise InputError("the depth map is tiled: use .textures")
         return self.textures[0]
 
     def read(self) -> np.ndarray:
@@ -404,7 +404,7 @@ class TopDownPass(GLResources):
         """
         c0, r0, w, h = window
         if -(-w // PACK) > MAX_TILE or h > MAX_TILE:
-            raise ValueError("tile larger than the GL limit")
+            raise InputError("tile larger than the GL limit")
         ctx, scene, prog = self.ctx, self.scene, self.prog
         self._set_grid(grid)
         _set(prog, "tile_offset", (c0, r0))
@@ -448,7 +448,7 @@ class TopDownPass(GLResources):
             if out is None:
                 out = np.empty((h, w), dtype)
             if out.shape != (h, w) or out.dtype != dtype or not out.flags.c_contiguous:
-                raise ValueError("out arrays must be C-contiguous (h, w) of the band "
+                raise InputError("out arrays must be C-contiguous (h, w) of the band "
                                  "type (bool for seen)")
             _read_cells(tex, out)
             read.append(out)
