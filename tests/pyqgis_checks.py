@@ -128,6 +128,22 @@ def main(plugins, scene, out):
                              source=memory.providerType(),
                              command=[s for s in feedback.lines if s.startswith("COMMAND")])
 
+    # 3b. the glmono command set in Processing > Options > Providers > glmono is used
+    from processing.core.ProcessingConfig import ProcessingConfig
+
+    fake = os.path.join(out, "fake-glmono")
+    with open(fake, "w") as fh:
+        fh.write('#!/bin/sh\necho "Error: fake glmono ran $1" >&2\nexit 1\n')
+    os.chmod(fake, 0o755)
+    ProcessingConfig.setSettingValue("GLMONO_COMMAND", fake)
+    try:
+        processing.run("glmono:viewshed", {"CAMERA": camera, "DEM": dem,
+                                           "OUTPUT": os.path.join(out, "v2.tif")})
+        facts["setting"] = None
+    except QgsProcessingException as exc:
+        facts["setting"] = str(exc)
+    ProcessingConfig.setSettingValue("GLMONO_COMMAND", "")
+
     # 4. a bad input: the photo (no CRS, no georeferencing) as the DEM
     feedback = Log()
     photo = QgsRasterLayer(os.path.join(scene, "photo.jpg"), "photo")

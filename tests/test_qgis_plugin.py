@@ -573,6 +573,8 @@ def test_pyqgis_processing_run_with_layers(qgis_env, demo, tmp_path):
     assert mp["crs"] == "EPSG:32632" and mp["count"] == 3
     assert ".gpkg" in mp["command"][0] and "memory" not in mp["command"][0]
 
+    assert facts["setting"] == "glmono viewshed: fake glmono ran viewshed"
+
     bad = facts["bad"]
     cli_res = subprocess.run([GLMONO, "viewshed", str(scene.folder / "camera.json"),
                               "--dem", str(scene.photo), "-o", str(tmp_path / "x.tif")],
