@@ -101,11 +101,17 @@ def main():
     out = work / "out"
     out.mkdir()
 
+    cpu = {}
+
     def timed(job_id, product, camera=None):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         row = run_product(by_id[job_id], product, str(out), camera)
         assert row["status"] == "ok", row
+        cpu[job_id, product] = time.process_time() - c0
         return row, time.perf_counter() - t0
+
+    def cpu_of(prefix, products=("camera", "ortho")):
+        return sum(v for (j, p), v in cpu.items() if j.startswith(prefix) and p in products)
 
     t_re, t_re_ortho, errors, lookups = [], [], [], 0
     for i in range(args.frames):
@@ -122,16 +128,18 @@ def main():
     n = args.frames
     print(f"{n} Finse frames 1920x1080 ({n - n // 2} still, {n // 2} turned), ortho at "
           f"{args.res:g} m, bilinear; seconds summed over the frames:")
+    print("  (wall clock; CPU seconds of this process in brackets: the machine may be shared)")
     print(f"  re-orientation alone:          {sum(t_re):7.2f} s  {n / sum(t_re):6.2f} frames/s"
-          f"  (largest angle error {max(errors):.4f} deg)")
+          f"  [{cpu_of('re', ('camera',)):.2f} s]  (largest angle error {max(errors):.4f} deg)")
     print(f"  re-oriented time-lapse ortho:  {sum(t_re_ortho):7.2f} s  "
-          f"{n / sum(t_re_ortho):6.2f} frames/s  ({lookups} by the shared lookup)")
+          f"{n / sum(t_re_ortho):6.2f} frames/s  [{cpu_of('re'):.2f} s]  ({lookups} by the "
+          "shared lookup)")
     print(f"  render every frame:            {sum(t_own):7.2f} s  {n / sum(t_own):6.2f} "
-          f"frames/s")
+          f"frames/s  [{cpu_of('own'):.2f} s]")
     print(f"  fixed-camera lookup (today):   {sum(t_fixed):7.2f} s  {n / sum(t_fixed):6.2f} "
-          f"frames/s  (misaligned for turned frames)")
+          f"frames/s  [{cpu_of('fixed'):.2f} s]  (misaligned for turned frames)")
     print(f"  ratio re-oriented / render every frame: {sum(t_own) / sum(t_re_ortho):.2f}x "
-          "the frame rate")
+          f"the frame rate (CPU: {cpu_of('own') / cpu_of('re'):.2f}x)")
     print(f"load average {os.getloadavg()[0]:.1f} at the end; outputs in {work}")
 
 

@@ -14,7 +14,8 @@ Steps (:func:`reorient`):
 1. both photos to grey, stretched between their 0.5 and 99.5 percentiles and contrast-
    limited adaptive histogram equalised (CLAHE), so exposure, gamma and colour casts
    change little of what SIFT sees;
-2. SIFT features (OpenCV) outside the ``mask`` (0 = ignore: a timestamp overlay), matched
+2. SIFT features (OpenCV; photos over :data:`FEATURE_PIXELS` searched at a reduced
+   scale) outside the ``mask`` (0 = ignore: a timestamp overlay), matched
    by nearest neighbour with Lowe's ratio test;
 3. matched pixels -> undistorted bearings through the camera model (:class:`Camera`);
 4. RANSAC over rotations from 2 matches (Kabsch), inliers by the reprojection error in
@@ -31,7 +32,7 @@ The reference's features (and DEM weights) can be prepared once for many frames
 The frame is refused (:class:`~glmono.errors.CalibrationError`, one line) when it cannot
 be aligned: fewer than :data:`MIN_INLIERS` inliers, an inlier share below
 :data:`MIN_INLIER_SHARE`, inliers covering too little of the frame, or a rotation whose
-standard deviation from the fit exceeds :data:`MAX_SIGMA_PX` pixels at the frame's edge.
+standard deviation from the fit (times f) exceeds :data:`MAX_SIGMA_PX` pixels.
 
 Rotation reported two ways (both relative to the reference):
 
@@ -59,6 +60,9 @@ log = logging.getLogger("glmono")
 
 #: SIFT features kept per photo (the strongest)
 N_FEATURES = 8000
+#: photos larger than this many pixels are searched for features at a reduced scale
+#: (Finse's 1920 x 1080 at 0.54: 4x less work, the rotation still within 0.001°)
+FEATURE_PIXELS = 600_000
 #: Lowe's ratio test of the nearest-neighbour matches
 RATIO = 0.8
 #: RANSAC inlier threshold: reprojection error in pixels
@@ -73,7 +77,7 @@ MIN_INLIERS = 40
 MIN_INLIER_SHARE = 0.25
 #: refusal: the inliers' bounding box covers less than this share of the frame
 MIN_COVER = 0.05
-#: refusal: the fit's standard deviation of a pixel's shift at the frame's edge, pixels
+#: refusal: the fit's standard deviation (:func:`sigma_px`) above this many pixels
 MAX_SIGMA_PX = 0.25
 #: CLAHE settings (OpenCV): clip limit and tiles across the shorter side
 CLAHE_CLIP = 2.0
@@ -95,8 +99,9 @@ class ReorientResult:
     rmse_px : root mean square reprojection error of the inliers, pixels.
     inlier_share : inliers / ratio-tested matches.
     n_matches, n_inliers : counts.
-    sigma_px : standard deviation of the fitted shift at the frame's edge, pixels (from
-        the fit's covariance; a conditioning measure, not a guaranteed accuracy).
+    sigma_px : f times the standard deviation of the rotation along its least-determined
+        axis, pixels (:func:`sigma_px`, from the fit's covariance: the matches' noise
+        only; systematic errors such as parallax from a moved mast are not in it).
     warnings : human-readable warnings.
     """
 
@@ -217,12 +222,23 @@ def grey_for_features(array: np.ndarray, mask: np.ndarray | None = None) -> np.n
 
 
 def _features(grey: np.ndarray, mask: np.ndarray | None):
+    """SIFT keypoints (n, 2) in the photo's pixels and descriptors (n, 128); photos over
+    :data:`FEATURE_PIXELS` are searched at a reduced scale (keypoints mapped back)."""
     import cv2
 
-    sift = cv2.SIFT_create(nfeatures=N_FEATURES)
+    H, W = grey.shape
+    s = min(1.0, math.sqrt(FEATURE_PIXELS / (W * H)))
     m = None if mask is None else mask.astype(np.uint8) * 255
+    if s < 1.0:
+        size = (max(1, round(W * s)), max(1, round(H * s)))
+        grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
+        if m is not None:
+            m = cv2.resize(m, size, interpolation=cv2.INTER_NEAREST)
+    sift = cv2.SIFT_create(nfeatures=N_FEATURES)
     kps, desc = sift.detectAndCompute(grey, m)
     uv = np.array([k.pt for k in kps], dtype=float).reshape(-1, 2)
+    if s < 1.0:  # pixel centres: u = (u_small + 0.5) W / W_small - 0.5
+        uv = (uv + 0.5) * np.array([W / grey.shape[1], H / grey.shape[0]]) - 0.5
     return uv, desc
 
 
@@ -289,18 +305,26 @@ def _refine(camera, Q0, b_ref, uv, w, loss):
     return rotation_from_vector(sol.x) @ Q0, sol.jac
 
 
-def _sigma_edge_px(camera, Q, J, r_w, n_inl) -> float:
-    """Standard deviation (px) of the fitted shift at the frame's edge."""
-    dof = max(1, 2 * n_inl - 3)
+def rotation_covariance(J: np.ndarray, r_w: np.ndarray) -> np.ndarray:
+    """Covariance (3, 3) in rad² of the fitted rotation vector (the left perturbation of
+    :func:`_refine`): s² (JᵀJ)⁻¹, J (2n, 3) and r_w (2n,) the weighted residuals (px),
+    s² their sum of squares over 2n - 3; inf when singular."""
+    dof = max(1, len(r_w) - 3)
     s2 = float(r_w @ r_w) / dof
     try:
-        cov = s2 * np.linalg.inv(J.T @ J)
+        return s2 * np.linalg.inv(J.T @ J)
     except np.linalg.LinAlgError:
+        return np.full((3, 3), np.inf)
+
+
+def sigma_px(camera: Camera, cov: np.ndarray) -> float:
+    """f times the standard deviation of the rotation along its least-determined axis:
+    the pixel shift's standard deviation at the principal point for an axis in the image
+    plane (about f·dθ), and about the optical axis a bound over the frame when its
+    half-diagonal is under f."""
+    if not np.all(np.isfinite(cov)):
         return math.inf
-    # a small rotation dw (rad) moves edge pixels by about f * |dw x b|: bound by the
-    # largest eigenvalue times f (the edge's bearings are near unit length)
-    eig = float(np.max(np.linalg.eigvalsh(cov)))
-    return math.sqrt(max(eig, 0.0)) * camera.f if math.isfinite(eig) else math.inf
+    return math.sqrt(max(float(np.max(np.linalg.eigvalsh(cov))), 0.0)) * camera.f
 
 
 # ----------------------------------------------------------------------------- public
@@ -473,11 +497,10 @@ def reorient(photo, reference_photo, reference_camera=None, mask=None, terrain=N
                                f"only {100 * cover:.1f} % of the frame")
     r = (pixels(cam, b_r[inl] @ Q.T) - uv_f[inl])
     r_w = (r * np.sqrt(w[inl])[:, None]).ravel()
-    sigma_px = _sigma_edge_px(cam, Q, J, r_w, n_inl)
-    if not sigma_px <= MAX_SIGMA_PX:
+    sigma = sigma_px(cam, rotation_covariance(J, r_w))
+    if not sigma <= MAX_SIGMA_PX:
         raise CalibrationError(f"{name}: cannot align with the reference: the rotation is "
-                               f"ill-determined ({sigma_px:.2f} px standard deviation at the "
-                               f"frame's edge)")
+                               f"ill-determined (standard deviation {sigma:.2f} px)")
     rmse = float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
 
     R = Q @ cam.R
@@ -501,11 +524,11 @@ def reorient(photo, reference_photo, reference_camera=None, mask=None, terrain=N
                          "x (right), y (down), z (forward)",
         "angle_deg": float(np.linalg.norm(rvec)), "shift_px": shift, "rmse_px": rmse,
         "inlier_share": share, "n_matches": n_matches, "n_inliers": n_inl,
-        "sigma_edge_px": sigma_px,
+        "sigma_px": sigma,
         "warnings": warnings,
     }
     out = cam.replace(pan=pan, tilt=tilt, roll=roll, calibration=record)
     return ReorientResult(camera=out, rotation=Q, rotation_deg=delta, rotation_vector_deg=rvec,
                           angle_deg=float(np.linalg.norm(rvec)), shift_px=shift, rmse_px=rmse,
                           inlier_share=share, n_matches=n_matches, n_inliers=n_inl,
-                          sigma_px=sigma_px, warnings=warnings)
+                          sigma_px=sigma, warnings=warnings)

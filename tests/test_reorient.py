@@ -368,3 +368,39 @@ def test_manifest_reorient_groups(tmp_path):
     ]:
         with pytest.raises(ManifestError, match=message):
             read(*rows)
+
+
+def test_reported_sigma_matches_a_monte_carlo():
+    """sigma_px from the fit's covariance against the spread of the fitted rotation over
+    300 draws of matches with 0.3 px Gaussian noise (the fit reorient runs on its inliers)."""
+    from glmono.reorient import (
+        _refine,
+        bearings,
+        pixels,
+        rotation_covariance,
+        rotation_from_vector,
+        sigma_px,
+        vector_from_rotation,
+    )
+
+    cam = FINSE_CAMERA
+    rng = np.random.default_rng(8)
+    W, H = cam.image_size
+    uv_r = np.column_stack([rng.uniform(0, W - 1, 150), rng.uniform(H * 0.3, H - 1, 150)])
+    b_r = bearings(cam, uv_r)
+    b_r = b_r[np.all(np.isfinite(b_r), axis=1)]  # the corners past the lens's fold
+    Q = rotation_from_vector(np.radians([0.2, -0.5, 0.1]))
+    clean = pixels(cam, b_r @ Q.T)
+    w = np.ones(len(b_r))
+    errs, sigmas = [], []
+    for _ in range(300):
+        uv_f = clean + rng.normal(0.0, 0.3, clean.shape)
+        Qf, J = _refine(cam, Q, b_r, uv_f, w, "linear")
+        r = (pixels(cam, b_r @ Qf.T) - uv_f).ravel()
+        cov = rotation_covariance(J, r)
+        sigmas.append(sigma_px(cam, cov))
+        errs.append(vector_from_rotation(Qf @ Q.T))
+    axis = np.linalg.eigh(cov)[1][:, -1]  # the least-determined axis
+    empirical = float(np.std(np.asarray(errs) @ axis)) * cam.f
+    # 300 draws: the standard deviation itself is known to about 4 % (1 sigma)
+    assert np.median(sigmas) == pytest.approx(empirical, rel=0.15)
