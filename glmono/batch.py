@@ -754,7 +754,7 @@ def _group_grid(job: Job, no_curv: bool, budget):
     """A re-oriented time-lapse group's ortho grid: its reference camera's (the grid of
     the shared lookup), so that the orthos of frames rendered with their own camera
     stack on it too."""
-    cam = _camera(job.get("camera"), no_curv)
+    cam = _camera(job.get("camera"), no_curv, job.get("clearance"))
     terrain = _terrain(job, cam, budget)
     return _cached("grid", _timelapse_key(job, terrain),
                    lambda: _ortho_grid(job, cam, terrain, _scene(terrain, cam)))

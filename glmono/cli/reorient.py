@@ -23,8 +23,8 @@ from .options import dem_nodata_option, handle_errors, output_options, verbosity
 @output_options
 @verbosity
 @handle_errors
-def command(photo, reference, mask_path, dem_path, dem_crs, dem_nodata, output, overwrite, verbose,
-            quiet):
+def command(photo, reference, mask_path, dem_path, dem_crs, dem_nodata, output, overwrite,
+            verbose, quiet):
     """Find PHOTO's rotation against a calibrated reference frame; write its camera.
 
     The camera keeps the reference's position and lens (f, principal point, distortion)
