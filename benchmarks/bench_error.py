@@ -25,9 +25,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from scenes import hills, hills_camera  # noqa: E402
 
 from glmono.camera import PARAMETER_NAMES  # noqa: E402
+from glmono.errormap import error_map, sample_camera  # noqa: E402
 from glmono.gl.passes import Scene  # noqa: E402
 from glmono.lookup import pixel_to_world  # noqa: E402
-from glmono.uncertainty import error_map, sample_camera  # noqa: E402
 
 FREE = ("x", "y", "z", "pan", "tilt", "roll", "f", "k1", "k2")
 SIGMA = np.diag([0.5, 0.5, 0.3, 0.02, 0.02, 0.02, 12.0, 1e-3, 1e-3]) ** 2

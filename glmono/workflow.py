@@ -595,8 +595,8 @@ def make_error_map(output, camera: Camera, terrain, *, pixel_sigma: float = 1.0,
     of sigma_h. components : sources to add bands for (:func:`parse_components`).
     require_seen : InputError (nothing written) when no pixel sees the terrain, else a
     warning and an all-NaN map. Returns the ErrorMap."""
-    from .errormap import write_error_map, write_error_map_ortho, write_error_preview
-    from .uncertainty import covariance_from_camera, error_map
+    from .errormap import error_map, write_error_map, write_error_map_ortho, write_error_preview
+    from .uncertainty import covariance_from_camera
 
     check_error_map_output(output, preview, overwrite=overwrite)
     check_options(stride=stride, pixel_sigma=pixel_sigma, dem_sigma=dem_sigma,

@@ -11,8 +11,9 @@ from pyproj import CRS
 from rasterio.errors import NotGeoreferencedWarning
 from scenes import hills, hills_camera
 
+from glmono.errormap import error_map
 from glmono.lookup import compute_lut
-from glmono.uncertainty import BANDS, error_map
+from glmono.uncertainty import BANDS
 
 FREE = ("x", "y", "z", "pan", "tilt", "roll", "f", "k1", "k2")
 SIGMA = np.diag([0.5, 0.5, 0.3, 0.02, 0.02, 0.02, 1.0, 1e-3, 1e-3]) ** 2

@@ -29,12 +29,12 @@ from scenes import (
 )
 
 from glmono.camera import PARAMETER_NAMES, Camera
+from glmono.errormap import error_map
 from glmono.errors import CameraError
 from glmono.gl.passes import Scene
 from glmono.lookup import compute_lut, pixel_to_world
 from glmono.uncertainty import (
     covariance_from_camera,
-    error_map,
     ground_sigma_at,
     projection_jacobians,
     propagate,
@@ -410,7 +410,7 @@ def test_monte_carlo_finse_sampled():
     perturbations.)
     """
     from glmono.terrain import camera_view_bounds, load_dem
-    from glmono.uncertainty import ground_sigma_exact
+    from glmono.uncertainty_exact import ground_sigma_exact
 
     cam, sigma, s0 = finse_camera_with_covariance()
     dem = load_dem(FINSE / "time_lapse_finse_DSM_midfilled.tif", dem_crs="EPSG:32632")

@@ -51,11 +51,10 @@ def test_products_agree_on_what_is_seen(ridge_scene):
     the same cells seen. Measured: 0 of the 15,799 cells seen by any of them disagree
     (the four rules before glmono.visibility: 3,018 for the LUT look-up, 390 for
     project); allowed: 0.1 % of them."""
-    from glmono.errormap import ortho_values
+    from glmono.errormap import error_map, ortho_values
     from glmono.lookup import compute_lut, visible_pixels
     from glmono.ortho import orthorectify
     from glmono.photo import Photo
-    from glmono.uncertainty import error_map
     from glmono.vectors import project
     from glmono.viewshed import viewshed
 

@@ -711,7 +711,7 @@ class Project:
         return max(1, math.ceil(math.sqrt(W * H / WORK_PIXELS)))
 
     def work_camera(self):
-        from ..uncertainty import sample_camera
+        from ..errormap import sample_camera
 
         return sample_camera(self.require_camera(), self.stride)
 
