@@ -45,7 +45,8 @@ facet: the real spread is heavy-tailed and no tangent plane predicts it. Hence
 input's principal axes compared with the linear σ_h, 15 %) and the map band
 ``linear_ok`` (1 where it agrees), and ``method``: ``linear`` (default, fast),
 ``sampled`` (a Monte Carlo of the EXACT intersection at the stride samples, with its own
-standard error in ``sigma_h_se``) and ``auto`` (sampled where ``linear_ok`` is 0). The ±1σ check is necessary, not sufficient:
+standard error in ``sigma_h_se``) and ``auto`` (sampled where ``linear_ok`` is 0). The
+±1σ check is necessary, not sufficient:
 on the Finse DSM it passes on pixels whose linear σ is still about half the true one.
 The exact intersections of the check and of ``sampled`` are cast by
 :class:`glmono.gl.raycast.RayCaster` (every draw's rays in one batch, no render per
