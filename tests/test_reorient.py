@@ -15,6 +15,7 @@ import math
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from conftest import FINSE_PHOTO, assert_clean_failure, cli_ok, need_finse, run_cli, write_dem
 from PIL import Image, ImageDraw
 from pyproj import CRS
 from reorient_scenes import (
@@ -26,7 +27,7 @@ from reorient_scenes import (
     turned,
     warp_frame,
 )
-from scenes import FINSE, embree_mesh
+from scenes import embree_mesh
 
 from glmono.camera import Camera
 from glmono.cli.main import cli
@@ -168,14 +169,30 @@ def test_cli_with_timestamp_mask(synthetic, tmp_path):
                                 "camera": str(tmp_path / "ref.json")}
     assert 0.5 < rec["inlier_share"] <= 1.0 and rec["rmse_px"] < 1.0
     # an existing output needs --overwrite
-    again = CliRunner().invoke(cli, args)
-    assert again.exit_code == 1 and "--overwrite" in again.output
-    # a mask of another size: one line naming the mask
+    assert_clean_failure(run_cli(*args), None, "--overwrite")
+    # a mask of another size: one line naming the mask (and the flag)
     _save(tmp_path / "small.png", mask[:100, :100])
-    bad = CliRunner().invoke(cli, args[:-4] + ["--mask", str(tmp_path / "small.png"),
-                                               "-o", str(tmp_path / "x.json")])
-    assert bad.exit_code == 1 and "small.png" in bad.output and "100x100" in bad.output
-    assert not (tmp_path / "x.json").exists()
+    bad = run_cli(*args[:-4], "--mask", tmp_path / "small.png", "-o", tmp_path / "x.json")
+    assert_clean_failure(bad, tmp_path / "x.json", "--mask", "small.png", "100x100")
+
+
+def test_cli_with_dem(synthetic, tmp_path):
+    """--dem: the reference's features that see no terrain (the cloud) are dropped."""
+    ref = synthetic["ref"]
+    cam, img = synthetic["frames"][1]
+    ref.save(tmp_path / "ref.json")
+    _save(tmp_path / "ref.png", synthetic["ref_img"])
+    _save(tmp_path / "frame.png", img)
+    write_dem(tmp_path / "dem.tif", synthetic["terrain"])
+    outs = {}
+    for name, extra in (("plain", []), ("dem", ["--dem", tmp_path / "dem.tif"])):
+        out = tmp_path / f"{name}.json"
+        cli_ok("reorient", tmp_path / "frame.png", "--reference", tmp_path / "ref.png",
+               tmp_path / "ref.json", *extra, "-o", out)
+        outs[name] = Camera.load(out)
+        assert angle_between_deg(outs[name].R @ ref.R.T,
+                                 relative_rotation(ref, cam)) < WORST_TOL_DEG
+    assert outs["dem"].calibration["n_matches"] < outs["plain"].calibration["n_matches"]
 
 
 def test_refuses_fog_and_another_scene(synthetic, tmp_path):
@@ -184,13 +201,10 @@ def test_refuses_fog_and_another_scene(synthetic, tmp_path):
     ref.save(tmp_path / "ref.json")
     _save(tmp_path / "ref.png", synthetic["ref_img"])
     _save(tmp_path / "fog.png", fog(synthetic["frames"][0][1].astype(float), rng, 0.998))
-    res = CliRunner().invoke(cli, ["reorient", str(tmp_path / "fog.png"), "--reference",
-                                   str(tmp_path / "ref.png"), str(tmp_path / "ref.json"),
-                                   "-o", str(tmp_path / "fog.json")])
-    assert res.exit_code == 1
-    lines = res.output.strip().splitlines()
-    assert len(lines) == 1 and "fog.png: cannot align with the reference" in lines[0]
-    assert not (tmp_path / "fog.json").exists()
+    res = run_cli("reorient", tmp_path / "fog.png", "--reference", tmp_path / "ref.png",
+                  tmp_path / "ref.json", "-o", tmp_path / "fog.json")
+    assert_clean_failure(res, tmp_path / "fog.json",
+                         "fog.png: cannot align with the reference")
     # another scene: the same relief and texture seen looking the other way
     other = ray_cast_frame(ref.replace(pan=ref.pan + 150.0), synthetic["terrain"],
                            synthetic["texture"], mesh=synthetic["mesh"])
@@ -200,10 +214,8 @@ def test_refuses_fog_and_another_scene(synthetic, tmp_path):
 
 @pytest.fixture(scope="module")
 def finse_photo():
-    path = FINSE / "2019-05-24_12-00_ori.jpg"
-    if not path.exists():
-        pytest.skip(f"Finse data not found at {FINSE} (../shared/data/finse)")
-    return np.asarray(Image.open(path))
+    need_finse(FINSE_PHOTO)
+    return np.asarray(Image.open(FINSE_PHOTO))
 
 
 #: the Finse webcam as the data's README describes it (pinhole + strong barrel k1)
