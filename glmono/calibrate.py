@@ -424,7 +424,8 @@ def select_free(fitter: _Fitter, cam: Camera, use, fixed=()) -> tuple[Camera, li
                   f"change {score - z * se:+.3f} +- {se:.3f}, {'' if freed else 'not '}"
                   f"{need}")
         record.append({"group": label, "terms": list(terms), "freed": freed,
-                       "loo_before": before, "loo_after": after, "se": se,
+                       "loo_before": before, "loo_after": after,
+                       "se": se if math.isfinite(se) else None,
                        "reason": reason})
         if not freed:
             break
