@@ -274,7 +274,7 @@ def _ransac(camera, b_ref, b_frm, uv_frm, rng) -> np.ndarray:
     i = rng.integers(0, n, RANSAC_ITERATIONS)
     j = rng.integers(0, n, RANSAC_ITERATIONS)
     sep = np.linalg.norm(np.cross(b_ref[i], b_ref[j]), axis=1)
-    keep = sep > 0.5 / camera.f * 20  # at least ~20 px apart
+    keep = sep > 10.0 / camera.f  # the two bearings at least ~10 px apart
     i, j = i[keep], j[keep]
     if len(i) == 0:
         return np.zeros(n, bool)
@@ -506,8 +506,10 @@ def reorient(photo, reference_photo, reference_camera=None, mask=None, terrain=N
     R = Q @ cam.R
     pan, tilt, roll = angles_from_rotation(R)
     rvec = np.degrees(vector_from_rotation(Q))
-    dpan = (pan - cam.pan + 180.0) % 360.0 - 180.0
-    delta = (dpan, tilt - cam.tilt, roll - cam.roll)
+    def wrapped(a):  # degrees into [-180, 180)
+        return (a + 180.0) % 360.0 - 180.0
+
+    delta = (wrapped(pan - cam.pan), tilt - cam.tilt, wrapped(roll - cam.roll))
     shift = rotation_shift_px(cam, Q)
     warnings = []
     if shift > 0.1 * min(W, H):
