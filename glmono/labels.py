@@ -21,11 +21,13 @@ ground is hidden) with vertices on the grid's cell corners and true heights (Z f
 DEM's triangulated surface). Their resolution is the grid's cell size (--res, default
 the DEM's): a boundary lies within half a cell of where the camera model puts it.
 
-Why the map grid and not photo-pixel outlines mapped vertex by vertex (the pixel-level
-way through the LUT): far away one photo pixel covers many map cells and point sampling
-at cell centres is still exact there, whereas outlines mapped across depth edges give
-polygons of different classes that overlap or leave gaps where the silhouettes of the
-pieces are traced twice (measured in benchmarks/bench_labels.py, see the README).
+Why the map grid and not photo-pixel outlines mapped vertex by vertex through the LUT
+(the pixel-level way, glmono.vectors.monoplot of each region): at a silhouette the
+pixel-level outline follows the silhouette pixels' edges and loses up to one pixel's
+footprint of the seen ground, where the map grid tests every cell (measured against an
+independent ray caster in benchmarks/bench_labels.py and tests/test_labels.py, see the
+README); far away both are exact per sample; the map grid's cost does not grow with the
+number of regions, and its coverage is clean by construction.
 
 Map → photo (:func:`drape_labels`): each photo pixel takes the class of the map cell
 under its exact LUT point (nearest cell); pixels that see no ground or ground without a
@@ -420,8 +422,9 @@ OCCLUDER_MARGIN = 3.0
 def _hidden_labelled(camera, terrain, grid, codes, lut=None) -> np.ndarray:
     """(rows, cols) bool: labelled cells that the ortho's depth tolerance let through
     but that the exact surface hides (e.g. the back of a ridge just behind its crest,
-    seen at a grazing angle). Cells whose depth agrees with the LUT's at their nearest
-    pixel are seen; the others are tested on the CPU in float64: the triangulated
+    seen at a grazing angle). Cells whose depth lies within the LUT's depths at the 4
+    pixel centres around their projection (no depth edge among them) are seen; the
+    others are tested on the CPU in float64: the triangulated
     surface (true heights minus the camera's curvature drop) sampled along the segment
     from the camera to the cell's surface point must stay below it.
     lut : the camera's glmono.lookup.Lut over ``terrain`` (computed when None)."""
