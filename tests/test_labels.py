@@ -194,7 +194,7 @@ def test_every_cell_as_an_independent_ray_caster_classifies_it(ridge_scene):
     both = (got > 0) & (want > 0)
     np.testing.assert_array_equal(got[both], want[both])  # the class: exact
     # seen or not: the same for all but a few cells at the crest's silhouette, hidden or
-    # seen there by less than the checks resolve (measured: 50 of 41,187)
+    # seen there by less than the checks resolve (measured: 52 of 41,187)
     assert ((got > 0) != (want > 0)).sum() < 2e-3 * (want > 0).sum()
 
 

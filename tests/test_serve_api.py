@@ -761,6 +761,7 @@ def test_serve_has_dem_crs_option():
     assert res.exit_code == 0 and "--dem-crs" in res.output
 
 
+@pytest.mark.slow
 def test_import_label_image_maps_its_classes(calibrated_copy, tmp_path):
     """A label image on the photo (palette PNG) → one map feature per class, equal to what
     glmono monoplot makes of it (glmono.labels), its photo counterpart inside the frame."""
