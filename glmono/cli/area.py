@@ -36,9 +36,9 @@ def command(vectors, dem_path, dem_crs, dem_nodata, mask, by, output, overwrite,
     from ..io import atomic_path, check_output
     from ..labels import class_layer
     from ..terrain import load_dem
+    from ..vectorio import to_crs
     from ..vectors import read_vectors
     from ..workflow import class_area_table
-    from ._vecio import to_crs
 
     check_output(output, overwrite)
     raster = os.path.splitext(str(vectors))[1].lower() in (".tif", ".tiff")

@@ -32,9 +32,10 @@ def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, dem_
     from ..errors import InputError
     from ..io import check_output
     from ..overlay import draw_overlay
+    from ..vectorio import to_crs
     from ..vectors import project, read_vectors, write_vectors
     from ..workflow import clearance_metadata, load_camera, open_terrain
-    from ._vecio import check_output_path, report, to_crs
+    from ._vecio import check_output_path, report
 
     check_output_path(output, overwrite)
     if by is not None and photo is None:

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..vectorio import to_crs
 from .folder import GEOMETRY_TYPES, MAP_LAYER, PHOTO_LAYER, PHOTO_LAYER_MAP
 
 log = logging.getLogger("glmono")
@@ -237,7 +238,7 @@ class FeatureStore:
             if not layer.crs:
                 raise InputError(f"{label}: the layer has no CRS; save it with one (e.g. "
                                  "a .prj beside the shapefile) and import it again")
-            layer = _to_crs(layer, terrain.crs, label)
+            layer = to_crs(layer, terrain.crs, label)
             for i, g in enumerate(layer.geometry):
                 if g is None or shapely.is_empty(g):
                     skipped["no geometry"] += 1
@@ -331,32 +332,6 @@ class FeatureStore:
 
 
 MAX_IMPORT_FEATURES = 20_000
-
-
-def _to_crs(layer, crs, label):
-    """The layer's geometries transformed into ``crs`` (a pyproj CRS)."""
-    import shapely
-    from pyproj import CRS, Transformer
-    from pyproj.exceptions import CRSError
-
-    try:
-        a = CRS.from_user_input(layer.crs)
-    except CRSError:
-        raise InputError(f"{label}: the layer's CRS is not one pyproj knows") from None
-    if a == crs:
-        return layer
-    t = Transformer.from_crs(a, crs, always_xy=True)
-
-    def fn(c):
-        if c.shape[1] == 3:
-            return np.column_stack(t.transform(c[:, 0], c[:, 1], c[:, 2]))
-        return np.column_stack(t.transform(c[:, 0], c[:, 1]))
-
-    geoms = np.array([None if g is None else
-                      shapely.transform(g, fn, include_z=bool(shapely.has_z(g)))
-                      for g in layer.geometry], dtype=object)
-    log.info("%s: transformed from %s to %s", label, a.name, crs.name)
-    return layer.replace(geoms, crs=crs.to_wkt())
 
 
 def _json_value(v):
