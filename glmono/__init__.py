@@ -17,7 +17,8 @@ file) is :mod:`glmono.workflow`; ``glmono.open_terrain`` and ``glmono.calibrate_
 are its two entry points most scripts need.
 
 Names are imported on first use, so ``import glmono`` is quick; ``calibrate``,
-``reorient`` and ``viewshed`` share their names with their modules and are bound at import.
+``register``, ``reorient`` and ``viewshed`` share their names with their modules and are
+bound at import.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ _NAMES = {
     "transform_gcps": "gcps",
     "calibrate": "calibrate", "CalibrationResult": "calibrate",
     "reorient": "reorient", "ReorientResult": "reorient",
+    "register": "register", "register_photo": "register", "Registration": "register",
     "Lut": "lookup", "compute_lut": "lookup", "pixel_to_world": "lookup",
     "visible_pixels": "lookup", "read_lut": "lookup", "write_lut": "lookup",
     "read_photo": "photo", "orthorectify": "ortho", "write_ortho": "ortho",
@@ -46,15 +48,17 @@ _NAMES = {
     "read_label_image": "labels", "label_map": "labels", "label_polygons": "labels",
     "drape_labels": "labels", "LabelImage": "labels", "LabelMap": "labels",
     "open_terrain": "workflow", "calibrate_from_files": "workflow",
+    "register_from_files": "workflow",
     "GlmonoError": "errors", "CameraError": "errors", "DemError": "errors",
     "GcpError": "errors", "CalibrationError": "errors", "InputError": "errors",
-    "RenderError": "errors", "ManifestError": "errors",
+    "RenderError": "errors", "ManifestError": "errors", "RegistrationError": "errors",
 }
 
 __all__ = sorted(_NAMES)
 
 # the functions, not the submodules of the same name, are the package's attributes
 from .calibrate import calibrate  # noqa: E402, F401
+from .register import register  # noqa: E402, F401
 from .reorient import reorient  # noqa: E402, F401
 from .viewshed import viewshed  # noqa: E402, F401
 

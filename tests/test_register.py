@@ -105,9 +105,12 @@ def symmetric(tmp_path_factory):
 
 
 def test_refuses_two_equally_good_headings(symmetric):
+    import glmono
+
     sc = symmetric
-    with pytest.raises(RegistrationError, match="two headings"):
-        register_photo(_photo(sc.photo), sc.terrain, sc.truth.position, fov=(45, 75))
+    # through the public API (a photo path, like glmono.calibrate's callers use)
+    with pytest.raises(glmono.RegistrationError, match="two headings"):
+        glmono.register(sc.photo, sc.terrain, sc.truth.position, fov=(45, 75))
 
 
 def test_batch_registers_jobs_with_a_position(symmetric, tmp_path):
