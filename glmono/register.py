@@ -63,12 +63,6 @@ ROLL_GRID = np.arange(-6.0, 6.1, 3.0)
 COARSE_TOL = 0.012
 FINE_TOL_PX = 4.0
 FINE_TOL = 0.004
-#: largest truncation of the score that ranks the refined headings (fraction of the
-#: width): wide enough for a coarse DEM's skyline (a few pixels off all along); the
-#: ranking uses three times the best heading's median residual, at least the fine one
-RANK_TOL = 0.01
-#: bounds of k1 in the heading refinement
-K1_RANGE = (-0.45, 0.2)
 #: skyline points used by the search
 SEARCH_POINTS = 120
 #: refusals
@@ -76,6 +70,8 @@ MIN_COVERAGE = 0.3
 MIN_RELIEF_PX = 4.0
 AMBIGUITY_SEPARATION_DEG = 10.0
 AMBIGUITY_LIMIT = 0.75
+#: the stricter limit for a camera that no automatic GCPs confirm (skyline alone)
+AMBIGUITY_SKYLINE_ONLY = 0.6
 MIN_SKYLINE_SCORE = 0.75
 #: cells next to the camera that reach its height are left out (see clear_around)
 CLEAR_CELLS = 3
@@ -204,24 +200,24 @@ def _score(r: np.ndarray, tol_px: float) -> float:
 
 
 def _refine_angles(points, pano: Panorama, size, fov, pan, tilt, roll, f, tols, rank_tol):
-    """Least squares on (pan, tilt, roll, f, k1) of the photo-skyline-to-panorama
-    elevation residuals (px), robust (soft L1) at each tolerance of ``tols`` (px, coarse
-    to fine) in turn; returns the refined values and the score S at ``rank_tol`` (px)."""
+    """Least squares on (pan, tilt, roll, f) of the photo-skyline-to-panorama elevation
+    residuals (px), robust (soft L1) at each tolerance of ``tols`` (px, coarse to fine)
+    in turn, k1 held at 0 (freeing it here lets it trade with f); returns (pan, tilt,
+    roll, f, k1 = 0) and the score S at ``rank_tol`` (px)."""
     from scipy.optimize import least_squares
 
     f_lo, f_hi = _f_range(size, fov)
-    p = np.array([pan, tilt, roll, float(np.clip(f, f_lo, f_hi)), 0.0])
-    lo = np.array([pan - 5.0, tilt - 10.0, roll - 10.0, f_lo, K1_RANGE[0]])
-    hi = np.array([pan + 5.0, tilt + 10.0, roll + 10.0, f_hi, K1_RANGE[1]])
+    p = np.array([pan, tilt, roll, float(np.clip(f, f_lo, f_hi))])
+    lo = np.array([pan - 5.0, tilt - 10.0, roll - 10.0, f_lo])
+    hi = np.array([pan + 5.0, tilt + 10.0, roll + 10.0, f_hi])
     for tol in tols:
         def resid(q, tol=tol):
-            r = _angle_residuals(points, pano, size, q)
-            prior = q[4] / K1_PRIOR_SIGMA * tol / math.sqrt(len(points))
-            return np.append(np.where(np.isfinite(r), r, 2.0 * tol), prior)
+            r = _angle_residuals(points, pano, size, np.append(q, 0.0))
+            return np.where(np.isfinite(r), r, 2.0 * tol)
 
         p = least_squares(resid, p, loss="soft_l1", f_scale=tol, bounds=(lo, hi),
-                          x_scale=np.array([0.1, 0.1, 0.1, 0.01 * f, 0.01]),
-                          max_nfev=200).x
+                          x_scale=np.array([0.1, 0.1, 0.1, 0.01 * f]), max_nfev=200).x
+    p = np.append(p, 0.0)
     return p, _score(_angle_residuals(points, pano, size, p), rank_tol)
 
 
@@ -285,8 +281,9 @@ def _skyline_residuals(camera: Camera, xyz, sky: Skyline) -> np.ndarray:
 FIT_NAMES = ("pan", "tilt", "roll", "f", "k1")
 
 
-def _fit_skyline(camera: Camera, xyz, sky: Skyline, tol_px: float) -> Camera:
-    """Robust least squares of the DEM skyline points onto the photo's skyline."""
+def _fit_skyline(camera: Camera, xyz, sky: Skyline, tol_px: float, fov) -> Camera:
+    """Robust least squares of the DEM skyline points onto the photo's skyline (f held
+    inside the ``fov`` range)."""
     from scipy.optimize import least_squares
 
     from .camera import PARAMETER_NAMES
@@ -315,7 +312,13 @@ def _fit_skyline(camera: Camera, xyz, sky: Skyline, tol_px: float) -> Camera:
         r = np.where(np.isfinite(r), r, 8.0 * tol_px) * w
         return np.concatenate([r, [c.k1 / K1_PRIOR_SIGMA * SKYLINE_SIGMA_PX]])
 
-    sol = least_squares(resid, np.zeros(len(idx)), loss="soft_l1", f_scale=tol_px,
+    f_lo, f_hi = _f_range(camera.image_size, fov)
+    lo = np.full(len(idx), -np.inf)
+    hi = np.full(len(idx), np.inf)
+    k = FIT_NAMES.index("f")
+    lo[k], hi[k] = (f_lo - camera.f) / scale[k], (f_hi - camera.f) / scale[k]
+    x0 = np.clip(np.zeros(len(idx)), lo + 1e-9, hi - 1e-9)
+    sol = least_squares(resid, x0, loss="soft_l1", f_scale=tol_px, bounds=(lo, hi),
                         max_nfev=300)
     return cam_of(sol.x)
 
@@ -488,23 +491,14 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
         for i in _candidates(pans, curve):
             tilt, roll, f = extra["params"][i]
             p, s = _refine_angles(search_pts, pano, size, fov, pans[i], tilt, roll, f,
-                                  (COARSE_TOL * W, fine_tol), RANK_TOL * W)
+                                  (COARSE_TOL * W, fine_tol), fine_tol)
             refined.append((s, p))
         tick("refine headings")
         if not refined:
             raise RegistrationError("no heading fits the photo's skyline to the DEM; check "
                                     "the position and the field of view range, or give "
                                     "GCPs", input="fov")
-        # rescore at a tolerance that follows how well the best candidate fits: three
-        # times its median residual, between the fine tolerance and RANK_TOL of the width
-        resid = [_angle_residuals(search_pts, pano, size, p) for _, p in refined]
-        best_med = min(float(np.nanmedian(np.abs(r))) if np.isfinite(r).any() else np.inf
-                       for r in resid)
-        rank_tol = float(np.clip(3.0 * best_med, fine_tol, RANK_TOL * W))
-        refined = [(_score(r, rank_tol), p) for r, (_, p) in zip(resid, refined,
-                                                                strict=True)]
         refined.sort(key=lambda t: -t[0])
-        log.debug("headings ranked at %.1f px", rank_tol)
         for s_, p_ in refined:
             log.debug("heading candidate: pan %.2f tilt %.2f roll %.2f f %.1f k1 %.3f: "
                       "score %.3f", *p_, s_)
@@ -529,7 +523,7 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                      refraction=refraction, crs=crs)
         for _ in range(2):
             _, xyz = dem_skyline(cam, terrain, scene=scene)
-            cam = _fit_skyline(cam, xyz, sky, fine_tol)
+            cam = _fit_skyline(cam, xyz, sky, fine_tol, fov)
         sky_rmse, sky_match, _ = skyline_agreement(cam, terrain, sky, scene=scene,
                                                    tol_px=fine_tol)
         tick("skyline fit")
@@ -556,6 +550,14 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                          rmse2, 100 * match2)
                 result = None
         if result is None:
+            # nothing in the photo's texture confirms the camera: the skyline alone must
+            # single out the heading clearly
+            if ambiguity > AMBIGUITY_SKYLINE_ONLY:
+                raise RegistrationError(
+                    f"no automatic GCPs confirm the camera found from the skyline, and "
+                    f"another heading (pan {runner_pan:.1f}°) fits the skyline nearly as "
+                    f"well (ambiguity {ambiguity:.2f}); give two GCPs, an orthophoto to "
+                    "match, or mask what misleads", input="gcps")
             result = _skyline_only_result(cam, table)
         _, _, dem_uv = skyline_agreement(result.camera, terrain, sky, scene=scene,
                                               tol_px=fine_tol)
