@@ -90,7 +90,7 @@ SKYLINE_EFFECTIVE_POINTS = 60
 SKYLINE_SIGMA_PX = 1.5
 #: chi-square (3 degrees of freedom, 1 %) that a free position must beat
 POSITION_TEST_CHI2 = 11.34
-GCP_EFFECTIVE_COUNT = 30
+GCP_EFFECTIVE_COUNT = 10
 
 
 @dataclass(frozen=True)
@@ -221,7 +221,7 @@ def _refine_angles(points, pano: Panorama, size, fov, pan, tilt, roll, f, tols, 
     return p, _score(_angle_residuals(points, pano, size, p), rank_tol)
 
 
-def _candidates(pans, curve, count=6, separation=3.0) -> list[int]:
+def _candidates(pans, curve, count=10, separation=3.0) -> list[int]:
     """Indices of the best local maxima of the heading curve, ``separation`` deg apart."""
     order = np.argsort(-curve)
     picked: list[int] = []
