@@ -190,3 +190,43 @@ def view_blocks(camera: Camera, terrain: Terrain, max_distance: float | None = N
                        | (y < y_lo * z).all(axis=1) | (y > y_hi * z).all(axis=1))
         keep &= ~outside
     return ViewBlocks(keep.reshape(nbr, nbc), xs, ys)
+
+
+def camera_view_bounds(camera, dem_bounds, max_distance: float | None = None):
+    """Bounds (left, bottom, right, top) of the DEM area the camera can see.
+
+    The horizontal wedge of the frame's rays (from the camera out to max_distance, or to
+    the far corner of the DEM) intersected with the DEM bounds. When the frame looks
+    steeply down or spans more than 180° of azimuth, the whole disc is used.
+    """
+    left, bottom, right, top = dem_bounds
+    C = camera.center
+    corners = np.array([[left, bottom], [left, top], [right, bottom], [right, top]])
+    far = float(np.max(np.hypot(corners[:, 0] - C[0], corners[:, 1] - C[1])))
+    radius = far if max_distance is None else min(far, float(max_distance))
+    W, H = camera.image_size
+    n = 33
+    u = np.concatenate([np.linspace(-0.5, W - 0.5, n), np.full(n, W - 0.5),
+                        np.linspace(W - 0.5, -0.5, n), np.full(n, -0.5)])
+    v = np.concatenate([np.full(n, -0.5), np.linspace(-0.5, H - 0.5, n),
+                        np.full(n, H - 0.5), np.linspace(H - 0.5, -0.5, n)])
+    # corner pixels of a folded model have no ray: fall back to a pinhole frame
+    rays = camera.rays(np.stack([u, v], 1))
+    if not np.isfinite(rays).all():
+        rays = camera.replace(k1=0.0, k2=0.0, k3=0.0, p1=0.0, p2=0.0).rays(np.stack([u, v], 1))
+    az = np.arctan2(rays[:, 0], rays[:, 1])
+    horiz = np.hypot(rays[:, 0], rays[:, 1])
+    # the azimuth span, unwrapped around the optical axis
+    axis_az = math.atan2(camera.R[2, 0], camera.R[2, 1])
+    rel = (az - axis_az + math.pi) % (2 * math.pi) - math.pi
+    if horiz.min() < 1e-6 or np.ptp(rel) >= math.pi * 0.999:
+        pts = C[:2] + radius * np.stack([np.sin(np.linspace(0, 2 * math.pi, 64)),
+                                         np.cos(np.linspace(0, 2 * math.pi, 64))], 1)
+    else:
+        arc = axis_az + np.linspace(rel.min(), rel.max(), 32)
+        pts = np.vstack([C[:2], C[:2] + radius * np.stack([np.sin(arc), np.cos(arc)], 1)])
+    b = (max(left, pts[:, 0].min()), max(bottom, pts[:, 1].min()),
+         min(right, pts[:, 0].max()), min(top, pts[:, 1].max()))
+    if b[0] >= b[2] or b[1] >= b[3]:
+        return None
+    return b
