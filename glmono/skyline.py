@@ -33,6 +33,8 @@ WORK_WIDTH = 640
 LAMBDA_ABOVE = 1.0
 LAMBDA_BELOW = 0.5
 SMOOTH = 0.05
+LAMBDA_EDGE_ABOVE = 1.5
+EDGE_GAP = 5
 #: weight of the second pass's sky-colour term, the part of each column's first-pass sky
 #: that samples the sky's colours, and how many colours (k-means clusters) it has
 LAMBDA_COLOUR = 1.0
@@ -173,8 +175,13 @@ def detect_skyline(rgb: np.ndarray, mask: np.ndarray | None = None,
     band = max(4, h // 40)
     idx = np.minimum(np.arange(h) + band, h)
     below_t = (cum_t[idx] - cum_t[:h]) / np.maximum(cum_n[idx] - cum_n[:h], 1.0)
+    # the strongest edge above each boundary: the sky has none, so a boundary with a
+    # faint ridge above it (one faded by haze) is not the skyline
+    # (from EDGE_GAP rows above on: the boundary's own edge is a few rows wide)
+    max_above = np.vstack([np.zeros((EDGE_GAP, w)), np.maximum.accumulate(
+        np.minimum(g / g_scale, 1.0), axis=0)])[:h]
     cost = (-g / g_scale + LAMBDA_ABOVE * above_t / t_scale
-            - LAMBDA_BELOW * below_t / t_scale)
+            - LAMBDA_BELOW * below_t / t_scale + LAMBDA_EDGE_ABOVE * max_above)
     cost[0] = LAMBDA_ABOVE * 0.0 - LAMBDA_BELOW * below_t[0] / t_scale  # no sky at all
     path = _dp_path(cost, MAX_STEP, SMOOTH)
     # second pass: the sky's own colours (from the upper part of what the first pass
