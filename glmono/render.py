@@ -130,7 +130,7 @@ def read_drape(path, lut: Lut, dem_crs_wkt: str) -> np.ndarray:
             y = np.full(y.shape, np.nan)
             x[hit], y[hit] = xh, yh
         # read only the window that the view needs
-        from .terrain import _cell_window
+        from .dem import _cell_window
 
         ok = np.isfinite(x) & np.isfinite(y)
         b = (np.min(x[ok]), np.min(y[ok]), np.max(x[ok]), np.max(y[ok])) if ok.any() else None
