@@ -58,6 +58,8 @@ F_RATIO = 1.08
 TILT_STEP = 6.0
 TILT_GRID = np.arange(-60.0, 60.1, TILT_STEP)
 ROLL_GRID = np.arange(-6.0, 6.1, 3.0)
+#: radial distortion k1 hypotheses of the search (barrel lenses of webcams reach -0.35)
+K1_GRID = (0.0, -0.15, -0.3)
 #: truncation of the search score (fraction of the photo width) and of the refined
 #: score (pixels, at least; or FINE_TOL of the width)
 COARSE_TOL = 0.012
@@ -121,11 +123,11 @@ class Registration:
 
 
 # ---------------------------------------------------------------------- search
-def _photo_angles(points: np.ndarray, f: float, cx: float, cy: float, tilt: float,
+def _photo_angles(norm: np.ndarray, tilt: float,
                   roll: float) -> tuple[np.ndarray, np.ndarray]:
-    """Azimuth (relative to pan 0) and elevation (deg) of pinhole rays at pixels (n, 2)."""
-    d = np.column_stack([(points[:, 0] - cx) / f, (points[:, 1] - cy) / f,
-                         np.ones(len(points))])
+    """Azimuth (relative to pan 0) and elevation (deg) of the rays of undistorted
+    normalized image coordinates (n, 2) for a camera at pan 0, ``tilt``, ``roll``."""
+    d = np.column_stack([norm, np.ones(len(norm))])
     w = d @ rotation_from_angles(0.0, tilt, roll)  # R^T d for each row
     az = np.degrees(np.arctan2(w[:, 0], w[:, 1]))
     el = np.degrees(np.arctan2(w[:, 2], np.hypot(w[:, 0], w[:, 1])))
@@ -134,7 +136,7 @@ def _photo_angles(points: np.ndarray, f: float, cx: float, cy: float, tilt: floa
 
 def _search(points, pano: Panorama, size, fov) -> tuple[np.ndarray, np.ndarray, dict]:
     """Coarse grid search. Returns the heading curve (pans, best S) and, per heading,
-    the best (tilt, roll, f)."""
+    the best (tilt, roll, f, k1)."""
     W, H = size
     cx, cy = (W - 1) / 2.0, (H - 1) / 2.0
     f_lo, f_hi = _f_range(size, fov)
@@ -142,17 +144,23 @@ def _search(points, pano: Panorama, size, fov) -> tuple[np.ndarray, np.ndarray, 
     fs = np.geomspace(f_lo, f_hi, n_f)
     pans = np.arange(0.0, 360.0, PAN_STEP)
     best = np.full(len(pans), -1.0)
-    params = np.zeros((len(pans), 3))
+    params = np.zeros((len(pans), 4))
     el_min, el_max = float(np.nanmin(pano.el)), float(np.nanmax(pano.el))
     gaps = not np.all(np.isfinite(pano.el))
-    for f in fs:
+    for f, k1 in ((f, k1) for f in fs for k1 in K1_GRID):
         tol_deg = math.degrees(COARSE_TOL * W / f)
+        lens = Camera(image_size=size, position=(0.0, 0.0, 0.0), pan=0.0, tilt=0.0,
+                      roll=0.0, f=f, k1=k1, curvature=False)
+        norm = np.column_stack(lens.undistort((points[:, 0] - cx) / f,
+                                              (points[:, 1] - cy) / f))
+        if not np.isfinite(norm).all():  # the lens folds inside the frame
+            continue
         for roll in ROLL_GRID:
             # tilts that can bring the photo's skyline to the panorama's elevations
-            _, el0 = _photo_angles(points, f, cx, cy, 0.0, roll)
+            _, el0 = _photo_angles(norm, 0.0, roll)
             lo, hi = el_min - el0.max() - TILT_STEP, el_max - el0.min() + TILT_STEP
             for tilt in TILT_GRID[(TILT_GRID >= lo) & (TILT_GRID <= hi)]:
-                az, el = _photo_angles(points, f, cx, cy, tilt, roll)
+                az, el = _photo_angles(norm, tilt, roll)
                 ref = pano.elevation_at(az[None, :] + pans[:, None])  # (pans, n)
                 diff = ref - el[None, :]
                 if gaps:
@@ -171,7 +179,8 @@ def _search(points, pano: Panorama, size, fov) -> tuple[np.ndarray, np.ndarray, 
                 params[better] = np.column_stack([np.full(better.sum(), tilt)
                                                   + shift[better],
                                                   np.full(better.sum(), roll),
-                                                  np.full(better.sum(), f)])
+                                                  np.full(better.sum(), f),
+                                                  np.full(better.sum(), k1)])
     return pans, best, {"params": params}
 
 
@@ -199,11 +208,12 @@ def _score(r: np.ndarray, tol_px: float) -> float:
     return float(np.mean(np.where(np.isfinite(q), 1.0 - np.minimum(q * q, 1.0), 0.0)))
 
 
-def _refine_angles(points, pano: Panorama, size, fov, pan, tilt, roll, f, tols, rank_tol):
+def _refine_angles(points, pano: Panorama, size, fov, pan, tilt, roll, f, k1, tols,
+                   rank_tol):
     """Least squares on (pan, tilt, roll, f) of the photo-skyline-to-panorama elevation
     residuals (px), robust (soft L1) at each tolerance of ``tols`` (px, coarse to fine)
-    in turn, k1 held at 0 (freeing it here lets it trade with f); returns (pan, tilt,
-    roll, f, k1 = 0) and the score S at ``rank_tol`` (px)."""
+    in turn, k1 held at the search's value (freeing it here lets it trade with f);
+    returns (pan, tilt, roll, f, k1) and the score S at ``rank_tol`` (px)."""
     from scipy.optimize import least_squares
 
     f_lo, f_hi = _f_range(size, fov)
@@ -212,12 +222,12 @@ def _refine_angles(points, pano: Panorama, size, fov, pan, tilt, roll, f, tols, 
     hi = np.array([pan + 5.0, tilt + 10.0, roll + 10.0, f_hi])
     for tol in tols:
         def resid(q, tol=tol):
-            r = _angle_residuals(points, pano, size, np.append(q, 0.0))
+            r = _angle_residuals(points, pano, size, np.append(q, k1))
             return np.where(np.isfinite(r), r, 2.0 * tol)
 
         p = least_squares(resid, p, loss="soft_l1", f_scale=tol, bounds=(lo, hi),
                           x_scale=np.array([0.1, 0.1, 0.1, 0.01 * f]), max_nfev=200).x
-    p = np.append(p, 0.0)
+    p = np.append(p, k1)
     return p, _score(_angle_residuals(points, pano, size, p), rank_tol)
 
 
@@ -489,8 +499,8 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
         tick("search")
         refined = []
         for i in _candidates(pans, curve):
-            tilt, roll, f = extra["params"][i]
-            p, s = _refine_angles(search_pts, pano, size, fov, pans[i], tilt, roll, f,
+            tilt, roll, f, k1 = extra["params"][i]
+            p, s = _refine_angles(search_pts, pano, size, fov, pans[i], tilt, roll, f, k1,
                                   (COARSE_TOL * W, fine_tol), fine_tol)
             refined.append((s, p))
         tick("refine headings")
