@@ -224,3 +224,27 @@ def _check_lon_lat(layer, crs, source):
                          "coordinates are not longitudes/latitudes; a GeoJSON without a "
                          "'crs' member is WGS 84 by the GeoJSON rules: save the layer with "
                          "its CRS (e.g. as GeoPackage)")
+
+
+def write_shapefile_zip(path, layer: Layer, stem: str, force_3d: bool = False) -> None:
+    """``layer`` as a zip of Shapefiles, one per geometry type (a Shapefile holds one):
+    ``{stem}_points.shp``, ``_linestrings``, ``_polygons`` with their sidecars; written in
+    the zip's folder, then zipped. force_3d : write Z (0 where a geometry has none)."""
+    import zipfile
+    from pathlib import Path
+
+    path = Path(path)
+    kinds = {"Point": [], "LineString": [], "Polygon": []}
+    for i, g in enumerate(layer.geometry):
+        kinds.get(g.geom_type.replace("Multi", ""), []).append(i)
+    geoms = shapely.force_3d(layer.geometry) if force_3d else layer.geometry
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
+        for kind, idx in kinds.items():
+            if not idx:
+                continue
+            keep = np.zeros(len(layer), bool)
+            keep[idx] = True
+            shp = path.parent / f"{stem}_{kind.lower()}s.shp"
+            write_vectors(shp, layer.replace(geoms, keep=keep))
+            for side in path.parent.glob(shp.stem + ".*"):
+                zf.write(side, side.name)

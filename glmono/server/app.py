@@ -466,54 +466,19 @@ def create_app(project_dir, access: Access | None = None, dem_crs=None) -> FastA
 
     @app.get("/api/export/vectors.{fmt}")
     def export_vectors(fmt: str, space: str = "map"):
-        from ..vectors import Layer, write_vectors
+        from ..vectorio import write_shapefile_zip, write_vectors
 
         if fmt not in VECTOR_FORMATS:
             raise InputError(f"vector format {fmt!r}: gpkg, shp or geojson")
-        if space == "map":
-            layer = project.world_layer()
-            stem = "features"
-        elif space == "photo":
-            import numpy as np
-
-            feats = project.features["photo"]
-            layer = Layer(np.array([f["geometry"] for f in feats], dtype=object),
-                          ["fid", "class"], [np.array([f["fid"] for f in feats], np.int64),
-                                             np.array([f["class"] for f in feats], object)],
-                          None, "Unknown")
-            stem = "features_photo"
-        else:
-            raise InputError(f"unknown layer {space!r} (photo or map)")
-        if not len(layer):
-            raise InputError("no features to export: draw some first")
+        layer, stem = project.feature_layer(space)
         if fmt != "shp":
             media = "application/geopackage+sqlite3" if fmt == "gpkg" else \
                 "application/geo+json"
             return _temporary_download(lambda out: write_vectors(out, layer),
                                        f"{stem}{VECTOR_FORMATS[fmt]}", media)
-        import numpy as np
-        import shapely
-
-        kinds = {"Point": [], "LineString": [], "Polygon": []}
-        for i, g in enumerate(layer.geometry):
-            base = g.geom_type.replace("Multi", "")
-            kinds.get(base, []).append(i)
-
-        def write_zip(zpath: Path) -> None:
-            with zipfile.ZipFile(zpath, "w", zipfile.ZIP_DEFLATED) as zf:
-                for kind, idx in kinds.items():
-                    if not idx:
-                        continue
-                    keep = np.zeros(len(layer), bool)
-                    keep[idx] = True
-                    p = zpath.parent / f"{stem}_{kind.lower()}s.shp"
-                    write_vectors(p, layer.replace(shapely.force_3d(layer.geometry)
-                                                   if space == "map" else layer.geometry,
-                                                   keep=keep))
-                    for side in zpath.parent.glob(p.stem + ".*"):
-                        zf.write(side, side.name)
-
-        return _temporary_download(write_zip, f"{stem}_shp.zip", "application/zip")
+        return _temporary_download(
+            lambda out: write_shapefile_zip(out, layer, stem, force_3d=space == "map"),
+            f"{stem}_shp.zip", "application/zip")
 
     @app.get("/api/export/areas.csv")
     def export_areas(by: str = "class"):

@@ -49,6 +49,26 @@ def geometry_to_json(g):
 class FeatureStore:
     """Drawn and imported features of a :class:`glmono.server.project.Project`."""
 
+    def feature_layer(self, space: str):
+        """(Layer, file stem) of the features to export: the map's (world, DEM CRS) or the
+        photo's (pixel coordinates); InputError when there are none."""
+        from ..vectorio import Layer
+
+        if space == "map":
+            layer, stem = self.world_layer(), "features"
+        elif space == "photo":
+            feats = self.features["photo"]
+            layer = Layer(np.array([f["geometry"] for f in feats], dtype=object),
+                          ["fid", "class"], [np.array([f["fid"] for f in feats], np.int64),
+                                             np.array([f["class"] for f in feats], object)],
+                          None, "Unknown")
+            stem = "features_photo"
+        else:
+            raise InputError(f"unknown layer {space!r} (photo or map)")
+        if not len(layer):
+            raise InputError("no features to export: draw some first")
+        return layer, stem
+
     # ------------------------------------------------------------------ vectors
     def monoplot(self, geoms) -> list:
         """Photo geometries (u, v) -> world geometries (None where nothing maps)."""
