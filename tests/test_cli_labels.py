@@ -143,7 +143,11 @@ def test_batch_monoplots_a_label_image_like_the_cli(files):
     row = run_product(job, "monoplot", str(tmp / "out"))
     assert row["status"] == "ok", row
     got = read_vectors(tmp / "out" / row["output"])
-    want = read_vectors(tmp / "classes.gpkg")
+    cli_out = tmp / "cli_classes.gpkg"
+    r = run("monoplot", cam, tmp / "labels.png", "--dem", dem, "--classes",
+            tmp / "classes.csv", "-o", cli_out, "--overwrite")
+    assert r.exit_code == 0, r.output
+    want = read_vectors(cli_out)
     assert list(got.column("name")) == list(want.column("name"))
     assert all(shapely.equals(a, b) for a, b in zip(got.geometry, want.geometry, strict=True))
     np.testing.assert_allclose(got.column("surface_m2"), want.column("surface_m2"))
