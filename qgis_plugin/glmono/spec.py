@@ -121,6 +121,12 @@ def dem_nodata():
                  "that declares none, e.g. -9999).", optional=True, advanced=True)
 
 
+def no_curvature():
+    """--no-curvature (glmono.cli.options.dem_options, calibrate, register)."""
+    return Param("--no-curvature", "bool", "Turn off Earth curvature and refraction.",
+                 default=False, advanced=True)
+
+
 def dem_params(max_distance=True):
     """--dem, --dem-crs, --dem-nodata[, --no-curvature, --max-distance, --clearance]
     (glmono.cli.options.dem_options; area takes the first three)."""
@@ -128,8 +134,7 @@ def dem_params(max_distance=True):
           Param("--dem-crs", "crs", "CRS of a DEM file that carries none.", optional=True),
           dem_nodata()]
     if max_distance:
-        ps += [Param("--no-curvature", "bool", "Turn off Earth curvature and refraction.",
-                     default=False, advanced=True),
+        ps += [no_curvature(),
                Param("--max-distance", "number",
                      "Ignore terrain farther than this from the camera (metres).",
                      optional=True, minimum=0.0, advanced=True),
@@ -192,8 +197,7 @@ COMMANDS: tuple[Command, ...] = (
                    default=False),
              Param("--use-all", "bool", "Fit every GCP, also those with use=0.",
                    default=False),
-             Param("--no-curvature", "bool", "Turn off Earth curvature and refraction.",
-                   default=False, advanced=True),
+             no_curvature(),
              Param("--no-loo", "bool", "Skip the leave-one-out diagnostic.", default=False,
                    advanced=True),
              Param("--report", "file_out", "Residual plot over the photo (PNG).",
@@ -229,8 +233,7 @@ COMMANDS: tuple[Command, ...] = (
                    "view (default: the DEM's hillshade).", optional=True),
              Param("--mask", "raster", "Image whose white pixels are ignored (frame, "
                    "caption, people).", optional=True),
-             Param("--no-curvature", "bool", "Turn off Earth curvature and refraction.",
-                   default=False, advanced=True),
+             no_curvature(),
              Param("--max-distance", "number", "Ignore terrain farther than this from the "
                    "position (metres).", optional=True, minimum=0.0, advanced=True),
              Param("--report", "file_out", "PNG: skylines, automatic GCPs, heading scores.",
