@@ -103,10 +103,31 @@ def _writes(gcp_file=GCP_CSV):
         ("POST", "/api/features/photo", dict(json={"geometry": {
             "type": "Point", "coordinates": [100, 100]}})),
         ("POST", "/api/features/map/import", dict(files={"file": ("x.geojson", b"{}")})),
+        ("POST", "/api/features/labels/import",
+         dict(files={"file": ("labels.png", b"\x89PNGjunk", "image/png")})),
         ("PUT", "/api/features/photo/1", dict(json={"class": "x"})),
         ("DELETE", "/api/features/photo/1", {}),
         ("POST", "/api/cache/clear", {}),
     ]
+
+
+#: state-changing methods whose routes only compute (live previews): nothing to write
+COMPUTE_ONLY = {("POST", "/api/monoplot"), ("POST", "/api/project")}
+
+
+def test_every_state_changing_route_is_among_the_attacked(project):
+    """A route added to the app with POST/PUT/PATCH/DELETE is tried by the attack tests
+    below (or is a documented compute-only preview)."""
+    from glmono.server.app import create_app
+
+    tried = [(m, p) for m, p, _ in _writes()]
+    for route in create_app(project).routes:
+        pattern = re.sub(r"\{[^}]+\}", "[^/]+", getattr(route, "path", ""))
+        for method in set(getattr(route, "methods", ()) or ()) - {"GET", "HEAD", "OPTIONS"}:
+            if (method, route.path) in COMPUTE_ONLY:
+                continue
+            assert any(m == method and re.fullmatch(pattern, p) for m, p in tried), \
+                (method, route.path)
 
 
 # ---------------------------------------------------------------------- the attacks
