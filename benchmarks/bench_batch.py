@@ -86,6 +86,9 @@ def main():
     args = ap.parse_args()
 
     from glmono import batch
+    from glmono.batch_manifest import read_manifest
+    from glmono.batch_tasks import _scene, clear_caches
+    from glmono.batch_timelapse import SamplingMap
     from glmono.ortho import ortho_grid, write_ortho
     from glmono.photo import read_photo
     from glmono.workflow import load_camera, open_terrain
@@ -108,12 +111,12 @@ def main():
               f"--res {args.res:g} --resampling {args.resampling}")
 
         # 1. one process
-        scene = batch._scene(terrain, cam)
+        scene = _scene(terrain, cam)
         t0 = time.perf_counter()
         grid = ortho_grid(cam, terrain, args.res, None, None, scene=scene)
         t_grid = time.perf_counter() - t0
         t0 = time.perf_counter()
-        smap = batch.SamplingMap.render(cam, scene, grid, args.resampling)
+        smap = SamplingMap.render(cam, scene, grid, args.resampling)
         t_map = time.perf_counter() - t0
         photo = read_photo(frames[0])
         print(f"grid {grid.width}x{grid.height} cells, {smap.cells.size:,} seen "
@@ -134,7 +137,7 @@ def main():
               f"ms, lookup + write GeoTIFF {1000 * t_write:.0f} ms; rendered per frame "
               f"(write_ortho) {1000 * t_render:.0f} ms -> ratio render / lookup+write "
               f"{t_render / t_write:.1f}x")
-        batch.clear_caches()
+        clear_caches()
 
         # 2. Dask: 1 and 2 worker processes
         jobs = [dict(id=f.stem, photo=str(f), products="ortho", timelapse="tl")
@@ -143,7 +146,7 @@ def main():
         manifest.write_text(json.dumps({"defaults": dict(
             camera=str(cam_path), dem=str(dem), res=args.res, resampling=args.resampling,
             **({"dem_crs": dem_crs} if dem_crs else {})), "jobs": jobs}))
-        jobs = batch.read_manifest(manifest)
+        jobs = read_manifest(manifest)
         rates = {}
         for n in (1, 2):
             with batch.dask_client(workers=n) as client:

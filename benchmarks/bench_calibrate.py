@@ -88,8 +88,8 @@ def scenes(rng, n_random, n_wide):
 def finse(step: int = 1) -> None:
     """Leave-one-out folds of Finse: glmono's whole default pipeline with the DSM
     against the plain scipy pinhole + k1, k2 peer."""
+    from glmono.dem import DemSampler
     from glmono.gcps import read_gcps
-    from glmono.terrain import DemSampler
 
     path = FINSE / "GCPs_pointagev4.csv"
     if not path.exists():

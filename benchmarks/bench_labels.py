@@ -33,7 +33,7 @@ from vector_scenes import ridge, ridge_camera  # noqa: E402
 from glmono.area import areas  # noqa: E402
 from glmono.labels import LabelClass, LabelImage, label_map, label_polygons  # noqa: E402
 from glmono.lookup import compute_lut  # noqa: E402
-from glmono.vectors import monoplot  # noqa: E402
+from glmono.monoplot import monoplot  # noqa: E402
 
 PHOTO = Affine(1, 0, -0.5, 0, 1, -0.5)  # pixel (col, row) has its centre at (col, row)
 

@@ -77,7 +77,7 @@ def peer(dem_path: str, cam_path: str, out_path: str) -> None:
     stages = {}
     t = time.perf_counter()
     from glmono.camera import Camera  # only for reading the JSON and R
-    from glmono.terrain import load_dem
+    from glmono.dem import load_dem
 
     cam = Camera.load(cam_path)
     terrain = load_dem(dem_path)

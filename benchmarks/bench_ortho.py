@@ -22,11 +22,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from glmono.camera import Camera  # noqa: E402
+from glmono.dem import load_dem_for_cameras  # noqa: E402
 from glmono.gl.context import get_context, renderer_name  # noqa: E402
 from glmono.lookup import compute_lut  # noqa: E402
 from glmono.ortho import ortho_grid, orthorectify, write_ortho  # noqa: E402
 from glmono.photo import Photo, read_photo  # noqa: E402
-from glmono.terrain import Terrain, load_dem_for_cameras  # noqa: E402
+from glmono.terrain import Terrain  # noqa: E402
 from glmono.visibility import VISIBILITY  # noqa: E402
 
 FINSE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "finse"

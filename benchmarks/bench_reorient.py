@@ -60,7 +60,8 @@ def main():
     if not (FINSE / "2019-05-24_12-00_ori.jpg").exists():
         raise SystemExit(f"needs the Finse data at {FINSE}")
 
-    from glmono.batch import read_manifest, run_product
+    from glmono.batch_manifest import read_manifest
+    from glmono.batch_tasks import run_product
     from glmono.camera import Camera
 
     print(f"machine: {platform.node()}, {os.cpu_count()} cores, load average "

@@ -114,7 +114,7 @@ def child_monoplot(tool, size):
     import shapely
     from scenes import hills, hills_camera
 
-    from glmono.vectors import densify
+    from glmono.monoplot import densify
 
     n, W, H = MONO[size]
     terrain = hills()
@@ -123,7 +123,7 @@ def child_monoplot(tool, size):
     nverts = len(shapely.get_coordinates(densify(polys, 1.0)))
     if tool == "glmono":
         from glmono.lookup import compute_lut
-        from glmono.vectors import monoplot
+        from glmono.monoplot import monoplot
 
         t0 = time.perf_counter()
         lut = compute_lut(cam, terrain)

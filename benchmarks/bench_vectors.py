@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from scenes import hills, hills_camera  # noqa: E402
 
 from glmono.lookup import compute_lut  # noqa: E402
-from glmono.vectors import densify, monoplot  # noqa: E402
+from glmono.monoplot import densify, monoplot  # noqa: E402
 
 
 def polygons(n, W, H, seed=1):

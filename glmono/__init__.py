@@ -17,8 +17,8 @@ file) is :mod:`glmono.workflow`; ``glmono.open_terrain`` and ``glmono.calibrate_
 are its two entry points most scripts need.
 
 Names are imported on first use, so ``import glmono`` is quick; ``calibrate``,
-``register``, ``reorient`` and ``viewshed`` share their names with their modules and are
-bound at import.
+``monoplot``, ``register``, ``reorient`` and ``viewshed`` share their names with their
+modules and are bound at import.
 """
 
 from __future__ import annotations
@@ -38,13 +38,13 @@ _NAMES = {
     "Lut": "lookup", "compute_lut": "lookup", "pixel_to_world": "lookup",
     "visible_pixels": "lookup", "read_lut": "lookup", "write_lut": "lookup",
     "read_photo": "photo", "orthorectify": "ortho", "write_ortho": "ortho",
-    "viewshed": "viewshed", "write_viewshed": "viewshed",
+    "monoplot": "monoplot", "viewshed": "viewshed", "write_viewshed": "viewshed",
     "shared_viewshed": "viewshed", "Viewshed": "viewshed", "Ortho": "ortho",
-    "monoplot": "vectors", "project": "vectors", "transfer": "vectors",
-    "read_vectors": "vectors", "write_vectors": "vectors",
+    "project": "vectors", "transfer": "vectors",
+    "read_vectors": "vectorio", "write_vectors": "vectorio",
     "areas": "area", "error_map": "errormap", "ground_sigma_at": "uncertainty",
     "ErrorMap": "errormap", "GroundUncertainty": "uncertainty",
-    "Layer": "vectors", "MappedLayer": "vectors",
+    "Layer": "vectorio", "MappedLayer": "mapped",
     "read_label_image": "labels", "label_map": "labels", "label_polygons": "labels",
     "drape_labels": "labels", "LabelImage": "labels", "LabelMap": "labels",
     "open_terrain": "workflow", "calibrate_from_files": "workflow",
@@ -58,6 +58,7 @@ __all__ = sorted(_NAMES)
 
 # the functions, not the submodules of the same name, are the package's attributes
 from .calibrate import calibrate  # noqa: E402, F401
+from .monoplot import monoplot  # noqa: E402, F401
 from .register import register  # noqa: E402, F401
 from .reorient import reorient  # noqa: E402, F401
 from .viewshed import viewshed  # noqa: E402, F401

@@ -87,23 +87,15 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
-# the batch's parts (re-exported: glmono.batch is the one name to import from)
-from .batch_manifest import (  # noqa: F401
-    COLUMNS,
-    DEFAULTS,
-    KEYS,
+from .batch_manifest import (
     PRODUCTS,
-    REORIENT_FIELDS,
     RESULT_FIELDS,
-    TIMELAPSE_SHARED,
     Job,
     is_complete,
     output_paths,
-    read_manifest,
 )
-from .batch_tasks import _scene, cache_info, clear_caches, run_product  # noqa: F401
-from .batch_timelapse import SamplingMap  # noqa: F401
-from .errors import InputError, ManifestError  # noqa: F401 - ManifestError re-exported
+from .batch_tasks import run_product
+from .errors import InputError
 
 log = logging.getLogger("glmono")
 

@@ -70,7 +70,8 @@ def _terrain(job: Job, camera, memory_limit=None):
     """The DEM window the camera sees, as workflow.open_terrain reads it (cached per DEM
     file, CRS, distance, view and memory budget: a budget reads it at a level of detail,
     as the ortho and LUT of the single-photo commands do)."""
-    from .terrain import camera_view_bounds, dem_extent
+    from .dem import dem_extent
+    from .frustum import camera_view_bounds
     from .workflow import open_terrain
 
     dem, dem_crs, md = job.get("dem"), job.get("dem_crs"), job.get("max_distance")

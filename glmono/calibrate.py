@@ -297,7 +297,7 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
     robust : start from a soft-L1 fit, then flag outlier GCPs one at a time (worst
         |r| / sigma0 above sqrt(2 ln(n / 0.05)), about 3.7 for 45 GCPs; sigma0 from the
         remaining GCPs) and refit without them.
-    terrain : a DEM (:class:`~glmono.terrain.Terrain`, :class:`~glmono.terrain.DemSampler`
+    terrain : a DEM (:class:`~glmono.terrain.Terrain`, :class:`~glmono.dem.DemSampler`
         or any object with ``height_at(x, y)``): a soft one-sided prior keeps the camera
         from standing far under its surface (see :class:`_Ground`); it never rejects a
         camera, and ``calibration.terrain_prior`` records whether it acted.
@@ -722,7 +722,8 @@ class _Ground:
 
     def _grid(self, x: float, y: float):
         """A Terrain grid holding (x, y) (a cached window of a DemSampler), or None."""
-        from .terrain import DemSampler, Terrain
+        from .dem import DemSampler
+        from .terrain import Terrain
 
         t = self.terrain
         if isinstance(t, Terrain):
@@ -750,7 +751,7 @@ class _Ground:
 
     def at(self, C) -> tuple[float, float]:
         """(surface, sigma_s) in metres at C; (NaN, NaN) off the DEM."""
-        from .terrain import ground_at_camera
+        from .ground import ground_at_camera
 
         x, y = float(C[0]), float(C[1])
         grid = self._grid(x, y)
@@ -887,9 +888,9 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo,
 
 
 def _ground(cam: Camera, terrain):
-    """The DEM surface at the camera (terrain.GroundAtCamera) when the terrain is a DEM
+    """The DEM surface at the camera (ground.GroundAtCamera) when the terrain is a DEM
     grid or sampler, else None."""
-    from .terrain import camera_ground
+    from .ground import camera_ground
 
     return camera_ground(terrain, cam) if terrain is not None else None
 

@@ -115,7 +115,7 @@ class Camera:
         every render pass ignores the DEM (its vertices there count as holes): the
         camera's own ground, which a coarse DEM can put above a camera on a summit or a
         roof. None (the default) = derived from the DEM by each pass
-        (glmono.terrain.resolve_clearance: 0 unless the camera stands under the surface
+        (glmono.ground.resolve_clearance: 0 unless the camera stands under the surface
         or within its uncertainty); 0 = none. A setting of the run, not of the camera:
         camera.json does not store it.
     calibration : free-form calibration record (residuals, covariance), or None.

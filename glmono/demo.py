@@ -225,7 +225,8 @@ def run_workflow(scene: DemoScene, run_command, echo=print) -> dict:
     """
     from .camera import PARAMETER_NAMES
     from .lookup import compute_lut, read_lut
-    from .vectors import monoplot, read_vectors
+    from .monoplot import monoplot
+    from .vectorio import read_vectors
     from .viewshed import viewshed
 
     f = scene.folder
@@ -366,7 +367,7 @@ def summary_figure(photo: Path, overlay: Path, ortho: Path, vectors: Path | None
     axes[1].imshow(Image.open(overlay))
     axes[1].set_title("calibrated camera's view of the DEM")
     if drawn is not None:
-        from .vectors import read_vectors
+        from .vectorio import read_vectors
 
         for geom in read_vectors(drawn).geometry:
             x, y = np.asarray(geom.exterior.coords if hasattr(geom, "exterior")
@@ -377,7 +378,7 @@ def summary_figure(photo: Path, overlay: Path, ortho: Path, vectors: Path | None
     ax = axes[2]
     ax.imshow(rgba, extent=(b.left, b.right, b.bottom, b.top))
     if vectors is not None and Path(vectors).exists():
-        from .vectors import read_vectors
+        from .vectorio import read_vectors
 
         layer = read_vectors(vectors)
         import shapely

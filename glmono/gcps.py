@@ -325,7 +325,7 @@ def fill_heights(table: GcpTable, terrain) -> GcpTable:
     """GCPs without z take the DEM height at (x, y).
 
     ``terrain`` is anything with ``height_at(x, y) -> (n,)`` (NaN outside or in holes),
-    e.g. :func:`glmono.terrain.load_dem`'s Terrain. Raises GcpError when a GCP without z
+    e.g. :func:`glmono.dem.load_dem`'s Terrain. Raises GcpError when a GCP without z
     falls off the DEM, or when heights are missing and no DEM is given.
     """
     missing = ~np.isfinite(table.xyz[:, 2])

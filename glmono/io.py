@@ -18,7 +18,7 @@ from .errors import InputError
 
 def open_raster(path: str | os.PathLike):
     """rasterio.open an input raster; InputError naming the file (with GDAL's first line)
-    when it cannot be opened. DEMs have their own opener (terrain.open_dem)."""
+    when it cannot be opened. DEMs have their own opener (dem.open_dem)."""
     import rasterio
     from rasterio.errors import RasterioIOError
 

@@ -429,7 +429,7 @@ def _hidden_labelled(camera, terrain, grid, codes, lut=None) -> np.ndarray:
     from the camera to the cell's surface point must stay below it.
     lut : the camera's glmono.lookup.Lut over ``terrain`` (computed when None)."""
     from .lookup import compute_lut
-    from .vectors import DEFAULT_DEPTH_JUMP
+    from .monoplot import DEFAULT_DEPTH_JUMP
 
     rr, cc = np.nonzero(codes)
     hidden = np.zeros(codes.shape, dtype=bool)
@@ -549,7 +549,7 @@ def label_polygons(lmap: LabelMap, terrain):
     fields class, name, colour, cells, planimetric_m2 and surface_m2 (summed over the
     cells: glmono.area.cell_surface_areas).
     Returns a glmono.vectors.Layer."""
-    from .vectors import Layer
+    from .vectorio import Layer
 
     geoms = _class_geometries(lmap.codes, lmap.grid.transform, len(lmap.classes))
     keep = [k for k, g in enumerate(geoms) if g is not None]
@@ -681,7 +681,7 @@ def read_label_raster(path):
 def class_layer(path):
     """(glmono.vectors.Layer of one polygon per class, class values (n,)) of a classified
     raster (:func:`read_label_raster`), in the raster's CRS."""
-    from .vectors import Layer
+    from .vectorio import Layer
 
     values, transform, crs, _ = read_label_raster(path)
     geoms, present = raster_class_polygons(values, transform)

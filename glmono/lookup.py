@@ -137,8 +137,8 @@ def write_lut_blocks(camera: Camera, terrain: Terrain, path, overwrite: bool = T
     import rasterio
     from rasterio.errors import NotGeoreferencedWarning
 
+    from .ground import resolve_clearance
     from .io import atomic_path
-    from .terrain import resolve_clearance
 
     ext = os.path.splitext(os.fspath(path))[1].lower()
     if ext not in (".tif", ".tiff"):

@@ -21,9 +21,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import Camera
+from .frustum import camera_view_bounds
 from .grids import OutputGrid, aligned_grid
 from .photo import Photo, PhotoFile, check_photo_size
-from .terrain import Terrain, camera_view_bounds
+from .terrain import Terrain
 
 log = logging.getLogger("glmono")
 
@@ -298,9 +299,9 @@ def write_ortho(path, photo: Photo, camera: Camera, terrain: Terrain, res=None,
     import rasterio
     from rasterio.enums import ColorInterp
 
+    from .ground import resolve_clearance
     from .io import atomic_path, check_output
     from .lookup import clearance_tag
-    from .terrain import resolve_clearance
 
     check_output(path, overwrite)
     if quality_path is not None:

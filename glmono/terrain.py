@@ -180,29 +180,3 @@ class Terrain:
         return Terrain(self.heights[r0:r1, c0:c1], self.x0 + c0 * self.dx,
                        self.y0 - r0 * self.dy, self.dx, self.dy, self.crs, self.source,
                        self.lod, self.source_grid, self.lod_error_px)
-
-
-# DEM reading, the level of detail, the ground at a camera and the camera's view window
-# have their own modules; their names still resolve here
-_MOVED = {
-    "dem": ("open_dem", "load_dem", "dem_extent", "load_dem_for_cameras",
-            "check_max_distance", "suspect_nodata", "DemSampler", "reproject_terrain",
-            "SUSPECT_EDGE_SHARE", "SUSPECT_GAP_SHARE", "SUSPECT_MIN_CELLS",
-            "_suspects_warned", "_cell_window", "_crs_differs", "_parse_crs", "_heights",
-            "_read_chunks"),
-    "lod": ("LOD_BOUND_PX", "LOD_MIN_CELLS", "LOD_FACTORS", "DEM_BYTES_PER_CELL",
-            "lod_errors", "choose_lod", "_read_lod"),
-    "ground": ("CLEARANCE_SEARCH_CELLS", "GroundAtCamera", "UNDER_TERRAIN_TOLERANCE_M",
-               "camera_ground", "resolve_clearance", "check_camera_ground",
-               "ground_at_camera"),
-    "frustum": ("camera_view_bounds",),
-}
-
-
-def __getattr__(name: str):
-    import importlib
-
-    for module, names in _MOVED.items():
-        if name in names:
-            return getattr(importlib.import_module(f".{module}", __package__), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -521,19 +521,3 @@ def vertex_sigma(camera: Camera, terrain: Terrain, uv, covariance="camera", pixe
     return ground_sigma_at(camera, terrain, uv, covariance=covariance,
                            pixel_sigma=pixel_sigma, dem_sigma=dem_sigma,
                            scene=scene).columns()
-
-
-# the exact checks and the map moved to their own modules; their names still resolve here
-_MOVED = {"uncertainty_exact": ("LINEAR_TOL", "CAST_BATCH", "exact_points", "linear_check",
-                                "sampled_covariance", "ground_sigma_exact"),
-          "errormap": ("ErrorMap", "error_map", "sample_camera", "hit_mask",
-                       "dataclass_replace")}
-
-
-def __getattr__(name: str):
-    import importlib
-
-    for module, names in _MOVED.items():
-        if name in names:
-            return getattr(importlib.import_module(f".{module}", __package__), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

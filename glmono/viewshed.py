@@ -88,7 +88,7 @@ def shared_viewshed(cameras: list[Camera], dem_path, *, dem_crs=None,
     With several cameras a cell is 1 when every camera sees it. The result covers the
     whole DEM grid (each camera's DEM window is read around what it can see); cells
     outside every window are 0, DEM nodata is 255. A DEM in a geographic CRS is
-    reprojected (terrain.load_dem) and the result is on the reprojected grid.
+    reprojected (dem.load_dem) and the result is on the reprojected grid.
     terrains : the cameras' DEM windows when already loaded (workflow.open_terrain).
     scenes : optional passes.Scene per camera (its terrain is that camera's DEM window,
     as load_dem_for_cameras reads it); reused instead of reading the DEM again.
@@ -97,7 +97,8 @@ def shared_viewshed(cameras: list[Camera], dem_path, *, dem_crs=None,
     """
     import rasterio
 
-    from .terrain import load_dem_for_cameras, resolve_clearance
+    from .dem import load_dem_for_cameras
+    from .ground import resolve_clearance
 
     name = os.fspath(dem_path)
     if scenes is not None:

@@ -83,10 +83,10 @@ def load_camera(path, *, no_curvature: bool = False, clearance: float | None = N
 
 
 def check_under_terrain(terrain, cameras, camera_paths=None, dem=None) -> None:
-    """Each camera checked against the surface at its position (terrain.check_camera_ground:
+    """Each camera checked against the surface at its position (ground.check_camera_ground:
     a warning with the numbers when it stands under it or within its uncertainty,
     CameraError when it is far under)."""
-    from .terrain import check_camera_ground
+    from .ground import check_camera_ground
 
     cameras = _as_list(cameras)
     paths = _as_list(camera_paths) if camera_paths is not None else ["camera"] * len(cameras)
@@ -102,13 +102,13 @@ def open_terrain(dem, cameras, *, camera_paths=None, dem_crs=None, max_distance=
 
     cameras : a Camera or a list; camera_paths : their files, for messages.
     memory_limit : bytes; given, the window is read at a level of detail
-    (terrain.load_dem_for_cameras: decimated where that moves no surface point by more
-    than terrain.LOD_BOUND_PX in the photo, and as much as the budget needs). lod : force
+    (dem.load_dem_for_cameras: decimated where that moves no surface point by more
+    than lod.LOD_BOUND_PX in the photo, and as much as the budget needs). lod : force
     (True) or refuse (False) the level of detail; None = on with a memory_limit.
     dem_nodata : a value marking missing DEM cells besides the file's own nodata
-    (terrain.load_dem).
+    (dem.load_dem).
     """
-    from .terrain import load_dem_for_cameras
+    from .dem import load_dem_for_cameras
 
     cameras = _as_list(cameras)
     terrain = load_dem_for_cameras(dem, cameras, dem_crs=dem_crs, max_distance=max_distance,
@@ -160,7 +160,7 @@ def check_options(*, res=None, bounds=None, dem=None, dem_crs=None, max_distance
     checked against the DEM's extent when ``dem`` is given; stride : pixels (>= 1);
     pixel_sigma : px, dem_sigma : m (>= 0); draws : Monte Carlo draws (>= 2);
     memory_limit : bytes (> 0)."""
-    from .terrain import check_max_distance, dem_extent
+    from .dem import check_max_distance, dem_extent
 
     if res is not None and not (_finite(res) and res > 0):
         raise InputError(f"the cell size must be a positive number of metres, got {res}",
@@ -219,7 +219,7 @@ def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
     gcps : a GCP file (CSV/GeoJSON, ``columns`` maps its names) or a GcpTable.
     photo / size / init : where the image size comes from (:func:`image_size`).
     dem, dem_crs, dem_nodata : heights for GCPs without z and the check against cameras
-    under the terrain, sampled without reading a large DEM whole (terrain.DemSampler); or
+    under the terrain, sampled without reading a large DEM whole (dem.DemSampler); or
     ``terrain`` when already loaded. crs : the camera's world CRS (default: the DEM's,
     else init's). gcp_crs : the CRS of the GCPs' world coordinates (transformed).
     initial : {name: value} starting values over init's; priors : {name: (value, sigma)}.
@@ -231,7 +231,7 @@ def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
 
     W, H = image_size(photo=photo, size=size, camera=init)
     if terrain is None and dem is not None:
-        from .terrain import DemSampler
+        from .dem import DemSampler
 
         terrain = DemSampler(dem, dem_crs=dem_crs, crs=crs, nodata=dem_nodata)
     target = terrain.crs.to_string() if terrain is not None else crs
@@ -257,8 +257,8 @@ def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
     record = dict(result.camera.calibration, gcp_file=str(source or table.source))
     ground = None
     if ground_checks and dem is not None:
+        from .dem import load_dem_for_cameras
         from .report import gcp_ground_checks
-        from .terrain import load_dem_for_cameras
 
         # the terrain the GCPs' rays cross: out to 1.5x the farthest GCP
         reach = 1.5 * float(np.max(np.hypot(*(table.xyz[:, :2]
@@ -323,7 +323,7 @@ def register_position(photo, dem, *, position=None, position_crs=None,
     the photo's EXIF GPS tags (longitude, latitude, altitude) instead. dem_nodata : a
     value marking missing DEM cells besides the file's own nodata.
     """
-    from .terrain import dem_extent, load_dem
+    from .dem import dem_extent, load_dem
 
     if from_exif and position is not None:
         raise InputError("give either a position or take it from EXIF, not both",
@@ -590,7 +590,7 @@ def make_error_map(output, camera: Camera, terrain, *, pixel_sigma: float = 1.0,
                    method: str = "linear", check: bool = True, draws: int = 200,
                    ortho_grid: bool = False, preview=None, overwrite: bool = False,
                    require_seen: bool = False, scene=None, progress=None):
-    """The per-pixel ground uncertainty map (uncertainty.error_map) into ``output``
+    """The per-pixel ground uncertainty map (errormap.error_map) into ``output``
     (.tif: photo geometry, or on the DEM grid with ``ortho_grid``), and a PNG ``preview``
     of sigma_h. components : sources to add bands for (:func:`parse_components`).
     require_seen : InputError (nothing written) when no pixel sees the terrain, else a
@@ -665,7 +665,8 @@ def make_monoplot(output, camera: Camera, terrain, vectors, *, qgis_y: bool = Fa
     """Monoplot the photo-space vector file ``vectors`` onto the terrain into ``output``
     (DEM CRS, true heights as Z); sigma adds sigma_h_med_m / sigma_h_max_m per feature
     (:func:`feature_sigma`). Returns (the input Layer, the vectors.MappedLayer)."""
-    from .vectors import monoplot, read_vectors, write_vectors
+    from .monoplot import monoplot
+    from .vectorio import read_vectors, write_vectors
 
     check_options(pixel_sigma=pixel_sigma, dem_sigma=dem_sigma)
     layer = read_vectors(vectors, qgis_y=qgis_y)
@@ -688,7 +689,7 @@ def make_label_polygons(output, camera: Camera, terrain, labels, *, classes=None
     unlabelled value or colour) on a map grid of ``res`` (default the DEM's), one
     MultiPolygon Z per class into the vector file ``output``. Returns (LabelMap, Layer)."""
     from .labels import label_map, label_polygons, read_label_image
-    from .vectors import write_vectors
+    from .vectorio import write_vectors
 
     check_options(res=res, max_distance=max_distance)
     img = read_label_image(labels, expected_size=camera.image_size, classes=classes,
@@ -764,8 +765,8 @@ def class_area_table(path, terrain):
 def clearance_metadata(cameras, terrain) -> dict:
     """{"GLMONO_CLEARANCE": metres} of the camera(s) over ``terrain`` (comma separated):
     the clearance a product was made with, for its metadata."""
+    from .ground import resolve_clearance
     from .lookup import clearance_tag
-    from .terrain import resolve_clearance
 
     return {"GLMONO_CLEARANCE": ",".join(clearance_tag(resolve_clearance(c, terrain))
                                          for c in _as_list(cameras))}

@@ -299,7 +299,7 @@ def world(inputs):
     ``cls`` field; plus the same layer without a CRS, and a viewshed mask."""
     import shapely
 
-    from glmono.vectors import Layer, write_vectors
+    from glmono.vectorio import Layer, write_vectors
     from glmono.viewshed import viewshed
 
     d = inputs["dir"]
@@ -372,7 +372,7 @@ def test_bad_vector_file(inputs, world, tmp_path, cmd, case):
 def test_project_vectors_without_crs_assume_the_dems(inputs, world, tmp_path):
     """Documented (to_crs): a world layer with no CRS is taken to be in the DEM's CRS,
     with a warning; the result is the same as with the CRS given."""
-    from glmono.vectors import read_vectors
+    from glmono.vectorio import read_vectors
 
     out = tmp_path / "nocrs.gpkg"
     result = run_cli(*vector_args("project", inputs, world, out, vectors=world["nocrs"]))

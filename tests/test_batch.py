@@ -15,7 +15,8 @@ from conftest import FINSE
 from conftest import cli_ok as cli_run
 from PIL import Image
 
-from glmono.batch import read_manifest, run_batch
+from glmono.batch import run_batch
+from glmono.batch_manifest import read_manifest
 from glmono.camera import Camera
 from glmono.cli.main import cli
 from glmono.errors import ManifestError
@@ -174,7 +175,7 @@ def test_batch_completes_and_equals_the_serial_cli(scene, finse, batch_run, tmp_
     assert_same_raster(out / "plain" / "error.tif", tmp_path / "e.tif")
     cli_run("monoplot", cam, d / "drawn_on_photo.geojson", "--dem", dem, "-o",
             tmp_path / "m.gpkg")
-    from glmono.vectors import read_vectors
+    from glmono.vectorio import read_vectors
 
     a = read_vectors(out / "plain" / "monoplot_drawn_on_photo.gpkg").geometry
     b = read_vectors(tmp_path / "m.gpkg").geometry
@@ -223,7 +224,7 @@ def test_corrupt_photo_fails_alone_with_a_clear_message(batch_run):
 
 
 def test_one_gl_context_per_worker_and_caches_bounded(client, batch_run):
-    from glmono.batch import cache_info
+    from glmono.batch_tasks import cache_info
 
     created = client.run(_created)
     assert all(n <= 1 for n in created.values()), created  # made once, reused

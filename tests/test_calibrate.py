@@ -192,7 +192,7 @@ def test_finse_robust_flags_p11_and_s28(finse_gcps):
 
 @pytest.mark.finse
 def test_finse_dsm_keeps_the_camera_on_the_roof(finse_gcps, finse_fit):
-    from glmono.terrain import load_dem
+    from glmono.dem import load_dem
 
     ter = load_dem(FINSE / "time_lapse_finse_DSM_midfilled.tif", dem_crs="EPSG:32632")
     res = calibrate(finse_gcps, (1920, 1080), terrain=ter, loo=False)
@@ -261,7 +261,7 @@ def test_a_camera_under_a_coarse_summit_cell_comes_back_with_a_warning(tmp_path)
     import rasterio
     from rasterio.transform import from_origin
 
-    from glmono.terrain import DemSampler
+    from glmono.dem import DemSampler
 
     dem, (cx, cy) = _summit_dem()
     truth = true_camera(position=(cx, cy, 2960.0), k3=0.0, p1=0.0, p2=0.0, cx=None,
@@ -328,7 +328,7 @@ def test_finse_leave_one_out_with_the_dsm_beats_a_plain_scipy_fit(finse_gcps):
     fold (benchmarks/bench_calibrate.py --finse runs them all)."""
     import peer_calibration
 
-    from glmono.terrain import DemSampler
+    from glmono.dem import DemSampler
 
     dem = DemSampler(FINSE / "time_lapse_finse_DSM_midfilled.tif", dem_crs="EPSG:32632")
     res = calibrate(finse_gcps, (1920, 1080), terrain=dem, crs="EPSG:32632")

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scenes import depth_edges, reference_lut, summit
 
+from glmono.ground import ground_at_camera
 from glmono.lookup import compute_lut, pixel_to_world
-from glmono.terrain import ground_at_camera
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 

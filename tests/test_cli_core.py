@@ -116,8 +116,8 @@ def test_camera_looking_at_the_sky_succeeds_with_a_warning(scene):
 def test_finse_dsm_loads_with_dem_crs():
     dsm = FINSE_DSM
     need_finse(dsm)
+    from glmono.dem import load_dem
     from glmono.errors import DemError
-    from glmono.terrain import load_dem
 
     with pytest.raises(DemError, match="has no CRS") as err:
         load_dem(dsm)

@@ -10,7 +10,7 @@ from rasterio.transform import from_origin
 from vector_scenes import ridge, ridge_camera
 
 from glmono.labels import label_map, label_polygons, read_label_image
-from glmono.vectors import read_vectors
+from glmono.vectorio import read_vectors
 
 
 @pytest.fixture(scope="module")
@@ -133,7 +133,8 @@ def test_bad_label_input(files):
 def test_batch_monoplots_a_label_image_like_the_cli(files):
     """A manifest row with a label image in ``vectors`` (and ``classes``): the same file
     as glmono monoplot writes (run in this process, no cluster)."""
-    from glmono.batch import read_manifest, run_product
+    from glmono.batch_manifest import read_manifest
+    from glmono.batch_tasks import run_product
 
     tmp, dem, cam, c, t = files
     (tmp / "jobs.csv").write_text("id,camera,dem,products,vectors,classes\n"

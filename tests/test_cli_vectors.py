@@ -8,7 +8,7 @@ from conftest import run_cli as run
 from rasterio.transform import from_origin
 from vector_scenes import ridge, ridge_camera
 
-from glmono.vectors import Layer, read_vectors, write_vectors
+from glmono.vectorio import Layer, read_vectors, write_vectors
 
 
 @pytest.fixture

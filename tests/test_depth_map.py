@@ -91,7 +91,7 @@ def test_lut_near_plane_triangles_under_strong_distortion():
 def test_finse_depth_map(finse_camera):
     from conftest import FINSE_CRS, FINSE_DSM
 
-    from glmono.terrain import load_dem_for_cameras
+    from glmono.dem import load_dem_for_cameras
 
     cam = finse_camera
     ter = load_dem_for_cameras(FINSE_DSM, cam, dem_crs=FINSE_CRS)

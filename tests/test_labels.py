@@ -21,7 +21,7 @@ from glmono.labels import (
     write_label_image,
 )
 from glmono.lookup import compute_lut
-from glmono.vectors import monoplot
+from glmono.monoplot import monoplot
 
 PHOTO = Affine(1, 0, -0.5, 0, 1, -0.5)  # pixel (col, row) has its centre at (col, row)
 

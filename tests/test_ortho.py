@@ -197,8 +197,8 @@ def test_finse_against_the_peer_orthophoto(finse_camera, finse_calibration):
     need_finse(FINSE / "FinseRoof_2019-05-24_12-00.tif")
     import rasterio
 
+    from glmono.dem import load_dem
     from glmono.photo import read_photo
-    from glmono.terrain import load_dem
 
     cam, rms = finse_camera, finse_calibration.rmse_px
     assert cam.is_one_to_one()

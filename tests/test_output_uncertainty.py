@@ -9,11 +9,11 @@ from click.testing import CliRunner
 
 from glmono.camera import Camera
 from glmono.cli.main import cli
+from glmono.dem import load_dem
 from glmono.demo import make_scene
 from glmono.lookup import pixel_to_world
-from glmono.terrain import load_dem
 from glmono.uncertainty import ground_sigma_at
-from glmono.vectors import read_vectors
+from glmono.vectorio import read_vectors
 
 
 @pytest.fixture(scope="module")

@@ -470,7 +470,7 @@ def test_qgis_process_monoplot_writes_the_clis_file(qgis_env, demo, tmp_path):
     import shapely
     from pyproj import CRS
 
-    from glmono.vectors import read_vectors
+    from glmono.vectorio import read_vectors
 
     env, _ = qgis_env
     scene, _ = demo

@@ -18,10 +18,10 @@ from register_scenes import make_register_scene, terrain_point_errors
 
 from glmono.camera import Camera
 from glmono.cli.main import cli
+from glmono.dem import load_dem
 from glmono.errors import RegistrationError
 from glmono.register import dem_skyline, register_photo
 from glmono.skyline import detect_skyline
-from glmono.terrain import load_dem
 
 SIZE = (800, 600)
 #: 1.5 px at 1600x1200, scaled to SIZE
@@ -114,7 +114,8 @@ def test_refuses_two_equally_good_headings(symmetric):
 
 
 def test_batch_registers_jobs_with_a_position(symmetric, tmp_path):
-    from glmono.batch import output_paths, read_manifest, run_product
+    from glmono.batch_manifest import output_paths, read_manifest
+    from glmono.batch_tasks import run_product
     from glmono.errors import ManifestError
 
     sc = symmetric

@@ -348,7 +348,8 @@ def test_reoriented_batch_orthos_align_with_the_reference(tmp_path):
 
 
 def test_manifest_reorient_groups(tmp_path):
-    from glmono.batch import ManifestError, read_manifest
+    from glmono.batch_manifest import read_manifest
+    from glmono.errors import ManifestError
 
     for name in ("a.png", "b.png", "c.png", "dem.tif"):
         (tmp_path / name).write_bytes(b"")  # read_manifest checks paths exist only

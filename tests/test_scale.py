@@ -20,10 +20,12 @@ from PIL import Image
 from scenes import FINSE, UTM32, depth_edges, hills, hills_camera
 
 from glmono.camera import Camera
+from glmono.dem import load_dem, load_dem_for_cameras
+from glmono.lod import LOD_BOUND_PX
 from glmono.lookup import compute_lut, read_lut, write_lut_blocks
 from glmono.ortho import orthorectify
 from glmono.photo import Photo, photo_size, read_photo
-from glmono.terrain import LOD_BOUND_PX, Terrain, load_dem, load_dem_for_cameras
+from glmono.terrain import Terrain
 
 DSM = FINSE / "time_lapse_finse_DSM_midfilled.tif"
 

@@ -278,7 +278,7 @@ def test_monoplot_and_project_roundtrip(calibrated):
 
 
 def test_features_saved_as_plain_files(calibrated):
-    from glmono.vectors import read_vectors
+    from glmono.vectorio import read_vectors
 
     c, folder, _ = calibrated
     f = c.post("/api/features/photo", json={"geometry": POLY, "class": "meadow"}).json()
@@ -518,7 +518,7 @@ def calibrated_copy(calibrated, scene_base, tmp_path):
 
 
 def _write_layer(path, geoms, crs, fields=None, columns=None):
-    from glmono.vectors import Layer, write_vectors
+    from glmono.vectorio import Layer, write_vectors
 
     write_vectors(path, Layer(np.array(geoms, dtype=object), fields or [], columns or [],
                               crs, "Unknown"))
@@ -541,7 +541,7 @@ def _gcp_xy(folder, *ids):
 def test_import_geopackage_in_the_dem_crs(calibrated_copy, tmp_path):
     import shapely
 
-    from glmono.vectors import read_vectors
+    from glmono.vectorio import read_vectors
 
     c, folder = calibrated_copy
     (a, b, cc) = _gcp_xy(folder, "g01", "g02", "g03")

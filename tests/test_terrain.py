@@ -5,7 +5,7 @@ import rasterio
 from rasterio.transform import from_origin
 from scenes import UTM32, hills
 
-from glmono.terrain import DemSampler, load_dem
+from glmono.dem import DemSampler, load_dem
 
 
 def test_sampler_equals_the_whole_terrain(tmp_path, monkeypatch):
@@ -41,7 +41,7 @@ def _summit(cell=25.0, n=41, top=3000.0, slope=0.7):
 
 
 def test_ground_at_a_camera_under_a_summit_cell():
-    from glmono.terrain import ground_at_camera
+    from glmono.ground import ground_at_camera
 
     terrain, (cx, cy) = _summit()
     g = ground_at_camera(terrain, (cx, cy, 2992.0))
@@ -77,7 +77,7 @@ def test_sampler_ground_equals_the_whole_terrain(tmp_path):
                        dtype="float64", crs=UTM32.to_wkt(),
                        transform=from_origin(terrain.x0, terrain.y0, 25.0, 25.0)) as dst:
         dst.write(terrain.heights, 1)
-    from glmono.terrain import ground_at_camera
+    from glmono.ground import ground_at_camera
 
     for z in (2960.0, 2992.0, 3005.0):
         assert DemSampler(path).ground_at_camera((cx + 3.0, cy - 7.0, z)) == \
@@ -102,12 +102,12 @@ def _mountains_in_zeros(n=120, pad=20):
 
 
 def test_a_constant_impossible_value_on_the_edges_is_named(tmp_path, caplog):
-    import glmono.terrain as terrain_mod
+    import glmono.dem as dem_mod
 
     z = _mountains_in_zeros()
     path = tmp_path / "zeros.tif"
     _write(path, z)
-    terrain_mod._suspects_warned.clear()
+    dem_mod._suspects_warned.clear()
     with caplog.at_level("WARNING", logger="glmono"):
         t = load_dem(path)
     n = int((z == 0).sum())
@@ -130,7 +130,7 @@ def test_a_constant_impossible_value_on_the_edges_is_named(tmp_path, caplog):
 
 
 def test_plausible_flat_areas_are_not_suspect():
-    from glmono.terrain import suspect_nodata
+    from glmono.dem import suspect_nodata
 
     y, x = np.mgrid[0:100, 0:100] / 100
     coast = 2 + 300 * (x - 0.3)  # the sea at 0 m along one edge, land rising from it

@@ -357,7 +357,8 @@ def finse_camera_with_covariance():
 def finse_monte_carlo():
     """The linear σ of the Finse camera against a Monte Carlo of the exact intersection
     at 96 pixels (mc_agreement, robust spreads too)."""
-    from glmono.terrain import camera_view_bounds, load_dem
+    from glmono.dem import load_dem
+    from glmono.frustum import camera_view_bounds
 
     cam, sigma, s0 = finse_camera_with_covariance()
     dem = load_dem(FINSE / "time_lapse_finse_DSM_midfilled.tif", dem_crs="EPSG:32632")
@@ -409,7 +410,8 @@ def test_monte_carlo_finse_sampled():
     linear σ is still ~half the MC σ, the facet jumps coming from larger or combined
     perturbations.)
     """
-    from glmono.terrain import camera_view_bounds, load_dem
+    from glmono.dem import load_dem
+    from glmono.frustum import camera_view_bounds
     from glmono.uncertainty_exact import ground_sigma_exact
 
     cam, sigma, s0 = finse_camera_with_covariance()

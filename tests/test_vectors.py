@@ -7,7 +7,9 @@ from scenes import FINSE, X0, grid
 from vector_scenes import CAM_Y, flat_camera, flat_plane, pixel_ground_area, ridge, ridge_camera
 
 from glmono.lookup import compute_lut
-from glmono.vectors import Layer, monoplot, project, read_vectors, transfer, write_vectors
+from glmono.monoplot import monoplot
+from glmono.vectorio import Layer, read_vectors, write_vectors
+from glmono.vectors import project, transfer
 
 
 @pytest.fixture(scope="module")
@@ -185,7 +187,8 @@ def test_qgis_y_round_trip(tmp_path):
 
 @pytest.mark.finse
 def test_finse_polygon_and_line_to_geopackage(tmp_path, finse_camera):
-    from glmono.terrain import camera_view_bounds, load_dem
+    from glmono.dem import load_dem
+    from glmono.frustum import camera_view_bounds
 
     cam = finse_camera
     assert cam.is_one_to_one()

@@ -67,6 +67,64 @@ def test_no_library_error_names_a_flag():
     assert named == []
 
 
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _top_level_names(tree) -> set[str]:
+    """The names a module defines itself: functions, classes and assignments at module
+    level (inside module-level if/try/with blocks too); imported names are not counted."""
+    names: set[str] = set()
+
+    def visit(body):
+        for n in body:
+            if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                names.add(n.name)
+            elif isinstance(n, ast.Assign):
+                names.update(s.id for t in n.targets for s in ast.walk(t)
+                             if isinstance(s, ast.Name))
+            elif isinstance(n, (ast.AnnAssign, ast.AugAssign)) and \
+                    isinstance(n.target, ast.Name):
+                names.add(n.target.id)
+            elif isinstance(n, (ast.If, ast.Try, ast.With)):
+                for block in (n.body, getattr(n, "orelse", []), getattr(n, "finalbody", []),
+                              *(h.body for h in getattr(n, "handlers", []))):
+                    visit(block)
+
+    visit(tree.body)
+    return names
+
+
+def test_imports_name_the_module_that_defines_the_name():
+    """Every ``from glmono.X import name`` in the package, the tests, the benchmarks and the
+    examples names the module that defines ``name`` (or a submodule), never one that
+    merely imports it from elsewhere; only the package itself (``from glmono import …``,
+    the public path) re-exports."""
+    root = PACKAGE.parent
+    modules = {_module_name(p): p for p in PACKAGE.rglob("*.py")}
+    defined = {m: _top_level_names(ast.parse(p.read_text())) for m, p in modules.items()}
+    files = [p for d in ("glmono", "tests", "benchmarks", "examples")
+             for p in (root / d).rglob("*.py")]
+    checked, bad = 0, []
+    for p in files:
+        own = _module_name(p).split(".") if p.is_relative_to(PACKAGE) else []
+        package = own if p.name == "__init__.py" else own[:-1]
+        for node in ast.walk(ast.parse(p.read_text())):
+            if not isinstance(node, ast.ImportFrom):
+                continue
+            base = package[:len(package) - node.level + 1] if node.level else []
+            mod = ".".join(base + ([node.module] if node.module else []))
+            if mod == "glmono" or mod not in modules:
+                continue
+            for a in node.names:
+                checked += 1
+                if a.name not in defined[mod] and f"{mod}.{a.name}" not in modules:
+                    bad.append(f"{p.relative_to(root)}:{node.lineno}: {a.name} from {mod}")
+    assert checked > 500  # the scan sees the imports
+    assert bad == []
+
+
 def test_errors_carry_their_input_through_pickling():
     exc = DemError("dem.tif: the DEM has no CRS", input="dem_crs")
     back = pickle.loads(pickle.dumps(exc))
@@ -76,10 +134,10 @@ def test_errors_carry_their_input_through_pickling():
 
 
 def test_each_front_end_words_the_input():
-    from glmono.batch import COLUMNS
+    from glmono.batch_manifest import COLUMNS
     from glmono.cli.options import FLAGS
-    from glmono.server.project import FIELDS
-    from glmono.terrain import load_dem
+    from glmono.dem import load_dem
+    from glmono.server.folder import FIELDS
 
     exc = InputError("out.tif: output exists", input="overwrite")
     assert worded(exc, FLAGS) == "out.tif: output exists (--overwrite replaces it)"

@@ -26,7 +26,7 @@ def main(data: Path, out: Path) -> dict:
     import rasterio
 
     from glmono.camera import Camera
-    from glmono.demo import run_cli
+    from glmono.cli.demo import run_cli
 
     out.mkdir(parents=True, exist_ok=True)
     photo = data / "2019-05-24_12-00_ori.jpg"

@@ -47,7 +47,7 @@ def main(out: Path) -> None:
     from PIL import Image, ImageDraw
 
     from glmono.camera import Camera
-    from glmono.demo import run_cli
+    from glmono.cli.demo import run_cli
 
     out.mkdir(parents=True, exist_ok=True)
     dem = out / "summit.tif"

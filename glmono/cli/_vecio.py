@@ -13,7 +13,7 @@ def check_output_path(path, overwrite):
     import os
 
     from ..io import check_output
-    from ..vectors import VECTOR_EXTENSIONS
+    from ..vectorio import VECTOR_EXTENSIONS
 
     if os.path.splitext(str(path))[1].lower() not in VECTOR_EXTENSIONS:
         raise InputError(f"{path}: vector output must end in "

@@ -32,12 +32,11 @@ def command(vectors, dem_path, dem_crs, dem_nodata, mask, by, output, overwrite,
     import os
 
     from ..area import areas, mask_geometry
+    from ..dem import load_dem
     from ..errors import InputError
     from ..io import atomic_path, check_output
     from ..labels import class_layer
-    from ..terrain import load_dem
-    from ..vectorio import to_crs
-    from ..vectors import read_vectors
+    from ..vectorio import read_vectors, to_crs
     from ..workflow import class_area_table
 
     check_output(output, overwrite)

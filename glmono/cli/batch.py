@@ -36,7 +36,8 @@ def command(manifest, outdir, scheduler, workers, resume, retries, verbose, quie
     import logging
     import os
 
-    from ..batch import dask_client, output_paths, read_manifest, run_batch
+    from ..batch import dask_client, run_batch
+    from ..batch_manifest import output_paths, read_manifest
     from ..errors import InputError
     from .options import progress
 

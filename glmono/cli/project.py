@@ -32,8 +32,8 @@ def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, dem_
     from ..errors import InputError
     from ..io import check_output
     from ..overlay import draw_overlay
-    from ..vectorio import to_crs
-    from ..vectors import project, read_vectors, write_vectors
+    from ..vectorio import read_vectors, to_crs, write_vectors
+    from ..vectors import project
     from ..workflow import clearance_metadata, load_camera, open_terrain
     from ._vecio import check_output_path, report
 

@@ -22,7 +22,9 @@ def command(camera_a, camera_b, vectors, dem_path, dem_crs, no_curvature, max_di
     photo B, removing what B cannot see."""
     import numpy as np
 
-    from ..vectors import monoplot, project, read_vectors, write_vectors
+    from ..monoplot import monoplot
+    from ..vectorio import read_vectors, write_vectors
+    from ..vectors import project
     from ..workflow import clearance_metadata, load_camera, open_terrain
     from ._vecio import check_output_path, report
 

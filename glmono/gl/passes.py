@@ -178,8 +178,8 @@ class Scene(GLResources):
 
     def clearance(self, camera: Camera) -> float:
         """The camera's clearance over this terrain (metres): Camera.clearance, or the
-        DEM's default when it is None (terrain.resolve_clearance)."""
-        from ..terrain import resolve_clearance
+        DEM's default when it is None (ground.resolve_clearance)."""
+        from ..ground import resolve_clearance
 
         return resolve_clearance(camera, self.terrain)
 

@@ -28,14 +28,9 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from ..errors import GlmonoError, InputError, worded
 from ..io import atomic_path
-from .project import (
-    CACHE,
-    FIELDS,
-    PHOTO_EXTENSIONS,
-    Project,
-    geometry_from_json,
-    geometry_to_json,
-)
+from .features import geometry_from_json, geometry_to_json
+from .folder import CACHE, FIELDS, PHOTO_EXTENSIONS
+from .project import Project
 from .security import Access, Guard, new_file_in, safe_upload_name, too_large
 
 log = logging.getLogger("glmono")

@@ -74,7 +74,7 @@ class FeatureStore:
         """Photo geometries (u, v) -> world geometries (None where nothing maps)."""
         import shapely
 
-        from ..vectors import monoplot
+        from ..monoplot import monoplot
 
         wcam, lut, s = self.work_lut()
         terrain = self.terrain()
@@ -100,7 +100,7 @@ class FeatureStore:
         return out
 
     def _load_layer(self, space: str) -> list[dict]:
-        from ..vectors import read_vectors
+        from ..vectorio import read_vectors
 
         f = self.folder / (PHOTO_LAYER if space == "photo" else MAP_LAYER)
         if not f.exists():
@@ -119,7 +119,7 @@ class FeatureStore:
         return feats
 
     def _save_layer(self, space: str) -> None:
-        from ..vectors import Layer, write_vectors
+        from ..vectorio import Layer, write_vectors
 
         feats = self.features[space]
         fids = np.array([f["fid"] for f in feats], dtype=np.int64)
@@ -204,7 +204,7 @@ class FeatureStore:
 
     def world_layer(self):
         """Every feature on the map (monoplotted photo features + map features)."""
-        from ..vectors import Layer
+        from ..vectorio import Layer
 
         self.ensure_counterparts("photo")
         geoms, fids, classes, source = [], [], [], []
@@ -239,7 +239,7 @@ class FeatureStore:
         """
         import shapely
 
-        from ..vectors import read_vectors
+        from ..vectorio import read_vectors
 
         terrain = self.terrain()
         dem_box = shapely.box(*terrain.bounds)
@@ -404,7 +404,7 @@ def _same_dimension(geoms, terrain):
     file has one dimension; a 2-D geometry in a 3-D layer would read back at Z = 0)."""
     import shapely
 
-    from ..vectors import drape
+    from ..mapped import drape
 
     z = [bool(shapely.has_z(g)) for g in geoms]
     if not any(z) or all(z):

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DemError, GcpError, InputError, worded
-from .features import FeatureStore, _num, geometry_from_json, geometry_to_json  # noqa: F401
+from .features import FeatureStore, _num
 from .folder import (
     CACHE,
     CAMERA_FILE,
@@ -205,7 +205,7 @@ class Project(GcpTable, MapLayers, FeatureStore):
         return self.path(self.config.get("dem"))
 
     def terrain(self):
-        from ..terrain import load_dem
+        from ..dem import load_dem
 
         with self.lock:
             if self._terrain is None:
@@ -219,7 +219,7 @@ class Project(GcpTable, MapLayers, FeatureStore):
     def set_dem(self, path: Path, dem_crs=None, dem_nodata: float | None = None) -> None:
         """Use the DEM file ``path``; dem_crs : its CRS when it carries none; dem_nodata :
         a height that marks its missing cells when it declares none."""
-        from ..terrain import load_dem
+        from ..dem import load_dem
 
         load_dem(path, dem_crs=dem_crs, nodata=dem_nodata)  # DemError: unreadable / no CRS
         with self.lock:
@@ -264,7 +264,7 @@ class Project(GcpTable, MapLayers, FeatureStore):
     def dem_info(self) -> dict | None:
         if self.dem_path is None or self.dem_error() is not None:
             return None
-        from ..terrain import suspect_nodata
+        from ..dem import suspect_nodata
 
         t = self.terrain()
         nodata = self.config.get("dem_nodata")
@@ -280,7 +280,7 @@ class Project(GcpTable, MapLayers, FeatureStore):
 
     def _file_nodata(self):
         """The nodata value the DEM file declares (None: none)."""
-        from ..terrain import open_dem
+        from ..dem import open_dem
 
         with open_dem(str(self.dem_path)) as src:
             return src.nodata
