@@ -46,25 +46,94 @@ def geometry_to_json(g):
     return shapely.geometry.mapping(g)
 
 
+SPACES = ("photo", "map")
+
+
+def check_space(space: str) -> str:
+    """``space`` when it names a layer ('photo' or 'map'), else InputError."""
+    if space not in SPACES:
+        raise InputError(f"unknown layer {space!r} (photo or map)")
+    return space
+
+
+def feature_json(space: str, f: dict) -> dict:
+    """A stored feature as the page sees it: its geometry and its counterpart in the
+    other view as GeoJSON geometries, its class and attributes."""
+    return {"fid": f["fid"], "space": space, "class": f["class"],
+            "geometry": geometry_to_json(f["geometry"]),
+            "counterpart": geometry_to_json(f["other"]),
+            "attributes": f.get("attrs") or {}}
+
+
+def import_summary(result: dict, camera_known: bool = True) -> dict:
+    """The page's answer to an import into the map layer (``result`` of
+    :meth:`FeatureStore.import_map_layer` / :meth:`~FeatureStore.import_label_image`):
+    how many were imported and skipped, the features, and how many the camera cannot see
+    (None without a camera)."""
+    feats = result["features"]
+    return {"imported": len(feats), "skipped": result["skipped"],
+            "features": [feature_json("map", f) for f in feats],
+            "hidden": sum(1 for f in feats if f["other"] is None) if camera_known else None}
+
+
 class FeatureStore:
     """Drawn and imported features of a :class:`glmono.server.project.Project`."""
+
+    def feature_lists(self) -> dict:
+        """{space: [feature_json, ...]} of both layers, counterparts made where missing
+        (when there is a camera)."""
+        if self.camera is not None:
+            self.ensure_counterparts("photo")
+            self.ensure_counterparts("map")
+        return {s: [feature_json(s, f) for f in self.features[s]] for s in SPACES}
+
+    def counterpart_json(self, space: str, doc) -> dict:
+        """One GeoJSON geometry drawn in ``space`` mapped to the other view (the live
+        preview while drawing: photo → map by monoplotting, map → photo with the occluded
+        parts removed); needs a camera."""
+        self.require_camera()
+        g = geometry_from_json(doc, "geometry")
+        return {"geometry": geometry_to_json(self._counterpart(space, [g])[0])}
+
+    def _check_in_photo(self, g) -> None:
+        W, H = self.photo_size
+        x0, y0, x1, y1 = g.bounds
+        if x0 < -0.5 or y0 < -0.5 or x1 > W - 0.5 or y1 > H - 0.5:
+            raise InputError(f"the geometry reaches outside the {W}x{H} photo")
+
+    def area_table(self, by: str = "class"):
+        """The surface and planimetric areas of the map's polygons (glmono.area.areas),
+        summed per class (``by="class"``) or one row per feature (``"feature"``)."""
+        from ..area import areas
+
+        layer = self.world_layer()
+        polys = [i for i, g in enumerate(layer.geometry)
+                 if g is not None and g.geom_type.endswith("Polygon")]
+        if not polys:
+            raise InputError("no polygons on the map: draw some first")
+        keys = None
+        if by == "class":
+            keys = np.array([str(layer.columns[1][i]) or "unclassified" for i in polys],
+                            dtype=object)
+        elif by != "feature":
+            raise InputError("by: 'class' or 'feature'")
+        return areas(layer.geometry[polys], self.terrain(), keys=keys,
+                     key_name="class" if keys is not None else "feature")
 
     def feature_layer(self, space: str):
         """(Layer, file stem) of the features to export: the map's (world, DEM CRS) or the
         photo's (pixel coordinates); InputError when there are none."""
         from ..vectorio import Layer
 
-        if space == "map":
+        if check_space(space) == "map":
             layer, stem = self.world_layer(), "features"
-        elif space == "photo":
+        else:
             feats = self.features["photo"]
             layer = Layer(np.array([f["geometry"] for f in feats], dtype=object),
                           ["fid", "class"], [np.array([f["fid"] for f in feats], np.int64),
                                              np.array([f["class"] for f in feats], object)],
                           None, "Unknown")
             stem = "features_photo"
-        else:
-            raise InputError(f"unknown layer {space!r} (photo or map)")
         if not len(layer):
             raise InputError("no features to export: draw some first")
         return layer, stem
@@ -165,6 +234,13 @@ class FeatureStore:
                 f["other"] = o
 
     def add_feature(self, space: str, geometry, cls: str = "") -> dict:
+        """Add a feature drawn in ``space`` (a map feature needs the DEM, a photo feature
+        must lie in the photo) with its counterpart in the other view."""
+        check_space(space)
+        if space == "map":
+            self.terrain()
+        elif self.photo_path is not None:
+            self._check_in_photo(geometry)
         other = self._counterpart(space, [geometry])[0]
         with self.lock:
             feats = self.features[space]
@@ -176,6 +252,9 @@ class FeatureStore:
             return feat
 
     def update_feature(self, space: str, fid: int, geometry=None, cls=None) -> dict:
+        check_space(space)
+        if geometry is not None and space == "photo":
+            self._check_in_photo(geometry)
         feat = self._feature(space, fid)
         other = feat["other"]
         if geometry is not None:
@@ -195,8 +274,7 @@ class FeatureStore:
             self._save_layer(space)
 
     def _feature(self, space: str, fid: int) -> dict:
-        if space not in self.features:
-            raise InputError(f"unknown layer {space!r} (photo or map)")
+        check_space(space)
         for f in self.features[space]:
             if f["fid"] == fid:
                 return f

@@ -77,6 +77,34 @@ class Project(GcpTable, MapLayers, FeatureStore):
         self._pyramids: dict = {}
         self._photo_size = None
         self.last_calibration: dict | None = None
+    def state(self) -> dict:
+        """Everything the page shows of the project: the folder, the photo (its pyramid's
+        size and levels), the DEM (or why it cannot be used), the GCPs, the camera and its
+        calibration, the map layers."""
+        photo = None
+        if self.photo_path is not None and self.photo_path.exists():
+            photo = dict(self.pyramid("photo").info(), name=self.config["photo"])
+        return {"folder": str(self.folder), "name": self.folder.name,
+                "photo": photo, "dem": self.dem_info(), "dem_error": self.dem_error(),
+                "gcps": self.gcps,
+                "next_gcp_id": self.next_gcp_id(),
+                "camera": self.camera.to_dict() if self.camera else None,
+                "calibration": self.camera_summary(),
+                "map_layers": self.map_layers()}
+
+    def photo_info(self) -> dict:
+        """The photo's pyramid (size, levels) and file name; InputError without one."""
+        self.require_photo()
+        return dict(self.pyramid("photo").info(), name=self.config["photo"])
+
+    def clear_cache(self) -> None:
+        """Delete the derived tile pyramids and map rasters (.glmono-cache/)."""
+        import shutil
+
+        with self.lock:
+            shutil.rmtree(self.folder / CACHE, ignore_errors=True)
+            self._pyramids.clear()
+
     # ------------------------------------------------------------------ files
     def path(self, name) -> Path | None:
         if not name:
@@ -302,8 +330,13 @@ class Project(GcpTable, MapLayers, FeatureStore):
         return self.camera
 
     def calibrate(self, robust: bool = False, free=None) -> dict:
+        """Calibrate from the GCP table (glmono.workflow.calibrate_from_files), save and
+        use the camera, re-map every feature; free : a comma-separated list of parameter
+        names (None: the lens selection's). Returns the calibration summary."""
         from ..workflow import calibrate_from_files
 
+        if free is not None and not isinstance(free, str):
+            raise InputError("free: a comma-separated list of parameter names")
         if len(self.gcps) == 0:
             raise GcpError("no GCPs yet: click a point on the photo, then its place on "
                            "the map")
@@ -410,6 +443,30 @@ class Project(GcpTable, MapLayers, FeatureStore):
             lut = (cam, self.gl(run))
             self._lut = lut
         return lut[0], lut[1], self.stride
+
+    def synthetic_png(self, mode: str = "view") -> bytes:
+        """The work camera's synthetic view of the DEM as PNG bytes: ``"view"`` the shaded
+        terrain with its depth edges, ``"skyline"`` only the depth edges (red on
+        transparent) to lay over the photo."""
+        import io
+
+        from PIL import Image
+
+        from ..render import depth_edges, synthetic_view
+
+        if mode not in ("view", "skyline"):
+            raise InputError("mode: 'view' or 'skyline'")
+        wcam, lut, s = self.work_lut()
+        if mode == "view":
+            img = Image.fromarray(synthetic_view(lut, self.terrain(), edges=True))
+        else:
+            edges = depth_edges(lut)
+            rgba = np.zeros(edges.shape + (4,), np.uint8)
+            rgba[edges] = (255, 40, 40, 255)
+            img = Image.fromarray(rgba, "RGBA")
+        buf = io.BytesIO()
+        img.save(buf, "PNG", compress_level=1)
+        return buf.getvalue()
 
     # ------------------------------------------------------------------ read-outs
     def readout_photo(self, u: float, v: float) -> dict:
