@@ -336,6 +336,9 @@ def register_position(photo, dem, *, position=None, position_crs=None,
     else:
         raise InputError("give the camera position (X Y [Z], or take it from EXIF)",
                          input="position")
+    if not _finite(height_above_ground):
+        raise InputError(f"the height above ground must be a number of metres, got "
+                         f"{height_above_ground}", input="height_above_ground")
     if len(values) not in (2, 3) or not all(math.isfinite(v) for v in values):
         raise InputError("the position takes 2 or 3 numbers (X Y [Z]), got "
                          f"{' '.join(map(str, values))}", input="position")
@@ -401,9 +404,10 @@ def register_from_files(photo, dem, *, position=None, position_crs=None,
                         height_above_ground: float = 1.7, fov=(15.0, 110.0), gcps=None,
                         columns=None, ortho=None, mask=None, curvature: bool = True,
                         dem_crs=None, dem_nodata=None, max_distance=None, progress=None):
-    """Read the photo, the DEM around the position, the mask and any GCPs, then
-    :func:`glmono.register.register_photo`: the registration of every front end.
-    Returns the :class:`glmono.register.Registration`."""
+    """Read the photo, the DEM around the position, the mask and any GCPs (a file, with
+    ``columns``, or a GcpTable), then :func:`glmono.register.register_photo`: the
+    registration of every front end. Returns (the :class:`glmono.register.Registration`,
+    the photo as (H, W, 3) uint8)."""
     from .photo import read_photo
     from .register import register_photo
     from .skyline import read_mask
@@ -418,9 +422,10 @@ def register_from_files(photo, dem, *, position=None, position_crs=None,
                                      max_distance=max_distance)
     table = None
     if gcps is not None:
-        from .gcps import fill_heights, read_gcps
+        from .gcps import GcpTable, fill_heights, read_gcps
 
-        table = fill_heights(read_gcps(gcps, columns), terrain)
+        table = gcps if isinstance(gcps, GcpTable) else read_gcps(gcps, columns)
+        table = fill_heights(table, terrain)
     reg = register_photo(rgb, terrain, xyz, position_sigma=position_sigma, fov=fov,
                          gcps=table, drape_path=ortho, mask=mask_px, curvature=curvature,
                          crs=terrain.crs.to_string(), progress=progress)

@@ -100,6 +100,7 @@ def _writes(gcp_file=GCP_CSV):
         ("POST", "/api/map/layers", dict(files={"file": ("evil.tif", b"II*\0", "image/tiff")})),
         ("DELETE", "/api/map/layers/landcover", {}),
         ("POST", "/api/calibrate", dict(json={})),
+        ("POST", "/api/register", dict(json={"x": 412000.0, "y": 6712000.0})),
         ("POST", "/api/features/photo", dict(json={"geometry": {
             "type": "Point", "coordinates": [100, 100]}})),
         ("POST", "/api/features/map/import", dict(files={"file": ("x.geojson", b"{}")})),

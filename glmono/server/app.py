@@ -29,6 +29,7 @@ from ..errors import GlmonoError, InputError, worded
 from .features import check_space, feature_json, geometry_from_json, import_summary
 from .folder import FIELDS, PHOTO_EXTENSIONS
 from .project import Project
+from .registration import register_options
 from .security import Access, Guard
 from .uploads import (
     RASTER_EXTENSIONS,
@@ -204,6 +205,15 @@ def create_app(project_dir, access: Access | None = None, dem_crs=None) -> FastA
         return {"calibration": project.calibrate(robust=bool(body.get("robust")),
                                                  free=body.get("free")),
                 "camera": project.camera.to_dict(), "map_layers": project.map_layers()}
+
+    @app.post("/api/register")
+    def register(body: dict):
+        """Find camera: registration from the clicked position (see server.registration);
+        a refusal is a 400 with its one-line reason and changes nothing."""
+        found = project.register(**register_options(body))
+        return {"registration": found, "calibration": project.last_calibration,
+                "camera": project.camera.to_dict(), "gcps": project.gcps,
+                "next_gcp_id": project.next_gcp_id(), "map_layers": project.map_layers()}
 
     @app.get("/api/camera")
     def camera():

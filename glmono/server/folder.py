@@ -24,6 +24,13 @@ FIELDS = {
                "next to DEM…) and upload the DEM again",
     "dem_nodata": "{message} (the nodata box next to DEM…)",
     "overwrite": "{message}",
+    "position": "{message} (Find camera: click the camera's position on the map)",
+    "position_sigma": "{message} (the position σ box of Find camera)",
+    "height_above_ground": "{message} (the height box of Find camera)",
+    "fov": "{message} (Find camera: widen the field of view range, or pick a few GCPs by "
+           "hand with Add GCP)",
+    "gcps": "{message} (here: pick a few GCPs by hand with Add GCP, then Find camera "
+            "again or Calibrate)",
 }
 GEOMETRY_TYPES = ("Point", "LineString", "Polygon", "MultiPoint", "MultiLineString",
                   "MultiPolygon")

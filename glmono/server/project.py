@@ -17,8 +17,9 @@ Paths in project.json are relative to the folder when inside it. Every write is 
 (ortho, viewshed, vectors, areas, camera) are downloads: they are not kept in the folder.
 
 :class:`Project` holds the configuration, the photo, the DEM, the camera and the GL
-session (the work LUT, read-outs); its GCP table, map rasters and features are mixins in
-gcp_table.py, map_layers.py and features.py, the folder's file names in folder.py.
+session (the work LUT, read-outs); its GCP table, map rasters, features and Find camera
+(automatic registration) are mixins in gcp_table.py, map_layers.py, features.py and
+registration.py, the folder's file names in folder.py.
 
 All OpenGL work runs on one worker thread (:meth:`Project.gl`): the EGL context is bound
 to the thread that made it, and the renderer is not thread-safe.
@@ -49,11 +50,12 @@ from .folder import (
 )
 from .gcp_table import GcpTable
 from .map_layers import MapLayers
+from .registration import Registering
 
 log = logging.getLogger("glmono")
 
 
-class Project(GcpTable, MapLayers, FeatureStore):
+class Project(GcpTable, MapLayers, FeatureStore, Registering):
     """The state of one project folder (see the module docstring)."""
 
     def __init__(self, folder, dem_crs=None):
@@ -77,10 +79,12 @@ class Project(GcpTable, MapLayers, FeatureStore):
         self._pyramids: dict = {}
         self._photo_size = None
         self.last_calibration: dict | None = None
+        self.last_registration: dict | None = None  # what Find camera found (this run)
+
     def state(self) -> dict:
         """Everything the page shows of the project: the folder, the photo (its pyramid's
         size and levels), the DEM (or why it cannot be used), the GCPs, the camera and its
-        calibration, the map layers."""
+        calibration (and what Find camera found in this run), the map layers."""
         photo = None
         if self.photo_path is not None and self.photo_path.exists():
             photo = dict(self.pyramid("photo").info(), name=self.config["photo"])
@@ -90,6 +94,7 @@ class Project(GcpTable, MapLayers, FeatureStore):
                 "next_gcp_id": self.next_gcp_id(),
                 "camera": self.camera.to_dict() if self.camera else None,
                 "calibration": self.camera_summary(),
+                "registration": self.last_registration,
                 "map_layers": self.map_layers()}
 
     def photo_info(self) -> dict:
@@ -344,17 +349,26 @@ class Project(GcpTable, MapLayers, FeatureStore):
         done = calibrate_from_files(self.gcp_table(), size=self.photo_size, terrain=terrain,
                                     robust=robust, free=free or None, loo=True,
                                     ground_checks=False, gcp_file=GCP_FILE)
-        result, cam = done.result, done.camera
+        return self.use_camera(done.camera, self._calibration_summary(done.result))
+
+    def use_camera(self, cam, summary: dict, gcps: list[dict] | None = None) -> dict:
+        """Make ``cam`` the project's camera (camera.json), ``summary`` its calibration
+        summary (and ``gcps`` the GCP table, when given); the products derived from the
+        old camera are dropped and the features mapped again. Returns the summary."""
         with self.lock:
+            if gcps is not None:
+                self.gcps = gcps
+                self.save_gcps()
             cam.save(self.folder / CAMERA_FILE)
             self.camera = cam
             self._lut = None
             self._pyramids.pop("ortho", None)
             ortho = self.folder / CACHE / "ortho.tif"
             ortho.unlink(missing_ok=True)
-            self.last_calibration = self._calibration_summary(result)
+            self.last_calibration = summary
+            self.last_registration = None
         self.remonoplot_all()
-        return self.last_calibration
+        return summary
 
     @staticmethod
     def _calibration_summary(result) -> dict:

@@ -5,7 +5,7 @@ import { TiledView, drawGeometry } from "./viewer.js";
 
 const $ = (id) => document.getElementById(id);
 const S = {                       // app state
-  project: null, gcps: [], calib: null, features: { photo: [], map: [] },
+  project: null, gcps: [], calib: null, registration: null, features: { photo: [], map: [] },
   mode: "navigate", pending: null, draft: null, preview: null,
   selected: null, hoverPhoto: null, hoverMap: null, overlay: "none", overlayImg: null,
   layerVisible: {}, busy: 0,
@@ -86,7 +86,7 @@ function renderLayerList() {
 // ------------------------------------------------------------------ loading
 async function load() {
   const p = await api("GET", "/api/project");
-  S.project = p; S.gcps = p.gcps; S.calib = p.calibration;
+  S.project = p; S.gcps = p.gcps; S.calib = p.calibration; S.registration = p.registration;
   S.orthoStamp = Date.now();
   $("project-name").textContent = p.name;
   document.title = `glmono — ${p.name}`;
@@ -130,6 +130,7 @@ async function loadFeatures() {
 function setMode(m) {
   S.mode = m; S.pending = null; S.draft = null; S.preview = null;
   $("gcp-form").classList.add("hidden");
+  if (m !== "register") $("register-form").classList.add("hidden");
   for (const b of document.querySelectorAll("#modes button")) b.classList.toggle("active", b.dataset.mode === m);
   const hints = {
     navigate: "Drag to pan, wheel to zoom. Drag a GCP marker to move it.",
@@ -137,6 +138,7 @@ function setMode(m) {
     point: "Click on the photo (monoplotted to the map) or on the map (projected into the photo).",
     line: "Click vertices on the photo or the map; double-click or Enter to finish, Esc to cancel.",
     polygon: "Click vertices on the photo or the map; double-click or Enter to finish, Esc to cancel.",
+    register: "Find camera: click the camera's position on the map, check the fields, then press Find camera.",
   };
   hint(hints[m]);
   redrawAll();
@@ -256,6 +258,11 @@ function renderCalib() {
     `camera (${f(cam.position[0], 1)}, ${f(cam.position[1], 1)}, ${f(cam.position[2], 1)}) pan ${f(cam.pan)}° tilt ${f(cam.tilt)}° roll ${f(cam.roll)}° f ${f(cam.f, 1)} px`,
     `free: ${(c.free || []).join(", ")}`,
   ];
+  const r = S.registration;
+  if (r) {
+    lines.push(`found by Find camera: skyline RMS ${f(r.skyline_rmse_px)} px over ${f(100 * r.skyline_match, 0)} % of it · ambiguity ${f(r.ambiguity)} · ${r.auto_gcps} automatic GCPs` +
+      (r.hand_picked ? ` + ${r.hand_picked} hand-picked` : "") + ` · ${f(Object.values(r.timings_s || {}).reduce((a, b) => a + b, 0), 1)} s`);
+  }
   for (const l of lines) { const d = document.createElement("div"); d.textContent = l; box.append(d); }
   for (const w of c.warnings || []) { const d = document.createElement("div"); d.style.color = "#ffb86b"; d.textContent = "⚠ " + w; box.append(d); }
 }
@@ -264,7 +271,8 @@ $("calibrate").onclick = async () => {
   hint("Calibrating…");
   try {
     const res = await api("POST", "/api/calibrate", { robust: $("robust").checked });
-    S.calib = res.calibration;
+    S.calib = res.calibration; S.registration = null;
+    if (S.overlay === "registration") { S.overlay = "none"; $("overlay").value = "none"; }
     S.orthoStamp = Date.now();
     setMapLayers(res.map_layers);
     await refreshGcps();
@@ -275,10 +283,52 @@ $("calibrate").onclick = async () => {
   } catch (e) { hint(""); }
 };
 
+// ------------------------------------------------------------------ Find camera
+$("find-camera").onclick = () => {
+  if (!S.project.photo || !S.project.dem) { banner("Find camera needs a photo and a DEM: Project → Photo…, DEM…"); return; }
+  setMode("register");
+  const sel = $("reg-ortho"), keep = sel.value;
+  sel.innerHTML = '<option value="">DEM hillshade</option>';
+  for (const L of mapView.layers.filter((m) => m.id.startsWith("base:"))) {
+    const o = document.createElement("option"); o.value = L.name; o.textContent = L.name; sel.append(o);
+  }
+  sel.value = [...sel.options].some((o) => o.value === keep) ? keep : "";
+  $("register-form").classList.remove("hidden");
+};
+$("reg-cancel").onclick = () => { S.regPos = null; setMode("navigate"); };
+
+async function findCamera() {
+  const num = (id) => { const t = $(id).value.trim(); return t === "" ? null : Number(t); };
+  const body = { x: num("reg-x"), y: num("reg-y"), z: num("reg-z"), height_above_ground: num("reg-height"),
+    position_sigma: num("reg-sigma"), fov: [num("reg-fov-min"), num("reg-fov-max")], ortho: $("reg-ortho").value || null };
+  if (body.x == null || body.y == null) { hint("Click the camera's position on the map first."); return; }
+  hint("Finding the camera: skyline, panorama, search, automatic GCPs… (up to a minute)");
+  $("reg-run").disabled = true;
+  try {
+    const res = await api("POST", "/api/register", body);
+    S.registration = res.registration; S.calib = res.calibration;
+    S.orthoStamp = Date.now();
+    setMapLayers(res.map_layers);
+    S.regPos = null; setMode("navigate");
+    await refreshGcps();
+    renderCalib(); await loadFeatures();
+    S.overlay = "registration"; $("overlay").value = "registration"; S.overlayImg = null;
+    photoView.redraw();
+    const r = res.registration;
+    hint(`Camera found: skyline RMS ${r.skyline_rmse_px.toFixed(2)} px, ${r.auto_gcps} automatic GCPs in the table (edit them and press Calibrate to refit). Cyan: the photo's skyline; red: the DEM's at the camera found.`);
+  } catch (e) { hint("No camera found (the reason is in the banner above)."); }
+  finally { $("reg-run").disabled = false; }
+}
+$("reg-run").onclick = findCamera;
+
 // ------------------------------------------------------------------ overlays
 $("overlay").onchange = () => { S.overlay = $("overlay").value; S.overlayImg = null; loadOverlay(); };
 function loadOverlay() {
   if (S.overlay === "none") { photoView.redraw(); return; }
+  if (S.overlay === "registration") {
+    if (!S.registration) { banner("No skyline found yet: use Find camera first.", "info"); $("overlay").value = "none"; S.overlay = "none"; }
+    photoView.redraw(); return;
+  }
   const img = new Image();
   img.onload = () => { S.overlayImg = img; photoView.redraw(); };
   api("GET", "/api/camera", undefined).then(() => { img.src = `/api/synthetic.png?mode=${S.overlay}&t=${Date.now()}`; })
@@ -292,6 +342,13 @@ photoView.overlays.push((ctx, v) => {
     ctx.globalAlpha = S.overlay === "view" ? 0.5 : 1;
     ctx.drawImage(S.overlayImg, x0, y0, x1 - x0, y1 - y0);
     ctx.globalAlpha = 1;
+  }
+  if (S.overlay === "registration" && S.registration) {  // Find camera's skylines
+    const lines = (list, colour, width) => {
+      for (const l of list) drawGeometry(ctx, v, { type: "LineString", coordinates: l }, { stroke: colour, width });
+    };
+    lines(S.registration.photo_skyline, "#00e5ff", 3);   // detected in the photo
+    lines(S.registration.dem_skyline, "#ff3b3b", 1.5);   // the DEM's, at the camera found
   }
   // features drawn on the photo, and map features projected into it
   for (const f of S.features.photo) drawGeometry(ctx, v, f.geometry, styleFor(f, "own"));
@@ -315,6 +372,7 @@ mapView.overlays.push((ctx, v) => {
     ctx.lineTo(sx + 40 * Math.sin(a), sy - 40 * Math.cos(a)); ctx.stroke();
   }
   if (S.hoverPhoto && S.hoverPhoto.hit) cross(ctx, v, S.hoverPhoto.x, S.hoverPhoto.y, "#00e5ff");
+  if (S.mode === "register" && S.regPos) cross(ctx, v, S.regPos.x, S.regPos.y, "#ff4fd8", "camera?");
 });
 
 const CLASS_COLOURS = ["#ffd400", "#4dd0e1", "#ff8a65", "#aed581", "#ba68c8", "#f06292", "#90caf9"];
@@ -471,6 +529,11 @@ mapView.onClick = (p) => {
     S.pending.x = p.x; S.pending.y = p.y;
     redrawAll();
     showGcpForm();
+  } else if (S.mode === "register") {
+    S.regPos = { x: p.x, y: p.y };
+    $("reg-x").value = p.x.toFixed(2); $("reg-y").value = p.y.toFixed(2);
+    hint("Press Find camera (it takes up to a minute), or click elsewhere on the map to move the position.");
+    redrawAll();
   } else if (["point", "line", "polygon"].includes(S.mode)) drawClick("map", p);
 };
 mapView.onDblClick = () => { if (S.draft && S.draft.space === "map") { S.draft.coords.pop(); finishDraft(); } };

@@ -1,0 +1,236 @@
+"""glmono serve: Find camera (POST /api/register) on synthetic scenes with a known camera.
+
+The scene is tests/register_scenes.py's (a ridged fractal terrain, textured, with haze and
+a sky gradient), 640x480 px; the photo is registered through the web app's route, which
+calls the same workflow function as ``glmono register``. The camera found is compared with
+the true one by where they put the terrain the true camera sees (the issue's 1.5 px
+median at 1600x1200, scaled to 640 px wide: 0.6 px).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+pytest.importorskip("fastapi", reason="glmono serve needs fastapi (pip install glmono[serve])")
+pytest.importorskip("httpx", reason="FastAPI's TestClient needs httpx")
+
+from register_scenes import make_register_scene, terrain_point_errors  # noqa: E402
+from serve_helpers import app_client  # noqa: E402
+
+from glmono.camera import Camera  # noqa: E402
+from glmono.gcps import read_gcps  # noqa: E402
+
+SIZE = (640, 480)
+TRUE_POSITION_MEDIAN_PX = 1.5 * SIZE[0] / 1600
+
+
+def _project(sc, dest, files=("dem.tif", "photo.png")):
+    dest.mkdir(parents=True)
+    for name in files:
+        shutil.copy(sc.folder / name, dest / name)
+    return dest
+
+
+def _digest(folder) -> dict:
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file() and ".glmono-cache" not in p.parts}
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    return make_register_scene(tmp_path_factory.mktemp("find-camera"), image_size=SIZE)
+
+
+def test_find_camera_registers_and_fills_the_gcp_table(scene, tmp_path):
+    folder = _project(scene, tmp_path / "proj")
+    truth = scene.truth
+    # one hand-picked GCP (a terrain point the true camera sees) is kept and fitted too
+    from glmono.lookup import pixel_to_world
+
+    xyz = pixel_to_world(truth, scene.terrain, np.array([[320.0, 400.0]]))[0, :3]
+    with app_client(folder) as c:
+        r = c.post("/api/gcps", json={"id": "h1", "u": 320.0, "v": 400.0, "x": xyz[0],
+                                      "y": xyz[1], "z": xyz[2]})
+        assert r.status_code == 200, r.text
+        with (scene.folder / "landcover.tif").open("rb") as fh:  # the ortho to match with
+            r = c.post("/api/map/layers", files={"file": ("landcover.tif", fh, "image/tiff")})
+        assert r.status_code == 200, r.text
+        x, y, z = truth.position
+        r = c.post("/api/register", json={"x": x, "y": y, "z": z, "fov": [30, 90],
+                                          "position_sigma": 10, "ortho": "landcover"})
+        assert r.status_code == 200, r.text
+        out = r.json()
+        reg = out["registration"]
+        cam = Camera.from_dict(out["camera"])
+        # the camera found puts the terrain where the true camera does
+        err = terrain_point_errors(cam, truth, scene.terrain, step=10)
+        assert np.median(err) < TRUE_POSITION_MEDIAN_PX, np.median(err)
+        assert np.percentile(err, 90) < 3 * TRUE_POSITION_MEDIAN_PX
+        assert cam.calibration["method"] == "register"
+        assert Camera.load(folder / "camera.json").to_dict() == out["camera"]
+        # the skylines drawn over the photo: the photo's across the frame, the DEM's at
+        # the solution on it (within the skyline RMS the registration reports)
+        photo_sky = np.vstack([np.array(line) for line in reg["photo_skyline"]])
+        dem_sky = np.vstack([np.array(line) for line in reg["dem_skyline"]])
+        assert np.ptp(photo_sky[:, 0]) > 0.9 * SIZE[0]
+        rows = np.interp(dem_sky[:, 0], photo_sky[:, 0], photo_sky[:, 1])
+        assert np.median(np.abs(rows - dem_sky[:, 1])) < 1.5
+        assert reg["skyline_rmse_px"] < 1.5 and reg["ambiguity"] < 0.9
+        # the GCP table: the hand-picked one first, then the automatic ones
+        gcps = out["gcps"]
+        assert gcps[0]["id"] == "h1" and gcps[0]["u"] == 320.0
+        auto = json.loads((folder / "project.json").read_text())["auto_gcps"]
+        assert reg["auto_gcps"] == len(auto) == len(gcps) - 1 >= 20
+        assert [g["id"] for g in gcps[1:]] == auto and "h1" not in auto
+        table = read_gcps(folder / "gcps.csv")
+        assert list(table.ids) == [g["id"] for g in gcps]
+        # each automatic GCP is a true correspondence: the true camera projects its
+        # world point onto its photo pixel (matching error only)
+        a = table.xyz[1:][table.use[1:]]
+        dev = np.linalg.norm(truth.project(a) - table.uv[1:][table.use[1:]], axis=1)
+        assert np.median(dev) < 1.0, np.median(dev)
+        assert out["calibration"]["gcps"][0]["id"] == "h1"
+        # the user edits them and calibrates again from the table (as glmono calibrate
+        # would: the position is free then, and the automatic GCPs, all on distant
+        # terrain, let it drift by about a metre: compare the terrain beyond 300 m)
+        first = auto[0]
+        r = c.put(f"/api/gcps/{first}", json={"use": False})
+        assert r.status_code == 200 and r.json()["use"] is False
+        r = c.post("/api/calibrate", json={})
+        assert r.status_code == 200, r.text
+        again = Camera.from_dict(r.json()["camera"])
+        far = terrain_point_errors(again, truth, scene.terrain, step=20, min_distance=300.0)
+        assert np.median(far) < TRUE_POSITION_MEDIAN_PX, np.median(far)
+        # a manual calibration drops the registration's skylines from the page's state
+        assert c.get("/api/project").json()["registration"] is None
+
+
+def test_find_camera_refusal_changes_nothing(tmp_path):
+    sc = make_register_scene(tmp_path / "symmetric", image_size=(400, 300), symmetric=True,
+                             hfov=60.0)
+    folder = _project(sc, tmp_path / "proj")
+    with app_client(folder) as c:
+        c.get("/api/project")
+        before = _digest(folder)
+        x, y, z = sc.truth.position
+        r = c.post("/api/register", json={"x": x, "y": y, "z": z, "fov": [45, 75]})
+        assert r.status_code == 400, r.text
+        msg = r.json()["error"]
+        assert "two headings" in msg and "pick a few GCPs by hand" in msg
+        assert "\n" not in msg and "Traceback" not in msg
+        assert _digest(folder) == before
+        assert not (folder / "camera.json").exists()
+        state = c.get("/api/project").json()
+        assert state["camera"] is None and state["registration"] is None
+
+
+def test_find_camera_bad_input(scene, tmp_path):
+    folder = _project(scene, tmp_path / "proj")
+    x, y, _ = scene.truth.position
+    with app_client(folder) as c:
+        before = _digest(folder)
+        for body, message in [
+            ({"x": "east", "y": y}, "x must be a number"),
+            ({"x": x}, "y is missing"),
+            ({"x": x, "y": y, "fov": [30]}, "two numbers"),
+            ({"x": x, "y": y, "position_sigma": -1, "fov": [30, 90]}, "sigma must be "
+             "positive"),
+            ({"x": x, "y": y, "fov": [90, 30]}, "field of view range"),
+            ({"x": 1.0, "y": 2.0}, "outside the DEM"),
+            ({"x": x, "y": y, "ortho": "nothing"}, "no base layer"),
+        ]:
+            r = c.post("/api/register", json=body)
+            assert r.status_code == 400, (body, r.text)
+            assert message in r.json()["error"], (body, r.json())
+        assert "Find camera: click the camera's position" in \
+            c.post("/api/register", json={"x": 1.0, "y": 2.0}).json()["error"]
+        assert _digest(folder) == before
+    empty = _project(scene, tmp_path / "no-dem", files=("photo.png",))
+    with app_client(empty) as c:
+        r = c.post("/api/register", json={"x": x, "y": y})
+        assert r.status_code == 400 and "no DEM" in r.json()["error"]
+
+
+@pytest.mark.slow
+def test_find_camera_in_the_browser(scene, tmp_path):
+    """The page: Find camera, one click on the map at the camera, the fields, the run;
+    the skylines drawn over the photo, the automatic GCPs in the table; a position typed
+    off the DEM ends in the banner."""
+    import os
+
+    playwright = pytest.importorskip("playwright.sync_api",
+                                     reason="browser tests need the playwright package")
+    from serve_helpers import ARTIFACTS, CHROMIUM, CHROMIUM_ARGS, live_server
+
+    if not os.access(CHROMIUM, os.X_OK):
+        pytest.skip(f"browser tests need Debian's chromium at {CHROMIUM}")
+    folder = _project(scene, tmp_path / "proj")
+    shots = ARTIFACTS / "serve"
+    shots.mkdir(parents=True, exist_ok=True)
+    truth = scene.truth
+    errors = []
+    with live_server(folder) as (_server, url), playwright.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1600, "height": 900})
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(url)
+            page.wait_for_function("window.glmono && window.glmono.loaded")
+            page.wait_for_function("[...window.glmonoViews.map.tiles.values()]"
+                                   ".some(t => t.ok)")
+            # the land cover as a base layer: it colours the synthetic view to match
+            page.set_input_files("#upload-layer", str(scene.folder / "landcover.tif"))
+            page.wait_for_function("window.glmonoViews.map.layers"
+                                   ".some(l => l.id === 'base:landcover')")
+            page.click("#find-camera")
+            page.wait_for_selector("#register-form:not(.hidden)")
+            page.select_option("#reg-ortho", "landcover")
+            x, y, z = truth.position
+            sx, sy = page.evaluate(f"window.glmonoViews.map.toScreen({x}, {y})")
+            box = page.locator("#map-canvas").bounding_box()
+            page.mouse.click(box["x"] + sx, box["y"] + sy)
+            # the click lands within a screen pixel of the position (the map's scale)
+            cell = page.evaluate("(() => { const v = window.glmonoViews.map; "
+                                 "const [a] = v.toScreen(0, 0), [b] = v.toScreen(100, 0); "
+                                 "return 100 / Math.abs(b - a); })()")
+            assert abs(float(page.input_value("#reg-x")) - x) < 1.5 * cell + 0.01
+            assert abs(float(page.input_value("#reg-y")) - y) < 1.5 * cell + 0.01
+            # the exact position (as a user would type the measured one), the FOV range
+            page.fill("#reg-x", f"{x:.2f}")
+            page.fill("#reg-y", f"{y:.2f}")
+            page.fill("#reg-z", f"{z:.2f}")
+            page.fill("#reg-fov-min", "30")
+            page.fill("#reg-fov-max", "90")
+            page.click("#reg-run")
+            page.wait_for_function("window.glmono.registration !== null && "
+                                   "window.glmono.registration !== undefined",
+                                   timeout=240000)
+            page.wait_for_timeout(500)
+            page.screenshot(path=str(shots / "find-camera.png"))
+            reg = page.evaluate("window.glmono.registration")
+            assert page.input_value("#overlay") == "registration"
+            rows = page.locator("#gcp-table tbody tr").count()
+            assert rows == reg["auto_gcps"] >= 20
+            assert "Find camera" in page.text_content("#calib-summary")
+            cam = Camera.load(folder / "camera.json")
+            err = terrain_point_errors(cam, truth, scene.terrain, step=20)
+            assert np.median(err) < TRUE_POSITION_MEDIAN_PX, np.median(err)
+            # a refusal (here: a position off the DEM) ends in the banner, camera kept
+            page.click("#find-camera")
+            page.fill("#reg-x", "1")
+            page.fill("#reg-y", "2")
+            page.click("#reg-run")
+            page.wait_for_function("document.querySelector('#banner-text').textContent"
+                                   ".includes('outside the DEM')")
+            assert "Find camera: click the camera's position" in \
+                page.text_content("#banner-text")
+            assert page.evaluate("document.querySelector('#banner').className") == "banner"
+            assert Camera.load(folder / "camera.json").to_dict() == cam.to_dict()
+        finally:
+            browser.close()
+    assert errors == []
