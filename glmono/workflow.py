@@ -90,8 +90,11 @@ def check_under_terrain(terrain, cameras, camera_paths=None, dem=None) -> None:
 
     cameras = _as_list(cameras)
     paths = _as_list(camera_paths) if camera_paths is not None else ["camera"] * len(cameras)
+    seen = set()
     for camera, path in zip(cameras, paths, strict=True):
-        check_camera_ground(terrain, camera, path, dem)
+        if (camera.position, path) not in seen:  # once per position (all_round_cameras)
+            seen.add((camera.position, path))
+            check_camera_ground(terrain, camera, path, dem)
 
 
 def open_terrain(dem, cameras, *, camera_paths=None, dem_crs=None, max_distance=None,
@@ -315,15 +318,26 @@ def reorient_frame(photo, reference, output=None, *, overwrite: bool = False):
 
 def register_position(photo, dem, *, position=None, position_crs=None,
                       from_exif: bool = False, height_above_ground: float = 1.7,
-                      dem_crs=None, dem_nodata=None, max_distance=None):
+                      dem_crs=None, dem_nodata=None, max_distance=None,
+                      fov=(15.0, 110.0), photo_size=None, curvature: bool = True,
+                      memory_limit: int | None = DEFAULT_MEMORY_LIMIT):
     """The camera position (x, y, z) in the DEM's CRS and the DEM window around it.
 
     position : 2 or 3 numbers (x y [z]) in the DEM's CRS or ``position_crs``; without z
     the camera stands ``height_above_ground`` over the DEM. from_exif : take it from
     the photo's EXIF GPS tags (longitude, latitude, altitude) instead. dem_nodata : a
     value marking missing DEM cells besides the file's own nodata.
+
+    The DEM is read by :func:`open_terrain`, as for every other command, for the cameras
+    of :func:`all_round_cameras` (``fov``; ``photo_size`` (W, H), default the photo
+    header's): the window all round the position (out to ``max_distance``), at the
+    level of detail that moves no surface point by more than terrain.LOD_BOUND_PX at the
+    longest focal length searched, and at least as coarse as ``memory_limit`` (bytes;
+    None: no level of detail) needs; the position is checked against the surface (a
+    warning when doubtful, CameraError, input "position", when far under it).
     """
-    from .dem import dem_extent, load_dem
+    from .dem import DemSampler, dem_extent
+    from .errors import CameraError
 
     if from_exif and position is not None:
         raise InputError("give either a position or take it from EXIF, not both",
@@ -357,22 +371,57 @@ def register_position(photo, dem, *, position=None, position_crs=None,
         raise InputError(f"the position {x:.2f} {y:.2f} is outside the DEM {dem} "
                          f"({left:.0f}..{right:.0f}, {bottom:.0f}..{top:.0f}); check its "
                          "CRS and the DEM's", input="position")
-    window = None
-    if max_distance is not None:
-        if not (max_distance > 0):
-            raise InputError(f"the maximum distance must be positive, got {max_distance}",
-                             input="max_distance")
-        window = (x - max_distance, y - max_distance, x + max_distance, y + max_distance)
-    terrain = load_dem(dem, dem_crs=dem_crs, bounds=window, nodata=dem_nodata)
-    ground = float(terrain.height_at(np.array([x]), np.array([y]))[0])
+    if max_distance is not None and not (max_distance > 0):
+        raise InputError(f"the maximum distance must be positive, got {max_distance}",
+                         input="max_distance")
     if len(values) == 3:
         z = values[2]
-    elif math.isfinite(ground):
-        z = ground + height_above_ground
     else:
-        raise InputError(f"the DEM has no height at the position {x:.2f} {y:.2f}; give Z",
-                         input="position")
-    return np.array([x, y, z]), terrain
+        ground = float(DemSampler(dem, dem_crs=dem_crs, nodata=dem_nodata)
+                       .height_at(np.array([x]), np.array([y]))[0])
+        if not math.isfinite(ground):
+            raise InputError(f"the DEM has no height at the position {x:.2f} {y:.2f}; "
+                             "give Z", input="position")
+        z = ground + height_above_ground
+    xyz = np.array([x, y, z])
+    size = photo_size if photo_size is not None else image_size(photo=photo)
+    cameras = all_round_cameras(xyz, size, fov, crs=dem_crs_obj.to_string(),
+                                curvature=curvature)
+    try:
+        terrain = open_terrain(dem, cameras, camera_paths=["the position"] * len(cameras),
+                               dem_crs=dem_crs, max_distance=max_distance,
+                               memory_limit=memory_limit, dem_nodata=dem_nodata)
+    except CameraError as exc:  # the camera is the position here
+        exc.input = "position"
+        raise
+    return xyz, terrain
+
+
+#: the cameras of all_round_cameras: headings (deg), half the horizontal and vertical
+#: field of view of each (deg)
+ALL_ROUND_PANS = (0.0, 90.0, 180.0, 270.0)
+ALL_ROUND_HALF_FOV = (50.0, 60.0)
+
+
+def all_round_cameras(position, image_size, fov, *, crs=None,
+                      curvature: bool = True) -> list[Camera]:
+    """The cameras a registration may be: four pinhole cameras at ``position`` looking
+    level at ALL_ROUND_PANS, each ALL_ROUND_HALF_FOV wide (together: all round, from 60°
+    down to 60° up), at the longest focal length of the horizontal field-of-view range
+    ``fov`` (min, max degrees) for a photo of ``image_size`` (W, H) — the finest scale
+    at which any hypothesis sees the DEM: the DEM window and level of detail of
+    :func:`open_terrain` for a registration."""
+    lo, hi = (float(v) for v in fov)
+    if not (0 < lo < hi < 180):
+        from .errors import RegistrationError
+
+        raise RegistrationError(f"the field of view range needs 0 < MIN < MAX < 180 "
+                                f"degrees, got {tuple(fov)}", input="fov")
+    f = (image_size[0] / 2.0) / math.tan(math.radians(lo) / 2.0)
+    w, h = (int(math.ceil(2 * f * math.tan(math.radians(a)))) for a in ALL_ROUND_HALF_FOV)
+    return [Camera(image_size=(w, h), position=tuple(float(v) for v in position), pan=pan,
+                   tilt=0.0, roll=0.0, f=f, crs=crs, curvature=curvature)
+            for pan in ALL_ROUND_PANS]
 
 
 def exif_position(photo):
@@ -403,8 +452,10 @@ def register_from_files(photo, dem, *, position=None, position_crs=None,
                         from_exif: bool = False, position_sigma: float = 10.0,
                         height_above_ground: float = 1.7, fov=(15.0, 110.0), gcps=None,
                         columns=None, ortho=None, mask=None, curvature: bool = True,
-                        dem_crs=None, dem_nodata=None, max_distance=None, progress=None):
-    """Read the photo, the DEM around the position, the mask and any GCPs (a file, with
+                        dem_crs=None, dem_nodata=None, max_distance=None,
+                        memory_limit: int | None = DEFAULT_MEMORY_LIMIT, progress=None):
+    """Read the photo, the DEM around the position (:func:`register_position`: through
+    :func:`open_terrain`, ``memory_limit`` bytes), the mask and any GCPs (a file, with
     ``columns``, or a GcpTable), then :func:`glmono.register.register_photo`: the
     registration of every front end. Returns (the :class:`glmono.register.Registration`,
     the photo as (H, W, 3) uint8)."""
@@ -419,7 +470,9 @@ def register_from_files(photo, dem, *, position=None, position_crs=None,
                                      position_crs=position_crs, from_exif=from_exif,
                                      height_above_ground=height_above_ground,
                                      dem_crs=dem_crs, dem_nodata=dem_nodata,
-                                     max_distance=max_distance)
+                                     max_distance=max_distance, fov=fov,
+                                     photo_size=(W, H), curvature=curvature,
+                                     memory_limit=memory_limit)
     table = None
     if gcps is not None:
         from .gcps import GcpTable, fill_heights, read_gcps

@@ -167,9 +167,10 @@ def test_position_without_z_stands_on_the_dem(scene):
     from pyproj import Transformer
 
     lon, lat = Transformer.from_crs("EPSG:32632", "EPSG:4326", always_xy=True).transform(x, y)
-    xyz2, _ = register_position(scene.photo, scene.dem, position=[lon, lat, 1000.0],
+    # (z above the ~1067 m ground: a position far under it is refused)
+    xyz2, _ = register_position(scene.photo, scene.dem, position=[lon, lat, 1100.0],
                                 position_crs="EPSG:4326")
-    assert np.allclose(xyz2, [x, y, 1000.0], atol=1e-3)
+    assert np.allclose(xyz2, [x, y, 1100.0], atol=1e-3)
 
 
 
@@ -196,3 +197,45 @@ def test_finse_registration_against_the_surveyed_gcps(tmp_path):
     # measured 58 px RMS (README); the issue's target, 3 x calibrate's 3.6 px, is not met:
     # this guards the figure from getting worse
     assert rms < 70.0, rms
+
+
+def test_the_dem_is_read_as_for_every_other_command(scene, tmp_path, caplog):
+    """register reads its DEM through workflow.open_terrain: the window all round the
+    position at the level of detail the longest focal length searched allows, decimated
+    to fit --memory-limit, and the position checked against the surface."""
+    from glmono.workflow import all_round_cameras, register_position
+
+    x, y, z = scene.truth.position
+    xyz, terrain = register_position(scene.photo, scene.dem, position=[x, y, z],
+                                     fov=(30, 90))
+    # the DEM's own 25 m cells, all of them (all round, and no decimation: a 30° lens
+    # 800 px wide sees a 25 m step at 9 km as ~1 px)
+    assert terrain.lod == 1 and terrain.shape == scene.terrain.shape
+    # the four cameras cover every heading from 60° down to 60° up at f of 30°
+    cams = all_round_cameras(xyz, SIZE, (30, 90))
+    f30 = (SIZE[0] / 2) / np.tan(np.radians(15))
+    assert [c.pan for c in cams] == [0, 90, 180, 270]
+    assert all(c.f == pytest.approx(f30) for c in cams)
+    d = np.array([[np.sin(np.radians(a)), np.cos(np.radians(a)), 0.0] for a in range(360)])
+    seen = np.zeros(360, bool)
+    for c in cams:
+        seen |= c.in_frame(c.project(xyz + 1000.0 * d))
+    assert seen.all()
+    # a memory budget of 1 MiB (a quarter for the DEM: 8,192 cells) decimates the grid
+    _, small = register_position(scene.photo, scene.dem, position=[x, y, z], fov=(30, 90),
+                                 memory_limit=2 ** 20)
+    assert small.lod >= 4 and small.heights.size <= 2 ** 20 // 4 // 32
+    # the CLI: --memory-limit, and a position far under the surface is refused with one
+    # line that names --position
+    out = tmp_path / "c.json"
+    ground = float(scene.terrain.height_at(np.array([x]), np.array([y]))[0])
+    res = CliRunner().invoke(cli, ["register", str(scene.photo), "--dem", str(scene.dem),
+                                   "--position", f"{x}", f"{y}", f"{ground - 80}",
+                                   "--memory-limit", "64", "-o", str(out)])
+    assert res.exit_code == 1, res.output
+    assert "80.0 m under the terrain" in res.output and "(--position X Y [Z])" in res.output
+    assert len(res.output.strip().splitlines()) == 1 and not out.exists()
+    res = CliRunner().invoke(cli, ["register", str(scene.photo), "--dem", str(scene.dem),
+                                   "--position", f"{x}", f"{y}", "--memory-limit", "0",
+                                   "-o", str(out)])
+    assert res.exit_code == 1 and "--memory-limit" in res.output, res.output

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import click
 
-from .options import dem_nodata_option, handle_errors, output_options, verbosity
+from .options import (
+    dem_nodata_option,
+    handle_errors,
+    memory_bytes,
+    memory_option,
+    output_options,
+    verbosity,
+)
 
 
 class _RegisterCommand(click.Command):
@@ -63,13 +70,14 @@ def _is_number(text: str) -> bool:
               help="Ignore terrain farther than this from the position (metres).")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
               help="Write a PNG: detected and DEM skylines, automatic GCPs, heading scores.")
+@memory_option
 @output_options
 @verbosity
 @handle_errors
 def command(photo_path, dem_path, dem_crs, dem_nodata, position_text, position_sigma,
             position_crs, position_from_exif, height_above_ground, fov, gcps_path, columns,
-            ortho_path, mask_path, no_curvature, max_distance, report_path, output,
-            overwrite, verbose, quiet):
+            ortho_path, mask_path, no_curvature, max_distance, report_path, memory_limit,
+            output, overwrite, verbose, quiet):
     """Find the camera of PHOTO from the DEM and a rough position, with no GCPs.
 
     Give the position as --position X Y [Z] (the DEM's CRS, or --position-crs), or
@@ -86,6 +94,7 @@ def command(photo_path, dem_path, dem_crs, dem_nodata, position_text, position_s
     from .options import progress
 
     log = logging.getLogger("glmono")
+    budget = memory_bytes(memory_limit)
     check_output(output, overwrite)
     check_output(registration_gcp_path(output), overwrite)
     if report_path is not None:
@@ -108,7 +117,8 @@ def command(photo_path, dem_path, dem_crs, dem_nodata, position_text, position_s
             height_above_ground=height_above_ground, fov=fov, gcps=gcps_path,
             columns=columns, ortho=ortho_path, mask=mask_path,
             curvature=not no_curvature, dem_crs=dem_crs, dem_nodata=dem_nodata,
-            max_distance=max_distance, progress=lambda name: bar.update(1))
+            max_distance=max_distance, memory_limit=budget,
+            progress=lambda name: bar.update(1))
     cam = reg.result.camera
     click.echo(f"pan {cam.pan:.2f}°, tilt {cam.tilt:.2f}°, roll {cam.roll:.2f}°, "
                f"f {cam.f:.1f} px, k1 {cam.k1:.4f}, position "

@@ -238,6 +238,7 @@ COMMANDS: tuple[Command, ...] = (
                    "position (metres).", optional=True, minimum=0.0, advanced=True),
              Param("--report", "file_out", "PNG: skylines, automatic GCPs, heading scores.",
                    optional=True, ext=PNG),
+             MEMORY,
              Param("--output", "file_out", "Camera file (camera.json).", ext=CAMERA_FILE))),
     Command("reorient", "Re-orient a time-lapse frame", "Camera",
             "The frame's own pan, tilt and roll against a calibrated reference frame of the "
