@@ -113,7 +113,7 @@ def main():
         # 1. one process
         scene = _scene(terrain, cam)
         t0 = time.perf_counter()
-        grid = ortho_grid(cam, terrain, args.res, None, None, scene=scene)
+        grid = ortho_grid(cam, terrain, res=args.res, scene=scene)
         t_grid = time.perf_counter() - t0
         t0 = time.perf_counter()
         smap = SamplingMap.render(cam, scene, grid, args.resampling)
@@ -126,11 +126,11 @@ def main():
         t_read = best(lambda: read_photo(frames[1]))
         t_lookup = best(lambda: [None for _ in smap.tiles(photo)])
         out = work / "o.tif"
-        t_write = best(lambda: write_ortho(out, photo, cam, terrain, res=args.res,
+        t_write = best(lambda: write_ortho(out, cam, terrain, photo, res=args.res,
                                            resampling=args.resampling, overwrite=True,
                                            grid=grid, source=lambda g, q, p:
                                            smap.tiles(photo)))
-        t_render = best(lambda: write_ortho(out, photo, cam, terrain, res=args.res,
+        t_render = best(lambda: write_ortho(out, cam, terrain, photo, res=args.res,
                                             resampling=args.resampling, overwrite=True,
                                             grid=grid, scene=scene), repeat=2)
         print(f"per frame: lookup {1000 * t_lookup:.0f} ms, read JPEG {1000 * t_read:.0f} "

@@ -88,7 +88,7 @@ def main():
         th = theta0.copy()
         th[idx] += L @ rng.standard_normal(len(FREE))
         p = pixel_to_world(cam.with_vector(th), terrain,
-                           uv + rng.standard_normal(uv.shape), scene)[:, :3]
+                           uv + rng.standard_normal(uv.shape), scene=scene)[:, :3]
         acc += np.nan_to_num(p - p[0])
         acc2 += np.nan_to_num(p - p[0]) ** 2
     t_mc = time.perf_counter() - t0

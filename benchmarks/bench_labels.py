@@ -78,7 +78,7 @@ def main():
                     transform=PHOTO, dtype="uint8")
     lut = compute_lut(cam, terrain)
     ref = monoplot(cam, terrain, polys, lut=lut).geometry
-    ref_area = areas(ref, terrain).planimetric
+    ref_area = areas(terrain, ref).planimetric
     ref_union = shapely.union_all(shapely.force_2d(ref))
     print(f"ridge scene, {W}x{H} photo, 5 m DEM; reference: the drawn polygons "
           f"monoplotted ({', '.join(f'{a:.0f}' for a in ref_area)} m2)")

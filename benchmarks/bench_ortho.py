@@ -73,12 +73,12 @@ def median_time(fn, runs):
 
 
 def case(name, photo, cam, ter, res, write=True, peer_rows=None):
-    grid = ortho_grid(cam, ter, res)
-    t_gl, o = median_time(lambda: orthorectify(photo, cam, ter, res=res), RUNS)
+    grid = ortho_grid(cam, ter, res=res)
+    t_gl, o = median_time(lambda: orthorectify(cam, ter, photo, res=res), RUNS)
     t_w = None
     if write:
         t0 = time.perf_counter()
-        write_ortho("/tmp/bench_ortho.tif", photo, cam, ter, res=res, overwrite=True)
+        write_ortho("/tmp/bench_ortho.tif", cam, ter, photo, res=res, overwrite=True)
         t_w = time.perf_counter() - t0
     t_p, t_lut, frac = peer(photo, cam, ter, grid, peer_rows)
     t_p_full = t_lut + (t_p - t_lut) / frac
@@ -118,7 +118,7 @@ def main():
     rng = np.random.default_rng(0)
     photo = Photo(rng.integers(0, 255, (4000, 6000, 3), dtype=np.uint8),
                   ("red", "green", "blue"))
-    grid = ortho_grid(cam, ter, 0.5, bounds=(x0, y0 - 4000, x0 + 4000, y0))
+    grid = ortho_grid(cam, ter, res=0.5, bounds=(x0, y0 - 4000, x0 + 4000, y0))
     assert (grid.width, grid.height) == (8000, 8000), grid
     case_large(photo, cam, ter, grid)
 
@@ -131,7 +131,7 @@ def case_large(photo, cam, ter, grid):
         for resampling, ts in times.items():
             for _ in range(RUNS // 2 + 1):
                 t0 = time.perf_counter()
-                orthorectify(photo, cam, ter, res=0.5, bounds=grid.bounds,
+                orthorectify(cam, ter, photo, res=0.5, bounds=grid.bounds,
                              resampling=resampling)
                 ts.append(time.perf_counter() - t0)
 

@@ -150,13 +150,13 @@ def main():
           f"cells), stated bound {terrain.lod_error_px:.3g} px")
     t0 = time.perf_counter()
     ref = work / "lut_ref.tif"
-    write_lut_blocks(cam, terrain, ref, tile=min(2048, max(256, W // 4 // 256 * 256)))
+    write_lut_blocks(ref, cam, terrain, lut_tile=min(2048, max(256, W // 4 // 256 * 256)))
     d, bad, total = compare_tiffs(lut, ref, [1, 2, 3])
     print(f"lut vs tiled reference: max |diff| {d:.3g} m, {bad} of {total} pixels differ "
           f"({time.perf_counter() - t0:.1f} s)")
     t0 = time.perf_counter()
     oref = work / "ortho_ref.tif"
-    write_ortho(oref, read_photo(photo), cam, terrain, overwrite=True, tile_size=1024,
+    write_ortho(oref, cam, terrain, read_photo(photo), overwrite=True, map_tile=1024,
                 photo_tile=min(8192, max(64, W // 3)))
     d2, bad2, total2 = compare_tiffs(ortho, oref, [1, 2], tol=1.0)
     print(f"ortho vs tiled reference: {bad2} of {total2} cells differ by more than 1 DN "

@@ -21,14 +21,16 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 
+from .api import require_terrain
 from .errors import InputError
 from .terrain import Terrain
 
 log = logging.getLogger("glmono")
 
 
-def surface_area(polygon, terrain: Terrain) -> tuple[float, float, float]:
+def surface_area(terrain: Terrain, polygon) -> tuple[float, float, float]:
     """(planimetric m², surface m², planimetric m² off the mesh) of one polygon (2D)."""
+    require_terrain(terrain, "surface_area(terrain, polygon)")
     poly = shapely.force_2d(polygon)
     if poly is None or poly.is_empty:
         return 0.0, 0.0, 0.0
@@ -251,13 +253,15 @@ def _fmt(v, nd=4):
     return str(v)
 
 
-def areas(geometries, terrain: Terrain, mask=None, keys=None, key_name="id") -> AreaTable:
+def areas(terrain: Terrain, geometries, *, mask=None, keys=None,
+          key_name="id") -> AreaTable:
     """Areas of polygons in the terrain's CRS.
 
     geometries : (n,) shapely (Multi)Polygons (Z ignored). keys : (n,) class values to
     group by (each class's polygons are dissolved first, so overlaps count once), or None
     for one row per feature (keys = 0..n-1). mask : a polygon (see :func:`mask_geometry`).
     """
+    require_terrain(terrain, "areas(terrain, geometries, *, mask, keys, key_name)")
     geoms = np.asarray(geometries, dtype=object)
     good = np.array([g is not None and shapely.get_type_id(g) in (3, 6) for g in geoms],
                     dtype=bool)
@@ -275,14 +279,14 @@ def areas(geometries, terrain: Terrain, mask=None, keys=None, key_name="id") -> 
         keys = np.asarray(keys)
         out_keys = sorted(set(keys[good].tolist()), key=lambda k: (str(type(k)), k))
         groups = [shapely.union_all(geoms[good & (keys == k)]) for k in out_keys]
-    res = [surface_area(g, terrain) for g in groups]
+    res = [surface_area(terrain, g) for g in groups]
     plan = np.array([r[0] for r in res])
     surf = np.array([r[1] for r in res])
     off = np.array([r[2] for r in res])
     mp = ms = None
     if mask is not None:
         shapely.prepare(mask)
-        mres = [surface_area(shapely.intersection(g, mask), terrain) for g in groups]
+        mres = [surface_area(terrain, shapely.intersection(g, mask)) for g in groups]
         mp = np.array([r[0] for r in mres])
         ms = np.array([r[1] for r in mres])
     if (off > 1e-6 * np.maximum(plan, 1.0)).any():

@@ -96,13 +96,14 @@ from .batch_manifest import (
 )
 from .batch_tasks import run_product
 from .errors import InputError
+from .progress import report
 
 log = logging.getLogger("glmono")
 
 
 # ----------------------------------------------------------------------- the client side
 
-def write_results(rows: list[dict], path) -> None:
+def write_results(path, rows: list[dict]) -> None:
     """Write the results table (CSV) atomically."""
     from .io import atomic_path
 
@@ -142,7 +143,7 @@ def run_batch(jobs: list[Job], outdir, client, resume: bool = False, retries: in
     """Submit every product of ``jobs`` to ``client`` and collect the results table.
 
     resume : skip products whose files are complete (:func:`is_complete`).
-    progress : a tqdm-like bar (``update``, ``set_postfix_str``) or None.
+    progress : a glmono.progress.Progress in products (those submitted), or None.
     The table is rewritten every ``results_every`` seconds and at the end
     (OUTDIR/results.csv).
     """
@@ -175,9 +176,8 @@ def run_batch(jobs: list[Job], outdir, client, resume: bool = False, retries: in
             futures[fut] = (job, product)
             if product == "camera":
                 camera = fut
-    if progress is not None:
-        progress.total = len(futures)
-        progress.refresh()
+    total = len(futures)
+    report(progress, 0, total)
     last = time.monotonic()
     for fut in as_completed(list(futures)):
         job, product = futures[fut]
@@ -192,15 +192,14 @@ def run_batch(jobs: list[Job], outdir, client, resume: bool = False, retries: in
         rows.append(row)
         if row["status"] == "failed":
             log.warning("%s %s: %s", row["job"], row["product"], row["error"])
-        if progress is not None:
-            progress.update(1)
+        report(progress, 1, total)
         if time.monotonic() - last > results_every:
-            write_results(rows, results_path)
+            write_results(results_path, rows)
             last = time.monotonic()
         del futures[fut]
     order = {(j.id, p): i for i, j in enumerate(jobs) for p in ("camera",) + PRODUCTS}
     rows.sort(key=lambda r: order.get((r["job"], r["product"]), 0))
-    write_results(rows, results_path)
+    write_results(results_path, rows)
     n = remove_stale_temporaries(outdir, jobs)
     if n:
         log.info("removed %d temporary file(s) left by interrupted tasks", n)

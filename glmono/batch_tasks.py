@@ -122,7 +122,7 @@ def _crash_hook(job: Job):
     if marker is None:
         return None
 
-    def hook(_n=1):
+    def hook(_n=1, _total=None):
         flag = Path(marker + ".crashed")
         if not flag.exists():
             flag.write_text(str(os.getpid()))
@@ -166,7 +166,7 @@ def _make(job: Job, product: str, camera_path: str, paths: list[Path],
             grid = _cached("grid", _timelapse_key(job, terrain),
                            lambda: _ortho_grid(job, cam, terrain, scene))
             smap = _sampling_map(job, cam, terrain, scene, grid)
-        workflow.make_ortho(paths[0], photo, cam, terrain, grid=grid, **ortho,
+        workflow.make_ortho(paths[0], cam, terrain, photo, grid=grid, **ortho,
                             source=lambda g, q, prog: smap.tiles(photo, progress=hook))
         return
     with _LOCK:
@@ -176,7 +176,7 @@ def _make(job: Job, product: str, camera_path: str, paths: list[Path],
         if product == "ortho":
             grid = _group_grid(job, no_curv, budget) if job.get("reorient") else \
                 _ortho_grid(job, cam, terrain, scene)
-            workflow.make_ortho(paths[0], job.get("photo"), cam, terrain, grid=grid,
+            workflow.make_ortho(paths[0], cam, terrain, job.get("photo"), grid=grid,
                                 scene=scene, quality=paths[1] if len(paths) > 1 else None,
                                 progress=bars, **ortho)
         elif product == "lut":
@@ -239,8 +239,8 @@ def _group_grid(job: Job, no_curv: bool, budget):
 def _ortho_grid(job: Job, camera, terrain, scene):
     from .ortho import ortho_grid
 
-    return ortho_grid(camera, terrain, job.get("res"), job.get("bounds"),
-                      job.get("max_distance"), scene=scene)
+    return ortho_grid(camera, terrain, res=job.get("res"), bounds=job.get("bounds"),
+                      max_distance=job.get("max_distance"), scene=scene)
 
 
 def _calibrate(job: Job, path: Path) -> None:

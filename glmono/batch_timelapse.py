@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .progress import report
 
 log = logging.getLogger("glmono")
 
@@ -36,10 +37,11 @@ class SamplingMap:
 
     @classmethod
     def render(cls, camera, scene, grid, resampling="nearest", max_distance=None,
-               tile_size=None) -> SamplingMap:
-        """Render the top-down pass once with a coordinate texture (see module doc)."""
+               map_tile=None) -> SamplingMap:
+        """Render the top-down pass once with a coordinate texture (see module doc);
+        map_tile : the side (cells) of the windows rendered at once."""
         from .gl.topdown import DepthView, TopDownPass
-        from .ortho import tile_size_for
+        from .ortho import map_tile_for
 
         if resampling not in ("nearest", "bilinear"):
             raise InputError(f"time-lapse lookup supports nearest and bilinear resampling, "
@@ -51,7 +53,7 @@ class SamplingMap:
         cells, us, vs = [], [], []
         with DepthView(scene, camera) as depth, \
                 TopDownPass(scene, camera, depth, coords, resampling, max_distance) as td:
-            for c0, r0, w, h in grid.tiles(tile_size or tile_size_for()):
+            for c0, r0, w, h in grid.tiles(map_tile or map_tile_for()):
                 tile = td.render(grid, (c0, r0, w, h))
                 rr, cc = np.nonzero(tile.seen)
                 cells.append(((rr + r0) * grid.width + cc + c0).astype(np.int64))
@@ -114,9 +116,10 @@ class SamplingMap:
             return np.clip(np.rint(value), 0, top_value).astype(array.dtype)
         return value.astype(array.dtype)
 
-    def tiles(self, photo, tile_size=None, progress=None):
-        """What glmono.ortho.iter_ortho yields, made by lookup from ``photo``."""
-        from .ortho import tile_size_for
+    def tiles(self, photo, map_tile=None, progress=None):
+        """What glmono.ortho.iter_ortho yields, made by lookup from ``photo``, in windows
+        of ``map_tile`` cells a side; progress : a glmono.progress.Progress in windows."""
+        from .ortho import map_tile_for
 
         grid = self.grid
         n = photo.color_bands
@@ -129,9 +132,10 @@ class SamplingMap:
         alpha[self.cells] = values[:, n] if photo.has_alpha else amax
         data = data.reshape(n, grid.height, grid.width)
         alpha = alpha.reshape(grid.height, grid.width)
-        for c0, r0, w, h in grid.tiles(tile_size or tile_size_for()):
-            if progress is not None:
-                progress(1)
+        windows = list(grid.tiles(map_tile or map_tile_for()))
+        report(progress, 0, len(windows))
+        for c0, r0, w, h in windows:
+            report(progress, 1, len(windows))
             yield ((c0, r0, w, h), np.ascontiguousarray(data[:, r0:r0 + h, c0:c0 + w]),
                    np.ascontiguousarray(alpha[r0:r0 + h, c0:c0 + w]), None)
 

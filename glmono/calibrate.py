@@ -892,7 +892,7 @@ def _ground(cam: Camera, terrain):
     grid or sampler, else None."""
     from .ground import camera_ground
 
-    return camera_ground(terrain, cam) if terrain is not None else None
+    return camera_ground(cam, terrain) if terrain is not None else None
 
 
 def _spread_warnings(used: GcpTable, cam: Camera, hull) -> list[str]:

@@ -338,15 +338,15 @@ def run_workflow(scene: DemoScene, run_command, echo=print) -> dict:
     echo(f"area: planimetric and surface areas per class in areas.csv "
          f"({timings['area']:.1f} s)")
     _error_step(scene, step, report, timings, echo)
-    summary_figure(scene.photo, f / "overlay.png", f / "ortho.tif", f / "drawn_on_map.gpkg",
-                   f / "summary.png", drawn=scene.drawn)
+    summary_figure(f / "summary.png", scene.photo, f / "overlay.png", f / "ortho.tif",
+                   f / "drawn_on_map.gpkg", drawn=scene.drawn)
     echo("summary: photo, alignment check and ortho side by side in summary.png")
     report["timings_s"] = timings
     return report
 
 
-def summary_figure(photo: Path, overlay: Path, ortho: Path, vectors: Path | None,
-                   out: Path, drawn: Path | None = None) -> None:
+def summary_figure(out: Path, photo: Path, overlay: Path, ortho: Path,
+                   vectors: Path | None, *, drawn: Path | None = None) -> None:
     """Photo (with the vectors drawn on it), synthetic overlay and orthophoto (with the
     monoplotted vectors) side by side, as a PNG."""
     import matplotlib

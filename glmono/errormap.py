@@ -18,6 +18,7 @@ import numpy as np
 
 from .camera import Camera
 from .errors import InputError
+from .progress import report
 from .terrain import Terrain
 from .uncertainty import BANDS, COMPONENTS, _resolve_covariance, component_bands, propagate
 from .uncertainty_exact import _replace_total, exact_points, linear_check, sampled_covariance
@@ -239,7 +240,7 @@ def error_map(camera: Camera, terrain: Terrain, *, pixel_sigma: float = 1.0,
         source names from :data:`COMPONENTS`: add those per-source bands.
     covariance : as in :func:`propagate`. When "camera" and the camera has none, the camera
         component is zero and a notice is logged.
-    progress : optional callable(n_samples_done).
+    progress : a glmono.progress.Progress in sampled pixels that see terrain.
     method : "linear" (the linearisation everywhere, fast), "sampled" (the Monte Carlo
         covariance of the EXACT intersection under ``draws`` perturbed inputs, cast by
         the RayCaster, at every sample: ~rays = draws x samples, so for a whole map use
@@ -282,6 +283,7 @@ def error_map(camera: Camera, terrain: Terrain, *, pixel_sigma: float = 1.0,
         idx = np.flatnonzero(lut.hit.ravel())
         xyz = lut.xyz.reshape(-1, 3)
         flat = samples.reshape(len(band_names), -1)
+        report(progress, 0, idx.size)
         for c0 in range(0, idx.size, chunk):
             part = idx[c0:c0 + chunk]
             g = propagate(camera, terrain, xyz[part], covariance=cov,
@@ -291,8 +293,7 @@ def error_map(camera: Camera, terrain: Terrain, *, pixel_sigma: float = 1.0,
                     flat[b, part] = 0.0
                 else:
                     flat[b, part] = g.band(name)
-            if progress is not None:
-                progress(part.size)
+            report(progress, part.size, idx.size)
         # one ray caster for the check and the sampled covariance
         exact = idx.size and (check or method != "linear")
         with RayCaster(scene) if exact else contextlib.nullcontext() as caster:
@@ -362,7 +363,7 @@ def write_error_map(path, emap, *, overwrite: bool = False) -> None:
                                                                                 r1 - r0))
 
 
-def ortho_values(cam, terrain, emap, *, scene=None):
+def ortho_values(camera, terrain, emap, *, scene=None):
     """The map's bands on the DEM grid: (nb, rows, cols) float32, NaN where unseen.
 
     A cell is seen as the viewshed sees it (viewshed.visible_cells: its centre, a vertex
@@ -378,24 +379,23 @@ def ortho_values(cam, terrain, emap, *, scene=None):
     X, Y = np.meshgrid(xs, ys)
     xyz = np.stack([X.ravel(), Y.ravel(), terrain.heights.ravel()], 1)
     out = np.full((len(emap.band_names), rows * cols), np.nan, dtype=np.float32)
-    sel = np.flatnonzero(visible_cells(cam, terrain, scene=scene).ravel()
+    sel = np.flatnonzero(visible_cells(camera, terrain, scene=scene).ravel()
                          & np.isfinite(xyz[:, 2]))
     if sel.size:
-        out[:, sel] = emap.sample(cam.project(xyz[sel])).T
+        out[:, sel] = emap.sample(camera.project(xyz[sel])).T
     return out.reshape(-1, rows, cols)
 
 
 def write_error_map_ortho(path, emap, camera, terrain, *, scene=None,
                           overwrite: bool = False) -> None:
     """The map on the DEM grid (GeoTIFF in the DEM's CRS): :func:`ortho_values`."""
-    cam = camera
     import numpy as np
     import rasterio
 
     from .io import atomic_path
     from .uncertainty import BAND_DESCRIPTIONS
 
-    data = ortho_values(cam, terrain, emap, scene=scene)
+    data = ortho_values(camera, terrain, emap, scene=scene)
     rows, cols = terrain.shape
     from .io import GTIFF_OPTIONS
 

@@ -145,7 +145,7 @@ class ViewBlocks:
         return rects
 
 
-def view_blocks(camera: Camera, terrain: Terrain, max_distance: float | None = None,
+def view_blocks(camera: Camera, terrain: Terrain, *, max_distance: float | None = None,
                 margin_px: float = 0.0) -> ViewBlocks:
     """The DEM blocks that may hold a point seen inside the frame grown by margin_px
     pixels (:class:`ViewBlocks`)."""

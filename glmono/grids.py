@@ -41,17 +41,18 @@ class OutputGrid:
 
         return from_origin(self.left, self.top, self.res_x, self.res_y)
 
-    def tiles(self, tile: int):
-        """Windows (col0, row0, w, h) covering the grid, at most ``tile`` cells a side.
+    def tiles(self, map_tile: int):
+        """Windows (col0, row0, w, h) covering the grid, at most ``map_tile`` cells a
+        side.
 
-        ``tile`` is rounded down to a multiple of 8 so the 2x2 quads of top-down
+        ``map_tile`` is rounded down to a multiple of 8 so the 2x2 quads of top-down
         fragments (4 cells each along a row: texture derivatives) line up the same way in
         every tile: tiled = untiled.
         """
-        tile = max(8, int(tile) // 8 * 8)
-        for r0 in range(0, self.height, tile):
-            for c0 in range(0, self.width, tile):
-                yield c0, r0, min(tile, self.width - c0), min(tile, self.height - r0)
+        side = max(8, int(map_tile) // 8 * 8)
+        for r0 in range(0, self.height, side):
+            for c0 in range(0, self.width, side):
+                yield c0, r0, min(side, self.width - c0), min(side, self.height - r0)
 
     def strips(self, cells: int, max_rows: int):
         """Windows (0, row0, width, h) of whole rows, about ``cells`` cells each (an even

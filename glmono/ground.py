@@ -92,7 +92,7 @@ class GroundAtCamera:
 UNDER_TERRAIN_TOLERANCE_M = 10.0
 
 
-def camera_ground(terrain, camera) -> GroundAtCamera | None:
+def camera_ground(camera, terrain) -> GroundAtCamera | None:
     """:func:`ground_at_camera` of a camera over a :class:`Terrain` or a
     :class:`DemSampler`; None for other height sources (no grid)."""
     from .dem import DemSampler
@@ -112,7 +112,7 @@ def resolve_clearance(camera, terrain: Terrain) -> float:
     return ground_at_camera(terrain, camera.position).clearance
 
 
-def check_camera_ground(terrain, camera, name: str = "camera",
+def check_camera_ground(camera, terrain, *, name: str = "camera",
                         dem: str | None = None) -> GroundAtCamera | None:
     """Check a camera against the DEM surface at its own position.
 
@@ -122,7 +122,7 @@ def check_camera_ground(terrain, camera, name: str = "camera",
     cells around it under the surface (a wrong height or CRS, not the DEM's resolution).
     Returns the :class:`GroundAtCamera` (None when ``terrain`` has no grid).
     """
-    ground = camera_ground(terrain, camera)
+    ground = camera_ground(camera, terrain)
     if ground is None or not ground.doubtful:
         return ground
     if -ground.above > max(UNDER_TERRAIN_TOLERANCE_M, ground.relief):

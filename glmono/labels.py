@@ -381,13 +381,14 @@ class LabelMap:
     classes: tuple[LabelClass, ...]
 
 
-def label_map(camera, terrain, labels: LabelImage, res=None, bounds=None,
-              max_distance: float | None = None, tile_size: int | None = None,
+def label_map(camera, terrain, labels: LabelImage, *, res=None, bounds=None,
+              max_distance: float | None = None, map_tile: int | None = None,
               exact: bool = True) -> LabelMap:
     """The classes of ``labels`` on a map grid (nearest sampling through the orthophoto
-    engine; see the module docstring). res, bounds, max_distance : as glmono.ortho's
-    (default grid: the DEM's cells the camera sees). exact : drop the labelled cells that
-    the ortho's depth tolerance keeps but the exact surface hides (_hidden_labelled)."""
+    engine; see the module docstring). res, bounds, max_distance, map_tile : as
+    glmono.ortho.orthorectify's (default grid: the DEM's cells the camera sees). exact :
+    drop the labelled cells that the ortho's depth tolerance keeps but the exact surface
+    hides (_hidden_labelled)."""
     from .ortho import orthorectify
     from .photo import Photo
 
@@ -396,8 +397,8 @@ def label_map(camera, terrain, labels: LabelImage, res=None, bounds=None,
                          f"{labels.size[1]} pixels but the camera's image_size is "
                          f"{camera.image_size[0]}x{camera.image_size[1]}")
     photo = Photo(labels.codes[..., None], ("gray",), labels.path)
-    o = orthorectify(photo, camera, terrain, res=res, bounds=bounds,
-                     max_distance=max_distance, resampling="nearest", tile_size=tile_size)
+    o = orthorectify(camera, terrain, photo, res=res, bounds=bounds,
+                     max_distance=max_distance, resampling="nearest", map_tile=map_tile)
     codes = np.where(o.alpha, o.data[0], 0).astype(labels.codes.dtype)
     seen = o.alpha
     if exact:
@@ -605,7 +606,7 @@ def _nodata_for(indices, dtype_max=255) -> int:
     return free[0] if free else -1
 
 
-def write_label_raster(path, lmap: LabelMap, overwrite: bool = False,
+def write_label_raster(path, lmap: LabelMap, *, overwrite: bool = False,
                        tags: dict | None = None) -> None:
     """A classified GeoTIFF of ``lmap``: one band of class indices (uint8 when they fit,
     else uint16), nodata where not seen or unlabelled, the classes' colours as its colour
@@ -739,7 +740,7 @@ def drape_labels(lut, map_path, dem_crs_wkt: str):
     return out, classes
 
 
-def write_label_image(path, values: np.ndarray, classes: dict, overwrite: bool = False):
+def write_label_image(path, values: np.ndarray, classes: dict, *, overwrite: bool = False):
     """A label image in photo geometry: a palette PNG (or a one-band TIFF with a colour
     map) when the values fit 8 bits, else 16-bit; 0 = no class (black). Colours are the
     classes' own, or distinct ones generated for classes without a colour."""

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .api import require_path
 from .camera import Camera
 from .errors import InputError
 from .terrain import Terrain
@@ -76,16 +77,17 @@ class Lut:
 
     def save(self, path, overwrite: bool = True) -> None:
         """Write as .npz (keys x, y, z, depth, crs) or 3-band float64 GeoTIFF (.tif)."""
-        write_lut(self, path, overwrite=overwrite)
+        write_lut(path, self, overwrite=overwrite)
 
 
-def compute_lut(camera: Camera, terrain: Terrain, progress=None, scene=None,
-                tile: int | None = None) -> Lut:
+def compute_lut(camera: Camera, terrain: Terrain, *, progress=None, scene=None,
+                lut_tile: int | None = None) -> Lut:
     """The exact per-pixel LUT of ``camera`` over ``terrain`` (see :class:`Lut`).
 
-    progress : optional callable(n_pixels_done) for progress bars.
+    progress : a glmono.progress.Progress in photo pixels (total W * H), or None.
     scene : an existing :class:`glmono.gl.passes.Scene` of this terrain (reused).
-    tile : photo tile side of the view pass (passes.LUT_TILE when None).
+    lut_tile : block side (photo pixels) the view pass refines at once (passes.LUT_TILE
+    when None); the result does not depend on it.
     """
     from .gl.passes import LUT_TILE, ViewPass, scene_for
 
@@ -94,7 +96,7 @@ def compute_lut(camera: Camera, terrain: Terrain, progress=None, scene=None,
     with scene_for(terrain, camera.center, scene) as scene:
         clearance = scene.clearance(camera)
         with ViewPass(scene) as vp:
-            vp.lookup(camera, out, progress=progress, tile=tile or LUT_TILE)
+            vp.lookup(camera, out, progress=progress, lut_tile=lut_tile or LUT_TILE)
     if not camera.is_one_to_one():
         log.warning("the camera's distortion folds inside the frame: pixels past the fold "
                     "have no ray and are NaN")
@@ -116,22 +118,25 @@ def lut_tile_for(memory_limit: int) -> int:
     return max(256, min(LUT_TILE, side // 256 * 256))
 
 
-def iter_lut(camera: Camera, terrain: Terrain, tile: int | None = None, progress=None,
-             scene=None):
+def iter_lut(camera: Camera, terrain: Terrain, *, lut_tile: int | None = None,
+             progress=None, scene=None):
     """The LUT of :func:`compute_lut` block by block (bounded memory): yields (u0, v0,
-    block), block (h, w, 4) float64 x, y, z, depth of pixels (u0.., v0..)."""
+    block), block (h, w, 4) float64 x, y, z, depth of pixels (u0.., v0..). lut_tile,
+    progress, scene : as :func:`compute_lut`."""
     from .gl.passes import LUT_TILE, ViewPass, scene_for
 
     with scene_for(terrain, camera.center, scene) as scene:
         with ViewPass(scene) as vp:
-            yield from vp.lookup_blocks(camera, tile or LUT_TILE, progress=progress)
+            yield from vp.lookup_blocks(camera, lut_tile=lut_tile or LUT_TILE,
+                                        progress=progress)
 
 
-def write_lut_blocks(camera: Camera, terrain: Terrain, path, overwrite: bool = True,
-                     tile: int | None = None, progress=None) -> dict:
+def write_lut_blocks(path, camera: Camera, terrain: Terrain, *, overwrite: bool = True,
+                     lut_tile: int | None = None, progress=None) -> dict:
     """Compute and write the LUT of a photo as a 3-band TIFF block by block (a photo of
     any size in bounded memory; see :func:`write_lut`). Returns stats: hit (pixels that
-    see terrain), pixels, dmin / dmax (m, distance to the camera)."""
+    see terrain), pixels, dmin / dmax (m, distance to the camera). lut_tile, progress :
+    as :func:`compute_lut`."""
     import warnings
 
     import rasterio
@@ -140,6 +145,8 @@ def write_lut_blocks(camera: Camera, terrain: Terrain, path, overwrite: bool = T
     from .ground import resolve_clearance
     from .io import atomic_path
 
+    require_path(path, "write_lut_blocks(path, camera, terrain, *, overwrite, lut_tile, "
+                 "progress)")
     ext = os.path.splitext(os.fspath(path))[1].lower()
     if ext not in (".tif", ".tiff"):
         raise InputError(f"{path}: a LUT written block by block must be .tif or .tiff")
@@ -149,7 +156,8 @@ def write_lut_blocks(camera: Camera, terrain: Terrain, path, overwrite: bool = T
         warnings.simplefilter("ignore", NotGeoreferencedWarning)
         with rasterio.open(tmp, "w", **_lut_profile(W, H)) as dst:
             _tag_lut(dst, terrain.crs_wkt(), resolve_clearance(camera, terrain))
-            for u0, v0, block in iter_lut(camera, terrain, tile, progress):
+            for u0, v0, block in iter_lut(camera, terrain, lut_tile=lut_tile,
+                                          progress=progress):
                 h, w = block.shape[:2]
                 dst.write(np.ascontiguousarray(block[..., :3].transpose(2, 0, 1)),
                           window=rasterio.windows.Window(u0, v0, w, h))
@@ -165,7 +173,7 @@ def write_lut_blocks(camera: Camera, terrain: Terrain, path, overwrite: bool = T
     return stats
 
 
-def pixel_to_world(camera: Camera, terrain: Terrain, uv, scene=None) -> np.ndarray:
+def pixel_to_world(camera: Camera, terrain: Terrain, uv, *, scene=None) -> np.ndarray:
     """Exact world points of arbitrary photo positions.
 
     uv : (n, 2) pixel coordinates (sub-pixel allowed, (0, 0) = centre of the top-left
@@ -193,7 +201,7 @@ def visible_pixels(camera: Camera, lut: Lut, xyz, *, cell_size: float | None = N
     return uv, ok
 
 
-def write_lut(lut: Lut, path, overwrite: bool = True) -> None:
+def write_lut(path, lut: Lut, *, overwrite: bool = True) -> None:
     """Write a LUT atomically: .npz (x, y, z, depth, crs) or .tif/.tiff (bands X, Y, Z).
 
     The TIFF has no geotransform (it is in photo geometry); the CRS WKT is stored in the
@@ -201,6 +209,7 @@ def write_lut(lut: Lut, path, overwrite: bool = True) -> None:
     """
     from .io import atomic_path
 
+    require_path(path, "write_lut(path, lut, *, overwrite)")
     ext = os.path.splitext(os.fspath(path))[1].lower()
     if ext not in (".npz", ".tif", ".tiff"):
         raise InputError(f"{path}: LUT output must end in .tif, .tiff or .npz")

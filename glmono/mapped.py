@@ -33,7 +33,7 @@ class MappedLayer:
     empty: list[int] = field(default_factory=list)
 
 
-def lut_of(camera, terrain, lut, scene):
+def lut_of(camera, terrain, *, lut, scene):
     """``lut``, or the camera's LUT computed on ``scene`` (a Scene of the terrain)."""
     from .lookup import compute_lut
 

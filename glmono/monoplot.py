@@ -47,7 +47,7 @@ def _jumps(d0, d1, depth_jump):
         return np.abs(d1 - d0) > depth_jump * np.minimum(d0, d1)
 
 
-def monoplot(camera: Camera, terrain: Terrain, geometries, lut=None, scene=None,
+def monoplot(camera: Camera, terrain: Terrain, geometries, *, lut=None, scene=None,
              depth_jump: float = DEFAULT_DEPTH_JUMP) -> MappedLayer:
     """Photo-space geometries (u, v) → 3D world geometries in the terrain's CRS.
 
@@ -82,7 +82,7 @@ def monoplot(camera: Camera, terrain: Terrain, geometries, lut=None, scene=None,
     from .gl.passes import scene_for
 
     with scene_for(terrain, camera.center, scene) as scene:
-        lut = lut_of(camera, terrain, lut, scene)
+        lut = lut_of(camera, terrain, lut=lut, scene=scene)
         pieces: list[tuple[int, object, str]] = []
         split = 0
         npieces = 0

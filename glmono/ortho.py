@@ -20,10 +20,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .api import require_camera, require_path
 from .camera import Camera
 from .frustum import camera_view_bounds
 from .grids import OutputGrid, aligned_grid
 from .photo import Photo, PhotoFile, check_photo_size
+from .progress import report
 from .terrain import Terrain
 
 log = logging.getLogger("glmono")
@@ -56,7 +58,7 @@ class Ortho:
     quality: np.ndarray | None = None
 
 
-def ortho_grid(camera: Camera, terrain: Terrain, res=None, bounds=None,
+def ortho_grid(camera: Camera, terrain: Terrain, *, res=None, bounds=None,
                max_distance: float | None = None, seen=None, scene=None,
                depth=None) -> OutputGrid:
     """The output grid: ``bounds`` or the bounding box of the DEM cells the camera sees.
@@ -73,7 +75,8 @@ def ortho_grid(camera: Camera, terrain: Terrain, res=None, bounds=None,
         if seen is None:
             from .viewshed import visible_cells
 
-            seen = visible_cells(camera, terrain, max_distance, scene=scene, depth=depth)
+            seen = visible_cells(camera, terrain, max_distance=max_distance, scene=scene,
+                                 depth=depth)
         rr, cc = np.nonzero(seen)
         if rr.size:
             xs, ys = terrain.cell_centres()
@@ -87,8 +90,9 @@ def ortho_grid(camera: Camera, terrain: Terrain, res=None, bounds=None,
     return aligned_grid(bounds, res, dem_grid)
 
 
-def tile_size_for(memory_limit: int = DEFAULT_MEMORY, photo: Photo | PhotoFile | None = None,
-                  terrain: Terrain | None = None, resampling: str = "bilinear") -> int:
+def map_tile_for(memory_limit: int = DEFAULT_MEMORY, *,
+                 photo: Photo | PhotoFile | None = None, terrain: Terrain | None = None,
+                 resampling: str = "bilinear") -> int:
     """Output tile side in cells so that one tile's GL targets and read-back buffers fit
     what ``memory_limit`` (bytes, the whole run's budget) leaves after the photo (its
     array unless a PhotoFile, and the textures of every photo tile), its depth maps and
@@ -120,21 +124,21 @@ def _scale(values: np.ndarray, dtype: np.dtype) -> np.ndarray:
     return values.astype(dtype)
 
 
-def ortho_windows(grid: OutputGrid, tile_size: int | None = None) -> list:
+def ortho_windows(grid: OutputGrid, map_tile: int | None = None) -> list:
     """The windows (col0, row0, w, h) the orthophoto of ``grid`` is rendered in: strips
-    of whole rows of about tile_size**2 cells (default tile_size_for()), which read back
-    straight into band-planar arrays; squares of tile_size for grids wider than one GL
+    of whole rows of about map_tile**2 cells (default map_tile_for()), which read back
+    straight into band-planar arrays; squares of map_tile for grids wider than one GL
     target (STRIP_MAX_WIDTH)."""
     from .gl.passes import MAX_TILE
 
-    tile_size = tile_size or tile_size_for()
+    map_tile = map_tile or map_tile_for()
     if grid.width > STRIP_MAX_WIDTH:
-        return list(grid.tiles(tile_size))
-    return list(grid.strips(tile_size * tile_size, MAX_TILE))
+        return list(grid.tiles(map_tile))
+    return list(grid.strips(map_tile * map_tile, MAX_TILE))
 
 
 def _ortho_tiles(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
-                 resampling: str, max_distance, quality: bool, tile_size, progress, scene,
+                 resampling: str, max_distance, quality: bool, map_tile, progress, scene,
                  photo_tile, data: np.ndarray | None = None, seen: np.ndarray | None = None,
                  depth=None):
     """Render ``grid`` window by window (:func:`ortho_windows`); yields (window, data,
@@ -156,7 +160,8 @@ def _ortho_tiles(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGri
     check_photo_size(photo, camera.image_size)
     n = photo.color_bands
     dtype = photo.dtype
-    windows = ortho_windows(grid, tile_size)
+    windows = ortho_windows(grid, map_tile)
+    report(progress, 0, len(windows))
     layout = photo_tile_layout(*camera.image_size, photo_tile)
     with contextlib.ExitStack() as stack:
         scene = stack.enter_context(scene_for(terrain, camera.center, scene))
@@ -185,18 +190,17 @@ def _ortho_tiles(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGri
                              np.nan).astype(np.float32)
             vis = tile.seen
             del tile  # not kept alive while the next window renders
-            if progress is not None:
-                progress(1)
+            report(progress, 1, len(windows))
             yield window, d, vis, palpha, q
             del d, vis, palpha, q
 
 
-def iter_ortho(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
+def iter_ortho(camera: Camera, terrain: Terrain, photo: Photo, *, grid: OutputGrid,
                resampling: str = "bilinear", max_distance: float | None = None,
-               quality: bool = False, tile_size: int | None = None, progress=None,
+               quality: bool = False, map_tile: int | None = None, progress=None,
                scene=None, photo_tile: int | None = None, depth=None):
-    """Render ``grid`` window by window (:func:`ortho_windows`); yields (window, data,
-    alpha, quality).
+    """Render ``grid`` window by window (:func:`ortho_windows` of ``map_tile``); yields
+    (window, data, alpha, quality). progress : a glmono.progress.Progress in windows.
 
     scene : an existing passes.Scene of ``terrain`` made with the camera's centre as its
     origin (``Scene.create(terrain, origin=camera.center)``); reused, not released.
@@ -210,10 +214,11 @@ def iter_ortho(photo: Photo, camera: Camera, terrain: Terrain, grid: OutputGrid,
     photo fits a GL texture (16384 px), else the largest tiles. Tiled and untiled give the
     same orthophoto (area sampling: up to footprints of PHOTO_TILE_MARGIN photo pixels).
     """
+    require_camera(camera, "iter_ortho(camera, terrain, photo, *, grid, ...)")
     dtype = photo.dtype
     amax = np.iinfo(dtype).max if dtype.kind == "u" else 1.0
     for window, data, seen, palpha, q in _ortho_tiles(
-            photo, camera, terrain, grid, resampling, max_distance, quality, tile_size,
+            photo, camera, terrain, grid, resampling, max_distance, quality, map_tile,
             progress, scene, photo_tile, depth=depth):
         if palpha is not None:
             alpha = palpha
@@ -241,17 +246,24 @@ def _scene_and_depth(stack, photo: Photo, camera: Camera, terrain: Terrain, scen
     return scene, depth
 
 
-def orthorectify(photo: Photo, camera: Camera, terrain: Terrain, res=None, bounds=None,
+def orthorectify(camera: Camera, terrain: Terrain, photo: Photo, *, res=None, bounds=None,
                  max_distance: float | None = None, resampling: str = "bilinear",
-                 quality: bool = False, tile_size: int | None = None,
+                 quality: bool = False, map_tile: int | None = None,
                  photo_tile: int | None = None) -> Ortho:
-    """The orthophoto of ``photo`` in memory (see module docstring and :class:`Ortho`)."""
+    """The orthophoto of ``photo`` in memory (see module docstring and :class:`Ortho`).
+
+    res, bounds, max_distance : the output grid (:func:`ortho_grid`); resampling :
+    "nearest", "bilinear" or "area"; quality : add the quality bands; map_tile : output
+    window side in cells (:func:`ortho_windows`), photo_tile : photo texture tile side in
+    pixels (:func:`iter_ortho`): neither changes the result.
+    """
     import contextlib
 
+    require_camera(camera, "orthorectify(camera, terrain, photo, *, res, bounds, ...)")
     with contextlib.ExitStack() as stack:
         scene, depth = _scene_and_depth(stack, photo, camera, terrain, None, photo_tile)
-        grid = ortho_grid(camera, terrain, res, bounds, max_distance, scene=scene,
-                          depth=depth)
+        grid = ortho_grid(camera, terrain, res=res, bounds=bounds,
+                          max_distance=max_distance, scene=scene, depth=depth)
         # every cell is written by exactly one window
         data = np.empty((photo.color_bands, grid.height, grid.width), photo.dtype)
         alpha = np.empty((grid.height, grid.width), bool)
@@ -259,7 +271,7 @@ def orthorectify(photo: Photo, camera: Camera, terrain: Terrain, res=None, bound
             else None
         for (c0, r0, w, h), _, seen, palpha, q in _ortho_tiles(
                 photo, camera, terrain, grid, resampling, max_distance, quality,
-                tile_size, None, scene, photo_tile, data=data, seen=alpha, depth=depth):
+                map_tile, None, scene, photo_tile, data=data, seen=alpha, depth=depth):
             if palpha is not None:
                 seen &= palpha > 0
             if q is not None:
@@ -278,18 +290,18 @@ def _profile(grid: OutputGrid, crs, count: int, dtype) -> dict:
                 transform=grid.transform)
 
 
-def write_ortho(path, photo: Photo, camera: Camera, terrain: Terrain, res=None,
+def write_ortho(path, camera: Camera, terrain: Terrain, photo: Photo, *, res=None,
                 bounds=None, max_distance: float | None = None,
                 resampling: str = "bilinear", quality_path=None, cog: bool = False,
-                overwrite: bool = False, tile_size: int | None = None,
-                progress_factory=None, photo_tile: int | None = None, *,
+                overwrite: bool = False, map_tile: int | None = None,
+                progress=None, photo_tile: int | None = None,
                 grid: OutputGrid | None = None, scene=None, source=None) -> OutputGrid:
     """Render and write the orthophoto (and the quality raster) window by window.
 
     Both files are written to temporary names and renamed at the end (nothing is left
     behind on error). cog : write a Cloud Optimized GeoTIFF (GDAL's COG driver, with
-    overviews). progress_factory : callable(total) returning a context-managed bar with
-    ``update(n)`` (a tqdm), or None. Returns the grid.
+    overviews). progress : a glmono.progress.Progress in output windows. Other options
+    as :func:`orthorectify`. Returns the grid.
     grid : the output grid when already known (else :func:`ortho_grid`); scene : a Scene
     to reuse (see :func:`iter_ortho`); source : callable(grid, quality, progress) yielding
     what :func:`iter_ortho` yields, in its place (the batch time-lapse path).
@@ -303,6 +315,8 @@ def write_ortho(path, photo: Photo, camera: Camera, terrain: Terrain, res=None,
     from .io import atomic_path, check_output
     from .lookup import clearance_tag
 
+    require_path(path, "write_ortho(path, camera, terrain, photo, *, res, ...)")
+    require_camera(camera, "write_ortho(path, camera, terrain, photo, *, res, ...)")
     check_output(path, overwrite)
     if quality_path is not None:
         check_output(quality_path, overwrite)
@@ -310,17 +324,17 @@ def write_ortho(path, photo: Photo, camera: Camera, terrain: Terrain, res=None,
         depth = None
         if source is None:
             scene, depth = _scene_and_depth(stack, photo, camera, terrain, scene, photo_tile)
-        grid = grid or ortho_grid(camera, terrain, res, bounds, max_distance, scene=scene,
-                                  depth=depth)
+        grid = grid or ortho_grid(camera, terrain, res=res, bounds=bounds,
+                                  max_distance=max_distance, scene=scene, depth=depth)
         if source is None:
             def source(grid, quality, progress):
-                return iter_ortho(photo, camera, terrain, grid, resampling, max_distance,
-                                  quality, tile_size, progress, scene=scene,
+                return iter_ortho(camera, terrain, photo, grid=grid, resampling=resampling,
+                                  max_distance=max_distance, quality=quality,
+                                  map_tile=map_tile, progress=progress, scene=scene,
                                   photo_tile=photo_tile, depth=depth)
         n = photo.color_bands
         names = photo.band_names[:n]
         ci = [getattr(ColorInterp, b) for b in names] + [ColorInterp.alpha]
-        tiles = len(ortho_windows(grid, tile_size))
         tmp = stack.enter_context(atomic_path(path, overwrite=overwrite))
         plain = tmp.with_name(tmp.stem + ".plain.tif") if cog else tmp
         if cog:
@@ -344,10 +358,8 @@ def write_ortho(path, photo: Photo, camera: Camera, terrain: Terrain, res=None,
                 for i, b in enumerate(QUALITY_BANDS):
                     qdst.set_band_description(i + 1, b)
                 qdst.update_tags(GLMONO_PRODUCT="ortho-quality")
-            bar = stack.enter_context(progress_factory(tiles)) if progress_factory else None
             seen_any = False
-            for (c0, r0, w, h), d, a, q in source(
-                    grid, qdst is not None, bar.update if bar is not None else None):
+            for (c0, r0, w, h), d, a, q in source(grid, qdst is not None, progress):
                 win = rasterio.windows.Window(c0, r0, w, h)
                 dst.write(d, indexes=list(range(1, n + 1)), window=win)
                 dst.write(a, indexes=n + 1, window=win)

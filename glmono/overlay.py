@@ -6,7 +6,7 @@ import numpy as np
 import shapely
 
 
-def draw_overlay(photo_path, layer, out_path, by=None, overwrite=True, dpi=100) -> None:
+def draw_overlay(out_path, photo_path, layer, *, by=None, overwrite=True, dpi=100) -> None:
     """Draw a photo-space :class:`glmono.vectors.Layer` (pixels, v down) over the photo
     into a PNG, one colour per value of field ``by`` with a legend (matplotlib, Agg)."""
     import matplotlib

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import DEFAULT_REFRACTION, Camera
+from .progress import report
 from .terrain import Terrain
 
 #: azimuth step of the panorama (degrees)
@@ -80,17 +81,20 @@ def directions(camera: Camera, uv) -> tuple[np.ndarray, np.ndarray]:
     return az, el
 
 
-def render_panorama(terrain: Terrain, position, curvature: bool = True,
+def render_panorama(terrain: Terrain, position, *, curvature: bool = True,
                     refraction: float = DEFAULT_REFRACTION, scene=None,
                     progress=None) -> Panorama:
-    """Render the skyline panorama of ``terrain`` from ``position`` (see the module)."""
+    """Render the skyline panorama of ``terrain`` from ``position`` (see the module).
+    progress : a glmono.progress.Progress in views (four)."""
     from .gl.passes import scene_for
     from .lookup import compute_lut
 
     C = np.asarray(position, dtype=float)
     azs, els, pts = [], [], []
+    views = view_cameras(C, curvature, refraction)
     with scene_for(terrain, C, scene) as scene:
-        for cam in view_cameras(C, curvature, refraction):
+        report(progress, 0, len(views))
+        for cam in views:
             lut = compute_lut(cam, terrain, scene=scene)
             hit = lut.hit
             W, H = cam.image_size
@@ -107,8 +111,7 @@ def render_panorama(terrain: Terrain, position, curvature: bool = True,
             azs.append(az[sel])
             els.append(el[sel])
             pts.append(lut.xyz[top[sel], cols[sel]])
-            if progress is not None:
-                progress(1)
+            report(progress, 1, len(views))
     az = np.concatenate(azs) if azs else np.zeros(0)
     el = np.concatenate(els) if els else np.zeros(0)
     xyz = np.concatenate(pts) if pts else np.zeros((0, 3))

@@ -40,11 +40,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .api import require_camera, require_path
 from .calibrate import CalibrationResult, calibrate
 from .camera import DEFAULT_REFRACTION, Camera, rotation_from_angles
 from .errors import CalibrationError, GcpError, RegistrationError
 from .gcps import GcpTable
 from .panorama import Panorama, render_panorama
+from .progress import report
 from .skyline import Skyline, detect_skyline
 from .terrain import Terrain
 
@@ -247,7 +249,7 @@ def _candidates(pans, curve, count=10, separation=3.0) -> list[int]:
 
 
 # ---------------------------------------------------------------------- skyline fit
-def dem_skyline(camera: Camera, terrain: Terrain, scene=None, max_width: int = 800):
+def dem_skyline(camera: Camera, terrain: Terrain, *, scene=None, max_width: int = 800):
     """The DEM's skyline seen by ``camera``: (uv (m, 2) photo px of the sky/terrain
     boundary per column, xyz (m, 3) world points (TRUE heights) that ``camera`` projects
     onto those boundary positions)."""
@@ -333,7 +335,7 @@ def _fit_skyline(camera: Camera, xyz, sky: Skyline, tol_px: float, fov) -> Camer
     return cam_of(sol.x)
 
 
-def skyline_agreement(camera: Camera, terrain: Terrain, sky: Skyline, scene=None,
+def skyline_agreement(camera: Camera, terrain: Terrain, sky: Skyline, *, scene=None,
                       tol_px: float = FINE_TOL_PX):
     """(rmse_px, match fraction, dem skyline uv) of ``camera``'s DEM skyline against the
     photo's: residuals within 3 tol_px count as matched; the RMS is over those."""
@@ -357,10 +359,11 @@ def _grey(img: np.ndarray) -> np.ndarray:
     return np.clip(a, 0, 255).astype(np.uint8)
 
 
-def auto_gcps(photo_rgb: np.ndarray, camera: Camera, terrain: Terrain, scene=None,
+def auto_gcps(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *, scene=None,
               drape_path=None, mask=None, max_gcps: int = MAX_GCPS) -> GcpTable | None:
     """Automatic GCPs: SIFT matches between the photo and the synthetic view at
     ``camera``, the synthetic pixels turned into world points by the exact lookup."""
+    require_camera(camera, "auto_gcps(camera, terrain, photo_rgb, *, scene, ...)")
     import cv2
     from scipy.ndimage import binary_dilation
 
@@ -437,6 +440,11 @@ def clear_around(terrain: Terrain, position, radius: float | None = None) -> Ter
     return dataclasses.replace(terrain, heights=heights)
 
 
+#: the stages of :func:`register_photo`, in order (its progress unit and timings keys)
+STAGES = ("skyline", "panorama", "search", "refine headings", "skyline fit",
+          "matching + calibration", "check")
+
+
 def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                    position_sigma: float = 10.0, fov=FOV_RANGE_DEG,
                    gcps: GcpTable | None = None, drape_path=None, mask=None,
@@ -447,7 +455,8 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
     ``position_sigma`` its standard deviation (m); ``fov`` (min, max) horizontal field
     of view (deg); ``gcps`` optional hand-picked GCPs fitted with the automatic ones;
     ``drape_path`` a georeferenced image to colour the synthetic view; ``mask`` (H, W)
-    bool of pixels to ignore; ``progress`` optional callable(stage name)."""
+    bool of pixels to ignore; ``progress`` a glmono.progress.Progress in stages
+    (:data:`STAGES`)."""
     from .gl.passes import Scene
 
     timings: dict[str, float] = {}
@@ -458,9 +467,9 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
         now = time.perf_counter()
         timings[name] = round(now - t0, 2)
         t0 = now
-        if progress is not None:
-            progress(name)
+        report(progress, 1, len(STAGES))
 
+    report(progress, 0, len(STAGES))
     H, W = photo_rgb.shape[:2]
     size = (W, H)
     fine_tol = max(FINE_TOL_PX, FINE_TOL * W)
@@ -490,7 +499,8 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
     terrain = clear_around(terrain, C)
     scene = Scene.create(terrain, origin=C)
     try:
-        pano = render_panorama(terrain, C, curvature, refraction, scene=scene)
+        pano = render_panorama(terrain, C, curvature=curvature, refraction=refraction,
+                               scene=scene)
         tick("panorama")
         if not np.isfinite(pano.el).any():
             raise RegistrationError("the DEM shows no skyline from this position (is the "
@@ -607,7 +617,7 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
     result, table = None, None
     current = cam
     for _ in range(2):
-        auto = auto_gcps(photo_rgb, current, terrain, scene=scene, drape_path=drape_path,
+        auto = auto_gcps(current, terrain, photo_rgb, scene=scene, drape_path=drape_path,
                          mask=mask)
         both = _merge(auto, gcps)
         if both is None or both.n_used < 6:
@@ -702,13 +712,14 @@ def register(photo, terrain: Terrain, position, **kwargs) -> CalibrationResult:
     return register_photo(rgb, terrain, position, **kwargs).result
 
 
-def write_gcps_csv(result: CalibrationResult, path, overwrite: bool = True) -> None:
+def write_gcps_csv(path, result: CalibrationResult, *, overwrite: bool = True) -> None:
     """The GCPs of a registration as a CSV that ``glmono calibrate`` reads
     (id,u,v,x,y,z,use,residual_px; use = 0 for outliers), written atomically."""
     import csv
 
     from .io import atomic_path
 
+    require_path(path, "write_gcps_csv(path, result, *, overwrite)")
     g = result.gcps
     res = np.hypot(*result.residuals_px.T) if len(g) else np.zeros(0)
     with atomic_path(path, overwrite) as tmp, open(tmp, "w", newline="") as fh:

@@ -107,7 +107,7 @@ def _nice_scale(raw: float) -> float:
     return float(10 ** k)
 
 
-def plot_residuals(result: CalibrationResult, path: str | os.PathLike, photo=None,
+def plot_residuals(path: str | os.PathLike, result: CalibrationResult, *, photo=None,
                    overwrite: bool = True) -> None:
     """Write a PNG: the photo (or a blank frame), GCPs and magnified residual vectors.
 
@@ -182,7 +182,7 @@ def plot_residuals(result: CalibrationResult, path: str | os.PathLike, photo=Non
         plt.close(fig)
 
 
-def plot_registration(reg, photo_rgb: np.ndarray, path: str | os.PathLike,
+def plot_registration(path: str | os.PathLike, reg, photo_rgb: np.ndarray, *,
                       overwrite: bool = True) -> None:
     """Write the registration report (PNG): the photo with the detected skyline (yellow),
     the DEM's skyline at the solution (red), the automatic GCPs coloured by residual, and

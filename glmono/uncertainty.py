@@ -432,7 +432,7 @@ class GroundUncertainty:
         return out
 
 
-def propagate(camera: Camera, terrain: Terrain, xyz, covariance="camera",
+def propagate(camera: Camera, terrain: Terrain, xyz, *, covariance="camera",
               pixel_sigma=1.0, dem_sigma=0.0, method: str = "analytic",
               normal_scale=None) -> GroundUncertainty:
     """Linearised ground covariance of ground points seen by ``camera``.
@@ -456,8 +456,9 @@ def propagate(camera: Camera, terrain: Terrain, xyz, covariance="camera",
         if normal_scale != "auto":
             raise InputError(f"normal_scale must be None, metres or 'auto', got "
                              f"{normal_scale!r}")
-        first = propagate(camera, terrain, xyz, (names, sig_t) if len(names) else None,
-                          pixel_sigma, dem_sigma, method)
+        first = propagate(camera, terrain, xyz,
+                          covariance=(names, sig_t) if len(names) else None,
+                          pixel_sigma=pixel_sigma, dem_sigma=dem_sigma, method=method)
         normal_scale = np.nan_to_num(first.sigma_h)
     JX, Jt = projection_jacobians(camera, xyz, names, method=method)
     nrm = (triangle_normals(terrain, xyz) if normal_scale is None
@@ -490,7 +491,7 @@ def propagate(camera: Camera, terrain: Terrain, xyz, covariance="camera",
                              ray, nrm, names, camera.center)
 
 
-def ground_sigma_at(camera: Camera, terrain: Terrain, uv, covariance="camera",
+def ground_sigma_at(camera: Camera, terrain: Terrain, uv, *, covariance="camera",
                     pixel_sigma=1.0, dem_sigma=0.0, scene=None,
                     method: str = "analytic") -> GroundUncertainty:
     """Expected ground error of points picked at photo positions ``uv`` (n, 2).
@@ -509,8 +510,8 @@ def ground_sigma_at(camera: Camera, terrain: Terrain, uv, covariance="camera",
                      pixel_sigma=pixel_sigma, dem_sigma=dem_sigma, method=method)
 
 
-def vertex_sigma(camera: Camera, terrain: Terrain, uv, covariance="camera", pixel_sigma=1.0,
-                 dem_sigma=0.0, scene=None) -> dict:
+def vertex_sigma(camera: Camera, terrain: Terrain, uv, *, covariance="camera",
+                 pixel_sigma=1.0, dem_sigma=0.0, scene=None) -> dict:
     """Per-vertex σ columns for monoplotted vectors: {name: (n,) float64}.
 
     uv : (n, 2) vertex pixels. The keys are those of :meth:`GroundUncertainty.columns`

@@ -162,7 +162,7 @@ def _replace_total(g: GroundUncertainty, cov) -> GroundUncertainty:
     return dataclasses.replace(g, covariance=cov)
 
 
-def ground_sigma_exact(camera: Camera, terrain: Terrain, uv, covariance="camera",
+def ground_sigma_exact(camera: Camera, terrain: Terrain, uv, *, covariance="camera",
                        pixel_sigma=1.0, dem_sigma=0.0, method: str = "sampled",
                        draws: int = 400, seed: int = 0, scene=None):
     """Ground σ at photo positions uv (n, 2) from the exact intersection.
@@ -183,8 +183,9 @@ def ground_sigma_exact(camera: Camera, terrain: Terrain, uv, covariance="camera"
     with scene_for(terrain, camera.center, scene) as scene:
         with ViewPass(scene) as vp, RayCaster(scene) as caster:
             x0 = vp.lookup_points(camera, uv)[:, :3]
-            g = propagate(camera, terrain, x0, (names, sig_t) if len(names) else None,
-                          pixel_sigma, dem_sigma)
+            g = propagate(camera, terrain, x0,
+                          covariance=(names, sig_t) if len(names) else None,
+                          pixel_sigma=pixel_sigma, dem_sigma=dem_sigma)
             ok, _ = linear_check(camera, names, sig_t, pixel_sigma, dem_sigma,
                                  lambda d: exact_points(camera, names, d, uv, caster), x0,
                                  g.covariance)

@@ -124,7 +124,7 @@ def _layer_type(geoms, fallback: str, z: bool) -> str:
     return base + (" Z" if z else "")
 
 
-def write_vectors(path, layer: Layer, overwrite: bool = True, qgis_y: bool = False,
+def write_vectors(path, layer: Layer, *, overwrite: bool = True, qgis_y: bool = False,
                   metadata: dict | None = None) -> None:
     """Write a layer atomically; the format comes from the extension (.gpkg, .shp,
     .geojson, .fgb). Attributes, CRS and Z are written. An empty layer gives an empty,
@@ -226,7 +226,7 @@ def _check_lon_lat(layer, crs, source):
                          "its CRS (e.g. as GeoPackage)")
 
 
-def write_shapefile_zip(path, layer: Layer, stem: str, force_3d: bool = False) -> None:
+def write_shapefile_zip(path, layer: Layer, stem: str, *, force_3d: bool = False) -> None:
     """``layer`` as a zip of Shapefiles, one per geometry type (a Shapefile holds one):
     ``{stem}_points.shp``, ``_linestrings``, ``_polygons`` with their sidecars; written in
     the zip's folder, then zipped. force_3d : write Z (0 where a geometry has none)."""

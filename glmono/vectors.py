@@ -56,7 +56,7 @@ def _ground_step(camera, geoms):
     return np.maximum(d, 1.0) / max(camera.f, camera.focal_y)
 
 
-def project(camera: Camera, terrain: Terrain, geometries, lut=None, scene=None
+def project(camera: Camera, terrain: Terrain, geometries, *, lut=None, scene=None
             ) -> MappedLayer:
     """World geometries → photo-space geometries (u, v), occluded parts removed.
 
@@ -81,7 +81,7 @@ def project(camera: Camera, terrain: Terrain, geometries, lut=None, scene=None
         from .gl.passes import scene_for
 
         with scene_for(terrain, camera.center, scene) as scene:
-            lut = lut_of(camera, terrain, lut, scene)
+            lut = lut_of(camera, terrain, lut=lut, scene=scene)
     pieces = []
     split = npieces = 0
     sel = kinds == "point"
@@ -206,7 +206,7 @@ def _footprint(block):
 
 
 # ============================================================================ transfer
-def transfer(camera_a: Camera, camera_b: Camera, terrain: Terrain, geometries,
+def transfer(camera_a: Camera, camera_b: Camera, terrain: Terrain, geometries, *,
              depth_jump: float = DEFAULT_DEPTH_JUMP) -> tuple[MappedLayer, MappedLayer]:
     """Photo A geometries → ground (:func:`monoplot`) → photo B (:func:`project`).
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from .camera import Camera
 from .grids import OutputGrid
+from .progress import report
 from .terrain import Terrain
 
 log = logging.getLogger("glmono")
@@ -23,12 +24,13 @@ log = logging.getLogger("glmono")
 NODATA = 255
 
 
-def visible_cells(camera: Camera, terrain: Terrain, max_distance: float | None = None,
-                  scene=None, depth=None, tile_size: int = 4096) -> np.ndarray:
+def visible_cells(camera: Camera, terrain: Terrain, *, max_distance: float | None = None,
+                  scene=None, depth=None, map_tile: int = 4096) -> np.ndarray:
     """(rows, cols) bool on the terrain grid: cell centre seen inside the photo frame.
 
     scene, depth : an existing passes.Scene of ``terrain`` and topdown.DepthView of the
-    camera (reused when given).
+    camera (reused when given). map_tile : the side (cells) of the windows rendered at
+    once, as glmono.ortho.ortho_windows (the result does not depend on it).
     """
     from .gl.passes import MAX_TILE, scene_for
     from .gl.topdown import DepthView, TopDownPass
@@ -41,7 +43,7 @@ def visible_cells(camera: Camera, terrain: Terrain, max_distance: float | None =
         out = np.zeros((rows, cols), bool)
         try:
             with TopDownPass(scene, camera, depth, max_distance=max_distance) as td:
-                for c0, r0, w, h in grid.strips(tile_size * tile_size, MAX_TILE):
+                for c0, r0, w, h in grid.strips(map_tile * map_tile, MAX_TILE):
                     td.render(grid, (c0, r0, w, h), out_seen=out[r0:r0 + h])
         finally:
             if own_depth:
@@ -49,9 +51,10 @@ def visible_cells(camera: Camera, terrain: Terrain, max_distance: float | None =
     return out
 
 
-def viewshed(camera: Camera, terrain: Terrain, max_distance: float | None = None) -> np.ndarray:
+def viewshed(camera: Camera, terrain: Terrain, *,
+             max_distance: float | None = None) -> np.ndarray:
     """uint8 (rows, cols) on the terrain grid: 1 seen, 0 not, 255 no DEM."""
-    out = visible_cells(camera, terrain, max_distance).astype(np.uint8)
+    out = visible_cells(camera, terrain, max_distance=max_distance).astype(np.uint8)
     out[~np.isfinite(terrain.heights)] = NODATA
     return out
 
@@ -92,7 +95,7 @@ def shared_viewshed(cameras: list[Camera], dem_path, *, dem_crs=None,
     terrains : the cameras' DEM windows when already loaded (workflow.open_terrain).
     scenes : optional passes.Scene per camera (its terrain is that camera's DEM window,
     as load_dem_for_cameras reads it); reused instead of reading the DEM again.
-    progress : callable(n) after each camera. dem_nodata : a value marking missing DEM
+    progress : a glmono.progress.Progress in cameras. dem_nodata : a value marking missing DEM
     cells besides the file's nodata (255 there).
     """
     import rasterio
@@ -128,8 +131,9 @@ def shared_viewshed(cameras: list[Camera], dem_path, *, dem_crs=None,
         rows, cols = t0.shape
         valid = np.isfinite(t0.heights)
     seen = np.ones((rows, cols), bool)
+    report(progress, 0, len(cameras))
     for i, (cam, ter, scene) in enumerate(zip(cameras, terrains, scenes, strict=True)):
-        mask = visible_cells(cam, ter, max_distance, scene=scene)
+        mask = visible_cells(cam, ter, max_distance=max_distance, scene=scene)
         c0 = int(round((ter.x0 - x0) / dx))
         r0 = int(round((y0 - ter.y0) / dy))
         full = np.zeros((rows, cols), bool)
@@ -138,8 +142,7 @@ def shared_viewshed(cameras: list[Camera], dem_path, *, dem_crs=None,
         full[rs, cs] = mask[rs.start - r0:rs.stop - r0, cs.start - c0:cs.stop - c0]
         seen &= full
         log.debug("camera %d sees %d cells", i + 1, int(mask.sum()))
-        if progress is not None:
-            progress(1)
+        report(progress, 1, len(cameras))
     out = seen.astype(np.uint8)
     out[~valid] = NODATA
     if not (out == 1).any():

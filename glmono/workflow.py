@@ -20,7 +20,10 @@ keyword names used here); each front end words them (:func:`glmono.errors.worded
 
 Progress: ``progress`` is a bar factory, ``progress(total=..., desc=..., unit=...)``
 returning a context manager whose ``update(n)`` advances it (a tqdm is one); None runs
-silently.
+silently. Below this layer every function takes the one glmono.progress.Progress
+callable; glmono.progress.open_bar joins the two.
+
+Argument order (glmono.api): ``make_x(output, camera, terrain, data, *, options)``.
 """
 
 from __future__ import annotations
@@ -34,8 +37,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .api import require_camera
 from .camera import Camera
 from .errors import CameraError, InputError
+from .progress import open_bar, report
 
 log = logging.getLogger("glmono")
 
@@ -44,21 +49,6 @@ log = logging.getLogger("glmono")
 DEFAULT_MEMORY_LIMIT = 4096 * 2 ** 20
 #: the bands an error map can split into per source
 ERROR_SOURCES = ("camera", "pixel", "dem")
-
-
-class _NoBar:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-    def update(self, n=1):
-        pass
-
-
-def _bar(progress, total=None, desc="", unit="it"):
-    return _NoBar() if progress is None else progress(total=total, desc=desc, unit=unit)
 
 
 # ------------------------------------------------------------------------ inputs
@@ -94,7 +84,7 @@ def check_under_terrain(terrain, cameras, camera_paths=None, dem=None) -> None:
     for camera, path in zip(cameras, paths, strict=True):
         if (camera.position, path) not in seen:  # once per position (all_round_cameras)
             seen.add((camera.position, path))
-            check_camera_ground(terrain, camera, path, dem)
+            check_camera_ground(camera, terrain, name=path, dem=dem)
 
 
 def open_terrain(dem, cameras, *, camera_paths=None, dem_crs=None, max_distance=None,
@@ -479,9 +469,11 @@ def register_from_files(photo, dem, *, position=None, position_crs=None,
 
         table = gcps if isinstance(gcps, GcpTable) else read_gcps(gcps, columns)
         table = fill_heights(table, terrain)
-    reg = register_photo(rgb, terrain, xyz, position_sigma=position_sigma, fov=fov,
-                         gcps=table, drape_path=ortho, mask=mask_px, curvature=curvature,
-                         crs=terrain.crs.to_string(), progress=progress)
+    with open_bar(progress, "register", "stage") as prog:
+        reg = register_photo(rgb, terrain, xyz, position_sigma=position_sigma, fov=fov,
+                             gcps=table, drape_path=ortho, mask=mask_px,
+                             curvature=curvature, crs=terrain.crs.to_string(),
+                             progress=prog)
     return reg, rgb
 
 
@@ -504,7 +496,7 @@ def save_registration(output, reg, *, photo=None, overwrite: bool = False) -> Ca
     record = dict(cam.calibration, photo=None if photo is None else str(photo),
                   gcp_file=str(csv_path) if reg.auto_gcps is not None else None)
     if reg.auto_gcps is not None:
-        write_gcps_csv(reg.result, csv_path, overwrite=overwrite)
+        write_gcps_csv(csv_path, reg.result, overwrite=overwrite)
     cam = cam.replace(calibration=record)
     cam.save(output)
     return cam
@@ -522,28 +514,26 @@ def open_photo_for(photo, camera: Camera):
     return photo
 
 
-def make_ortho(output, photo, camera: Camera, terrain, *, res=None, bounds=None,
+def make_ortho(output, camera: Camera, terrain, photo, *, res=None, bounds=None,
                max_distance=None, resampling: str = "bilinear", quality=None,
                cog: bool = False, overwrite: bool = False,
                memory_limit: int = DEFAULT_MEMORY_LIMIT, grid=None, scene=None,
                source=None, progress=None):
     """Orthophoto of ``photo`` (path or Photo) into ``output`` (and ``quality``, a path);
     the terrain as :func:`open_terrain` read it. Returns the OutputGrid."""
-    from .ortho import tile_size_for, write_ortho
+    from .ortho import map_tile_for, write_ortho
 
+    require_camera(camera, "make_ortho(output, camera, terrain, photo, *, res, ...)")
     check_options(res=res, bounds=bounds, max_distance=max_distance,
                   memory_limit=memory_limit)
     photo = open_photo_for(photo, camera)
-
-    def bars(total):
-        return _bar(progress, total, "ortho", "tile")
-
-    return write_ortho(output, photo, camera, terrain, res=res, bounds=bounds or None,
-                       max_distance=max_distance, resampling=resampling,
-                       quality_path=quality, cog=cog, overwrite=overwrite,
-                       tile_size=tile_size_for(memory_limit, photo, terrain, resampling),
-                       progress_factory=bars if progress is not None else None,
-                       grid=grid, scene=scene, source=source)
+    with open_bar(progress, "ortho", "tile") as prog:
+        return write_ortho(output, camera, terrain, photo, res=res, bounds=bounds or None,
+                           max_distance=max_distance, resampling=resampling,
+                           quality_path=quality, cog=cog, overwrite=overwrite,
+                           map_tile=map_tile_for(memory_limit, photo=photo,
+                                                 terrain=terrain, resampling=resampling),
+                           progress=prog, grid=grid, scene=scene, source=source)
 
 
 def lut_summary(lut, cam) -> dict:
@@ -594,17 +584,17 @@ def make_lut(output, camera: Camera, terrain, *, overwrite: bool = False,
     in_memory = check_lut_output(output, camera, memory_limit=memory_limit,
                                  overwrite=overwrite)
     W, H = camera.image_size
-    tile = lut_tile_for(memory_limit)
-    with _bar(progress, W * H, "lut", "px") as bar:
+    lut_tile = lut_tile_for(memory_limit)
+    with open_bar(progress, "lut", "px") as prog:
         if in_memory:
-            lut = compute_lut(camera, terrain, progress=bar.update, tile=tile, scene=scene)
+            lut = compute_lut(camera, terrain, progress=prog, lut_tile=lut_tile, scene=scene)
             stats = lut_summary(lut, camera)
         else:
-            log.info("%d x %d LUT written block by block (tiles of %d px)", W, H, tile)
-            stats = write_lut_blocks(camera, terrain, output, overwrite=overwrite, tile=tile,
-                                     progress=bar.update)
+            log.info("%d x %d LUT written block by block (tiles of %d px)", W, H, lut_tile)
+            stats = write_lut_blocks(output, camera, terrain, overwrite=overwrite,
+                                     lut_tile=lut_tile, progress=prog)
     if in_memory:
-        write_lut(lut, output, overwrite=overwrite)
+        write_lut(output, lut, overwrite=overwrite)
     return stats
 
 
@@ -620,9 +610,9 @@ def make_viewshed(output, cameras, dem, *, dem_crs=None, max_distance=None,
     cameras = _as_list(cameras)
     check_output(output, overwrite)
     check_options(max_distance=max_distance)
-    with _bar(progress, len(cameras), "viewshed", "camera") as bar:
+    with open_bar(progress, "viewshed", "camera") as prog:
         result = shared_viewshed(cameras, dem, dem_crs=dem_crs, max_distance=max_distance,
-                                 terrains=terrains, scenes=scenes, progress=bar.update,
+                                 terrains=terrains, scenes=scenes, progress=prog,
                                  dem_nodata=dem_nodata)
     write_viewshed(output, result, overwrite=overwrite)
     return result
@@ -671,10 +661,10 @@ def make_error_map(output, camera: Camera, terrain, *, pixel_sigma: float = 1.0,
     from .gl.passes import scene_for
 
     with scene_for(terrain, camera.center, scene) as sc:
-        with _bar(progress, None, "error", "px") as bar:
+        with open_bar(progress, "error", "px") as prog:
             emap = error_map(camera, terrain, pixel_sigma=pixel_sigma, dem_sigma=dem_sigma,
                              stride=stride, components=sources or False, scene=sc,
-                             progress=bar.update, method=method, check=check, draws=draws)
+                             progress=prog, method=method, check=check, draws=draws)
         if not emap.hit.any():
             what = (f"no pixel of the photo sees the terrain of {terrain.source} (sky, or "
                     "the DEM is out of view")
@@ -692,7 +682,7 @@ def make_error_map(output, camera: Camera, terrain, *, pixel_sigma: float = 1.0,
     return emap
 
 
-def feature_sigma(camera, terrain, photo_geometries, pixel_sigma, dem_sigma):
+def feature_sigma(camera, terrain, photo_geometries, *, pixel_sigma, dem_sigma):
     """(median, max) 1-sigma horizontal ground error (m) of each feature, over the
     vertices drawn on the photo (camera covariance, pointing, DEM; see
     glmono.uncertainty.vertex_sigma). NaN where no vertex sees terrain."""
@@ -732,7 +722,8 @@ def make_monoplot(output, camera: Camera, terrain, vectors, *, qgis_y: bool = Fa
     keep = np.array([g is not None for g in res.geometry], dtype=bool)
     out = layer.replace(res.geometry, keep=keep, crs=terrain.crs.to_wkt())
     if sigma:
-        med, top = feature_sigma(camera, terrain, layer.geometry, pixel_sigma, dem_sigma)
+        med, top = feature_sigma(camera, terrain, layer.geometry, pixel_sigma=pixel_sigma,
+                                 dem_sigma=dem_sigma)
         out = out.with_columns({"sigma_h_med_m": med[keep], "sigma_h_max_m": top[keep]})
     write_vectors(output, out, overwrite=overwrite, metadata=clearance_metadata(camera, terrain))
     return layer, res
@@ -754,11 +745,12 @@ def make_label_polygons(output, camera: Camera, terrain, labels, *, classes=None
                            nodata=nodata)
     if not img.classes or not img.codes.any():
         raise InputError(f"{labels}: the label image has no labelled pixel", input="labels")
-    with _bar(progress, 2, "labels", "step") as bar:
+    with open_bar(progress, "labels", "step") as prog:
+        report(prog, 0, 2)
         lmap = label_map(camera, terrain, img, res=res, max_distance=max_distance)
-        bar.update(1)
+        report(prog, 1, 2)
         layer = label_polygons(lmap, terrain)
-        bar.update(1)
+        report(prog, 1, 2)
     if not len(layer):
         log.warning("%s: no labelled pixel sees terrain", labels)
     write_vectors(output, layer, overwrite=overwrite,
@@ -766,19 +758,21 @@ def make_label_polygons(output, camera: Camera, terrain, labels, *, classes=None
     return lmap, layer
 
 
-def make_label_ortho(output, labels, camera: Camera, terrain, *, res=None, bounds=None,
+def make_label_ortho(output, camera: Camera, terrain, labels, *, res=None, bounds=None,
                      max_distance=None, overwrite: bool = False, progress=None):
     """A classified orthophoto of a palette (label) image ``labels``: its indices
     (nearest sampling) on the map grid, its palette as the colour map, nodata where not
     seen (glmono.labels.write_label_raster). Returns the LabelMap."""
     from .labels import label_map, read_label_image, write_label_raster
 
+    require_camera(camera, "make_label_ortho(output, camera, terrain, labels, *, res, ...)")
     check_options(res=res, bounds=bounds, max_distance=max_distance)
     img = read_label_image(labels, expected_size=camera.image_size, unlabelled_zero=False)
-    with _bar(progress, 1, "ortho", "step") as bar:
+    with open_bar(progress, "ortho", "step") as prog:
+        report(prog, 0, 1)
         lmap = label_map(camera, terrain, img, res=res, bounds=bounds or None,
                          max_distance=max_distance)
-        bar.update(1)
+        report(prog, 1, 1)
     write_label_raster(output, lmap, overwrite=overwrite,
                        tags=clearance_metadata(camera, terrain))
     return lmap
@@ -793,9 +787,8 @@ def make_photo_labels(output, camera: Camera, terrain, classified_map, *, lut=No
     from .lookup import compute_lut
 
     if lut is None:
-        W, H = camera.image_size
-        with _bar(progress, W * H, "labels", "px") as bar:
-            lut = compute_lut(camera, terrain, progress=bar.update)
+        with open_bar(progress, "labels", "px") as prog:
+            lut = compute_lut(camera, terrain, progress=prog)
     values, classes = drape_labels(lut, classified_map, terrain.crs_wkt())
     write_label_image(output, values, classes, overwrite=overwrite)
     return values, classes

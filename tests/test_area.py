@@ -18,7 +18,7 @@ def test_tilted_plane_ratio_is_one_over_cos(slope_deg):
     terrain = grid(100, 100, 5.0, lambda x, y: 0.6 * g * (x - X0) + 0.8 * g * (y - Y0))
     poly = shapely.Polygon([(X0 + 40.3, Y0 - 60.1), (X0 + 300.7, Y0 - 80.9),
                             (X0 + 260.2, Y0 - 410.4), (X0 + 70.5, Y0 - 300.3)]).buffer(12.3)
-    plan, surf, off = surface_area(poly, terrain)
+    plan, surf, off = surface_area(terrain, poly)
     assert abs(plan - poly.area) < 1e-9 * plan and off < 1e-6
     assert abs(surf / plan - 1.0 / math.cos(math.radians(slope_deg))) < 1e-3 / math.cos(
         math.radians(slope_deg))
@@ -38,7 +38,7 @@ def test_classes_mask_and_percentages(tmp_path):
                        transform=from_origin(X0, Y0, 5.0, 5.0)) as dst:
         dst.write(seen, 1)
     mask = mask_geometry(path, UTM32)
-    t = areas([a, b, a2], terrain, mask=mask, keys=np.array(["veg", "rock", "veg"]))
+    t = areas(terrain, [a, b, a2], mask=mask, keys=np.array(["veg", "rock", "veg"]))
     assert t.keys == ["rock", "veg"]
     np.testing.assert_allclose(t.planimetric, [5000.0, 15000.0], rtol=1e-9)
     np.testing.assert_allclose(t.surface / t.planimetric, math.sqrt(1.25), rtol=1e-3)

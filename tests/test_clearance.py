@@ -69,7 +69,7 @@ def test_monoplotted_gcp_pixels_and_the_ortho_agree_with_the_ray_caster(scene):
     photo = Photo(np.stack([u, v], -1), ("u", "v"))
     seen_at = {}
     for name, c in (("clear", camera), ("blind", camera.replace(clearance=0.0))):
-        ortho = orthorectify(photo, c, terrain)
+        ortho = orthorectify(c, terrain, photo)
         g = ortho.grid
         col = np.floor((truth[:, 0] - g.left) / g.res_x).astype(int)
         row = np.floor((g.top - truth[:, 1]) / g.res_y).astype(int)
@@ -118,11 +118,11 @@ def test_products_record_their_clearance(scene, tmp_path):
     lut = compute_lut(camera, terrain)
     assert lut.clearance == ground.clearance
     for ext in (".tif", ".npz"):
-        write_lut(lut, tmp_path / f"lut{ext}")
+        write_lut(tmp_path / f"lut{ext}", lut)
         assert read_lut(tmp_path / f"lut{ext}").clearance == pytest.approx(12.5, abs=1e-3)
     W, H = camera.image_size
     photo = Photo(np.full((H, W, 1), 128, np.uint8), ("gray",))
-    write_ortho(tmp_path / "o.tif", photo, camera.replace(clearance=40.0), terrain)
+    write_ortho(tmp_path / "o.tif", camera.replace(clearance=40.0), terrain, photo)
     with rasterio.open(tmp_path / "o.tif") as src:
         assert src.tags()["GLMONO_CLEARANCE"] == "40.000"
     dem = tmp_path / "dem.tif"

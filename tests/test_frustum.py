@@ -37,7 +37,7 @@ def test_kept_blocks_hold_every_cell_seen_in_the_frame(max_distance):
     frame (in front of the camera, within the distance limit) lies in a kept block, and
     the camera (looking south, 65 degrees wide) lets at least a third of the blocks go."""
     ter, cam = hills(), hills_camera()
-    vb = view_blocks(cam, ter, max_distance)
+    vb = view_blocks(cam, ter, max_distance=max_distance)
     left, bottom, right, top = ter.surface_bounds
     xs = np.arange(left, right, 2.5)
     ys = np.arange(top, bottom, -2.5)
@@ -108,11 +108,11 @@ def test_culling_changes_no_orthophoto(monkeypatch, resampling):
         with monkeypatch.context() as m:
             if not cull:
                 _no_culling(m)
-            a = orthorectify(photo, cam, ter, res=2.5, bounds=bounds, resampling=resampling,
+            a = orthorectify(cam, ter, photo, res=2.5, bounds=bounds, resampling=resampling,
                              quality=True, max_distance=1200.0)
             m.setattr(ortho, "STRIP_MAX_WIDTH", 0)  # square tiles
-            b = orthorectify(photo, cam, ter, res=2.5, bounds=bounds, resampling=resampling,
-                             quality=True, max_distance=1200.0, tile_size=128)
+            b = orthorectify(cam, ter, photo, res=2.5, bounds=bounds, resampling=resampling,
+                             quality=True, max_distance=1200.0, map_tile=128)
             runs.append((a, b, visible_cells(cam, ter)))
     (a, b, vis), (a0, b0, vis0) = runs
     assert a.alpha.sum() > 20_000

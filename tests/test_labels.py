@@ -114,7 +114,7 @@ def test_label_image_matches_the_monoplotted_polygons(ridge_scene):
     lab = rasterize([(p, k + 1) for k, p in enumerate(polys)], out_shape=(H, W),
                     transform=PHOTO, dtype="uint8")  # pixel centres inside each polygon
     ref = monoplot(cam, terrain, polys, lut=lut).geometry
-    ref_table = areas(ref, terrain)
+    ref_table = areas(terrain, ref)
     lmap = label_map(cam, terrain, index_labels(lab, 3))
     layer = label_polygons(lmap, terrain)
     plan, surf = layer.column("planimetric_m2"), layer.column("surface_m2")
@@ -315,7 +315,7 @@ def test_cell_surface_areas_equal_clipping_the_class_polygons():
     plan, surf = class_areas(codes, g, t, 3)
     geoms, present = raster_class_polygons(np.where(codes > 0, codes.astype(np.int64), -1),
                                            g.transform)
-    table = areas(np.array(geoms, dtype=object), t)
+    table = areas(t, np.array(geoms, dtype=object))
     assert present == [1, 2, 3]
     np.testing.assert_allclose(plan, table.planimetric, rtol=1e-12)
     np.testing.assert_allclose(surf, table.surface, rtol=1e-10)
@@ -340,6 +340,6 @@ def test_other_grids_cell_surface_areas_equal_clipping(k):
     codes = np.repeat(np.repeat(blocks, 5, 0), 5, 1)[:g.height, :g.width]
     cell = cell_surface_areas(t, g)
     geoms, present = raster_class_polygons(codes, g.transform)
-    table = areas(np.array(geoms, dtype=object), t)
+    table = areas(t, np.array(geoms, dtype=object))
     want = [cell[codes == v].sum() for v in present]
     np.testing.assert_allclose(want, table.surface, rtol=1e-10)

@@ -98,7 +98,7 @@ def test_tiles_give_identical_results():
         whole = np.empty((H, W, 4))
         vp.lookup(cam, whole)
         tiled = np.empty((H, W, 4))
-        vp.lookup(cam, tiled, tile=64)
+        vp.lookup(cam, tiled, lut_tile=64)
     np.testing.assert_array_equal(np.isnan(whole), np.isnan(tiled))
     ok = np.isfinite(whole)
     assert np.abs(whole[ok] - tiled[ok]).max() < 1e-9
@@ -168,7 +168,7 @@ def test_lut_files_round_trip(tmp_path, ext):
     cam = hills_camera(image_size=(64, 48), f=60.0)
     lut = compute_lut(cam, terrain)
     path = tmp_path / f"lut{ext}"
-    write_lut(lut, path)
+    write_lut(path, lut)
     back = read_lut(path)
     np.testing.assert_array_equal(back.xyz, lut.xyz)
     assert "32632" in back.crs_wkt or "UTM zone 32N" in back.crs_wkt

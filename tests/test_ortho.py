@@ -31,7 +31,7 @@ def scene():
 @pytest.fixture(scope="module")
 def ortho5(scene):
     ter, cam, photo = scene
-    o = orthorectify(photo, cam, ter, resampling="bilinear", quality=True)
+    o = orthorectify(cam, ter, photo, resampling="bilinear", quality=True)
     pts = cell_points(ter, o.grid)
     vis = exact_visibility(cam, ter, pts, ter.dx).reshape(o.grid.height, o.grid.width)
     truth = texture(pts[:, 0], pts[:, 1]).reshape(vis.shape) * 255
@@ -77,7 +77,7 @@ def test_ridge_hides_the_valley(scene, ortho5):
 def test_alignment_by_phase_correlation(scene):
     ter, cam, photo = scene
     bounds = (X0 + 320, Y0 - 680, X0 + 480, Y0 - 540)
-    o = orthorectify(photo, cam, ter, res=2.0, bounds=bounds, resampling="bilinear")
+    o = orthorectify(cam, ter, photo, res=2.0, bounds=bounds, resampling="bilinear")
     pts = cell_points(ter, o.grid)
     truth = texture(pts[:, 0], pts[:, 1]).reshape(o.alpha.shape) * 255
     assert o.alpha.mean() > 0.99
@@ -93,9 +93,9 @@ def test_alignment_by_phase_correlation(scene):
 def test_tiled_equals_untiled(scene):
     ter, cam, photo = scene
     for method in ("bilinear", "area"):
-        a = orthorectify(photo, cam, ter, res=3.0, resampling=method, quality=True)
-        b = orthorectify(photo, cam, ter, res=3.0, resampling=method, quality=True,
-                         tile_size=50)
+        a = orthorectify(cam, ter, photo, res=3.0, resampling=method, quality=True)
+        b = orthorectify(cam, ter, photo, res=3.0, resampling=method, quality=True,
+                         map_tile=50)
         assert a.grid == b.grid
         assert np.array_equal(a.alpha, b.alpha)
         assert np.array_equal(a.data, b.data)
@@ -108,11 +108,11 @@ def test_any_width_renders_the_same_cells(scene, resampling):
     same left edge, quality bands included."""
     ter, cam, photo = scene
     left, top = ter.x0 - 170.0, ter.y0 - 100.0  # the right edge across the seen part
-    ref = orthorectify(photo, cam, ter, res=5.0, resampling=resampling, quality=True,
+    ref = orthorectify(cam, ter, photo, res=5.0, resampling=resampling, quality=True,
                        bounds=(left, top - 600.0, left + 5.0 * 124, top))
     assert ref.grid.width == 124 and ref.alpha[:, 118:].sum() > 200
     for width in (121, 122, 123):
-        o = orthorectify(photo, cam, ter, res=5.0, resampling=resampling, quality=True,
+        o = orthorectify(cam, ter, photo, res=5.0, resampling=resampling, quality=True,
                          bounds=(left, top - 600.0, left + 5.0 * width, top))
         assert o.grid.width == width
         np.testing.assert_array_equal(o.alpha, ref.alpha[:, :width])
@@ -137,9 +137,9 @@ def test_write_ortho_makes_one_depth_map(scene, tmp_path, monkeypatch):
         init(self, *args, **kwargs)
 
     monkeypatch.setattr(topdown.DepthView, "__init__", counting)
-    write_ortho(tmp_path / "o.tif", photo, cam, ter)
+    write_ortho(tmp_path / "o.tif", cam, ter, photo)
     assert len(made) == 1
-    o = orthorectify(photo, cam, ter)
+    o = orthorectify(cam, ter, photo)
     with rasterio.open(tmp_path / "o.tif") as ds:
         data = ds.read()
     n = o.data.shape[0]
@@ -153,7 +153,7 @@ def test_area_averages_fine_detail(scene):
     W, H = cam.image_size
     v, u = np.mgrid[0:H, 0:W]
     checker = Photo((((u + v) % 2) * 255).astype(np.uint8)[..., None], ("gray",))
-    out = {m: orthorectify(checker, cam, ter, res=10.0, resampling=m, quality=True)
+    out = {m: orthorectify(cam, ter, checker, res=10.0, resampling=m, quality=True)
            for m in ("nearest", "area")}
     q = out["area"].quality
     far = out["area"].alpha & (q[2] > 0) & (10.0 / q[2] > 6)  # >= 6 photo px per cell
@@ -169,9 +169,9 @@ def test_16bit_and_rgb_keep_their_type(scene):
     g8 = photo.array[..., 0]
     p16 = Photo((g8.astype(np.uint16) * 257)[..., None], ("gray",))
     rgb = Photo(np.stack([g8, 255 - g8, g8 // 2], -1), ("red", "green", "blue"))
-    o8 = orthorectify(photo, cam, ter, resampling="nearest")
-    o16 = orthorectify(p16, cam, ter, resampling="nearest")
-    orgb = orthorectify(rgb, cam, ter, resampling="nearest")
+    o8 = orthorectify(cam, ter, photo, resampling="nearest")
+    o16 = orthorectify(cam, ter, p16, resampling="nearest")
+    orgb = orthorectify(cam, ter, rgb, resampling="nearest")
     assert o16.data.dtype == np.uint16 and orgb.data.shape[0] == 3
     assert np.array_equal(o16.data[0], o8.data[0].astype(np.uint16) * 257)
     assert np.array_equal(orgb.data[1][o8.alpha], 255 - o8.data[0][o8.alpha])
@@ -204,7 +204,7 @@ def test_finse_against_the_peer_orthophoto(finse_camera, finse_calibration):
     assert cam.is_one_to_one()
     ter = load_dem(FINSE / "time_lapse_finse_DSM_midfilled.tif", dem_crs="EPSG:32632")
     photo = read_photo(FINSE / "2019-05-24_12-00_ori.jpg", cam.image_size)
-    o = orthorectify(photo, cam, ter, bounds=ter.bounds, resampling="bilinear")
+    o = orthorectify(cam, ter, photo, bounds=ter.bounds, resampling="bilinear")
     with rasterio.open(FINSE / "FinseRoof_2019-05-24_12-00.tif") as src:
         peer = src.read()
         assert src.transform.c == o.grid.left and src.transform.f == o.grid.top

@@ -47,9 +47,9 @@ def test_tiled_ortho_equals_untiled(resampling, tol):
     terrain = hills(200, 200, 5.0)
     cam = hills_camera()
     photo = Photo(gray16(*cam.image_size), ("gray",), "synthetic")
-    a = orthorectify(photo, cam, terrain, resampling=resampling, quality=True)
-    b = orthorectify(photo, cam, terrain, resampling=resampling, quality=True,
-                     photo_tile=64, tile_size=100)
+    a = orthorectify(cam, terrain, photo, resampling=resampling, quality=True)
+    b = orthorectify(cam, terrain, photo, resampling=resampling, quality=True,
+                     photo_tile=64, map_tile=100)
     assert a.data.dtype == np.uint16 and a.alpha.sum() > 3000
     np.testing.assert_array_equal(a.alpha, b.alpha)
     assert np.abs(a.data.astype(int) - b.data.astype(int)).max() <= tol
@@ -66,9 +66,9 @@ def test_tiled_ortho_keeps_negative_float_samples():
     v, u = np.mgrid[0:H, 0:W]
     photo = Photo((np.sin(u / 9.0) * np.cos(v / 7.0) * 40.0 - 20.0).astype(np.float32)
                   [..., None], ("celsius",), "synthetic")
-    a = orthorectify(photo, cam, terrain, resampling="nearest", quality=True)
-    b = orthorectify(photo, cam, terrain, resampling="nearest", quality=True,
-                     photo_tile=64, tile_size=100)
+    a = orthorectify(cam, terrain, photo, resampling="nearest", quality=True)
+    b = orthorectify(cam, terrain, photo, resampling="nearest", quality=True,
+                     photo_tile=64, map_tile=100)
     assert (a.data[0][a.alpha] < 0).mean() > 0.3
     np.testing.assert_array_equal(a.alpha, b.alpha)
     np.testing.assert_array_equal(a.data, b.data)
@@ -87,17 +87,17 @@ def test_view_tiles_fix_the_result_whatever_the_tiling(monkeypatch):
     cam = hills_camera(image_size=(600, 400), f=480.0)
     photo = Photo(gray16(*cam.image_size), ("gray",), "synthetic")
     one_lut = compute_lut(cam, terrain)
-    one_ortho = orthorectify(photo, cam, terrain, resampling="nearest")
+    one_ortho = orthorectify(cam, terrain, photo, resampling="nearest")
     monkeypatch.setattr(passes, "SINGLE_VIEW_MAX", 0)
     monkeypatch.setattr(passes, "VIEW_TILE", 128)
     assert len(passes.view_tiles(600, 400)) == 20
     a = compute_lut(cam, terrain)
-    b = compute_lut(cam, terrain, tile=64)  # blocks straddle no view tile: nested in them
+    b = compute_lut(cam, terrain, lut_tile=64)  # blocks straddle no view tile: nested in them
     np.testing.assert_array_equal(a.data, b.data)
     for resampling in ("nearest", "bilinear"):
-        oa = orthorectify(photo, cam, terrain, resampling=resampling)
-        ob = orthorectify(photo, cam, terrain, resampling=resampling, photo_tile=64,
-                          tile_size=100)
+        oa = orthorectify(cam, terrain, photo, resampling=resampling)
+        ob = orthorectify(cam, terrain, photo, resampling=resampling, photo_tile=64,
+                          map_tile=100)
         np.testing.assert_array_equal(oa.alpha, ob.alpha)
         # bilinear: the photo textures' coordinates round differently by tile: <= 1 DN
         tol = 0 if resampling == "nearest" else 1
@@ -116,7 +116,8 @@ def test_lut_blocks_equal_lut(tmp_path):
     ref = compute_lut(cam, terrain)
     out = tmp_path / "lut.tif"
     done = []
-    stats = write_lut_blocks(cam, terrain, out, tile=256, progress=done.append)
+    stats = write_lut_blocks(out, cam, terrain, lut_tile=256,
+                             progress=lambda n, total: done.append(n))
     assert sum(done) == 600 * 400  # progress reaches 100 %
     lut = read_lut(out)
     np.testing.assert_array_equal(np.isnan(lut.x), ~ref.hit)
@@ -337,8 +338,8 @@ def test_photo_file_reads_by_region_as_read_photo(tmp_path):
     assert lazy.band_names == ref.band_names and lazy.resident_bytes == 0
     np.testing.assert_array_equal(lazy.region(30, 20, 100, 70), ref.region(30, 20, 100, 70))
     for tile in (None, 64):
-        a = orthorectify(ref, cam, terrain, photo_tile=tile)
-        b = orthorectify(lazy, cam, terrain, photo_tile=tile)
+        a = orthorectify(cam, terrain, ref, photo_tile=tile)
+        b = orthorectify(cam, terrain, lazy, photo_tile=tile)
         np.testing.assert_array_equal(a.data, b.data)
         np.testing.assert_array_equal(a.alpha, b.alpha)
     png = tmp_path / "photo.png"

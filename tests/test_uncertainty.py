@@ -143,10 +143,10 @@ def test_pixel_component_matches_finite_differences_over_frame(slope):
     with Scene.create(terrain, origin=cam.center) as scene:
         res = ground_sigma_at(cam, terrain, uv, covariance=None, pixel_sigma=1.0,
                               scene=scene)
-        du = (pixel_to_world(cam, terrain, uv + [1, 0], scene)
-              - pixel_to_world(cam, terrain, uv - [1, 0], scene))[:, :3] / 2
-        dv = (pixel_to_world(cam, terrain, uv + [0, 1], scene)
-              - pixel_to_world(cam, terrain, uv - [0, 1], scene))[:, :3] / 2
+        du = (pixel_to_world(cam, terrain, uv + [1, 0], scene=scene)
+              - pixel_to_world(cam, terrain, uv - [1, 0], scene=scene))[:, :3] / 2
+        dv = (pixel_to_world(cam, terrain, uv + [0, 1], scene=scene)
+              - pixel_to_world(cam, terrain, uv - [0, 1], scene=scene))[:, :3] / 2
     A = np.stack([du, dv], axis=2)
     cov_fd = A @ A.transpose(0, 2, 1)
     ok = np.isfinite(cov_fd).all(axis=(1, 2)) & np.isfinite(res.sigma_h)
@@ -185,7 +185,7 @@ def monte_carlo(camera, terrain, uv, names, sigma, pixel_sigma, dem_sigma, draws
     with Scene.create(terrain, origin=camera.center) as scene:
         for k, (cam_k, uv_k, dz) in enumerate(perturbed_inputs(
                 camera, uv, names, sigma, pixel_sigma, dem_sigma, draws, seed)):
-            out[k] = pixel_to_world(cam_k, terrain, uv_k, scene)[:, :3]
+            out[k] = pixel_to_world(cam_k, terrain, uv_k, scene=scene)[:, :3]
             out[k, :, 2] += dz
     return out
 
@@ -420,8 +420,9 @@ def test_monte_carlo_finse_sampled():
     uu, vv = np.meshgrid(np.linspace(20, 1900, 12), np.linspace(380, 1060, 8))
     uv = np.stack([uu.ravel(), vv.ravel()], 1)
     n_map, n_mc = 4000, 16000
-    g, ok, se = ground_sigma_exact(cam, terrain, uv, (FREE, sigma), 1.0, 0.5,
-                                   method="sampled", draws=n_map, seed=3)
+    g, ok, se = ground_sigma_exact(cam, terrain, uv, covariance=(FREE, sigma),
+                                   pixel_sigma=1.0, dem_sigma=0.5, method="sampled",
+                                   draws=n_map, seed=3)
     pts = embree_monte_carlo(cam, terrain, uv, FREE, sigma, 1.0, 0.5, n_mc, seed=7)
     good = np.isfinite(pts).all(axis=2)
     cnt = good.sum(axis=0)

@@ -61,7 +61,7 @@ def test_products_agree_on_what_is_seen(ridge_scene):
     terrain, camera, xyz = ridge_scene
     W, H = camera.image_size
     photo = Photo(np.full((H, W, 1), 200, np.uint8), ("gray",), "flat")
-    ortho = orthorectify(photo, camera, terrain, res=terrain.dx, bounds=terrain.bounds)
+    ortho = orthorectify(camera, terrain, photo, res=terrain.dx, bounds=terrain.bounds)
     assert ortho.alpha.shape == terrain.shape  # the ortho's cells are the DEM's
     seen = {"viewshed": viewshed(camera, terrain) == 1, "ortho alpha": ortho.alpha}
     lut = compute_lut(camera, terrain)

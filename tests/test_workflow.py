@@ -250,3 +250,157 @@ def test_cli_batch_and_web_app_write_the_same_files(demo, tmp_path):
     data = _read(cli_dir / "ortho.tif")[0]
     seen = _read(cli_dir / "viewshed.tif")[0][0]
     assert data[-1].mean() > 0.2 * 255 and (seen == 1).mean() > 0.2  # not empty files
+
+
+# ------------------------------------------------------------------ the API's shape
+def _library_functions():
+    """(qualified name, function) of every public module-level function defined in a
+    library module (glmono.cli left out: its functions are click commands)."""
+    import importlib
+    import inspect
+    import pkgutil
+
+    import glmono
+
+    for info in pkgutil.walk_packages(glmono.__path__, "glmono."):
+        if info.name.startswith("glmono.cli"):
+            continue
+        mod = importlib.import_module(info.name)
+        for name, fn in vars(mod).items():
+            if (not name.startswith("_") and inspect.isfunction(fn)
+                    and fn.__module__ == info.name):
+                yield f"{info.name}.{name}", fn
+
+
+def _params(fn):
+    import inspect
+
+    return list(inspect.signature(fn).parameters.values())
+
+
+def _positional(fn):
+    return [p.name for p in _params(fn)
+            if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+
+
+#: products that must keep the shape (camera, terrain[, data], *, options)
+PRODUCTS = {
+    "glmono.lookup.compute_lut": None, "glmono.lookup.iter_lut": None,
+    "glmono.lookup.pixel_to_world": "uv", "glmono.ortho.orthorectify": "photo",
+    "glmono.ortho.iter_ortho": "photo", "glmono.ortho.ortho_grid": None,
+    "glmono.viewshed.viewshed": None, "glmono.viewshed.visible_cells": None,
+    "glmono.errormap.error_map": None, "glmono.errormap.ortho_values": "emap",
+    "glmono.vectors.monoplot": "geometries", "glmono.vectors.project": "geometries",
+    "glmono.labels.label_map": "labels", "glmono.uncertainty.propagate": "xyz",
+    "glmono.uncertainty.ground_sigma_at": "uv", "glmono.uncertainty.vertex_sigma": "uv",
+    "glmono.uncertainty_exact.ground_sigma_exact": "uv",
+    "glmono.register.auto_gcps": "photo_rgb",
+}
+
+
+def test_products_take_camera_terrain_data_then_keyword_options():
+    """Every function whose first parameters are (camera, terrain) has at most one more
+    positional parameter (its data) and keyword-only options; no function takes the
+    terrain before the camera; the named products keep that shape; the workflow's
+    make_x take (output, camera, terrain, data, *, options)."""
+    funcs = dict(_library_functions())
+    assert set(PRODUCTS) <= set(funcs)
+    bad = {}
+    for name, fn in funcs.items():
+        pos = _positional(fn)
+        if pos[:2] == ["camera", "terrain"] and len(pos) > 3:
+            bad[name] = pos
+        if "camera" in pos and "terrain" in pos and pos.index("camera") > pos.index("terrain"):
+            bad[name] = pos
+        if name.startswith("glmono.workflow.make_") and "camera" in pos:
+            if pos[:3] != ["output", "camera", "terrain"] or len(pos) > 4:
+                bad[name] = pos
+    assert bad == {}
+    for name, data in PRODUCTS.items():
+        assert _positional(funcs[name]) == ["camera", "terrain"] + ([data] if data else [])
+    for name in ("glmono.area.areas", "glmono.area.surface_area"):
+        assert _positional(funcs[name])[0] == "terrain"
+
+
+def test_writers_take_the_path_first_and_keyword_options():
+    """write_x(path, result, ...): every public write_* and plot_* function's first
+    parameter is ``path``, and ``overwrite`` (where it has one) is keyword-only."""
+    writers = {n: fn for n, fn in _library_functions()
+               if n.rsplit(".", 1)[1].startswith(("write_", "plot_"))}
+    assert {"glmono.lookup.write_lut", "glmono.ortho.write_ortho",
+            "glmono.viewshed.write_viewshed", "glmono.batch.write_results",
+            "glmono.register.write_gcps_csv", "glmono.report.plot_residuals"} <= set(writers)
+    bad = {n: [p.name for p in _params(fn)] for n, fn in writers.items()
+           if _params(fn)[0].name != "path" or any(
+               p.name == "overwrite" and p.kind != p.KEYWORD_ONLY for p in _params(fn))}
+    assert bad == {}
+
+
+def test_the_order_before_gives_a_type_error_naming_the_new_one(tmp_path):
+    from scenes import hills, hills_camera
+
+    from glmono.area import areas
+    from glmono.lookup import Lut, write_lut
+    from glmono.ortho import orthorectify, write_ortho
+    from glmono.photo import Photo
+    from glmono.workflow import make_ortho
+
+    terrain = hills(20, 20, 10.0)
+    cam = hills_camera(image_size=(40, 30), f=30.0)
+    photo = Photo(np.zeros((30, 40, 3), np.uint8), ("red", "green", "blue"))
+    with pytest.raises(TypeError, match=r"orthorectify\(camera, terrain, photo.*camera "
+                                        r"comes first, got Photo"):
+        orthorectify(photo, cam, terrain)
+    with pytest.raises(TypeError, match=r"write_ortho\(path, camera, terrain, photo"):
+        write_ortho(tmp_path / "o.tif", photo, cam, terrain)
+    with pytest.raises(TypeError, match=r"make_ortho\(output, camera, terrain, photo"):
+        make_ortho(tmp_path / "o.tif", photo, cam, terrain)
+    lut = Lut(np.full((30, 40, 4), np.nan), terrain.crs_wkt(), None, 10.0)
+    with pytest.raises(TypeError, match=r"write_lut\(path, lut.*path comes first, got Lut"):
+        write_lut(lut, tmp_path / "lut.npz")
+    with pytest.raises(TypeError, match=r"areas\(terrain, geometries.*got list"):
+        areas([], terrain)
+    with pytest.raises(TypeError, match="positional argument"):  # options: keyword-only
+        orthorectify(cam, terrain, photo, 2.0)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_one_progress_convention():
+    """glmono.progress: progress(n, total) from the library; open_bar opens the front
+    end's bar at the first call with the total it brings, bar_progress adapts a bar."""
+    from glmono.progress import bar_progress, open_bar, report
+
+    class Bar:
+        def __init__(self, total=None, desc="", unit=""):
+            self.total, self.desc, self.unit, self.n, self.closed = total, desc, unit, 0, False
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.closed = True
+
+        def update(self, n=1):
+            self.n += n
+
+    made = []
+
+    def factory(**kw):
+        made.append(Bar(**kw))
+        return made[-1]
+
+    with open_bar(factory, "lut", "px") as prog:
+        assert made == []  # nothing shown before the work reports
+        report(prog, 0, 12)
+        report(prog, 5, 12)
+        report(prog, 7, 12)
+    assert [(b.total, b.desc, b.unit, b.n, b.closed) for b in made] == [
+        (12, "lut", "px", 12, True)]
+    with open_bar(None, "lut", "px") as prog:
+        assert prog is None
+    report(None, 3, 4)  # silent
+    bar = Bar(total=100)
+    p = bar_progress(bar)
+    p(3, None)
+    p(2, 40)
+    assert (bar.total, bar.n) == (40, 5)

@@ -57,7 +57,7 @@ def command(vectors, dem_path, dem_crs, dem_nodata, mask, by, output, overwrite,
     if table is None:
         layer = to_crs(layer, terrain.crs, vectors)
         m = mask_geometry(mask, terrain.crs) if mask is not None else None
-        table = areas(layer.geometry, terrain, mask=m, keys=keys, key_name=by or "feature")
+        table = areas(terrain, layer.geometry, mask=m, keys=keys, key_name=by or "feature")
     if not quiet:
         click.echo(table.format())
     with atomic_path(output, overwrite=overwrite) as tmp:

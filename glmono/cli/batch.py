@@ -39,6 +39,7 @@ def command(manifest, outdir, scheduler, workers, resume, retries, verbose, quie
     from ..batch import dask_client, run_batch
     from ..batch_manifest import output_paths, read_manifest
     from ..errors import InputError
+    from ..progress import bar_progress
     from .options import progress
 
     log = logging.getLogger("glmono")
@@ -64,7 +65,7 @@ def command(manifest, outdir, scheduler, workers, resume, retries, verbose, quie
                 log.info("Dask dashboard: not served (pip install bokeh to get one)")
         with progress(total=n_products, desc="batch", quiet=quiet, unit="product") as bar:
             report = run_batch(jobs, outdir, client, resume=resume, retries=retries,
-                               progress=bar)
+                               progress=bar_progress(bar))
     ok, failed, skipped = (report.count(s) for s in ("ok", "failed", "skipped"))
     log.info("%d made, %d skipped (complete), %d failed in %.1f s; results in %s", ok,
              skipped, failed, report.seconds, report.results_path)

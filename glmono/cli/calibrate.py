@@ -106,7 +106,7 @@ def command(gcps_path, photo, image_size, dem_path, dem_crs, dem_nodata, crs, gc
         curvature=not no_curvature, loo=not no_loo)
     click.echo(residual_table(done.result, done.ground))
     if report_path is not None:
-        plot_residuals(done.result, report_path, photo=photo, overwrite=overwrite)
+        plot_residuals(report_path, done.result, photo=photo, overwrite=overwrite)
         log.info("wrote %s", report_path)
     save_camera(output, done.camera, overwrite=overwrite)
     log.info("wrote %s", output)

@@ -80,7 +80,7 @@ def command(photo_path, camera_path, dem_path, dem_crs, no_curvature, max_distan
     photo = open_photo_for(photo_path, cam)  # TIFF: by photo tile
     terrain = open_terrain(dem_path, cam, camera_paths=camera_path, dem_crs=dem_crs,
                            max_distance=max_distance, memory_limit=budget, dem_nodata=dem_nodata)
-    grid = make_ortho(output, photo, cam, terrain, res=res, bounds=bounds or None,
+    grid = make_ortho(output, cam, terrain, photo, res=res, bounds=bounds or None,
                       max_distance=max_distance, resampling=resampling,
                       quality=quality_path, cog=cog, overwrite=overwrite,
                       memory_limit=budget, progress=functools.partial(progress, quiet=quiet))
@@ -96,7 +96,7 @@ def _label_ortho(photo_path, cam, camera_path, dem_path, dem_crs, max_distance, 
     terrain = open_terrain(dem_path, cam, camera_paths=camera_path, dem_crs=dem_crs,
                            max_distance=max_distance, memory_limit=budget,
                            dem_nodata=dem_nodata)
-    lmap = make_label_ortho(output, photo_path, cam, terrain, res=res, bounds=bounds or None,
+    lmap = make_label_ortho(output, cam, terrain, photo_path, res=res, bounds=bounds or None,
                             max_distance=max_distance, overwrite=overwrite,
                             progress=functools.partial(progress, quiet=quiet))
     log.info("wrote %s: %d x %d cells of %g m, %d classes", output, lmap.grid.width,

@@ -59,4 +59,4 @@ def command(camera, vectors, dem_path, dem_crs, no_curvature, max_distance, dem_
     write_vectors(output, out, overwrite=overwrite, qgis_y=qgis_y,
                   metadata=clearance_metadata(cam, terrain))
     if photo is not None:
-        draw_overlay(photo, out, overlay_output, by=by, overwrite=overwrite)
+        draw_overlay(overlay_output, photo, out, by=by, overwrite=overwrite)

@@ -86,6 +86,7 @@ def command(photo_path, dem_path, dem_crs, dem_nodata, position_text, position_s
     also written beside OUTPUT as a CSV for glmono calibrate). Refuses, with one line
     saying what to give, when the photo cannot be registered with confidence.
     """
+    import functools
     import logging
 
     from ..errors import InputError
@@ -108,17 +109,14 @@ def command(photo_path, dem_path, dem_crs, dem_nodata, position_text, position_s
         except ValueError:
             raise InputError(f"--position takes 2 or 3 numbers (X Y [Z]), got "
                              f"{position_text!r}") from None
-    stages = ["skyline", "panorama", "search", "refine headings", "skyline fit",
-              "matching + calibration", "check"]
-    with progress(total=len(stages), desc="register", quiet=quiet, unit="stage") as bar:
-        reg, rgb = register_from_files(
-            photo_path, dem_path, position=position, position_crs=position_crs,
-            from_exif=position_from_exif, position_sigma=position_sigma,
-            height_above_ground=height_above_ground, fov=fov, gcps=gcps_path,
-            columns=columns, ortho=ortho_path, mask=mask_path,
-            curvature=not no_curvature, dem_crs=dem_crs, dem_nodata=dem_nodata,
-            max_distance=max_distance, memory_limit=budget,
-            progress=lambda name: bar.update(1))
+    reg, rgb = register_from_files(
+        photo_path, dem_path, position=position, position_crs=position_crs,
+        from_exif=position_from_exif, position_sigma=position_sigma,
+        height_above_ground=height_above_ground, fov=fov, gcps=gcps_path,
+        columns=columns, ortho=ortho_path, mask=mask_path,
+        curvature=not no_curvature, dem_crs=dem_crs, dem_nodata=dem_nodata,
+        max_distance=max_distance, memory_limit=budget,
+        progress=functools.partial(progress, quiet=quiet))
     cam = reg.result.camera
     click.echo(f"pan {cam.pan:.2f}°, tilt {cam.tilt:.2f}°, roll {cam.roll:.2f}°, "
                f"f {cam.f:.1f} px, k1 {cam.k1:.4f}, position "
@@ -133,7 +131,7 @@ def command(photo_path, dem_path, dem_crs, dem_nodata, position_text, position_s
     if report_path is not None:
         from ..report import plot_registration
 
-        plot_registration(reg, rgb, report_path, overwrite=overwrite)
+        plot_registration(report_path, reg, rgb, overwrite=overwrite)
         log.info("wrote %s", report_path)
     save_registration(output, reg, photo=photo_path, overwrite=overwrite)
     log.info("wrote %s", output)

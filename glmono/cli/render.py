@@ -45,6 +45,7 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, dem_noda
     from ..errors import InputError
     from ..io import atomic_path, check_output
     from ..lookup import compute_lut
+    from ..progress import bar_progress
     from ..render import draw_gcps, read_drape, save_metadata, synthetic_view
     from ..workflow import clearance_metadata, load_camera, open_terrain
 
@@ -63,9 +64,8 @@ def command(camera_path, dem_path, dem_crs, no_curvature, max_distance, dem_noda
         photo_rgb = read_photo(photo, expected_size=cam.image_size).as_rgb8()
     terrain = open_terrain(dem_path, cam, camera_paths=camera_path, dem_crs=dem_crs,
                            max_distance=max_distance, dem_nodata=dem_nodata)
-    W, H = cam.image_size
-    with progress(total=W * H, desc="render", quiet=quiet, unit="px") as bar:
-        lut = compute_lut(cam, terrain, progress=bar.update)
+    with progress(desc="render", quiet=quiet, unit="px") as bar:
+        lut = compute_lut(cam, terrain, progress=bar_progress(bar))
     if not lut.hit.any():
         log.warning("no pixel of the photo sees the terrain")
     if drape_labels:

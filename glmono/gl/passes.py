@@ -27,6 +27,7 @@ import numpy as np
 
 from ..camera import Camera
 from ..errors import InputError
+from ..progress import report
 from ..terrain import Terrain
 from .context import GLResources, get_context, release_framebuffer
 from .programs import build_compute, build_program
@@ -336,30 +337,32 @@ class ViewPass(GLResources):
         finally:
             release_framebuffer(fbo)
 
-    def lookup(self, camera: Camera, out: np.ndarray, progress=None,
-               tile: int = LUT_TILE) -> None:
+    def lookup(self, camera: Camera, out: np.ndarray, *, progress=None,
+               lut_tile: int = LUT_TILE) -> None:
         """Exact world XYZ and depth of every photo pixel into ``out``.
 
         out : (H, W, 4) float64 C-contiguous, filled with x, y, z (TRUE height), depth
         (z_cam in metres) in WORLD coordinates; NaN where the pixel sees no terrain.
-        progress : optional callable(n_pixels_done).
-        tile : largest block side refined at once (the result does not depend on it).
+        progress : glmono.progress.Progress in photo pixels (total W * H), or None.
+        lut_tile : largest block side refined at once (the result does not depend on it).
         """
         W, H = camera.image_size
         if out.shape != (H, W, 4) or out.dtype != np.float64:
             raise InputError("out must be (H, W, 4) float64")
-        for u0, v0, block in self.lookup_blocks(camera, tile, progress, out=out):
+        for u0, v0, block in self.lookup_blocks(camera, lut_tile=lut_tile, progress=progress,
+                                                 out=out):
             if not np.shares_memory(block, out):
                 out[v0:v0 + block.shape[0], u0:u0 + block.shape[1]] = block
 
-    def lookup_blocks(self, camera: Camera, tile: int = LUT_TILE, progress=None,
+    def lookup_blocks(self, camera: Camera, *, lut_tile: int = LUT_TILE, progress=None,
                       out: np.ndarray | None = None):
         """:meth:`lookup` block by block, for outputs larger than memory: yields
         (u0, v0, block) with block (h, w, 4) float64 world x, y, z, depth of photo pixels
         u0 .. u0 + w - 1, v0 .. v0 + h - 1 (a fresh array each time). Each view tile
-        (:func:`view_tiles`) is rendered once and refined in sub-tiles of at most ``tile``
+        (:func:`view_tiles`) is rendered once and refined in sub-tiles of at most ``lut_tile``
         pixels a side, in strips of 256 rows or a multiple of it when the strip allows
-        (aligned with 256-pixel TIFF blocks); ``tile`` changes the blocks, not the result.
+        (aligned with 256-pixel TIFF blocks); ``lut_tile`` changes the blocks, not the
+        result. progress : a glmono.progress.Progress in photo pixels (total W * H).
         out : an (H, W, 4) float64 array; blocks spanning whole rows are read straight into
         it (the block yielded is then a view of it)."""
         W, H = camera.image_size
@@ -367,18 +370,20 @@ class ViewPass(GLResources):
         scene.set_camera_uniforms(cs, camera)
         scene.set_grid_uniforms(cs)
         cs["point_count"].value = 0
+        report(progress, 0, W * H)
         for view in view_tiles(W, H):
             ids, depth = self.render_ids(camera, *view, margin=VIEW_MARGIN)
             try:
                 self._bind_tile(ids, view)
-                for u0, v0, w, h in sub_tiles(view, tile):
-                    yield from self._refine_strips(u0, v0, w, h, W, progress, out)
+                for u0, v0, w, h in sub_tiles(view, lut_tile):
+                    yield from self._refine_strips(u0, v0, w, h, (W, H), progress, out)
             finally:
                 ids.release()
                 depth.release()
 
-    def _refine_strips(self, u0, v0, w, h, W, progress, out):
+    def _refine_strips(self, u0, v0, w, h, size, progress, out):
         ctx, cs = self.ctx, self.refine
+        W, H = size
         rows_per_strip = max(1, min(h, MAX_SSBO_BYTES // (32 * w)))
         if rows_per_strip >= 256 and rows_per_strip < h:
             rows_per_strip = rows_per_strip // 256 * 256
@@ -395,8 +400,7 @@ class ViewPass(GLResources):
                 else:
                     block = np.empty((sh, w, 4))
                 buf.read_into(block, size=32 * w * sh)
-                if progress is not None:
-                    progress(w * sh)
+                report(progress, w * sh, W * H)
                 yield u0, v0 + s0, block
         finally:
             buf.release()

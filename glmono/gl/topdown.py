@@ -94,18 +94,20 @@ class PhotoTile:
     view: int = 0
 
 
-def photo_tile_layout(width: int, height: int, tile: int | None = None) -> list[PhotoTile]:
+def photo_tile_layout(width: int, height: int,
+                      photo_tile: int | None = None) -> list[PhotoTile]:
     """Photo tiles covering width x height: the view tiles (passes.view_tiles: one for
-    photos up to 16380 px a side), each cut into squares of ``tile`` (rounded down to
-    PHOTO_TILE_ALIGN) when smaller. The tiles change where the photo is split into
-    textures, never the depth maps, so every layout gives the same orthophoto."""
-    if tile is not None:
-        tile = max(PHOTO_TILE_ALIGN, min(MAX_PHOTO_TILE, tile // PHOTO_TILE_ALIGN
-                                         * PHOTO_TILE_ALIGN))
+    photos up to 16380 px a side), each cut into squares of ``photo_tile`` pixels
+    (rounded down to PHOTO_TILE_ALIGN) when smaller. The tiles change where the photo is
+    split into textures, never the depth maps, so every layout gives the same
+    orthophoto."""
+    if photo_tile is not None:
+        photo_tile = max(PHOTO_TILE_ALIGN, min(MAX_PHOTO_TILE, photo_tile // PHOTO_TILE_ALIGN
+                                               * PHOTO_TILE_ALIGN))
     m = PHOTO_TILE_MARGIN
     out = []
     for k, view in enumerate(view_tiles(width, height)):
-        for u0, v0, w, h in sub_tiles(view, tile or MAX_PHOTO_TILE):
+        for u0, v0, w, h in sub_tiles(view, photo_tile or MAX_PHOTO_TILE):
             ru0, rv0 = max(0, u0 - m), max(0, v0 - m)
             ru1, rv1 = min(width, u0 + w + m), min(height, v0 + h + m)
             out.append(PhotoTile((u0, v0, w, h), (ru0, rv0, ru1 - ru0, rv1 - rv0), k))
@@ -348,7 +350,7 @@ class TopDownPass(GLResources):
         self._objects.append(self.vao)
         t = scene.terrain
         #: the DEM blocks that may be seen (frustum.view_blocks; None: shade every cell)
-        self.blocks = view_blocks(camera, t, max_distance) if max_distance \
+        self.blocks = view_blocks(camera, t, max_distance=max_distance) if max_distance \
             else depth.blocks
         scene.set_camera_uniforms(prog, camera)
         scene.set_grid_uniforms(prog)

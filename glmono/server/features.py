@@ -117,7 +117,7 @@ class FeatureStore:
                             dtype=object)
         elif by != "feature":
             raise InputError("by: 'class' or 'feature'")
-        return areas(layer.geometry[polys], self.terrain(), keys=keys,
+        return areas(self.terrain(), layer.geometry[polys], keys=keys,
                      key_name="class" if keys is not None else "feature")
 
     def feature_layer(self, space: str):

@@ -63,7 +63,7 @@ class MapLayers:
         cam = self.require_camera()
         photo = self.require_photo()
         terrain = self.camera_terrain(cam, memory_limit=DEFAULT_MEMORY_LIMIT)
-        self.gl(make_ortho, path, photo, cam, terrain, overwrite=True)
+        self.gl(make_ortho, path, cam, terrain, photo, overwrite=True)
 
     def write_viewshed(self, path: Path) -> None:
         """The camera's viewshed on the DEM grid (workflow.make_viewshed)."""
