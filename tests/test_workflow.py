@@ -290,7 +290,7 @@ PRODUCTS = {
     "glmono.ortho.iter_ortho": "photo", "glmono.ortho.ortho_grid": None,
     "glmono.viewshed.viewshed": None, "glmono.viewshed.visible_cells": None,
     "glmono.errormap.error_map": None, "glmono.errormap.ortho_values": "emap",
-    "glmono.vectors.monoplot": "geometries", "glmono.vectors.project": "geometries",
+    "glmono.monoplot.monoplot": "geometries", "glmono.vectors.project": "geometries",
     "glmono.labels.label_map": "labels", "glmono.uncertainty.propagate": "xyz",
     "glmono.uncertainty.ground_sigma_at": "uv", "glmono.uncertainty.vertex_sigma": "uv",
     "glmono.uncertainty_exact.ground_sigma_exact": "uv",
