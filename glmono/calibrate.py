@@ -29,8 +29,10 @@ radial function's maximum r·s(r) (at the fold radius) comes within 1 % of the f
 farthest corner.
 
 Uncertainty: cov = sigma0² (JᵀJ)⁻¹ over the free parameters, J the Jacobian of the
-weighted rows (GCPs + priors) in the parameters' own units, sigma0² = weighted sum of
-squared residuals / redundancy (redundancy = rows - free parameters).
+weighted rows (GCPs, priors, and the terrain prior's row where it acts) in the
+parameters' own units, sigma0² = weighted sum of squared residuals / redundancy
+(redundancy = rows - free parameters). After the default free-set selection, the lens
+groups it kept fixed join the covariance as a model average (:func:`_covariance`).
 """
 
 from __future__ import annotations
@@ -103,8 +105,9 @@ class CalibrationResult:
     outlier : (n,) bool, flagged by the robust step (never fitted).
     check : (n,) bool, check points (use = 0 in the table).
     free : names of the free parameters, in covariance order.
-    covariance : (k, k) in metres, degrees, pixels, unitless (PARAMETER_NAMES units).
-    sigma : standard deviation of each free parameter.
+    covariance : (k, k) in metres, degrees, pixels, unitless (PARAMETER_NAMES units),
+        over ``free`` then ``held``.
+    sigma : standard deviation of each free (and held) parameter.
     sigma0 : a-posteriori standard deviation of unit weight (1 = sigma_px right).
     rmse_px, check_rmse_px, loo_rmse_px : root mean square of |r| in pixels over the
         fitted GCPs, the check points (None if none), and the leave-one-out predictions
@@ -113,6 +116,8 @@ class CalibrationResult:
     loo_residuals_px : (n, 2) each fitted GCP's residual when the camera is fitted
         without it (NaN for the others, or all NaN when not computed).
     warnings : human-readable warnings.
+    held : lens terms the free-set selection kept at their defaults; they follow the
+        free ones in ``covariance`` and ``sigma`` (see :func:`_covariance`).
     """
 
     camera: Camera
@@ -132,6 +137,7 @@ class CalibrationResult:
     start_method: str
     warnings: list = field(default_factory=list)
     loo_residuals_px: np.ndarray | None = None
+    held: tuple[str, ...] = ()
 
 
 # ---------------------------------------------------------------------- names
@@ -262,16 +268,26 @@ class _Problem:
         cam = self.camera(sol.x)
         return cam, float(np.sum(self.rows(sol.x) ** 2))
 
-    def jacobian(self, cam: Camera) -> np.ndarray:
-        """Central-difference Jacobian of GCP and prior rows in parameter units."""
+    def linearised(self, cam: Camera) -> tuple[np.ndarray, np.ndarray]:
+        """(J, r) at ``cam``: the rows the covariance is made of and their central-
+        difference Jacobian in parameter units.
+
+        The rows: the GCPs', the priors' and, where it acts at ``cam`` (the camera
+        deeper under the surface than its uncertainty), the terrain prior's; there it is
+        a normal prior on the depth like any other. (A one-sided row at zero holds no
+        information; the fold row is a limit, not an observation.)
+        """
+        acts = self.ground is not None and self.ground_row(cam)[0] > 0
         base = _Problem(cam, self.idx, self.uv, self.xyz, 1.0 / self.w[::2], self.priors,
-                        False)
+                        False, self.ground if acts else None)
+        base.ground_sigma = self.ground_sigma
         cols = []
         for j in range(len(self.idx)):
             h = np.zeros(len(self.idx))
             h[j] = 1e-4
             cols.append((base.rows(h) - base.rows(-h)) / (2e-4 * base.scale[j]))
-        return np.column_stack(cols) if cols else np.zeros((len(base.rows([])), 0))
+        r = base.rows(np.zeros(len(self.idx)))
+        return (np.column_stack(cols) if cols else np.zeros((len(r), 0))), r
 
 
 # ---------------------------------------------------------------------- public entry
@@ -371,6 +387,9 @@ def select_free(fitter: _Fitter, cam: Camera, use, fixed=()) -> tuple[Camera, li
     it gives a whole-pipeline leave-one-out of 4.44 px against 4.24 px for this rule and
     4.28 px for a plain pinhole + k1, k2 fit.)
 
+    The groups the last step tried and kept fixed are left in ``fitter.held`` (they
+    enter the covariance, see :func:`_covariance`).
+
     Each record entry: {"group", "terms", "freed", "loo_before", "loo_after" (the
     leave-one-out RMS without and with the group, sigma units), "se" (standard error of
     the mean paired change, sigma units²), "reason"}.
@@ -388,7 +407,7 @@ def select_free(fitter: _Fitter, cam: Camera, use, fixed=()) -> tuple[Camera, li
     record: list[dict] = []
     offered = [g for g in SELECTABLE if n_used >= g[3] and not set(g[1]) & set(fixed)]
     while True:
-        best, failed = None, set()
+        best, failed, tried = None, set(), []
         for group in offered:
             label, terms = _with_needs(group[0], names)
             if not terms or (len(terms) > len(group[1]) and group[2] not in failed):
@@ -408,6 +427,7 @@ def select_free(fitter: _Fitter, cam: Camera, use, fixed=()) -> tuple[Camera, li
             if not (trial.is_one_to_one() and fitter.valid(trial, use)):
                 continue
             failed.discard(group[0])
+            tried.append(tuple(terms))
             e = _press(fitter, trial, use, trial_names)
             d = e - e_cur
             se = float(np.std(d, ddof=1) / math.sqrt(len(d))) if len(d) > 1 else math.inf
@@ -431,6 +451,9 @@ def select_free(fitter: _Fitter, cam: Camera, use, fixed=()) -> tuple[Camera, li
             break
         names, cur, e_cur = trial_names, trial, e
     fitter.free = tuple(names)
+    # the groups the last round tried and kept fixed: the data cannot tell them from
+    # their defaults, so they stay in the covariance (see _covariance)
+    fitter.held = tuple(g for g in tried if not set(g) & set(names))
     return cur, record
 
 
@@ -455,9 +478,7 @@ def _press(fitter: _Fitter, cam: Camera, use, names) -> np.ndarray:
     e_i = (I - H_ii)⁻¹ r_i over the GCP's two weighted rows; H from the QR factor of
     the weighted Jacobian (GCP and prior rows).
     """
-    prob = fitter.problem(cam, use, names)
-    J = prob.jacobian(cam)
-    r = prob.rows(np.zeros(len(prob.idx)))[:J.shape[0]]
+    J, r = fitter.problem(cam, use, names).linearised(cam)
     Q, _ = np.linalg.qr(J)
     n = int(np.count_nonzero(use))
     Qi = Q[:2 * n].reshape(n, 2, -1)
@@ -519,9 +540,14 @@ class _Fitter:
         self.gcps, self.template, self.free = gcps, template, tuple(free_names)
         self.start, self.prior_idx, self.terrain = start, prior_idx, terrain
         self.ground = _Ground(terrain) if terrain is not None else None
+        #: groups of lens terms the free-set selection tried last and kept fixed; they
+        #: are in the covariance (see _covariance)
+        self.held: tuple[tuple[str, ...], ...] = ()
 
-    def problem(self, cam: Camera, use, names, constrain_fold=False) -> _Problem:
-        idx = np.array([INDEX[n] for n in names if n in self.free], int)
+    def problem(self, cam: Camera, use, names, constrain_fold=False,
+                only_free=True) -> _Problem:
+        """The problem of ``names`` (those free, unless ``only_free`` is False)."""
+        idx = np.array([INDEX[n] for n in names if n in self.free or not only_free], int)
         g = self.gcps
         priors = {i: p for i, p in self.prior_idx.items() if i in idx}
         return _Problem(cam, idx, g.uv[use], g.xyz[use], g.sigma_px[use], priors,
@@ -811,15 +837,12 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo,
     free = fitter.free
     warnings: list[str] = []
     prob = fitter.problem(cam, use, free, constrain_fold=True)
-    J = prob.jacobian(cam)
-    rows = prob.rows(np.zeros(len(free)))[:J.shape[0]]
+    J, rows = prob.linearised(cam)
     redundancy = J.shape[0] - len(free)
     ssr = float(rows @ rows)
     sigma0 = math.sqrt(ssr / redundancy) if redundancy > 0 else math.nan
-    try:
-        cov = np.linalg.inv(J.T @ J) * (sigma0 ** 2)
-    except np.linalg.LinAlgError:
-        cov = np.full((len(free), len(free)), np.nan)
+    names, cov = _covariance(fitter, cam, use, J, sigma0)
+    if not np.all(np.isfinite(cov)):
         warnings.append("the normal matrix is singular: some free parameters are not "
                         "determined by these GCPs (fix them)")
     if redundancy <= 0:
@@ -829,7 +852,7 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo,
         warnings.append(f"few GCPs: redundancy {redundancy}; residuals and sigmas are "
                         "weak guides to the true accuracy")
     sig = np.sqrt(np.abs(np.diag(cov)))
-    sigma = {n: float(s) for n, s in zip(free, sig, strict=True)}
+    sigma = {n: float(s) for n, s in zip(names, sig, strict=True)}
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(sig, sig)
     for i in range(len(free)):
@@ -872,7 +895,8 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo,
                  for i, (a, b), (x, y), m, u, o, c in zip(g.ids, res_px, loo_res, res_m, use,
                                                           outlier, check, strict=True)],
         "free": _group_label(free), "sigma": sigma, "covariance": cov.tolist(),
-        "covariance_params": list(free), "warnings": warnings,
+        "covariance_params": list(names), "held": list(names[len(free):]),
+        "warnings": warnings,
         "selection": list(selection), "terrain_prior": prior,
         "gcp_hull_px": hull.tolist(),
     }
@@ -884,7 +908,68 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo,
                              sigma0=sigma0, rmse_px=rmse, check_rmse_px=check_rmse,
                              loo_rmse_px=loo_rmse, redundancy=redundancy,
                              start_method=method, warnings=warnings,
-                             loo_residuals_px=loo_res)
+                             loo_residuals_px=loo_res, held=names[len(free):])
+
+
+def _covariance(fitter: _Fitter, cam: Camera, use, J, sigma0) -> tuple[tuple, np.ndarray]:
+    """(names, covariance) over the free parameters and then the lens terms the free-set
+    selection kept fixed (``fitter.held``), in PARAMETER_NAMES units.
+
+    With nothing held: sigma0² (JᵀJ)⁻¹. A held group sits at its default because
+    freeing it did not predict held-out GCPs better, not because it is known, and what
+    it truly is moves the free parameters (a k2 held at 0 moves k1; held tangential
+    terms move the principal point and the angles). So the covariance is the
+    model-averaged mean squared error about the fitted camera (Buckland, Burnham &
+    Augustin 1997; Burnham & Anderson 2002, section 4.3) over the fitted model m0 and,
+    for each held group g, the model m_g with g free too: linearised at the fitted
+    camera, m_g's Gauss-Newton step delta_g (its lens terms' estimate and the free
+    parameters' shift) and covariance C_g; its Wald chi² lambda_g = ĉ_gᵀ C_g,cc⁻¹ ĉ_g
+    (k_g terms); Akaike weights w_g ∝ exp((lambda_g - 2 k_g) / 2), w_0 ∝ 1; and
+
+        covariance = w_0 C_0 + sum_g w_g (C_g + delta_g delta_gᵀ)
+
+    (each C embedded with zeros for the terms its model holds). The held terms' sigmas
+    say how far from their defaults they may be, and their correlations carry that
+    into any prediction made with the covariance (glmono.uncertainty). A Monte Carlo
+    with the selection in the loop (README, "Calibration"; tests/test_calibrate.py)
+    found the sigmas of sigma0² (JᵀJ)⁻¹ alone 1.1-4 times too small.
+    NaN where the normal matrix is singular.
+    """
+    free = fitter.free
+    k = len(free)
+    try:
+        cov0 = np.linalg.inv(J.T @ J) * sigma0 ** 2
+    except np.linalg.LinAlgError:
+        return free, np.full((k, k), np.nan)
+    held = [g for g in fitter.held if g]
+    names = free + tuple(n for n in PARAMETER_NAMES if any(n in g for g in held))
+    models = [(1.0, np.zeros(len(names)), _embed(cov0, range(k), len(names)))]
+    for g in held:
+        try:
+            Jg, rg = fitter.problem(cam, use, free + g, only_free=False).linearised(cam)
+            Ng_inv = np.linalg.inv(Jg.T @ Jg)
+        except np.linalg.LinAlgError:
+            continue
+        step = -Ng_inv @ (Jg.T @ rg)
+        cov_g = Ng_inv * sigma0 ** 2
+        c = step[k:]
+        lam = float(c @ np.linalg.solve(cov_g[k:, k:], c))
+        where = list(range(k)) + [names.index(n) for n in g]
+        delta = np.zeros(len(names))
+        delta[where] = step
+        models.append((math.exp(min(0.5 * (lam - 2 * len(g)), 50.0)), delta,
+                       _embed(cov_g, where, len(names))))
+    total = sum(m[0] for m in models)
+    cov = sum(w / total * (C + np.outer(d, d)) for w, d, C in models)
+    return names, cov
+
+
+def _embed(cov, where, n) -> np.ndarray:
+    """(n, n) zeros with ``cov`` at the rows/columns ``where``."""
+    out = np.zeros((n, n))
+    idx = np.asarray(list(where), int)
+    out[np.ix_(idx, idx)] = cov
+    return out
 
 
 def _ground(cam: Camera, terrain):

@@ -264,7 +264,7 @@ def run_workflow(scene: DemoScene, run_command, echo=print) -> dict:
     worst = max(zscores, key=zscores.get) if zscores else "-"
     echo(f"calibrate: RMSE {cal.get('rmse_px', float('nan')):.2f} px, check points "
          f"{cal.get('check_rmse_px') or float('nan'):.2f} px; position off by {pos_err:.2f} m, "
-         f"f by {cam.f - truth.f:+.1f} px; every free parameter within "
+         f"f by {cam.f - truth.f:+.1f} px; every free or held parameter within "
          f"{report['calibration']['max_error_in_sigma'] or float('nan'):.1f} sigma of the "
          f"truth (worst: {worst}) ({timings['calibrate']:.1f} s)")
 

@@ -65,10 +65,12 @@ def residual_table(result: CalibrationResult, on_dem=None) -> str:
     values = dict(zip(("x", "y", "z"), cam.position, strict=True))
     values.update(pan=cam.pan, tilt=cam.tilt, roll=cam.roll, f=cam.f, cx=cam.cx, cy=cam.cy,
                   k1=cam.k1, k2=cam.k2, k3=cam.k3, p1=cam.p1, p2=cam.p2, fy=cam.focal_y)
-    lines.append("parameters (free ones with sigma):")
+    lines.append("parameters (free and held ones with sigma):")
     for name, value in values.items():
         sig = result.sigma.get(name)
         tail = f" +- {sig:.4g}" if sig is not None else " (fixed)"
+        if name in result.held:
+            tail += " (held at its default: freeing it did not predict better)"
         if name == "fy" and sig is None and cam.fy is None:
             tail = " (= f: square pixels)"
         lines.append(f"  {name:<4} {value:16.6f}{tail} {UNITS[name]}")

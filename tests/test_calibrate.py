@@ -176,7 +176,9 @@ def test_finse_default_fit(finse_fit):
     assert 1380 < res.camera.f < 1500 and res.camera.k1 < -0.2
     assert 50 < res.camera.pan < 75 and -12 < res.camera.tilt < -3
     cal = res.camera.calibration
-    assert len(cal["covariance"]) == len(cal["covariance_params"]) == len(res.free)
+    assert len(cal["covariance"]) == len(cal["covariance_params"])
+    assert cal["covariance_params"] == list(res.free + res.held) == list(res.sigma)
+    assert cal["held"] == list(res.held)
     assert {g["id"] for g in cal["gcps"] if g["check"]} == {"p11", "p17", "s28"}
     assert cal["check_rmse_px"] == pytest.approx(res.check_rmse_px)
 
@@ -345,3 +347,85 @@ def test_finse_leave_one_out_with_the_dsm_beats_a_plain_scipy_fit(finse_gcps):
         use[i] = False
         fold = calibrate(finse_gcps.with_use(use), (1920, 1080), terrain=dem, loo=False)
         assert np.linalg.norm(fold.camera.center - MEASURED) < 6.0
+
+
+# ---------------------------------------------------------------------- honest sigma
+@pytest.mark.slow
+def test_the_terrain_prior_is_in_the_covariance_when_it_acts():
+    """A flat DEM (the surface uncertain by GROUND_SIGMA_MIN_M = 2 m at the camera), the
+    true camera on it, 8 GCPs 3-8 km away that fix its height only to ~4.5 m (1 px
+    noise, sigma_px = 1): in about a quarter of 30 draws the data put the camera more
+    than 2 m under the surface and the prior acts. Then the normal matrix holds the
+    prior's row exactly (analytic: 1/sigma_s² more on z, nothing else), and over all
+    draws the RMS of (z error / reported sigma_z) is within 25 % of 1. Without the row
+    sigma_z is too large where the prior acts (measured: 0.61 over the draws)."""
+    from scenes import X0, Y0, grid
+
+    from glmono.calibrate import GROUND_SIGMA_MIN_M, INDEX
+
+    truth = true_camera(position=(X0 + 5000.0, Y0 - 5000.0, 1000.0), k2=0.0, k3=0.0,
+                        p1=0.0, p2=0.0, cx=None, cy=None)
+    dem = grid(400, 400, 25.0, lambda x, y: np.full_like(x, 1000.0))
+    rng = np.random.default_rng(1)
+    base = scene(truth, 8, rng, ranges=(3000.0, 8000.0))
+    z, active = [], []
+    for _ in range(30):
+        gcps = GcpTable.from_arrays(base.uv + rng.normal(0.0, 1.0, base.uv.shape),
+                                    base.xyz, source="synthetic")
+        res = calibrate(gcps, truth.image_size, free="pose,f,k1", initial=truth,
+                        terrain=dem, loo=False)
+        z.append((res.camera.center[2] - truth.center[2]) / res.sigma["z"])
+        active.append(res.camera.calibration["terrain_prior"]["active"])
+        if active[-1] and sum(active) == 1:  # the normal matrix, against the data's own
+            data = _Fitter(res.gcps, res.camera, res.free, {}, {}, None)
+            J, _ = data.problem(res.camera, res.gcps.use, res.free).linearised(res.camera)
+            N = J.T @ J
+            extra = np.linalg.inv(res.covariance) * res.sigma0 ** 2 - N
+            iz = res.free.index("z")
+            extra[iz, iz] -= 1.0 / GROUND_SIGMA_MIN_M ** 2
+            scale = np.sqrt(np.outer(np.diag(N), np.diag(N)))
+            assert np.all(np.abs(extra) < 1e-6 * scale)
+            assert res.redundancy == 2 * 8 + 1 - len(res.free) and INDEX["z"] == 2
+    assert 4 <= sum(active) <= 15, sum(active)
+    assert 0.75 < np.sqrt(np.mean(np.square(z))) < 1.25, np.sqrt(np.mean(np.square(z)))
+
+
+@pytest.mark.slow
+def test_reported_sigma_with_the_lens_selection_in_the_loop():
+    """The demo's lens (k1 -0.12, k2 0.03, tangential 4e-4 / -3e-4, principal point 6 and
+    4 px off), 25 GCPs at 200-4000 m, 0.5 px noise, the default calibration (terms chosen
+    by leave-one-out) in each of 30 draws. The selection holds k2 in 18 draws and the
+    tangential terms in all; held at their defaults they move k1 (by ~4 of its
+    sigma_0² (JᵀJ)⁻¹ sigmas), f, pan and cx. With the held groups in the covariance
+    (calibrate._covariance): pooled over the pose, f and the principal point the RMS of
+    error / sigma is within 25 % of 1 (measured 0.99), and no free parameter's is above
+    1.75 (k1: 1.64; 4.64 with the free set's own covariance, computed here too)."""
+    truth = Camera(image_size=(1200, 800), position=(416000.0, 6721250.0, 1350.0),
+                   pan=95.0, tilt=-6.0, roll=1.2, f=1020.0, cx=605.5, cy=395.5, k1=-0.12,
+                   k2=0.03, p1=4e-4, p2=-3e-4, crs="EPSG:32632")
+    rng = np.random.default_rng(3)
+    base = scene(truth, 25, rng, ranges=(200.0, 4000.0))
+    z, z_own = {}, {}
+    for _ in range(30):
+        gcps = GcpTable.from_arrays(base.uv + rng.normal(0.0, 0.5, base.uv.shape),
+                                    base.xyz, source="synthetic")
+        res = calibrate(gcps, truth.image_size, loo=False)
+        assert res.camera.calibration["covariance_params"] == list(res.free + res.held)
+        err = dict(zip(PARAMETER_NAMES, res.camera.to_vector() - truth.to_vector(),
+                       strict=True))
+        own = _Fitter(res.gcps, res.camera, res.free, {}, {}, None)
+        J, _ = own.problem(res.camera, res.gcps.use, res.free).linearised(res.camera)
+        sigma_own = np.sqrt(np.diag(np.linalg.inv(J.T @ J))) * res.sigma0
+        for name, s in zip(res.free, sigma_own, strict=True):
+            z.setdefault(name, []).append(err[name] / res.sigma[name])
+            z_own.setdefault(name, []).append(err[name] / s)
+
+    def rms(values):
+        return float(np.sqrt(np.mean(np.square(values))))
+
+    pooled = rms([v for n in ("x", "y", "z", "pan", "tilt", "roll", "f", "cx", "cy")
+                  for v in z[n]])
+    assert 0.75 < pooled < 1.25, pooled
+    worst = max(z, key=lambda n: rms(z[n]))
+    assert rms(z[worst]) < 1.75, (worst, rms(z[worst]))
+    assert rms(z_own["k1"]) > 3.0  # the free set's own covariance: k1 far outside

@@ -43,7 +43,7 @@ def test_demo_camera_within_reported_uncertainty(demo_dir):
     z = [abs(est[i] - tru[i]) / sigma[n] for i, n in enumerate(PARAMETER_NAMES)
          if n in sigma and sigma[n] > 0]
     assert len(z) >= 7
-    assert max(z) < 3.5  # every free parameter within 3.5 sigma of the truth
+    assert max(z) < 3.5  # every free (and held) parameter within 3.5 sigma of the truth
     report = json.loads((demo_dir / "report.json").read_text())
     assert report["calibration"]["rmse_px"] < 1.0  # 0.5 px noise in x and y
     assert report["viewshed"]["agreement_with_truth"] > 0.98
