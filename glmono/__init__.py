@@ -14,7 +14,9 @@ shapes and conventions; see ``help(glmono.Camera)`` for pan, tilt and roll)::
 The front ends' workflow (a camera's DEM window with its level of detail and the check
 against a camera under the terrain, calibration from files, each product written to its
 file) is :mod:`glmono.workflow`; ``glmono.open_terrain`` and ``glmono.calibrate_from_files``
-are its two entry points most scripts need.
+are its two entry points most scripts need. Every function has one argument order,
+``(camera, terrain, data, *, options)`` for products and ``(path, result, *, options)``
+for writers (:mod:`glmono.api`), and one progress callable (:mod:`glmono.progress`).
 
 Names are imported on first use, so ``import glmono`` is quick; ``calibrate``,
 ``monoplot``, ``register``, ``reorient`` and ``viewshed`` share their names with their

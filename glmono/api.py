@@ -4,8 +4,10 @@
   looks at, then the product's own input (a photo, photo positions, geometries, a label
   image; none for the LUT, the viewshed and the error map); every option is keyword-only.
   ``orthorectify(camera, terrain, photo, res=2.0)``, ``monoplot(camera, terrain, lines)``.
+  A product without a camera takes the terrain first: ``areas(terrain, polygons)``.
 * A writer takes ``(path, result, *, options)``: ``write_lut(path, lut)``,
-  ``write_viewshed(path, result, overwrite=True)``; a writer that computes what it writes
+  ``write_viewshed(path, result, overwrite=True)``, ``plot_residuals(path, result)``,
+  ``draw_overlay(path, photo_path, layer)``; a writer that computes what it writes
   takes ``(path, camera, terrain, data, *, options)`` (``write_ortho``,
   ``write_lut_blocks``), and so do the workflow's ``make_x(output, camera, terrain, data,
   *, options)``.

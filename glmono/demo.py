@@ -345,7 +345,7 @@ def run_workflow(scene: DemoScene, run_command, echo=print) -> dict:
     return report
 
 
-def summary_figure(out: Path, photo: Path, overlay: Path, ortho: Path,
+def summary_figure(path: Path, photo: Path, overlay: Path, ortho: Path,
                    vectors: Path | None, *, drawn: Path | None = None) -> None:
     """Photo (with the vectors drawn on it), synthetic overlay and orthophoto (with the
     monoplotted vectors) side by side, as a PNG."""
@@ -397,7 +397,7 @@ def summary_figure(out: Path, photo: Path, overlay: Path, ortho: Path,
     ax.set_xlabel("easting (m)")
     ax.set_ylabel("northing (m)")
     fig.tight_layout()
-    fig.savefig(out, dpi=90)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import shapely
 
 
-def draw_overlay(out_path, photo_path, layer, *, by=None, overwrite=True, dpi=100) -> None:
+def draw_overlay(path, photo_path, layer, *, by=None, overwrite=True, dpi=100) -> None:
     """Draw a photo-space :class:`glmono.vectors.Layer` (pixels, v down) over the photo
     into a PNG, one colour per value of field ``by`` with a legend (matplotlib, Agg)."""
     import matplotlib
@@ -52,6 +52,6 @@ def draw_overlay(out_path, photo_path, layer, *, by=None, overwrite=True, dpi=10
     handles = [plt.Line2D([], [], color=cmap(i % cmap.N), lw=6) for i in range(len(values))]
     ax.legend(handles, [str(v) for v in values], title=by, loc="upper right",
               framealpha=0.8)
-    with atomic_path(out_path, overwrite=overwrite) as tmp:
+    with atomic_path(path, overwrite=overwrite) as tmp:
         fig.savefig(tmp, dpi=dpi, format="png")
     plt.close(fig)

@@ -323,10 +323,12 @@ def test_products_take_camera_terrain_data_then_keyword_options():
 
 
 def test_writers_take_the_path_first_and_keyword_options():
-    """write_x(path, result, ...): every public write_* and plot_* function's first
-    parameter is ``path``, and ``overwrite`` (where it has one) is keyword-only."""
+    """write_x(path, result, ...): every public write_* and plot_* function's (and the
+    overlay's and the demo's figure's) first parameter is ``path``, and ``overwrite``
+    (where it has one) is keyword-only."""
     writers = {n: fn for n, fn in _library_functions()
-               if n.rsplit(".", 1)[1].startswith(("write_", "plot_"))}
+               if n.rsplit(".", 1)[1].startswith(("write_", "plot_"))
+               or n in ("glmono.overlay.draw_overlay", "glmono.demo.summary_figure")}
     assert {"glmono.lookup.write_lut", "glmono.ortho.write_ortho",
             "glmono.viewshed.write_viewshed", "glmono.batch.write_results",
             "glmono.register.write_gcps_csv", "glmono.report.plot_residuals"} <= set(writers)
