@@ -11,6 +11,12 @@
   takes ``(path, camera, terrain, data, *, options)`` (``write_ortho``,
   ``write_lut_blocks``), and so do the workflow's ``make_x(output, camera, terrain, data,
   *, options)``.
+* A function that estimates a camera takes its observations first
+  (``calibrate(gcps, image_size)``, ``register(photo, terrain, position)``,
+  ``reorient(photo, reference_photo, reference_camera)``); one that works on a result
+  already made takes that result first (``label_polygons(label_map, terrain)``,
+  ``fill_heights(gcp_table, terrain)``, ``synthetic_view(lut, terrain)``), as a method of
+  it would. Their options are keyword-only too.
 * Long work reports through one ``progress`` callable (glmono.progress).
 * Tile sizes have one name per meaning: ``map_tile`` (an output window on the map grid,
   its side in cells), ``photo_tile`` (a photo texture tile, its side in photo pixels),

@@ -146,7 +146,7 @@ def read_drape(path, lut: Lut, dem_crs_wkt: str) -> np.ndarray:
     return sample_grid(grid, wt.c, wt.f, wt.a, -wt.e, x, y)
 
 
-def synthetic_view(lut: Lut, terrain: Terrain, drape: np.ndarray | None = None,
+def synthetic_view(lut: Lut, terrain: Terrain, *, drape: np.ndarray | None = None,
                    photo: np.ndarray | None = None, blend: float = 0.5,
                    edges: bool = True) -> np.ndarray:
     """The synthetic view (H, W, 3) uint8.

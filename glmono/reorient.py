@@ -420,7 +420,7 @@ def _check_size(arr: np.ndarray, name: str, cam: Camera) -> None:
                          f"{cam.image_size[1]}")
 
 
-def reorient(photo, reference_photo, reference_camera=None, mask=None, terrain=None,
+def reorient(photo, reference_photo, reference_camera=None, *, mask=None, terrain=None,
              seed: int = 0) -> ReorientResult:
     """The frame's camera: the reference's position and lens, the frame's own rotation.
 
