@@ -443,8 +443,9 @@ def test_stand_ins_for_unseen_real_photos_give_a_camera_in_every_fold():
     no worse than the plain scipy pinhole + k1, k2 fit's (tests/peer_calibration.py,
     started at the true pose and f). Measured: 7.04 / 8.89, 2.52 / 2.52, 2.15 / 2.29,
     3.49 / 3.45 px (glmono / peer); the near-horizontal one is 1 % worse here (its
-    selection keeps k2 fixed in 8 of 12 folds) and better on seeds 4-6 (2.18 / 2.31,
-    3.22 / 3.58, 2.42 / 2.48), so each scene is held to within 5 % of the peer."""
+    selection keeps k2 fixed in 8 of 12 folds) and better on seeds 4-7 (2.18 / 2.31,
+    3.22 / 3.58, 2.42 / 2.48, 2.09 / 2.38), so each scene is held to within 5 % of the
+    peer."""
     import field_scenes
     import peer_calibration
 
