@@ -6,7 +6,7 @@
   by glmono.calibrate from the data's GCPs and DSM;
 * :func:`run_cli` (the CLI runner) and :func:`assert_clean_failure`, the strictest form of
   "a bad input fails cleanly";
-* :func:`write_dem`, a Terrain as a GeoTIFF;
+* :func:`write_dem`, a Terrain as a GeoTIFF, and :func:`copy_without_crs`;
 * a GL error check after every test that used this thread's GL context.
 
 Test modules import the helpers (``from conftest import run_cli``); fixtures are found by
@@ -109,6 +109,19 @@ def write_dem(path, terrain, crs=True, nodata=None):
         profile["nodata"] = nodata
     with rasterio.open(path, "w", **profile) as dst:
         dst.write(terrain.heights.astype("float32"), 1)
+
+
+def copy_without_crs(src, dst) -> Path:
+    """A copy of the raster ``src`` at ``dst`` with the same grid and data but no CRS (as
+    the Finse DSM comes); returns dst."""
+    import rasterio
+
+    with rasterio.open(src) as f:
+        profile, data = f.profile, f.read()
+    profile.update(crs=None)
+    with rasterio.open(dst, "w", **profile) as f:
+        f.write(data)
+    return Path(dst)
 
 
 @pytest.fixture(autouse=True)

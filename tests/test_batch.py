@@ -10,15 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rasterio
-from click.testing import CliRunner
-from conftest import FINSE
+from conftest import FINSE, run_cli
 from conftest import cli_ok as cli_run
 from PIL import Image
 
 from glmono.batch import run_batch
 from glmono.batch_manifest import read_manifest
 from glmono.camera import Camera
-from glmono.cli.main import cli
 from glmono.errors import ManifestError
 
 distributed = pytest.importorskip("distributed")
@@ -290,8 +288,8 @@ def test_cli_on_an_existing_scheduler(scene, client, tmp_path):
         "id,photo,camera,dem,products,res\n"
         f"a,{d / 'photo.jpg'},{d / 'truth_camera.json'},{d / 'dem.tif'},viewshed,\n"
         f"b,{d / 'corrupt.jpg'},{d / 'truth_camera.json'},{d / 'dem.tif'},ortho,30\n")
-    r = CliRunner().invoke(cli, ["batch", str(tmp_path / "m.csv"), "-o", str(tmp_path / "o"),
-                                 "--scheduler", client.scheduler.address, "-q"])
+    r = run_cli("batch", str(tmp_path / "m.csv"), "-o", str(tmp_path / "o"),
+                "--scheduler", client.scheduler.address, "-q")
     assert r.exit_code == 1
     assert "failed: b ortho:" in r.output and "corrupt.jpg" in r.output
     assert (tmp_path / "o" / "a" / "viewshed.tif").exists()
@@ -344,10 +342,10 @@ def test_manifest_csv_defaults_and_timelapse_checks(scene, tmp_path):
 
 def test_cli_bad_manifest_is_one_line_before_any_cluster(tmp_path):
     (tmp_path / "m.csv").write_text("photo,camera,dem,products\nx.jpg,c.json,d.tif,ortho\n")
-    r = CliRunner().invoke(cli, ["batch", str(tmp_path / "m.csv"), "-o", str(tmp_path / "o")])
+    r = run_cli("batch", str(tmp_path / "m.csv"), "-o", str(tmp_path / "o"))
     assert r.exit_code == 1
     assert r.output.strip().splitlines() == [
         f"Error: m.csv row 1: photo {tmp_path / 'x.jpg'} not found"]
-    r = CliRunner().invoke(cli, ["batch", str(tmp_path / "m.csv"), "-o", str(tmp_path / "o"),
-                                 "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"])
+    r = run_cli("batch", str(tmp_path / "m.csv"), "-o", str(tmp_path / "o"),
+                "--workers", "2", "--scheduler", "tcp://127.0.0.1:1")
     assert r.exit_code == 1 and "either --scheduler or --workers" in r.output

@@ -5,17 +5,15 @@ import math
 
 import numpy as np
 import pytest
+from synthetic import true_camera
 
 from glmono.camera import Camera, angles_from_rotation, rotation_from_angles
 from glmono.errors import CameraError, GlmonoError
 
 
 def make_camera(**kw):
-    base = dict(image_size=(1920, 1080), position=(419169.2, 6718421.3, 1212.5), pan=62.3,
-                tilt=-7.2, roll=0.6, f=1428.0, k1=-0.2, k2=0.05, k3=0.0, p1=1e-3,
-                p2=-5e-4, crs="EPSG:32632")
-    base.update(kw)
-    return Camera(**base)
+    """synthetic.true_camera with the principal point at the centre, k1 = -0.2, no k3."""
+    return true_camera(**{"cx": None, "cy": None, "k1": -0.2, "k3": 0.0, **kw})
 
 
 def test_angles_match_design_vectors():

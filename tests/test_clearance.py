@@ -4,6 +4,7 @@ leaves the same triangles out; clearance 0 gives back the blind behaviour."""
 
 import numpy as np
 import pytest
+from conftest import run_cli
 from scenes import depth_edges, reference_lut, summit
 
 from glmono.ground import ground_at_camera
@@ -156,20 +157,12 @@ def _files(tmp_path, terrain, camera, frame=0):
     return dem, cam
 
 
-def _run(*args):
-    from click.testing import CliRunner
-
-    from glmono.cli.main import cli
-
-    return CliRunner().invoke(cli, [str(a) for a in args])
-
-
 def test_commands_warn_see_past_the_summit_and_clearance_0_is_blind(scene, tmp_path):
     from glmono.lookup import read_lut
 
     terrain, camera, ground = scene
     dem, cam = _files(tmp_path, terrain, camera)
-    r = _run("lut", cam, "--dem", dem, "-o", tmp_path / "lut.tif")
+    r = run_cli("lut", cam, "--dem", dem, "-o", tmp_path / "lut.tif")
     assert r.exit_code == 0, r.output
     assert "the camera is 8.0 m under the DEM's surface" in r.output
     assert "57.4 m of relief" in r.output and "within 12.5 m of it" in r.output
@@ -177,7 +170,7 @@ def test_commands_warn_see_past_the_summit_and_clearance_0_is_blind(scene, tmp_p
     assert lut.clearance == pytest.approx(12.5, abs=1e-3)
     d = np.linalg.norm(lut.xyz - camera.center, axis=-1)
     assert np.mean(d[np.isfinite(d)] > 500) > 0.95
-    r = _run("lut", cam, "--dem", dem, "--clearance", "0", "-o", tmp_path / "blind.tif")
+    r = run_cli("lut", cam, "--dem", dem, "--clearance", "0", "-o", tmp_path / "blind.tif")
     assert r.exit_code == 0 and "see the inside of the DEM's surface" in r.output
     blind = read_lut(tmp_path / "blind.tif")
     assert blind.clearance == 0.0
@@ -185,19 +178,19 @@ def test_commands_warn_see_past_the_summit_and_clearance_0_is_blind(scene, tmp_p
     # the render and a monoplotted layer record it too
     from PIL import Image
 
-    assert _run("render", cam, "--dem", dem, "-o", tmp_path / "r.png").exit_code == 0
+    assert run_cli("render", cam, "--dem", dem, "-o", tmp_path / "r.png").exit_code == 0
     assert Image.open(tmp_path / "r.png").text["GLMONO_CLEARANCE"] == "12.500"
     pts = tmp_path / "pts.geojson"
     pts.write_text('{"type": "FeatureCollection", "features": [{"type": "Feature", '
                    '"properties": {}, "geometry": {"type": "Point", "coordinates": '
                    '[160, 150]}}]}')
-    r = _run("monoplot", cam, pts, "--dem", dem, "--clearance", "30", "-o", tmp_path / "m.gpkg")
+    r = run_cli("monoplot", cam, pts, "--dem", dem, "--clearance", "30", "-o", tmp_path / "m.gpkg")
     assert r.exit_code == 0, r.output
     import pyogrio
 
     assert pyogrio.read_info(tmp_path / "m.gpkg")["layer_metadata"] == {
         "GLMONO_CLEARANCE": "30.000"}
-    r = _run("lut", cam, "--dem", dem, "--clearance", "-1", "-o", tmp_path / "bad.tif")
+    r = run_cli("lut", cam, "--dem", dem, "--clearance", "-1", "-o", tmp_path / "bad.tif")
     assert r.exit_code == 1 and "--clearance" in r.output and "Traceback" not in r.output
     assert not (tmp_path / "bad.tif").exists()
 
@@ -216,7 +209,7 @@ def test_calibrate_with_the_dem_warns_and_keeps_the_camera(scene, tmp_path):
         f"g{i},{a:.6f},{b:.6f},{x:.4f},{y:.4f},{z:.4f}\n"
         for i, ((a, b), (x, y, z, _)) in enumerate(zip(uv, truth, strict=True))))
     out = tmp_path / "fitted.json"
-    r = _run("calibrate", gcps, "--image-size", *camera.image_size, "--dem", dem, "-o", out)
+    r = run_cli("calibrate", gcps, "--image-size", *camera.image_size, "--dem", dem, "-o", out)
     assert r.exit_code == 0, r.output
     assert "the camera is 8.0 m under the DEM's surface" in r.output
     doc = json.loads(out.read_text())
@@ -232,7 +225,7 @@ def test_dem_nodata_declares_a_frame_of_zeros(scene, tmp_path):
 
     terrain, camera, ground = scene
     dem, cam = _files(tmp_path, terrain, camera, frame=10)
-    r = _run("viewshed", cam, "--dem", dem, "-o", tmp_path / "v.tif")
+    r = run_cli("viewshed", cam, "--dem", dem, "-o", tmp_path / "v.tif")
     assert r.exit_code == 0, r.output
     import re
 
@@ -241,7 +234,7 @@ def test_dem_nodata_declares_a_frame_of_zeros(scene, tmp_path):
     assert found and int(found[1].replace(",", "")) > 1000 and int(found[2]) > 1900
     assert "--dem-nodata 0" in r.output
     n = 200 * 200 - 180 * 180
-    r = _run("viewshed", cam, "--dem", dem, "--dem-nodata", "0", "-o", tmp_path / "v0.tif")
+    r = run_cli("viewshed", cam, "--dem", dem, "--dem-nodata", "0", "-o", tmp_path / "v0.tif")
     assert r.exit_code == 0 and "declares no nodata" not in r.output
     with rasterio.open(tmp_path / "v0.tif") as src:
         v = src.read(1)

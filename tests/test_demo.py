@@ -7,16 +7,15 @@ import numpy as np
 import pyogrio
 import pytest
 import rasterio
-from click.testing import CliRunner
+from conftest import run_cli
 
 from glmono.camera import PARAMETER_NAMES, Camera
-from glmono.cli.main import cli
 
 
 @pytest.fixture(scope="module")
 def demo_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
-    result = CliRunner().invoke(cli, ["demo", str(out)])
+    result = run_cli("demo", str(out))
     assert result.exit_code == 0, result.output
     return out
 

@@ -5,10 +5,9 @@ monoplot --sigma, against the library functions and the geometry they report on.
 import numpy as np
 import pytest
 import shapely
-from click.testing import CliRunner
+from conftest import run_cli
 
 from glmono.camera import Camera
-from glmono.cli.main import cli
 from glmono.dem import load_dem
 from glmono.demo import make_scene
 from glmono.lookup import pixel_to_world
@@ -21,8 +20,8 @@ def calibrated(tmp_path_factory):
     folder = tmp_path_factory.mktemp("outputs")
     scene = make_scene(folder, image_size=(600, 400), n_gcps=24)
     out = folder / "camera.json"
-    res = CliRunner().invoke(cli, ["calibrate", str(scene.gcps), "--photo", str(scene.photo),
-                                   "--dem", str(scene.dem), "--no-loo", "-o", str(out)])
+    res = run_cli("calibrate", str(scene.gcps), "--photo", str(scene.photo),
+                  "--dem", str(scene.dem), "--no-loo", "-o", str(out))
     assert res.exit_code == 0, res.output
     return scene, out, res.output
 
@@ -53,8 +52,8 @@ def test_calibrate_reports_ground_checks_per_gcp(calibrated):
 def test_monoplot_sigma_fields(calibrated, tmp_path):
     scene, camfile, _ = calibrated
     out = tmp_path / "mapped.gpkg"
-    res = CliRunner().invoke(cli, ["monoplot", str(camfile), str(scene.drawn), "--dem",
-                                   str(scene.dem), "--sigma", "-o", str(out)])
+    res = run_cli("monoplot", str(camfile), str(scene.drawn), "--dem",
+                  str(scene.dem), "--sigma", "-o", str(out))
     assert res.exit_code == 0, res.output
     layer = read_vectors(out)
     med, top = layer.column("sigma_h_med_m"), layer.column("sigma_h_max_m")

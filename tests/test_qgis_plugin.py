@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from conftest import run_cli
 from glmono.qgis_plugin import runner, spec  # the plugin's modules that import no QGIS
 
 import glmono
@@ -360,7 +361,7 @@ def test_install_default_profile_honours_qgis_custom_config_path(tmp_path, monke
     monkeypatch.setenv("QGIS_CUSTOM_CONFIG_PATH", str(tmp_path))
     (tmp_path / "profiles").mkdir()
     (tmp_path / "profiles" / "profiles.ini").write_text("[core]\ndefaultProfile=work\n")
-    res = CliRunner().invoke(cli, ["qgis-plugin", "install", "-q"])
+    res = run_cli("qgis-plugin", "install", "-q")
     assert res.exit_code == 0, res.output
     assert (tmp_path / "profiles" / "work" / "python" / "plugins" / "glmono" /
             "metadata.txt").is_file()
@@ -369,16 +370,16 @@ def test_install_default_profile_honours_qgis_custom_config_path(tmp_path, monke
 
 def test_zip(tmp_path):
     out = tmp_path / "glmono-qgis.zip"
-    res = CliRunner().invoke(cli, ["qgis-plugin", "zip", "-o", str(out)])
+    res = run_cli("qgis-plugin", "zip", "-o", str(out))
     assert res.exit_code == 0, res.output
     names = zipfile.ZipFile(out).namelist()
     assert all(n.startswith("glmono/") for n in names)
     assert {"glmono/__init__.py", "glmono/metadata.txt", "glmono/provider.py",
             "glmono/styles/viewshed.qml"} <= set(names)
     assert not any("__pycache__" in n or n.endswith("glmono_command.txt") for n in names)
-    res = CliRunner().invoke(cli, ["qgis-plugin", "zip", "-o", str(out)])
+    res = run_cli("qgis-plugin", "zip", "-o", str(out))
     assert res.exit_code == 1 and "--overwrite" in res.output
-    res = CliRunner().invoke(cli, ["qgis-plugin", "zip", "-o", str(tmp_path / "p.tar")])
+    res = run_cli("qgis-plugin", "zip", "-o", str(tmp_path / "p.tar"))
     assert res.exit_code == 1 and ".zip" in res.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["glmono-qgis.zip"]
 

@@ -11,13 +11,11 @@ import json
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
-from conftest import FINSE
+from conftest import FINSE, run_cli
 from PIL import Image
 from register_scenes import make_register_scene, terrain_point_errors
 
 from glmono.camera import Camera
-from glmono.cli.main import cli
 from glmono.dem import load_dem
 from glmono.errors import RegistrationError
 from glmono.register import dem_skyline, register_photo
@@ -53,10 +51,10 @@ def test_register_cli_true_position(scene, tmp_path):
     out = tmp_path / "camera.json"
     report = tmp_path / "report.png"
     C = scene.truth.position
-    res = CliRunner().invoke(cli, [
+    res = run_cli(
         "register", str(scene.photo), "--dem", str(scene.dem), "--position",
         f"{C[0]}", f"{C[1]}", f"{C[2]}", "--ortho", str(scene.texture), "--fov", "30", "90",
-        "--report", str(report), "-o", str(out), "-q"])
+        "--report", str(report), "-o", str(out), "-q")
     assert res.exit_code == 0, res.output
     cam = Camera.load(out)
     cal = cam.calibration
@@ -71,9 +69,9 @@ def test_register_cli_true_position(scene, tmp_path):
     # the automatic GCPs are a table glmono calibrate reads and fits to the same camera
     csv = tmp_path / "camera_gcps.csv"
     again = tmp_path / "again.json"
-    res = CliRunner().invoke(cli, ["calibrate", str(csv), "--image-size", *map(str, SIZE),
-                                   "--position", *map(str, C), "--fix", "position",
-                                   "--no-loo", "-o", str(again), "-q"])
+    res = run_cli("calibrate", str(csv), "--image-size", *map(str, SIZE),
+                  "--position", *map(str, C), "--fix", "position",
+                  "--no-loo", "-o", str(again), "-q")
     assert res.exit_code == 0, res.output
     err2 = terrain_point_errors(Camera.load(again), scene.truth, scene.terrain, step=20)
     assert np.median(err2) < 3 * TRUE_POSITION_MEDIAN_PX
@@ -148,8 +146,8 @@ def test_cli_errors_are_one_line(scene, tmp_path):
         (["--position", "1", "2", "--position-crs", "nonsense"], "--position-crs"),
         (["--position-from-exif"], "no EXIF GPS"),
     ]:
-        res = CliRunner().invoke(cli, ["register", str(scene.photo), "--dem", str(scene.dem),
-                                       *args, "-o", str(out)])
+        res = run_cli("register", str(scene.photo), "--dem", str(scene.dem),
+                      *args, "-o", str(out))
         assert res.exit_code == 1, res.output
         assert message in res.output
         assert "Traceback" not in res.output

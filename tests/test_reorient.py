@@ -14,7 +14,6 @@ import math
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 from conftest import FINSE_PHOTO, assert_clean_failure, cli_ok, need_finse, run_cli, write_dem
 from PIL import Image, ImageDraw
 from pyproj import CRS
@@ -28,9 +27,9 @@ from reorient_scenes import (
     warp_frame,
 )
 from scenes import embree_mesh
+from synthetic import true_camera
 
 from glmono.camera import Camera
-from glmono.cli.main import cli
 from glmono.errors import CalibrationError
 from glmono.reorient import reorient
 
@@ -156,7 +155,7 @@ def test_cli_with_timestamp_mask(synthetic, tmp_path):
     out = tmp_path / "frame.json"
     args = ["reorient", str(tmp_path / "frame.png"), "--reference", str(tmp_path / "ref.png"),
             str(tmp_path / "ref.json"), "--mask", str(tmp_path / "mask.png"), "-o", str(out)]
-    res = CliRunner().invoke(cli, args)
+    res = run_cli(*args)
     assert res.exit_code == 0, res.output
     assert "rotation: pan" in res.output and "matches agree" in res.output
     found = Camera.load(out)
@@ -218,15 +217,15 @@ def finse_photo():
     return np.asarray(Image.open(FINSE_PHOTO))
 
 
-#: the Finse webcam as the data's README describes it (pinhole + strong barrel k1)
-FINSE_CAMERA = Camera(image_size=(1920, 1080), position=(419169.2, 6718421.3, 1212.47),
-                      pan=62.3, tilt=-7.2, roll=0.6, f=1428.0, k1=-0.27, crs="EPSG:32632")
+#: a webcam like Finse's (pinhole + strong barrel k1, principal point at the centre) for
+#: the tests that need no real data
+WEBCAM = true_camera(k1=-0.27, k2=0.0, k3=0.0, p1=0.0, p2=0.0, cx=None, cy=None)
 
 
 @pytest.mark.finse
 @pytest.mark.slow
-def test_finse_turned_copies(finse_photo):
-    ref = FINSE_CAMERA
+def test_finse_turned_copies(finse_photo, finse_camera):
+    ref = finse_camera
     rng = np.random.default_rng(3)
     errs = []
     for turn in ((0.8, -0.4, 0.25), (-0.5, 0.3, -0.2)):
@@ -314,8 +313,7 @@ def test_reoriented_batch_orthos_align_with_the_reference(tmp_path):
     manifest.write_text(json.dumps({"defaults": {"dem": str(s.dem), "dem_crs": "EPSG:32632"},
                                     "jobs": jobs}))
     out = tmp_path / "out"
-    r = CliRunner().invoke(cli, ["batch", str(manifest), "-o", str(out), "--workers", "2",
-                                 "-q"])
+    r = run_cli("batch", manifest, "-o", out, "--workers", 2, "-q")
     assert r.exit_code == 1, r.output  # the fog frame fails, alone
     with open(out / "results.csv", newline="") as fh:
         rows = {(row["job"], row["product"]): row for row in csv.DictReader(fh)}
@@ -353,7 +351,7 @@ def test_manifest_reorient_groups(tmp_path):
 
     for name in ("a.png", "b.png", "c.png", "dem.tif"):
         (tmp_path / name).write_bytes(b"")  # read_manifest checks paths exist only
-    FINSE_CAMERA.save(tmp_path / "cam.json")
+    WEBCAM.save(tmp_path / "cam.json")
     head = "id,photo,camera,dem,products,timelapse,reorient,reference\n"
 
     def read(*rows):
@@ -396,7 +394,7 @@ def test_reported_sigma_matches_a_monte_carlo():
         vector_from_rotation,
     )
 
-    cam = FINSE_CAMERA
+    cam = WEBCAM
     rng = np.random.default_rng(8)
     W, H = cam.image_size
     uv_r = np.column_stack([rng.uniform(0, W - 1, 150), rng.uniform(H * 0.3, H - 1, 150)])

@@ -10,6 +10,7 @@ import zipfile
 
 import numpy as np
 import pytest
+from conftest import copy_without_crs, run_cli
 
 pytest.importorskip("fastapi", reason="glmono serve needs fastapi (pip install glmono[serve])")
 pytest.importorskip("httpx", reason="FastAPI's TestClient needs httpx")
@@ -490,17 +491,15 @@ def test_server_listens_on_loopback_only(project):
 
 
 def test_cli_serve_is_registered():
-    from click.testing import CliRunner
 
-    from glmono.cli.main import cli
 
-    res = CliRunner().invoke(cli, ["--help"])
+    res = run_cli("--help")
     assert "serve" in res.output
-    res = CliRunner().invoke(cli, ["serve", "--help"])
+    res = run_cli("serve", "--help")
     assert res.exit_code == 0
     assert "--port" in res.output and "--no-browser" in res.output
     assert "127.0.0.1" in res.output
-    res = CliRunner().invoke(cli, ["serve", "--port", "99999"])
+    res = run_cli("serve", "--port", "99999")
     assert res.exit_code != 0
 
 
@@ -681,15 +680,7 @@ def test_import_needs_a_dem(scene_base, tmp_path):
 
 
 def test_dem_upload_with_and_without_crs(client, project, tmp_path):
-    import rasterio
-
-    with rasterio.open(project / "dem.tif") as src:
-        profile, data = src.profile, src.read()
-    profile.update(crs=None)
-    nocrs = tmp_path / "nocrs.tif"
-    with rasterio.open(nocrs, "w", **profile) as dst:
-        dst.write(data)
-    raw = nocrs.read_bytes()
+    raw = copy_without_crs(project / "dem.tif", tmp_path / "nocrs.tif").read_bytes()
     msg = err(client.post("/api/dem", files={"file": ("bare.tif", raw, "image/tiff")}))
     assert "no CRS" in msg and "DEM CRS field" in msg and str(project) not in msg
     assert not (project / "bare.tif").exists()
@@ -753,11 +744,9 @@ def test_project_dem_without_crs_still_shows_the_photo(project, tmp_path):
 
 
 def test_serve_has_dem_crs_option():
-    from click.testing import CliRunner
 
-    from glmono.cli.main import cli
 
-    res = CliRunner().invoke(cli, ["serve", "--help"])
+    res = run_cli("serve", "--help")
     assert res.exit_code == 0 and "--dem-crs" in res.output
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 
 import pytest
+from conftest import copy_without_crs
 
 pytest.importorskip("fastapi", reason="glmono serve needs fastapi (pip install glmono[serve])")
 playwright = pytest.importorskip("playwright.sync_api",
@@ -182,7 +183,6 @@ def test_import_map_layer_and_dem_crs(browser, tmp_path_factory, tmp_path):
     import csv
     import json
 
-    import rasterio
     from pyproj import Transformer
 
     from glmono.server.project import Project
@@ -211,12 +211,7 @@ def test_import_map_layer_and_dem_crs(browser, tmp_path_factory, tmp_path):
          "geometry": {"type": "LineString", "coordinates": ll("g04", "g05", "g06")}}]}
     layer = tmp_path / "farm.geojson"
     layer.write_text(json.dumps(doc))
-    with rasterio.open(folder / "dem.tif") as src:
-        profile, data = src.profile, src.read()
-    profile.update(crs=None)
-    bare = tmp_path / "bare-dem.tif"
-    with rasterio.open(bare, "w", **profile) as dst:
-        dst.write(data)
+    bare = copy_without_crs(folder / "dem.tif", tmp_path / "bare-dem.tif")
 
     errors = []
     with live_server(folder) as (_server, url):

@@ -23,6 +23,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from conftest import run_cli
 
 pytest.importorskip("fastapi", reason="glmono serve needs fastapi (pip install glmono[serve])")
 httpx = pytest.importorskip("httpx", reason="the serve tests talk HTTP through httpx")
@@ -447,17 +448,15 @@ def _glmono() -> list[str]:
 def test_cli_token_options():
     """--help shows the token flow; --no-token warns loudly; a short --token and a
     conflicting pair are one-line errors."""
-    from click.testing import CliRunner
 
-    from glmono.cli.main import cli
 
-    res = CliRunner().invoke(cli, ["serve", "--help"])
+    res = run_cli("serve", "--help")
     assert res.exit_code == 0
     for needle in ("?token=", "--token", "--no-token", "GLMONO_TOKEN", "Authorization: token",
                    "--max-upload", "SameSite=Strict"):
         assert needle in res.output, needle
-    res = CliRunner().invoke(cli, ["serve", "--token", "short", "--no-browser"])
+    res = run_cli("serve", "--token", "short", "--no-browser")
     assert res.exit_code != 0 and "8 characters" in res.output
     assert "Traceback" not in res.output
-    res = CliRunner().invoke(cli, ["serve", "--token", "long-enough-token", "--no-token"])
+    res = run_cli("serve", "--token", "long-enough-token", "--no-token")
     assert res.exit_code != 0 and "exclude" in res.output

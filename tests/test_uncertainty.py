@@ -317,57 +317,31 @@ def test_vertex_sigma_columns():
 
 
 # ----------------------------------------------------------------------------- Finse
-def finse_camera_with_covariance():
-    """Camera fitted to the Finse GCPs (pinhole + k1 + k2, principal point at the centre)
-    with Σθ = σ0² (JᵀJ)⁻¹ (σ0² = residual variance) in the camera.json units."""
-    import csv
-
-    from scipy.optimize import least_squares
-
-    if not (FINSE / "GCPs_pointagev4.csv").exists():
-        pytest.skip(f"Finse data not found in {FINSE.resolve()}")
-    with open(FINSE / "GCPs_pointagev4.csv") as fh:
-        rows = [r for r in csv.DictReader(fh) if r["lstsq_IO"].strip() == "1"]
-    xyz = np.array([[float(r["x_world"]), float(r["y_world"]), float(r["z_world"])]
-                    for r in rows])
-    uv = np.array([[float(r["x_img"]), float(r["y_img"])] for r in rows])
-    base = Camera(image_size=(1920, 1080), position=(419169.2, 6718421.3, 1213.5), pan=62.0,
-                  tilt=-7.0, roll=0.0, f=1430.0, k1=-0.25, crs="EPSG:32632")
-    idx = [PARAMETER_NAMES.index(n) for n in FREE]
-    v0 = base.to_vector()
-
-    def resid(p):
-        v = v0.copy()
-        v[idx] = p
-        return (base.with_vector(v).project(xyz) - uv).ravel()
-
-    fit = least_squares(resid, v0[idx], x_scale=[1, 1, 1, 0.1, 0.1, 0.1, 10, 0.01, 0.01])
-    v = v0.copy()
-    v[idx] = fit.x
-    cam = base.with_vector(v)
-    _, Jt = projection_jacobians(cam, xyz, FREE)
-    J = Jt.reshape(-1, len(FREE))
-    dof = J.shape[0] - J.shape[1]
-    s02 = float(fit.fun @ fit.fun) / dof
-    sigma = s02 * np.linalg.inv(J.T @ J)
-    return with_covariance(cam, FREE, sigma), sigma, float(np.sqrt(s02))
-
-
 @pytest.fixture(scope="module")
-def finse_monte_carlo():
-    """The linear σ of the Finse camera against a Monte Carlo of the exact intersection
-    at 96 pixels (mc_agreement, robust spreads too)."""
+def finse_covariance(finse_camera):
+    """The conftest Finse camera (glmono.calibrate's default fit), its free parameters and
+    their covariance Σθ = σ0² (JᵀJ)⁻¹ from the calibration record, and a terrain window
+    of the DSM it sees."""
     from glmono.dem import load_dem
     from glmono.frustum import camera_view_bounds
 
-    cam, sigma, s0 = finse_camera_with_covariance()
+    names, sigma = covariance_from_camera(finse_camera)
     dem = load_dem(FINSE / "time_lapse_finse_DSM_midfilled.tif", dem_crs="EPSG:32632")
     assert dem.crs == UTM32
-    terrain = dem.window(camera_view_bounds(cam, dem.bounds))
+    terrain = dem.window(camera_view_bounds(finse_camera, dem.bounds))
+    return finse_camera, names, sigma, terrain
+
+
+@pytest.fixture(scope="module")
+def finse_monte_carlo(finse_covariance):
+    """The linear σ of the Finse camera against a Monte Carlo of the exact intersection
+    at 96 pixels (mc_agreement, robust spreads too)."""
+    cam, names, sigma, terrain = finse_covariance
+    s0 = cam.calibration["sigma0"]
     uu, vv = np.meshgrid(np.linspace(20, 1900, 12), np.linspace(380, 1060, 8))
     uv = np.stack([uu.ravel(), vv.ravel()], 1)
-    keep, frac_h, frac_r, rel, *robust = mc_agreement(cam, terrain, uv, FREE, sigma, 1.0, 0.5,
-                                                      robust=True)
+    keep, frac_h, frac_r, rel, *robust = mc_agreement(cam, terrain, uv, names, sigma, 1.0,
+                                                      0.5, robust=True)
     print(f"Finse fit σ0 {s0:.2f} px; MC: {keep.sum()} pixels kept, within 15 %: "
           f"sigma_h {frac_h:.3f}, sigma_ray {frac_r:.3f}, median |rel| {np.median(rel):.3f}; "
           f"against the robust MC spread (1.4826 MAD): within 15 % {robust[0]:.3f}, median "
@@ -396,7 +370,7 @@ def test_monte_carlo_finse_linear_sigma(finse_monte_carlo):
 
 @pytest.mark.finse
 @pytest.mark.slow
-def test_monte_carlo_finse_sampled():
+def test_monte_carlo_finse_sampled(finse_covariance):
     """--method sampled (the mode for rough terrain) against an independent Monte Carlo.
 
     The map's sampled σ casts every draw's rays with glmono's RayCaster (4000 draws, ~2 s);
@@ -410,20 +384,16 @@ def test_monte_carlo_finse_sampled():
     linear σ is still ~half the MC σ, the facet jumps coming from larger or combined
     perturbations.)
     """
-    from glmono.dem import load_dem
-    from glmono.frustum import camera_view_bounds
     from glmono.uncertainty_exact import ground_sigma_exact
 
-    cam, sigma, s0 = finse_camera_with_covariance()
-    dem = load_dem(FINSE / "time_lapse_finse_DSM_midfilled.tif", dem_crs="EPSG:32632")
-    terrain = dem.window(camera_view_bounds(cam, dem.bounds))
+    cam, names, sigma, terrain = finse_covariance
     uu, vv = np.meshgrid(np.linspace(20, 1900, 12), np.linspace(380, 1060, 8))
     uv = np.stack([uu.ravel(), vv.ravel()], 1)
     n_map, n_mc = 4000, 16000
-    g, ok, se = ground_sigma_exact(cam, terrain, uv, covariance=(FREE, sigma),
+    g, ok, se = ground_sigma_exact(cam, terrain, uv, covariance=(names, sigma),
                                    pixel_sigma=1.0, dem_sigma=0.5, method="sampled",
                                    draws=n_map, seed=3)
-    pts = embree_monte_carlo(cam, terrain, uv, FREE, sigma, 1.0, 0.5, n_mc, seed=7)
+    pts = embree_monte_carlo(cam, terrain, uv, names, sigma, 1.0, 0.5, n_mc, seed=7)
     good = np.isfinite(pts).all(axis=2)
     cnt = good.sum(axis=0)
     mean = np.nanmean(np.where(good[..., None], pts, np.nan), axis=0)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from glmono.errors import DemError, GlmonoError, InputError, ManifestError, worded
 
@@ -211,24 +212,21 @@ def test_cli_batch_and_web_app_write_the_same_files(demo, tmp_path):
     exports: bit for bit the same files (data, grid, CRS, sample type)."""
     pytest.importorskip("distributed")
     pytest.importorskip("fastapi")
-    from click.testing import CliRunner
     from serve_helpers import app_client
-
-    from glmono.cli.main import cli
 
     cam = demo.folder / "truth_camera.json"
     cli_dir = tmp_path / "cli"
     cli_dir.mkdir()
     for args in (["ortho", demo.photo, cam, "--dem", demo.dem, "-o", cli_dir / "ortho.tif"],
                  ["viewshed", cam, "--dem", demo.dem, "-o", cli_dir / "viewshed.tif"]):
-        r = CliRunner().invoke(cli, [str(a) for a in args] + ["-q"])
+        r = run_cli(*args, "-q")
         assert r.exit_code == 0, r.output
 
     manifest = tmp_path / "jobs.csv"
     manifest.write_text(f"id,photo,camera,dem,products\nj,{demo.photo},{cam},{demo.dem},"
                         "ortho;viewshed\n")
-    r = CliRunner().invoke(cli, ["batch", str(manifest), "-o", str(tmp_path / "batch"),
-                                 "--workers", "1", "-q"])
+    r = run_cli("batch", str(manifest), "-o", str(tmp_path / "batch"),
+                "--workers", "1", "-q")
     assert r.exit_code == 0, r.output
 
     web = tmp_path / "web"
