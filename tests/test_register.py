@@ -227,13 +227,13 @@ def test_the_dem_is_read_as_for_every_other_command(scene, tmp_path, caplog):
     # line that names --position
     out = tmp_path / "c.json"
     ground = float(scene.terrain.height_at(np.array([x]), np.array([y]))[0])
-    res = CliRunner().invoke(cli, ["register", str(scene.photo), "--dem", str(scene.dem),
-                                   "--position", f"{x}", f"{y}", f"{ground - 80}",
-                                   "--memory-limit", "64", "-o", str(out)])
+    res = run_cli("register", str(scene.photo), "--dem", str(scene.dem),
+                  "--position", f"{x}", f"{y}", f"{ground - 80}",
+                  "--memory-limit", "64", "-o", str(out))
     assert res.exit_code == 1, res.output
     assert "80.0 m under the terrain" in res.output and "(--position X Y [Z])" in res.output
     assert len(res.output.strip().splitlines()) == 1 and not out.exists()
-    res = CliRunner().invoke(cli, ["register", str(scene.photo), "--dem", str(scene.dem),
-                                   "--position", f"{x}", f"{y}", "--memory-limit", "0",
-                                   "-o", str(out)])
+    res = run_cli("register", str(scene.photo), "--dem", str(scene.dem),
+                  "--position", f"{x}", f"{y}", "--memory-limit", "0",
+                  "-o", str(out))
     assert res.exit_code == 1 and "--memory-limit" in res.output, res.output
