@@ -9,7 +9,6 @@ user would write without glmono.
 from __future__ import annotations
 
 import numpy as np
-from conftest import FINSE  # noqa: F401 - re-exported to the tests
 from pyproj import CRS
 
 from glmono.camera import Camera

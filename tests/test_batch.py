@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rasterio
-from conftest import FINSE, run_cli
+from conftest import FINSE, FINSE_DSM, FINSE_GCPS, FINSE_PHOTO, run_cli
 from conftest import cli_ok as cli_run
 from PIL import Image
 
@@ -92,14 +92,12 @@ def scene(tmp_path_factory):
 @pytest.fixture(scope="module")
 def finse(tmp_path_factory):
     """A calibrated Finse camera and two time-lapse frames (None when the data is absent)."""
-    if not (FINSE / "GCPs_pointagev4.csv").exists():
+    if not FINSE_GCPS.exists():
         return None
     d = tmp_path_factory.mktemp("batch_finse")
-    cli_run("calibrate", FINSE / "GCPs_pointagev4.csv", "--photo",
-            FINSE / "2019-05-24_12-00_ori.jpg", "--dem",
-            FINSE / "time_lapse_finse_DSM_midfilled.tif", "--dem-crs", "EPSG:32632",
-            "--no-loo", "-o", d / "camera.json")
-    img = np.asarray(Image.open(FINSE / "2019-05-24_12-00_ori.jpg")).astype(float)
+    cli_run("calibrate", FINSE_GCPS, "--photo", FINSE_PHOTO, "--dem", FINSE_DSM,
+            "--dem-crs", "EPSG:32632", "--no-loo", "-o", d / "camera.json")
+    img = np.asarray(Image.open(FINSE_PHOTO)).astype(float)
     for i in range(2):
         Image.fromarray(np.clip(img * (0.9 + 0.2 * i), 0, 255).astype(np.uint8)).save(
             d / f"finse{i}.jpg", quality=95)
@@ -122,13 +120,11 @@ def _manifest(scene, finse, path) -> Path:
     jobs.append(dict(id="corrupt", photo="corrupt.jpg", camera="truth_camera.json",
                      products="ortho"))
     if finse is not None:
-        jobs.append(dict(id="finse_cal", photo=str(FINSE / "2019-05-24_12-00_ori.jpg"),
-                         gcps=str(FINSE / "GCPs_pointagev4.csv"), products="ortho;viewshed",
-                         dem=str(FINSE / "time_lapse_finse_DSM_midfilled.tif")))
+        jobs.append(dict(id="finse_cal", photo=str(FINSE_PHOTO), gcps=str(FINSE_GCPS),
+                         products="ortho;viewshed", dem=str(FINSE_DSM)))
         jobs += [dict(id=f"finse_tl{i}", photo=str(finse / f"finse{i}.jpg"),
                       camera=str(finse / "camera.json"), products="ortho", timelapse="finse",
-                      resampling="bilinear",
-                      dem=str(FINSE / "time_lapse_finse_DSM_midfilled.tif"))
+                      resampling="bilinear", dem=str(FINSE_DSM))
                  for i in range(2)]
     doc = {"defaults": {"dem": "dem.tif", "dem_crs": "EPSG:32632"}, "jobs": jobs}
     path.write_text(json.dumps(doc))
@@ -193,14 +189,13 @@ def test_batch_completes_and_equals_the_serial_cli(scene, finse, batch_run, tmp_
     if finse is None:
         pytest.skip(f"Finse data not found at {FINSE} (../shared/data/finse): synthetic "
                     "part passed")
-    fdem = FINSE / "time_lapse_finse_DSM_midfilled.tif"
-    cli_run("ortho", finse / "finse1.jpg", finse / "camera.json", "--dem", fdem,
+    cli_run("ortho", finse / "finse1.jpg", finse / "camera.json", "--dem", FINSE_DSM,
             "--dem-crs", "EPSG:32632", "-o", tmp_path / "f.tif")
     assert_same_raster(out / "finse_tl1" / "ortho.tif", tmp_path / "f.tif")
-    cli_run("ortho", FINSE / "2019-05-24_12-00_ori.jpg", finse / "camera.json", "--dem",
-            fdem, "--dem-crs", "EPSG:32632", "-o", tmp_path / "fc.tif")
+    cli_run("ortho", FINSE_PHOTO, finse / "camera.json", "--dem", FINSE_DSM,
+            "--dem-crs", "EPSG:32632", "-o", tmp_path / "fc.tif")
     assert_same_raster(out / "finse_cal" / "ortho.tif", tmp_path / "fc.tif")
-    cli_run("viewshed", out / "finse_cal" / "camera.json", "--dem", fdem, "--dem-crs",
+    cli_run("viewshed", out / "finse_cal" / "camera.json", "--dem", FINSE_DSM, "--dem-crs",
             "EPSG:32632", "-o", tmp_path / "fv.tif")
     assert_same_raster(out / "finse_cal" / "viewshed.tif", tmp_path / "fv.tif")
 

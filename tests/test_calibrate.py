@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import FINSE
+from conftest import FINSE_CRS, FINSE_DSM, FINSE_GCPS, need_finse
 from synthetic import HillTerrain, random_terrain_scene, scene, true_camera
 
 from glmono.calibrate import _Fitter, _Ground, _press, calibrate, default_free
@@ -150,10 +150,8 @@ def test_too_few_gcps_and_collinear_gcps_fail_clearly():
 # ---------------------------------------------------------------------- Finse (real data)
 @pytest.fixture(scope="module")
 def finse_gcps():
-    path = FINSE / "GCPs_pointagev4.csv"
-    if not path.exists():
-        pytest.skip(f"Finse data not found at {FINSE} (../shared/data/finse)")
-    return read_gcps(path)
+    need_finse(FINSE_GCPS)
+    return read_gcps(FINSE_GCPS)
 
 
 @pytest.fixture(scope="module")
@@ -196,7 +194,7 @@ def test_finse_robust_flags_p11_and_s28(finse_gcps):
 def test_finse_dsm_keeps_the_camera_on_the_roof(finse_gcps, finse_fit):
     from glmono.dem import load_dem
 
-    ter = load_dem(FINSE / "time_lapse_finse_DSM_midfilled.tif", dem_crs="EPSG:32632")
+    ter = load_dem(FINSE_DSM, dem_crs=FINSE_CRS)
     res = calibrate(finse_gcps, (1920, 1080), terrain=ter, loo=False)
     np.testing.assert_allclose(res.camera.center, finse_fit.camera.center, atol=1e-3)
     roof = float(ter.height_at(MEASURED[0], MEASURED[1]))
@@ -332,7 +330,7 @@ def test_finse_leave_one_out_with_the_dsm_beats_a_plain_scipy_fit(finse_gcps):
 
     from glmono.dem import DemSampler
 
-    dem = DemSampler(FINSE / "time_lapse_finse_DSM_midfilled.tif", dem_crs="EPSG:32632")
+    dem = DemSampler(FINSE_DSM, dem_crs=FINSE_CRS)
     res = calibrate(finse_gcps, (1920, 1080), terrain=dem, crs="EPSG:32632")
     used = finse_gcps.subset(finse_gcps.use)
     start = (*MEASURED, 62.0, -7.0, 0.0, 1484.0)  # camera_pos, WebCamInfo.txt

@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import FINSE
+from conftest import FINSE_GCPS, need_finse
 
 from glmono.errors import GcpError, GlmonoError
 from glmono.gcps import (
@@ -41,10 +41,8 @@ def test_column_mapping_and_missing_z(tmp_path):
 
 
 def test_finse_naming_is_detected():
-    path = FINSE / "GCPs_pointagev4.csv"
-    if not path.exists():
-        pytest.skip(f"Finse data not found at {FINSE}")
-    t = read_gcps(path)
+    need_finse(FINSE_GCPS)
+    t = read_gcps(FINSE_GCPS)
     assert len(t) == 45 and t.n_used == 42
     assert set(t.ids[~t.use]) == {"p11", "p17", "s28"}
     np.testing.assert_allclose(t.uv[0], [832, 383])

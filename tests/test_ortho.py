@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import FINSE, need_finse
+from conftest import FINSE, FINSE_DSM, FINSE_PHOTO, need_finse
 from ortho_truth import (
-    X0,
-    Y0,
     camera,
     cell_points,
     exact_visibility,
@@ -16,6 +14,7 @@ from ortho_truth import (
     ridge_valley,
     texture,
 )
+from scenes import X0, Y0
 
 from glmono.ortho import orthorectify
 from glmono.photo import Photo
@@ -202,8 +201,8 @@ def test_finse_against_the_peer_orthophoto(finse_camera, finse_calibration):
 
     cam, rms = finse_camera, finse_calibration.rmse_px
     assert cam.is_one_to_one()
-    ter = load_dem(FINSE / "time_lapse_finse_DSM_midfilled.tif", dem_crs="EPSG:32632")
-    photo = read_photo(FINSE / "2019-05-24_12-00_ori.jpg", cam.image_size)
+    ter = load_dem(FINSE_DSM, dem_crs="EPSG:32632")
+    photo = read_photo(FINSE_PHOTO, cam.image_size)
     o = orthorectify(cam, ter, photo, bounds=ter.bounds, resampling="bilinear")
     with rasterio.open(FINSE / "FinseRoof_2019-05-24_12-00.tif") as src:
         peer = src.read()

@@ -11,7 +11,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import FINSE, run_cli
+from conftest import FINSE_CRS, FINSE_DSM, FINSE_GCPS, FINSE_PHOTO, run_cli
 from PIL import Image
 from register_scenes import make_register_scene, terrain_point_errors
 
@@ -175,14 +175,12 @@ def test_position_without_z_stands_on_the_dem(scene):
 
 @pytest.mark.finse
 @pytest.mark.slow
-@pytest.mark.skipif(not FINSE.is_dir(), reason="the Finse data (../shared/data/finse) is "
-                    "absent")
-def test_finse_registration_against_the_surveyed_gcps(tmp_path):
+def test_finse_registration_against_the_surveyed_gcps(tmp_path, finse):
     from glmono.gcps import read_gcps
 
-    terrain = load_dem(FINSE / "time_lapse_finse_DSM_midfilled.tif", dem_crs="EPSG:32632")
-    photo = _photo(FINSE / "2019-05-24_12-00_ori.jpg")
-    gcps = read_gcps(FINSE / "GCPs_pointagev4.csv", columns="name=id,x_img=u,y_img=v,"
+    terrain = load_dem(FINSE_DSM, dem_crs=FINSE_CRS)
+    photo = _photo(FINSE_PHOTO)
+    gcps = read_gcps(FINSE_GCPS, columns="name=id,x_img=u,y_img=v,"
                      "x_world=x,y_world=y,z_world=z,lstsq_IO=use")
     reg = register_photo(photo, terrain, (419169.2, 6718421.3, 1212.47), position_sigma=2.0,
                          crs="EPSG:32632")

@@ -15,9 +15,9 @@ import time
 import numpy as np
 import pytest
 import rasterio
-from conftest import write_dem
+from conftest import FINSE_CRS, FINSE_DSM, need_finse, write_dem
 from PIL import Image
-from scenes import FINSE, UTM32, depth_edges, hills, hills_camera
+from scenes import UTM32, depth_edges, hills, hills_camera
 
 from glmono.camera import Camera
 from glmono.dem import load_dem, load_dem_for_cameras
@@ -26,8 +26,6 @@ from glmono.lookup import compute_lut, read_lut, write_lut_blocks
 from glmono.ortho import orthorectify
 from glmono.photo import Photo, photo_size, read_photo
 from glmono.terrain import Terrain
-
-DSM = FINSE / "time_lapse_finse_DSM_midfilled.tif"
 
 
 def gray16(W, H, seed=1):
@@ -201,10 +199,9 @@ def check_lod(dem_path, cam, dem_crs=None, factor=None):
 def test_lod_error_bound_holds_on_the_finse_dsm(factor):
     """Forced decimation of the real DSM (buildings, cliffs): the measured reprojection
     error stays below the bound the loader states (the bound is sound)."""
-    if not DSM.exists():
-        pytest.skip(f"Finse DSM not found at {DSM}")
-    cam = distant_camera(load_dem(DSM, dem_crs="EPSG:32632"), 6000.0, 800.0)
-    lod, err = check_lod(DSM, cam, dem_crs="EPSG:32632", factor=factor)
+    need_finse(FINSE_DSM)
+    cam = distant_camera(load_dem(FINSE_DSM, dem_crs=FINSE_CRS), 6000.0, 800.0)
+    lod, err = check_lod(FINSE_DSM, cam, dem_crs=FINSE_CRS, factor=factor)
     print(f"Finse DSM, camera 6 km away, LOD 1/{factor}: reprojection error p99 "
           f"{np.percentile(err, 99):.3f} px, max {err.max():.3f} px, stated bound "
           f"{lod.lod_error_px:.3f} px")

@@ -15,8 +15,8 @@ draw lost the terrain.
 
 import numpy as np
 import pytest
+from conftest import FINSE_CRS, FINSE_DSM
 from scenes import (
-    FINSE,
     UTM32,
     X0,
     Y0,
@@ -326,7 +326,7 @@ def finse_covariance(finse_camera):
     from glmono.frustum import camera_view_bounds
 
     names, sigma = covariance_from_camera(finse_camera)
-    dem = load_dem(FINSE / "time_lapse_finse_DSM_midfilled.tif", dem_crs="EPSG:32632")
+    dem = load_dem(FINSE_DSM, dem_crs=FINSE_CRS)
     assert dem.crs == UTM32
     terrain = dem.window(camera_view_bounds(finse_camera, dem.bounds))
     return finse_camera, names, sigma, terrain

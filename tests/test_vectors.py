@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 import shapely
-from scenes import FINSE, X0, grid
+from conftest import FINSE_CRS, FINSE_DSM
+from scenes import X0, grid
 from vector_scenes import CAM_Y, flat_camera, flat_plane, pixel_ground_area, ridge, ridge_camera
 
 from glmono.lookup import compute_lut
@@ -194,10 +195,9 @@ def test_finse_polygon_and_line_to_geopackage(tmp_path, finse_camera):
     assert cam.is_one_to_one()
     import rasterio
 
-    path = FINSE / "time_lapse_finse_DSM_midfilled.tif"
-    with rasterio.open(path) as src:
+    with rasterio.open(FINSE_DSM) as src:
         b = tuple(src.bounds)
-    terrain = load_dem(path, dem_crs="EPSG:32632", bounds=camera_view_bounds(cam, b))
+    terrain = load_dem(FINSE_DSM, dem_crs=FINSE_CRS, bounds=camera_view_bounds(cam, b))
     lut = compute_lut(cam, terrain)
     poly = shapely.Polygon([(700, 700), (1100, 690), (1150, 850), (650, 870)])
     line = shapely.LineString([(300, 800), (900, 760), (1500, 780)])

@@ -101,9 +101,11 @@ def test_imports_name_the_module_that_defines_the_name():
     """Every ``from glmono.X import name`` in the package, the tests, the benchmarks and the
     examples names the module that defines ``name`` (or a submodule), never one that
     merely imports it from elsewhere; only the package itself (``from glmono import …``,
-    the public path) re-exports."""
+    the public path) re-exports. The tests' helper modules (``from scenes import …``,
+    ``from conftest import …``) are held to the same rule."""
     root = PACKAGE.parent
     modules = {_module_name(p): p for p in PACKAGE.rglob("*.py")}
+    modules.update({p.stem: p for p in (root / "tests").glob("*.py")})
     defined = {m: _top_level_names(ast.parse(p.read_text())) for m, p in modules.items()}
     files = [p for d in ("glmono", "tests", "benchmarks", "examples")
              for p in (root / d).rglob("*.py")]
