@@ -25,7 +25,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from register_scenes import make_register_scene, terrain_point_errors  # noqa: E402
+from register_scenes import (  # noqa: E402
+    make_register_scene,
+    random_scene_parameters,
+    terrain_point_errors,
+)
 
 from glmono.errors import RegistrationError  # noqa: E402
 from glmono.gl.context import renderer_name  # noqa: E402
@@ -47,9 +51,7 @@ def main(argv=None) -> None:
           f"position offset {args.offset} m (sigma 10 m); bound {bound:.2f} px")
     ok = 0
     for k in range(args.scenes):
-        p = dict(pan=float(rng.uniform(0, 360)), tilt=float(rng.uniform(-8, 4)),
-                 roll=float(rng.uniform(-3, 3)), hfov=float(rng.uniform(35, 75)),
-                 k1=float(rng.uniform(-0.08, -0.02)), seed=int(rng.integers(1, 1000)))
+        p = random_scene_parameters(rng)
         with tempfile.TemporaryDirectory() as tmp:
             sc = make_register_scene(Path(tmp), image_size=(W, H), **p)
             a = rng.uniform(0, 2 * np.pi)

@@ -95,6 +95,9 @@ SKYLINE_SIGMA_PX = 1.5
 #: chi-square (3 degrees of freedom, 1 %) that a free position must beat
 POSITION_TEST_CHI2 = 11.34
 GCP_EFFECTIVE_COUNT = 10
+#: the reported covariance counts the automatic GCPs as at most this many independent
+#: ones: chosen by the Monte Carlo of benchmarks/bench_register_sigma.py (README)
+SIGMA_EFFECTIVE_COUNT = 20
 
 
 @dataclass(frozen=True)
@@ -598,11 +601,54 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
         "timings_s": timings,
     })
     final = result.camera.replace(calibration=record)
-    result = _with_camera(result, final)
+    result = count_matches_as_effective(_with_camera(result, final),
+                                        0 if gcps is None else len(gcps))
     return Registration(result=result, skyline=sky, dem_skyline_uv=dem_uv,
                         heading_pan=pans, heading_score=curve, ambiguity=ambiguity,
                         runner_up_pan=runner_pan, skyline_rmse_px=sky_rmse,
                         skyline_match=sky_match, auto_gcps=table, timings=timings)
+
+
+def count_matches_as_effective(result: CalibrationResult, n_given: int = 0,
+                               effective: int = SIGMA_EFFECTIVE_COUNT) -> CalibrationResult:
+    """The registration's covariance with its automatic GCPs counted as at most
+    ``effective`` independent ones (hand-picked GCPs, the first ``n_given`` rows of the
+    table, count in full).
+
+    The matches of one synthetic view share its errors (the DEM and the rendering against
+    the photo, the lens terms held by the selection): the calibration's covariance, which
+    takes each of them as an independent measurement, is too small (on synthetic scenes
+    the truth lay 1.84 σ away, RMS, and within 1.96 σ for 78 % of the parameters; counted
+    as 20: 0.96 σ and 92 %; benchmarks/bench_register_sigma.py, README). The
+    covariance is multiplied by (used GCPs) / (used hand-picked + min(used automatic,
+    ``effective``)), σ by its square root, in the result and in the camera's record
+    (``calibration.sigma_inflation`` holds that factor on σ); unchanged without a
+    covariance (a camera from the skyline alone)."""
+    import dataclasses
+
+    cov = np.asarray(result.covariance, dtype=float)
+    if not len(result.gcps) or not np.isfinite(cov).all() or not cov.size:
+        return result
+    used = np.asarray(result.gcps.use, bool) & ~np.asarray(result.outlier, bool)
+    n_user, n_auto = int(used[:n_given].sum()), int(used[n_given:].sum())
+    if n_user + n_auto == 0:
+        return result
+    scale = (n_user + n_auto) / (n_user + min(n_auto, effective))
+    factor = math.sqrt(scale)
+    sigma = {k: v * factor for k, v in result.sigma.items()}
+    record = dict(result.camera.calibration or {})
+    if record.get("covariance") is not None:
+        record["covariance"] = (np.asarray(record["covariance"], dtype=float)
+                                * scale).tolist()
+    if isinstance(record.get("sigma"), dict):
+        record["sigma"] = {k: None if v is None else v * factor
+                           for k, v in record["sigma"].items()}
+    record["sigma_inflation"] = factor
+    record["sigma_note"] = (f"sigma and covariance count the {n_auto} automatic GCPs as at "
+                            f"most {effective} independent ones (x{factor:.2f} on sigma); "
+                            "they are conditional on the parameters held fixed")
+    return dataclasses.replace(result, covariance=cov * scale, sigma=sigma,
+                               camera=result.camera.replace(calibration=record))
 
 
 def _with_camera(result: CalibrationResult, camera: Camera) -> CalibrationResult:
@@ -638,7 +684,13 @@ def _calibrate_position_if_supported(gcps, start: Camera, C, sigma_m, terrain, c
     the free one only when it lowers the weighted sum of squares by more than
     POSITION_TEST_CHI2 (3 degrees of freedom at 1 %) times its sigma0², i.e. when the
     GCPs really say where the camera is."""
-    common = dict(initial=start.replace(position=tuple(C)), robust=True, terrain=terrain,
+    # the lens terms the selection may leave held start where a held term belongs (the
+    # principal point at the frame's centre; k2, k3, p1, p2 zero), not at a previous
+    # round's estimate: held there, they moved tilt and pan by many of their reported σ
+    # (benchmarks/bench_register_sigma.py); k1 keeps the skyline fit's or the last round's
+    start = start.replace(position=tuple(C), cx=None, cy=None, k2=0.0, k3=0.0, p1=0.0,
+                          p2=0.0, fy=None)
+    common = dict(initial=start, robust=True, terrain=terrain,
                   curvature=curvature, refraction=refraction, crs=crs, loo=False)
     held = calibrate(gcps, start.image_size, fixed=("x", "y", "z"), **common)
     try:

@@ -94,6 +94,16 @@ def make_register_scene(folder: Path, seed: int = 1, image_size=(1600, 1200), pa
     return RegisterScene(folder, dem, texture, photo, truth, terrain)
 
 
+def random_scene_parameters(rng, tilt=(-8.0, 4.0), roll=(-3.0, 3.0), hfov=(35.0, 75.0),
+                            k1=(-0.08, -0.02)) -> dict:
+    """Keyword arguments of :func:`make_register_scene` drawn by ``rng`` (a numpy
+    Generator): a uniform heading, tilt, roll, horizontal field of view (deg) and k1 in
+    the given ranges, and a terrain seed."""
+    return dict(pan=float(rng.uniform(0, 360)), tilt=float(rng.uniform(*tilt)),
+                roll=float(rng.uniform(*roll)), hfov=float(rng.uniform(*hfov)),
+                k1=float(rng.uniform(*k1)), seed=int(rng.integers(1, 1000)))
+
+
 def terrain_point_errors(found: Camera, truth: Camera, terrain: Terrain,
                          step: int = 20, min_distance: float = 0.0) -> np.ndarray:
     """Pixel distances (n,) between where ``found`` and ``truth`` put the terrain points

@@ -95,6 +95,24 @@ def test_find_camera_registers_and_fills_the_gcp_table(scene, tmp_path):
         dev = np.linalg.norm(truth.project(a) - table.uv[1:][table.use[1:]], axis=1)
         assert np.median(dev) < 1.0, np.median(dev)
         assert out["calibration"]["gcps"][0]["id"] == "h1"
+        # σ counts the automatic GCPs as at most SIGMA_EFFECTIVE_COUNT independent ones
+        # (the hand-picked one in full): the factor from the table, and the truth within
+        # 3 σ of each free parameter (benchmarks/bench_register_sigma.py is the Monte
+        # Carlo check of σ over many scenes)
+        from glmono.register import SIGMA_EFFECTIVE_COUNT
+
+        used = [g["use"] for g in gcps]
+        n_auto = sum(used[1:])
+        factor = np.sqrt((used[0] + n_auto) / (used[0] + min(n_auto, SIGMA_EFFECTIVE_COUNT)))
+        assert cam.calibration["sigma_inflation"] == pytest.approx(factor, rel=1e-12)
+        from glmono.camera import PARAMETER_NAMES
+
+        sigma = out["calibration"]["sigma"]
+        assert sigma == pytest.approx(cam.calibration["sigma"], rel=1e-12)
+        found, true = cam.to_vector(), truth.to_vector()
+        for name in cam.calibration["covariance_params"]:
+            i = PARAMETER_NAMES.index(name)
+            assert abs(found[i] - true[i]) < 3 * sigma[name], (name, found[i], true[i])
         # the user edits them and calibrates again from the table (as glmono calibrate
         # would: the position is free then, and the automatic GCPs, all on distant
         # terrain, let it drift by about a metre: compare the terrain beyond 300 m)

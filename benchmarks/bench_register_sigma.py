@@ -1,0 +1,139 @@
+"""Monte Carlo check of the σ that glmono register reports for its free parameters.
+
+Each draw is a synthetic scene (tests/register_scenes.py) with its own terrain (seed),
+heading, tilt, roll, field of view and barrel distortion, registered with the true
+position (σ 10 m) and the land cover as ``--ortho``; with ``--noise DN`` every photo also
+gets Gaussian pixel noise of that standard deviation (a different realisation per draw),
+and ``--repeat K`` registers K noise realisations of each scene (the spread of one scene's
+cameras: precision only, no scene-to-scene bias).
+
+For every free parameter of every registered draw: z = (found − true) / reported σ (the
+σ as written, the automatic GCPs counted as at most SIGMA_EFFECTIVE_COUNT = 20
+independent ones: glmono.register.count_matches_as_effective), and z_raw with the
+calibration's own σ (each match taken as independent).
+Were the σ right, z would be standard normal: RMS(z) ≈ 1 and 95 % of |z| < 1.96. Prints
+per draw the z of each parameter and, at the end, per parameter and pooled: RMS(z), the
+share with |z| < 1.96 and the factor the σ would need (RMS(z)); refusals and cameras off
+by more than 10 × the issue's bound are counted apart (they are not a σ question).
+
+    python benchmarks/bench_register_sigma.py --draws 6 --size 400 300 --seed 301
+
+Measured (2-core dev box under load from other jobs, ~30 s a draw): seeds 300 and 301,
+6 draws each: 8 registered, 4 refused ("two headings"); 40 parameter values: RMS(z)
+0.96, |z| < 1.96 for 92 %; with each match independent RMS(z_raw) 1.84, 78 %.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from register_scenes import (  # noqa: E402
+    make_register_scene,
+    random_scene_parameters,
+    terrain_point_errors,
+)
+
+from glmono.camera import PARAMETER_NAMES  # noqa: E402
+from glmono.errors import RegistrationError  # noqa: E402
+from glmono.gl.context import renderer_name  # noqa: E402
+from glmono.register import register_photo  # noqa: E402
+
+
+def z_scores(found, truth, sigma: dict) -> dict:
+    """(found − true) / σ per parameter named in ``sigma`` (pan wrapped to ±180°)."""
+    a, b = found.to_vector(), truth.to_vector()
+    out = {}
+    for name, s in sigma.items():
+        if name not in PARAMETER_NAMES or not (s and s > 0):
+            continue
+        i = PARAMETER_NAMES.index(name)
+        d = a[i] - b[i]
+        if name == "pan":
+            d = (d + 180.0) % 360.0 - 180.0
+        out[name] = float(d / s)
+    return out
+
+
+def summary(zs: list[dict]) -> dict:
+    """{name: (count, RMS(z), share |z| < 1.96)} per parameter and 'all' pooled."""
+    names = sorted({n for z in zs for n in z})
+    out = {}
+    for n in names + ["all"]:
+        v = np.array([x for z in zs for k, x in z.items() if n in ("all", k)])
+        if len(v):
+            out[n] = (len(v), float(np.sqrt(np.mean(v * v))),
+                      float(np.mean(np.abs(v) < 1.96)))
+    return out
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--draws", type=int, default=12, help="scenes")
+    ap.add_argument("--repeat", type=int, default=1, help="noise realisations per scene")
+    ap.add_argument("--size", type=int, nargs=2, default=(400, 300))
+    ap.add_argument("--noise", type=float, default=0.0, help="pixel noise σ (DN)")
+    ap.add_argument("--seed", type=int, default=300)
+    args = ap.parse_args(argv)
+    from PIL import Image
+
+    rng = np.random.default_rng(args.seed)
+    W, H = args.size
+    bound = 1.5 * W / 1600
+    print(f"{platform.node()} {platform.machine()}, {renderer_name()}; photos {W}x{H}; "
+          f"noise {args.noise} DN; {args.draws} scenes x {args.repeat}")
+    zs, raws, refused, off = [], [], 0, 0
+    t_all = time.perf_counter()
+    for k in range(args.draws):
+        p = random_scene_parameters(rng, tilt=(-5, 2), roll=(-2, 2), hfov=(45, 70))
+        with tempfile.TemporaryDirectory() as tmp:
+            sc = make_register_scene(Path(tmp), image_size=(W, H), **p)
+            clean = np.asarray(Image.open(sc.photo).convert("RGB"), dtype=float)
+            for _ in range(args.repeat):
+                rgb = clean + rng.normal(0.0, args.noise, clean.shape) if args.noise \
+                    else clean
+                rgb = np.clip(np.round(rgb), 0, 255).astype(np.uint8)
+                t0 = time.perf_counter()
+                try:
+                    reg = register_photo(rgb, sc.terrain, sc.truth.position,
+                                         position_sigma=10.0, fov=(30, 90),
+                                         drape_path=sc.texture, crs=sc.truth.crs)
+                except RegistrationError as exc:
+                    refused += 1
+                    print(f"scene {k}: refused ({exc})")
+                    continue
+                dt = time.perf_counter() - t0
+                cam = reg.result.camera
+                med = float(np.median(terrain_point_errors(cam, sc.truth, sc.terrain,
+                                                           step=20)))
+                if med > 10 * bound:
+                    off += 1
+                    print(f"scene {k}: off by {med:.1f} px median (not counted)")
+                    continue
+                z = z_scores(cam, sc.truth, reg.result.sigma)
+                factor = float((cam.calibration or {}).get("sigma_inflation") or 1.0)
+                zs.append(z)
+                raws.append({n: v * factor for n, v in z.items()})
+                print(f"scene {k} (pan {p['pan']:.0f}, hfov {p['hfov']:.0f}): {med:.2f} px, "
+                      f"{len(reg.result.gcps)} GCPs (σ x{factor:.2f}), free "
+                      f"{','.join(reg.result.free)}, "
+                      f"{dt:.1f} s; z " + " ".join(f"{n} {v:+.2f}" for n, v in z.items()))
+    print(f"{len(zs)} registered, {refused} refused, {off} off; "
+          f"{time.perf_counter() - t_all:.0f} s in all")
+    raw = summary(raws)
+    for n, (count, rms, share) in summary(zs).items():
+        print(f"  {n:>5}: {count:3d} values, RMS(z) {rms:.2f}, |z| < 1.96 in "
+              f"{100 * share:.0f} %; each match independent: RMS(z_raw) {raw[n][1]:.2f}, "
+              f"{100 * raw[n][2]:.0f} %")
+
+
+if __name__ == "__main__":
+    main()
