@@ -841,8 +841,12 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo,
     redundancy = J.shape[0] - len(free)
     ssr = float(rows @ rows)
     sigma0 = math.sqrt(ssr / redundancy) if redundancy > 0 else math.nan
-    names, cov = _covariance(fitter, cam, use, J, sigma0)
-    if not np.all(np.isfinite(cov)):
+    try:
+        own = np.linalg.inv(J.T @ J) * sigma0 ** 2  # the free set's own covariance
+        names, cov = _covariance(fitter, cam, use, own, sigma0)
+    except np.linalg.LinAlgError:
+        own = cov = np.full((len(free), len(free)), np.nan)
+        names = free
         warnings.append("the normal matrix is singular: some free parameters are not "
                         "determined by these GCPs (fix them)")
     if redundancy <= 0:
@@ -851,10 +855,10 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo,
     elif redundancy < 6:
         warnings.append(f"few GCPs: redundancy {redundancy}; residuals and sigmas are "
                         "weak guides to the true accuracy")
-    sig = np.sqrt(np.abs(np.diag(cov)))
-    sigma = {n: float(s) for n, s in zip(names, sig, strict=True)}
+    sigma = {n: float(s) for n, s in zip(names, np.sqrt(np.abs(np.diag(cov))), strict=True)}
+    sig = np.sqrt(np.abs(np.diag(own)))
     with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.outer(sig, sig)
+        corr = own / np.outer(sig, sig)  # what the GCPs separate: the free set's own
     for i in range(len(free)):
         for j in range(i + 1, len(free)):
             if abs(corr[i, j]) > CORRELATION_WARNING:
@@ -911,17 +915,18 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo,
                              loo_residuals_px=loo_res, held=names[len(free):])
 
 
-def _covariance(fitter: _Fitter, cam: Camera, use, J, sigma0) -> tuple[tuple, np.ndarray]:
+def _covariance(fitter: _Fitter, cam: Camera, use, cov0, sigma0) -> tuple[tuple, np.ndarray]:
     """(names, covariance) over the free parameters and then the lens terms the free-set
     selection kept fixed (``fitter.held``), in PARAMETER_NAMES units.
 
-    With nothing held: sigma0² (JᵀJ)⁻¹. A held group sits at its default because
-    freeing it did not predict held-out GCPs better, not because it is known, and what
-    it truly is moves the free parameters (a k2 held at 0 moves k1; held tangential
-    terms move the principal point and the angles). So the covariance is the
-    model-averaged mean squared error about the fitted camera (Buckland, Burnham &
-    Augustin 1997; Burnham & Anderson 2002, section 4.3) over the fitted model m0 and,
-    for each held group g, the model m_g with g free too: linearised at the fitted
+    With nothing held: ``cov0``, the free set's own sigma0² (JᵀJ)⁻¹. A held group sits
+    at its default because freeing it did not predict held-out GCPs better, not because
+    it is known, and what it truly is moves the free parameters (a k2 held at 0 moves
+    k1; held tangential terms move the principal point and the angles). So the
+    covariance is a model-averaged mean squared error (the unconditional variance of
+    Buckland, Burnham & Augustin 1997, Biometrics 53, taken about the fitted camera
+    rather than the average) over the fitted model m0 and, for each held group g, the
+    model m_g with g free too: linearised at the fitted
     camera, m_g's Gauss-Newton step delta_g (its lens terms' estimate and the free
     parameters' shift) and covariance C_g; its Wald chi² lambda_g = ĉ_gᵀ C_g,cc⁻¹ ĉ_g
     (k_g terms); Akaike weights w_g ∝ exp((lambda_g - 2 k_g) / 2), w_0 ∝ 1; and
@@ -932,15 +937,11 @@ def _covariance(fitter: _Fitter, cam: Camera, use, J, sigma0) -> tuple[tuple, np
     say how far from their defaults they may be, and their correlations carry that
     into any prediction made with the covariance (glmono.uncertainty). A Monte Carlo
     with the selection in the loop (README, "Calibration"; tests/test_calibrate.py)
-    found the sigmas of sigma0² (JᵀJ)⁻¹ alone 1.1-4 times too small.
-    NaN where the normal matrix is singular.
+    found the sigmas of sigma0² (JᵀJ)⁻¹ alone 1.1-4 times too small. A group whose
+    model is singular is left out of the average.
     """
     free = fitter.free
     k = len(free)
-    try:
-        cov0 = np.linalg.inv(J.T @ J) * sigma0 ** 2
-    except np.linalg.LinAlgError:
-        return free, np.full((k, k), np.nan)
     held = [g for g in fitter.held if g]
     names = free + tuple(n for n in PARAMETER_NAMES if any(n in g for g in held))
     models = [(1.0, np.zeros(len(names)), _embed(cov0, range(k), len(names)))]
@@ -948,12 +949,13 @@ def _covariance(fitter: _Fitter, cam: Camera, use, J, sigma0) -> tuple[tuple, np
         try:
             Jg, rg = fitter.problem(cam, use, free + g, only_free=False).linearised(cam)
             Ng_inv = np.linalg.inv(Jg.T @ Jg)
+            step = -Ng_inv @ (Jg.T @ rg)
+            cov_g = Ng_inv * sigma0 ** 2
+            lam = float(step[k:] @ np.linalg.solve(cov_g[k:, k:], step[k:]))
         except np.linalg.LinAlgError:
             continue
-        step = -Ng_inv @ (Jg.T @ rg)
-        cov_g = Ng_inv * sigma0 ** 2
-        c = step[k:]
-        lam = float(c @ np.linalg.solve(cov_g[k:, k:], c))
+        if not math.isfinite(lam):
+            continue
         where = list(range(k)) + [names.index(n) for n in g]
         delta = np.zeros(len(names))
         delta[where] = step

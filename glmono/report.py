@@ -70,7 +70,7 @@ def residual_table(result: CalibrationResult, on_dem=None) -> str:
         sig = result.sigma.get(name)
         tail = f" +- {sig:.4g}" if sig is not None else " (fixed)"
         if name in result.held:
-            tail += " (held at its default: freeing it did not predict better)"
+            tail += " (held at its default)"
         if name == "fy" and sig is None and cam.fy is None:
             tail = " (= f: square pixels)"
         lines.append(f"  {name:<4} {value:16.6f}{tail} {UNITS[name]}")
