@@ -233,6 +233,15 @@ def test_the_default_free_set_follows_leave_one_out():
     sel = res.camera.calibration["selection"]
     assert sel[0]["group"] == "k1" and sel[0]["freed"] and not sel[-1]["freed"]
     assert all(s["reason"] for s in sel)
+    # the groups the last step kept fixed stay in the covariance, marked in the table
+    from glmono.report import residual_table
+
+    assert "k2" in res.held and res.camera.calibration["held"] == list(res.held)
+    assert res.sigma["k2"] > 0 and len(res.covariance) == len(res.free + res.held)
+    table = residual_table(res).splitlines()
+    k2 = [line for line in table if line.startswith("  k2 ")]
+    assert len(k2) == 1 and " +- " in k2[0] and "(held at its default)" in k2[0]
+    assert sum("(held at its default)" in line for line in table) == len(res.held)
     strong = true_camera(k3=0.0, p1=0.0, p2=0.0, cx=1000.0, cy=500.0)
     gcps = scene(strong, 40, np.random.default_rng(5), noise_px=0.5)
     res = calibrate(gcps, strong.image_size)
