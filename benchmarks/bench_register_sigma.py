@@ -8,7 +8,7 @@ and ``--repeat K`` registers K noise realisations of each scene (the spread of o
 cameras: precision only, no scene-to-scene bias).
 
 For every free parameter of every registered draw: z = (found − true) / reported σ (the
-σ as written, the automatic GCPs counted as at most SIGMA_EFFECTIVE_COUNT = 20
+σ as written, the automatic GCPs counted as at most SIGMA_EFFECTIVE_COUNT = 50
 independent ones: glmono.register.count_matches_as_effective), and z_raw with the
 calibration's own σ (each match taken as independent).
 Were the σ right, z would be standard normal: RMS(z) ≈ 1 and 95 % of |z| < 1.96. Prints
@@ -18,9 +18,11 @@ by more than 10 × the issue's bound are counted apart (they are not a σ questi
 
     python benchmarks/bench_register_sigma.py --draws 6 --size 400 300 --seed 301
 
-Measured (2-core dev box under load from other jobs, ~30 s a draw): seeds 300 and 301,
-6 draws each: 8 registered, 4 refused ("two headings"); 40 parameter values: RMS(z)
-0.96, |z| < 1.96 for 92 %; with each match independent RMS(z_raw) 1.84, 78 %.
+Measured (2-core dev box under load from other jobs, ~30 s a draw; the calibration's
+covariance with its held lens groups model-averaged): seeds 300 and 301, 6 draws each:
+8 registered, 4 refused ("two headings"); 40 free-parameter values: RMS(z) 0.92, |z| <
+1.96 for 98 % (counted as 50); each match independent RMS(z_raw) 1.16, 88 %; counted as
+20: 0.59, 100 %; as 10: 0.42, 100 %.
 """
 
 from __future__ import annotations
@@ -48,11 +50,14 @@ from glmono.gl.context import renderer_name  # noqa: E402
 from glmono.register import register_photo  # noqa: E402
 
 
-def z_scores(found, truth, sigma: dict) -> dict:
-    """(found − true) / σ per parameter named in ``sigma`` (pan wrapped to ±180°)."""
+def z_scores(found, truth, sigma: dict, names) -> dict:
+    """(found − true) / σ per free parameter in ``names`` (pan wrapped to ±180°); the
+    held ones are left out (their σ, from the calibration's model average, is not the
+    question, and they sit at the synthetic truth)."""
     a, b = found.to_vector(), truth.to_vector()
     out = {}
-    for name, s in sigma.items():
+    for name in names:
+        s = sigma.get(name)
         if name not in PARAMETER_NAMES or not (s and s > 0):
             continue
         i = PARAMETER_NAMES.index(name)
@@ -118,7 +123,7 @@ def main(argv=None) -> None:
                     off += 1
                     print(f"scene {k}: off by {med:.1f} px median (not counted)")
                     continue
-                z = z_scores(cam, sc.truth, reg.result.sigma)
+                z = z_scores(cam, sc.truth, reg.result.sigma, reg.result.free)
                 factor = float((cam.calibration or {}).get("sigma_inflation") or 1.0)
                 zs.append(z)
                 raws.append({n: v * factor for n, v in z.items()})

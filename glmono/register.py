@@ -97,7 +97,7 @@ POSITION_TEST_CHI2 = 11.34
 GCP_EFFECTIVE_COUNT = 10
 #: the reported covariance counts the automatic GCPs as at most this many independent
 #: ones: chosen by the Monte Carlo of benchmarks/bench_register_sigma.py (README)
-SIGMA_EFFECTIVE_COUNT = 20
+SIGMA_EFFECTIVE_COUNT = 50
 
 
 @dataclass(frozen=True)
@@ -618,8 +618,8 @@ def count_matches_as_effective(result: CalibrationResult, n_given: int = 0,
     The matches of one synthetic view share its errors (the DEM and the rendering against
     the photo, the lens terms held by the selection): the calibration's covariance, which
     takes each of them as an independent measurement, is too small (on synthetic scenes
-    the truth lay 1.84 σ away, RMS, and within 1.96 σ for 78 % of the parameters; counted
-    as 20: 0.96 σ and 92 %; benchmarks/bench_register_sigma.py, README). The
+    the truth lay 1.16 σ away, RMS, and within 1.96 σ for 88 % of the free parameters;
+    counted as 50: 0.92 σ and 98 %; benchmarks/bench_register_sigma.py, README). The
     covariance is multiplied by (used GCPs) / (used hand-picked + min(used automatic,
     ``effective``)), σ by its square root, in the result and in the camera's record
     (``calibration.sigma_inflation`` holds that factor on σ); unchanged without a
