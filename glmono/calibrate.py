@@ -372,9 +372,10 @@ def select_free(fitter: _Fitter, cam: Camera, use, fixed=()) -> tuple[Camera, li
 
     From pose + f (those of them in the start's free set), groups of lens terms
     (:data:`SELECTABLE`) are offered one step at a time, with the groups they need when
-    those do not fit on their own (k1 + k2 come in together where k1 alone cannot fit
-    a strong lens without folding). Each trial is fitted from the last step's camera or
-    from ``cam`` (the start's fit), whichever fits the trial's GCPs better to begin with.
+    those bring no gain on their own (k1 + k2 come in together where k1 alone cannot fit
+    a strong lens without folding, or fits it so badly that its leave-one-out grows).
+    Each trial is fitted from the last step's camera or from ``cam`` (the start's fit),
+    whichever fits the trial's GCPs better to begin with.
 
     The criterion is each GCP's leave-one-out residual, e_i = (I - H_ii)⁻¹ r_i
     (H_ii the GCP's 2x2 block of the hat matrix J (JᵀJ)⁻¹ Jᵀ: the PRESS residual, the
@@ -426,12 +427,13 @@ def select_free(fitter: _Fitter, cam: Camera, use, fixed=()) -> tuple[Camera, li
                 continue
             if not (trial.is_one_to_one() and fitter.valid(trial, use)):
                 continue
-            failed.discard(group[0])
             tried.append(tuple(terms))
             e = _press(fitter, trial, use, trial_names)
             d = e - e_cur
             se = float(np.std(d, ddof=1) / math.sqrt(len(d))) if len(d) > 1 else math.inf
             score = float(np.mean(d)) + group[5] * se
+            if score < 0:  # a gain on its own: the groups needing it wait for it
+                failed.discard(group[0])
             if best is None or score < best[0]:
                 best = (score, label, terms, trial, trial_names, e, se, group[5])
         if best is None:
@@ -866,7 +868,11 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo,
                                 f"(rho = {corr[i, j]:+.3f}): the GCPs hardly separate them")
     hull = gcp_hull(g.uv[use])
     warnings += _spread_warnings(g.subset(use), cam, hull)
-    warnings += _coverage_warnings(hull, g.uv[~g.use], g.ids[~g.use], cam, free)
+    depth = float(np.median(np.linalg.norm(g.xyz[use] - cam.center, axis=1)))
+    corner_err = predicted_error_px(cam, free, cov, points_at(cam, frame_corners(cam), depth))
+    predicted = predicted_error_px(cam, free, cov, g.xyz)
+    warnings += _coverage_warnings(hull, g.uv[~g.use], g.ids[~g.use], cam, free,
+                                   predicted[~g.use], corner_err, predicted[use])
     if prob.constrain_fold and prob.fold_row(cam)[0] > 0:
         warnings.append("the distortion is held at the one-to-one limit of the frame")
     prior = fitter.ground.report(cam) if fitter.ground is not None else None
@@ -894,15 +900,16 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo,
         "n_used": int(np.count_nonzero(use)), "n_check": int(np.count_nonzero(check)),
         "gcps": [{"id": str(i), "residual_px": [float(a), float(b)],
                   "loo_residual_px": [float(x), float(y)] if np.isfinite(x) else None,
-                  "residual_m": float(m), "used": bool(u), "outlier": bool(o),
-                  "check": bool(c)}
-                 for i, (a, b), (x, y), m, u, o, c in zip(g.ids, res_px, loo_res, res_m, use,
-                                                          outlier, check, strict=True)],
+                  "predicted_px": _finite(e), "residual_m": float(m), "used": bool(u),
+                  "outlier": bool(o), "check": bool(c)}
+                 for i, (a, b), (x, y), e, m, u, o, c in zip(g.ids, res_px, loo_res,
+                                                             predicted, res_m, use, outlier,
+                                                             check, strict=True)],
         "free": _group_label(free), "sigma": sigma, "covariance": cov.tolist(),
         "covariance_params": list(names), "held": list(names[len(free):]),
         "warnings": warnings,
         "selection": list(selection), "terrain_prior": prior,
-        "gcp_hull_px": hull.tolist(),
+        "gcp_hull_px": hull.tolist(), "corner_error_px": [_finite(e) for e in corner_err],
     }
     if ground is not None:
         record["ground"] = ground.to_dict()
@@ -1022,24 +1029,82 @@ def inside_hull(hull, uv) -> np.ndarray:
     return np.all(cross >= -tol, axis=1) | np.all(cross <= tol, axis=1)
 
 
-def _coverage_warnings(hull, check_uv, check_ids, cam: Camera, free) -> list[str]:
-    """Check points, and (with lens terms free) frame corners, outside the GCPs' hull."""
+def frame_corners(cam: Camera) -> np.ndarray:
+    """(4, 2) the frame's outer corners in pixels: top-left, top-right, bottom-right,
+    bottom-left (pixel centres are integers, so the frame runs from -0.5 to W - 0.5)."""
+    W, H = cam.image_size
+    return np.array([[-0.5, -0.5], [W - 0.5, -0.5], [W - 0.5, H - 0.5], [-0.5, H - 0.5]])
+
+
+def points_at(cam: Camera, uv, distance: float) -> np.ndarray:
+    """(n, 3) world points (true heights) ``distance`` metres along the rays of pixels
+    ``uv`` (n, 2); NaN where a pixel has no ray (past the fold of the lens)."""
+    app = cam.center + distance * cam.rays(np.asarray(uv, float).reshape(-1, 2))
+    xyz = app.copy()
+    xyz[:, 2] += cam.curvature_coefficient * np.sum((app[:, :2] - cam.center[:2]) ** 2, 1)
+    return xyz
+
+
+def predicted_error_px(cam: Camera, free, cov, xyz) -> np.ndarray:
+    """(n,) the fitted camera's predicted error (px) at world points ``xyz`` (n, 3, true
+    heights): sqrt(trace(J cov Jᵀ)), J = ∂(u, v)/∂θ (2, k) over the free parameters
+    (:func:`glmono.uncertainty.projection_jacobians`), cov their (k, k) covariance.
+
+    It is the 1-sigma length of the 2-D error of where the camera puts the point: the
+    camera model's own error, which grows where the lens terms are extrapolated (outside
+    the GCPs' hull). A measured point (a check point) adds its own sigma_px on each axis.
+    NaN where the point is not in front of the camera or the covariance is unknown.
+    """
+    from .uncertainty import projection_jacobians
+
+    xyz = np.asarray(xyz, float).reshape(-1, 3)
+    out = np.full(len(xyz), np.nan)
+    ok = np.all(np.isfinite(xyz), axis=1)
+    if not free or not ok.any() or not np.all(np.isfinite(cov)):
+        return out
+    with np.errstate(invalid="ignore"):
+        _, J = projection_jacobians(cam, xyz[ok], tuple(free))  # (m, 2, k)
+        var = np.einsum("nak,kl,nal->n", J, cov, J)
+    out[ok] = np.sqrt(np.where(var >= 0, var, np.nan))
+    return out
+
+
+def _finite(x) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+def _coverage_warnings(hull, check_uv, check_ids, cam: Camera, free, check_err,
+                       corner_err, gcp_err) -> list[str]:
+    """Check points, and (with lens terms free) frame corners, outside the GCPs' hull,
+    with the camera's predicted error there (px, :func:`predicted_error_px`: check_err
+    (n_check,), corner_err (4,) at :func:`frame_corners`, gcp_err at the used GCPs)."""
     out = []
+    at_gcps = float(np.nanmedian(gcp_err)) if np.isfinite(gcp_err).any() else math.nan
+    versus = (f", against a median {at_gcps:.2f} px at the GCPs" if math.isfinite(at_gcps)
+              else "")
     outside = ~inside_hull(hull, check_uv)
     if outside.any():
+        errs = check_err[outside]
+        pred = (f" (the camera's predicted error there: {', '.join(f'{e:.1f}' for e in errs)}"
+                f" px, 1 sigma from the covariance{versus})" if np.isfinite(errs).all()
+                else "")
         out.append(f"check point(s) {', '.join(map(str, check_ids[outside]))} lie outside "
                    "the region the GCPs cover (their convex hull): there the camera model "
-                   "is extrapolated, so their residuals test the extrapolation")
+                   f"is extrapolated{pred}, so their residuals test the extrapolation")
     lens = {"k1", "k2", "k3", "p1", "p2", "cx", "cy", "fy"} & set(free)
     W, H = cam.image_size
-    corners = np.array([[-0.5, -0.5], [W - 0.5, -0.5], [W - 0.5, H - 0.5], [-0.5, H - 0.5]])
-    n_out = int(np.count_nonzero(~inside_hull(hull, corners)))
+    corners = ~inside_hull(hull, frame_corners(cam))
+    n_out = int(np.count_nonzero(corners))
     if lens and n_out:
         area = _polygon_area(hull) / (W * H)
+        worst = np.max(corner_err[corners]) if np.isfinite(corner_err[corners]).all() \
+            else math.nan
+        pred = (f": the camera's predicted error reaches {worst:.1f} px at a corner (1 "
+                f"sigma from the covariance{versus})" if math.isfinite(worst) else "")
         out.append(f"{n_out} of the frame's 4 corners lie outside the GCPs' hull (it covers "
                    f"{100 * area:.0f} % of the frame): the lens terms "
-                   f"({', '.join(sorted(lens, key=INDEX.get))}) are extrapolated there; add "
-                   "GCPs near the corners if they matter")
+                   f"({', '.join(sorted(lens, key=INDEX.get))}) are extrapolated there"
+                   f"{pred}; add GCPs near the corners if they matter")
     return out
 
 

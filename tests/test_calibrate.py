@@ -252,6 +252,33 @@ def test_the_default_free_set_follows_leave_one_out():
     assert press == pytest.approx(res.loo_rmse_px, rel=0.05)
 
 
+def test_k1_and_k2_come_in_together_where_k1_alone_predicts_worse():
+    """A wide-angle frame (6000x4000 px, f 2386 px, k1 -0.128, k2 0.0098; 39 GCPs, 0.5 px
+    noise) where the best k1-only fit predicts held-out GCPs worse than pose + f (its
+    leave-one-out grows from 267 to 272 sigma units): k1 + k2 are offered as one step and
+    freed (before: the selection stopped at k1 and left a 195 px fit, 1265 px at the
+    check points); the fit reaches the noise (RMSE 0.5 sqrt(2) ~ 0.7 px less the free
+    parameters' share) and the true error at the check points stays within 2.5x their
+    predicted error."""
+    from synthetic import wide_angle_scene
+
+    rng = np.random.default_rng(11)
+    for _ in range(42):  # the 42nd frame of this seed is the case
+        truth, gcps = wide_angle_scene(rng)
+    start = {"position": truth.position, "pan": truth.pan, "tilt": truth.tilt,
+             "roll": truth.roll, "f": truth.f}
+    res = calibrate(gcps, truth.image_size, initial=start, loo=False)
+    sel = res.camera.calibration["selection"]
+    assert sel[0]["group"] == "k1+k2" and sel[0]["freed"], sel[0]
+    assert {"k1", "k2"} <= set(res.free)
+    assert res.rmse_px < 0.7
+    check = ~gcps.use
+    err = np.linalg.norm(res.camera.project(gcps.xyz[check]) - truth.project(gcps.xyz[check]),
+                         axis=1)
+    pred = np.array([g["predicted_px"] for g in res.camera.calibration["gcps"] if g["check"]])
+    assert np.all(err < 2.5 * pred), (err, pred)
+
+
 # ---------------------------------------------------------------------- the terrain prior
 def _summit_dem(cell=25.0, n=41, top=3000.0, slope=0.7):
     """A sharp cone on a coarse grid: top - slope * distance from the centre cell's centre."""
@@ -326,6 +353,69 @@ def test_check_points_and_corners_outside_the_gcps_hull_are_warned_about():
     np.testing.assert_allclose(np.sort(hull, axis=0), np.sort(uv[ref.vertices], axis=0))
     np.testing.assert_array_equal(inside_hull(gcp_hull(uv[:30]), uv[30:]),
                                   [False, False, True])
+    # the warnings carry the predicted error there (the record's figures)
+    rec = res.camera.calibration
+    pred = {g["id"]: g["predicted_px"] for g in rec["gcps"]}
+    assert f"predicted error there: {pred['c1']:.1f}, {pred['c2']:.1f} px" in text
+    assert f"reaches {max(rec['corner_error_px']):.1f} px at a corner" in text
+    median = np.median([g["predicted_px"] for g in rec["gcps"] if g["used"]])
+    assert f"against a median {median:.2f} px at the GCPs" in text
+    assert min(rec["corner_error_px"]) > 2 * median  # extrapolated: worse than inside
+
+
+def test_predicted_error_matches_cameras_drawn_from_the_covariance():
+    """predicted_error_px, sqrt(trace(J cov Jᵀ)) from the analytic Jacobian, against the
+    RMS displacement of a point's projection under 2000 cameras drawn from N(θ, cov)
+    (Camera.project only; sampling error ~2 %): within 6 % at the corners and the centre
+    of the frame and at a GCP, the GCPs in its middle half."""
+    from glmono.calibrate import frame_corners, points_at, predicted_error_px
+
+    truth = true_camera(k3=0.0, p1=0.0, p2=0.0, cx=None, cy=None)
+    rng = np.random.default_rng(5)
+    gcps = scene(truth, 40, rng, noise_px=0.5, margin=0.2)
+    res = calibrate(gcps, truth.image_size, free="pose,f,k1,k2", initial=truth, loo=False)
+    cam = res.camera
+    uv = np.vstack([frame_corners(cam), [[960.0, 540.0]]])
+    xyz = np.vstack([points_at(cam, uv, 800.0), gcps.xyz[:1]])
+    pred = predicted_error_px(cam, res.free, res.covariance, xyz)
+    idx = [PARAMETER_NAMES.index(n) for n in res.free]
+    draws = rng.multivariate_normal(np.zeros(len(idx)), res.covariance, 2000)
+    v0, p0 = cam.to_vector(), cam.project(xyz)
+    moved = []
+    for d in draws:
+        v = v0.copy()
+        v[idx] += d
+        moved.append(cam.with_vector(v).project(xyz) - p0)
+    mc = np.sqrt(np.mean(np.sum(np.square(moved), axis=2), axis=0))
+    np.testing.assert_allclose(pred, mc, rtol=0.06)
+    assert pred[:4].min() > 3 * pred[4]  # GCPs in the middle: the corners extrapolate
+
+
+@pytest.mark.slow
+def test_predicted_error_on_wide_angle_frames_is_honest():
+    """20 wide-angle frames (tests/synthetic.wide_angle_scene: 6000x4000 px, f ~2200 px,
+    k1 ~-0.14, 39 GCPs over the frame, 0.5 px noise, 5 check points near the corners;
+    pose and f given as a start, the lens terms chosen by the default selection): the
+    camera's true error at the check points (fitted minus true projection, no noise)
+    against calibration.gcps[].predicted_px: mean square ratio 0.6-1.5 (1 for an honest
+    covariance), and within twice the prediction in >= 85 % of the points (95-98 % for a
+    normal law; the selection in the loop makes it a little optimistic)."""
+    from synthetic import wide_angle_scene
+
+    rng = np.random.default_rng(3)
+    err, pred = [], []
+    for _ in range(20):
+        truth, gcps = wide_angle_scene(rng)
+        start = {"position": truth.position, "pan": truth.pan, "tilt": truth.tilt,
+                 "roll": truth.roll, "f": truth.f}
+        res = calibrate(gcps, truth.image_size, initial=start, loo=False)
+        check = ~gcps.use
+        err += list(np.linalg.norm(res.camera.project(gcps.xyz[check])
+                                   - truth.project(gcps.xyz[check]), axis=1))
+        pred += [g["predicted_px"] for g in res.camera.calibration["gcps"] if g["check"]]
+    err, pred = np.array(err), np.array(pred)
+    assert 0.6 < np.mean(err ** 2) / np.mean(pred ** 2) < 1.5
+    assert np.mean(err <= 2 * pred) >= 0.85
 
 
 @pytest.mark.finse
