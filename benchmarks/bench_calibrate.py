@@ -9,14 +9,16 @@ distortion, and points with the true apparent heights (OpenCV knows no Earth cur
 so it solves the easier problem.
 
 Prints: glmono's success rate (position error < 1 % of the mean camera-GCP distance and
-check-point RMSE < 2 px), the check-point RMSE of the wide-angle frames, the median
-position error ratio glmono / OpenCV (goal <= 3.5), the median ratio of glmono's position
-error to the Cramér-Rao bound of a fit that frees pose, f, k1 and k2 (sqrt of the trace of
-the position block of 0.5² (JᵀJ)⁻¹ at the truth, 0.5 px the noise), and the median time
-ratio. With ``--finse``: every leave-one-out fold of the Finse photo through the whole
-default pipeline with the DSM (each fold starts from nothing and selects its own lens
-terms) against a plain scipy pinhole + k1, k2 fit (tests/peer_calibration.py) on the
-same folds. Nothing is asserted.
+check-point RMSE < 2 px), the check-point RMSE of the wide-angle frames with glmono's own
+prediction of it, their statistical limit (the success rate an unbiased fit of the
+generator's own terms, the principal point known, can expect on these frames: see
+check_limit), the median position error ratio glmono / OpenCV (goal <= 3.5), the median
+ratio of glmono's position error to the Cramér-Rao bound of a fit that frees pose, f, k1
+and k2 (sqrt of the trace of the position block of 0.5² (JᵀJ)⁻¹ at the truth, 0.5 px the
+noise), and the median time ratio. With ``--finse``: every leave-one-out fold of the Finse
+photo through the whole default pipeline with the DSM (each fold starts from nothing and
+selects its own lens terms) against a plain scipy pinhole + k1, k2 fit
+(tests/peer_calibration.py) on the same folds. Nothing is asserted.
 
     .venv/bin/python benchmarks/bench_calibrate.py [--scenes 300] [--wide 50] [--seed 0]
         [--finse]
@@ -70,6 +72,28 @@ def position_bound(cam, gcps) -> float:
     J = Jt.reshape(-1, len(names))
     cov = NOISE_PX ** 2 * np.linalg.inv(J.T @ J)
     return float(np.sqrt(np.trace(cov[:3, :3])))
+
+
+def check_limit(cam, gcps, rng, draws=4000) -> float:
+    """The best chance any unbiased fit has of a check RMSE < 2 px on this scene.
+
+    The Cramér-Rao covariance of a fit freeing exactly the generator's own terms (pose,
+    f, k1, k2; the principal point and the rest held at their true values, which no
+    real fit knows), propagated to the check points (J_c cov J_cᵀ), plus the check
+    points' own 0.5 px noise; the share of ``draws`` normal draws of the check residuals
+    whose RMS is under 2 px."""
+    from glmono.uncertainty import projection_jacobians
+
+    names = ("x", "y", "z", "pan", "tilt", "roll", "f", "k1", "k2")
+    _, J = projection_jacobians(cam, gcps.xyz[gcps.use], names)
+    J = J.reshape(-1, len(names))
+    cov = NOISE_PX ** 2 * np.linalg.inv(J.T @ J)
+    _, Jc = projection_jacobians(cam, gcps.xyz[~gcps.use], names)
+    Jc = Jc.reshape(-1, len(names))
+    C = Jc @ cov @ Jc.T + NOISE_PX ** 2 * np.eye(len(Jc))
+    z = rng.standard_normal((draws, len(C))) @ np.linalg.cholesky(C).T
+    rms = np.sqrt(np.mean(np.sum(z.reshape(draws, -1, 2) ** 2, axis=2), axis=1))
+    return float(np.mean(rms < 2.0))
 
 
 def scenes(rng, n_random, n_wide):
@@ -137,6 +161,7 @@ def main(argv=None):
     import cv2
 
     rng = np.random.default_rng(args.seed)
+    mc = np.random.default_rng(args.seed + 1)  # the limit's draws (not the scenes')
     rows, kinds = [], []
     for kind, cam, gcps in scenes(rng, args.scenes, args.wide):
         kinds.append(kind)
@@ -146,15 +171,20 @@ def main(argv=None):
             res = calibrate(gcps, cam.image_size, loo=False)
             err_g = np.linalg.norm(res.camera.center - cam.center)
             check = res.check_rmse_px
+            pred = [g.get("predicted_px", np.nan) for g in res.camera.calibration["gcps"]
+                    if g["check"]]
+            # what the tool expects of the check RMSE: its own prediction + the noise
+            told = float(np.sqrt(np.mean(np.square(pred)) + 2 * NOISE_PX ** 2))
         except Exception as exc:  # a failure counts, with its reason
-            err_g, check = np.inf, np.inf
+            err_g, check, told = np.inf, np.inf, np.nan
             print(f"scene {len(rows)}: glmono failed: {exc}")
         t1 = time.perf_counter()
         pos = opencv_position(cam, gcps)
         t2 = time.perf_counter()
         err_cv = np.inf if pos is None else np.linalg.norm(pos - cam.center)
+        limit = check_limit(cam, gcps, mc) if kind == "wide" else np.nan
         rows.append((err_g / dist, check, err_cv / dist, t1 - t0, t2 - t1, err_g, err_cv,
-                     err_g / position_bound(cam, gcps)))
+                     err_g / position_bound(cam, gcps), limit, told))
     if rows:
         report(np.array(rows), np.array(kinds) == "wide", args.seed, cv2.__version__)
     if args.finse:
@@ -176,9 +206,15 @@ def report(a, wide, seed, cv_version) -> None:
           f"{100 * success.mean():.1f} % ({', '.join(parts)})")
     if wide.any():
         chk = a[wide, 1]
+        told = a[wide, 9]
         print(f"wide-angle check points near the corners: RMS over the frames "
               f"{np.sqrt(np.mean(np.square(chk[np.isfinite(chk)]))):.2f} px, median "
-              f"{np.median(chk):.2f} px")
+              f"{np.median(chk):.2f} px; glmono's own prediction of it (covariance at the "
+              f"check points + their noise): median {np.nanmedian(told):.2f} px")
+        print(f"wide-angle statistical limit: an unbiased fit freeing exactly the "
+              f"generator's terms (pose, f, k1, k2; principal point known) gets the check "
+              f"RMSE < 2 px in {100 * np.mean(a[wide, 8]):.1f} % of these frames (expected; "
+              f"Cramér-Rao covariance at the check points + their 0.5 px noise)")
     print(f"median position error / Cramér-Rao bound (pose, f, k1, k2 free): "
           f"{np.median(a[finite, 7]):.2f}")
     print(f"median position error: glmono {np.median(a[finite, 5]):.3f} m, "
