@@ -869,8 +869,8 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo,
     hull = gcp_hull(g.uv[use])
     warnings += _spread_warnings(g.subset(use), cam, hull)
     depth = float(np.median(np.linalg.norm(g.xyz[use] - cam.center, axis=1)))
-    corner_err = predicted_error_px(cam, free, cov, points_at(cam, frame_corners(cam), depth))
-    predicted = predicted_error_px(cam, free, cov, g.xyz)
+    corner_err = predicted_error_px(cam, names, cov, points_at(cam, frame_corners(cam), depth))
+    predicted = predicted_error_px(cam, names, cov, g.xyz)
     warnings += _coverage_warnings(hull, g.uv[~g.use], g.ids[~g.use], cam, free,
                                    predicted[~g.use], corner_err, predicted[use])
     if prob.constrain_fold and prob.fold_row(cam)[0] > 0:
@@ -1047,8 +1047,9 @@ def points_at(cam: Camera, uv, distance: float) -> np.ndarray:
 
 def predicted_error_px(cam: Camera, free, cov, xyz) -> np.ndarray:
     """(n,) the fitted camera's predicted error (px) at world points ``xyz`` (n, 3, true
-    heights): sqrt(trace(J cov Jᵀ)), J = ∂(u, v)/∂θ (2, k) over the free parameters
-    (:func:`glmono.uncertainty.projection_jacobians`), cov their (k, k) covariance.
+    heights): sqrt(trace(J cov Jᵀ)), J = ∂(u, v)/∂θ (2, k) over the parameters ``free``
+    of the covariance (:func:`glmono.uncertainty.projection_jacobians`; the free ones
+    and those the selection held, see :func:`_covariance`), cov their (k, k) covariance.
 
     It is the 1-sigma length of the 2-D error of where the camera puts the point: the
     camera model's own error, which grows where the lens terms are extrapolated (outside

@@ -7,7 +7,7 @@ import os
 
 import numpy as np
 
-from .calibrate import CalibrationResult, gcp_hull
+from .calibrate import CalibrationResult, frame_corners, gcp_hull
 
 UNITS = {"x": "m", "y": "m", "z": "m", "pan": "deg", "tilt": "deg", "roll": "deg",
          "f": "px", "cx": "px", "cy": "px", "k1": "", "k2": "", "k3": "", "p1": "",
@@ -116,7 +116,8 @@ def plot_residuals(path: str | os.PathLike, result: CalibrationResult, *, photo=
     Fitted GCPs in blue, check points in orange, outliers as red crosses; each arrow goes
     from the measured pixel towards the projected one, magnified by the factor in the
     legend (chosen so the largest arrow spans about a tenth of the frame). A dashed line
-    outlines the GCPs' convex hull: outside it the lens model is extrapolated.
+    outlines the GCPs' convex hull: outside it the lens model is extrapolated; each
+    frame corner carries the camera's predicted error there (1 sigma, px).
     """
     import matplotlib
 
@@ -146,6 +147,14 @@ def plot_residuals(path: str | os.PathLike, result: CalibrationResult, *, photo=
                                      linewidth=1.2, edgecolor="yellow" if photo else "0.3",
                                      label="GCP coverage (hull): the lens model is "
                                            "extrapolated outside"))
+        corner_err = result.camera.calibration.get("corner_error_px") or []
+        for (u, v), e in zip(frame_corners(result.camera), corner_err, strict=False):
+            if e is not None:  # the camera's predicted error (1 sigma) at that corner
+                ax.annotate(f"predicted ±{e:.1f} px", (u, v), fontsize=8,
+                            xytext=(6 if u < 0 else -6, -6 if v < 0 else 6),
+                            textcoords="offset points", ha="left" if u < 0 else "right",
+                            va="top" if v < 0 else "bottom",
+                            color="yellow" if photo is not None else "0.2")
         r = result.residuals_px
         longest = float(np.nanmax(np.hypot(r[:, 0], r[:, 1]))) if len(r) else 0.0
         scale = _nice_scale(0.1 * max(W, H) / longest) if longest > 0 else 1.0

@@ -377,8 +377,9 @@ def test_predicted_error_matches_cameras_drawn_from_the_covariance():
     cam = res.camera
     uv = np.vstack([frame_corners(cam), [[960.0, 540.0]]])
     xyz = np.vstack([points_at(cam, uv, 800.0), gcps.xyz[:1]])
-    pred = predicted_error_px(cam, res.free, res.covariance, xyz)
-    idx = [PARAMETER_NAMES.index(n) for n in res.free]
+    names = res.free + res.held  # the covariance's parameters (nothing held here)
+    pred = predicted_error_px(cam, names, res.covariance, xyz)
+    idx = [PARAMETER_NAMES.index(n) for n in names]
     draws = rng.multivariate_normal(np.zeros(len(idx)), res.covariance, 2000)
     v0, p0 = cam.to_vector(), cam.project(xyz)
     moved = []
@@ -397,9 +398,13 @@ def test_predicted_error_on_wide_angle_frames_is_honest():
     k1 ~-0.14, 39 GCPs over the frame, 0.5 px noise, 5 check points near the corners;
     pose and f given as a start, the lens terms chosen by the default selection): the
     camera's true error at the check points (fitted minus true projection, no noise)
-    against calibration.gcps[].predicted_px: mean square ratio 0.6-1.5 (1 for an honest
-    covariance), and within twice the prediction in >= 85 % of the points (95-98 % for a
-    normal law; the selection in the loop makes it a little optimistic)."""
+    against calibration.gcps[].predicted_px. The covariance holds the lens terms the
+    selection kept fixed (their model average, see calibrate._covariance); in these
+    frames they are truly 0 (principal point at the centre, no k3), so the prediction
+    may be conservative but not optimistic: the mean square ratio error²/predicted² is
+    within 0.2-1.1 (0.32 here; 0.86 with the free terms' covariance alone, 1 for a
+    covariance that knew which terms are 0) and >= 90 % of the points lie within twice
+    the prediction (96 % here; 95-98 % for a normal law)."""
     from synthetic import wide_angle_scene
 
     rng = np.random.default_rng(3)
@@ -414,8 +419,8 @@ def test_predicted_error_on_wide_angle_frames_is_honest():
                                    - truth.project(gcps.xyz[check]), axis=1))
         pred += [g["predicted_px"] for g in res.camera.calibration["gcps"] if g["check"]]
     err, pred = np.array(err), np.array(pred)
-    assert 0.6 < np.mean(err ** 2) / np.mean(pred ** 2) < 1.5
-    assert np.mean(err <= 2 * pred) >= 0.85
+    assert 0.2 < np.mean(err ** 2) / np.mean(pred ** 2) < 1.1
+    assert np.mean(err <= 2 * pred) >= 0.90
 
 
 @pytest.mark.finse
