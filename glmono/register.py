@@ -87,6 +87,8 @@ SIFT_FEATURES = 6000
 RATIO_TEST = 0.8
 RANSAC_PX = 6.0
 EDGE_MARGIN_PX = 4
+#: sigma (px) of an automatic GCP from relief matching (half-resolution patches)
+RELIEF_SIGMA_PX = 3.0
 #: prior on k1 in the skyline fit (the skyline alone hardly separates it from relief)
 K1_PRIOR_SIGMA = 0.1
 #: the skyline fit weights the skyline as this many independent points of this sigma
@@ -98,6 +100,16 @@ GCP_EFFECTIVE_COUNT = 10
 #: the reported covariance counts the automatic GCPs as at most this many independent
 #: ones: chosen by the Monte Carlo of benchmarks/bench_register_sigma.py (README)
 SIGMA_EFFECTIVE_COUNT = 50
+#: rounds of matching + joint skyline/GCP fit, then of matching + calibration
+MATCH_ROUNDS = 3
+CALIBRATION_ROUNDS = 2
+#: the calibration is kept when its skyline RMS is within this factor (+0.2 px) of the
+#: joint fit's
+JOINT_PREFERENCE = 1.1
+JOINT_EFFECTIVE_GCPS = 30
+JOINT_POSITION = ("z",)
+#: the parameters calibrated when glmono.calibrate's own choice fails
+FALLBACK_FREE = ("x", "y", "z", "pan", "tilt", "roll", "f", "k1")
 
 
 @dataclass(frozen=True)
@@ -296,21 +308,28 @@ def _skyline_residuals(camera: Camera, xyz, sky: Skyline) -> np.ndarray:
 FIT_NAMES = ("pan", "tilt", "roll", "f", "k1")
 
 
-def _fit_skyline(camera: Camera, xyz, sky: Skyline, tol_px: float, fov) -> Camera:
+def _fit_skyline(camera: Camera, xyz, sky: Skyline, tol_px: float, fov,
+                 gcps: GcpTable | None = None, position=None,
+                 position_sigma: float | None = None) -> Camera:
     """Robust least squares of the DEM skyline points onto the photo's skyline (f held
-    inside the ``fov`` range)."""
+    inside the ``fov`` range), with the automatic ``gcps`` (photo px, world points,
+    sigma_px) as further observations when given; with ``position`` and
+    ``position_sigma`` the position is free under that prior (m)."""
     from scipy.optimize import least_squares
 
     from .camera import PARAMETER_NAMES
 
-    idx = [PARAMETER_NAMES.index(n) for n in FIT_NAMES]
+    free_position = gcps is not None and position_sigma is not None
+    names = (JOINT_POSITION if free_position else ()) + FIT_NAMES
+    idx = [PARAMETER_NAMES.index(n) for n in names]
     v0 = camera.to_vector()
     r0 = _skyline_residuals(camera, xyz, sky)
     use = np.isfinite(r0) & (np.abs(r0) < 8.0 * tol_px)
     if use.sum() < 10:
         return camera
     pts = xyz[use]
-    scale = np.array([0.05, 0.05, 0.05, 0.005 * camera.f, 0.01])
+    scale = np.array([*([1.0] * len(names[:-len(FIT_NAMES)])), 0.05, 0.05, 0.05,
+                      0.005 * camera.f, 0.01])
 
     def cam_of(p):
         v = v0.copy()
@@ -320,17 +339,36 @@ def _fit_skyline(camera: Camera, xyz, sky: Skyline, tol_px: float, fov) -> Camer
     # the skyline's residuals are strongly correlated along it: weight them as
     # SKYLINE_EFFECTIVE_POINTS independent ones of SKYLINE_SIGMA_PX each
     w = math.sqrt(min(1.0, SKYLINE_EFFECTIVE_POINTS / len(pts)))
+    if gcps is not None:
+        g_uv, g_xyz = gcps.uv[gcps.use], gcps.xyz[gcps.use]
+        # matches of one synthetic view share its errors (the DEM's, the matcher's):
+        # weighted as at most JOINT_EFFECTIVE_GCPS independent ones
+        g_sig = gcps.sigma_px[gcps.use][:, None] / SKYLINE_SIGMA_PX / math.sqrt(
+            min(1.0, JOINT_EFFECTIVE_GCPS / max(len(g_uv), 1)))
+    C = None if position is None else np.asarray(position, dtype=float)
+
+    # the photo's skyline interpolated over its trusted columns only: a point that
+    # crosses an untrusted column moves on continuously (a jump to a fixed penalty would
+    # stall the least squares)
+    su, sv = sky.u[sky.valid], sky.v[sky.valid]
 
     def resid(p):
         c = cam_of(p)
-        r = _skyline_residuals(c, pts, sky)
-        r = np.where(np.isfinite(r), r, 8.0 * tol_px) * w
-        return np.concatenate([r, [c.k1 / K1_PRIOR_SIGMA * SKYLINE_SIGMA_PX]])
+        uv = c.project(pts)
+        r = uv[:, 1] - np.interp(uv[:, 0], su, sv)
+        parts = [np.where(np.isfinite(r), r, 8.0 * tol_px) * w,
+                 [c.k1 / K1_PRIOR_SIGMA * SKYLINE_SIGMA_PX]]
+        if gcps is not None:
+            g = (c.project(g_xyz) - g_uv) / g_sig
+            parts.append(np.where(np.isfinite(g), g, 8.0 * tol_px).ravel())
+        if free_position:
+            parts.append((c.center - C) / position_sigma * SKYLINE_SIGMA_PX)
+        return np.concatenate(parts)
 
     f_lo, f_hi = _f_range(camera.image_size, fov)
     lo = np.full(len(idx), -np.inf)
     hi = np.full(len(idx), np.inf)
-    k = FIT_NAMES.index("f")
+    k = names.index("f")
     lo[k], hi[k] = (f_lo - camera.f) / scale[k], (f_hi - camera.f) / scale[k]
     x0 = np.clip(np.zeros(len(idx)), lo + 1e-9, hi - 1e-9)
     sol = least_squares(resid, x0, loss="soft_l1", f_scale=tol_px, bounds=(lo, hi),
@@ -365,18 +403,52 @@ def _grey(img: np.ndarray) -> np.ndarray:
 def auto_gcps(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *, scene=None,
               drape_path=None, mask=None, max_gcps: int = MAX_GCPS) -> GcpTable | None:
     """Automatic GCPs: SIFT matches between the photo and the synthetic view at
-    ``camera``, the synthetic pixels turned into world points by the exact lookup."""
+    ``camera`` or, when SIFT finds too few (snow on a hillshade),
+    :func:`glmono.register_match.relief_matches`; the synthetic pixels turned into world
+    points by the exact lookup."""
     require_camera(camera, "auto_gcps(camera, terrain, photo_rgb, *, scene, ...)")
-    import cv2
     from scipy.ndimage import binary_dilation
 
-    from .lookup import compute_lut
-    from .render import depth_edges, read_drape, synthetic_view
+    from .lookup import compute_lut, pixel_to_world
+    from .register_match import relief_matches, spread
+    from .render import depth_edges
 
     lut = compute_lut(camera, terrain, scene=scene)
+    near_edges = binary_dilation(depth_edges(lut), iterations=EDGE_MARGIN_PX)
+    pairs = _sift_pairs(photo_rgb, lut, terrain, drape_path, mask, near_edges,
+                        camera.width)
+    sigma = 1.0
+    if pairs is None:
+        rel = relief_matches(_grey(photo_rgb), lut, terrain, mask=mask)
+        if rel is None:
+            return None
+        log.info("relief matching: %d consistent matches of %d patches (sign %+d)",
+                 len(rel.score), rel.n_patches, rel.sign)
+        pairs, sigma = (rel.photo_uv, rel.view_uv), RELIEF_SIGMA_PX
+    p1, p2 = pairs
+    keep = spread(p1, camera.image_size, max_gcps)
+    p1, p2 = p1[keep], p2[keep]
+    world = pixel_to_world(camera, terrain, p2, scene=scene)[:, :3]
+    ok = np.all(np.isfinite(world), axis=1)
+    if ok.sum() < 6:
+        return None
+    ids = [f"auto{i + 1:03d}" for i in range(int(ok.sum()))]
+    return GcpTable.from_arrays(p1[ok], world[ok], ids=ids,
+                                sigma_px=np.full(int(ok.sum()), sigma),
+                                source="automatic GCPs", crs=camera.crs)
+
+
+def _sift_pairs(photo_rgb, lut, terrain, drape_path, mask, near_edges, width):
+    """(photo px (n, 2), synthetic px (n, 2)) of the SIFT matches between the photo and
+    the synthetic view (hillshade or the drape) that a RANSAC homography keeps; None
+    when fewer than 8."""
+    import cv2
+
+    from .render import read_drape, synthetic_view
+
     drape = read_drape(drape_path, lut, terrain.crs_wkt()) if drape_path else None
     synth = synthetic_view(lut, terrain, drape=drape, edges=False)
-    ok_syn = lut.hit & ~binary_dilation(depth_edges(lut), iterations=EDGE_MARGIN_PX)
+    ok_syn = lut.hit & ~near_edges
     sift = cv2.SIFT_create(nfeatures=SIFT_FEATURES)
     g_photo, g_syn = _grey(photo_rgb), _grey(synth)
     clahe = cv2.createCLAHE(clipLimit=2.0, tileGridSize=(8, 8))
@@ -393,7 +465,7 @@ def auto_gcps(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *, scene=
         return None
     p1 = np.array([kp1[m.queryIdx].pt for m in good])
     p2 = np.array([kp2[m.trainIdx].pt for m in good])
-    near = np.linalg.norm(p1 - p2, axis=1) < 0.08 * camera.width
+    near = np.linalg.norm(p1 - p2, axis=1) < 0.08 * width
     p1, p2 = p1[near], p2[near]
     if len(p1) < 8:
         return None
@@ -401,21 +473,9 @@ def auto_gcps(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *, scene=
     if Hm is None:
         return None
     inl = inl.ravel().astype(bool)
-    p1, p2 = p1[inl], p2[inl]
-    if len(p1) > max_gcps:  # spread: keep at most one per cell of a grid
-        cell = max(8, int(math.sqrt(camera.width * camera.height / max_gcps)))
-        key = (p1[:, 0] // cell).astype(int) * 100000 + (p1[:, 1] // cell).astype(int)
-        _, first = np.unique(key, return_index=True)
-        p1, p2 = p1[first], p2[first]
-    from .lookup import pixel_to_world
-
-    world = pixel_to_world(camera, terrain, p2, scene=scene)[:, :3]
-    ok = np.all(np.isfinite(world), axis=1)
-    if ok.sum() < 6:
+    if inl.sum() < 8:
         return None
-    ids = [f"auto{i + 1:03d}" for i in range(int(ok.sum()))]
-    return GcpTable.from_arrays(p1[ok], world[ok], ids=ids, sigma_px=np.ones(int(ok.sum())),
-                                source="automatic GCPs", crs=camera.crs)
+    return p1[inl], p2[inl]
 
 
 # ---------------------------------------------------------------------- driver
@@ -558,10 +618,23 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                 f"the DEM's skyline matches only {100 * sky_match:.0f} % of the photo's at "
                 "the best camera; check the position and the DEM, widen the field of view "
                 "range, or give GCPs", input="fov")
-        result, table = _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path,
-                                                mask, gcps, C, position_sigma, crs,
-                                                curvature, refraction)
+        result, table, joint = _calibrate_from_matches(
+            photo_rgb, cam, terrain, scene, drape_path, mask, gcps, C, position_sigma, crs,
+            curvature, refraction, sky=sky, tol_px=fine_tol, fov=fov)
         tick("matching + calibration")
+        if joint is not None:
+            # the calibration sees the GCPs only, the joint fit the skyline too: where
+            # the GCPs cover part of the frame, the one that fits the skyline better wins
+            joint_cam, joint_table = joint
+            rmse_j, match_j, _ = skyline_agreement(joint_cam, terrain, sky, scene=scene,
+                                                   tol_px=fine_tol)
+            rmse_c, match_c = (math.inf, 0.0) if result is None else skyline_agreement(
+                result.camera, terrain, sky, scene=scene, tol_px=fine_tol)[:2]
+            if rmse_c > JOINT_PREFERENCE * rmse_j + 0.2 or match_c + 0.02 < match_j:
+                log.info("the joint skyline + GCP fit (skyline RMS %.2f px) beats the "
+                         "calibration (%.2f px)", rmse_j, rmse_c)
+                result, table = _skyline_only_result(joint_cam, joint_table, True), \
+                    joint_table
         if result is not None:
             rmse2, match2, _ = skyline_agreement(result.camera, terrain, sky, scene=scene,
                                               tol_px=fine_tol)
@@ -658,11 +731,37 @@ def _with_camera(result: CalibrationResult, camera: Camera) -> CalibrationResult
 
 
 def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gcps, C,
-                            sigma_m, crs, curvature, refraction):
-    """Two rounds of automatic GCPs + calibration; (result or None, GCP table or None)."""
-    result, table = None, None
+                            sigma_m, crs, curvature, refraction, sky=None, tol_px=None,
+                            fov=FOV_RANGE_DEG):
+    """Automatic GCPs + calibration; (result or None, GCP table or None, (joint camera,
+    its GCP table) or None).
+
+    Up to :data:`MATCH_ROUNDS` rounds of matching at the current camera, each followed
+    (when the photo's skyline ``sky`` is given) by the joint fit of the skyline and the
+    GCPs (:func:`_fit_skyline`: matches that cover part of the frame cannot fix the lens
+    alone), then :data:`CALIBRATION_ROUNDS` of matching + glmono.calibrate.
+    """
+    result, table, joint = None, None, None
     current = cam
-    for _ in range(2):
+    if sky is not None:
+        n_last = 0
+        for _ in range(MATCH_ROUNDS):
+            auto = auto_gcps(current, terrain, photo_rgb, scene=scene,
+                             drape_path=drape_path, mask=mask)
+            both = _merge(auto, gcps)
+            if both is None or both.n_used < 6 or both.n_used <= n_last:
+                break
+            n_last = both.n_used
+            for _ in range(2):
+                _, xyz = dem_skyline(current, terrain, scene=scene)
+                current = _fit_skyline(current, xyz, sky, tol_px, fov, gcps=both,
+                                       position=C, position_sigma=sigma_m)
+            log.info("joint skyline + %d GCP fit: pan %.2f tilt %.2f roll %.2f f %.1f k1 "
+                     "%.3f, position moved %.1f m", both.n_used, current.pan, current.tilt,
+                     current.roll, current.f, current.k1,
+                     float(np.linalg.norm(current.center - C)))
+            joint = (current, both)
+    for _ in range(CALIBRATION_ROUNDS):
         auto = auto_gcps(current, terrain, photo_rgb, scene=scene, drape_path=drape_path,
                          mask=mask)
         both = _merge(auto, gcps)
@@ -675,7 +774,7 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
             log.info("calibration on the automatic GCPs failed: %s", exc)
             break
         result, table, current = res, both, res.camera
-    return result, table
+    return result, table, joint
 
 
 def _calibrate_position_if_supported(gcps, start: Camera, C, sigma_m, terrain, crs,
@@ -688,14 +787,14 @@ def _calibrate_position_if_supported(gcps, start: Camera, C, sigma_m, terrain, c
     # principal point at the frame's centre; k2, k3, p1, p2 zero), not at a previous
     # round's estimate: held there, they moved tilt and pan by many of their reported σ
     # (benchmarks/bench_register_sigma.py); k1 keeps the skyline fit's or the last round's
-    start = start.replace(position=tuple(C), cx=None, cy=None, k2=0.0, k3=0.0, p1=0.0,
-                          p2=0.0, fy=None)
-    common = dict(initial=start, robust=True, terrain=terrain,
-                  curvature=curvature, refraction=refraction, crs=crs, loo=False)
-    held = calibrate(gcps, start.image_size, fixed=("x", "y", "z"), **common)
+    start = start.replace(cx=None, cy=None, k2=0.0, k3=0.0, p1=0.0, p2=0.0, fy=None)
+    common = dict(robust=True, terrain=terrain, curvature=curvature,
+                  refraction=refraction, crs=crs, loo=False)
+    held = _calibrate_or_simpler(gcps, start.image_size, fixed=("x", "y", "z"),
+                                 initial=start.replace(position=tuple(C)), **common)
     try:
-        free = calibrate(gcps, start.image_size, priors={"position": (*C, sigma_m)},
-                         **common)
+        free = _calibrate_or_simpler(gcps, start.image_size, initial=start,
+                                     priors={"position": (*C, sigma_m)}, **common)
     except (CalibrationError, GcpError):
         return held
 
@@ -715,6 +814,18 @@ def _calibrate_position_if_supported(gcps, start: Camera, C, sigma_m, terrain, c
     return held
 
 
+def _calibrate_or_simpler(gcps, size, fixed=(), **kwargs) -> CalibrationResult:
+    """glmono.calibrate with its own choice of free parameters, or, when that fails (a
+    distortion that folds inside the frame: automatic GCPs seldom reach the corners),
+    with :data:`FALLBACK_FREE` less ``fixed``."""
+    try:
+        return calibrate(gcps, size, fixed=fixed, **kwargs)
+    except CalibrationError as exc:
+        log.info("calibration failed (%s): again with %s free", exc,
+                 ", ".join(FALLBACK_FREE))
+        return calibrate(gcps, size, free=FALLBACK_FREE, fixed=fixed, **kwargs)
+
+
 def _merge(auto: GcpTable | None, user: GcpTable | None) -> GcpTable | None:
     if user is None:
         return auto
@@ -727,23 +838,34 @@ def _merge(auto: GcpTable | None, user: GcpTable | None) -> GcpTable | None:
                     source="automatic and given GCPs", crs=auto.crs)
 
 
-def _skyline_only_result(cam: Camera, table: GcpTable | None) -> CalibrationResult:
-    """A CalibrationResult for a camera fitted to the skyline alone (no usable GCPs)."""
+def _skyline_only_result(cam: Camera, table: GcpTable | None,
+                         joint: bool = False) -> CalibrationResult:
+    """A CalibrationResult for a camera fitted to the skyline alone (no usable GCPs), or,
+    with ``joint``, to the skyline and the GCPs of ``table`` together (_fit_skyline)."""
     empty = table if table is not None else GcpTable(
         ids=np.array([], dtype=str), uv=np.zeros((0, 2)), xyz=np.zeros((0, 3)),
         use=np.zeros(0, bool), sigma_px=np.zeros(0), source="automatic GCPs", crs=cam.crs)
     res = cam.project(empty.xyz) - empty.uv if len(empty) else np.zeros((0, 2))
-    free = FIT_NAMES
-    record = {"rmse_px": None, "free": list(free), "sigma": {}, "covariance": None,
-              "covariance_params": list(free), "start": "skyline",
-              "warnings": ["no automatic GCPs usable: the camera is fitted to the skyline "
-                           "alone; its uncertainty is not estimated"]}
+    free = (("x", "y", "z") if joint else ()) + FIT_NAMES
+    if joint:
+        used = np.hypot(*res[empty.use].T)
+        rmse = float(np.sqrt(np.mean(used ** 2))) if len(used) else math.nan
+        warning = ("the camera is the joint fit of the skyline and the automatic GCPs "
+                   "(glmono.calibrate on the GCPs alone fitted the skyline worse); its "
+                   "uncertainty is not estimated")
+    else:
+        rmse = math.nan
+        warning = ("no automatic GCPs usable: the camera is fitted to the skyline alone; "
+                   "its uncertainty is not estimated")
+    record = {"rmse_px": None if math.isnan(rmse) else rmse, "free": list(free),
+              "sigma": {}, "covariance": None, "covariance_params": list(free),
+              "start": "skyline", "warnings": [warning]}
     n = len(empty)
     return CalibrationResult(camera=cam.replace(calibration=record), gcps=empty,
                              residuals_px=res, residuals_m=np.zeros(n),
                              outlier=np.zeros(n, bool), check=np.zeros(n, bool),
                              free=free, covariance=np.full((len(free), len(free)), np.nan),
-                             sigma={}, sigma0=math.nan, rmse_px=math.nan,
+                             sigma={}, sigma0=math.nan, rmse_px=rmse,
                              check_rmse_px=None, loo_rmse_px=None, redundancy=0,
                              start_method="skyline", warnings=record["warnings"])
 

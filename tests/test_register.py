@@ -175,7 +175,7 @@ def test_position_without_z_stands_on_the_dem(scene):
 
 @pytest.mark.finse
 @pytest.mark.slow
-def test_finse_registration_against_the_surveyed_gcps(tmp_path, finse):
+def test_finse_registration_against_the_surveyed_gcps(finse, finse_calibration):
     from glmono.gcps import read_gcps
 
     terrain = load_dem(FINSE_DSM, dem_crs=FINSE_CRS)
@@ -188,11 +188,20 @@ def test_finse_registration_against_the_surveyed_gcps(tmp_path, finse):
     r = cam.project(gcps.xyz) - gcps.uv
     rms = float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
     json.dumps(cam.to_dict())  # the record is JSON
-    # the heading glmono calibrate finds from the 45 GCPs is 63.65°
-    assert abs((cam.pan - 63.65 + 180) % 360 - 180) < 1.0, cam.pan
-    # measured 58 px RMS (README); the target, 3 x calibrate's 3.6 px, is not met:
-    # this guards the figure from getting worse
-    assert rms < 70.0, rms
+    # the heading: the ray through the frame centre points where the camera glmono
+    # calibrate fits to the 45 GCPs points it (within 1°). Its principal point is 33 px
+    # right of the centre, which its pan (63.65°) offsets by 1.3°: register keeps the
+    # principal point at the centre, so the pans themselves differ by that much
+    ref = finse_calibration.camera
+    centre = np.array([[(cam.width - 1) / 2.0, (cam.height - 1) / 2.0]])
+    az = [float(np.degrees(np.arctan2(*c.rays(centre)[0, :2]))) for c in (cam, ref)]
+    assert abs((az[0] - az[1] + 180) % 360 - 180) < 1.0, az
+    # relief matching (snow lies in the hollows) gives the automatic GCPs: measured 83
+    assert reg.auto_gcps is not None and len(reg.auto_gcps) >= 40
+    # measured 32.7 px RMS (README; x 1.3 margin); the target, 3 x calibrate's
+    # 3.6 px, is not met: the measured camera height is 2.8 m below the one the GCPs
+    # need, and no automatic GCP lies near enough to say so (see the README)
+    assert rms < 43.0, rms
 
 
 def test_the_dem_is_read_as_for_every_other_command(scene, tmp_path, caplog):

@@ -1,0 +1,187 @@
+"""Matching a photo with the DEM's relief, across modality (snow, rock, haze).
+
+A hillshade or an orthophoto rarely looks like a photo taken on another day: snow hides
+the shading, and SIFT finds nothing to match. What survives is where snow lies: it melts
+first on convex ground (ridges, knolls, wind-blown edges) and stays in hollows, so the
+photo's brightness correlates with the DEM's *relief*, the topographic position index
+(TPI = the cell's height minus the mean height around it; :func:`relief_grid`). In the
+other direction (dark hollows in a snowless photo) the correlation is negative: both
+signs are tried and the one whose matches agree best is kept.
+
+:func:`relief_matches` renders the relief into the camera's view (through the exact LUT),
+and for each patch of the view that sees terrain only, finds by normalised cross
+correlation (OpenCV ``TM_CCOEFF_NORMED``, at half resolution) where it lies in the photo
+within a search window. Most patches find nothing real (ambiguous snow fields): the
+matches that move together (a RANSAC homography: for distant terrain a camera
+correction is a rotation and a focal length change, i.e. a homography; near terrain
+that the position error moves differently is dropped with the outliers) are kept.
+Measured on the Finse webcam (README): about 20 % of the patches match within 10 px of
+the truth, and of the RANSAC inliers about 95 %.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .lookup import Lut
+from .terrain import Terrain
+
+#: the relief: DEM height minus the mean over this many cells (a square window)
+RELIEF_CELLS = 7
+#: patch side and search radius in photo pixels (full resolution), matching scale
+PATCH_PX = 96
+SEARCH_PX = 96
+SCALE = 2
+#: a patch is matched only when this share of it sees terrain (no sky, no holes)
+MIN_TERRAIN = 0.95
+#: RANSAC threshold of the homography (photo pixels)
+RANSAC_PX = 12.0
+MIN_MATCHES = 8
+
+
+@dataclass(frozen=True)
+class ReliefMatches:
+    """Photo <-> synthetic view correspondences.
+
+    photo_uv, view_uv : (n, 2) pixels (photo, and the synthetic view at the camera the
+    relief was rendered for). score : (n,) the correlation of each match (sign applied).
+    sign : +1 when the photo is bright where the ground is convex (snow in hollows),
+    -1 for the opposite. n_patches : how many patches were tried.
+    """
+
+    photo_uv: np.ndarray
+    view_uv: np.ndarray
+    score: np.ndarray
+    sign: int
+    n_patches: int
+
+
+def relief_grid(terrain: Terrain, cells: int = RELIEF_CELLS) -> np.ndarray:
+    """The DEM's relief (rows, cols), metres: minus the topographic position index, so
+    that hollows (where snow stays) are positive. Holes are filled with the mean height
+    for the window mean and stay NaN in the result."""
+    from scipy.ndimage import uniform_filter
+
+    z = terrain.heights
+    ok = np.isfinite(z)
+    filled = np.where(ok, z, np.nanmean(z) if ok.any() else 0.0)
+    out = uniform_filter(filled, cells, mode="nearest") - filled
+    return np.where(ok, out, np.nan)
+
+
+def relief_view(lut: Lut, terrain: Terrain) -> np.ndarray:
+    """(H, W) float: the relief of :func:`relief_grid` at each pixel's terrain point; NaN
+    where the pixel sees no terrain."""
+    from .render import sample_grid
+
+    out = np.full(lut.hit.shape, np.nan)
+    hit = lut.hit
+    out[hit] = sample_grid(relief_grid(terrain), terrain.x0, terrain.y0, terrain.dx,
+                           terrain.dy, lut.x[hit], lut.y[hit])
+    return out
+
+
+def _downscale(a: np.ndarray, s: int) -> np.ndarray:
+    import cv2
+
+    H, W = a.shape
+    return cv2.resize(a.astype(np.float32), (W // s, H // s), interpolation=cv2.INTER_AREA)
+
+
+def _patch_matches(photo: np.ndarray, view: np.ndarray, usable: np.ndarray, patch: int,
+                   search: int):
+    """Best NCC position of each usable patch of ``view`` in ``photo`` (same scale):
+    (centres (n, 2) in the view, positions (n, 2) in the photo, scores (n,))."""
+    import cv2
+
+    H, W = view.shape
+    hp = patch // 2
+    centres, found, scores = [], [], []
+    for v in range(hp, H - hp, hp):
+        for u in range(hp, W - hp, hp):
+            if usable[v - hp:v + hp, u - hp:u + hp].mean() < MIN_TERRAIN:
+                continue
+            tpl = view[v - hp:v + hp, u - hp:u + hp]
+            if float(tpl.std()) <= 1e-6:
+                continue
+            v0, v1 = max(0, v - hp - search), min(H, v + hp + search)
+            u0, u1 = max(0, u - hp - search), min(W, u + hp + search)
+            res = cv2.matchTemplate(photo[v0:v1, u0:u1], tpl, cv2.TM_CCOEFF_NORMED)
+            _, best, _, loc = cv2.minMaxLoc(res)
+            centres.append((u, v))
+            found.append((u0 + loc[0] + hp, v0 + loc[1] + hp))
+            scores.append(best)
+    return (np.array(centres, float).reshape(-1, 2), np.array(found, float).reshape(-1, 2),
+            np.array(scores, float))
+
+
+def relief_matches(photo_grey: np.ndarray, lut: Lut, terrain: Terrain,
+                   mask: np.ndarray | None = None, exclude: np.ndarray | None = None,
+                   patch_px: int = PATCH_PX, search_px: int = SEARCH_PX,
+                   scale: int = SCALE) -> ReliefMatches | None:
+    """Matches of the DEM's relief rendered through ``lut`` with the photo.
+
+    photo_grey : (H, W) grey photo (any range). lut : the LUT of the camera to correct
+    (the photo's size). mask : (H, W) bool photo pixels to ignore (a frame, a caption,
+    people). exclude : (H, W) bool view pixels not to match (silhouettes, where the
+    view changes fastest with the camera). Returns the RANSAC inliers of the better
+    sign, or None when neither sign gives :data:`MIN_MATCHES` consistent matches.
+    """
+    import cv2
+
+    H, W = lut.hit.shape
+    view = relief_view(lut, terrain)
+    usable = lut.hit & np.isfinite(view)
+    if exclude is not None:
+        usable &= ~exclude
+    fill = float(np.nanmean(view[usable])) if usable.any() else 0.0
+    view = np.where(usable, view, fill)
+    photo = np.asarray(photo_grey, dtype=np.float32)
+    if mask is not None and mask.any():
+        # masked photo pixels take the mean: they correlate with nothing
+        photo = np.where(mask, float(photo[~mask].mean()) if (~mask).any() else 0.0,
+                         photo).astype(np.float32)
+    s = max(1, int(scale))
+    ps = _downscale(photo, s)
+    vs = _downscale(view, s)
+    us = _downscale(usable.astype(np.float32), s) > 0.999
+    patch = max(8, patch_px // s)
+    search = max(2, search_px // s)
+    best = None
+    for sign in (1, -1):
+        c, p, sc = _patch_matches(ps, sign * vs, us, patch, search)
+        if len(c) < MIN_MATCHES:
+            continue
+        view_uv = (c + 0.5) * s - 0.5
+        photo_uv = (p + 0.5) * s - 0.5
+        if mask is not None:
+            ui = np.clip(np.rint(photo_uv[:, 0]).astype(int), 0, W - 1)
+            vi = np.clip(np.rint(photo_uv[:, 1]).astype(int), 0, H - 1)
+            keep = ~mask[vi, ui]
+            view_uv, photo_uv, sc = view_uv[keep], photo_uv[keep], sc[keep]
+        if len(sc) < MIN_MATCHES:
+            continue
+        _, inl = cv2.findHomography(view_uv, photo_uv, cv2.RANSAC, RANSAC_PX,
+                                    maxIters=5000, confidence=0.999)
+        if inl is None:
+            continue
+        inl = inl.ravel().astype(bool)
+        if inl.sum() >= MIN_MATCHES and (best is None or inl.sum() > len(best.score)):
+            best = ReliefMatches(photo_uv=photo_uv[inl], view_uv=view_uv[inl],
+                                 score=sc[inl], sign=sign, n_patches=len(c))
+    return best
+
+
+def spread(photo_uv: np.ndarray, size, count: int) -> np.ndarray:
+    """Indices of at most ``count`` of the points (n, 2), one per cell of a grid over
+    the frame ``size`` (W, H), so that automatic GCPs cover it evenly."""
+    W, H = size
+    if len(photo_uv) <= count:
+        return np.arange(len(photo_uv))
+    cell = max(8, int(math.sqrt(W * H / count)))
+    key = (photo_uv[:, 0] // cell).astype(int) * 100000 + (photo_uv[:, 1] // cell).astype(int)
+    _, first = np.unique(key, return_index=True)
+    return np.sort(first)
