@@ -781,8 +781,8 @@ def _calibrate_position_if_supported(gcps, start: Camera, C, sigma_m, terrain, c
                                      curvature, refraction) -> CalibrationResult:
     """Calibrate with the position held at the prior, and with it free under the prior;
     the free one only when it lowers the weighted sum of squares by more than
-    POSITION_TEST_CHI2 (3 degrees of freedom at 1 %) times its sigma0², i.e. when the
-    GCPs really say where the camera is."""
+    POSITION_TEST_CHI2 (3 degrees of freedom at 1 %) times its sigma0² (at least 1),
+    i.e. when the GCPs really say where the camera is."""
     # the lens terms the selection may leave held start where a held term belongs (the
     # principal point at the frame's centre; k2, k3, p1, p2 zero), not at a previous
     # round's estimate: held there, they moved tilt and pan by many of their reported σ
@@ -805,9 +805,14 @@ def _calibrate_position_if_supported(gcps, start: Camera, C, sigma_m, terrain, c
     # matches of one synthetic view share its errors: count them as at most
     # GCP_EFFECTIVE_COUNT independent GCPs
     inflation = max(1.0, free.gcps.n_used / GCP_EFFECTIVE_COUNT)
+    # nor are they better than their nominal sigma_px, however well they agree: the
+    # synthetic view's own errors (DEM, rendering) are in all of them (matches of a
+    # synthetic photo agree to 0.15 px and still moved the position 0.5 m off)
+    s0 = max(free.sigma0, 1.0)
+    threshold = POSITION_TEST_CHI2 * inflation * s0 ** 2
     log.info("a free position lowers the sum of squares by %.1f (threshold %.1f)", gain,
-             POSITION_TEST_CHI2 * inflation * free.sigma0 ** 2)
-    if math.isfinite(gain) and gain > POSITION_TEST_CHI2 * inflation * free.sigma0 ** 2:
+             threshold)
+    if math.isfinite(gain) and gain > threshold:
         log.info("the GCPs move the position by %.1f m (sum of squares %.1f lower)",
                  float(np.linalg.norm(free.camera.center - C)), gain)
         return free

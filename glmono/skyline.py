@@ -40,6 +40,14 @@ EDGE_GAP = 5
 LAMBDA_COLOUR = 1.0
 SKY_SAMPLE = 0.6
 SKY_CLUSTERS = 4
+#: the sky-colour check of each column (see _sky_like_above): rows above the boundary
+#: left out and sampled, the share of the columns a row's sky model needs, and how far
+#: (x the sky's own 90th-percentile spread, plus a slack in grey levels) a column may be
+SKY_MARGIN = 2
+SKY_BAND = 4
+MIN_SKY_COLUMNS = 0.05
+SKY_COLOUR_SLACK = 3.0
+SKY_COLOUR_FACTOR = 2.0
 #: largest row step between neighbouring columns of the path (working px)
 MAX_STEP = 12
 #: a column is trusted when its sky is this much smoother than its ground...
@@ -208,11 +216,49 @@ def detect_skyline(rgb: np.ndarray, mask: np.ndarray | None = None,
     for k in (-2, -1, 0, 1):
         near |= ignore[np.clip(path + k, 0, h - 1), cols]
     ok &= ~near
+    ok &= _sky_like_above(blur, path, ok, ignore)
     v_work = path - 0.5  # boundary between working rows path-1 and path
     v = (v_work + 0.5) * sy - 0.5
     u = (cols + 0.5) * sx - 0.5
     v = np.where(ok, v, np.nan)
     return Skyline(u=u, v=_refine_rows(img, u, v, sy), image_size=(W, H), scale=float(sx))
+
+
+def _sky_like_above(blur: np.ndarray, path: np.ndarray, ok: np.ndarray,
+                    ignore: np.ndarray) -> np.ndarray:
+    """(w,) bool: the pixels just above each column's boundary have the sky's colour of
+    their row. The sky changes slowly across the frame (a gradient from the zenith down),
+    so each row's sky colour is the median over the columns ``ok`` so far of their sky
+    pixels; a column whose "sky" near the boundary is far from it (bright snow or a pale
+    slope taken for sky at the top of the frame) is not trusted. Columns pass when too
+    few columns show sky to build the model."""
+    h, w = blur.shape[:2]
+    rows = np.arange(h)[:, None]
+    is_sky = (rows < path[None, :] - SKY_MARGIN) & ok[None, :] & ~ignore
+    counts = is_sky.sum(axis=1)
+    known = counts >= max(3, int(MIN_SKY_COLUMNS * w))
+    if known.sum() < 2:
+        return np.ones(w, bool)
+    model = np.full((h, 3), np.nan)
+    for y in np.flatnonzero(known):
+        model[y] = np.median(blur[y][is_sky[y]], axis=0)
+    yk = np.flatnonzero(known)
+    for c in range(3):  # rows without samples take their nearest known rows' colour
+        model[:, c] = np.interp(np.arange(h), yk, model[yk, c])
+    dist = np.linalg.norm(blur - model[:, None, :], axis=2)  # (h, w)
+    spread = float(np.percentile(dist[is_sky], 90)) + SKY_COLOUR_SLACK
+    # the band of rows above each boundary (the rows next to it blur into the ground)
+    band = np.zeros(w)
+    n = np.zeros(w)
+    for k in range(SKY_MARGIN, SKY_MARGIN + SKY_BAND):
+        y = path - k
+        inside = (y >= 0)
+        yy = np.clip(y, 0, h - 1)
+        use = inside & ~ignore[yy, np.arange(w)]
+        band += np.where(use, dist[yy, np.arange(w)], 0.0)
+        n += use
+    mean = np.where(n > 0, band / np.maximum(n, 1), 0.0)
+    return mean <= SKY_COLOUR_FACTOR * spread
 
 
 def _non_sky_colour(blur: np.ndarray, path: np.ndarray, ignore: np.ndarray):

@@ -89,6 +89,43 @@ def test_register_position_off_by_5_m(scene):
     assert np.median(far) < 12.0 * SIZE[0] / 1600, np.median(far)
 
 
+#: a scene of the benchmark (benchmarks/bench_register.py, seed 100) that the search
+#: used to get wrong: a narrow lens tilted down whose snowy peaks reach the top of the
+#: frame (the skyline detector took the snow for sky there)
+HARD_SCENES = {
+    "narrow-snow": dict(seed=83, pan=236.2, tilt=-7.82, roll=2.01, hfov=37.9, k1=-0.049),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", HARD_SCENES)
+def test_registers_hard_scenes_with_the_true_position(name, tmp_path):
+    from glmono.register import AMBIGUITY_LIMIT
+
+    sc = make_register_scene(tmp_path, image_size=SIZE, **HARD_SCENES[name])
+    photo = _photo(sc.photo)
+    # every column the detector trusts lies on the true DEM skyline (faded ridges and
+    # snow next to the frame's top are left out, not followed: they were 15-50 px off;
+    # the hazy wide lens of seed 596 is left on branch i16a-search: see the README);
+    # the DEM's skyline is quantized to its rendered pixels, steep flanks to a few
+    sky = detect_skyline(photo)
+    uv, _ = dem_skyline(sc.truth, sc.terrain)
+    r = sky.row_at(uv[:, 0]) - uv[:, 1]
+    r = r[np.isfinite(r)]
+    assert len(r) > 0.4 * len(uv)
+    assert np.percentile(np.abs(r), 99) < 2.5
+    assert np.max(np.abs(r)) < 4.0, np.sort(np.abs(r))[-5:]
+    reg = register_photo(photo, sc.terrain, sc.truth.position, position_sigma=10.0,
+                         drape_path=sc.texture, crs=sc.truth.crs)
+    cam = reg.result.camera
+    assert reg.ambiguity < AMBIGUITY_LIMIT
+    err = terrain_point_errors(cam, sc.truth, sc.terrain, step=10)
+    assert np.median(err) < TRUE_POSITION_MEDIAN_PX, np.median(err)
+    # the automatic GCPs agree to a fraction of a pixel, but not so much that they may
+    # move a true position (0.5 m put the near ground 15 px off in another scene)
+    assert np.linalg.norm(cam.center - sc.truth.center) < 0.2
+
+
 def test_refuses_a_photo_without_sky(tmp_path):
     sc = make_register_scene(tmp_path, image_size=(400, 300), tilt=-50.0, hfov=40.0)
     assert not np.isnan(_photo(sc.photo)).any()
