@@ -6,7 +6,7 @@ Two ways to turn classes painted on the photo into map polygons:
   through the orthophoto engine (each cell's DEM point projected into the photo, kept
   when seen) and vectorised there with rasterio.features.shapes;
 * pixel: the label image is vectorised in photo space (pixel outlines, shapes) and each
-  outline monoplotted through the LUT with glmono.vectors.monoplot (exact vertices; the
+  outline monoplotted through the LUT with glmono.monoplot.monoplot (exact vertices; the
   pieces across depth edges split as for drawn polygons).
 
 Both are compared with the drawn polygons monoplotted exactly (the verified vector path)

@@ -22,7 +22,7 @@ DEM's triangulated surface). Their resolution is the grid's cell size (--res, de
 the DEM's): a boundary lies within half a cell of where the camera model puts it.
 
 Why the map grid and not photo-pixel outlines mapped vertex by vertex through the LUT
-(the pixel-level way, glmono.vectors.monoplot of each region): at a silhouette the
+(the pixel-level way, glmono.monoplot.monoplot of each region): at a silhouette the
 pixel-level outline follows the silhouette pixels' edges and loses up to one pixel's
 footprint of the seen ground, where the map grid tests every cell (measured against an
 independent ray caster in benchmarks/bench_labels.py and tests/test_labels.py, see the
@@ -549,7 +549,7 @@ def label_polygons(lmap: LabelMap, terrain):
     of the class; vertices on cell corners, Z = true height of the DEM surface) with the
     fields class, name, colour, cells, planimetric_m2 and surface_m2 (summed over the
     cells: glmono.area.cell_surface_areas).
-    Returns a glmono.vectors.Layer."""
+    Returns a glmono.vectorio.Layer."""
     from .vectorio import Layer
 
     geoms = _class_geometries(lmap.codes, lmap.grid.transform, len(lmap.classes))
@@ -680,7 +680,7 @@ def read_label_raster(path):
 
 
 def class_layer(path):
-    """(glmono.vectors.Layer of one polygon per class, class values (n,)) of a classified
+    """(glmono.vectorio.Layer of one polygon per class, class values (n,)) of a classified
     raster (:func:`read_label_raster`), in the raster's CRS."""
     from .vectorio import Layer
 

@@ -7,7 +7,7 @@ import shapely
 
 
 def draw_overlay(path, photo_path, layer, *, by=None, overwrite=True, dpi=100) -> None:
-    """Draw a photo-space :class:`glmono.vectors.Layer` (pixels, v down) over the photo
+    """Draw a photo-space :class:`glmono.vectorio.Layer` (pixels, v down) over the photo
     into a PNG, one colour per value of field ``by`` with a legend (matplotlib, Agg)."""
     import matplotlib
 

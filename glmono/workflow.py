@@ -712,7 +712,7 @@ def make_monoplot(output, camera: Camera, terrain, vectors, *, qgis_y: bool = Fa
                   dem_sigma: float = 0.0, overwrite: bool = False, scene=None):
     """Monoplot the photo-space vector file ``vectors`` onto the terrain into ``output``
     (DEM CRS, true heights as Z); sigma adds sigma_h_med_m / sigma_h_max_m per feature
-    (:func:`feature_sigma`). Returns (the input Layer, the vectors.MappedLayer)."""
+    (:func:`feature_sigma`). Returns (the input Layer, the mapped.MappedLayer)."""
     from .monoplot import monoplot
     from .vectorio import read_vectors, write_vectors
 
