@@ -66,9 +66,11 @@ PRINCIPAL_POINT_MIN_FOV_DEG = 40.0
 #: to be offered, the narrowest horizontal field of view (deg) for it to be offered, and
 #: how many standard errors its leave-one-out gain must reach); the data then decide
 #: (see select_free). The principal point is offered only where it can be told from pan
-#: and tilt (wide enough lenses, enough GCPs); k3 and p1/p2, rarely needed and the worst
-#: to extrapolate, must show a clear gain.
-SELECTABLE = (("k1", ("k1",), None, 6, 0.0, 0.0), ("k2", ("k2",), "k1", 8, 0.0, 0.0),
+#: and tilt (wide enough lenses, enough GCPs); k2 must gain one standard error (the
+#: one-standard-error rule: a higher-order term whose gain is within the noise of the
+#: leave-one-out estimate stays fixed, see select_free); k3 and p1/p2, rarely needed and
+#: the worst to extrapolate, must show a clear gain (two).
+SELECTABLE = (("k1", ("k1",), None, 6, 0.0, 0.0), ("k2", ("k2",), "k1", 8, 0.0, 1.0),
               ("principal_point", ("cx", "cy"), None, PRINCIPAL_POINT_MIN_GCPS,
                PRINCIPAL_POINT_MIN_FOV_DEG, 0.0),
               ("k3", ("k3",), "k2", 20, 0.0, 2.0), ("tangential", ("p1", "p2"), "k1", 20, 0.0, 2.0))
@@ -380,13 +382,18 @@ def select_free(fitter: _Fitter, cam: Camera, use, fixed=()) -> tuple[Camera, li
     The criterion is each GCP's leave-one-out residual, e_i = (I - H_ii)⁻¹ r_i
     (H_ii the GCP's 2x2 block of the hat matrix J (JᵀJ)⁻¹ Jᵀ: the PRESS residual, the
     linearised leave-one-out prediction, within a few % of real refits). A step frees
-    the group that lowers the mean of |e_i|² most, and only when it lowers it (k1, k2,
-    the principal point) or lowers it by more than two standard errors of that mean
-    (k3, p1/p2): a term that does not predict held-out GCPs better stays fixed. The
-    steps stop at the first group that fails. (The one-standard-error rule for all
-    groups makes the principal point flip from fold to fold on real photos: on Finse
-    it gives a whole-pipeline leave-one-out of 4.44 px against 4.24 px for this rule and
-    4.28 px for a plain pinhole + k1, k2 fit.)
+    the group that lowers the mean of |e_i|² most, and only when it lowers it (k1, the
+    principal point), lowers it by more than one standard error of that mean (k2) or
+    by more than two (k3, p1/p2): a term that does not predict held-out GCPs better
+    stays fixed. The steps stop at the first group that fails. (k2 without the
+    standard error: on a near-horizontal view with 11-12 GCPs in a band of the frame
+    (tests/field_scenes.tidewater) its gains are a few % of the leave-one-out, within
+    the estimate's noise, and in each fold where it was freed the held-out GCP came out
+    worse than with k1 alone: a whole-pipeline leave-one-out of 3.49 px against 3.44 px
+    with the rule and 3.45 px for a plain pinhole + k1, k2 fit. On Finse k2 gains 3.4
+    standard errors. The one-standard-error rule for the principal point makes it flip
+    from fold to fold on real photos: on Finse it gives a whole-pipeline leave-one-out
+    of 4.44 px against 4.24 px without it and 4.28 px for the plain fit.)
 
     The groups the last step tried and kept fixed are left in ``fitter.held`` (they
     enter the covariance, see :func:`_covariance`).

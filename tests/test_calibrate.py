@@ -541,13 +541,13 @@ def test_stand_ins_for_unseen_real_photos_give_a_camera_in_every_fold():
     45 m under the summit cell; 8 GCPs clustered far away on a glacier; a camera 600 m
     above its GCPs; a near-horizontal view with GCPs at 1-20 km), the default settings,
     the DEM where there is one, no initial values: every leave-one-out fold, each through
-    the whole pipeline, returns a camera; pooled over the four, the leave-one-out RMS is
-    no worse than the plain scipy pinhole + k1, k2 fit's (tests/peer_calibration.py,
-    started at the true pose and f). Measured: 7.04 / 8.89, 2.52 / 2.52, 2.15 / 2.29,
-    3.49 / 3.45 px (glmono / peer); the near-horizontal one is 1 % worse here (its
-    selection keeps k2 fixed in 8 of 12 folds) and better on seeds 4-7 (2.18 / 2.31,
-    3.22 / 3.58, 2.42 / 2.48, 2.09 / 2.38), so each scene is held to within 5 % of the
-    peer."""
+    the whole pipeline, returns a camera; in each scene the leave-one-out RMS is no
+    worse than the plain scipy pinhole + k1, k2 fit's (tests/peer_calibration.py,
+    started at the true pose and f), with a 0.5 % margin for the peer's and the folds'
+    convergence tolerances (the time-lapse camera's folds match it to 0.1 %), and
+    pooled over the four no worse at all. Measured: 6.99 / 8.89, 2.52 / 2.52,
+    2.16 / 2.29, 3.44 / 3.45 px (glmono / peer); the near-horizontal one was 3.49 px
+    (1 % worse) before k2 needed a gain of one standard error (calibrate.select_free)."""
     import field_scenes
     import peer_calibration
 
@@ -564,7 +564,7 @@ def test_stand_ins_for_unseen_real_photos_give_a_camera_in_every_fold():
         mine.append(loo)
         peers.append(peer)
         rms, peer_rms = (float(np.sqrt(np.mean(np.sum(a * a, axis=1)))) for a in (loo, peer))
-        assert rms <= 1.05 * peer_rms, (sc.name, rms, peer_rms)
+        assert rms <= 1.005 * peer_rms, (sc.name, rms, peer_rms)
     pooled, pooled_peer = (float(np.sqrt(np.mean(np.sum(np.vstack(a) ** 2, axis=1))))
                            for a in (mine, peers))
     assert pooled <= pooled_peer, (pooled, pooled_peer)
