@@ -59,7 +59,7 @@ PAN_STEP = 1.0
 F_RATIO = 1.08
 TILT_STEP = 6.0
 TILT_GRID = np.arange(-60.0, 60.1, TILT_STEP)
-ROLL_GRID = np.arange(-6.0, 6.1, 3.0)
+ROLL_GRID = np.arange(-6.0, 6.1, 1.5)
 #: radial distortion k1 hypotheses of the search (barrel lenses of webcams reach -0.35)
 K1_GRID = (0.0, -0.15, -0.3)
 #: truncation of the search score (fraction of the photo width) and of the refined
@@ -69,13 +69,18 @@ FINE_TOL_PX = 4.0
 FINE_TOL = 0.004
 #: skyline points used by the search
 SEARCH_POINTS = 120
+#: heading candidates: local maxima of the heading curve (this many, this far apart, deg)
+CANDIDATES = 10
+CANDIDATE_SEPARATION = 3.0
 #: refusals
 MIN_COVERAGE = 0.3
 MIN_RELIEF_PX = 4.0
 AMBIGUITY_SEPARATION_DEG = 10.0
 AMBIGUITY_LIMIT = 0.75
-#: the stricter limit for a camera that no automatic GCPs confirm (skyline alone)
-AMBIGUITY_SKYLINE_ONLY = 0.6
+#: the stricter limit for a camera that no automatic GCPs confirm (skyline alone); the
+#: search at roll steps of 1.5° finds better runner-ups than at 3° (Finse: the same
+#: camera, its ambiguity 0.54 then and 0.60 now)
+AMBIGUITY_SKYLINE_ONLY = 0.65
 MIN_SKYLINE_SCORE = 0.75
 #: cells next to the camera that reach its height are left out (see clear_around)
 CLEAR_CELLS = 3
@@ -153,7 +158,13 @@ def _photo_angles(norm: np.ndarray, tilt: float,
 
 def _search(points, pano: Panorama, size, fov) -> tuple[np.ndarray, np.ndarray, dict]:
     """Coarse grid search. Returns the heading curve (pans, best S) and, per heading,
-    the best (tilt, roll, f, k1)."""
+    the best (tilt, roll, f, k1).
+
+    Each hypothesis is a gather from the panorama (nearest azimuth sample: AZ_STEP is
+    far below the tolerance), the tilt per heading the median elevation offset (by
+    partition), and directions without a DEM skyline count as misses."""
+    from .panorama import AZ_STEP
+
     W, H = size
     cx, cy = (W - 1) / 2.0, (H - 1) / 2.0
     f_lo, f_hi = _f_range(size, fov)
@@ -163,9 +174,13 @@ def _search(points, pano: Panorama, size, fov) -> tuple[np.ndarray, np.ndarray, 
     best = np.full(len(pans), -1.0)
     params = np.zeros((len(pans), 4))
     el_min, el_max = float(np.nanmin(pano.el)), float(np.nanmax(pano.el))
-    gaps = not np.all(np.isfinite(pano.el))
+    # no skyline there: far below any photo direction, so a miss (not a NaN to carry)
+    table = np.where(np.isfinite(pano.el), pano.el, -90.0)
+    n_az = len(table)
+    pan_idx = np.rint(pans / AZ_STEP).astype(np.int64)
+    mid = len(points) // 2
     for f, k1 in ((f, k1) for f in fs for k1 in K1_GRID):
-        tol_deg = math.degrees(COARSE_TOL * W / f)
+        inv_tol = 1.0 / math.degrees(COARSE_TOL * W / f)
         lens = Camera(image_size=size, position=(0.0, 0.0, 0.0), pan=0.0, tilt=0.0,
                       roll=0.0, f=f, k1=k1, curvature=False)
         norm = np.column_stack(lens.undistort((points[:, 0] - cx) / f,
@@ -178,19 +193,16 @@ def _search(points, pano: Panorama, size, fov) -> tuple[np.ndarray, np.ndarray, 
             lo, hi = el_min - el0.max() - TILT_STEP, el_max - el0.min() + TILT_STEP
             for tilt in TILT_GRID[(TILT_GRID >= lo) & (TILT_GRID <= hi)]:
                 az, el = _photo_angles(norm, tilt, roll)
-                ref = pano.elevation_at(az[None, :] + pans[:, None])  # (pans, n)
+                idx = np.rint(az / AZ_STEP).astype(np.int64)
+                ref = table[(idx[None, :] + pan_idx[:, None]) % n_az]  # (pans, n)
                 diff = ref - el[None, :]
-                if gaps:
-                    with np.errstate(all="ignore"):
-                        shift = np.nanmedian(diff, axis=1)
-                else:
-                    shift = np.median(diff, axis=1)
-                shift = np.where(np.isfinite(shift), shift, 0.0)
+                shift = np.partition(diff, mid, axis=1)[:, mid]
                 ok = np.abs(shift) <= TILT_STEP / 2
-                r = (diff - shift[:, None]) / tol_deg
-                s = np.nanmean(np.where(np.isfinite(r), 1.0 - np.minimum(r * r, 1.0), 0.0),
-                               axis=1)
-                s = np.where(ok, s, -1.0)
+                r = diff - shift[:, None]
+                r *= inv_tol
+                np.square(r, out=r)
+                np.minimum(r, 1.0, out=r)
+                s = np.where(ok, 1.0 - r.mean(axis=1), -1.0)
                 better = s > best
                 best[better] = s[better]
                 params[better] = np.column_stack([np.full(better.sum(), tilt)
@@ -225,27 +237,46 @@ def _score(r: np.ndarray, tol_px: float) -> float:
     return float(np.mean(np.where(np.isfinite(q), 1.0 - np.minimum(q * q, 1.0), 0.0)))
 
 
-def _refine_angles(points, pano: Panorama, size, fov, pan, tilt, roll, f, k1, tols,
-                   rank_tol):
+def _refine_angles(points, pano: Panorama, size, fov, start, tols, rank_tol,
+                   max_nfev: int = 60):
     """Least squares on (pan, tilt, roll, f) of the photo-skyline-to-panorama elevation
     residuals (px), robust (soft L1) at each tolerance of ``tols`` (px, coarse to fine)
-    in turn, k1 held at the search's value (freeing it here lets it trade with f);
-    returns (pan, tilt, roll, f, k1) and the score S at ``rank_tol`` (px)."""
+    in turn, from ``start`` = (pan, tilt, roll, f, k1), k1 held at the search's value
+    (freed, it slides along the valley it shares with f, tilt and the heading: 3° off
+    on the Finse webcam); returns (pan, tilt, roll, f, k1) and the score S at
+    ``rank_tol`` (px)."""
     from scipy.optimize import least_squares
 
+    pan, tilt, roll, f, k1 = start
     f_lo, f_hi = _f_range(size, fov)
-    p = np.array([pan, tilt, roll, float(np.clip(f, f_lo, f_hi))])
     lo = np.array([pan - 5.0, tilt - 10.0, roll - 10.0, f_lo])
     hi = np.array([pan + 5.0, tilt + 10.0, roll + 10.0, f_hi])
+    p = np.clip(np.array([pan, tilt, roll, f]), lo + 1e-9, hi - 1e-9)
     for tol in tols:
         def resid(q, tol=tol):
             r = _angle_residuals(points, pano, size, np.append(q, k1))
             return np.where(np.isfinite(r), r, 2.0 * tol)
 
         p = least_squares(resid, p, loss="soft_l1", f_scale=tol, bounds=(lo, hi),
-                          x_scale=np.array([0.1, 0.1, 0.1, 0.01 * f]), max_nfev=200).x
+                          x_scale=np.array([0.1, 0.1, 0.1, 0.01 * f]),
+                          max_nfev=max_nfev).x
     p = np.append(p, k1)
     return p, _score(_angle_residuals(points, pano, size, p), rank_tol)
+
+
+def _refine_candidates(points, pano: Panorama, size, fov, pans, curve, params,
+                       fine_tol: float) -> list[tuple[float, np.ndarray]]:
+    """The CANDIDATES best local maxima of the heading curve, refined
+    (:func:`_refine_angles`) and sorted best first: [(S at ``fine_tol``,
+    (pan, tilt, roll, f, k1)), ...]."""
+    W = size[0]
+    refined = []
+    for i in _candidates(pans, curve, count=CANDIDATES, separation=CANDIDATE_SEPARATION):
+        p, s = _refine_angles(points, pano, size, fov, (pans[i], *params[i]),
+                              (COARSE_TOL * W, fine_tol), fine_tol)
+        refined.append((s, p))
+    refined.sort(key=lambda t: -t[0])
+    return refined
 
 
 def _candidates(pans, curve, count=10, separation=3.0) -> list[int]:
@@ -570,18 +601,13 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                                     "position on the DEM, and its CRS right?)")
         pans, curve, extra = _search(search_pts, pano, size, fov)
         tick("search")
-        refined = []
-        for i in _candidates(pans, curve):
-            tilt, roll, f, k1 = extra["params"][i]
-            p, s = _refine_angles(search_pts, pano, size, fov, pans[i], tilt, roll, f, k1,
-                                  (COARSE_TOL * W, fine_tol), fine_tol)
-            refined.append((s, p))
+        refined = _refine_candidates(search_pts, pano, size, fov, pans, curve,
+                                     extra["params"], fine_tol)
         tick("refine headings")
         if not refined:
             raise RegistrationError("no heading fits the photo's skyline to the DEM; check "
                                     "the position and the field of view range, or give "
                                     "GCPs", input="fov")
-        refined.sort(key=lambda t: -t[0])
         for s_, p_ in refined:
             log.debug("heading candidate: pan %.2f tilt %.2f roll %.2f f %.1f k1 %.3f: "
                       "score %.3f", *p_, s_)

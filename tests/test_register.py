@@ -89,10 +89,13 @@ def test_register_position_off_by_5_m(scene):
     assert np.median(far) < 12.0 * SIZE[0] / 1600, np.median(far)
 
 
-#: a scene of the benchmark (benchmarks/bench_register.py, seed 100) that the search
-#: used to get wrong: a narrow lens tilted down whose snowy peaks reach the top of the
-#: frame (the skyline detector took the snow for sky there)
+#: two scenes of the benchmark (benchmarks/bench_register.py, seed 100) that the search
+#: used to get wrong: a wide lens whose far ridges fade into the haze (the skyline detector
+#: followed them part way; the true heading ranked 14th on the coarse curve at 3° roll
+#: steps), and a narrow one tilted down whose snowy peaks reach the top of the frame (the
+#: detector took the snow for sky there)
 HARD_SCENES = {
+    "wide-hazy": dict(seed=596, pan=327.72, tilt=0.26, roll=-1.86, hfov=74.26, k1=-0.063),
     "narrow-snow": dict(seed=83, pan=236.2, tilt=-7.82, roll=2.01, hfov=37.9, k1=-0.049),
 }
 
@@ -105,8 +108,7 @@ def test_registers_hard_scenes_with_the_true_position(name, tmp_path):
     sc = make_register_scene(tmp_path, image_size=SIZE, **HARD_SCENES[name])
     photo = _photo(sc.photo)
     # every column the detector trusts lies on the true DEM skyline (faded ridges and
-    # snow next to the frame's top are left out, not followed: they were 15-50 px off;
-    # the hazy wide lens of seed 596 is left on branch i16a-search: see the README);
+    # snow next to the frame's top are left out, not followed: they were 15-50 px off);
     # the DEM's skyline is quantized to its rendered pixels, steep flanks to a few
     sky = detect_skyline(photo)
     uv, _ = dem_skyline(sc.truth, sc.terrain)
@@ -122,7 +124,7 @@ def test_registers_hard_scenes_with_the_true_position(name, tmp_path):
     err = terrain_point_errors(cam, sc.truth, sc.terrain, step=10)
     assert np.median(err) < TRUE_POSITION_MEDIAN_PX, np.median(err)
     # the automatic GCPs agree to a fraction of a pixel, but not so much that they may
-    # move a true position (0.5 m put the near ground 15 px off in another scene)
+    # move a true position (0.5 m put the near ground 15 px off in the wide-hazy one)
     assert np.linalg.norm(cam.center - sc.truth.center) < 0.2
 
 
