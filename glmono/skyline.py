@@ -48,6 +48,9 @@ SKY_BAND = 4
 MIN_SKY_COLUMNS = 0.05
 SKY_COLOUR_SLACK = 3.0
 SKY_COLOUR_FACTOR = 2.0
+#: a flat border is a frame (filled in, see detect_skyline) when the photo inside it
+#: differs from it by more than this (grey levels)
+FRAME_STEP = 10.0
 #: largest row step between neighbouring columns of the path (working px)
 MAX_STEP = 12
 #: a column is trusted when its sky is this much smoother than its ground...
@@ -115,26 +118,36 @@ def read_mask(path, image_size) -> np.ndarray:
     return np.asarray(im) > 127
 
 
-def _flat_border(grey: np.ndarray) -> np.ndarray:
-    """(H, W) bool: rows and columns at the image's edges that are one flat colour (a
-    printed frame), grown inwards while they stay flat."""
+def _flat_border(grey: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns at the image's edges that are one flat colour (a printed frame),
+    grown inwards while they stay flat: (H, W) bool, and the part of it (H, W) bool whose
+    run ends in a step of more than :data:`FRAME_STEP` grey levels (a frame's inner edge,
+    not a clear sky that fades into the photo)."""
     H, W = grey.shape
     out = np.zeros((H, W), bool)
+    framed = np.zeros((H, W), bool)
 
     def flat(line):
         return line.std() < 4.0 and (line.mean() > 200 or line.mean() < 40)
 
     for axis, n in ((0, H), (1, W)):
-        for order in (range(n), range(n - 1, -1, -1)):
-            for i in order:
-                line = grey[i] if axis == 0 else grey[:, i]
-                if not flat(line):
-                    break
+        lines = grey if axis == 0 else grey.T
+        for order in (np.arange(n), np.arange(n - 1, -1, -1)):
+            run = 0
+            while run < n and flat(lines[order[run]]):
+                run += 1
+            if run == 0:
+                continue
+            side = order[:run]
+            # the line just past the run may blend the two (resampling): the next one
+            beyond = order[min(run + 1, n - 1)]
+            step = abs(float(lines[beyond].mean()) - float(lines[order[run - 1]].mean()))
+            for m in ((out, framed) if step > FRAME_STEP else (out,)):
                 if axis == 0:
-                    out[i] = True
+                    m[side] = True
                 else:
-                    out[:, i] = True
-    return out
+                    m[:, side] = True
+    return out, framed
 
 
 def detect_skyline(rgb: np.ndarray, mask: np.ndarray | None = None,
@@ -146,7 +159,7 @@ def detect_skyline(rgb: np.ndarray, mask: np.ndarray | None = None,
     trusted).
     """
     import cv2
-    from scipy.ndimage import uniform_filter
+    from scipy.ndimage import binary_dilation, distance_transform_edt, uniform_filter
 
     img = np.asarray(rgb)
     if img.ndim == 2:
@@ -158,10 +171,21 @@ def detect_skyline(rgb: np.ndarray, mask: np.ndarray | None = None,
     small = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
     sx, sy = W / w, H / h
     grey = small.mean(axis=2)
-    ignore = _flat_border(grey)
+    ignore, fill = _flat_border(grey)
     if mask is not None:
         m = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
         ignore |= m
+        fill |= m
+    if fill.any() and not (ignore | fill).all():
+        # the working pixels along a frame's or a mask's edge blend it with the photo
+        # (resampling): they are ignored too; ignored pixels take the colour of the
+        # nearest kept one, so that the edge and texture filters see no step where a
+        # frame or a caption meets the photo
+        fill = binary_dilation(fill)
+        ignore |= fill
+        near = distance_transform_edt(ignore, return_distances=False, return_indices=True)
+        small = small[near[0], near[1]]
+        grey = small.mean(axis=2)
     # texture: local mean gradient magnitude of the grey image
     gy, gx = np.gradient(cv2.GaussianBlur(grey, (0, 0), 0.8))
     tex = uniform_filter(np.hypot(gx, gy), 5)

@@ -89,6 +89,72 @@ def test_register_position_off_by_5_m(scene):
     assert np.median(far) < 12.0 * SIZE[0] / 1600, np.median(far)
 
 
+def _photochrom(photo):
+    """The photo as a historical print, same size (so the true camera still holds): a
+    flat white frame 4 % of the width on all four sides, a dark caption strip with white
+    text across the bottom 8 % inside it and four dark people in the foreground. Returns
+    the print and the (H, W) bool mask of the caption and the people (True = ignore)."""
+    import cv2
+
+    out = photo.copy()
+    H, W = out.shape[:2]
+    b = round(0.04 * W)
+    out[:b], out[-b:], out[:, :b], out[:, -b:] = 255, 255, 255, 255
+    mask = np.zeros((H, W), bool)
+    top = H - b - round(0.08 * H)
+    out[top:H - b, b:W - b] = (30, 25, 20)
+    mask[top:H - b, b:W - b] = True
+    cv2.putText(out, "Glacier from the summit, 1899", (b + 20, H - b - 12),
+                cv2.FONT_HERSHEY_SIMPLEX, 1.0, (255, 255, 255), 2, cv2.LINE_AA)
+    rx, ry = round(0.025 * W), round(0.09 * H)
+    for fu, fv in ((0.2, 0.80), (0.27, 0.78), (0.6, 0.82), (0.75, 0.79)):
+        u, v = round(fu * W), round(fv * H)
+        cv2.ellipse(out, (u, v), (rx, ry), 0, 0, 360, (35, 30, 28), -1)  # body
+        cv2.circle(out, (u, v - ry - round(0.6 * rx)), round(0.7 * rx), (35, 30, 28), -1)
+        mask[v - ry - 2 * rx:v + ry + 2, u - rx - 2:u + rx + 3] = True
+    return out, mask
+
+
+@pytest.mark.slow
+def test_register_a_framed_captioned_print(scene, tmp_path):
+    """A photochrom: its white frame is found and left out by itself; its caption and
+    people need the mask (white = ignore), and without it the photo is refused (or, were
+    the caption's edge ever told from the skyline, registered as well): never a confident
+    wrong camera."""
+    photo, mask = _photochrom(_photo(scene.photo))
+    framed, mask_png = tmp_path / "print.png", tmp_path / "mask.png"
+    Image.fromarray(photo).save(framed)
+    Image.fromarray(mask.astype(np.uint8) * 255).save(mask_png)
+    # with the mask, the skyline is the plain photo's in all but the frame's columns
+    # (measured 92 % of the columns, within 1.1 px of the DEM's)
+    sky = detect_skyline(photo, mask)
+    assert sky.coverage > 0.85, sky.coverage
+    uv, _ = dem_skyline(scene.truth, scene.terrain)
+    r = sky.row_at(uv[:, 0]) - uv[:, 1]
+    r = r[np.isfinite(r)]
+    assert np.median(np.abs(r)) < 1.0 and np.max(np.abs(r)) < 2.5, np.sort(np.abs(r))[-5:]
+    out = tmp_path / "camera.json"
+    C = scene.truth.position
+    res = run_cli("register", str(framed), "--dem", str(scene.dem), "--position",
+                  *map(str, C), "--ortho", str(scene.texture), "--fov", "30", "90",
+                  "--mask", str(mask_png), "-o", str(out), "-q")
+    assert res.exit_code == 0, res.output
+    # measured 0.15 px median (the plain photo: the same bound)
+    err = terrain_point_errors(Camera.load(out), scene.truth, scene.terrain, step=10)
+    assert np.median(err) < TRUE_POSITION_MEDIAN_PX, np.median(err)
+    assert np.percentile(err, 90) < 3 * TRUE_POSITION_MEDIAN_PX
+    # no mask: the caption strip's top edge is taken for the skyline in most columns
+    # (measured 80 %, 350 px below the true one) and the headings it fits are refused
+    try:
+        reg = register_photo(photo, scene.terrain, C, position_sigma=10.0, fov=(30, 90),
+                             drape_path=scene.texture, crs=scene.truth.crs)
+    except RegistrationError as exc:
+        assert "mask" in str(exc), exc
+    else:
+        err = terrain_point_errors(reg.result.camera, scene.truth, scene.terrain, step=10)
+        assert np.median(err) < TRUE_POSITION_MEDIAN_PX, np.median(err)
+
+
 #: two scenes of the benchmark (benchmarks/bench_register.py, seed 100) that the search
 #: used to get wrong: a wide lens whose far ridges fade into the haze (the skyline detector
 #: followed them part way; the true heading ranked 14th on the coarse curve at 3° roll
