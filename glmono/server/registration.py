@@ -125,13 +125,11 @@ class Registering:
                             dem_crs=self.config.get("dem_crs"),
                             dem_nodata=self.config.get("dem_nodata"))
         result = reg.result
-        g = result.gcps
         mine = {r["id"] for r in picked}
-        found = [{"id": str(g.ids[i]), "u": float(g.uv[i, 0]), "v": float(g.uv[i, 1]),
-                  "x": float(g.xyz[i, 0]), "y": float(g.xyz[i, 1]), "z": float(g.xyz[i, 2]),
-                  "use": bool(g.use[i]) and not bool(result.outlier[i]),
-                  "sigma_px": float(g.sigma_px[i])}
-                 for i in range(len(g)) if str(g.ids[i]) not in mine]
+        found = [dict(row, use=row["use"] and not bool(outlier))
+                 for row, outlier in zip(self.gcps_from_table(result.gcps), result.outlier,
+                                         strict=True)
+                 if row["id"] not in mine]
         cam = result.camera
         cam = cam.replace(calibration=dict(cam.calibration, photo=self.config.get("photo"),
                                            gcp_file=GCP_FILE))
