@@ -119,15 +119,13 @@ def _patch_matches(photo: np.ndarray, view: np.ndarray, usable: np.ndarray, patc
 
 
 def relief_matches(photo_grey: np.ndarray, lut: Lut, terrain: Terrain,
-                   mask: np.ndarray | None = None, exclude: np.ndarray | None = None,
-                   patch_px: int = PATCH_PX, search_px: int = SEARCH_PX,
-                   scale: int = SCALE) -> ReliefMatches | None:
+                   mask: np.ndarray | None = None, patch_px: int = PATCH_PX,
+                   search_px: int = SEARCH_PX, scale: int = SCALE) -> ReliefMatches | None:
     """Matches of the DEM's relief rendered through ``lut`` with the photo.
 
     photo_grey : (H, W) grey photo (any range). lut : the LUT of the camera to correct
     (the photo's size). mask : (H, W) bool photo pixels to ignore (a frame, a caption,
-    people). exclude : (H, W) bool view pixels not to match (silhouettes, where the
-    view changes fastest with the camera). Returns the RANSAC inliers of the better
+    people). Returns the RANSAC inliers of the better
     sign, or None when neither sign gives :data:`MIN_MATCHES` consistent matches.
     """
     import cv2
@@ -135,8 +133,6 @@ def relief_matches(photo_grey: np.ndarray, lut: Lut, terrain: Terrain,
     H, W = lut.hit.shape
     view = relief_view(lut, terrain)
     usable = lut.hit & np.isfinite(view)
-    if exclude is not None:
-        usable &= ~exclude
     fill = float(np.nanmean(view[usable])) if usable.any() else 0.0
     view = np.where(usable, view, fill)
     photo = np.asarray(photo_grey, dtype=np.float32)
