@@ -46,6 +46,7 @@ from .camera import DEFAULT_REFRACTION, Camera, rotation_from_angles
 from .errors import CalibrationError, GcpError, RegistrationError
 from .gcps import GcpTable
 from .panorama import Panorama, render_panorama
+from .print_mask import PrintMask, detect_print_mask
 from .progress import report
 from .skyline import Skyline, detect_skyline
 from .terrain import Terrain
@@ -142,6 +143,8 @@ class Registration:
     skyline_match: float
     auto_gcps: GcpTable | None
     timings: dict = field(default_factory=dict)
+    #: the frame and caption strips found by themselves (glmono.print_mask), or None
+    print_mask: PrintMask | None = None
 
 
 # ---------------------------------------------------------------------- search
@@ -542,15 +545,17 @@ STAGES = ("skyline", "panorama", "search", "refine headings", "skyline fit",
 def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                    position_sigma: float = 10.0, fov=FOV_RANGE_DEG,
                    gcps: GcpTable | None = None, drape_path=None, mask=None,
-                   curvature: bool = True, refraction: float = DEFAULT_REFRACTION,
-                   crs: str | None = None, progress=None) -> Registration:
+                   auto_mask: bool = True, curvature: bool = True,
+                   refraction: float = DEFAULT_REFRACTION, crs: str | None = None,
+                   progress=None) -> Registration:
     """Register a photo (see the module docstring). ``photo_rgb`` (H, W, 3) uint8;
     ``position`` (x, y, z) in the terrain's CRS (TRUE height, metres);
     ``position_sigma`` its standard deviation (m); ``fov`` (min, max) horizontal field
     of view (deg); ``gcps`` optional hand-picked GCPs fitted with the automatic ones;
     ``drape_path`` a georeferenced image to colour the synthetic view; ``mask`` (H, W)
-    bool of pixels to ignore; ``progress`` a glmono.progress.Progress in stages
-    (:data:`STAGES`)."""
+    bool of pixels to ignore, joined by the printed frame and caption strips found in
+    the photo (glmono.print_mask) unless ``auto_mask`` is False; ``progress`` a
+    glmono.progress.Progress in stages (:data:`STAGES`)."""
     from .gl.passes import Scene
 
     timings: dict[str, float] = {}
@@ -575,6 +580,10 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
     if not (position_sigma > 0 and math.isfinite(position_sigma)):
         raise RegistrationError(f"the position sigma must be positive, got {position_sigma}",
                                 input="position_sigma")
+    printed = detect_print_mask(photo_rgb) if auto_mask else None
+    if printed is not None and printed.bands:
+        log.info("left out as not landscape: %s", printed.summary())
+        mask = printed.mask if mask is None else (np.asarray(mask, bool) | printed.mask)
     sky = detect_skyline(photo_rgb, mask)
     tick("skyline")
     if sky.coverage < MIN_COVERAGE:
@@ -697,6 +706,7 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
             for i, (u, v), (x, y, z), r in zip(table.ids, table.uv, table.xyz,
                                                result.camera.project(table.xyz) - table.uv,
                                                strict=True)],
+        "auto_mask": None if printed is None else printed.record(),
         "timings_s": timings,
     })
     final = result.camera.replace(calibration=record)
@@ -705,7 +715,8 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
     return Registration(result=result, skyline=sky, dem_skyline_uv=dem_uv,
                         heading_pan=pans, heading_score=curve, ambiguity=ambiguity,
                         runner_up_pan=runner_pan, skyline_rmse_px=sky_rmse,
-                        skyline_match=sky_match, auto_gcps=table, timings=timings)
+                        skyline_match=sky_match, auto_gcps=table, timings=timings,
+                        print_mask=printed)
 
 
 def count_matches_as_effective(result: CalibrationResult, n_given: int = 0,

@@ -196,8 +196,9 @@ def plot_residuals(path: str | os.PathLike, result: CalibrationResult, *, photo=
 def plot_registration(path: str | os.PathLike, reg, photo_rgb: np.ndarray, *,
                       overwrite: bool = True) -> None:
     """Write the registration report (PNG): the photo with the detected skyline (yellow),
-    the DEM's skyline at the solution (red), the automatic GCPs coloured by residual, and
-    below it the heading score curve with the chosen and the runner-up heading."""
+    the DEM's skyline at the solution (red), the automatic GCPs coloured by residual, the
+    printed frame and caption strips left out by themselves (tinted magenta), and below
+    it the heading score curve with the chosen and the runner-up heading."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -212,6 +213,19 @@ def plot_registration(path: str | os.PathLike, reg, photo_rgb: np.ndarray, *,
     cx = fig.add_axes([0.06, 0.06, 0.92, 0.17])
     try:
         ax.imshow(photo_rgb, extent=(-0.5, W - 0.5, H - 0.5, -0.5))
+        printed = reg.print_mask
+        if printed is not None and printed.bands:
+            from matplotlib.patches import Patch
+
+            tint = np.zeros((H, W, 4))
+            tint[printed.mask] = (1.0, 0.0, 1.0, 0.3)
+            ax.imshow(tint, extent=(-0.5, W - 0.5, H - 0.5, -0.5))
+            ax.contour(np.arange(W), np.arange(H), printed.mask.astype(float),
+                       levels=[0.5], colors="magenta", linewidths=1.0)
+            ax.add_artist(ax.legend(handles=[Patch(facecolor=(1, 0, 1, 0.3),
+                                                   edgecolor="magenta", label="left out: "
+                                                   + printed.summary())],
+                                    loc="upper left", fontsize=8, framealpha=0.85))
         sk = reg.skyline.points()
         if len(sk):
             ax.plot(sk[:, 0], sk[:, 1], ".", ms=2.5, color="yellow",

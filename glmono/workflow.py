@@ -441,12 +441,13 @@ def exif_position(photo):
 def register_from_files(photo, dem, *, position=None, position_crs=None,
                         from_exif: bool = False, position_sigma: float = 10.0,
                         height_above_ground: float = 1.7, fov=(15.0, 110.0), gcps=None,
-                        columns=None, ortho=None, mask=None, curvature: bool = True,
-                        dem_crs=None, dem_nodata=None, max_distance=None,
+                        columns=None, ortho=None, mask=None, auto_mask: bool = True,
+                        curvature: bool = True, dem_crs=None, dem_nodata=None, max_distance=None,
                         memory_limit: int | None = DEFAULT_MEMORY_LIMIT, progress=None):
     """Read the photo, the DEM around the position (:func:`register_position`: through
     :func:`open_terrain`, ``memory_limit`` bytes), the mask and any GCPs (a file, with
-    ``columns``, or a GcpTable), then :func:`glmono.register.register_photo`: the
+    ``columns``, or a GcpTable), then :func:`glmono.register.register_photo` (which
+    also leaves out a printed frame and caption it finds, unless ``auto_mask`` is False): the
     registration of every front end. Returns (the :class:`glmono.register.Registration`,
     the photo as (H, W, 3) uint8)."""
     from .photo import read_photo
@@ -472,7 +473,7 @@ def register_from_files(photo, dem, *, position=None, position_crs=None,
     with open_bar(progress, "register", "stage") as prog:
         reg = register_photo(rgb, terrain, xyz, position_sigma=position_sigma, fov=fov,
                              gcps=table, drape_path=ortho, mask=mask_px,
-                             curvature=curvature, crs=terrain.crs.to_string(),
+                             auto_mask=auto_mask, curvature=curvature, crs=terrain.crs.to_string(),
                              progress=prog)
     return reg, rgb
 

@@ -118,3 +118,74 @@ def terrain_point_errors(found: Camera, truth: Camera, terrain: Terrain,
     ok = np.all(np.isfinite(xyz), axis=1)
     ok[ok] = np.linalg.norm(xyz[ok] - truth.center, axis=1) > min_distance
     return np.linalg.norm(found.project(xyz[ok]) - truth.project(xyz[ok]), axis=1)
+
+
+#: the caption of the printed stand-ins
+CAPTION = "Glacier from the summit, 1899"
+
+
+def make_print(photo: np.ndarray, *, border=(255, 255, 255), width: float = 0.04,
+               bottom: float | None = None, strip=None, strip_top: bool = False,
+               margin_text: bool = False, noise: float = 0.0, skew_deg: float = 0.0,
+               bed=None, jpeg: int | None = None, seed: int = 0):
+    """The photo (H, W, 3) uint8 as a historical print of the same size: a flat frame of
+    colour ``border`` ``width`` x W wide on every side (``bottom`` x W at the bottom),
+    optionally a caption strip of colour ``strip`` 8 % of H high with white text inside
+    it at the bottom (or the top: ``strip_top``), dark text in the bottom margin
+    (``margin_text``), paper grain (``noise``, grey levels), the print turned by
+    ``skew_deg`` on a scanner bed of colour ``bed`` (default the border's), JPEG at
+    ``jpeg`` quality. Returns (print, printed): printed (H, W) bool = the frame and the
+    strip (True = not landscape)."""
+    import io
+
+    import cv2
+    from PIL import Image
+
+    rng = np.random.default_rng(seed)
+    out = photo.copy()
+    H, W = out.shape[:2]
+    b = round(width * W)
+    bb = round((bottom if bottom is not None else width) * W)
+    printed = np.zeros((H, W), bool)
+    printed[:b], printed[H - bb:], printed[:, :b], printed[:, W - b:] = True, True, True, True
+    out[printed] = border
+    scale = W / 800.0
+    if strip is not None:
+        hs = round(0.08 * H)
+        top = b if strip_top else H - bb - hs
+        out[top:top + hs, b:W - b] = strip
+        printed[top:top + hs, b:W - b] = True
+        cv2.putText(out, CAPTION, (b + round(20 * scale), top + hs - round(12 * scale)),
+                    cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 2, cv2.LINE_AA)
+    if margin_text:
+        cv2.putText(out, "P.Z. 1234  " + CAPTION, (b + round(30 * scale), H - bb // 2 + 8),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.7 * scale, (60, 50, 40), 2, cv2.LINE_AA)
+    if noise:
+        out = np.clip(out + rng.normal(0.0, noise, out.shape), 0, 255).astype(np.uint8)
+    if skew_deg:
+        M = cv2.getRotationMatrix2D(((W - 1) / 2, (H - 1) / 2), skew_deg, 1.0)
+        fill = tuple(int(c) for c in (bed if bed is not None else border))
+        out = cv2.warpAffine(out, M, (W, H), flags=cv2.INTER_LINEAR,
+                             borderMode=cv2.BORDER_CONSTANT, borderValue=fill)
+        printed = cv2.warpAffine(printed.astype(np.uint8), M, (W, H),
+                                 flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                                 borderValue=1) > 0
+    if jpeg:
+        buf = io.BytesIO()
+        Image.fromarray(out).save(buf, "JPEG", quality=jpeg)
+        out = np.asarray(Image.open(buf).convert("RGB"))
+    return out, printed
+
+
+def add_people(out: np.ndarray, mask: np.ndarray) -> None:
+    """Four dark people standing in the foreground of ``out`` (H, W, 3), in place; their
+    boxes are set in ``mask`` (H, W) bool."""
+    import cv2
+
+    H, W = out.shape[:2]
+    rx, ry = round(0.025 * W), round(0.09 * H)
+    for fu, fv in ((0.2, 0.80), (0.27, 0.78), (0.6, 0.82), (0.75, 0.79)):
+        u, v = round(fu * W), round(fv * H)
+        cv2.ellipse(out, (u, v), (rx, ry), 0, 0, 360, (35, 30, 28), -1)  # body
+        cv2.circle(out, (u, v - ry - round(0.6 * rx)), round(0.7 * rx), (35, 30, 28), -1)
+        mask[v - ry - 2 * rx:v + ry + 2, u - rx - 2:u + rx + 3] = True

@@ -13,11 +13,12 @@ import numpy as np
 import pytest
 from conftest import FINSE_CRS, FINSE_DSM, FINSE_GCPS, FINSE_PHOTO, run_cli
 from PIL import Image
-from register_scenes import make_register_scene, terrain_point_errors
+from register_scenes import add_people, make_print, make_register_scene, terrain_point_errors
 
 from glmono.camera import Camera
 from glmono.dem import load_dem
 from glmono.errors import RegistrationError
+from glmono.print_mask import detect_print_mask
 from glmono.register import dem_skyline, register_photo
 from glmono.skyline import detect_skyline
 
@@ -59,6 +60,8 @@ def test_register_cli_true_position(scene, tmp_path):
     cam = Camera.load(out)
     cal = cam.calibration
     assert cal["method"] == "register"
+    assert cal["auto_mask"] == {"fraction": 0.0, "bands": []}  # no frame, no caption
+    assert "not landscape" not in res.output
     assert cal["ambiguity"] < 0.9
     assert cal["skyline_rmse_px"] < 1.5
     assert len(cal["auto_gcps"]) >= 20
@@ -94,33 +97,22 @@ def _photochrom(photo):
     flat white frame 4 % of the width on all four sides, a dark caption strip with white
     text across the bottom 8 % inside it and four dark people in the foreground. Returns
     the print and the (H, W) bool mask of the caption and the people (True = ignore)."""
-    import cv2
-
-    out = photo.copy()
+    out, printed = make_print(photo, strip=(30, 25, 20))
     H, W = out.shape[:2]
     b = round(0.04 * W)
-    out[:b], out[-b:], out[:, :b], out[:, -b:] = 255, 255, 255, 255
-    mask = np.zeros((H, W), bool)
-    top = H - b - round(0.08 * H)
-    out[top:H - b, b:W - b] = (30, 25, 20)
-    mask[top:H - b, b:W - b] = True
-    cv2.putText(out, "Glacier from the summit, 1899", (b + 20, H - b - 12),
-                cv2.FONT_HERSHEY_SIMPLEX, 1.0, (255, 255, 255), 2, cv2.LINE_AA)
-    rx, ry = round(0.025 * W), round(0.09 * H)
-    for fu, fv in ((0.2, 0.80), (0.27, 0.78), (0.6, 0.82), (0.75, 0.79)):
-        u, v = round(fu * W), round(fv * H)
-        cv2.ellipse(out, (u, v), (rx, ry), 0, 0, 360, (35, 30, 28), -1)  # body
-        cv2.circle(out, (u, v - ry - round(0.6 * rx)), round(0.7 * rx), (35, 30, 28), -1)
-        mask[v - ry - 2 * rx:v + ry + 2, u - rx - 2:u + rx + 3] = True
+    mask = printed.copy()
+    mask[:b], mask[H - b:], mask[:, :b], mask[:, W - b:] = False, False, False, False
+    add_people(out, mask)
     return out, mask
 
 
 @pytest.mark.slow
 def test_register_a_framed_captioned_print(scene, tmp_path):
-    """A photochrom: its white frame is found and left out by itself; its caption and
-    people need the mask (white = ignore), and without it the photo is refused (or, were
-    the caption's edge ever told from the skyline, registered as well): never a confident
-    wrong camera."""
+    """A photochrom: registered with a mask of its caption and people (white = ignore),
+    and without one: its white frame and caption strip are found and left out by
+    themselves (glmono.print_mask, drawn on the report, recorded in the camera); with
+    that turned off (--no-auto-mask) the caption's top edge is taken for the skyline and
+    the photo is refused, never registered wrong."""
     photo, mask = _photochrom(_photo(scene.photo))
     framed, mask_png = tmp_path / "print.png", tmp_path / "mask.png"
     Image.fromarray(photo).save(framed)
@@ -143,16 +135,30 @@ def test_register_a_framed_captioned_print(scene, tmp_path):
     err = terrain_point_errors(Camera.load(out), scene.truth, scene.terrain, step=10)
     assert np.median(err) < TRUE_POSITION_MEDIAN_PX, np.median(err)
     assert np.percentile(err, 90) < 3 * TRUE_POSITION_MEDIAN_PX
-    # no mask: the caption strip's top edge is taken for the skyline in most columns
-    # (measured 80 %, 350 px below the true one) and the headings it fits are refused
-    try:
-        reg = register_photo(photo, scene.terrain, C, position_sigma=10.0, fov=(30, 90),
-                             drape_path=scene.texture, crs=scene.truth.crs)
-    except RegistrationError as exc:
-        assert "mask" in str(exc), exc
-    else:
-        err = terrain_point_errors(reg.result.camera, scene.truth, scene.terrain, step=10)
-        assert np.median(err) < TRUE_POSITION_MEDIAN_PX, np.median(err)
+    # no mask: the frame on four sides and the caption strip are found (measured 0.12 px
+    # median, 90th percentile 0.38 px; the people are left in, below the skyline)
+    report = tmp_path / "report.png"
+    res = run_cli("register", str(framed), "--dem", str(scene.dem), "--position",
+                  *map(str, C), "--ortho", str(scene.texture), "--fov", "30", "90",
+                  "--report", str(report), "-o", str(out), "--overwrite")
+    assert res.exit_code == 0, res.output
+    assert "left out as not landscape: frame (top, bottom, left, right), caption " \
+        "(bottom)" in res.output, res.output
+    cam = Camera.load(out)
+    bands = cam.calibration["auto_mask"]["bands"]
+    assert sorted((b["kind"], b["side"]) for b in bands) == sorted(
+        [("frame", s) for s in ("top", "bottom", "left", "right")] + [("caption", "bottom")])
+    err = terrain_point_errors(cam, scene.truth, scene.terrain, step=10)
+    assert np.median(err) < TRUE_POSITION_MEDIAN_PX, np.median(err)
+    assert np.percentile(err, 90) < 3 * TRUE_POSITION_MEDIAN_PX
+    assert report.stat().st_size > 10000
+    # without the automatic mask the caption strip's top edge is taken for the skyline in
+    # most columns (measured 80 %, 350 px below the true one): refused
+    res = run_cli("register", str(framed), "--dem", str(scene.dem), "--position",
+                  *map(str, C), "--ortho", str(scene.texture), "--fov", "30", "90",
+                  "--no-auto-mask", "-o", str(tmp_path / "refused.json"), "-q")
+    assert res.exit_code != 0 and "mask" in res.output, res.output
+    assert not (tmp_path / "refused.json").exists()
 
 
 #: two scenes of the benchmark (benchmarks/bench_register.py, seed 100) that the search
@@ -180,6 +186,7 @@ def test_registers_hard_scenes_with_the_true_position(name, tmp_path):
     uv, _ = dem_skyline(sc.truth, sc.terrain)
     r = sky.row_at(uv[:, 0]) - uv[:, 1]
     r = r[np.isfinite(r)]
+    assert not detect_print_mask(photo).bands  # a plain photo: no frame, no caption
     assert len(r) > 0.4 * len(uv)
     assert np.percentile(np.abs(r), 99) < 2.5
     assert np.max(np.abs(r)) < 4.0, np.sort(np.abs(r))[-5:]

@@ -65,6 +65,8 @@ def _is_number(text: str) -> bool:
                    "with the photo (default: the DEM's hillshade).")
 @click.option("--mask", "mask_path", type=click.Path(dir_okay=False), default=None,
               help="Image whose white pixels are ignored (frame, caption, people).")
+@click.option("--no-auto-mask", is_flag=True,
+              help="Do not look for a printed frame or caption strip to leave out.")
 @click.option("--no-curvature", is_flag=True, help="Turn off Earth curvature and refraction.")
 @click.option("--max-distance", type=float, default=None,
               help="Ignore terrain farther than this from the position (metres).")
@@ -76,8 +78,8 @@ def _is_number(text: str) -> bool:
 @handle_errors
 def command(photo_path, dem_path, dem_crs, dem_nodata, position_text, position_sigma,
             position_crs, position_from_exif, height_above_ground, fov, gcps_path, columns,
-            ortho_path, mask_path, no_curvature, max_distance, report_path, memory_limit,
-            output, overwrite, verbose, quiet):
+            ortho_path, mask_path, no_auto_mask, no_curvature, max_distance, report_path,
+            memory_limit, output, overwrite, verbose, quiet):
     """Find the camera of PHOTO from the DEM and a rough position, with no GCPs.
 
     Give the position as --position X Y [Z] (the DEM's CRS, or --position-crs), or
@@ -113,7 +115,7 @@ def command(photo_path, dem_path, dem_crs, dem_nodata, position_text, position_s
         photo_path, dem_path, position=position, position_crs=position_crs,
         from_exif=position_from_exif, position_sigma=position_sigma,
         height_above_ground=height_above_ground, fov=fov, gcps=gcps_path,
-        columns=columns, ortho=ortho_path, mask=mask_path,
+        columns=columns, ortho=ortho_path, mask=mask_path, auto_mask=not no_auto_mask,
         curvature=not no_curvature, dem_crs=dem_crs, dem_nodata=dem_nodata,
         max_distance=max_distance, memory_limit=budget,
         progress=functools.partial(progress, quiet=quiet))
@@ -126,6 +128,8 @@ def command(photo_path, dem_path, dem_crs, dem_nodata, position_text, position_s
     click.echo(f"skyline RMS {reg.skyline_rmse_px:.2f} px over {100 * reg.skyline_match:.0f} "
                f"% of it; ambiguity {reg.ambiguity:.2f}; {n_auto} automatic GCPs"
                + (f", RMSE {rmse:.2f} px" if rmse == rmse else ""))
+    if reg.print_mask is not None and reg.print_mask.bands:
+        click.echo(f"left out as not landscape: {reg.print_mask.summary()}")
     for w in reg.result.warnings:
         log.warning("%s", w)
     if report_path is not None:

@@ -1,0 +1,274 @@
+"""What in a photo is not landscape: a printed frame and a caption strip, found by themselves.
+
+Old prints and postcards (a photochrom, a scanned postcard) carry a border of one flat
+colour (white paper, a black mount) and often a caption: a strip of one flat colour with
+text, across the bottom or the top of the picture. Their straight edges are the strongest
+edges of the photo and the skyline path takes them for the skyline; this module finds
+them, so that :func:`glmono.register.register_photo` ignores them as it would a user's
+mask.
+
+A *band* is found from one side of the image (or of the picture inside a frame found
+before) inwards:
+
+1. the colour c of its first two lines (the median over them) must be flat: most of
+   their pixels within :data:`TOL` of c (the first such lines within :data:`SKIP` of the
+   side: a print scanned askew shows wedges of the scanner's bed along its edges);
+2. the pixels within the tolerance of c are the band's background; holes in it (text
+   strokes, letters) are filled, and each line across the side (a column for the bottom
+   side) gives the depth to which the filled background reaches from the side;
+3. those depths must lie on one straight line (a robust line fit) along
+   :data:`MIN_SPAN` of the side, nearly parallel to it, and the colour must jump across
+   that line by more than :data:`MIN_STEP` (a sky that fades through the tolerance has
+   no such jump);
+4. a *frame* is a band at the image's edge of a neutral colour (paper or mount: light or
+   dark, unsaturated), at most :data:`MAX_FRAME` of the image deep; a *caption* is a
+   band on the top or bottom side at most :data:`MAX_CAPTION` deep whose background holds
+   text: at least :data:`MIN_STROKES` small pieces of another colour, covering
+   :data:`TEXT_COVER` of it.
+
+A plain landscape photo has no band: its bottom is textured ground, its top a sky with a
+gradient and an uneven skyline (tests/test_print_mask.py checks the synthetic scenes).
+
+Coordinates: pixels (u, v) of the photo, (0, 0) = centre of the top-left pixel. Depths
+are counted in pixels from the side the band grows from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: colour distance (RGB, 0..255) within which a pixel belongs to a band's background;
+#: grown to :data:`TOL_NOISE` x the median distance of the first lines (paper grain)
+TOL = 15.0
+TOL_NOISE = 3.0
+#: the first lines are flat when this share of their pixels lies within the tolerance
+FLAT_SHARE = 0.8
+#: how far past its start a band's first flat lines may lie (share of the image across)
+SKIP = 0.02
+#: a band's inner edge: the share of the side along which it is straight (within
+#: :data:`LINE_TOL_PX`), its largest slope, and the colour jump across it (RGB distance,
+#: at least twice the tolerance)
+MIN_SPAN = 0.65
+LINE_TOL_PX = 2.5
+MAX_SLOPE = np.tan(np.radians(2.0))
+MIN_STEP = 30.0
+#: largest depth of a frame and of a caption strip (share of the image across the side)
+MAX_FRAME = 0.15
+MAX_CAPTION = 0.2
+#: a frame's colour: unsaturated (max - min channel below this) and light or dark
+FRAME_CHROMA = 45.0
+FRAME_LIGHT = 170.0
+FRAME_DARK = 70.0
+#: a caption's text: pieces of another colour in its background, and their share of it
+MIN_STROKES = 3
+TEXT_COVER = (0.005, 0.6)
+#: pixels added to every band's depth (the resampled rows blend it with the picture)
+MARGIN_PX = 2
+SIDES = ("top", "bottom", "left", "right")
+
+
+@dataclass(frozen=True)
+class Band:
+    """One band found: ``kind`` "frame" or "caption", ``side`` (one of :data:`SIDES`),
+    ``start`` its first line's depth from that side of the image (px; > 0 inside a
+    frame), ``depth`` (n,) its inner edge's depth from the image's side along the side
+    (px, one per pixel along it, the fitted line plus :data:`MARGIN_PX`, extended over
+    the whole side), ``span`` (lo, hi) the pixels along the side it was found on (a
+    frame covers the whole side, a caption its span), ``colour`` (3,) its background (RGB),
+    ``straight`` the share of the side on its straight edge."""
+
+    kind: str
+    side: str
+    start: int
+    depth: np.ndarray
+    span: tuple[int, int]
+    colour: tuple[float, float, float]
+    straight: float
+
+    def record(self) -> dict:
+        d = self.depth[self.span[0]:self.span[1]]
+        return {"kind": self.kind, "side": self.side, "from_px": int(self.start),
+                "depth_px": [round(float(d.min()), 1), round(float(d.max()), 1)],
+                "span_px": [int(self.span[0]), int(self.span[1])],
+                "colour": [round(float(c)) for c in self.colour],
+                "straight": round(float(self.straight), 3)}
+
+
+@dataclass(frozen=True)
+class PrintMask:
+    """The printed parts of a photo. ``mask`` (H, W) bool, True = not landscape (a
+    frame or a caption strip); ``bands`` what was found, outermost first."""
+
+    mask: np.ndarray
+    bands: tuple[Band, ...]
+
+    @property
+    def fraction(self) -> float:
+        """Share of the photo's pixels masked."""
+        return float(self.mask.mean()) if self.mask.size else 0.0
+
+    def summary(self) -> str:
+        """One line: what was found, e.g. "frame (top, bottom, left, right), caption
+        (bottom): 26 % of the photo"."""
+        kinds: dict[str, list[str]] = {}
+        for b in self.bands:
+            kinds.setdefault(b.kind, []).append(b.side)
+        parts = [f"{k} ({', '.join(dict.fromkeys(s))})" for k, s in kinds.items()]
+        return f"{', '.join(parts)}: {100 * self.fraction:.0f} % of the photo"
+
+    def record(self) -> dict:
+        """The JSON record of the camera's calibration block (``auto_mask``)."""
+        return {"fraction": round(self.fraction, 4),
+                "bands": [b.record() for b in self.bands]}
+
+
+def _oriented(img: np.ndarray, side: str) -> np.ndarray:
+    """A view of (H, W, ...) whose row 0 is the given side and rows run inwards."""
+    if side == "top":
+        return img
+    if side == "bottom":
+        return img[::-1]
+    if side == "left":
+        return img.swapaxes(0, 1)
+    return img.swapaxes(0, 1)[::-1]
+
+
+def _line_fit(depth: np.ndarray) -> tuple[float, float, np.ndarray] | None:
+    """A robust straight line depth = a x + b through the depths (m,) at x = 0..m-1:
+    (a, b, inlier (m,) bool), starting from their median and refitted to the points
+    within LINE_TOL_PX."""
+    x = np.arange(len(depth), dtype=float)
+    a, b = 0.0, float(np.median(depth))
+    inl = np.abs(depth - b) <= LINE_TOL_PX
+    for _ in range(4):
+        if inl.sum() < 2:
+            return None
+        a, b = np.polyfit(x[inl], depth[inl], 1)
+        new = np.abs(depth - (a * x + b)) <= LINE_TOL_PX
+        if np.array_equal(new, inl):
+            break
+        inl = new
+    return float(a), float(b), inl
+
+
+def _band(img: np.ndarray, side: str, start: int, span: tuple[int, int],
+          max_depth: float) -> tuple[Band, float, int] | None:
+    """The band on ``side`` from line ``start`` inwards, over the pixels ``span`` along
+    the side, at most ``max_depth`` px deep (see the module docstring, steps 1-3), with
+    its text cover and stroke count; None when there is none."""
+    from scipy.ndimage import binary_fill_holes, label
+
+    view = _oriented(img, side)
+    n, m = view.shape[:2]
+    lo, hi = span
+    if hi - lo < 16:
+        return None
+    # the first two flat lines within SKIP of the start (a print scanned a little
+    # askew shows the scanner's bed in wedges along its edges)
+    for s0 in range(start, min(n - 2, start + max(1, int(SKIP * n)) + 1)):
+        first = view[s0:s0 + 2, lo:hi].reshape(-1, 3)
+        c = np.median(first, axis=0)
+        d_first = np.linalg.norm(first - c, axis=1)
+        tol = max(TOL, TOL_NOISE * float(np.median(d_first)))
+        if np.mean(d_first <= tol) >= FLAT_SHARE:
+            break
+    else:
+        return None
+    reach = min(n, int(start + max_depth) + 4)
+    region = view[s0:reach]
+    if region.shape[0] < 6:
+        return None
+    region = region[:, lo:hi]
+    dist = np.linalg.norm(region - c, axis=2)
+    back = dist <= tol
+    filled = binary_fill_holes(back)
+    k = region.shape[0]
+    run = np.where(filled.all(axis=0), k, np.argmin(filled, axis=0)).astype(float)
+    fit = _line_fit(run)
+    if fit is None:
+        return None
+    a, b, inl = fit
+    line = a * np.arange(len(run)) + b
+    straight = float(inl.mean())
+    if (straight < MIN_SPAN or abs(a) > MAX_SLOPE or line.min() < 1.0
+            or line.max() > k - 6):
+        return None
+    # the colour jump across the edge, a few lines past it (past the blended line)
+    cols = np.flatnonzero(inl)
+    past = np.clip(np.round(line[cols]).astype(int) + 3, 0, k - 1)
+    if np.median(dist[past, cols]) < max(MIN_STEP, 2.0 * tol):
+        return None
+    # text: pieces of other colours inside the filled background, short of the edge
+    rows = np.arange(k)[:, None]
+    inside = filled & (rows < line[None, :] - 1)
+    holes = inside & ~back
+    cover = float(holes.sum() / max(inside.sum(), 1))
+    strokes = int(label(holes)[1])
+    depth = s0 + a * (np.arange(m) - lo) + b + MARGIN_PX
+    band = Band(kind="", side=side, start=int(start), depth=depth, span=(int(lo), int(hi)),
+                colour=tuple(float(v) for v in c), straight=straight)
+    return band, cover, strokes
+
+
+def _is_frame(band: Band) -> bool:
+    c = np.asarray(band.colour)
+    neutral = float(c.max() - c.min()) < FRAME_CHROMA
+    return neutral and (c.mean() > FRAME_LIGHT or c.mean() < FRAME_DARK)
+
+
+def detect_print_mask(rgb: np.ndarray) -> PrintMask:
+    """The frame and caption strips of a photo (see the module docstring).
+
+    rgb : (H, W, 3) or (H, W) uint8 (or float 0..255). Returns a :class:`PrintMask`
+    (an empty mask when the photo has neither)."""
+    import dataclasses
+
+    img = np.asarray(rgb)
+    if img.ndim == 2:
+        img = np.repeat(img[..., None], 3, axis=2)
+    img = img[..., :3].astype(np.float32)
+    H, W = img.shape[:2]
+    across = {"top": H, "bottom": H, "left": W, "right": W}
+    inner = dict.fromkeys(SIDES, 0)  # depth past the bands found on each side (px)
+    edge = dict.fromkeys(SIDES, 0)  # depth where they begin to end (px; spans start there)
+    done = dict.fromkeys(SIDES, False)
+    bands: list[Band] = []
+    # from the edges inwards, layer by layer (a scan's dark bed round a white border,
+    # then a caption strip inside it): plain neutral bands are frames, bands with text
+    # across the bottom or the top captions (the last band on their side)
+    for _ in range(3):
+        for side in SIDES:
+            if done[side]:
+                continue
+            wide = side in ("top", "bottom")
+            span = ((edge["left"], W - edge["right"]) if wide
+                    else (edge["top"], H - edge["bottom"]))
+            got = _band(img, side, inner[side], span,
+                        (MAX_CAPTION if wide else MAX_FRAME) * across[side])
+            if got is None:
+                done[side] = True
+                continue
+            band, cover, strokes = got
+            depth = float(band.depth.max())
+            text = strokes >= MIN_STROKES and TEXT_COVER[0] <= cover <= TEXT_COVER[1]
+            if text and wide and depth - inner[side] <= MAX_CAPTION * across[side]:
+                kind = "caption"
+                done[side] = True
+            elif _is_frame(band) and depth <= MAX_FRAME * across[side]:
+                kind = "frame"
+            else:
+                done[side] = True
+                continue
+            bands.append(dataclasses.replace(band, kind=kind))
+            inner[side] = int(np.ceil(depth))
+            edge[side] = int(np.floor(band.depth[band.span[0]:band.span[1]].min()
+                                      - MARGIN_PX))
+    mask = np.zeros((H, W), bool)
+    for band in bands:
+        view = _oriented(mask, band.side)
+        lo, hi = band.span if band.kind == "caption" else (0, view.shape[1])
+        rows = np.arange(view.shape[0])[:, None]
+        view[:, lo:hi] |= rows < np.ceil(band.depth[None, lo:hi])
+    return PrintMask(mask=mask, bands=tuple(bands))

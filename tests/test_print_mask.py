@@ -1,0 +1,103 @@
+"""What is not landscape (glmono.print_mask): printed frames and caption strips found by
+themselves on stand-ins of old prints, and nothing at all on plain photos.
+
+The prints are made from a synthetic photo (tests/register_scenes.py) with a known frame
+and strip (make_print returns which pixels it printed over), so the tests compare the
+mask found with the pixels printed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import FINSE_PHOTO, need_finse
+from PIL import Image
+from register_scenes import make_print, make_register_scene
+
+from glmono.print_mask import MARGIN_PX, detect_print_mask
+from glmono.register import dem_skyline
+
+SIZE = (640, 480)
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    return make_register_scene(tmp_path_factory.mktemp("print_mask"), image_size=SIZE)
+
+
+@pytest.fixture(scope="module")
+def photo(scene):
+    return np.asarray(Image.open(scene.photo).convert("RGB"))
+
+
+def _sepia(photo, rng):
+    """Old print colours: grey, contrast halved, brown toned, grain."""
+    g = 128.0 + 0.55 * (photo.astype(float).mean(axis=2) - 128.0)
+    out = g[..., None] * np.array([1.08, 0.95, 0.75]) + rng.normal(0, 6.0, g.shape)[..., None]
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def test_plain_photos_have_no_print_mask(scene, photo):
+    """The synthetic photo, in grey, in sepia and with its sky burnt out to a flat white
+    or black above the true skyline (a flat neutral band at the top, like a frame, but
+    ending at the uneven skyline): nothing is masked."""
+    H, W = photo.shape[:2]
+    uv, _ = dem_skyline(scene.truth, scene.terrain)
+    rows = np.interp(np.arange(W), uv[:, 0], uv[:, 1])
+    sky = np.arange(H)[:, None] < rows[None, :] - 1
+    white, black = photo.copy(), photo.copy()
+    white[sky], black[sky] = 250, 15
+    grey = np.repeat(photo.mean(axis=2, keepdims=True), 3, axis=2).astype(np.uint8)
+    sepia = _sepia(photo, np.random.default_rng(0))
+    for name, im in (("photo", photo), ("grey", grey), ("sepia", sepia),
+                     ("white sky", white), ("black sky", black)):
+        found = detect_print_mask(im)
+        assert not found.bands and not found.mask.any(), (name, found.record())
+
+
+def test_the_finse_photo_has_no_print_mask():
+    need_finse(FINSE_PHOTO)
+    found = detect_print_mask(np.asarray(Image.open(FINSE_PHOTO).convert("RGB")))
+    assert not found.bands, found.record()
+
+
+FRAME4 = [("frame", s) for s in ("top", "bottom", "left", "right")]
+PRINTS = {
+    # the register test's stand-in: a white frame, a dark strip with white text
+    "white frame, dark strip": (dict(strip=(30, 25, 20)),
+                                FRAME4 + [("caption", "bottom")]),
+    # cream paper with grain, the caption printed in a deeper bottom margin, JPEG
+    "cream margin with text": (dict(border=(238, 230, 212), bottom=0.1, margin_text=True,
+                                    noise=3.0, jpeg=85),
+                               [("frame", "top"), ("caption", "bottom"), ("frame", "left"),
+                                ("frame", "right")]),
+    # scanned 0.5° askew on a dark scanner bed (wedges of it along every edge)
+    "askew on a scanner bed": (dict(strip=(30, 25, 20), skew_deg=0.5, noise=2.0,
+                                    bed=(20, 20, 20)), FRAME4 + [("caption", "bottom")]),
+    "askew the other way": (dict(strip=(30, 25, 20), skew_deg=-0.8, noise=2.0),
+                            FRAME4 + [("caption", "bottom")]),
+    "pale strip at the top": (dict(strip=(230, 225, 210), strip_top=True),
+                              FRAME4 + [("caption", "top")]),
+    "strip without a frame": (dict(width=0.0, strip=(30, 25, 20)), [("caption", "bottom")]),
+    "black mount, pale strip": (dict(border=(15, 15, 15), width=0.06,
+                                     strip=(200, 190, 170)),
+                                FRAME4 + [("caption", "bottom")]),
+}
+
+
+@pytest.mark.parametrize("name", PRINTS)
+def test_finds_printed_frames_and_captions(photo, name):
+    """Every printed pixel is masked, and of the landscape no more than the margin along
+    the bands' inner edges (MARGIN_PX + 1 px for the straight-line fit)."""
+    options, expected = PRINTS[name]
+    im, printed = make_print(photo, **options)
+    found = detect_print_mask(im)
+    assert sorted((b.kind, b.side) for b in found.bands) == sorted(expected), found.record()
+    assert not (printed & ~found.mask).any(), int((printed & ~found.mask).sum())
+    H, W = printed.shape
+    # the inner edges: the frame's perimeter and a caption strip's one edge
+    edge_px = sum(W if b.side in ("top", "bottom") else H for b in found.bands)
+    extra = int((found.mask & ~printed).sum())
+    assert extra <= (MARGIN_PX + 1) * edge_px, (extra, edge_px)
+    rec = found.record()
+    assert abs(rec["fraction"] - printed.mean()) <= (MARGIN_PX + 1) * edge_px / printed.size
