@@ -215,7 +215,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
     try:
         from distributed import Client, LocalCluster
     except ImportError:  # pragma: no cover - a broken install
-        raise InputError("glmono batch needs dask.distributed: pip install "
+        raise InputError("batch processing needs dask.distributed: pip install "
                          "'dask[distributed]'") from None
     if scheduler:
         kw = {"scheduler_file": scheduler} if scheduler.endswith(".json") and \

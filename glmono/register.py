@@ -589,13 +589,13 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
     if sky.coverage < MIN_COVERAGE:
         raise RegistrationError(
             f"the photo shows too little sky: a skyline was found in {100 * sky.coverage:.0f}"
-            f" % of the columns (at least {100 * MIN_COVERAGE:.0f} % needed); give two or "
-            "more GCPs and use glmono calibrate, or mask what hides the sky", input="gcps")
+            f" % of the columns (at least {100 * MIN_COVERAGE:.0f} % needed); calibrate it "
+            "from hand-picked GCPs instead, or mask what hides the sky", input="gcps")
     pts = sky.points()
     if np.ptp(pts[:, 1]) < MIN_RELIEF_PX * sky.scale:
         raise RegistrationError(
-            "the photo's skyline is flat (no relief to fix the heading); give two GCPs "
-            "and use glmono calibrate", input="gcps")
+            "the photo's skyline is flat (no relief to fix the heading); give two GCPs, "
+            "or calibrate it from hand-picked GCPs instead", input="gcps")
     pick = np.linspace(0, len(pts) - 1, min(SEARCH_POINTS, len(pts))).round().astype(int)
     search_pts = pts[pick]
 

@@ -68,6 +68,42 @@ def test_no_library_error_names_a_flag():
     assert named == []
 
 
+def test_no_library_error_names_a_command():
+    """Nor a front end's command ("use glmono calibrate"): the web app's user has none to
+    type; each front end says how it goes on (the CLI its commands, the web app its
+    panels). Only the web app names its own launcher, glmono serve."""
+    from glmono.cli.main import SUBCOMMANDS
+
+    commands = re.compile(rf"\bglmono ({'|'.join(SUBCOMMANDS)})\b")
+    named = []
+    for p in LIBRARY:
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.Raise) and node.exc is not None:
+                hit = commands.search("".join(_raised_text(node)))
+                if hit and not (hit.group(1) == "serve" and "server" in p.parts):
+                    named.append(f"{p.name}:{node.lineno}: {hit.group(0)}")
+    assert len(commands.pattern) > 60  # the CLI's commands are known
+    assert named == []
+
+
+def test_a_registration_refusal_is_worded_by_each_front_end():
+    """The library's refusal names no front end; the CLI adds its flags and glmono
+    calibrate, the web app its GCP panel and mask upload, glmono batch its column."""
+    from glmono.batch_manifest import COLUMNS
+    from glmono.cli.options import FLAGS
+    from glmono.errors import RegistrationError
+    from glmono.server.folder import FIELDS
+
+    exc = RegistrationError("the photo shows too little sky", input="gcps")
+    assert worded(exc, FLAGS) == ("the photo shows too little sky (--gcps GCPS.csv, "
+                                  "--mask MASK.png; or pick GCPs by hand and run glmono "
+                                  "calibrate)")
+    web = worded(exc, FIELDS)
+    assert web.startswith("the photo shows too little sky (here: pick a few GCPs by hand")
+    assert "Mask…" in web and "glmono" not in web and not FLAG.search(web)
+    assert worded(exc, COLUMNS) == "manifest column gcps: the photo shows too little sky"
+
+
 def _module_name(path: Path) -> str:
     parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)

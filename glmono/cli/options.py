@@ -25,7 +25,8 @@ FLAGS = {
     "max_upload": "--max-upload", "mask": "--mask",
     "clearance": "--clearance", "dem_nodata": "--dem-nodata",
     "fov": "{message} (--fov MIN MAX, --gcps)", "position_sigma": "--position-sigma",
-    "gcps": "{message} (--gcps, --mask)", "position": "{message} (--position X Y [Z])",
+    "gcps": "{message} (--gcps GCPS.csv, --mask MASK.png; or pick GCPs by hand and "
+            "run glmono calibrate)", "position": "{message} (--position X Y [Z])",
     "position_crs": "--position-crs", "profile": "--profile",
     "overwrite": "{message} (--overwrite replaces it)",
     "initial": "{message} (--position, --pan, --tilt, --roll, --f or --init)",

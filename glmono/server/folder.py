@@ -30,7 +30,7 @@ FIELDS = {
     "fov": "{message} (Find camera: widen the field of view range, or pick a few GCPs by "
            "hand with Add GCP)",
     "gcps": "{message} (here: pick a few GCPs by hand with Add GCP, then Find camera "
-            "again or Calibrate)",
+            "again or Calibrate; a mask: Mask… in the Find camera panel)",
 }
 GEOMETRY_TYPES = ("Point", "LineString", "Polygon", "MultiPoint", "MultiLineString",
                   "MultiPolygon")
