@@ -834,6 +834,20 @@ def _calibrate_position_if_supported(gcps, start: Camera, C, sigma_m, terrain, c
                                      priors={"position": (*C, sigma_m)}, **common)
     except (CalibrationError, GcpError):
         return held
+    if position_supported(held, free):
+        log.info("the GCPs move the position by %.1f m",
+                 float(np.linalg.norm(free.camera.center - C)))
+        return free
+    return held
+
+
+def position_supported(held: CalibrationResult, free: CalibrationResult) -> bool:
+    """Whether the GCPs say where the camera is: the calibration with the position free
+    under its prior (``free``) lowers the weighted sum of squares of the one with it held
+    at the prior (``held``) by more than POSITION_TEST_CHI2 (3 degrees of freedom at 1 %)
+    times its sigma0² (at least 1), the GCPs counted as at most GCP_EFFECTIVE_COUNT
+    independent ones (the position test of registration, and of the web app's
+    recalibration from automatic GCPs)."""
 
     def ssr(r):
         return r.sigma0 ** 2 * r.redundancy if r.redundancy > 0 else math.inf
@@ -849,11 +863,7 @@ def _calibrate_position_if_supported(gcps, start: Camera, C, sigma_m, terrain, c
     threshold = POSITION_TEST_CHI2 * inflation * s0 ** 2
     log.info("a free position lowers the sum of squares by %.1f (threshold %.1f)", gain,
              threshold)
-    if math.isfinite(gain) and gain > threshold:
-        log.info("the GCPs move the position by %.1f m (sum of squares %.1f lower)",
-                 float(np.linalg.norm(free.camera.center - C)), gain)
-        return free
-    return held
+    return bool(math.isfinite(gain) and gain > threshold)
 
 
 def _calibrate_or_simpler(gcps, size, fixed=(), **kwargs) -> CalibrationResult:

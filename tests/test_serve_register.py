@@ -36,6 +36,27 @@ def _project(sc, dest, files=("dem.tif", "photo.png")):
     return dest
 
 
+def find_camera(client, body, timeout_s: float = 240.0) -> dict:
+    """Find camera as the page runs it: POST /api/register starts the job (202), GET
+    /api/register is polled until it ends; returns its last status (a field the POST
+    refused at once: {"state": "refused", "error": ...})."""
+    import time
+
+    r = client.post("/api/register", json=body)
+    if r.status_code == 400:
+        return {"state": "refused", "error": r.json()["error"]}
+    assert r.status_code == 202, r.text
+    job = r.json()
+    t0 = time.monotonic()
+    while job["state"] == "running":
+        assert time.monotonic() - t0 < timeout_s, job
+        time.sleep(0.2)
+        r = client.get("/api/register")
+        assert r.status_code == 200, r.text
+        job = r.json()
+    return job
+
+
 def _digest(folder) -> dict:
     return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
             for p in sorted(folder.rglob("*")) if p.is_file() and ".glmono-cache" not in p.parts}
@@ -61,10 +82,10 @@ def test_find_camera_registers_and_fills_the_gcp_table(scene, tmp_path):
             r = c.post("/api/map/layers", files={"file": ("landcover.tif", fh, "image/tiff")})
         assert r.status_code == 200, r.text
         x, y, z = truth.position
-        r = c.post("/api/register", json={"x": x, "y": y, "z": z, "fov": [30, 90],
-                                          "position_sigma": 10, "ortho": "landcover"})
-        assert r.status_code == 200, r.text
-        out = r.json()
+        out = find_camera(c, {"x": x, "y": y, "z": z, "fov": [30, 90],
+                              "position_sigma": 10, "ortho": "landcover"})
+        assert out["state"] == "done", out
+        assert out["done"] == out["total"] == 7 and out["error"] is None
         reg = out["registration"]
         cam = Camera.from_dict(out["camera"])
         # the camera found puts the terrain where the true camera does
@@ -113,17 +134,25 @@ def test_find_camera_registers_and_fills_the_gcp_table(scene, tmp_path):
         for name in cam.calibration["covariance_params"]:
             i = PARAMETER_NAMES.index(name)
             assert abs(found[i] - true[i]) < 3 * sigma[name], (name, found[i], true[i])
-        # the user edits them and calibrates again from the table (as glmono calibrate
-        # would: the position is free then, and the automatic GCPs, all on distant
-        # terrain, let it drift by about a metre: compare the terrain beyond 300 m)
+        # the user edits them and calibrates again from the table: the position keeps
+        # Find camera's prior as the registration does (freed, the automatic GCPs, all on
+        # distant terrain, let it drift by 1.3 m and put the terrain 34 px off, median;
+        # held, 0.07 px): the terrain beyond 300 m and all of it where the true camera
+        # puts it
+        assert json.loads((folder / "project.json").read_text())["register_position"] == \
+            pytest.approx([x, y, z, 10.0])
         first = auto[0]
         r = c.put(f"/api/gcps/{first}", json={"use": False})
         assert r.status_code == 200 and r.json()["use"] is False
         r = c.post("/api/calibrate", json={})
         assert r.status_code == 200, r.text
         again = Camera.from_dict(r.json()["camera"])
+        assert "position held at Find camera's" in r.json()["calibration"]["position_note"]
+        assert np.linalg.norm(again.center - cam.center) < 1e-6
         far = terrain_point_errors(again, truth, scene.terrain, step=20, min_distance=300.0)
         assert np.median(far) < TRUE_POSITION_MEDIAN_PX, np.median(far)
+        err = terrain_point_errors(again, truth, scene.terrain, step=10)
+        assert np.median(err) < TRUE_POSITION_MEDIAN_PX, np.median(err)
         # a manual calibration drops the registration's skylines from the page's state
         assert c.get("/api/project").json()["registration"] is None
 
@@ -136,10 +165,11 @@ def test_find_camera_refusal_changes_nothing(tmp_path):
         c.get("/api/project")
         before = _digest(folder)
         x, y, z = sc.truth.position
-        r = c.post("/api/register", json={"x": x, "y": y, "z": z, "fov": [45, 75]})
-        assert r.status_code == 400, r.text
-        msg = r.json()["error"]
+        job = find_camera(c, {"x": x, "y": y, "z": z, "fov": [45, 75]})
+        assert job["state"] == "failed", job
+        msg = job["error"]
         assert "two headings" in msg and "pick a few GCPs by hand" in msg
+        assert "glmono" not in msg
         assert "\n" not in msg and "Traceback" not in msg
         assert _digest(folder) == before
         assert not (folder / "camera.json").exists()
@@ -162,16 +192,122 @@ def test_find_camera_bad_input(scene, tmp_path):
             ({"x": 1.0, "y": 2.0}, "outside the DEM"),
             ({"x": x, "y": y, "ortho": "nothing"}, "no base layer"),
         ]:
-            r = c.post("/api/register", json=body)
-            assert r.status_code == 400, (body, r.text)
-            assert message in r.json()["error"], (body, r.json())
+            job = find_camera(c, body)
+            assert job["state"] in ("refused", "failed"), (body, job)
+            assert message in job["error"], (body, job)
         assert "Find camera: click the camera's position" in \
-            c.post("/api/register", json={"x": 1.0, "y": 2.0}).json()["error"]
+            find_camera(c, {"x": 1.0, "y": 2.0})["error"]
+        r = c.post("/api/register", json={"x": x, "y": y, "hold_position": "yes"})
+        assert r.status_code == 400 and "hold_position" in r.json()["error"]
+        r = c.delete("/api/register")
+        assert r.status_code == 400 and "not running" in r.json()["error"]
         assert _digest(folder) == before
     empty = _project(scene, tmp_path / "no-dem", files=("photo.png",))
     with app_client(empty) as c:
         r = c.post("/api/register", json={"x": x, "y": y})
         assert r.status_code == 400 and "no DEM" in r.json()["error"]
+
+
+def test_find_camera_job_holds_the_position_uses_the_mask_and_blocks_nothing(scene,
+                                                                             tmp_path):
+    """Over real HTTP (uvicorn in a thread, httpx): a mask uploaded like every other
+    file (a junk one refused and not kept), then Find camera with the position held 2 m
+    off the truth, as a job whose progress is polled while read-outs (the GL thread)
+    and photo tiles go on answering; then Calibrate keeps the position, and a second
+    job stopped at once changes nothing."""
+    import time
+
+    from PIL import Image
+    from serve_helpers import TOKEN, live_server
+
+    from glmono.register import STAGES
+    from glmono.server.registration import HELD_POSITION_SIGMA_M
+
+    folder = _project(scene, tmp_path / "proj")
+    truth = scene.truth
+    truth.save(folder / "camera.json")  # a camera to read out while Find camera runs
+    W, H = SIZE
+    mask = np.zeros((H, W), np.uint8)
+    mask[:, : W // 4] = 255  # the left quarter ignored
+    Image.fromarray(mask).save(tmp_path / "mask.png")
+    with live_server(folder) as (_server, url), httpx_client(url, TOKEN) as c:
+        r = c.post("/api/register/mask", files={"file": ("junk.png", b"\x89PNGjunk")})
+        assert r.status_code == 400 and "cannot read the mask" in r.json()["error"]
+        assert not (folder / "junk.png").exists()
+        with (tmp_path / "mask.png").open("rb") as fh:
+            r = c.post("/api/register/mask", files={"file": ("mask.png", fh, "image/png")})
+        assert r.status_code == 200, r.text
+        assert c.get("/api/project").json()["register_mask"] == {"name": "mask.png"}
+        with (scene.folder / "landcover.tif").open("rb") as fh:  # the ortho to match with
+            assert c.post("/api/map/layers", files={"file": ("landcover.tif", fh)}) \
+                .status_code == 200
+        x, y, z = truth.position
+        given = np.array([x + 2.0, y, z])
+        body = {"x": given[0], "y": y, "z": z, "fov": [30, 90], "position_sigma": 10,
+                "hold_position": True, "ortho": "landcover"}
+        r = c.post("/api/register", json=body)
+        assert r.status_code == 202, r.text
+        job = r.json()
+        r = c.post("/api/register", json=body)
+        assert r.status_code == 400 and "already running" in r.json()["error"]
+        answered, progress = 0, []
+        while job["state"] == "running":
+            ro = c.get("/api/readout/photo", params={"u": 320.0, "v": 400.0})
+            assert ro.status_code == 200 and ro.json()["hit"], ro.text
+            assert c.get("/api/photo/tiles/0/0/0.jpg").status_code == 200
+            job = c.get("/api/register").json()
+            if job["state"] == "running":  # answered while the registration ran
+                answered += 1
+                progress.append((job["done"], job["total"]))
+            time.sleep(0.2)
+        assert job["state"] == "done", job
+        assert answered >= 3, answered
+        done = [d for d, total in progress if total is not None]
+        assert done == sorted(done) and len(set(done)) >= 3, progress
+        assert {total for _, total in progress} <= {None, len(STAGES)}
+        # the position held where it was given
+        cam = Camera.from_dict(job["camera"])
+        assert np.linalg.norm(cam.center - given) < 0.02, cam.center - given
+        assert job["registration"]["position_prior"] == pytest.approx(
+            [*given, HELD_POSITION_SIGMA_M])
+        # the mask reached the registration: no skyline and no automatic GCP in it
+        reg = job["registration"]
+        assert reg["masked"] and reg["auto_gcps"] >= 10
+        photo_sky = np.vstack([np.array(line) for line in reg["photo_skyline"]])
+        assert photo_sky[:, 0].min() > W // 4 - 1 and np.ptp(photo_sky[:, 0]) > 0.6 * W
+        assert min(g["u"] for g in job["gcps"]) > W // 4 - 1
+        # 2 m off, the distant terrain (800-1150 m) still lands where the true camera
+        # puts it: a 2 m parallax is at most 2 / 800 rad there (1.4 px at f = 554 px),
+        # and the orientation takes up most of it
+        far = terrain_point_errors(cam, truth, scene.terrain, step=10, min_distance=700.0)
+        assert np.median(far) < 2 * TRUE_POSITION_MEDIAN_PX, np.median(far)
+        # Calibrate keeps the held position
+        r = c.post("/api/calibrate", json={})
+        assert r.status_code == 200, r.text
+        again = Camera.from_dict(r.json()["camera"])
+        assert np.linalg.norm(again.center - given) < 0.02
+        # a job stopped at once ends cancelled and changes nothing
+        before = _digest(folder)
+        assert c.post("/api/register", json=body).status_code == 202
+        assert c.delete("/api/register").json()["state"] == "running"
+        t0 = time.monotonic()
+        while (job := c.get("/api/register").json())["state"] == "running":
+            assert time.monotonic() - t0 < 120
+            time.sleep(0.1)
+        assert job["state"] == "cancelled" and "nothing changed" in job["error"]
+        assert _digest(folder) == before
+        # without the mask again (the file stays in the folder)
+        assert c.delete("/api/register/mask").status_code == 200
+        assert c.get("/api/project").json()["register_mask"] is None
+        assert (folder / "mask.png").exists()
+
+
+def httpx_client(url: str, token: str):
+    """An httpx client of a live server with the token in the header, as a script."""
+    import httpx
+
+    return httpx.Client(base_url=url.split("?")[0].rstrip("/"),
+                        headers={"Authorization": f"token {token}"}, timeout=120)
 
 
 @pytest.mark.slow
@@ -224,10 +360,17 @@ def test_find_camera_in_the_browser(scene, tmp_path):
             page.fill("#reg-z", f"{z:.2f}")
             page.fill("#reg-fov-min", "30")
             page.fill("#reg-fov-max", "90")
+            page.check("#reg-hold")  # a measured position: held
+            assert page.is_disabled("#reg-sigma")
             page.click("#reg-run")
+            # the job's progress shows while it runs
+            page.wait_for_selector("#reg-progress:not(.hidden)")
+            page.wait_for_function("document.querySelector('#reg-stage').textContent"
+                                   ".includes('stage ')", timeout=60000)
             page.wait_for_function("window.glmono.registration !== null && "
                                    "window.glmono.registration !== undefined",
                                    timeout=240000)
+            assert page.is_hidden("#reg-progress")
             page.wait_for_timeout(500)
             page.screenshot(path=str(shots / "find-camera.png"))
             reg = page.evaluate("window.glmono.registration")
@@ -238,6 +381,18 @@ def test_find_camera_in_the_browser(scene, tmp_path):
             cam = Camera.load(folder / "camera.json")
             err = terrain_point_errors(cam, truth, scene.terrain, step=20)
             assert np.median(err) < TRUE_POSITION_MEDIAN_PX, np.median(err)
+            assert cam.calibration["position_prior"][3] == 0.01  # held
+            # a mask through the Find camera panel's Mask… button
+            from PIL import Image
+
+            Image.fromarray(np.zeros((SIZE[1], SIZE[0]), np.uint8)).save(
+                tmp_path / "mask.png")
+            page.click("#find-camera")
+            page.set_input_files("#reg-mask-file", str(tmp_path / "mask.png"))
+            page.wait_for_function("document.querySelector('#reg-mask-name').textContent"
+                                   " === 'mask: mask.png'")
+            assert json.loads((folder / "project.json").read_text())["register_mask"] == \
+                "mask.png"
             # a refusal (here: a position off the DEM) ends in the banner, camera kept
             page.click("#find-camera")
             page.fill("#reg-x", "1")

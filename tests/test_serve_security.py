@@ -35,6 +35,21 @@ EVIL = "http://evil.example"
 GCP_CSV = b"id,u,v,x,y,z,use\nx1,720.5,670.5,416370.0,6721170.0,1200.0,1\n"
 
 
+def _png(size=(64, 48)) -> bytes:
+    """A real PNG: a Find camera mask (its top third white = ignored)."""
+    import numpy as np
+    from PIL import Image
+
+    a = np.zeros(size[::-1], np.uint8)
+    a[: size[1] // 3] = 255
+    buf = io.BytesIO()
+    Image.fromarray(a).save(buf, "PNG")
+    return buf.getvalue()
+
+
+MASK_PNG = _png()
+
+
 @pytest.fixture(scope="module")
 def scene_base(tmp_path_factory):
     base = tmp_path_factory.mktemp("serve-security")
@@ -102,6 +117,9 @@ def _writes(gcp_file=GCP_CSV):
         ("DELETE", "/api/map/layers/landcover", {}),
         ("POST", "/api/calibrate", dict(json={})),
         ("POST", "/api/register", dict(json={"x": 412000.0, "y": 6712000.0})),
+        ("DELETE", "/api/register", {}),
+        ("POST", "/api/register/mask", dict(files={"file": ("mask.png", MASK_PNG, "image/png")})),
+        ("DELETE", "/api/register/mask", {}),
         ("POST", "/api/features/photo", dict(json={"geometry": {
             "type": "Point", "coordinates": [100, 100]}})),
         ("POST", "/api/features/map/import", dict(files={"file": ("x.geojson", b"{}")})),
@@ -218,7 +236,8 @@ def test_safe_methods_write_nothing(server):
 BAD_NAMES = ["../evil{ext}", "../../evil{ext}", "/tmp/evil{ext}", "..", ".", "sub/evil{ext}",
              "a\\..\\evil{ext}", ".evil{ext}", ""]
 NAME_ROUTES = [("/api/photo", ".jpg"), ("/api/dem", ".tif"), ("/api/map/layers", ".tif"),
-               ("/api/gcps/import", ".csv"), ("/api/features/map/import", ".geojson")]
+               ("/api/gcps/import", ".csv"), ("/api/features/map/import", ".geojson"),
+               ("/api/register/mask", ".png")]
 
 
 def test_upload_names_never_reach_a_path(server, tmp_path):
@@ -227,7 +246,7 @@ def test_upload_names_never_reach_a_path(server, tmp_path):
     srv, url, folder = server
     real = {".jpg": (folder / "photo.jpg").read_bytes(), ".tif": (folder / "dem.tif")
             .read_bytes(), ".csv": GCP_CSV, ".geojson": b'{"type": "FeatureCollection", '
-            b'"features": []}'}
+            b'"features": []}', ".png": MASK_PNG}
     before = folder_hash(folder)
     outside = folder_hash(folder.parent, skip={folder.name})
     with browser_like(url) as c:
@@ -260,7 +279,8 @@ def test_uploads_never_replace_a_file(server, tmp_path):
                 ("/api/photo", "photo.jpg", b"\xff\xd8junk"),
                 ("/api/dem", "landcover.tif", (folder / "dem.tif").read_bytes()),
                 ("/api/map/layers", "landcover.tif", (folder / "landcover.tif").read_bytes()),
-                ("/api/map/layers", "dem.tif", (folder / "dem.tif").read_bytes())]:
+                ("/api/map/layers", "dem.tif", (folder / "dem.tif").read_bytes()),
+                ("/api/register/mask", "landcover.tif", MASK_PNG)]:
             r = c.post(route, headers=own, files={"file": (name, data)})
             assert "already in the project folder" in refused(r, 400), (route, name)
     assert target.read_bytes() == b"the user's other file"
@@ -302,7 +322,8 @@ def test_uploads_are_bounded(project, scene_base):
             for route, name in [("/api/photo", "big.jpg"), ("/api/dem", "big.tif"),
                                 ("/api/map/layers", "big.tif"),
                                 ("/api/gcps/import", "big.csv"),
-                                ("/api/features/map/import", "big.geojson")]:
+                                ("/api/features/map/import", "big.geojson"),
+                                ("/api/register/mask", "big.png")]:
                 msg = refused(c.post(route, headers=own, files={"file": (name, big)}), 413)
                 assert "limit" in msg and "--max-upload" in msg
 

@@ -27,11 +27,12 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from ..errors import GlmonoError, InputError, worded
 from .features import check_space, feature_json, geometry_from_json, import_summary
-from .folder import FIELDS, PHOTO_EXTENSIONS
+from .folder import FIELDS, PHOTO_EXTENSIONS, internal_error_message
 from .project import Project
 from .registration import register_options
 from .security import Access, Guard
 from .uploads import (
+    MASK_EXTENSIONS,
     RASTER_EXTENSIONS,
     gcp_table_name,
     keep_upload,
@@ -103,8 +104,7 @@ def create_app(project_dir, access: Access | None = None, dem_crs=None) -> FastA
     @app.exception_handler(Exception)
     async def internal_error(request: Request, exc: Exception):
         log.exception("internal error in %s", request.url.path)
-        return _json_error(500, f"internal error: {type(exc).__name__}: "
-                                f"{str(exc).splitlines()[0] if str(exc) else ''}")
+        return _json_error(500, internal_error_message(exc))
 
     # ------------------------------------------------------------------ page
     @app.get("/", include_in_schema=False)
@@ -206,14 +206,38 @@ def create_app(project_dir, access: Access | None = None, dem_crs=None) -> FastA
                                                  free=body.get("free")),
                 "camera": project.camera.to_dict(), "map_layers": project.map_layers()}
 
-    @app.post("/api/register")
+    @app.post("/api/register", status_code=202)
     def register(body: dict):
-        """Find camera: registration from the clicked position (see server.registration);
-        a refusal is a 400 with its one-line reason and changes nothing."""
-        found = project.register(**register_options(body))
-        return {"registration": found, "calibration": project.last_calibration,
-                "camera": project.camera.to_dict(), "gcps": project.gcps,
-                "next_gcp_id": project.next_gcp_id(), "map_layers": project.map_layers()}
+        """Find camera: start the registration from the clicked position as a job (see
+        server.registration); 202 with its status, which GET /api/register then reports
+        (progress, and the result or the one-line reason of a refusal, which changes
+        nothing); bad fields are a 400 at once."""
+        return project.start_register(**register_options(body))
+
+    @app.get("/api/register")
+    def register_status():
+        status = project.register_status()
+        if status.get("state") == "done":
+            status["map_layers"] = project.map_layers()
+        return status
+
+    @app.delete("/api/register")
+    def cancel_register():
+        return project.cancel_register()
+
+    @app.post("/api/register/mask")
+    async def upload_register_mask(file: Annotated[UploadFile, File()]):
+        """The mask of Find camera (white = pixels to ignore: a frame, a caption, people),
+        kept in the project like the other uploads (removed again when refused)."""
+        await run_in_threadpool(project.require_photo)  # 'no photo yet' before reading
+        mask = await keep_upload(file, project.folder, MASK_EXTENSIONS, "mask",
+                                 project.set_register_mask)
+        return {"register_mask": mask}
+
+    @app.delete("/api/register/mask")
+    def remove_register_mask():
+        project.remove_register_mask()
+        return {"register_mask": None}
 
     @app.get("/api/camera")
     def camera():

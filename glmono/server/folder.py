@@ -36,6 +36,12 @@ GEOMETRY_TYPES = ("Point", "LineString", "Polygon", "MultiPoint", "MultiLineStri
                   "MultiPolygon")
 
 
+def internal_error_message(exc: BaseException) -> str:
+    """An unexpected error in one line for the page (the traceback goes to the log)."""
+    text = str(exc)
+    return f"internal error: {type(exc).__name__}: {text.splitlines()[0] if text else ''}"
+
+
 def write_text_atomic(path: Path, text: str) -> None:
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
         fh.write(text)

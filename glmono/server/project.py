@@ -3,7 +3,9 @@
 Layout (every file optional until the user provides it)::
 
     project.json               {"glmono_project": 1, "photo": ..., "dem": ..., "dem_crs": ...,
-                                "base_layers": [{"name": ..., "path": ...}]}
+                                "base_layers": [{"name": ..., "path": ...}],
+                                Find camera's "auto_gcps", "register_position" and
+                                "register_mask" (see registration.py)}
     gcps.csv                   id,u,v,x,y,z,use (the CLI's GCP table)
     camera.json                the calibrated camera (glmono calibrate's format)
     drawn_photo.geojson        features drawn on the photo, pixel coordinates (u, v)
@@ -80,6 +82,7 @@ class Project(GcpTable, MapLayers, FeatureStore, Registering):
         self._photo_size = None
         self.last_calibration: dict | None = None
         self.last_registration: dict | None = None  # what Find camera found (this run)
+        self._init_registering()
 
     def state(self) -> dict:
         """Everything the page shows of the project: the folder, the photo (its pyramid's
@@ -95,6 +98,8 @@ class Project(GcpTable, MapLayers, FeatureStore, Registering):
                 "camera": self.camera.to_dict() if self.camera else None,
                 "calibration": self.camera_summary(),
                 "registration": self.last_registration,
+                "register_job": self.register_status(result=False),
+                "register_mask": self.register_mask_info(),
                 "map_layers": self.map_layers()}
 
     def photo_info(self) -> dict:
@@ -172,6 +177,7 @@ class Project(GcpTable, MapLayers, FeatureStore, Registering):
                 self._scene = None
 
         try:
+            self._close_registering()
             self.gl(release)
         finally:
             self._executor.shutdown(wait=True)
@@ -223,6 +229,7 @@ class Project(GcpTable, MapLayers, FeatureStore, Registering):
         photo = read_photo(path)  # InputError for anything that is not an image
         with self.lock:
             self.config["photo"] = self.rel(path)
+            self.config["register_mask"] = None  # a Find camera mask belongs to its photo
             self.save_config()
             self._pyramids.pop("photo", None)
             self._pyramids.pop("ortho", None)
@@ -337,7 +344,9 @@ class Project(GcpTable, MapLayers, FeatureStore, Registering):
     def calibrate(self, robust: bool = False, free=None) -> dict:
         """Calibrate from the GCP table (glmono.workflow.calibrate_from_files), save and
         use the camera, re-map every feature; free : a comma-separated list of parameter
-        names (None: the lens selection's). Returns the calibration summary."""
+        names (None: the lens selection's). While the table fits automatic GCPs of Find
+        camera, its position prior is kept (Registering.calibrate_keeping_position).
+        Returns the calibration summary."""
         from ..workflow import calibrate_from_files
 
         if free is not None and not isinstance(free, str):
@@ -345,11 +354,18 @@ class Project(GcpTable, MapLayers, FeatureStore, Registering):
         if len(self.gcps) == 0:
             raise GcpError("no GCPs yet: click a point on the photo, then its place on "
                            "the map")
-        terrain = self.terrain()
-        done = calibrate_from_files(self.gcp_table(), size=self.photo_size, terrain=terrain,
-                                    robust=robust, free=free or None, loo=True,
-                                    ground_checks=False, gcp_file=GCP_FILE)
-        return self.use_camera(done.camera, self._calibration_summary(done.result))
+        common = dict(size=self.photo_size, terrain=self.terrain(), robust=robust, loo=True,
+                      ground_checks=False, gcp_file=GCP_FILE)
+        prior = self.position_kept()
+        if prior is None:
+            done = calibrate_from_files(self.gcp_table(), free=free or None, **common)
+            note = None
+        else:
+            done, note = self.calibrate_keeping_position(self.gcp_table(), prior,
+                                                         free or None, **common)
+        summary = self._calibration_summary(done.result)
+        summary["position_note"] = note
+        return self.use_camera(done.camera, summary)
 
     def use_camera(self, cam, summary: dict, gcps: list[dict] | None = None) -> dict:
         """Make ``cam`` the project's camera (camera.json), ``summary`` its calibration

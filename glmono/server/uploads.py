@@ -26,6 +26,7 @@ GCP_TABLE_EXTENSIONS = (".csv", ".txt", ".geojson", ".json")
 VECTOR_UPLOADS = (".gpkg", ".geojson", ".json", ".zip")
 ZIPPED_VECTORS = (".shp", ".gpkg", ".geojson", ".json")
 LABEL_IMAGE_EXTENSIONS = (".png", ".tif", ".tiff")
+MASK_EXTENSIONS = (".png", ".tif", ".tiff", ".bmp")  # Find camera's mask (lossless)
 CHUNK = 1 << 20  # bytes read at a time
 
 

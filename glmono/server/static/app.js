@@ -112,7 +112,12 @@ async function load() {
   }
   await loadFeatures();
   renderGcps(); renderCalib();
+  showRegisterMask(p.register_mask);
   S.loaded = true;
+  if (p.register_job && p.register_job.state === "running") {  // a reload while it runs
+    $("find-camera").click();
+    followRegisterJob().catch(() => {});
+  }
   hint(p.photo && p.dem ? (p.gcps.length < 4 ? "Add GCPs: “Add GCP”, click a point on the photo, then its place on the map." : "") : "");
 }
 
@@ -258,6 +263,7 @@ function renderCalib() {
     `camera (${f(cam.position[0], 1)}, ${f(cam.position[1], 1)}, ${f(cam.position[2], 1)}) pan ${f(cam.pan)}° tilt ${f(cam.tilt)}° roll ${f(cam.roll)}° f ${f(cam.f, 1)} px`,
     `free: ${(c.free || []).join(", ")}`,
   ];
+  if (c.position_note) lines.push(c.position_note);  // Calibrate kept Find camera's prior
   const r = S.registration;
   if (r) {
     lines.push(`found by Find camera: skyline RMS ${f(r.skyline_rmse_px)} px over ${f(100 * r.skyline_match, 0)} % of it · ambiguity ${f(r.ambiguity)} · ${r.auto_gcps} automatic GCPs` +
@@ -300,25 +306,58 @@ $("reg-cancel").onclick = () => { S.regPos = null; setMode("navigate"); };
 async function findCamera() {
   const num = (id) => { const t = $(id).value.trim(); return t === "" ? null : Number(t); };
   const body = { x: num("reg-x"), y: num("reg-y"), z: num("reg-z"), height_above_ground: num("reg-height"),
-    position_sigma: num("reg-sigma"), fov: [num("reg-fov-min"), num("reg-fov-max")], ortho: $("reg-ortho").value || null };
+    position_sigma: num("reg-sigma"), hold_position: $("reg-hold").checked,
+    fov: [num("reg-fov-min"), num("reg-fov-max")], ortho: $("reg-ortho").value || null };
   if (body.x == null || body.y == null) { hint("Click the camera's position on the map first."); return; }
-  hint("Finding the camera: skyline, panorama, search, automatic GCPs… (up to a minute)");
   $("reg-run").disabled = true;
   try {
-    const res = await api("POST", "/api/register", body);
-    S.registration = res.registration; S.calib = res.calibration;
-    S.orthoStamp = Date.now();
-    setMapLayers(res.map_layers);
-    S.regPos = null; setMode("navigate");
-    await refreshGcps();
-    renderCalib(); await loadFeatures();
-    S.overlay = "registration"; $("overlay").value = "registration"; S.overlayImg = null;
-    photoView.redraw();
-    const r = res.registration;
-    hint(`Camera found: skyline RMS ${r.skyline_rmse_px.toFixed(2)} px, ${r.auto_gcps} automatic GCPs in the table (edit them and press Calibrate to refit). Cyan: the photo's skyline; red: the DEM's at the camera found.`);
+    showRegisterJob(await api("POST", "/api/register", body));
+    await followRegisterJob();
   } catch (e) { hint("No camera found (the reason is in the banner above)."); }
   finally { $("reg-run").disabled = false; }
 }
+
+// Find camera runs as a job on the server: its progress is polled until it ends (the
+// rest of the app keeps working meanwhile)
+function showRegisterJob(job) {
+  const running = job.state === "running";
+  $("reg-progress").classList.toggle("hidden", !running);
+  if (!running) return;
+  $("reg-bar").max = job.total || 7; $("reg-bar").value = job.done;
+  $("reg-stage").textContent = `${job.total ? `stage ${Math.min(job.done + 1, job.total)} of ${job.total}: ` : ""}${job.stage} · ${job.elapsed_s.toFixed(0)} s`;
+  hint(`Finding the camera (${job.stage})… the app keeps working meanwhile.`);
+}
+
+async function followRegisterJob() {
+  let job;
+  for (;;) {
+    job = await api("GET", "/api/register", undefined, { quiet: true });
+    S.registerJob = job;
+    showRegisterJob(job);
+    if (job.state !== "running") break;
+    await new Promise((r) => setTimeout(r, 500));
+  }
+  if (job.state !== "done") { banner(job.error, job.state === "cancelled" ? "info" : "error"); throw new ApiError(job.error); }
+  S.registration = job.registration; S.calib = job.calibration;
+  S.orthoStamp = Date.now();
+  setMapLayers(job.map_layers);
+  S.regPos = null; setMode("navigate");
+  await refreshGcps();
+  renderCalib(); await loadFeatures();
+  S.overlay = "registration"; $("overlay").value = "registration"; S.overlayImg = null;
+  photoView.redraw();
+  const r = job.registration;
+  hint(`Camera found in ${job.elapsed_s.toFixed(0)} s: skyline RMS ${r.skyline_rmse_px.toFixed(2)} px, ${r.auto_gcps} automatic GCPs in the table (edit them and press Calibrate to refit). Cyan: the photo's skyline; red: the DEM's at the camera found.`);
+}
+$("reg-stop").onclick = () => api("DELETE", "/api/register").then(showRegisterJob, () => {});
+
+function showRegisterMask(mask) {
+  $("reg-mask-name").textContent = mask ? `mask: ${mask.name}` : "no mask";
+  $("reg-mask-remove").classList.toggle("hidden", !mask);
+}
+$("reg-mask-file").onchange = (e) => upload(e.target, "/api/register/mask", (res) => { showRegisterMask(res.register_mask); hint("Find camera ignores the mask's white pixels."); });
+$("reg-mask-remove").onclick = () => api("DELETE", "/api/register/mask").then((res) => showRegisterMask(res.register_mask), () => {});
+$("reg-hold").onchange = () => { $("reg-sigma").disabled = $("reg-hold").checked; };
 $("reg-run").onclick = findCamera;
 
 // ------------------------------------------------------------------ overlays
