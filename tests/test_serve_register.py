@@ -302,6 +302,30 @@ def test_find_camera_job_holds_the_position_uses_the_mask_and_blocks_nothing(sce
         assert (folder / "mask.png").exists()
 
 
+def test_calibrate_frees_the_kept_position_when_the_gcps_say_where_it_is(tmp_path):
+    """The other side of keeping Find camera's position prior (held in the test above,
+    where the automatic GCPs lie far off): GCPs all over the frame (the demo's 30, near
+    and far, here standing in for automatic ones) and a prior 5 m off: Calibrate frees
+    the position (the χ² test passes) and the GCPs bring it back to the true camera."""
+    from serve_helpers import demo_scene, fresh_project
+
+    folder = fresh_project(tmp_path, tmp_path / "proj")
+    truth = Camera.load(demo_scene(tmp_path) / "truth_camera.json")
+    ids = [str(i) for i in read_gcps(folder / "gcps.csv").ids]
+    prior = [truth.center[0] + 5.0, truth.center[1], truth.center[2], 10.0]
+    (folder / "project.json").write_text(json.dumps({
+        "glmono_project": 1, "photo": "photo.jpg", "dem": "dem.tif", "base_layers": [],
+        "auto_gcps": ids, "register_position": prior}))
+    with app_client(folder) as c:
+        r = c.post("/api/calibrate", json={})
+        assert r.status_code == 200, r.text
+        assert "the GCPs move the position" in r.json()["calibration"]["position_note"]
+        cam = Camera.from_dict(r.json()["camera"])
+    # within about the 0.51 m of a calibration without any prior (the demo's figure),
+    # not at the prior 5 m off
+    assert np.linalg.norm(cam.center - truth.center) < 1.0, cam.center - truth.center
+
+
 def httpx_client(url: str, token: str):
     """An httpx client of a live server with the token in the header, as a script."""
     import httpx
