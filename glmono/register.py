@@ -95,6 +95,8 @@ RANSAC_PX = 6.0
 EDGE_MARGIN_PX = 4
 #: sigma (px) of an automatic GCP from relief matching (half-resolution patches)
 RELIEF_SIGMA_PX = 3.0
+#: the GcpTable.source of automatic GCPs from relief matching
+RELIEF_SOURCE = "automatic GCPs (relief matching)"
 #: prior on k1 in the skyline fit (the skyline alone hardly separates it from relief)
 K1_PRIOR_SIGMA = 0.1
 #: the skyline fit weights the skyline as this many independent points of this sigma
@@ -114,6 +116,12 @@ CALIBRATION_ROUNDS = 2
 JOINT_PREFERENCE = 1.1
 JOINT_EFFECTIVE_GCPS = 30
 JOINT_POSITION = ("z",)
+#: the height scan (relief matching only, see _scan_height): offsets from the position
+#: prior's height in its sigmas, then twice half the last step either side of the best
+HEIGHT_SCAN_SIGMAS = (-2.0, -1.0, 0.0, 1.0, 2.0)
+HEIGHT_SCAN_REFINE = 2
+#: a scanned height replaces the prior's only with this many times its support
+HEIGHT_SCAN_GAIN = 1.2
 #: the parameters calibrated when glmono.calibrate's own choice fails
 FALLBACK_FREE = ("x", "y", "z", "pan", "tilt", "roll", "f", "k1")
 
@@ -451,14 +459,14 @@ def auto_gcps(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *, scene=
     near_edges = binary_dilation(depth_edges(lut), iterations=EDGE_MARGIN_PX)
     pairs = _sift_pairs(photo_rgb, lut, terrain, drape_path, mask, near_edges,
                         camera.width)
-    sigma = 1.0
+    sigma, source = 1.0, "automatic GCPs"
     if pairs is None:
         rel = relief_matches(_grey(photo_rgb), lut, terrain, mask=mask)
         if rel is None:
             return None
         log.info("relief matching: %d consistent matches of %d patches (sign %+d)",
                  len(rel.score), rel.n_patches, rel.sign)
-        pairs, sigma = (rel.photo_uv, rel.view_uv), RELIEF_SIGMA_PX
+        pairs, sigma, source = (rel.photo_uv, rel.view_uv), RELIEF_SIGMA_PX, RELIEF_SOURCE
     p1, p2 = pairs
     keep = spread(p1, camera.image_size, max_gcps)
     p1, p2 = p1[keep], p2[keep]
@@ -469,7 +477,7 @@ def auto_gcps(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *, scene=
     ids = [f"auto{i + 1:03d}" for i in range(int(ok.sum()))]
     return GcpTable.from_arrays(p1[ok], world[ok], ids=ids,
                                 sigma_px=np.full(int(ok.sum()), sigma),
-                                source="automatic GCPs", crs=camera.crs)
+                                source=source, crs=camera.crs)
 
 
 def _sift_pairs(photo_rgb, lut, terrain, drape_path, mask, near_edges, width):
@@ -781,10 +789,21 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
     result, table, joint = None, None, None
     current = cam
     if sky is not None:
+        auto = auto_gcps(current, terrain, photo_rgb, scene=scene, drape_path=drape_path,
+                         mask=mask)
+        if auto is not None and auto.source == RELIEF_SOURCE:
+            scanned = _scan_height(current, terrain, photo_rgb, scene, mask, C, sigma_m)
+            if scanned is not current:
+                current = scanned
+                for _ in range(2):
+                    _, xyz = dem_skyline(current, terrain, scene=scene)
+                    current = _fit_skyline(current, xyz, sky, tol_px, fov)
+                auto = None
         n_last = 0
         for _ in range(MATCH_ROUNDS):
-            auto = auto_gcps(current, terrain, photo_rgb, scene=scene,
-                             drape_path=drape_path, mask=mask)
+            if auto is None:
+                auto = auto_gcps(current, terrain, photo_rgb, scene=scene,
+                                 drape_path=drape_path, mask=mask)
             both = _merge(auto, gcps)
             if both is None or both.n_used < 6 or both.n_used <= n_last:
                 break
@@ -798,6 +817,7 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
                      current.roll, current.f, current.k1,
                      float(np.linalg.norm(current.center - C)))
             joint = (current, both)
+            auto = None
     for _ in range(CALIBRATION_ROUNDS):
         auto = auto_gcps(current, terrain, photo_rgb, scene=scene, drape_path=drape_path,
                          mask=mask)
@@ -812,6 +832,55 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
             break
         result, table, current = res, both, res.camera
     return result, table, joint
+
+
+def _scan_height(cam: Camera, terrain: Terrain, photo_rgb, scene, mask, C,
+                 sigma_m: float) -> Camera:
+    """``cam`` at the height within about two position sigmas of the prior's at which the
+    most relief matches agree (:func:`glmono.register_match.relief_support`), position
+    otherwise unchanged; ``cam`` itself unless that support beats the prior height's by
+    :data:`HEIGHT_SCAN_GAIN`.
+
+    Relief matching (snow, no SIFT) finds consistent matches on the far hillside at any
+    height near the truth, where a height error moves points by a few pixels only; the
+    near ground, which fixes the height, matches only near the right one (Finse, sigma 2
+    m: 67 consistent matches at the measured height, 153 at 3 m higher, where calibrate
+    puts the camera from the 45 surveyed GCPs, 31 at 2 m lower). The scan steps one
+    sigma, then half and a quarter of it around the best. The least squares that follow
+    start from the found height and keep the position prior."""
+    from .register_match import relief_support
+
+    grey = _grey(photo_rgb)
+    support: dict[float, int] = {}
+
+    def at(s: float) -> Camera:
+        return cam.replace(position=(float(C[0]), float(C[1]), float(C[2] + s * sigma_m)))
+
+    def score(s: float) -> int:
+        if s not in support:
+            support[s] = relief_support(grey, at(s), terrain, scene=scene, mask=mask)
+        return support[s]
+
+    def best() -> float:
+        return max(support, key=lambda s: (support[s], -abs(s)))
+
+    for s in HEIGHT_SCAN_SIGMAS:
+        score(s)
+    step = float(min(np.diff(HEIGHT_SCAN_SIGMAS)))
+    for _ in range(HEIGHT_SCAN_REFINE):
+        step /= 2
+        b = best()
+        score(b - step)
+        score(b + step)
+    b = best()
+    log.info("height scan: %s consistent relief matches at %s m from the prior's height",
+             [support[s] for s in sorted(support)],
+             [round(float(s) * sigma_m, 2) for s in sorted(support)])
+    if support[b] < HEIGHT_SCAN_GAIN * max(support[0.0], 1):
+        return cam
+    log.info("the relief matches agree best %.2f m from the prior's height (%d against "
+             "%d)", b * sigma_m, support[b], support[0.0])
+    return at(b)
 
 
 def _calibrate_position_if_supported(gcps, start: Camera, C, sigma_m, terrain, crs,

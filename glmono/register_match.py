@@ -171,6 +171,24 @@ def relief_matches(photo_grey: np.ndarray, lut: Lut, terrain: Terrain,
     return best
 
 
+def relief_support(photo_grey: np.ndarray, camera, terrain: Terrain, *, scene=None,
+                   mask: np.ndarray | None = None) -> int:
+    """How many relief matches agree (the inliers of :func:`relief_matches`) when the
+    relief is rendered at ``camera``: the score of the registration's height scan.
+
+    Near terrain moves in the photo with the camera's height (2.8 m at 100 m is 40 px on
+    the Finse webcam) while the hillside beyond moves a few pixels: at a wrong height the
+    near patches fall outside the search window or off the far terrain's homography, and
+    only the far ones agree. The support is highest at the height that brings the near
+    ground where the photo shows it.
+    """
+    from .lookup import compute_lut
+
+    rel = relief_matches(photo_grey, compute_lut(camera, terrain, scene=scene), terrain,
+                         mask=mask)
+    return 0 if rel is None else len(rel.score)
+
+
 def spread(photo_uv: np.ndarray, size, count: int) -> np.ndarray:
     """Indices of at most ``count`` of the points (n, 2), one per cell of a grid over
     the frame ``size`` (W, H), so that automatic GCPs cover it evenly."""

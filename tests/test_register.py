@@ -308,12 +308,20 @@ def test_finse_registration_against_the_surveyed_gcps(finse, finse_calibration):
     centre = np.array([[(cam.width - 1) / 2.0, (cam.height - 1) / 2.0]])
     az = [float(np.degrees(np.arctan2(*c.rays(centre)[0, :2]))) for c in (cam, ref)]
     assert abs((az[0] - az[1] + 180) % 360 - 180) < 1.0, az
-    # relief matching (snow lies in the hollows) gives the automatic GCPs: measured 61
-    assert reg.auto_gcps is not None and len(reg.auto_gcps) >= 40
-    # measured 41.1 px RMS (README; x 1.3 margin); the target, 3 x calibrate's
-    # 3.6 px, is not met: the measured camera height is 2.8 m below the one the GCPs
-    # need, and no automatic GCP lies near enough to say so (see the README)
-    assert rms < 53.0, rms
+    # relief matching (snow lies in the hollows) gives the automatic GCPs: measured 41,
+    # 17 of them within 400 m of the camera (before the height scan all were 550-1200 m
+    # away: the near ground matches only near the right height)
+    auto = reg.auto_gcps
+    assert auto is not None and len(auto) >= 40
+    near = np.hypot(*(auto.xyz[:, :2] - cam.center[:2]).T) < 400.0
+    assert near.sum() >= 10, near.sum()
+    # the height: the measured 1212.47 m is 2.8 m (1.4 sigma) under the camera calibrate
+    # fits to the 45 GCPs; register finds calibrate's height within 0.5 m (measured 0.08
+    # m; 0.5 m moves the nearest GCPs, 25-50 m away, by 15-30 px)
+    assert abs(cam.center[2] - ref.center[2]) < 0.5, (cam.center, ref.center)
+    # measured 9.9 px RMS (median 6.1, max 29; README; x 1.3 margin): the target,
+    # 3 x calibrate's 3.6 px, is met (41.1 px before the height scan)
+    assert rms < 13.0, rms
 
 
 def test_the_dem_is_read_as_for_every_other_command(scene, tmp_path, caplog):
