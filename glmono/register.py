@@ -120,6 +120,9 @@ JOINT_POSITION = ("z",)
 #: prior's height in its sigmas, then twice half the last step either side of the best
 HEIGHT_SCAN_SIGMAS = (-2.0, -1.0, 0.0, 1.0, 2.0)
 HEIGHT_SCAN_REFINE = 2
+#: no scan under this position sigma (m): the prior holds the height closer than the
+#: relief matches could tell (0.5 m at 100 m is 7 px, about their RANSAC tolerance)
+HEIGHT_SCAN_MIN_SIGMA_M = 0.5
 #: a scanned height replaces the prior's only with this many times its support
 HEIGHT_SCAN_GAIN = 1.2
 #: the parameters calibrated when glmono.calibrate's own choice fails
@@ -791,7 +794,8 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
     if sky is not None:
         auto = auto_gcps(current, terrain, photo_rgb, scene=scene, drape_path=drape_path,
                          mask=mask)
-        if auto is not None and auto.source == RELIEF_SOURCE:
+        if (auto is not None and auto.source == RELIEF_SOURCE
+                and sigma_m >= HEIGHT_SCAN_MIN_SIGMA_M):
             scanned = _scan_height(current, terrain, photo_rgb, scene, mask, C, sigma_m)
             if scanned is not current:
                 current = scanned
