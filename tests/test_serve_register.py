@@ -251,7 +251,12 @@ def test_find_camera_job_holds_the_position_uses_the_mask_and_blocks_nothing(sce
         r = c.post("/api/register", json=body)
         assert r.status_code == 400 and "already running" in r.json()["error"]
         answered, progress = 0, []
+        line = {"type": "LineString", "coordinates": [[300.0, 400.0], [340.0, 380.0]]}
         while job["state"] == "running":
+            # live monoplotting runs on the GL thread at every request, read-outs and
+            # tiles beside it (the first of each computes the work LUT, the tiles)
+            r = c.post("/api/monoplot", json={"geometry": line})
+            assert r.status_code == 200 and r.json()["geometry"]["type"] == "LineString"
             ro = c.get("/api/readout/photo", params={"u": 320.0, "v": 400.0})
             assert ro.status_code == 200 and ro.json()["hit"], ro.text
             assert c.get("/api/photo/tiles/0/0/0.jpg").status_code == 200
