@@ -264,7 +264,7 @@ def test_find_camera_job_holds_the_position_uses_the_mask_and_blocks_nothing(sce
             if job["state"] == "running":  # answered while the registration ran
                 answered += 1
                 progress.append((job["done"], job["total"]))
-            time.sleep(0.2)
+            time.sleep(0.5)
         assert job["state"] == "done", job
         assert answered >= 3, answered
         done = [d for d, total in progress if total is not None]
