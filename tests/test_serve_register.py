@@ -102,6 +102,8 @@ def test_find_camera_registers_and_fills_the_gcp_table(scene, tmp_path):
         rows = np.interp(dem_sky[:, 0], photo_sky[:, 0], photo_sky[:, 1])
         assert np.median(np.abs(rows - dem_sky[:, 1])) < 1.5
         assert reg["skyline_rmse_px"] < 1.5 and reg["ambiguity"] < 0.9
+        # an unframed photo: nothing left out as printed, no mask given
+        assert not (reg["auto_mask"] or {}).get("bands") and not reg["masked"]
         # the GCP table: the hand-picked one first, then the automatic ones
         gcps = out["gcps"]
         assert gcps[0]["id"] == "h1" and gcps[0]["u"] == 320.0

@@ -335,6 +335,8 @@ class Registering:
                 "runner_up_pan": _finite(reg.runner_up_pan),
                 "auto_gcps": len(found), "hand_picked": len(picked),
                 "masked": inputs[3] is not None,
+                # a printed frame or caption register found and left out (glmono.print_mask)
+                "auto_mask": cam.calibration.get("auto_mask"),
                 "rmse_px": _finite(result.rmse_px),
                 "timings_s": dict(reg.timings),
                 "photo_skyline": polylines(reg.skyline.points(),

@@ -267,7 +267,10 @@ function renderCalib() {
   const r = S.registration;
   if (r) {
     lines.push(`found by Find camera: skyline RMS ${f(r.skyline_rmse_px)} px over ${f(100 * r.skyline_match, 0)} % of it · ambiguity ${f(r.ambiguity)} · ${r.auto_gcps} automatic GCPs` +
-      (r.hand_picked ? ` + ${r.hand_picked} hand-picked` : "") + ` · ${f(Object.values(r.timings_s || {}).reduce((a, b) => a + b, 0), 1)} s`);
+      (r.hand_picked ? ` + ${r.hand_picked} hand-picked` : "") + ` · ${f(Object.values(r.timings_s || {}).reduce((a, b) => a + b, 0), 1)} s` +
+      (r.masked ? " · with the mask" : ""));
+    const bands = (r.auto_mask && r.auto_mask.bands) || [];
+    if (bands.length) lines.push(`left out as printed (not landscape): ${bands.map((b) => `${b.kind} (${b.side})`).join(", ")}, ${f(100 * r.auto_mask.fraction, 0)} % of the photo`);
   }
   for (const l of lines) { const d = document.createElement("div"); d.textContent = l; box.append(d); }
   for (const w of c.warnings || []) { const d = document.createElement("div"); d.style.color = "#ffb86b"; d.textContent = "⚠ " + w; box.append(d); }
