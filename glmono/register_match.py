@@ -16,11 +16,16 @@ matches that move together (a RANSAC homography: for distant terrain a camera
 correction is a rotation and a focal length change, i.e. a homography; near terrain
 that the position error moves differently is dropped with the outliers) are kept.
 Measured on the Finse webcam (README): about 20 % of the patches match within 10 px of
-the truth, and of the RANSAC inliers about 95 %.
+the truth, and of the RANSAC inliers about 95 %. Where the brightness does not follow
+the relief (a snowless photo, shaded rock), both signs find a similar few "consistent"
+matches by chance (on synthetic snowless scenes 13-16 each, 50-90 px from the truth;
+Finse: 62-67 against 15-16): the matches are kept only when the better sign has
+:data:`SIGN_RATIO` times the other's.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 
@@ -28,6 +33,8 @@ import numpy as np
 
 from .lookup import Lut
 from .terrain import Terrain
+
+log = logging.getLogger("glmono")
 
 #: the relief: DEM height minus the mean over this many cells (a square window)
 RELIEF_CELLS = 7
@@ -40,6 +47,8 @@ MIN_TERRAIN = 0.95
 #: RANSAC threshold of the homography (photo pixels)
 RANSAC_PX = 12.0
 MIN_MATCHES = 8
+#: the better sign must have this many times the other sign's consistent matches
+SIGN_RATIO = 2.0
 
 
 @dataclass(frozen=True)
@@ -147,6 +156,7 @@ def relief_matches(photo_grey: np.ndarray, lut: Lut, terrain: Terrain,
     patch = max(8, patch_px // s)
     search = max(2, search_px // s)
     best = None
+    count = {1: 0, -1: 0}
     for sign in (1, -1):
         c, p, sc = _patch_matches(ps, sign * vs, us, patch, search)
         if len(c) < MIN_MATCHES:
@@ -165,9 +175,16 @@ def relief_matches(photo_grey: np.ndarray, lut: Lut, terrain: Terrain,
         if inl is None:
             continue
         inl = inl.ravel().astype(bool)
+        count[sign] = int(inl.sum())
         if inl.sum() >= MIN_MATCHES and (best is None or inl.sum() > len(best.score)):
             best = ReliefMatches(photo_uv=photo_uv[inl], view_uv=view_uv[inl],
                                  score=sc[inl], sign=sign, n_patches=len(c))
+    if best is not None and count[-best.sign] * SIGN_RATIO > len(best.score):
+        # both signs as "consistent": chance agreement, not relief (a snowless photo's
+        # shading correlates with the relief at wrong offsets either way)
+        log.info("relief matching: %d consistent matches with one sign, %d with the "
+                 "other: left out as chance", len(best.score), count[-best.sign])
+        return None
     return best
 
 

@@ -120,6 +120,17 @@ def terrain_point_errors(found: Camera, truth: Camera, terrain: Terrain,
     return np.linalg.norm(found.project(xyz[ok]) - truth.project(xyz[ok]), axis=1)
 
 
+def old_print_colours(photo: np.ndarray, seed: int = 0, contrast: float = 0.55,
+                      grain: float = 6.0) -> np.ndarray:
+    """The photo (H, W, 3) uint8 in an old print's colours: grey, its contrast times
+    ``contrast`` about mid-grey, brown toned (a sepia/photochrom cast), with grain
+    (Gaussian, ``grain`` grey levels). Returns (H, W, 3) uint8."""
+    rng = np.random.default_rng(seed)
+    g = 128.0 + contrast * (photo.astype(float).mean(axis=2) - 128.0)
+    out = g[..., None] * np.array([1.08, 0.95, 0.75]) + rng.normal(0, grain, g.shape)[..., None]
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
 #: the caption of the printed stand-ins
 CAPTION = "Glacier from the summit, 1899"
 

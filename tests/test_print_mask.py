@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from conftest import FINSE_PHOTO, need_finse
 from PIL import Image
-from register_scenes import make_print, make_register_scene
+from register_scenes import make_print, make_register_scene, old_print_colours
 
 from glmono.print_mask import MARGIN_PX, detect_print_mask
 from glmono.register import dem_skyline
@@ -30,13 +30,6 @@ def photo(scene):
     return np.asarray(Image.open(scene.photo).convert("RGB"))
 
 
-def _sepia(photo, rng):
-    """Old print colours: grey, contrast halved, brown toned, grain."""
-    g = 128.0 + 0.55 * (photo.astype(float).mean(axis=2) - 128.0)
-    out = g[..., None] * np.array([1.08, 0.95, 0.75]) + rng.normal(0, 6.0, g.shape)[..., None]
-    return np.clip(out, 0, 255).astype(np.uint8)
-
-
 def test_plain_photos_have_no_print_mask(scene, photo):
     """The synthetic photo, in grey, in sepia and with its sky burnt out to a flat white
     or black above the true skyline (a flat neutral band at the top, like a frame, but
@@ -48,7 +41,7 @@ def test_plain_photos_have_no_print_mask(scene, photo):
     white, black = photo.copy(), photo.copy()
     white[sky], black[sky] = 250, 15
     grey = np.repeat(photo.mean(axis=2, keepdims=True), 3, axis=2).astype(np.uint8)
-    sepia = _sepia(photo, np.random.default_rng(0))
+    sepia = old_print_colours(photo)
     for name, im in (("photo", photo), ("grey", grey), ("sepia", sepia),
                      ("white sky", white), ("black sky", black)):
         found = detect_print_mask(im)
@@ -101,3 +94,22 @@ def test_finds_printed_frames_and_captions(photo, name):
     assert extra <= (MARGIN_PX + 1) * edge_px, (extra, edge_px)
     rec = found.record()
     assert abs(rec["fraction"] - printed.mean()) <= (MARGIN_PX + 1) * edge_px / printed.size
+
+
+def test_relief_matching_leaves_out_chance_matches_on_a_snowless_print(scene, photo):
+    """At the TRUE camera, the DEM's relief matched with the snowless photo and with it
+    in an old print's colours: without snow the brightness does not follow the relief,
+    and both signs found a dozen "consistent" matches by chance (before, at 800 x 600:
+    16 and 13 matches, 87 and 50 px median from the truth, that registered the framed
+    sepia print 92 px off; benchmarks/bench_register_prints.py). Now none are returned; the
+    matches that are kept lie on the truth (any would have to be within 3 px)."""
+    from glmono.lookup import compute_lut
+    from glmono.register import _grey
+    from glmono.register_match import relief_matches
+
+    lut = compute_lut(scene.truth, scene.terrain)
+    for im in (photo, old_print_colours(photo)):
+        rel = relief_matches(_grey(im), lut, scene.terrain)
+        if rel is not None:
+            d = np.linalg.norm(rel.photo_uv - rel.view_uv, axis=1)
+            assert np.median(d) < 3.0, np.median(d)
