@@ -57,6 +57,14 @@ MAX_STEP = 12
 TEXTURE_RATIO = 0.5
 #: ...and it has at least this many working rows of sky above the skyline
 MIN_SKY_ROWS = 3
+#: an object standing against the sky (a person, a cairn, a summit cross): the skyline
+#: rises by at least OBJECT_RISE working rows at OBJECT_STEEP x MAX_STEP rows per column
+#: or steeper (terrain's skyline is the upper envelope of continuous silhouettes: it
+#: rarely climbs at more than ~80°) and falls back as steeply within OBJECT_WIDTH of
+#: the columns
+OBJECT_RISE = MAX_STEP
+OBJECT_STEEP = 0.7
+OBJECT_WIDTH = 0.15
 
 
 @dataclass(frozen=True)
@@ -245,7 +253,34 @@ def detect_skyline(rgb: np.ndarray, mask: np.ndarray | None = None,
     v = (v_work + 0.5) * sy - 0.5
     u = (cols + 0.5) * sx - 0.5
     v = np.where(ok, v, np.nan)
-    return Skyline(u=u, v=_refine_rows(img, u, v, sy), image_size=(W, H), scale=float(sx))
+    v = _refine_rows(img, u, v, sy)
+    return Skyline(u=u, v=_without_objects(v, sy), image_size=(W, H), scale=float(sx))
+
+
+def _without_objects(v: np.ndarray, sy: float) -> np.ndarray:
+    """The skyline rows (w,) (photo px, NaN = not trusted) with the columns of objects
+    standing against the sky set to NaN: a stretch of at most OBJECT_WIDTH of the
+    columns between a steep rise and a steep fall (see OBJECT_RISE; ``sy`` photo px per
+    working row). People on a summit in the foreground rise above the far skyline: the
+    path follows their outline (on a stand-in with two people reaching 110 px above it,
+    the camera found from the skyline was 2.2 px off instead of 0.3)."""
+    out = v.copy()
+    idx = np.flatnonzero(np.isfinite(v))
+    if len(idx) < 3:
+        return out
+    d = np.diff(v[idx]) / sy  # working rows between consecutive trusted columns
+    gap = np.diff(idx)
+    steep = (np.abs(d) >= OBJECT_RISE) & (np.abs(d) >= OBJECT_STEEP * MAX_STEP * gap)
+    rises = np.flatnonzero(steep & (d < 0))  # up in the photo: rows decrease
+    falls = np.flatnonzero(steep & (d > 0))
+    for k in rises:
+        after = falls[falls > k]
+        if not len(after):
+            continue
+        a, b = idx[k + 1], idx[after[0]]  # first and last column of the object
+        if b - a + 1 <= OBJECT_WIDTH * len(v):
+            out[a:b + 1] = np.nan
+    return out
 
 
 def _sky_like_above(blur: np.ndarray, path: np.ndarray, ok: np.ndarray,

@@ -113,3 +113,33 @@ def test_relief_matching_leaves_out_chance_matches_on_a_snowless_print(scene, ph
         if rel is not None:
             d = np.linalg.norm(rel.photo_uv - rel.view_uv, axis=1)
             assert np.median(d) < 3.0, np.median(d)
+
+
+def test_people_against_the_sky_are_not_skyline(scene, photo):
+    """Two people on the summit in the foreground, their heads and shoulders rising
+    ~100 px above the far skyline: the path follows their outline, and those columns are
+    left out (a rise and a fall steeper than terrain's skyline climbs, within 15 % of the
+    columns); every column kept lies on the true DEM skyline, as on the plain photo."""
+    import cv2
+
+    from glmono.skyline import detect_skyline
+
+    out, _ = make_print(photo, strip=(30, 25, 20))
+    H, W = out.shape[:2]
+    uv, _ = dem_skyline(scene.truth, scene.terrain)
+    people = []
+    for fu, rise in ((0.3, 0.3), (0.36, 0.25)):
+        u = round(fu * W)
+        top = round(np.interp(u, uv[:, 0], uv[:, 1]) - rise * H / 2)
+        bottom, rx = round(0.85 * H), round(0.03 * W)
+        cv2.ellipse(out, (u, (top + bottom) // 2 + 10), (rx, (bottom - top) // 2 - 10), 0,
+                    0, 360, (40, 35, 30), -1)
+        cv2.circle(out, (u, top + 10 - round(0.6 * rx)), round(0.8 * rx), (40, 35, 30), -1)
+        people.append((u - rx, u + rx))
+    sky = detect_skyline(out, detect_print_mask(out).mask)
+    r = sky.row_at(uv[:, 0]) - uv[:, 1]
+    kept = np.isfinite(r)
+    assert np.max(np.abs(r[kept])) < 2.5, np.sort(np.abs(r[kept]))[-5:]
+    for a, b in people:  # none of their columns is kept
+        assert not kept[(uv[:, 0] >= a) & (uv[:, 0] <= b)].any()
+    assert kept.mean() > 0.6, kept.mean()
