@@ -6,11 +6,12 @@ print's colours (grey, contrast 0.55, brown cast, grain 6 grey levels:
 register_scenes.old_print_colours); that photo as a framed print with a caption in its
 bottom margin (register_scenes.make_print), without a mask; each with the DEM's
 hillshade as the synthetic view (no orthophoto, as for a historical photo) and with the
-scene's land-cover image as ``--ortho``. Prints, per case, the automatic matches at the
-TRUE camera (how many, and their distance from where the true camera puts their points),
-then the registration: the median pixel distance between where the found and the true
-camera put the terrain points (all, and beyond 300 m), the automatic GCPs kept, the
-ambiguity, or the refusal.
+scene's land-cover image as ``--ortho``; and the framed print with two people on the
+summit whose heads rise above the skyline (register_scenes.add_people_against_the_sky).
+Prints, per case, the automatic matches at the TRUE camera (how many, and their
+distance from where the true camera puts their points), then the registration: the
+median pixel distance between where the found and the true camera put the terrain
+points (all, and beyond 300 m), the automatic GCPs kept, the ambiguity, or the refusal.
 
     python benchmarks/bench_register_prints.py [--cases plain sepia ...]
 """
@@ -29,6 +30,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from register_scenes import (  # noqa: E402
+    add_people_against_the_sky,
     make_print,
     make_register_scene,
     old_print_colours,
@@ -37,14 +39,19 @@ from register_scenes import (  # noqa: E402
 
 from glmono.errors import RegistrationError  # noqa: E402
 from glmono.gl.context import renderer_name  # noqa: E402
-from glmono.register import auto_gcps, register_photo  # noqa: E402
+from glmono.register import auto_gcps, dem_skyline, register_photo  # noqa: E402
 
-CASES = ("plain", "plain+ortho", "sepia", "sepia+ortho", "sepia print", "sepia print+ortho")
+CASES = ("plain", "plain+ortho", "sepia", "sepia+ortho", "sepia print", "sepia print+ortho",
+         "print+people")
 
 
-def _photo(case: str, photo: np.ndarray) -> np.ndarray:
+def _photo(case: str, photo: np.ndarray, sc) -> np.ndarray:
     if case.startswith("plain"):
         return photo
+    if case == "print+people":
+        out, _ = make_print(photo, strip=(30, 25, 20))
+        add_people_against_the_sky(out, dem_skyline(sc.truth, sc.terrain)[0])
+        return out
     sepia = old_print_colours(photo)
     if "print" in case:
         return make_print(sepia, border=(238, 230, 212), bottom=0.1, margin_text=True,
@@ -66,7 +73,7 @@ def main(argv=None) -> None:
         sc = make_register_scene(Path(tmp), image_size=(W, H))
         photo = np.asarray(Image.open(sc.photo).convert("RGB"))
         for case in args.cases:
-            rgb = _photo(case, photo)
+            rgb = _photo(case, photo, sc)
             drape = sc.texture if case.endswith("+ortho") else None
             table = auto_gcps(sc.truth, sc.terrain, rgb, drape_path=drape)
             if table is None:

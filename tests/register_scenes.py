@@ -200,3 +200,22 @@ def add_people(out: np.ndarray, mask: np.ndarray) -> None:
         cv2.ellipse(out, (u, v), (rx, ry), 0, 0, 360, (35, 30, 28), -1)  # body
         cv2.circle(out, (u, v - ry - round(0.6 * rx)), round(0.7 * rx), (35, 30, 28), -1)
         mask[v - ry - 2 * rx:v + ry + 2, u - rx - 2:u + rx + 3] = True
+
+
+def add_people_against_the_sky(out: np.ndarray, skyline_uv: np.ndarray) -> list:
+    """Two people on the summit in the foreground of ``out`` (H, W, 3), in place, their
+    heads and shoulders rising 25-30 % of H / 2 above the skyline ``skyline_uv`` (m, 2;
+    the true DEM skyline). Returns the (first, last) columns of their bodies."""
+    import cv2
+
+    H, W = out.shape[:2]
+    cols = []
+    for fu, rise in ((0.3, 0.3), (0.36, 0.25)):
+        u = round(fu * W)
+        top = round(np.interp(u, skyline_uv[:, 0], skyline_uv[:, 1]) - rise * H / 2)
+        bottom, rx = round(0.85 * H), round(0.03 * W)
+        cv2.ellipse(out, (u, (top + bottom) // 2 + 10), (rx, (bottom - top) // 2 - 10), 0,
+                    0, 360, (40, 35, 30), -1)
+        cv2.circle(out, (u, top + 10 - round(0.6 * rx)), round(0.8 * rx), (40, 35, 30), -1)
+        cols.append((u - rx, u + rx))
+    return cols

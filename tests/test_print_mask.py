@@ -12,7 +12,12 @@ import numpy as np
 import pytest
 from conftest import FINSE_PHOTO, need_finse
 from PIL import Image
-from register_scenes import make_print, make_register_scene, old_print_colours
+from register_scenes import (
+    add_people_against_the_sky,
+    make_print,
+    make_register_scene,
+    old_print_colours,
+)
 
 from glmono.print_mask import MARGIN_PX, detect_print_mask
 from glmono.register import dem_skyline
@@ -120,22 +125,11 @@ def test_people_against_the_sky_are_not_skyline(scene, photo):
     ~100 px above the far skyline: the path follows their outline, and those columns are
     left out (a rise and a fall steeper than terrain's skyline climbs, within 15 % of the
     columns); every column kept lies on the true DEM skyline, as on the plain photo."""
-    import cv2
-
     from glmono.skyline import detect_skyline
 
     out, _ = make_print(photo, strip=(30, 25, 20))
-    H, W = out.shape[:2]
     uv, _ = dem_skyline(scene.truth, scene.terrain)
-    people = []
-    for fu, rise in ((0.3, 0.3), (0.36, 0.25)):
-        u = round(fu * W)
-        top = round(np.interp(u, uv[:, 0], uv[:, 1]) - rise * H / 2)
-        bottom, rx = round(0.85 * H), round(0.03 * W)
-        cv2.ellipse(out, (u, (top + bottom) // 2 + 10), (rx, (bottom - top) // 2 - 10), 0,
-                    0, 360, (40, 35, 30), -1)
-        cv2.circle(out, (u, top + 10 - round(0.6 * rx)), round(0.8 * rx), (40, 35, 30), -1)
-        people.append((u - rx, u + rx))
+    people = add_people_against_the_sky(out, uv)
     sky = detect_skyline(out, detect_print_mask(out).mask)
     r = sky.row_at(uv[:, 0]) - uv[:, 1]
     kept = np.isfinite(r)
