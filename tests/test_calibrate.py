@@ -568,3 +568,32 @@ def test_stand_ins_for_unseen_real_photos_give_a_camera_in_every_fold():
     pooled, pooled_peer = (float(np.sqrt(np.mean(np.sum(np.vstack(a) ** 2, axis=1))))
                            for a in (mine, peers))
     assert pooled <= pooled_peer, (pooled, pooled_peer)
+
+
+@pytest.mark.slow
+def test_photochrom_stand_ins_over_more_seeds_give_a_camera_in_every_fold():
+    """The summit photochrom (tests/field_scenes.photochrom_summit: the camera 45 m
+    under a 25 m DEM's summit cell, GCP heights 3-28 m off, 11 GCPs) drawn with seeds
+    1-5, the defaults with the DEM, no initial values: every one of the 55 leave-one-out
+    folds returns a camera, and pooled over the five scenes the leave-one-out RMS is no
+    worse than the plain scipy pinhole + k1, k2 fit's (tests/peer_calibration.py).
+    Measured: 8.07 / 14.32, 8.82 / 11.63, 7.07 / 8.90, 8.46 / 8.45, 11.19 / 10.17 px
+    (glmono / peer), pooled 8.83 / 10.90; seed 5 alone is 10 % worse (the peer's lens
+    folds inside the frame in 8 of its 11 folds there; benchmarks/bench_field_seeds.py
+    prints all four stand-ins over any seeds)."""
+    import field_scenes
+    import peer_calibration
+
+    mine, peers = [], []
+    for seed in range(1, 6):
+        sc = field_scenes.photochrom_summit(seed)
+        g, size = sc.gcps, sc.truth.image_size
+        for i in range(len(g)):
+            use = np.arange(len(g)) != i
+            fold = calibrate(g.with_use(use), size, terrain=sc.terrain, loo=False)
+            mine.append(fold.camera.project(g.xyz[i:i + 1])[0] - g.uv[i])
+        peers.append(peer_calibration.leave_one_out(g.uv, g.xyz, size, sc.start))
+    pooled, pooled_peer = (float(np.sqrt(np.mean(np.sum(np.vstack(a) ** 2, axis=1))))
+                           for a in (mine, peers))
+    assert len(mine) == 55 and np.all(np.isfinite(mine))
+    assert pooled <= pooled_peer, (pooled, pooled_peer)
