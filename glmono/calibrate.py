@@ -81,6 +81,9 @@ GROUND_SIGMA_MIN_M = 2.0
 GROUND_SAMPLE_M = 25.0
 #: the DEM window cached around a camera by the terrain prior, cells each way
 GROUND_WINDOW_CELLS = 24
+#: false-alarm rate of the test that a user's free set leaves a needed lens group at
+#: its default (see _fixed_lens_warnings)
+FIXED_LENS_ALPHA = 0.01
 #: correlation above which a warning is given
 CORRELATION_WARNING = 0.95
 #: family-wise false-alarm rate of the outlier test (see _Fitter.robust)
@@ -365,7 +368,8 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
     if not cam.is_one_to_one():
         raise CalibrationError(f"{gcps.source}: the fitted distortion folds inside the "
                                "frame; fix k1/k2 or add GCPs near the image corners")
-    return _result(fitter, cam, use, outlier, method, loo, selection)
+    return _result(fitter, cam, use, outlier, method, loo, selection,
+                   user_free=free is not None, fixed=fixed_names)
 
 
 # ---------------------------------------------------------------------- free set
@@ -840,8 +844,8 @@ def _rms(r) -> float | None:
     return float(np.sqrt(np.mean(np.sum(r * r, axis=-1)))) if len(r) else None
 
 
-def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo,
-            selection=()) -> CalibrationResult:
+def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo, selection=(),
+            user_free=False, fixed=()) -> CalibrationResult:
     g = fitter.gcps
     free = fitter.free
     warnings: list[str] = []
@@ -858,6 +862,8 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo,
         names = free
         warnings.append("the normal matrix is singular: some free parameters are not "
                         "determined by these GCPs (fix them)")
+    if user_free and redundancy > 0:
+        warnings += _fixed_lens_warnings(fitter, cam, use, sigma0, fixed)
     if redundancy <= 0:
         warnings.append(f"no redundancy ({J.shape[0]} observations for {len(free)} free "
                         "parameters): uncertainties cannot be estimated; add GCPs")
@@ -960,16 +966,10 @@ def _covariance(fitter: _Fitter, cam: Camera, use, cov0, sigma0) -> tuple[tuple,
     names = free + tuple(n for n in PARAMETER_NAMES if any(n in g for g in held))
     models = [(1.0, np.zeros(len(names)), _embed(cov0, range(k), len(names)))]
     for g in held:
-        try:
-            Jg, rg = fitter.problem(cam, use, free + g, only_free=False).linearised(cam)
-            Ng_inv = np.linalg.inv(Jg.T @ Jg)
-            step = -Ng_inv @ (Jg.T @ rg)
-            cov_g = Ng_inv * sigma0 ** 2
-            lam = float(step[k:] @ np.linalg.solve(cov_g[k:, k:], step[k:]))
-        except np.linalg.LinAlgError:
+        model = _freed_model(fitter, cam, use, g, sigma0)
+        if model is None:
             continue
-        if not math.isfinite(lam):
-            continue
+        lam, step, cov_g = model
         where = list(range(k)) + [names.index(n) for n in g]
         delta = np.zeros(len(names))
         delta[where] = step
@@ -978,6 +978,60 @@ def _covariance(fitter: _Fitter, cam: Camera, use, cov0, sigma0) -> tuple[tuple,
     total = sum(m[0] for m in models)
     cov = sum(w / total * (C + np.outer(d, d)) for w, d, C in models)
     return names, cov
+
+
+def _freed_model(fitter: _Fitter, cam: Camera, use, group, sigma0):
+    """The model with the lens terms ``group`` freed too, linearised at ``cam`` (fitted
+    with ``fitter.free``): (Wald chi² of the group's terms against their defaults, the
+    Gauss-Newton step over free + group, that model's covariance), or None where it is
+    singular."""
+    k = len(fitter.free)
+    try:
+        Jg, rg = fitter.problem(cam, use, fitter.free + tuple(group),
+                                only_free=False).linearised(cam)
+        Ng_inv = np.linalg.inv(Jg.T @ Jg)
+        step = -Ng_inv @ (Jg.T @ rg)
+        cov_g = Ng_inv * sigma0 ** 2
+        lam = float(step[k:] @ np.linalg.solve(cov_g[k:, k:], step[k:]))
+    except np.linalg.LinAlgError:
+        return None
+    return (lam, step, cov_g) if math.isfinite(lam) else None
+
+
+def _fixed_lens_warnings(fitter: _Fitter, cam: Camera, use, sigma0, fixed=()) -> list[str]:
+    """Under a user's free set: the lens groups (SELECTABLE) it leaves at their defaults
+    (no value given, no prior, not named in ``fixed``) that the GCPs reject, each as a
+    warning.
+
+    A free set the user names is taken as a statement that the other parameters are
+    known: the covariance is conditional on them (nothing is model-averaged, unlike the
+    default selection's held groups, see :func:`_covariance`). A term left at its default
+    is not known, though, so each such group whose freeing the data ask for (Wald chi²
+    of its terms against their defaults above the chi² quantile of FIXED_LENS_ALPHA) is
+    named: there the sigmas are too small and the fit biased."""
+    from scipy.stats import chi2
+
+    free = set(fitter.free)
+    given = set(fitter.start) | {PARAMETER_NAMES[i] for i in fitter.prior_idx} | set(fixed)
+    groups = {g[0]: g[1] for g in SELECTABLE}
+    out = []
+    for _label, terms, needs, *_ in SELECTABLE:
+        if set(terms) & (free | given) or (needs is not None
+                                            and not set(groups[needs]) <= free):
+            continue
+        model = _freed_model(fitter, cam, use, terms, sigma0)
+        if model is None or model[0] <= chi2.ppf(1.0 - FIXED_LENS_ALPHA, len(terms)):
+            continue
+        one = len(terms) == 1
+        out.append(f"{', '.join(terms)} {'is' if one else 'are'} fixed at "
+                   f"{'its default' if one else 'their defaults'} but the GCPs reject "
+                   f"that (Wald chi² {model[0]:.1f} on {len(terms)} "
+                   f"term{'' if one else 's'}, above the {100 * FIXED_LENS_ALPHA:g} % "
+                   f"level): the sigmas assume {'it is' if one else 'they are'} known; "
+                   f"free {'it' if one else 'them'}, give "
+                   f"{'a value' if one else 'values'}, or let the default selection "
+                   "choose")
+    return out
 
 
 def _embed(cov, where, n) -> np.ndarray:

@@ -533,6 +533,44 @@ def test_reported_sigma_with_the_lens_selection_in_the_loop():
     assert rms(z_own["k1"]) > 3.0  # the free set's own covariance: k1 far outside
 
 
+def test_a_free_set_that_leaves_a_needed_lens_term_at_its_default_is_named():
+    """Under a user's free set the covariance is conditional on the fixed parameters
+    (nothing held is averaged in: the user said they are known), but a lens term left
+    at its default is not known: where the GCPs reject the default (its Wald chi² above
+    the 1 % level, calibrate._fixed_lens_warnings) a warning names it. The demo's
+    geometry (25 GCPs at 200-4000 m, 0.5 px noise), free = pose, f, k1, 10 draws each:
+    a lens with k2 = 0.1 is named in >= 6 (measured 9; 16 of 20 draws without initial
+    values); with k2 = 0 (the fixed default true) k2 never, and any group at most twice
+    (three groups tested at 1 %: 0.3 false alarms expected; measured 0). A value given
+    for k2 silences it, and the default selection never warns (it frees or holds k2
+    itself)."""
+    truth = Camera(image_size=(1200, 800), position=(416000.0, 6721250.0, 1350.0),
+                   pan=95.0, tilt=-6.0, roll=1.2, f=1020.0, k1=-0.12, crs="EPSG:32632")
+    start = {"position": truth.position, "pan": truth.pan, "tilt": truth.tilt,
+             "roll": truth.roll, "f": truth.f}
+    named = {}
+    for k2 in (0.1, 0.0):
+        t = truth.replace(k2=k2)
+        rng = np.random.default_rng(3)
+        base = scene(t, 25, rng, ranges=(200.0, 4000.0))
+        for _ in range(10):
+            g = GcpTable.from_arrays(base.uv + rng.normal(0.0, 0.5, base.uv.shape), base.xyz,
+                                     source="synthetic")
+            res = calibrate(g, t.image_size, free="pose,f,k1", initial=start, loo=False)
+            assert res.held == () and len(res.covariance) == len(res.free)
+            w = [x for x in res.warnings if "the GCPs reject that" in x]
+            named.setdefault(k2, []).append(w)
+            if k2 and any(x.startswith("k2 is fixed") for x in w) and "given" not in named:
+                named["given"] = calibrate(g, t.image_size, free="pose,f,k1",
+                                           initial={**start, "k2": 0.0}, loo=False)
+                named["default"] = calibrate(g, t.image_size, initial=start, loo=False)
+    assert sum(any(x.startswith("k2 is fixed") for x in w) for w in named[0.1]) >= 6
+    assert not any(x.startswith("k2") for w in named[0.0] for x in w), named[0.0]
+    assert sum(bool(w) for w in named[0.0]) <= 2, named[0.0]
+    for key in ("given", "default"):
+        assert not any("the GCPs reject that" in x for x in named[key].warnings)
+
+
 # ---------------------------------------------------------------------- unseen real photos
 @pytest.mark.slow
 def test_stand_ins_for_unseen_real_photos_give_a_camera_in_every_fold():
