@@ -65,12 +65,14 @@ PRINCIPAL_POINT_MIN_FOV_DEG = 40.0
 #: are offered: (label, terms, the group it needs free first, the fewest used GCPs for it
 #: to be offered, the narrowest horizontal field of view (deg) for it to be offered, and
 #: how many standard errors its leave-one-out gain must reach); the data then decide
-#: (see select_free). The principal point is offered only where it can be told from pan
+#: (see select_free). k1 is freed unless it loses more than one standard error (most
+#: lenses have radial distortion, and one GCP whose leave-one-out jumps cannot drop it
+#: alone). The principal point is offered only where it can be told from pan
 #: and tilt (wide enough lenses, enough GCPs); k2 must gain one standard error (the
 #: one-standard-error rule: a higher-order term whose gain is within the noise of the
 #: leave-one-out estimate stays fixed, see select_free); k3 and p1/p2, rarely needed and
 #: the worst to extrapolate, must show a clear gain (two).
-SELECTABLE = (("k1", ("k1",), None, 6, 0.0, 0.0), ("k2", ("k2",), "k1", 8, 0.0, 1.0),
+SELECTABLE = (("k1", ("k1",), None, 6, 0.0, -1.0), ("k2", ("k2",), "k1", 8, 0.0, 1.0),
               ("principal_point", ("cx", "cy"), None, PRINCIPAL_POINT_MIN_GCPS,
                PRINCIPAL_POINT_MIN_FOV_DEG, 0.0),
               ("k3", ("k3",), "k2", 20, 0.0, 2.0), ("tangential", ("p1", "p2"), "k1", 20, 0.0, 2.0))
@@ -386,10 +388,20 @@ def select_free(fitter: _Fitter, cam: Camera, use, fixed=()) -> tuple[Camera, li
     The criterion is each GCP's leave-one-out residual, e_i = (I - H_ii)⁻¹ r_i
     (H_ii the GCP's 2x2 block of the hat matrix J (JᵀJ)⁻¹ Jᵀ: the PRESS residual, the
     linearised leave-one-out prediction, within a few % of real refits). A step frees
-    the group that lowers the mean of |e_i|² most, and only when it lowers it (k1, the
-    principal point), lowers it by more than one standard error of that mean (k2) or
-    by more than two (k3, p1/p2): a term that does not predict held-out GCPs better
-    stays fixed. The steps stop at the first group that fails. (k2 without the
+    the group that lowers the mean of |e_i|² most (less one standard error of that
+    mean for k1), and only when it lowers it (the principal point), lowers it by more
+    than one standard error (k2) or by more than two (k3, p1/p2), or, for k1, does not
+    raise it by more than one standard error: a term that does not predict held-out
+    GCPs better stays fixed, and k1 is dropped only on a clear loss. The steps stop at
+    the first group that fails. (k1's margin: on ~10 GCPs the selection dropped k1 in
+    single folds whose held-out GCP lay where the distortion is extrapolated: the
+    photochrom stand-in's seed 9, tests/field_scenes.photochrom_summit, had one fold
+    12.7 px off with pose + f against 1.9 px with k1, a whole-pipeline leave-one-out of
+    5.04 px against 3.30 px with the margin and 3.60 px for a plain pinhole + k1, k2
+    fit; over seeds 0-9 of the four stand-ins, benchmarks/bench_field_seeds.py, 7
+    scenes rather than 8 of 40 end more than 0.5 % above that plain fit, the worst
+    1.35 rather than 1.40 times it. A single GCP whose leave-one-out jumps adds as
+    much to the standard error as to the mean, so it cannot drop k1 alone.) (k2 without the
     standard error: on a near-horizontal view with 11-12 GCPs in a band of the frame
     (tests/field_scenes.tidewater) its gains are a few % of the leave-one-out, within
     the estimate's noise, and in each fold where it was freed the held-out GCP came out
@@ -443,8 +455,8 @@ def select_free(fitter: _Fitter, cam: Camera, use, fixed=()) -> tuple[Camera, li
             d = e - e_cur
             se = float(np.std(d, ddof=1) / math.sqrt(len(d))) if len(d) > 1 else math.inf
             score = float(np.mean(d)) + group[5] * se
-            if score < 0:  # a gain on its own: the groups needing it wait for it
-                failed.discard(group[0])
+            if max(score, float(np.mean(d))) < 0:  # a gain on its own (k1's margin
+                failed.discard(group[0])  # is none): the groups needing it wait for it
             if best is None or score < best[0]:
                 best = (score, label, terms, trial, trial_names, e, se, group[5])
         if best is None:
@@ -452,7 +464,8 @@ def select_free(fitter: _Fitter, cam: Camera, use, fixed=()) -> tuple[Camera, li
         score, label, terms, trial, trial_names, e, se, z = best
         freed = bool(score < 0)
         before, after = math.sqrt(np.mean(e_cur)), math.sqrt(np.mean(e))
-        need = f"below -{z:g} standard errors" if z else "below 0"
+        need = (f"below {-z:+g} standard error{'s' if abs(z) != 1 else ''}" if z
+                else "below 0")
         reason = (f"leave-one-out {before:.3f} -> {after:.3f} (sigma units); mean paired "
                   f"change {score - z * se:+.3f} +- {se:.3f}, {'' if freed else 'not '}"
                   f"{need}")

@@ -615,8 +615,9 @@ def test_photochrom_stand_ins_over_more_seeds_give_a_camera_in_every_fold():
     1-5, the defaults with the DEM, no initial values: every one of the 55 leave-one-out
     folds returns a camera, and pooled over the five scenes the leave-one-out RMS is no
     worse than the plain scipy pinhole + k1, k2 fit's (tests/peer_calibration.py).
-    Measured: 8.07 / 14.32, 8.82 / 11.63, 7.07 / 8.90, 8.46 / 8.45, 11.19 / 10.17 px
-    (glmono / peer), pooled 8.83 / 10.90; seed 5 alone is 10 % worse (the peer's lens
+    Measured: 8.07 / 14.32, 8.73 / 11.63, 7.18 / 8.90, 8.11 / 8.45, 11.19 / 10.17 px
+    (glmono / peer), pooled 8.76 / 10.90 (8.83 before k1's one-standard-error margin,
+    calibrate.SELECTABLE, with seed 4 at 8.46); seed 5 alone is 10 % worse (the peer's lens
     folds inside the frame in 8 of its 11 folds there; benchmarks/bench_field_seeds.py
     prints all four stand-ins over any seeds)."""
     import field_scenes
