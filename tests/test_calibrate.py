@@ -582,7 +582,8 @@ def test_stand_ins_for_unseen_real_photos_give_a_camera_in_every_fold():
     the whole pipeline, returns a camera; in each scene the leave-one-out RMS is no
     worse than the plain scipy pinhole + k1, k2 fit's (tests/peer_calibration.py,
     started at the true pose and f), with a 0.5 % margin for the peer's and the folds'
-    convergence tolerances (the time-lapse camera's folds match it to 0.1 %), and
+    convergence tolerances (the time-lapse camera matched it to 0.1 % before k1 had a
+    margin, calibrate.SELECTABLE), and
     pooled over the four no worse at all. Measured: 6.99 / 8.89, 2.49 / 2.52,
     2.16 / 2.29, 3.44 / 3.45 px (glmono / peer); the near-horizontal one was 3.49 px
     (1 % worse) before k2 needed a gain of one standard error (calibrate.select_free)."""
