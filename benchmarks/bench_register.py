@@ -3,13 +3,19 @@
 Each scene (tests/register_scenes.py): a ridged fractal terrain with land cover, haze and
 a sky gradient; a camera 3 m above a summit with a random heading, tilt in -8..4°, roll
 in ±3°, horizontal field of view 35–75° and mild barrel distortion (k1 in -0.08..-0.02).
-Registered with the true position (σ 10 m) and, with --offset, with the position 5 m off.
-Prints, per scene, the median pixel distance between where the found and the true camera
-put the terrain points (all of them, and those beyond 300 m), the ambiguity and the time;
-then the share of scenes registered within the issue's bound (1.5 px at 1600 × 1200,
-scaled to the photo's width). A refusal counts as not registered (never as wrong).
+Registered with the true position (σ 10 m) and, with --offset, with the position that
+many metres off (horizontally, in a random direction). With --foreground M the ground
+within M metres of the camera gets a fine texture (grass, rocks: what a photo of real
+ground shows and the 6 m land cover does not), drawn over the land cover in the photo and
+in the orthophoto register is given. Prints, per scene, the median pixel distance between
+where the found and the true camera put the terrain points (all of them, and those
+beyond 300 m), how far the found position is from the true one, the ambiguity and the
+time; then the share of scenes registered within the issue's bound (1.5 px at 1600 ×
+1200 with the true position, 12 px with an offset, scaled to the photo's width). A
+refusal counts as not registered (never as wrong).
 
     python benchmarks/bench_register.py --scenes 4 --size 800 600
+    python benchmarks/bench_register.py --scenes 3 --offset 5 --foreground 200
 """
 
 from __future__ import annotations
@@ -42,18 +48,22 @@ def main(argv=None) -> None:
     ap.add_argument("--size", type=int, nargs=2, default=(800, 600))
     ap.add_argument("--offset", type=float, default=0.0,
                     help="horizontal position error given to register (m)")
+    ap.add_argument("--foreground", type=float, default=0.0,
+                    help="fine ground texture within this many metres of the camera")
     ap.add_argument("--seed", type=int, default=100)
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     W, H = args.size
-    bound = 1.5 * W / 1600
+    bound = (12.0 if args.offset else 1.5) * W / 1600
     print(f"{platform.node()} {platform.machine()}, {renderer_name()}; photos {W}x{H}; "
-          f"position offset {args.offset} m (sigma 10 m); bound {bound:.2f} px")
+          f"position offset {args.offset} m (sigma 10 m); foreground "
+          f"{args.foreground} m; bound {bound:.2f} px")
     ok = 0
     for k in range(args.scenes):
         p = random_scene_parameters(rng)
         with tempfile.TemporaryDirectory() as tmp:
-            sc = make_register_scene(Path(tmp), image_size=(W, H), **p)
+            sc = make_register_scene(Path(tmp), image_size=(W, H),
+                                     foreground_m=args.foreground, **p)
             a = rng.uniform(0, 2 * np.pi)
             C = np.array(sc.truth.position) + args.offset * np.array([np.cos(a), np.sin(a),
                                                                        0.0])
@@ -63,7 +73,7 @@ def main(argv=None) -> None:
             t = time.perf_counter()
             try:
                 reg = register_photo(rgb, sc.terrain, C, position_sigma=10.0,
-                                     drape_path=sc.texture, crs=sc.truth.crs)
+                                     drape_path=sc.drape, crs=sc.truth.crs)
             except RegistrationError as exc:
                 print(f"scene {k}: {p} refused in {time.perf_counter() - t:.1f} s: {exc}")
                 continue
@@ -73,9 +83,10 @@ def main(argv=None) -> None:
                                        min_distance=300.0)
             good = np.median(err) < bound
             ok += good
+            moved = np.linalg.norm(reg.result.camera.center - sc.truth.center)
             print(f"scene {k}: {p}: median {np.median(err):.2f} px (beyond 300 m "
-                  f"{np.median(far):.2f} px), ambiguity {reg.ambiguity:.2f}, "
-                  f"{dt:.1f} s {'ok' if good else 'OFF'}")
+                  f"{np.median(far):.2f} px), position {moved:.2f} m off, ambiguity "
+                  f"{reg.ambiguity:.2f}, {dt:.1f} s {'ok' if good else 'OFF'}")
     print(f"registered within {bound:.2f} px: {ok} of {args.scenes}")
 
 

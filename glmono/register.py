@@ -17,9 +17,10 @@ Stages (each measured in ``Registration.timings``):
    (3-D) are fitted to the photo's skyline by robust least squares on pan, tilt, roll,
    f, k1 and the position (a weighted prior of ``position_sigma``), twice.
 5. **Automatic GCPs**: a synthetic view at that camera (hillshade, or ``drape`` the
-   ``--ortho`` image) is matched with the photo by SIFT (ratio test, then a RANSAC
-   homography: both views share the projection centre); matched synthetic pixels become
-   3-D points through the exact lookup, so photo pixel + world point = a GCP.
+   ``--ortho`` image) is matched with the photo by SIFT (ratio test); matched synthetic
+   pixels become 3-D points through the exact lookup, so photo pixel + world point = a
+   GCP, whatever the parallax; a RANSAC on the camera model (the current lens, any pose:
+   :func:`consistent_matches`) keeps those one camera agrees with.
 6. **Calibration** of as many parameters as the GCPs support
    (:func:`glmono.calibrate.calibrate`, robust, position prior), from the skyline camera;
    kept only if it does not spoil the skyline fit.
@@ -92,6 +93,9 @@ MAX_GCPS = 150
 SIFT_FEATURES = 6000
 RATIO_TEST = 0.8
 RANSAC_PX = 6.0
+#: matches farther apart than this share of the photo width (synthetic view to photo)
+#: are dropped before the RANSAC
+SEARCH_WINDOW = 0.08
 EDGE_MARGIN_PX = 4
 #: sigma (px) of an automatic GCP from relief matching (half-resolution patches)
 RELIEF_SIGMA_PX = 3.0
@@ -104,6 +108,8 @@ SKYLINE_EFFECTIVE_POINTS = 60
 SKYLINE_SIGMA_PX = 1.5
 #: chi-square (3 degrees of freedom, 1 %) that a free position must beat
 POSITION_TEST_CHI2 = 11.34
+#: each GCP's share of that test is capped at this (chi-square, 2 degrees of freedom, 1 %)
+POSITION_CAP_CHI2 = 9.21
 GCP_EFFECTIVE_COUNT = 10
 #: the reported covariance counts the automatic GCPs as at most this many independent
 #: ones: chosen by the Monte Carlo of benchmarks/bench_register_sigma.py (README)
@@ -111,6 +117,13 @@ SIGMA_EFFECTIVE_COUNT = 50
 #: rounds of matching + joint skyline/GCP fit, then of matching + calibration
 MATCH_ROUNDS = 3
 CALIBRATION_ROUNDS = 2
+#: more rounds of matching + calibration (at most this many in all) while the GCPs move
+#: the position (the test lets them) by POSITION_SETTLED_M (m) or more a round
+CALIBRATION_ROUNDS_MAX = 5
+POSITION_SETTLED_M = 0.3
+#: the next round's synthetic view is rendered at the free fit's position when it lies
+#: within this many position sigmas of the prior
+PROBE_SIGMAS = 3.0
 #: the calibration is kept when its skyline RMS is within this factor (+0.2 px) of the
 #: joint fit's
 JOINT_PREFERENCE = 1.1
@@ -460,33 +473,43 @@ def auto_gcps(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *, scene=
 
     lut = compute_lut(camera, terrain, scene=scene)
     near_edges = binary_dilation(depth_edges(lut), iterations=EDGE_MARGIN_PX)
+
+    def world_of(view_uv):
+        xyz = pixel_to_world(camera, terrain, view_uv, scene=scene)[:, :3]
+        return xyz, np.all(np.isfinite(xyz), axis=1)
+
     pairs = _sift_pairs(photo_rgb, lut, terrain, drape_path, mask, near_edges,
                         camera.width)
     sigma, source = 1.0, "automatic GCPs"
+    if pairs is not None:
+        # the matches one camera with this lens agrees with (near ones with parallax too)
+        p1, (world, ok) = pairs[0], world_of(pairs[1])
+        ok[ok] = consistent_matches(camera, p1[ok], world[ok], RANSAC_PX)
+        pairs = (p1[ok], world[ok]) if ok.sum() >= 8 else None
     if pairs is None:
         rel = relief_matches(_grey(photo_rgb), lut, terrain, mask=mask)
         if rel is None:
             return None
         log.info("relief matching: %d consistent matches of %d patches (sign %+d)",
                  len(rel.score), rel.n_patches, rel.sign)
-        pairs, sigma, source = (rel.photo_uv, rel.view_uv), RELIEF_SIGMA_PX, RELIEF_SOURCE
-    p1, p2 = pairs
+        keep = spread(rel.photo_uv, camera.image_size, max_gcps)
+        world, ok = world_of(rel.view_uv[keep])
+        pairs = (rel.photo_uv[keep][ok], world[ok])
+        sigma, source = RELIEF_SIGMA_PX, RELIEF_SOURCE
+    p1, world = pairs
     keep = spread(p1, camera.image_size, max_gcps)
-    p1, p2 = p1[keep], p2[keep]
-    world = pixel_to_world(camera, terrain, p2, scene=scene)[:, :3]
-    ok = np.all(np.isfinite(world), axis=1)
-    if ok.sum() < 6:
+    p1, world = p1[keep], world[keep]
+    if len(p1) < 6:
         return None
-    ids = [f"auto{i + 1:03d}" for i in range(int(ok.sum()))]
-    return GcpTable.from_arrays(p1[ok], world[ok], ids=ids,
-                                sigma_px=np.full(int(ok.sum()), sigma),
+    ids = [f"auto{i + 1:03d}" for i in range(len(p1))]
+    return GcpTable.from_arrays(p1, world, ids=ids, sigma_px=np.full(len(p1), sigma),
                                 source=source, crs=camera.crs)
 
 
 def _sift_pairs(photo_rgb, lut, terrain, drape_path, mask, near_edges, width):
     """(photo px (n, 2), synthetic px (n, 2)) of the SIFT matches between the photo and
-    the synthetic view (hillshade or the drape) that a RANSAC homography keeps; None
-    when fewer than 8."""
+    the synthetic view (hillshade or the drape) that pass the ratio test and lie within
+    SEARCH_WINDOW of each other; None when fewer than 8."""
     import cv2
 
     from .render import read_drape, synthetic_view
@@ -510,17 +533,66 @@ def _sift_pairs(photo_rgb, lut, terrain, drape_path, mask, near_edges, width):
         return None
     p1 = np.array([kp1[m.queryIdx].pt for m in good])
     p2 = np.array([kp2[m.trainIdx].pt for m in good])
-    near = np.linalg.norm(p1 - p2, axis=1) < 0.08 * width
+    near = np.linalg.norm(p1 - p2, axis=1) < SEARCH_WINDOW * width
     p1, p2 = p1[near], p2[near]
     if len(p1) < 8:
         return None
-    Hm, inl = cv2.findHomography(p2, p1, cv2.RANSAC, RANSAC_PX)
-    if Hm is None:
-        return None
-    inl = inl.ravel().astype(bool)
-    if inl.sum() < 8:
-        return None
-    return p1[inl], p2[inl]
+    return p1, p2
+
+
+def consistent_matches(camera: Camera, uv: np.ndarray, xyz: np.ndarray,
+                       threshold_px: float, min_count: int = 8) -> np.ndarray:
+    """(n,) bool: the matches (photo px ``uv`` (n, 2), world points ``xyz`` (n, 3), true
+    heights) that one camera with ``camera``'s lens (f, principal point, distortion)
+    and any position and orientation projects within ``threshold_px``; all False when
+    fewer than ``min_count`` agree.
+
+    A RANSAC on the camera model (OpenCV's solvePnPRansac, SQPnP on minimal samples),
+    not a homography: a homography holds only for terrain far enough that the position
+    error does not move it, and drops the near matches whose parallax is what corrects
+    the position. Far matches fix the orientation but hardly the position, and they
+    outnumber the near ones: a sample of far points alone agrees with nearly all far
+    matches from the wrong position. So the RANSAC runs on all matches and on the
+    nearest quarter and sixteenth (by distance from ``camera``); each pose is refined
+    (Levenberg-Marquardt) on the matches it agrees with, three times, and the pose that
+    agrees with the most matches wins. The points go to OpenCV in ``camera``'s apparent
+    space (curvature and refraction applied) relative to its centre."""
+    import cv2
+
+    best = np.zeros(len(uv), bool)
+    if len(uv) < min_count:
+        return best
+    C = camera.center
+    app = np.column_stack([xyz[:, :2] - C[:2], camera.apparent_height(xyz) - C[2]])
+    uv = np.asarray(uv, dtype=float)
+    K = camera.K
+    dist = np.array([camera.k1, camera.k2, camera.p1, camera.p2, camera.k3])
+    order = np.argsort(np.linalg.norm(app, axis=1))
+
+    def agree(rvec, tvec):
+        proj = cv2.projectPoints(app, rvec, tvec, K, dist)[0].reshape(-1, 2)
+        depth = (app @ cv2.Rodrigues(rvec)[0].T)[:, 2] + tvec.ravel()[2]
+        return (np.linalg.norm(proj - uv, axis=1) < threshold_px) & (depth > 0)
+
+    for share in (1, 4, 16):
+        sub = order[:max(min_count, len(uv) // share)]
+        if share > 1 and len(sub) == len(uv):
+            break
+        found, rvec, tvec, inl = cv2.solvePnPRansac(
+            app[sub], uv[sub], K, dist, iterationsCount=1000,
+            reprojectionError=float(threshold_px), confidence=0.999,
+            flags=cv2.SOLVEPNP_SQPNP)
+        if not found or inl is None or len(inl) < 4:
+            continue
+        ok = agree(rvec, tvec)
+        for _ in range(3):
+            if ok.sum() < 4:
+                break
+            rvec, tvec = cv2.solvePnPRefineLM(app[ok], uv[ok], K, dist, rvec, tvec)
+            ok = agree(rvec, tvec)
+        if ok.sum() > best.sum():
+            best = ok
+    return best if best.sum() >= min_count else np.zeros(len(uv), bool)
 
 
 # ---------------------------------------------------------------------- driver
@@ -787,7 +859,8 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
     Up to :data:`MATCH_ROUNDS` rounds of matching at the current camera, each followed
     (when the photo's skyline ``sky`` is given) by the joint fit of the skyline and the
     GCPs (:func:`_fit_skyline`: matches that cover part of the frame cannot fix the lens
-    alone), then :data:`CALIBRATION_ROUNDS` of matching + glmono.calibrate.
+    alone), then :data:`CALIBRATION_ROUNDS` (up to :data:`CALIBRATION_ROUNDS_MAX` while
+    the free position still moves) of matching + glmono.calibrate.
     """
     result, table, joint = None, None, None
     current = cam
@@ -822,19 +895,31 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
                      float(np.linalg.norm(current.center - C)))
             joint = (current, both)
             auto = None
-    for _ in range(CALIBRATION_ROUNDS):
+    for k in range(CALIBRATION_ROUNDS_MAX):
         auto = auto_gcps(current, terrain, photo_rgb, scene=scene, drape_path=drape_path,
                          mask=mask)
         both = _merge(auto, gcps)
         if both is None or both.n_used < 6:
             break
         try:
-            res = _calibrate_position_if_supported(both, current, C, sigma_m, terrain,
-                                                   crs, curvature, refraction)
+            res, probe = _calibrate_position_if_supported(both, current, C, sigma_m,
+                                                          terrain, crs, curvature,
+                                                          refraction)
         except (CalibrationError, GcpError) as exc:
             log.info("calibration on the automatic GCPs failed: %s", exc)
             break
-        result, table, current = res, both, res.camera
+        # the next synthetic view is rendered where the GCPs put the camera when free
+        # (if that is within PROBE_SIGMAS of the prior), whether or not the test let
+        # them move it: a view nearer the true position shows the near ground as the
+        # photo does, and its matches (near ones with parallax among them) decide the
+        # next round's test
+        if np.linalg.norm(probe.camera.center - C) > PROBE_SIGMAS * sigma_m:
+            probe = res
+        step = float(np.linalg.norm(probe.camera.center - current.center))
+        result, table, current = res, both, probe.camera
+        moving = res is probe and step >= POSITION_SETTLED_M
+        if k + 1 >= CALIBRATION_ROUNDS and not moving:
+            break
     return result, table, joint
 
 
@@ -888,11 +973,12 @@ def _scan_height(cam: Camera, terrain: Terrain, photo_rgb, scene, mask, C,
 
 
 def _calibrate_position_if_supported(gcps, start: Camera, C, sigma_m, terrain, crs,
-                                     curvature, refraction) -> CalibrationResult:
+                                     curvature, refraction):
     """Calibrate with the position held at the prior, and with it free under the prior;
     the free one only when it lowers the weighted sum of squares by more than
     POSITION_TEST_CHI2 (3 degrees of freedom at 1 %) times its sigma0² (at least 1),
-    i.e. when the GCPs really say where the camera is."""
+    i.e. when the GCPs really say where the camera is. Returns (the chosen result, the
+    free one (the held one when the free fit failed))."""
     # the lens terms the selection may leave held start where a held term belongs (the
     # principal point at the frame's centre; k2, k3, p1, p2 zero), not at a previous
     # round's estimate: held there, they moved tilt and pan by many of their reported σ
@@ -906,37 +992,59 @@ def _calibrate_position_if_supported(gcps, start: Camera, C, sigma_m, terrain, c
         free = _calibrate_or_simpler(gcps, start.image_size, initial=start,
                                      priors={"position": (*C, sigma_m)}, **common)
     except (CalibrationError, GcpError):
-        return held
+        return held, held
     if position_supported(held, free):
         log.info("the GCPs move the position by %.1f m",
                  float(np.linalg.norm(free.camera.center - C)))
-        return free
-    return held
+        return free, free
+    return held, free
 
 
 def position_supported(held: CalibrationResult, free: CalibrationResult) -> bool:
     """Whether the GCPs say where the camera is: the calibration with the position free
     under its prior (``free``) lowers the weighted sum of squares of the one with it held
-    at the prior (``held``) by more than POSITION_TEST_CHI2 (3 degrees of freedom at 1 %)
-    times its sigma0² (at least 1), the GCPs counted as at most GCP_EFFECTIVE_COUNT
-    independent ones (the position test of registration, and of the web app's
-    recalibration from automatic GCPs)."""
-
-    def ssr(r):
-        return r.sigma0 ** 2 * r.redundancy if r.redundancy > 0 else math.inf
-
-    gain = ssr(held) - ssr(free)
-    # matches of one synthetic view share its errors: count them as at most
-    # GCP_EFFECTIVE_COUNT independent GCPs
-    inflation = max(1.0, free.gcps.n_used / GCP_EFFECTIVE_COUNT)
-    # nor are they better than their nominal sigma_px, however well they agree: the
+    at the prior (``held``), over the same GCPs and each GCP's term capped
+    (:func:`_sum_of_squares_gain`), by more than POSITION_TEST_CHI2 (3 degrees of
+    freedom at 1 %) times its sigma0² (at least 1), the GCPs counted as at most
+    GCP_EFFECTIVE_COUNT independent ones (the position test of registration, and of the
+    web app's recalibration from automatic GCPs)."""
+    # the GCPs are no better than their nominal sigma_px, however well they agree: the
     # synthetic view's own errors (DEM, rendering) are in all of them (matches of a
     # synthetic photo agree to 0.15 px and still moved the position 0.5 m off)
     s0 = max(free.sigma0, 1.0)
+    gain = _sum_of_squares_gain(held, free, POSITION_CAP_CHI2 * s0 ** 2)
+    # matches of one synthetic view share its errors: count them as at most
+    # GCP_EFFECTIVE_COUNT independent GCPs
+    inflation = max(1.0, free.gcps.n_used / GCP_EFFECTIVE_COUNT)
     threshold = POSITION_TEST_CHI2 * inflation * s0 ** 2
     log.info("a free position lowers the sum of squares by %.1f (threshold %.1f)", gain,
              threshold)
     return bool(math.isfinite(gain) and gain > threshold)
+
+
+def _sum_of_squares_gain(held: CalibrationResult, free: CalibrationResult,
+                         cap: float) -> float:
+    """How much lower the free camera's weighted sum of squared GCP residuals is than the
+    held one's, over every used GCP, each term capped at ``cap`` (MSAC's truncated
+    quadratic, in units of the GCPs' sigma_px squared).
+
+    Over the same set, not each fit's own inliers: the robust fit with the position held
+    5 m off flags every near GCP as an outlier (their parallax is what says where the
+    camera is), and its own sum of squares then looks as good as the free fit's. Capped,
+    so that a wrong match the free fit happens to explain gains it no more than ``cap``
+    (on the Finse webcam, uncapped, the far relief matches moved the position 10 m)."""
+    g = free.gcps
+    if len(held.gcps) != len(g):
+        return math.inf if held.redundancy <= 0 else (
+            held.sigma0 ** 2 * held.redundancy - free.sigma0 ** 2 * free.redundancy)
+    use = np.asarray(g.use, bool)
+
+    def cost(cam):
+        r = (cam.project(g.xyz[use]) - g.uv[use]) / g.sigma_px[use][:, None]
+        r2 = np.sum(r * r, axis=1)
+        return float(np.sum(np.minimum(np.where(np.isfinite(r2), r2, cap), cap)))
+
+    return cost(held.camera) - cost(free.camera)
 
 
 def _calibrate_or_simpler(gcps, size, fixed=(), **kwargs) -> CalibrationResult:

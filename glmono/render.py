@@ -108,7 +108,17 @@ def read_drape(path, lut: Lut, dem_crs_wkt: str) -> np.ndarray:
     """Sample a georeferenced raster at each LUT point: (H, W, 3) float 0..255, NaN off it.
 
     The raster may be in any CRS (transformed with pyproj); 1 band → grey, ≥ 3 → RGB.
+    ``path`` may be a list of rasters: the first that covers a point colours it (a fine
+    orthophoto of the foreground over a coarse one of the whole view).
     """
+    if isinstance(path, (list, tuple)):
+        out = np.full(lut.hit.shape + (3,), np.nan)
+        for one in path:
+            todo = ~np.all(np.isfinite(out), axis=-1)
+            if not todo.any():
+                break
+            out[todo] = read_drape(one, lut, dem_crs_wkt)[todo]
+        return out
     from pyproj import CRS, Transformer
 
     from .io import open_raster

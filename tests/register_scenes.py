@@ -25,12 +25,16 @@ ORIGIN = (400000.0, 6700000.0)  # top-left corner of the DEM
 
 @dataclass
 class RegisterScene:
+    """What make_register_scene wrote. ``drape`` is what colours the photo (and what to
+    give register as the orthophoto): the land cover, or [foreground, land cover]."""
+
     folder: Path
     dem: Path
     texture: Path
     photo: Path
     truth: Camera
     terrain: Terrain
+    drape: object = None
 
 
 def alpine_heights(rows: int, cols: int, seed: int, symmetric: bool = False,
@@ -63,8 +67,13 @@ def alpine_heights(rows: int, cols: int, seed: int, symmetric: bool = False,
 def make_register_scene(folder: Path, seed: int = 1, image_size=(1600, 1200), pan=40.0,
                         tilt=-2.0, roll=1.5, hfov=60.0, k1=-0.05, height=3.0,
                         symmetric=False, knoll=250.0, rows=360, cols=360,
-                        cell=25.0) -> RegisterScene:
-    """Write dem.tif, landcover.tif and photo.png into ``folder``; the true camera."""
+                        cell=25.0, foreground_m: float = 0.0) -> RegisterScene:
+    """Write dem.tif, landcover.tif and photo.png into ``folder``; the true camera.
+
+    ``foreground_m`` > 0: the ground within that many metres of the camera gets the fine
+    texture of :func:`foreground_texture` (foreground.tif, drawn over the land cover):
+    what a photo of real ground shows and a 6 m land cover does not (grass, rocks), and
+    what a position error must be corrected from."""
     import rasterio
     from PIL import Image
 
@@ -88,10 +97,50 @@ def make_register_scene(folder: Path, seed: int = 1, image_size=(1600, 1200), pa
     f = (W / 2.0) / np.tan(np.radians(hfov) / 2.0)
     truth = Camera(image_size=(W, H), position=(x, y, ground + height), pan=pan, tilt=tilt,
                    roll=roll, f=float(f), k1=k1, crs=f"EPSG:{EPSG}")
+    drape = texture
+    if foreground_m > 0:
+        fg = folder / "foreground.tif"
+        fine, fx0, fy0, fcell = foreground_texture(rgb, x0, y0, tcell, (x, y), foreground_m,
+                                                   seed=seed)
+        _write_raster(fg, np.moveaxis(fine, -1, 0),
+                      rasterio.transform.from_origin(fx0, fy0, fcell, fcell), crs)
+        drape = [fg, texture]
     lut = compute_lut(truth, terrain)
     photo = folder / "photo.png"
-    Image.fromarray(render_photo(lut, truth, terrain, texture, haze_m=9000.0)).save(photo)
-    return RegisterScene(folder, dem, texture, photo, truth, terrain)
+    Image.fromarray(render_photo(lut, truth, terrain, drape, haze_m=9000.0)).save(photo)
+    return RegisterScene(folder, dem, texture, photo, truth, terrain, drape)
+
+
+def foreground_texture(rgb, x0, y0, cell, centre, half_m, fine=0.1, seed=1):
+    """The land cover ``rgb`` (rows, cols, 3) uint8 of cells ``cell`` (m) from its top
+    left corner (x0, y0), resampled to ``fine`` m cells over the square of half side
+    ``half_m`` about ``centre`` (x, y), with detail of 0.2-2 m added (noise of three
+    octaves, grey stones) that fades out towards ``half_m``: the photo samples the
+    texture at one point per pixel, and detail finer than the pixels at a distance
+    would alias into noise there (a real lens averages it out). Returns (rgb uint8, x0,
+    y0, fine) of the square."""
+    from scipy.ndimage import gaussian_filter
+
+    from glmono.render import sample_grid
+
+    n = int(round(2 * half_m / fine))
+    fx0, fy0 = centre[0] - half_m, centre[1] + half_m
+    c = fx0 + (np.arange(n) + 0.5) * fine
+    r = fy0 - (np.arange(n) + 0.5) * fine
+    xx, yy = np.meshgrid(c, r)
+    base = sample_grid(rgb.astype(float), x0, y0, cell, cell, xx, yy)
+    rng = np.random.default_rng(seed + 7)
+    detail = np.zeros((n, n))
+    for sigma_m, amp in ((0.2, 0.4), (0.6, 0.35), (2.0, 0.25)):
+        g = gaussian_filter(rng.standard_normal((n, n)), sigma_m / fine)
+        detail += amp * g / (g.std() + 1e-12)
+    stones = gaussian_filter(rng.standard_normal((n, n)), 0.3 / fine)
+    stones = np.clip((stones / stones.std() - 1.8) * 3.0, 0, 1)[..., None]
+    dist = np.hypot(xx - centre[0], yy - centre[1])
+    fade = np.clip(2.0 - 2.0 * dist / half_m, 0, 1)[..., None]  # 1 to half way, 0 at the edge
+    out = base * (1.0 + 0.35 * fade * detail[..., None])
+    out = out * (1 - fade * stones) + fade * stones * np.array([150, 145, 140.0])
+    return np.clip(out, 0, 255).astype(np.uint8), fx0, fy0, fine
 
 
 def random_scene_parameters(rng, tilt=(-8.0, 4.0), roll=(-3.0, 3.0), hfov=(35.0, 75.0),

@@ -92,6 +92,34 @@ def test_register_position_off_by_5_m(scene):
     assert np.median(far) < 12.0 * SIZE[0] / 1600, np.median(far)
 
 
+#: the issue's bound with the position ~5 m off: 12 px at 1600x1200, scaled to SIZE
+POSITION_OFF_MEDIAN_PX = 12.0 * SIZE[0] / 1600
+
+
+@pytest.mark.slow
+def test_register_position_off_by_5_m_over_all_terrain(tmp_path):
+    """The position 5 m off (3 m east, 3.5 m south, 2 m up; sigma 10 m), on a scene whose
+    ground within 50 m of the camera shows grass and stones (foreground.tif, in the photo
+    and in the orthophoto given): the near matches carry the parallax that says where
+    the camera is, and every terrain point, the ground a few metres from the camera too,
+    lands within the issue's bound of where the true camera puts it (measured 0.1 px
+    median; the camera 5 m off puts it ~150 px away)."""
+    sc = make_register_scene(tmp_path, image_size=SIZE, foreground_m=50.0)
+    C = np.array(sc.truth.position) + [3.0, -3.5, 2.0]
+    stay = terrain_point_errors(sc.truth.replace(position=tuple(C)), sc.truth, sc.terrain,
+                                step=10)
+    assert np.median(stay) > 10 * POSITION_OFF_MEDIAN_PX  # the offset matters
+    reg = register_photo(_photo(sc.photo), sc.terrain, C, position_sigma=10.0,
+                         fov=(30, 90), drape_path=sc.drape, crs=sc.truth.crs)
+    cam = reg.result.camera
+    err = terrain_point_errors(cam, sc.truth, sc.terrain, step=10)
+    assert np.median(err) < POSITION_OFF_MEDIAN_PX, np.median(err)
+    assert np.percentile(err, 90) < 3 * POSITION_OFF_MEDIAN_PX, np.percentile(err, 90)
+    # the GCPs moved the position (not a camera that bends its lens to fit)
+    assert np.linalg.norm(cam.center - sc.truth.center) < 0.5
+    assert "x" in reg.result.free and "y" in reg.result.free
+
+
 def _photochrom(photo):
     """The photo as a historical print, same size (so the true camera still holds): a
     flat white frame 4 % of the width on all four sides, a dark caption strip with white
