@@ -902,23 +902,28 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
         if both is None or both.n_used < 6:
             break
         try:
-            res, probe = _calibrate_position_if_supported(both, current, C, sigma_m,
-                                                          terrain, crs, curvature,
-                                                          refraction)
+            res, free = _calibrate_position_if_supported(both, current, C, sigma_m,
+                                                         terrain, crs, curvature,
+                                                         refraction)
         except (CalibrationError, GcpError) as exc:
             log.info("calibration on the automatic GCPs failed: %s", exc)
             break
+        accepted = res is free
+        if k >= CALIBRATION_ROUNDS and not accepted:
+            break  # an extra round only ever adds a position the GCPs moved
         # the next synthetic view is rendered where the GCPs put the camera when free
         # (if that is within PROBE_SIGMAS of the prior), whether or not the test let
         # them move it: a view nearer the true position shows the near ground as the
         # photo does, and its matches (near ones with parallax among them) decide the
-        # next round's test
-        if np.linalg.norm(probe.camera.center - C) > PROBE_SIGMAS * sigma_m:
-            probe = res
+        # next round's test (not for relief matches: their height scan has placed the
+        # camera where the near ground matches, and a rejected free fit would lose them)
+        probe = res
+        if (free is not None and auto is not None and auto.source != RELIEF_SOURCE
+                and np.linalg.norm(free.camera.center - C) <= PROBE_SIGMAS * sigma_m):
+            probe = free
         step = float(np.linalg.norm(probe.camera.center - current.center))
         result, table, current = res, both, probe.camera
-        moving = res is probe and step >= POSITION_SETTLED_M
-        if k + 1 >= CALIBRATION_ROUNDS and not moving:
+        if k + 1 >= CALIBRATION_ROUNDS and not (accepted and step >= POSITION_SETTLED_M):
             break
     return result, table, joint
 
@@ -978,7 +983,7 @@ def _calibrate_position_if_supported(gcps, start: Camera, C, sigma_m, terrain, c
     the free one only when it lowers the weighted sum of squares by more than
     POSITION_TEST_CHI2 (3 degrees of freedom at 1 %) times its sigma0² (at least 1),
     i.e. when the GCPs really say where the camera is. Returns (the chosen result, the
-    free one (the held one when the free fit failed))."""
+    free one or None when the free fit failed)."""
     # the lens terms the selection may leave held start where a held term belongs (the
     # principal point at the frame's centre; k2, k3, p1, p2 zero), not at a previous
     # round's estimate: held there, they moved tilt and pan by many of their reported σ
@@ -992,7 +997,7 @@ def _calibrate_position_if_supported(gcps, start: Camera, C, sigma_m, terrain, c
         free = _calibrate_or_simpler(gcps, start.image_size, initial=start,
                                      priors={"position": (*C, sigma_m)}, **common)
     except (CalibrationError, GcpError):
-        return held, held
+        return held, None
     if position_supported(held, free):
         log.info("the GCPs move the position by %.1f m",
                  float(np.linalg.norm(free.camera.center - C)))
