@@ -102,8 +102,8 @@ def test_register_position_off_by_5_m_over_all_terrain(tmp_path):
     ground within 50 m of the camera shows grass and stones (foreground.tif, in the photo
     and in the orthophoto given): the near matches carry the parallax that says where
     the camera is, and every terrain point, the ground a few metres from the camera too,
-    lands within the issue's bound of where the true camera puts it (measured 0.1 px
-    median; the camera 5 m off puts it ~150 px away)."""
+    lands within the issue's bound of where the true camera puts it (measured 0.14 px
+    median, the position 4 mm off; the camera 5 m off puts it ~150 px away)."""
     sc = make_register_scene(tmp_path, image_size=SIZE, foreground_m=50.0)
     C = np.array(sc.truth.position) + [3.0, -3.5, 2.0]
     stay = terrain_point_errors(sc.truth.replace(position=tuple(C)), sc.truth, sc.terrain,
