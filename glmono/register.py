@@ -895,6 +895,7 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
                      float(np.linalg.norm(current.center - C)))
             joint = (current, both)
             auto = None
+    moved = False  # whether the kept calibration frees the position (the test let it)
     for k in range(CALIBRATION_ROUNDS_MAX):
         auto = auto_gcps(current, terrain, photo_rgb, scene=scene, drape_path=drape_path,
                          mask=mask)
@@ -922,9 +923,21 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
                 and np.linalg.norm(free.camera.center - C) <= PROBE_SIGMAS * sigma_m):
             probe = free
         step = float(np.linalg.norm(probe.camera.center - current.center))
-        result, table, current = res, both, probe.camera
+        result, table, current, moved = res, both, probe.camera, accepted
         if k + 1 >= CALIBRATION_ROUNDS and not (accepted and step >= POSITION_SETTLED_M):
             break
+    if (joint is not None and result is not None and not moved
+            and np.linalg.norm(joint[0].center - C) > POSITION_SETTLED_M):
+        # the GCPs do not say where the camera is (the position test held it), so the
+        # joint fit may not move it either: refit it at the prior (a sepia print's
+        # matches let it move the height 3.5 m, 115 px off over the near ground, and
+        # it won on its skyline RMS)
+        joint_cam, joint_table = joint
+        joint_cam = joint_cam.replace(position=tuple(map(float, C)))
+        for _ in range(2):
+            _, xyz = dem_skyline(joint_cam, terrain, scene=scene)
+            joint_cam = _fit_skyline(joint_cam, xyz, sky, tol_px, fov, gcps=joint_table)
+        joint = (joint_cam, joint_table)
     return result, table, joint
 
 

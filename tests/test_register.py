@@ -13,7 +13,13 @@ import numpy as np
 import pytest
 from conftest import FINSE_CRS, FINSE_DSM, FINSE_GCPS, FINSE_PHOTO, run_cli
 from PIL import Image
-from register_scenes import add_people, make_print, make_register_scene, terrain_point_errors
+from register_scenes import (
+    add_people,
+    make_print,
+    make_register_scene,
+    old_print_colours,
+    terrain_point_errors,
+)
 
 from glmono.camera import Camera
 from glmono.dem import load_dem
@@ -90,6 +96,23 @@ def test_register_position_off_by_5_m(scene):
     # 12 px at 1600x1200 for terrain farther than 300 m (a position 5 m off moves the
     # nearby ground by far more than that: see the README)
     assert np.median(far) < 12.0 * SIZE[0] / 1600, np.median(far)
+
+
+def test_register_an_old_print_with_an_orthophoto_keeps_the_given_position(scene):
+    """The scene's photo in an old print's colours (grey, low contrast, brown cast, grain:
+    register_scenes.old_print_colours) with the land-cover image as the orthophoto: its
+    matches lie ~0.9 px from the truth but leave the position free to drift in the joint
+    skyline + GCP fit, which once moved the height 3.5 m and won on its skyline RMS (115
+    px median off over all terrain, 0.38 px beyond 300 m). The position test holds the
+    position, so the joint fit may not move it either: all terrain within the true-
+    position bound (measured 0.15 px)."""
+    rgb = old_print_colours(_photo(scene.photo))
+    reg = register_photo(rgb, scene.terrain, scene.truth.position, position_sigma=10.0,
+                         fov=(30, 90), drape_path=scene.texture, crs=scene.truth.crs)
+    cam = reg.result.camera
+    assert np.linalg.norm(cam.center - scene.truth.center) < 0.3
+    err = terrain_point_errors(cam, scene.truth, scene.terrain, step=10)
+    assert np.median(err) < TRUE_POSITION_MEDIAN_PX, np.median(err)
 
 
 #: the issue's bound with the position ~5 m off: 12 px at 1600x1200, scaled to SIZE
