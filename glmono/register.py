@@ -434,6 +434,17 @@ def _fit_skyline(camera: Camera, xyz, sky: Skyline, tol_px: float, fov,
     return cam_of(sol.x)
 
 
+def _refit_skyline(camera: Camera, terrain: Terrain, sky: Skyline, tol_px: float, fov, *,
+                   scene=None, **fit) -> Camera:
+    """:func:`_fit_skyline` twice, each time on the DEM skyline of the camera it starts
+    from (the DEM's skyline points move with the camera); ``fit``: its ``gcps``,
+    ``position``, ``position_sigma``."""
+    for _ in range(2):
+        _, xyz = dem_skyline(camera, terrain, scene=scene)
+        camera = _fit_skyline(camera, xyz, sky, tol_px, fov, **fit)
+    return camera
+
+
 def skyline_agreement(camera: Camera, terrain: Terrain, sky: Skyline, *, scene=None,
                       tol_px: float = FINE_TOL_PX):
     """(rmse_px, match fraction, dem skyline uv) of ``camera``'s DEM skyline against the
@@ -722,9 +733,7 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
         cam = Camera(image_size=size, position=tuple(C), pan=best_pan, tilt=best_p[1],
                      roll=best_p[2], f=best_p[3], k1=best_p[4], curvature=curvature,
                      refraction=refraction, crs=crs)
-        for _ in range(2):
-            _, xyz = dem_skyline(cam, terrain, scene=scene)
-            cam = _fit_skyline(cam, xyz, sky, fine_tol, fov)
+        cam = _refit_skyline(cam, terrain, sky, fine_tol, fov, scene=scene)
         sky_rmse, sky_match, _ = skyline_agreement(cam, terrain, sky, scene=scene,
                                                    tol_px=fine_tol)
         tick("skyline fit")
@@ -871,10 +880,7 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
                 and sigma_m >= HEIGHT_SCAN_MIN_SIGMA_M):
             scanned = _scan_height(current, terrain, photo_rgb, scene, mask, C, sigma_m)
             if scanned is not current:
-                current = scanned
-                for _ in range(2):
-                    _, xyz = dem_skyline(current, terrain, scene=scene)
-                    current = _fit_skyline(current, xyz, sky, tol_px, fov)
+                current = _refit_skyline(scanned, terrain, sky, tol_px, fov, scene=scene)
                 auto = None
         n_last = 0
         for _ in range(MATCH_ROUNDS):
@@ -885,10 +891,8 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
             if both is None or both.n_used < 6 or both.n_used <= n_last:
                 break
             n_last = both.n_used
-            for _ in range(2):
-                _, xyz = dem_skyline(current, terrain, scene=scene)
-                current = _fit_skyline(current, xyz, sky, tol_px, fov, gcps=both,
-                                       position=C, position_sigma=sigma_m)
+            current = _refit_skyline(current, terrain, sky, tol_px, fov, scene=scene,
+                                     gcps=both, position=C, position_sigma=sigma_m)
             log.info("joint skyline + %d GCP fit: pan %.2f tilt %.2f roll %.2f f %.1f k1 "
                      "%.3f, position moved %.1f m", both.n_used, current.pan, current.tilt,
                      current.roll, current.f, current.k1,
@@ -933,10 +937,9 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
         # matches let it move the height 3.5 m, 115 px off over the near ground, and
         # it won on its skyline RMS)
         joint_cam, joint_table = joint
-        joint_cam = joint_cam.replace(position=tuple(map(float, C)))
-        for _ in range(2):
-            _, xyz = dem_skyline(joint_cam, terrain, scene=scene)
-            joint_cam = _fit_skyline(joint_cam, xyz, sky, tol_px, fov, gcps=joint_table)
+        joint_cam = _refit_skyline(joint_cam.replace(position=tuple(map(float, C))),
+                                   terrain, sky, tol_px, fov, scene=scene,
+                                   gcps=joint_table)
         joint = (joint_cam, joint_table)
     return result, table, joint
 
