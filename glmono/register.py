@@ -496,20 +496,24 @@ def auto_gcps(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *, scene=
         # the matches one camera with this lens agrees with (near ones with parallax too)
         p1, (world, ok) = pairs[0], world_of(pairs[1])
         ok[ok] = consistent_matches(camera, p1[ok], world[ok], RANSAC_PX)
-        pairs = (p1[ok], world[ok]) if ok.sum() >= 8 else None
+        if ok.sum() >= 8:
+            p1, world = p1[ok], world[ok]
+            keep = spread(p1, camera.image_size, max_gcps)
+            pairs = (p1[keep], world[keep])
+        else:
+            pairs = None
     if pairs is None:
         rel = relief_matches(_grey(photo_rgb), lut, terrain, mask=mask)
         if rel is None:
             return None
         log.info("relief matching: %d consistent matches of %d patches (sign %+d)",
                  len(rel.score), rel.n_patches, rel.sign)
+        # spread before the look-up (the relief matches are many)
         keep = spread(rel.photo_uv, camera.image_size, max_gcps)
         world, ok = world_of(rel.view_uv[keep])
         pairs = (rel.photo_uv[keep][ok], world[ok])
         sigma, source = RELIEF_SIGMA_PX, RELIEF_SOURCE
     p1, world = pairs
-    keep = spread(p1, camera.image_size, max_gcps)
-    p1, world = p1[keep], world[keep]
     if len(p1) < 6:
         return None
     ids = [f"auto{i + 1:03d}" for i in range(len(p1))]
