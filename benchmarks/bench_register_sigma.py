@@ -8,9 +8,10 @@ and ``--repeat K`` registers K noise realisations of each scene (the spread of o
 cameras: precision only, no scene-to-scene bias).
 
 For every free parameter of every registered draw: z = (found − true) / reported σ (the
-σ as written, the automatic GCPs counted as at most SIGMA_EFFECTIVE_COUNT = 50
-independent ones: glmono.register.count_matches_as_effective), and z_raw with the
-calibration's own σ (each match taken as independent).
+σ as written: glmono.register_sigma, the distance-band jackknife with its floor), z_old
+with the rule before it (the automatic GCPs counted as at most 50 independent ones, no
+jackknife: ``registration_sigma(..., effective=50, blocks=0)`` on the same final
+calibration), and z_raw with the calibration's own σ (each match taken as independent).
 Were the σ right, z would be standard normal: RMS(z) ≈ 1 and 95 % of |z| < 1.96. Prints
 per draw the z of each parameter and, at the end, per parameter and pooled: RMS(z), the
 share with |z| < 1.96 and the factor the σ would need (RMS(z)); refusals and cameras off
@@ -18,16 +19,14 @@ by more than 10 × the issue's bound are counted apart (they are not a σ questi
 
     python benchmarks/bench_register_sigma.py --draws 6 --size 400 300 --seed 301
 
-Measured (2-core dev box under load from other jobs, ~30 s a draw; the calibration's
-covariance with its held lens groups model-averaged): seeds 300 and 301, 6 draws each:
-8 registered, 4 refused ("two headings"); 40 free-parameter values: RMS(z) 0.92, |z| <
-1.96 for 98 % (counted as 50); each match independent RMS(z_raw) 1.16, 88 %; counted as
-20: 0.59, 100 %; as 10: 0.42, 100 %.
+Measured: README, "What σ means" (2-core dev box under load from other jobs, 20-80 s a
+draw).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import platform
 import sys
 import tempfile
@@ -48,6 +47,7 @@ from glmono.camera import PARAMETER_NAMES  # noqa: E402
 from glmono.errors import RegistrationError  # noqa: E402
 from glmono.gl.context import renderer_name  # noqa: E402
 from glmono.register import register_photo  # noqa: E402
+from glmono.register_sigma import registration_sigma  # noqa: E402
 
 
 def z_scores(found, truth, sigma: dict, names) -> dict:
@@ -95,7 +95,7 @@ def main(argv=None) -> None:
     bound = 1.5 * W / 1600
     print(f"{platform.node()} {platform.machine()}, {renderer_name()}; photos {W}x{H}; "
           f"noise {args.noise} DN; {args.draws} scenes x {args.repeat}")
-    zs, raws, refused, off = [], [], 0, 0
+    zs, olds, raws, refused, off = [], [], [], 0, 0
     t_all = time.perf_counter()
     for k in range(args.draws):
         p = random_scene_parameters(rng, tilt=(-5, 2), roll=(-2, 2), hfov=(45, 70))
@@ -123,21 +123,30 @@ def main(argv=None) -> None:
                     off += 1
                     print(f"scene {k}: off by {med:.1f} px median (not counted)")
                     continue
-                z = z_scores(cam, sc.truth, reg.result.sigma, reg.result.free)
-                factor = float((cam.calibration or {}).get("sigma_inflation") or 1.0)
+                res = reg.result
+                z = z_scores(cam, sc.truth, res.sigma, res.free)
+                factors = (cam.calibration or {}).get("sigma_factors") or {}
+                raw = {n: v * factors.get(n, 1.0) for n, v in z.items()}
+                own = {n: s / factors.get(n, 1.0) for n, s in res.sigma.items()}
+                old = registration_sigma(dataclasses.replace(res, sigma=own, covariance=(
+                    res.covariance / np.outer(*[[factors.get(n, 1.0) for n in (
+                        cam.calibration or {}).get("covariance_params", res.free)]] * 2))),
+                    effective=50, blocks=0)
                 zs.append(z)
-                raws.append({n: v * factor for n, v in z.items()})
+                raws.append(raw)
+                olds.append(z_scores(cam, sc.truth, old.sigma, res.free))
                 print(f"scene {k} (pan {p['pan']:.0f}, hfov {p['hfov']:.0f}): {med:.2f} px, "
-                      f"{len(reg.result.gcps)} GCPs (σ x{factor:.2f}), free "
-                      f"{','.join(reg.result.free)}, "
-                      f"{dt:.1f} s; z " + " ".join(f"{n} {v:+.2f}" for n, v in z.items()))
+                      f"{res.gcps.n_used} GCPs, free {','.join(res.free)}, {dt:.1f} s; z "
+                      + " ".join(f"{n} {v:+.2f}" for n, v in z.items()) + "; z_old "
+                      + " ".join(f"{n} {v:+.2f}" for n, v in olds[-1].items()))
     print(f"{len(zs)} registered, {refused} refused, {off} off; "
           f"{time.perf_counter() - t_all:.0f} s in all")
-    raw = summary(raws)
+    raw, old = summary(raws), summary(olds)
     for n, (count, rms, share) in summary(zs).items():
         print(f"  {n:>5}: {count:3d} values, RMS(z) {rms:.2f}, |z| < 1.96 in "
-              f"{100 * share:.0f} %; each match independent: RMS(z_raw) {raw[n][1]:.2f}, "
-              f"{100 * raw[n][2]:.0f} %")
+              f"{100 * share:.0f} %; the old rule: RMS(z_old) {old[n][1]:.2f}, "
+              f"{100 * old[n][2]:.0f} %; each match independent: RMS(z_raw) "
+              f"{raw[n][1]:.2f}, {100 * raw[n][2]:.0f} %")
 
 
 if __name__ == "__main__":

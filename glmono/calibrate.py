@@ -1207,3 +1207,15 @@ def _leave_one_out(fitter: _Fitter, cam: Camera, use) -> np.ndarray | None:
         c, _ = fitter.fit(cam, sub, fitter.free, max_nfev=200)
         out[i] = c.project(g.xyz[i:i + 1])[0] - g.uv[i]
     return out
+
+
+def refit(gcps: GcpTable, camera: Camera, free, *, priors: Mapping | None = None,
+          terrain=None) -> Camera:
+    """``camera`` refitted to the used ``gcps``: the parameters ``free`` move from their
+    values in it, the others stay at them; ``priors`` and ``terrain`` as in
+    :func:`calibrate`. One least-squares fit from that start: no search for a start, no
+    free-set selection, no outlier flagging (for resampling a calibration, e.g.
+    glmono.register_sigma's jackknife). CameraError / ValueError where it fails."""
+    fitter = _Fitter(gcps, camera, expand_names(free), camera_values(camera),
+                     _prior_values(priors), terrain)
+    return fitter.fit(camera, np.asarray(gcps.use, bool).copy(), fitter.free)[0]

@@ -49,6 +49,7 @@ from .gcps import GcpTable
 from .panorama import Panorama, render_panorama
 from .print_mask import PrintMask, detect_print_mask
 from .progress import report
+from .register_sigma import registration_sigma
 from .skyline import Skyline, detect_skyline
 from .terrain import Terrain
 
@@ -111,9 +112,6 @@ POSITION_TEST_CHI2 = 11.34
 #: each GCP's share of that test is capped at this (chi-square, 2 degrees of freedom, 1 %)
 POSITION_CAP_CHI2 = 9.21
 GCP_EFFECTIVE_COUNT = 10
-#: the reported covariance counts the automatic GCPs as at most this many independent
-#: ones: chosen by the Monte Carlo of benchmarks/bench_register_sigma.py (README)
-SIGMA_EFFECTIVE_COUNT = 50
 #: rounds of matching + joint skyline/GCP fit, then of matching + calibration
 MATCH_ROUNDS = 3
 CALIBRATION_ROUNDS = 2
@@ -806,55 +804,14 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
         "timings_s": timings,
     })
     final = result.camera.replace(calibration=record)
-    result = count_matches_as_effective(_with_camera(result, final),
-                                        0 if gcps is None else len(gcps))
+    result = registration_sigma(_with_camera(result, final),
+                                0 if gcps is None else len(gcps),
+                                prior=(*map(float, C), float(position_sigma)), terrain=terrain)
     return Registration(result=result, skyline=sky, dem_skyline_uv=dem_uv,
                         heading_pan=pans, heading_score=curve, ambiguity=ambiguity,
                         runner_up_pan=runner_pan, skyline_rmse_px=sky_rmse,
                         skyline_match=sky_match, auto_gcps=table, timings=timings,
                         print_mask=printed)
-
-
-def count_matches_as_effective(result: CalibrationResult, n_given: int = 0,
-                               effective: int = SIGMA_EFFECTIVE_COUNT) -> CalibrationResult:
-    """The registration's covariance with its automatic GCPs counted as at most
-    ``effective`` independent ones (hand-picked GCPs, the first ``n_given`` rows of the
-    table, count in full).
-
-    The matches of one synthetic view share its errors (the DEM and the rendering against
-    the photo, the lens terms held by the selection): the calibration's covariance, which
-    takes each of them as an independent measurement, is too small (on synthetic scenes
-    the truth lay 1.16 σ away, RMS, and within 1.96 σ for 88 % of the free parameters;
-    counted as 50: 0.92 σ and 98 %; benchmarks/bench_register_sigma.py, README). The
-    covariance is multiplied by (used GCPs) / (used hand-picked + min(used automatic,
-    ``effective``)), σ by its square root, in the result and in the camera's record
-    (``calibration.sigma_inflation`` holds that factor on σ); unchanged without a
-    covariance (a camera from the skyline alone)."""
-    import dataclasses
-
-    cov = np.asarray(result.covariance, dtype=float)
-    if not len(result.gcps) or not np.isfinite(cov).all() or not cov.size:
-        return result
-    used = np.asarray(result.gcps.use, bool) & ~np.asarray(result.outlier, bool)
-    n_user, n_auto = int(used[:n_given].sum()), int(used[n_given:].sum())
-    if n_user + n_auto == 0:
-        return result
-    scale = (n_user + n_auto) / (n_user + min(n_auto, effective))
-    factor = math.sqrt(scale)
-    sigma = {k: v * factor for k, v in result.sigma.items()}
-    record = dict(result.camera.calibration or {})
-    if record.get("covariance") is not None:
-        record["covariance"] = (np.asarray(record["covariance"], dtype=float)
-                                * scale).tolist()
-    if isinstance(record.get("sigma"), dict):
-        record["sigma"] = {k: None if v is None else v * factor
-                           for k, v in record["sigma"].items()}
-    record["sigma_inflation"] = factor
-    record["sigma_note"] = (f"sigma and covariance count the {n_auto} automatic GCPs as at "
-                            f"most {effective} independent ones (x{factor:.2f} on sigma); "
-                            "they are conditional on the parameters held fixed")
-    return dataclasses.replace(result, covariance=cov * scale, sigma=sigma,
-                               camera=result.camera.replace(calibration=record))
 
 
 def _with_camera(result: CalibrationResult, camera: Camera) -> CalibrationResult:

@@ -21,7 +21,7 @@ from register_scenes import (
     terrain_point_errors,
 )
 
-from glmono.camera import Camera
+from glmono.camera import PARAMETER_NAMES, Camera
 from glmono.dem import load_dem
 from glmono.errors import RegistrationError
 from glmono.print_mask import detect_print_mask
@@ -373,6 +373,17 @@ def test_finse_registration_against_the_surveyed_gcps(finse, finse_calibration):
     # measured 9.9 px RMS (median 6.1, max 29; README; x 1.3 margin): the target,
     # 3 x calibrate's 3.6 px, is met (41.1 px before the height scan)
     assert rms < 13.0, rms
+    # the σ it reports holds calibrate's camera within 3 σ of the position and of tilt,
+    # roll and f (glmono.register_sigma; measured z: x -2.3, y +0.5, z +0.6, tilt +1.1,
+    # roll +0.8, f +1.2; the old rule, the 37 automatic GCPs counted as independent,
+    # gave x -3.8 and y +5.4). Not pan: its 1.3° is calibrate's principal point (33 px
+    # right of the centre, where register holds it; held there, calibrate's pan comes
+    # within 0.07°), which the reference itself knows to 0.9° only
+    sigma = reg.result.sigma
+    for name in ("x", "y", "z", "tilt", "roll", "f"):
+        i = PARAMETER_NAMES.index(name)
+        d = cam.to_vector()[i] - ref.to_vector()[i]
+        assert abs(d) < 3 * sigma[name], (name, d, sigma[name])
 
 
 def test_the_dem_is_read_as_for_every_other_command(scene, tmp_path, caplog):

@@ -118,16 +118,29 @@ def test_find_camera_registers_and_fills_the_gcp_table(scene, tmp_path):
         dev = np.linalg.norm(truth.project(a) - table.uv[1:][table.use[1:]], axis=1)
         assert np.median(dev) < 1.0, np.median(dev)
         assert out["calibration"]["gcps"][0]["id"] == "h1"
-        # σ counts the automatic GCPs as at most SIGMA_EFFECTIVE_COUNT independent ones
-        # (the hand-picked one in full): the factor from the table, and the truth within
-        # 3 σ of each free parameter (benchmarks/bench_register_sigma.py is the Monte
-        # Carlo check of σ over many scenes)
-        from glmono.register import SIGMA_EFFECTIVE_COUNT
+        # σ (glmono.register_sigma): each free parameter's the larger of the distance-band
+        # jackknife's and the floor (the automatic GCPs counted as at most
+        # SIGMA_EFFECTIVE_COUNT independent ones, the hand-picked one in full): the floor
+        # from the table, every factor at least that, and the truth within 3 σ of each
+        # free parameter (benchmarks/bench_register_sigma.py is the Monte Carlo check of
+        # σ over many scenes)
+        from glmono.register_sigma import (
+            JACKKNIFE_BLOCKS,
+            MIN_BLOCK_GCPS,
+            MIN_BLOCKS,
+            SIGMA_EFFECTIVE_COUNT,
+        )
 
         used = [g["use"] for g in gcps]
         n_auto = sum(used[1:])
-        factor = np.sqrt((used[0] + n_auto) / (used[0] + min(n_auto, SIGMA_EFFECTIVE_COUNT)))
-        assert cam.calibration["sigma_inflation"] == pytest.approx(factor, rel=1e-12)
+        floor = np.sqrt((used[0] + n_auto) / (used[0] + min(n_auto, SIGMA_EFFECTIVE_COUNT)))
+        factors = cam.calibration["sigma_factors"]
+        assert set(factors) == set(cam.calibration["covariance_params"])
+        assert min(factors.values()) >= floor * (1 - 1e-12)
+        assert cam.calibration["sigma_inflation"] == pytest.approx(max(factors.values()))
+        bands = min(JACKKNIFE_BLOCKS, n_auto // MIN_BLOCK_GCPS)
+        assert cam.calibration["sigma_jackknife_blocks"] == (bands if bands >= MIN_BLOCKS
+                                                             else 0)
         from glmono.camera import PARAMETER_NAMES
 
         sigma = out["calibration"]["sigma"]
