@@ -190,8 +190,8 @@ def registration_sigma(result: CalibrationResult, n_given: int = 0, *, prior=Non
 
 def _block_jackknife(result: CalibrationResult, used, n_given, k, prior, terrain):
     """The jackknife covariance (free parameters, result.free order) of the final
-    calibration over ``k`` spatial blocks of its used automatic GCPs, or None when a
-    refit fails."""
+    calibration over ``k`` bands of distance from the camera (equal counts of its used
+    automatic GCPs), or None when a refit fails."""
     g, cam = result.gcps, result.camera
     auto = np.flatnonzero(used & (np.arange(len(g)) >= n_given))
     free = tuple(result.free)
