@@ -302,7 +302,7 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
               initial: Mapping | Camera | None = None, priors: Mapping | None = None,
               robust: bool = False, terrain=None, curvature: bool = True,
               refraction: float = DEFAULT_REFRACTION, crs: str | None = None,
-              loo: bool = True) -> CalibrationResult:
+              loo: bool = True, min_gain_se: float | None = None) -> CalibrationResult:
     """Fit a camera to GCPs.
 
     Parameters
@@ -327,6 +327,9 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
     curvature, refraction : Earth curvature and refraction in the projection.
     crs : the world CRS recorded in the camera.
     loo : compute the leave-one-out RMSE (one refit per used GCP).
+    min_gain_se : the default selection frees a lens group only when its leave-one-out
+        gain reaches at least this many standard errors (None: each group's own margin,
+        :data:`SELECTABLE`; see :func:`select_free`).
     """
     W, H = (int(s) for s in image_size)
     check_in_frame(gcps, (W, H))
@@ -365,7 +368,7 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
         use &= ~outlier
     selection: list[dict] = []
     if free is None:
-        cam, selection = select_free(fitter, cam, use, fixed_names)
+        cam, selection = select_free(fitter, cam, use, fixed_names, min_gain_se)
     cam, _ = fitter.fit(cam, use, fitter.free)
     if not cam.is_one_to_one():
         raise CalibrationError(f"{gcps.source}: the fitted distortion folds inside the "
@@ -375,7 +378,8 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
 
 
 # ---------------------------------------------------------------------- free set
-def select_free(fitter: _Fitter, cam: Camera, use, fixed=()) -> tuple[Camera, list[dict]]:
+def select_free(fitter: _Fitter, cam: Camera, use, fixed=(),
+                min_gain_se: float | None = None) -> tuple[Camera, list[dict]]:
     """Choose the default free set from the data; (camera fitted with it, the record).
 
     From pose + f (those of them in the start's free set), groups of lens terms
@@ -410,6 +414,11 @@ def select_free(fitter: _Fitter, cam: Camera, use, fixed=()) -> tuple[Camera, li
     standard errors. The one-standard-error rule for the principal point makes it flip
     from fold to fold on real photos: on Finse it gives a whole-pipeline leave-one-out
     of 4.44 px against 4.24 px without it and 4.28 px for the plain fit.)
+
+    ``min_gain_se`` raises every group's margin to at least that many standard errors
+    (each group freed only on a gain beyond it): for GCPs whose paired changes
+    understate the noise (the web app's automatic GCPs, dense matches whose errors are
+    not independent), where a principal point was freed on a gain of 0.088 +- 0.106.
 
     The groups the last step tried and kept fixed are left in ``fitter.held`` (they
     enter the covariance, see :func:`_covariance`).
@@ -454,11 +463,12 @@ def select_free(fitter: _Fitter, cam: Camera, use, fixed=()) -> tuple[Camera, li
             e = _press(fitter, trial, use, trial_names)
             d = e - e_cur
             se = float(np.std(d, ddof=1) / math.sqrt(len(d))) if len(d) > 1 else math.inf
-            score = float(np.mean(d)) + group[5] * se
+            z = group[5] if min_gain_se is None else max(group[5], min_gain_se)
+            score = float(np.mean(d)) + z * se
             if max(score, float(np.mean(d))) < 0:  # a gain on its own (k1's margin
                 failed.discard(group[0])  # is none): the groups needing it wait for it
             if best is None or score < best[0]:
-                best = (score, label, terms, trial, trial_names, e, se, group[5])
+                best = (score, label, terms, trial, trial_names, e, se, z)
         if best is None:
             break
         score, label, terms, trial, trial_names, e, se, z = best

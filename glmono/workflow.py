@@ -206,7 +206,8 @@ def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
                          use_all: bool = False, init: Camera | None = None, initial=None,
                          priors=None, free=None, fixed=None, robust: bool = False,
                          curvature: bool = True, loo: bool = True,
-                         ground_checks: bool = True, gcp_file=None) -> Calibrated:
+                         ground_checks: bool = True, gcp_file=None,
+                         min_gain_se: float | None = None) -> Calibrated:
     """Read, transform, fill heights, calibrate, stamp: the calibration of every front end.
 
     gcps : a GCP file (CSV/GeoJSON, ``columns`` maps its names) or a GcpTable.
@@ -218,6 +219,7 @@ def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
     initial : {name: value} starting values over init's; priors : {name: (value, sigma)}.
     ground_checks : with a DEM, where each GCP's measured ray lands (needs GL).
     gcp_file : the name stamped in calibration.gcp_file (default: the GCP file's path).
+    min_gain_se : the lens selection's least margin (glmono.calibrate.calibrate).
     """
     from .calibrate import calibrate, camera_values
     from .gcps import GcpTable, fill_heights, read_gcps, transform_gcps
@@ -245,7 +247,7 @@ def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
     start.update(initial or {})
     result = calibrate(table, (W, H), free=free, fixed=fixed, initial=start,
                        priors=priors or {}, robust=robust, terrain=terrain,
-                       curvature=curvature, crs=target, loo=loo)
+                       curvature=curvature, crs=target, loo=loo, min_gain_se=min_gain_se)
     source = str(gcps) if gcp_file is None and not isinstance(gcps, GcpTable) else gcp_file
     record = dict(result.camera.calibration, gcp_file=str(source or table.source))
     ground = None

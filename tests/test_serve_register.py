@@ -326,7 +326,10 @@ def test_calibrate_frees_the_kept_position_when_the_gcps_say_where_it_is(tmp_pat
     """The other side of keeping Find camera's position prior (held in the test above,
     where the automatic GCPs lie far off): GCPs all over the frame (the demo's 30, near
     and far, here standing in for automatic ones) and a prior 5 m off: Calibrate frees
-    the position (the χ² test passes) and the GCPs bring it back to the true camera."""
+    the position (the χ² test passes) and the GCPs bring it back to the true camera.
+    Its lens selection frees a group only on a leave-one-out gain beyond one standard
+    error (automatic GCPs' errors are not independent): the principal point, whose gain
+    here is 0.088 +- 0.106 (sigma units²), stays at the centre."""
     from serve_helpers import demo_scene, fresh_project
 
     folder = fresh_project(tmp_path, tmp_path / "proj")
@@ -341,6 +344,12 @@ def test_calibrate_frees_the_kept_position_when_the_gcps_say_where_it_is(tmp_pat
         assert r.status_code == 200, r.text
         assert "the GCPs move the position" in r.json()["calibration"]["position_note"]
         cam = Camera.from_dict(r.json()["camera"])
+    selection = {s["group"]: s for s in cam.calibration["selection"]}
+    for s in selection.values():
+        gain = s["loo_before"] ** 2 - s["loo_after"] ** 2  # the mean paired change, negated
+        assert s["freed"] == (gain > s["se"]), s
+    assert selection["k1"]["freed"] and not selection["principal_point"]["freed"]
+    assert "cx" not in cam.calibration["free"]
     # within about the 0.51 m of a calibration without any prior (the demo's figure),
     # not at the prior 5 m off
     assert np.linalg.norm(cam.center - truth.center) < 1.0, cam.center - truth.center

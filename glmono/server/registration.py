@@ -34,6 +34,9 @@ from ..errors import GlmonoError, InputError, worded
 log = logging.getLogger("glmono")
 
 #: defaults of the Find camera form (as ``glmono register``'s)
+#: the least leave-one-out gain (standard errors) for which Calibrate frees a lens group
+#: while the table fits automatic GCPs (see Registering.calibrate_keeping_position)
+AUTO_GCP_MIN_GAIN_SE = 1.0
 DEFAULTS = {"position_sigma": 10.0, "height_above_ground": 1.7, "fov": (15.0, 110.0)}
 #: the position σ (m) of "hold the position": as ``glmono register --position-sigma
 #: 0.01`` (the calibration then keeps the position where it is given; the joint skyline
@@ -397,8 +400,12 @@ class Registering:
         does: with the position held at the prior and with it free under it, the free
         one only when the GCPs support it (glmono.register.position_supported: automatic
         GCPs on distant terrain do not say where the camera is, and freed they let it
-        drift). With ``free`` given the user's choice is fitted, under the prior. Returns
-        (the Calibrated, a one-line note on the position for the page)."""
+        drift). With ``free`` given the user's choice is fitted, under the prior. The
+        lens selection frees a group only on a leave-one-out gain beyond its standard
+        error (AUTO_GCP_MIN_GAIN_SE): automatic GCPs are dense matches whose errors are
+        not independent, and on the demo's 30 GCPs the principal point was freed on a
+        gain of 0.088 +- 0.106. Returns (the Calibrated, a one-line note on the
+        position for the page)."""
         from ..errors import CalibrationError, GcpError
         from ..register import position_supported
         from ..workflow import calibrate_from_files
@@ -408,6 +415,7 @@ class Registering:
         if free:
             done = calibrate_from_files(table, free=free, priors=priors, **common)
             return done, f"the position under Find camera's prior (σ {sigma:g} m)"
+        common = dict(common, min_gain_se=AUTO_GCP_MIN_GAIN_SE)
         held = calibrate_from_files(table, fixed="position",
                                     initial={"x": x, "y": y, "z": z}, **common)
         try:
