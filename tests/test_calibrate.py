@@ -252,6 +252,36 @@ def test_the_default_free_set_follows_leave_one_out():
     assert press == pytest.approx(res.loo_rmse_px, rel=0.05)
 
 
+def test_k2_on_few_gcps_is_free_under_its_prior():
+    """On up to K2_PRIOR_MAX_GCPS GCPs, once k1 is free, k2 is freed under a normal prior
+    N(0, K2_PRIOR_SIGMA) rather than chosen by leave-one-out. A lens with k2 = 0.05, 12
+    GCPs, 1 px noise: the estimate is the ridge compromise of the fit with k2 free and
+    no prior, k2_free * s_p² / (s_p² + s_d²), s_d its sigma there in the GCPs' own
+    weights (exact for a linear model; measured within 0.1 %, 2 % allowed): 0.0137
+    against 0.0405 without the prior. The record says so and the
+    redundancy counts the prior. On 16 GCPs, or with k2 fixed, there is no prior."""
+    from glmono.calibrate import K2_PRIOR_MAX_GCPS, K2_PRIOR_SIGMA
+
+    truth = true_camera(k3=0.0, p1=0.0, p2=0.0, cx=None, cy=None, k2=0.05)
+    gcps = scene(truth, 12, np.random.default_rng(2), noise_px=1.0)
+    res = calibrate(gcps, truth.image_size, loo=False)
+    assert 12 <= K2_PRIOR_MAX_GCPS and {"k1", "k2"} <= set(res.free)
+    step = res.camera.calibration["selection"][-1]
+    assert step["group"] == "k2" and step["freed"] and "prior" in step["reason"]
+    assert res.redundancy == 2 * 12 + 1 - len(res.free)
+    plain = calibrate(gcps, truth.image_size, free=res.free, initial=res.camera, loo=False)
+    i = list(plain.free).index("k2")
+    var_d = plain.covariance[i][i] / plain.sigma0 ** 2
+    ridge = plain.camera.k2 * K2_PRIOR_SIGMA ** 2 / (K2_PRIOR_SIGMA ** 2 + var_d)
+    assert abs(plain.camera.k2 - ridge) > 0.2 * abs(ridge)  # the prior matters here
+    assert res.camera.k2 == pytest.approx(ridge, rel=0.02), (res.camera.k2, ridge)
+    many = calibrate(scene(truth, 16, np.random.default_rng(2), noise_px=1.0),
+                     truth.image_size, loo=False)
+    assert not any("prior" in s["reason"] for s in many.camera.calibration["selection"])
+    fixed = calibrate(gcps, truth.image_size, fixed="k2", loo=False)
+    assert "k2" not in fixed.free and fixed.camera.k2 == 0.0
+
+
 def test_k1_and_k2_come_in_together_where_k1_alone_predicts_worse():
     """A wide-angle frame (6000x4000 px, f 2386 px, k1 -0.128, k2 0.0098; 39 GCPs, 0.5 px
     noise) where the best k1-only fit predicts held-out GCPs worse than pose + f (its
