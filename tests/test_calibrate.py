@@ -614,8 +614,9 @@ def test_stand_ins_for_unseen_real_photos_give_a_camera_in_every_fold():
     started at the true pose and f), with a 0.5 % margin for the peer's and the folds'
     convergence tolerances (the time-lapse camera matched it to 0.1 % before k1 had a
     margin, calibrate.SELECTABLE), and
-    pooled over the four no worse at all. Measured: 6.99 / 8.89, 2.49 / 2.52,
-    2.16 / 2.29, 3.44 / 3.45 px (glmono / peer); the near-horizontal one was 3.49 px
+    pooled over the four no worse at all. Measured: 7.06 / 8.89, 2.49 / 2.52,
+    2.16 / 2.29, 3.43 / 3.45 px (glmono / peer; 6.99 and 3.44 before k2's prior on few
+    GCPs, calibrate.K2_PRIOR_MAX_GCPS); the near-horizontal one was 3.49 px
     (1 % worse) before k2 needed a gain of one standard error (calibrate.select_free)."""
     import field_scenes
     import peer_calibration
@@ -646,8 +647,9 @@ def test_photochrom_stand_ins_over_more_seeds_give_a_camera_in_every_fold():
     1-5, the defaults with the DEM, no initial values: every one of the 55 leave-one-out
     folds returns a camera, and pooled over the five scenes the leave-one-out RMS is no
     worse than the plain scipy pinhole + k1, k2 fit's (tests/peer_calibration.py).
-    Measured: 8.07 / 14.32, 8.73 / 11.63, 7.18 / 8.90, 8.11 / 8.45, 11.19 / 10.17 px
-    (glmono / peer), pooled 8.76 / 10.90 (8.83 before k1's one-standard-error margin,
+    Measured: 8.10 / 14.32, 8.73 / 11.63, 7.22 / 8.90, 8.11 / 8.45, 11.18 / 10.17 px
+    (glmono / peer), pooled 8.77 / 10.90 (8.76 before k2's prior on few GCPs, calibrate.
+    K2_PRIOR_MAX_GCPS; 8.83 before k1's one-standard-error margin,
     calibrate.SELECTABLE, with seed 4 at 8.46); seed 5 alone is 10 % worse (the peer's lens
     folds inside the frame in 8 of its 11 folds there; benchmarks/bench_field_seeds.py
     prints all four stand-ins over any seeds)."""
