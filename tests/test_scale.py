@@ -298,8 +298,11 @@ def test_killing_a_long_ortho_leaves_no_output(long_ortho, tmp_path, sig, old):
     cmd = [sys.executable, "-m", "glmono.cli.main", "ortho", d / "photo.png", d / "cam.json",
            "--dem", d / "dem.tif", "-o", out, "--res", "0.4", "--memory-limit", "8",
            "--overwrite"]
+    # SIGINT at its default in the child: a shell starts background jobs with it ignored
+    # (then Python never raises KeyboardInterrupt), and this suite may run as one
     proc = subprocess.Popen([str(c) for c in cmd], stderr=subprocess.PIPE, text=True,
-                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     t0 = time.time()
     while not list(tmp_path.glob(".ortho.tmp-*")) and proc.poll() is None \
             and time.time() - t0 < 60:
