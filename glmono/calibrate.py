@@ -532,6 +532,7 @@ def _k2_under_prior(fitter: _Fitter, cam: Camera, use, names, e_cur, fixed):
     if not (trial.is_one_to_one() and fitter.valid(trial, use)):
         fitter.prior_idx, fitter.free = saved, tuple(names)
         return cam, names, []
+    fitter.lens_prior = ("k2",)
     e = _press(fitter, trial, use, trial_names)
     before, after = math.sqrt(np.mean(e_cur)), math.sqrt(np.mean(e))
     reason = (f"{'kept free' if 'k2' in names else 'freed'} under a prior of sigma "
@@ -629,6 +630,9 @@ class _Fitter:
         #: groups of lens terms the free-set selection tried last and kept fixed; they
         #: are in the covariance (see _covariance)
         self.held: tuple[tuple[str, ...], ...] = ()
+        #: lens terms the free-set selection freed under a prior of its own (not the
+        #: user's); averaged in the covariance with the model without it
+        self.lens_prior: tuple[str, ...] = ()
 
     def problem(self, cam: Camera, use, names, constrain_fold=False,
                 only_free=True) -> _Problem:
@@ -1048,6 +1052,13 @@ def _covariance(fitter: _Fitter, cam: Camera, use, cov0, sigma0) -> tuple[tuple,
         delta[where] = step
         models.append((math.exp(min(0.5 * (lam - 2 * len(g)), 50.0)), delta,
                        _embed(cov_g, where, len(names))))
+    for term in fitter.lens_prior:
+        model = _unprior_model(fitter, cam, use, term, sigma0)
+        if model is not None:
+            lam, step, cov_t = model
+            models.append((math.exp(min(0.5 * (lam - 2), 50.0)),
+                           np.concatenate([step, np.zeros(len(names) - k)]),
+                           _embed(cov_t, range(k), len(names))))
     total = sum(m[0] for m in models)
     cov = sum(w / total * (C + np.outer(d, d)) for w, d, C in models)
     return names, cov
@@ -1059,16 +1070,43 @@ def _freed_model(fitter: _Fitter, cam: Camera, use, group, sigma0):
     Gauss-Newton step over free + group, that model's covariance), or None where it is
     singular."""
     k = len(fitter.free)
+    return _gauss_newton(fitter.problem(cam, use, fitter.free + tuple(group),
+                                        only_free=False), cam, sigma0, range(k, k + len(group)))
+
+
+def _unprior_model(fitter: _Fitter, cam: Camera, use, term, sigma0):
+    """The model without the selection's prior on ``term`` (fitter.lens_prior),
+    linearised at ``cam``: (Wald chi² of ``term``'s step, the Gauss-Newton step over
+    the free set, that model's covariance), or None where it is singular. In the
+    covariance it is averaged with the fitted model as a held group's freed model is
+    (see _covariance): the prior pulls the estimate towards 0 by an amount its own
+    covariance does not hold (the demo's lens with k2 0.03, 12 GCPs, 0.5 px noise: RMS
+    of k1's error / sigma 1.97 with the fitted model's covariance alone, 0.91 with
+    the average; tests/test_calibrate.py)."""
+    saved = fitter.prior_idx
+    fitter.prior_idx = {i: p for i, p in saved.items() if i != INDEX[term]}
     try:
-        Jg, rg = fitter.problem(cam, use, fitter.free + tuple(group),
-                                only_free=False).linearised(cam)
-        Ng_inv = np.linalg.inv(Jg.T @ Jg)
-        step = -Ng_inv @ (Jg.T @ rg)
-        cov_g = Ng_inv * sigma0 ** 2
-        lam = float(step[k:] @ np.linalg.solve(cov_g[k:, k:], step[k:]))
+        problem = fitter.problem(cam, use, fitter.free)
+    finally:
+        fitter.prior_idx = saved
+    j = fitter.free.index(term)
+    return _gauss_newton(problem, cam, sigma0, [j])
+
+
+def _gauss_newton(problem: _Problem, cam: Camera, sigma0, terms):
+    """(Wald chi² of the Gauss-Newton step's ``terms`` (indices) against 0, the step,
+    the covariance sigma0² (JᵀJ)⁻¹) of ``problem`` linearised at ``cam``; None where
+    it is singular."""
+    J, r = problem.linearised(cam)
+    try:
+        n_inv = np.linalg.inv(J.T @ J)
+        step = -n_inv @ (J.T @ r)
+        cov = n_inv * sigma0 ** 2
+        t = np.asarray(list(terms), int)
+        lam = float(step[t] @ np.linalg.solve(cov[np.ix_(t, t)], step[t]))
     except np.linalg.LinAlgError:
         return None
-    return (lam, step, cov_g) if math.isfinite(lam) else None
+    return (lam, step, cov) if math.isfinite(lam) else None
 
 
 def _fixed_lens_warnings(fitter: _Fitter, cam: Camera, use, sigma0, fixed=()) -> list[str]:

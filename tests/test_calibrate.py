@@ -563,6 +563,40 @@ def test_reported_sigma_with_the_lens_selection_in_the_loop():
     assert rms(z_own["k1"]) > 3.0  # the free set's own covariance: k1 far outside
 
 
+@pytest.mark.slow
+def test_reported_sigma_with_k2_under_its_prior_on_few_gcps():
+    """The demo's geometry with 12 GCPs (k1 -0.12, k2 0.03 = the prior's sigma, 0.5 px
+    noise), the default calibration in each of 30 draws: k2 is free under its prior
+    (calibrate.K2_PRIOR_SIGMA), which pulls it towards 0. The covariance averages the
+    fitted model with the one without the prior (calibrate._unprior_model), so the RMS
+    of error / sigma stays near 1 for f, k1 and k2 (measured 1.13, 0.93, 0.81; with the
+    fitted model's covariance alone 1.43, 1.97, 2.09) and, pooled over the pose and f,
+    within 25 % of 1 (1.12)."""
+    truth = Camera(image_size=(1200, 800), position=(416000.0, 6721250.0, 1350.0),
+                   pan=95.0, tilt=-6.0, roll=1.2, f=1020.0, k1=-0.12, k2=0.03,
+                   crs="EPSG:32632")
+    rng = np.random.default_rng(3)
+    base = scene(truth, 12, rng, ranges=(200.0, 4000.0))
+    z = {}
+    for _ in range(30):
+        gcps = GcpTable.from_arrays(base.uv + rng.normal(0.0, 0.5, base.uv.shape),
+                                    base.xyz, source="synthetic")
+        res = calibrate(gcps, truth.image_size, loo=False)
+        assert "k2" in res.free and "prior" in res.camera.calibration["selection"][-1]["reason"]
+        err = dict(zip(PARAMETER_NAMES, res.camera.to_vector() - truth.to_vector(),
+                       strict=True))
+        for name in res.free:
+            z.setdefault(name, []).append(err[name] / res.sigma[name])
+
+    def rms(values):
+        return float(np.sqrt(np.mean(np.square(values))))
+
+    for name in ("f", "k1", "k2"):
+        assert 0.6 < rms(z[name]) < 1.3, (name, rms(z[name]))
+    pooled = rms([v for n in ("x", "y", "z", "pan", "tilt", "roll", "f") for v in z[n]])
+    assert 0.75 < pooled < 1.25, pooled
+
+
 def test_a_free_set_that_leaves_a_needed_lens_term_at_its_default_is_named():
     """Under a user's free set the covariance is conditional on the fixed parameters
     (nothing held is averaged in: the user said they are known), but a lens term left
