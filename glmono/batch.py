@@ -16,7 +16,10 @@ camera         camera.json; or
 gcps           a GCP table: the job is calibrated first (OUTDIR/<id>/camera.json); or
 position       "X Y [Z]" (the DEM's CRS, or position_crs): with neither camera nor gcps
                the job is registered first (glmono register: OUTDIR/<id>/camera.json and
-               camera_gcps.csv); position_sigma (m, default 10) weights it
+               camera_gcps.csv); position_sigma (m, default 10) weights it; mask
+               an image whose white (non-zero) pixels register ignores (as its
+               --mask); auto_mask false: no printed frame, caption or burnt-in text
+               is looked for (--no-auto-mask)
 dem, dem_crs   the DEM and the CRS of a DEM file that has none
 dem_nodata     a height that marks missing DEM cells (a file that declares none)
 clearance      metres of the camera's own ground ignored (default: from the DEM)
@@ -38,7 +41,8 @@ reorient       true: the group's frames are re-oriented first (:mod:`glmono.reor
                camera take the group's
 reference      the reference photo of a re-oriented time-lapse group (its camera's)
 mask           re-orientation: an image of the photo's size, features only where it is
-               not 0 (black = ignore a timestamp overlay)
+               not 0 (black = ignore a timestamp overlay); registration: see position
+               (there, as in glmono register, white = ignore)
 reorient_threshold_px   a frame turned by less than this (the largest pixel shift its
                rotation causes; default 0.25) keeps the group's shared lookup; the
                others are rendered with their own camera

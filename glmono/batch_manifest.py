@@ -36,7 +36,7 @@ KEYS = {
     "gcp_columns": str, "gcp_crs": str, "robust": bool, "free": str, "fix": str,
     "loo": bool, "timelapse": str, "reorient": bool, "reference": "path",
     "reorient_threshold_px": float, "mask": "path", "classes": "path",
-    "position": str, "position_sigma": float, "position_crs": str,
+    "position": str, "position_sigma": float, "position_crs": str, "auto_mask": bool,
     "_crash_once": str,
 }
 DEFAULTS = {"resampling": "bilinear", "lut_format": "tif", "depth_jump": 0.05,
@@ -234,10 +234,15 @@ def _reoriented_groups(path, jobs) -> list[Job]:
     for job in jobs:
         if job.get("timelapse") and job.get("reorient"):
             groups.setdefault(job.get("timelapse"), []).append(job)
-        elif job.get("reorient") or job.get("reference") or job.get("mask"):
+        elif job.get("reorient") or job.get("reference") or (
+                job.get("mask") and "position" not in job.options):
             raise ManifestError(f"{path.name} row {job.row}: reorient, reference and mask "
                                 "are options of re-oriented time-lapse groups (give "
-                                "timelapse and reorient)")
+                                "timelapse and reorient; mask also of registered jobs: "
+                                "give position)")
+        if "auto_mask" in job.options and "position" not in job.options:
+            raise ManifestError(f"{path.name} row {job.row}: auto_mask is an option of "
+                                "registered jobs (give position)")
     filled = {}
     for group, members in groups.items():
         where = f"{path.name} time-lapse group {group!r}"

@@ -306,7 +306,8 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
               initial: Mapping | Camera | None = None, priors: Mapping | None = None,
               robust: bool = False, terrain=None, curvature: bool = True,
               refraction: float = DEFAULT_REFRACTION, crs: str | None = None,
-              loo: bool = True, min_gain_se: float | None = None) -> CalibrationResult:
+              loo: bool = True, min_gain_se: float | None = None,
+              user_free: bool = True) -> CalibrationResult:
     """Fit a camera to GCPs.
 
     Parameters
@@ -334,6 +335,10 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
     min_gain_se : the default selection frees a lens group only when its leave-one-out
         gain reaches at least this many standard errors (None: each group's own margin,
         :data:`SELECTABLE`; see :func:`select_free`).
+    user_free : ``free`` is the user's choice: a lens group it leaves at its default that
+        the GCPs reject is named in a warning (:func:`_fixed_lens_warnings`). False for
+        a free set a caller picks itself (glmono.register's fallback): the advice is
+        about a choice the user never made.
     """
     W, H = (int(s) for s in image_size)
     check_in_frame(gcps, (W, H))
@@ -378,7 +383,7 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
         raise CalibrationError(f"{gcps.source}: the fitted distortion folds inside the "
                                "frame; fix k1/k2 or add GCPs near the image corners")
     return _result(fitter, cam, use, outlier, method, loo, selection,
-                   user_free=free is not None, fixed=fixed_names)
+                   user_free=free is not None and user_free, fixed=fixed_names)
 
 
 # ---------------------------------------------------------------------- free set

@@ -165,7 +165,8 @@ class Registration:
     skyline_match: float
     auto_gcps: GcpTable | None
     timings: dict = field(default_factory=dict)
-    #: the frame and caption strips found by themselves (glmono.print_mask), or None
+    #: the frame, caption strips and text lines found by themselves (glmono.print_mask),
+    #: or None
     print_mask: PrintMask | None = None
 
 
@@ -196,15 +197,15 @@ def _search(points, pano: Panorama, size, fov) -> tuple[np.ndarray, np.ndarray, 
     n_f = max(2, int(math.ceil(math.log(f_hi / f_lo) / math.log(F_RATIO))) + 1)
     fs = np.geomspace(f_lo, f_hi, n_f)
     pans = np.arange(0.0, 360.0, PAN_STEP)
-    best = np.full(len(pans), -1.0)
-    params = np.zeros((len(pans), 4))
+    best = np.full((len(K1_GRID), len(pans)), -1.0)
+    params = np.zeros((len(K1_GRID), len(pans), 4))
     el_min, el_max = float(np.nanmin(pano.el)), float(np.nanmax(pano.el))
     # no skyline there: far below any photo direction, so a miss (not a NaN to carry)
     table = np.where(np.isfinite(pano.el), pano.el, -90.0)
     n_az = len(table)
     pan_idx = np.rint(pans / AZ_STEP).astype(np.int64)
     mid = len(points) // 2
-    for f, k1 in ((f, k1) for f in fs for k1 in K1_GRID):
+    for f, (j, k1) in ((f, jk) for f in fs for jk in enumerate(K1_GRID)):
         inv_tol = 1.0 / math.degrees(COARSE_TOL * W / f)
         lens = Camera(image_size=size, position=(0.0, 0.0, 0.0), pan=0.0, tilt=0.0,
                       roll=0.0, f=f, k1=k1, curvature=False)
@@ -228,14 +229,14 @@ def _search(points, pano: Panorama, size, fov) -> tuple[np.ndarray, np.ndarray, 
                 np.square(r, out=r)
                 np.minimum(r, 1.0, out=r)
                 s = np.where(ok, 1.0 - r.mean(axis=1), -1.0)
-                better = s > best
-                best[better] = s[better]
-                params[better] = np.column_stack([np.full(better.sum(), tilt)
+                better = s > best[j]
+                best[j, better] = s[better]
+                params[j, better] = np.column_stack([np.full(better.sum(), tilt)
                                                   + shift[better],
                                                   np.full(better.sum(), roll),
                                                   np.full(better.sum(), f),
                                                   np.full(better.sum(), k1)])
-    return pans, best, {"params": params}
+    return pans, best.max(axis=0), {"params": params, "k1_best": best}
 
 
 def _f_range(size, fov) -> tuple[float, float]:
@@ -290,16 +291,18 @@ def _refine_angles(points, pano: Panorama, size, fov, start, tols, rank_tol,
 
 
 def _refine_candidates(points, pano: Panorama, size, fov, pans, curve, params,
-                       fine_tol: float) -> list[tuple[float, np.ndarray]]:
+                       fine_tol: float, k1_best) -> list[tuple[float, np.ndarray]]:
     """The CANDIDATES best local maxima of the heading curve, refined
     (:func:`_refine_angles`) and sorted best first: [(S at ``fine_tol``,
     (pan, tilt, roll, f, k1)), ...]."""
     W = size[0]
     refined = []
     for i in _candidates(pans, curve, count=CANDIDATES, separation=CANDIDATE_SEPARATION):
-        p, s = _refine_angles(points, pano, size, fov, (pans[i], *params[i]),
-                              (COARSE_TOL * W, fine_tol), fine_tol)
-        refined.append((s, p))
+        tries = [_refine_angles(points, pano, size, fov, (pans[i], *params[j, i]),
+                                (COARSE_TOL * W,), fine_tol)
+                 for j in range(len(params)) if k1_best[j, i] > 0]
+        p, _ = max(tries, key=lambda t: t[1])
+        refined.append(_refine_angles(points, pano, size, fov, p, (fine_tol,), fine_tol)[::-1])
     refined.sort(key=lambda t: -t[0])
     return refined
 
@@ -707,7 +710,7 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
         pans, curve, extra = _search(search_pts, pano, size, fov)
         tick("search")
         refined = _refine_candidates(search_pts, pano, size, fov, pans, curve,
-                                     extra["params"], fine_tol)
+                                     extra["params"], fine_tol, extra["k1_best"])
         tick("refine headings")
         if not refined:
             raise RegistrationError("no heading fits the photo's skyline to the DEM; check "
@@ -1038,7 +1041,8 @@ def _calibrate_or_simpler(gcps, size, fixed=(), **kwargs) -> CalibrationResult:
     except CalibrationError as exc:
         log.info("calibration failed (%s): again with %s free", exc,
                  ", ".join(FALLBACK_FREE))
-        return calibrate(gcps, size, free=FALLBACK_FREE, fixed=fixed, **kwargs)
+        return calibrate(gcps, size, free=FALLBACK_FREE, fixed=fixed, user_free=False,
+                         **kwargs)
 
 
 def _merge(auto: GcpTable | None, user: GcpTable | None) -> GcpTable | None:

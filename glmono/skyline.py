@@ -51,6 +51,10 @@ SKY_COLOUR_FACTOR = 2.0
 #: a flat border is a frame (filled in, see detect_skyline) when the photo inside it
 #: differs from it by more than this (grey levels)
 FRAME_STEP = 10.0
+#: a column is not trusted when the sky above its boundary holds an edge this strong
+#: against the boundary's own (both capped at the edge scale; see detect_skyline): on
+#: Finse and the synthetic scenes, columns on the true skyline reach 0.29 and 0.24
+EDGE_ABOVE_TRUST = 0.35
 #: largest row step between neighbouring columns of the path (working px)
 MAX_STEP = 12
 #: a column is trusted when its sky is this much smoother than its ground...
@@ -243,6 +247,10 @@ def detect_skyline(rgb: np.ndarray, mask: np.ndarray | None = None,
     contrast = g[path, cols] / g_scale
     ok = (n_above >= MIN_SKY_ROWS) & (sky_t < TEXTURE_RATIO * np.maximum(ground_t, 1e-6)) \
         & (contrast > 0.1) & (path > 0)
+    # a boundary with an edge above it in its "sky" a good part as strong as its own
+    # passed a faint skyline over (snow in shade under a white sky, read as a grey
+    # cloud: the Finse webcam's path ran 25-35 px low along the first rocks there)
+    ok &= max_above[path, cols] < EDGE_ABOVE_TRUST * np.minimum(contrast, 1.0)
     # the boundary must not run along masked pixels
     near = np.zeros_like(ok)
     for k in (-2, -1, 0, 1):

@@ -268,3 +268,50 @@ def add_people_against_the_sky(out: np.ndarray, skyline_uv: np.ndarray) -> list:
         cv2.circle(out, (u, top + 10 - round(0.6 * rx)), round(0.8 * rx), (40, 35, 30), -1)
         cols.append((u - rx, u + rx))
     return cols
+
+
+TIMESTAMP = "2019-05-24 12:00:01  STATION FINSE"
+
+
+def add_timestamp(photo: np.ndarray, *, corner: str = "top-left", colour=(255, 255, 255),
+                  box=None, outline=None, height: float = 0.035,
+                  text: str = TIMESTAMP) -> tuple[np.ndarray, np.ndarray]:
+    """The photo (H, W, 3) uint8 with a webcam's overlay burnt into a corner: one line
+    of ``text`` in ``colour``, its capitals ``height`` x H high, ~1.5 % of H from the
+    ``corner`` ("top-left", "top-right", "bottom-left", "bottom-right"), optionally on a
+    filled box of colour ``box`` (a margin of 0.4 letter heights round the text) and
+    with an ``outline`` colour round the strokes (a halo). Returns (out, printed):
+    printed (H, W) bool = the box, or the text's strokes and outline when there is no
+    box (True = not landscape)."""
+    import cv2
+
+    out = photo.copy()
+    H, W = out.shape[:2]
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    scale = height * H / cv2.getTextSize("H", font, 1.0, 1)[0][1]
+    thick = max(1, round(2.0 * scale))
+    (tw, th), base = cv2.getTextSize(text, font, scale, thick)
+    gap, pad = round(0.015 * H), round(0.4 * height * H)
+    x = gap + pad if corner.endswith("left") else W - gap - pad - tw
+    y = gap + pad + th if corner.startswith("top") else H - gap - pad - base
+    printed = np.zeros((H, W), np.uint8)
+    if box is not None:
+        x0, y0, x1, y1 = x - pad, y - th - pad, x + tw + pad, y + base + pad
+        out[y0:y1, x0:x1] = box
+        printed[y0:y1, x0:x1] = 1
+    ink = np.zeros((H, W), np.uint8)
+    cv2.putText(ink, text, (x, y), font, scale, 255, thick, cv2.LINE_AA)
+    if outline is not None:
+        halo = cv2.dilate(ink, np.ones((2 * thick + 1, 2 * thick + 1), np.uint8))
+        _blend(out, halo, outline)
+    _blend(out, ink, colour)
+    inked = cv2.dilate((ink > 0).astype(np.uint8),
+                       np.ones((2 * thick + 3 if outline is not None else 3,) * 2, np.uint8))
+    return out, (printed | inked) > 0
+
+
+def _blend(out: np.ndarray, alpha: np.ndarray, colour) -> None:
+    """Paint ``colour`` into ``out`` (H, W, 3) uint8 in place with coverage ``alpha``
+    (H, W) uint8 (0..255, an anti-aliased text mask)."""
+    a = alpha[..., None].astype(np.float32) / 255.0
+    out[:] = np.round(out * (1.0 - a) + np.asarray(colour, np.float32) * a).astype(np.uint8)

@@ -606,8 +606,9 @@ def test_a_free_set_that_leaves_a_needed_lens_term_at_its_default_is_named():
     a lens with k2 = 0.1 is named in >= 6 (measured 9; 16 of 20 draws without initial
     values); with k2 = 0 (the fixed default true) k2 never, and any group at most twice
     (three groups tested at 1 %: 0.3 false alarms expected; measured 0). A value given
-    for k2 silences it, and the default selection never warns (it frees or holds k2
-    itself)."""
+    for k2 silences it, the default selection never warns (it frees or holds k2
+    itself), and neither does the same free set picked by a caller (user_free=False:
+    glmono.register's fallback calibration)."""
     truth = Camera(image_size=(1200, 800), position=(416000.0, 6721250.0, 1350.0),
                    pan=95.0, tilt=-6.0, roll=1.2, f=1020.0, k1=-0.12, crs="EPSG:32632")
     start = {"position": truth.position, "pan": truth.pan, "tilt": truth.tilt,
@@ -628,10 +629,17 @@ def test_a_free_set_that_leaves_a_needed_lens_term_at_its_default_is_named():
                 named["given"] = calibrate(g, t.image_size, free="pose,f,k1",
                                            initial={**start, "k2": 0.0}, loo=False)
                 named["default"] = calibrate(g, t.image_size, initial=start, loo=False)
+                # the same free set picked by a caller, not the user (glmono.register's
+                # fallback): the same fit, without the advice on a choice never made
+                named["caller"] = calibrate(g, t.image_size, free="pose,f,k1",
+                                            initial=start, loo=False, user_free=False)
+                assert np.array_equal(named["caller"].camera.to_vector(),
+                                      res.camera.to_vector())
+                assert np.array_equal(named["caller"].covariance, res.covariance)
     assert sum(any(x.startswith("k2 is fixed") for x in w) for w in named[0.1]) >= 6
     assert not any(x.startswith("k2") for w in named[0.0] for x in w), named[0.0]
     assert sum(bool(w) for w in named[0.0]) <= 2, named[0.0]
-    for key in ("given", "default"):
+    for key in ("given", "default", "caller"):
         assert not any("the GCPs reject that" in x for x in named[key].warnings)
 
 

@@ -1,5 +1,6 @@
 """What is not landscape (glmono.print_mask): printed frames and caption strips found by
-themselves on stand-ins of old prints, and nothing at all on plain photos.
+themselves on stand-ins of old prints, webcam timestamps burnt into a photo, and nothing
+at all on plain photos.
 
 The prints are made from a synthetic photo (tests/register_scenes.py) with a known frame
 and strip (make_print returns which pixels it printed over), so the tests compare the
@@ -14,6 +15,7 @@ from conftest import FINSE_PHOTO, need_finse
 from PIL import Image
 from register_scenes import (
     add_people_against_the_sky,
+    add_timestamp,
     make_print,
     make_register_scene,
     old_print_colours,
@@ -53,10 +55,54 @@ def test_plain_photos_have_no_print_mask(scene, photo):
         assert not found.bands and not found.mask.any(), (name, found.record())
 
 
-def test_the_finse_photo_has_no_print_mask():
+def test_the_finse_photo_has_only_its_timestamp_masked():
+    """The Finse webcam burns "Finse 2019-05-24 Fri 12:00:01" (dark letters outlined in
+    white, ~35 px high) into the sky at the top: that line is found and nothing else (no
+    frame, no caption). Measured: columns 234-1202, rows 0-70 (3.3 % of the photo)."""
     need_finse(FINSE_PHOTO)
     found = detect_print_mask(np.asarray(Image.open(FINSE_PHOTO).convert("RGB")))
-    assert not found.bands, found.record()
+    assert [(b.kind, b.side) for b in found.bands] == [("text", "top")], found.record()
+    rows, cols = np.nonzero(found.mask)
+    # the letters (read off the photo): columns ~250-1185, rows ~8-55
+    assert rows.max() < 80 and cols.min() <= 250 and cols.max() >= 1185, found.record()
+    assert cols.min() > 200 and cols.max() < 1240 and found.fraction < 0.04
+
+
+#: webcam overlays burnt into the synthetic photo (tests/register_scenes.add_timestamp):
+#: over the sky at the top, over the (smooth, dark) near ground at the bottom, light and
+#: dark letters, with a halo, on a box of their own
+TIMESTAMPS = {
+    "white over the sky, top left": dict(),
+    "dark over the sky, top left": dict(colour=(20, 20, 20)),
+    "dark with a white halo (Finse's)": dict(colour=(0, 0, 0), outline=(255, 255, 255)),
+    "dark on a pale box, top right": dict(corner="top-right", colour=(0, 0, 0),
+                                          box=(200, 200, 200)),
+    "yellow on a dark box, top left": dict(colour=(255, 255, 0), box=(40, 40, 40)),
+    "white over the ground, bottom right": dict(corner="bottom-right"),
+    "white with a dark halo over the ground": dict(corner="bottom-right", outline=(0, 0, 0)),
+    "white on a black box over the ground": dict(corner="bottom-right", box=(0, 0, 0)),
+    "small letters (2 % of H)": dict(height=0.022),
+    "large letters (5 % of H)": dict(height=0.05),
+}
+
+
+@pytest.mark.parametrize("name", TIMESTAMPS)
+def test_finds_burnt_in_timestamps(photo, name):
+    """Every pixel of the overlay (its strokes and halo, or its box) is masked, as one
+    text band on its side, and the mask stays within the overlay's bounding box grown by
+    one letter height (the letters' box has half a letter's height round it)."""
+    options = TIMESTAMPS[name]
+    im, printed = add_timestamp(photo, **options)
+    found = detect_print_mask(im)
+    side = "top" if options.get("corner", "top").startswith("top") else "bottom"
+    assert [(b.kind, b.side) for b in found.bands] == [("text", side)], found.record()
+    assert not (printed & ~found.mask).any(), int((printed & ~found.mask).sum())
+    rows, cols = np.nonzero(printed)
+    grow = round(options.get("height", 0.035) * photo.shape[0]) + MARGIN_PX
+    near = np.zeros_like(printed)
+    near[max(0, rows.min() - grow):rows.max() + 1 + grow,
+         max(0, cols.min() - grow):cols.max() + 1 + grow] = True
+    assert not (found.mask & ~near).any(), int((found.mask & ~near).sum())
 
 
 FRAME4 = [("frame", s) for s in ("top", "bottom", "left", "right")]

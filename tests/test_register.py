@@ -15,6 +15,7 @@ from conftest import FINSE_CRS, FINSE_DSM, FINSE_GCPS, FINSE_PHOTO, run_cli
 from PIL import Image
 from register_scenes import (
     add_people,
+    add_timestamp,
     make_print,
     make_register_scene,
     old_print_colours,
@@ -212,6 +213,23 @@ def test_register_a_framed_captioned_print(scene, tmp_path):
     assert not (tmp_path / "refused.json").exists()
 
 
+def test_register_a_webcam_photo_with_a_timestamp_over_the_sky(scene):
+    """A webcam's timestamp burnt into the sky at the top left (white letters, 3.5 % of
+    H): its letters gave the skyline path a second, straight "skyline" and the photo was
+    refused (two headings, scores 0.31 and 0.30); the line is found and left out
+    (glmono.print_mask, recorded as a text band) and the photo registers as the plain
+    one does (measured 0.14 px median, 90th percentile 0.19 px; plain 0.07 / 0.13)."""
+    photo, printed = add_timestamp(_photo(scene.photo))
+    reg = register_photo(photo, scene.terrain, scene.truth.position,
+                         drape_path=scene.texture, fov=(30, 90), crs=scene.truth.crs)
+    bands = reg.result.camera.calibration["auto_mask"]["bands"]
+    assert [(b["kind"], b["side"]) for b in bands] == [("text", "top")], bands
+    assert not (printed & ~reg.print_mask.mask).any()
+    err = terrain_point_errors(reg.result.camera, scene.truth, scene.terrain, step=10)
+    assert np.median(err) < TRUE_POSITION_MEDIAN_PX, np.median(err)
+    assert np.percentile(err, 90) < 3 * TRUE_POSITION_MEDIAN_PX
+
+
 #: two scenes of the benchmark (benchmarks/bench_register.py, seed 100) that the search
 #: used to get wrong: a wide lens whose far ridges fade into the haze (the skyline detector
 #: followed them part way; the true heading ranked 14th on the coarse curve at 3° roll
@@ -298,6 +316,48 @@ def test_batch_registers_jobs_with_a_position(symmetric, tmp_path):
                    f"{manifest},lut\n")
     with pytest.raises(ManifestError, match="not gcps and position"):
         read_manifest(bad)
+
+
+def test_batch_register_jobs_take_a_mask_and_auto_mask(symmetric, tmp_path, caplog):
+    """A registered job's mask (white = ignore, a path relative to the manifest) and
+    auto_mask columns reach the registration: the photo carries a burnt-in timestamp and
+    the mask hides all of it, so both jobs are refused for want of sky (before any
+    rendering); the timestamp is found and left out only where auto_mask is on."""
+    import logging
+
+    from glmono.batch_manifest import read_manifest
+    from glmono.batch_tasks import run_product
+    from glmono.errors import ManifestError
+
+    sc = symmetric
+    photo, _ = add_timestamp(_photo(sc.photo))
+    Image.fromarray(photo).save(tmp_path / "stamped.png")
+    Image.fromarray(np.full(photo.shape[:2], 255, np.uint8)).save(tmp_path / "all.png")
+    x, y, z = sc.truth.position
+    manifest = tmp_path / "jobs.csv"
+    head = "id,photo,dem,position,mask,auto_mask,products\n"
+    manifest.write_text(head + "".join(f"{i},stamped.png,{sc.dem},{x} {y} {z},all.png,{a},lut\n"
+                                       for i, a in (("on", "yes"), ("off", "no"))))
+    on, off = read_manifest(manifest)
+    assert on.get("mask") == off.get("mask") == str(tmp_path / "all.png")
+    assert on.get("auto_mask") is True and off.get("auto_mask") is False
+    for job, found in ((on, True), (off, False)):
+        caplog.clear()
+        with caplog.at_level(logging.INFO, logger="glmono"):
+            row = run_product(job, "camera", str(tmp_path))
+        assert row["status"] == "failed" and "too little sky" in row["error"], row
+        assert ("left out as not landscape: text (top)" in caplog.text) is found, caplog.text
+    for rows, message in [
+        (f"a,stamped.png,{sc.dem},1 2,,maybe,lut", "auto_mask must be true or false"),
+        (f"a,stamped.png,{sc.dem},1 2,nothere.png,,lut", "mask .*nothere.png not found"),
+    ]:
+        manifest.write_text(head + rows + "\n")
+        with pytest.raises(ManifestError, match=message):
+            read_manifest(manifest)
+    manifest.write_text(f"photo,camera,dem,auto_mask,products\nstamped.png,{manifest},"
+                        f"{sc.dem},no,lut\n")
+    with pytest.raises(ManifestError, match="auto_mask is an option of registered jobs"):
+        read_manifest(manifest)
 
 
 def test_cli_errors_are_one_line(scene, tmp_path):

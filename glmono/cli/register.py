@@ -66,7 +66,8 @@ def _is_number(text: str) -> bool:
 @click.option("--mask", "mask_path", type=click.Path(dir_okay=False), default=None,
               help="Image whose white pixels are ignored (frame, caption, people).")
 @click.option("--no-auto-mask", is_flag=True,
-              help="Do not look for a printed frame or caption strip to leave out.")
+              help="Do not look for a printed frame, caption strip or burnt-in text "
+                   "(a timestamp) to leave out.")
 @click.option("--no-curvature", is_flag=True, help="Turn off Earth curvature and refraction.")
 @click.option("--max-distance", type=float, default=None,
               help="Ignore terrain farther than this from the position (metres).")

@@ -233,8 +233,9 @@ COMMANDS: tuple[Command, ...] = (
                    "view (default: the DEM's hillshade).", optional=True),
              Param("--mask", "raster", "Image whose white pixels are ignored (frame, "
                    "caption, people).", optional=True),
-             Param("--no-auto-mask", "bool", "Do not look for a printed frame or caption "
-                   "strip to leave out.", default=False, advanced=True),
+             Param("--no-auto-mask", "bool", "Do not look for a printed frame, caption "
+                   "strip or burnt-in text (a timestamp) to leave out.", default=False,
+                   advanced=True),
              no_curvature(),
              Param("--max-distance", "number", "Ignore terrain farther than this from the "
                    "position (metres).", optional=True, minimum=0.0, advanced=True),
