@@ -183,8 +183,9 @@ def _photo_angles(norm: np.ndarray, tilt: float,
 
 
 def _search(points, pano: Panorama, size, fov) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Coarse grid search. Returns the heading curve (pans, best S) and, per heading,
-    the best (tilt, roll, f, k1).
+    """Coarse grid search. Returns the heading curve (pans, best S) and, per k1 of
+    :data:`K1_GRID` and heading, the best (tilt, roll, f, k1) (``params``, (k, n, 4))
+    and its S (``k1_best``, (k, n); -1 = none).
 
     Each hypothesis is a gather from the panorama (nearest azimuth sample: AZ_STEP is
     far below the tolerance), the tilt per heading the median elevation offset (by
@@ -294,7 +295,12 @@ def _refine_candidates(points, pano: Panorama, size, fov, pans, curve, params,
                        fine_tol: float, k1_best) -> list[tuple[float, np.ndarray]]:
     """The CANDIDATES best local maxima of the heading curve, refined
     (:func:`_refine_angles`) and sorted best first: [(S at ``fine_tol``,
-    (pan, tilt, roll, f, k1)), ...]."""
+    (pan, tilt, roll, f, k1)), ...]. Each candidate is refined at the coarse tolerance
+    from the search's best start for every k1 (``params``, ``k1_best`` of
+    :func:`_search`), then at ``fine_tol`` from the best of those: the coarse score
+    hardly tells k1 apart, and a start at the wrong one stays in its f-tilt valley
+    (Finse with its timestamp masked: k1 -0.15, f 1189 px, S 0.38 at the true heading,
+    refused as ambiguous; from k1 -0.3: f 1480 px, S 0.63)."""
     W = size[0]
     refined = []
     for i in _candidates(pans, curve, count=CANDIDATES, separation=CANDIDATE_SEPARATION):

@@ -10,7 +10,8 @@ path y(u) (one row per column) that minimises
             - LAMBDA_BELOW * mean(t in a band below y) / t_scale ] + SMOOTH * |y(u) - y(u-1)|
 
 found by dynamic programming over the columns. A column's skyline is trusted when the sky
-above it is smooth and different from the ground below (see :class:`Skyline`); borders of
+above it is smooth, different from the ground below and holds no edge nearly as strong
+as the boundary's own (see :class:`Skyline`); borders of
 one flat colour (a photochrom's white frame), ``mask`` pixels (captions, people,
 timestamps) and the rows next to them are left out.
 

@@ -213,6 +213,7 @@ def test_register_a_framed_captioned_print(scene, tmp_path):
     assert not (tmp_path / "refused.json").exists()
 
 
+@pytest.mark.slow
 def test_register_a_webcam_photo_with_a_timestamp_over_the_sky(scene):
     """A webcam's timestamp burnt into the sky at the top left (white letters, 3.5 % of
     H): its letters gave the skyline path a second, straight "skyline" and the photo was
@@ -419,19 +420,25 @@ def test_finse_registration_against_the_surveyed_gcps(finse, finse_calibration):
     centre = np.array([[(cam.width - 1) / 2.0, (cam.height - 1) / 2.0]])
     az = [float(np.degrees(np.arctan2(*c.rays(centre)[0, :2]))) for c in (cam, ref)]
     assert abs((az[0] - az[1] + 180) % 360 - 180) < 1.0, az
-    # relief matching (snow lies in the hollows) gives the automatic GCPs: measured 41,
-    # 17 of them within 400 m of the camera (before the height scan all were 550-1200 m
-    # away: the near ground matches only near the right height)
+    # relief matching (snow lies in the hollows) gives the automatic GCPs: measured 44,
+    # 19 of them within 400 m of the camera (41 and 17 before its timestamp was masked;
+    # before the height scan all were 550-1200 m away: the near ground matches only near
+    # the right height)
     auto = reg.auto_gcps
     assert auto is not None and len(auto) >= 40
     near = np.hypot(*(auto.xyz[:, :2] - cam.center[:2]).T) < 400.0
     assert near.sum() >= 10, near.sum()
     # the height: the measured 1212.47 m is 2.8 m (1.4 sigma) under the camera calibrate
-    # fits to the 45 GCPs; register finds calibrate's height within 0.5 m (measured 0.08
-    # m; 0.5 m moves the nearest GCPs, 25-50 m away, by 15-30 px)
+    # fits to the 45 GCPs; register finds calibrate's height within 0.5 m (measured 0.20
+    # m, 0.08 m before the timestamp was masked; 0.5 m moves the nearest GCPs, 25-50 m
+    # away, by 15-30 px)
     assert abs(cam.center[2] - ref.center[2]) < 0.5, (cam.center, ref.center)
-    # measured 9.9 px RMS (median 6.1, max 29; README; x 1.3 margin): the issue's target,
-    # 3 x calibrate's 3.6 px, is met (41.1 px before the height scan)
+    # measured 8.0 px RMS (median 5.5, max 21; README; 9.9 px before the timestamp was
+    # masked): the issue's target, 3 x calibrate's 3.6 px, is met (41.1 px before the
+    # height scan). The timestamp over the sky is found by itself (glmono.print_mask)
+    # and the heading is clear (measured ambiguity 0.48; 0.60 with the letters in)
+    assert [b["kind"] for b in cam.calibration["auto_mask"]["bands"]] == ["text"]
+    assert reg.ambiguity < 0.55, reg.ambiguity
     assert rms < 13.0, rms
     # the σ it reports holds calibrate's camera within 3 σ of the position and of tilt,
     # roll and f (glmono.register_sigma; measured z: x -2.3, y +0.5, z +0.6, tilt +1.1,
