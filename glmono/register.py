@@ -136,6 +136,13 @@ HEIGHT_SCAN_REFINE = 2
 HEIGHT_SCAN_MIN_SIGMA_M = 0.5
 #: a scanned height replaces the prior's only with this many times its support
 HEIGHT_SCAN_GAIN = 1.2
+#: the position scan (SIFT matches only, see _adopt_position_scan): not under this
+#: position sigma (m); adopted when it moves the camera this far (m) and lowers the near
+#: view's dissimilarity this many times; then the prior's sigma (m) about it
+POSITION_SCAN_MIN_SIGMA_M = 1.0
+POSITION_SCAN_MIN_MOVE_M = 1.0
+POSITION_SCAN_GAIN = 2.0
+POSITION_SCAN_SIGMA_M = 2.0
 #: the parameters calibrated when glmono.calibrate's own choice fails
 FALLBACK_FREE = ("x", "y", "z", "pan", "tilt", "roll", "f", "k1")
 
@@ -334,12 +341,10 @@ def dem_skyline(camera: Camera, terrain: Terrain, *, scene=None, max_width: int 
     boundary per column, xyz (m, 3) world points (TRUE heights) that ``camera`` projects
     onto those boundary positions)."""
     from .lookup import compute_lut
+    from .register_position import scaled_camera
 
-    W, H = camera.image_size
-    k = max(1, int(math.ceil(W / max_width)))
-    small = camera.replace(image_size=(W // k, H // k), f=camera.f / k,
-                           fy=None if camera.fy is None else camera.fy / k,
-                           cx=(camera.cx + 0.5) / k - 0.5, cy=(camera.cy + 0.5) / k - 0.5)
+    k = max(1, int(math.ceil(camera.width / max_width)))
+    small = scaled_camera(camera, k)
     lut = compute_lut(small, terrain, scene=scene)
     hit = lut.hit
     cols = np.flatnonzero(hit.any(axis=0))
@@ -704,6 +709,7 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
     pick = np.linspace(0, len(pts) - 1, min(SEARCH_POINTS, len(pts))).round().astype(int)
     search_pts = pts[pick]
 
+    dem = terrain
     terrain = clear_around(terrain, C)
     scene = Scene.create(terrain, origin=C)
     try:
@@ -756,9 +762,9 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                 f"the DEM's skyline matches only {100 * sky_match:.0f} % of the photo's at "
                 "the best camera; check the position and the DEM, widen the field of view "
                 "range, or give GCPs", input="fov")
-        result, table, joint = _calibrate_from_matches(
+        result, table, joint, scan = _calibrate_from_matches(
             photo_rgb, cam, terrain, scene, drape_path, mask, gcps, C, position_sigma, crs,
-            curvature, refraction, sky=sky, tol_px=fine_tol, fov=fov)
+            curvature, refraction, sky=sky, tol_px=fine_tol, fov=fov, dem=dem)
         tick("matching + calibration")
         if joint is not None:
             # the calibration sees the GCPs only, the joint fit the skyline too: where
@@ -810,6 +816,10 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                                                result.camera.project(table.xyz) - table.uv,
                                                strict=True)],
         "auto_mask": None if printed is None else printed.record(),
+        "position_scan": None if scan is None else {
+            "position": [*map(float, scan.camera.center)], "moved_m": scan.moved_m,
+            "correlation": [scan.start_score, scan.score],
+            "evaluations": scan.evaluations},
         "timings_s": timings,
     })
     final = result.camera.replace(calibration=record)
@@ -831,7 +841,7 @@ def _with_camera(result: CalibrationResult, camera: Camera) -> CalibrationResult
 
 def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gcps, C,
                             sigma_m, crs, curvature, refraction, sky=None, tol_px=None,
-                            fov=FOV_RANGE_DEG):
+                            fov=FOV_RANGE_DEG, dem=None):
     """Automatic GCPs + calibration; (result or None, GCP table or None, (joint camera,
     its GCP table) or None).
 
@@ -841,13 +851,13 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
     alone), then :data:`CALIBRATION_ROUNDS` (up to :data:`CALIBRATION_ROUNDS_MAX` while
     the free position still moves) of matching + glmono.calibrate.
     """
-    result, table, joint = None, None, None
+    result, table, joint, scan = None, None, None, None
     current = cam
     if sky is not None:
         auto = auto_gcps(current, terrain, photo_rgb, scene=scene, drape_path=drape_path,
                          mask=mask)
-        if (auto is not None and auto.source == RELIEF_SOURCE
-                and sigma_m >= HEIGHT_SCAN_MIN_SIGMA_M):
+        relief = auto is not None and auto.source == RELIEF_SOURCE
+        if relief and sigma_m >= HEIGHT_SCAN_MIN_SIGMA_M:
             scanned = _scan_height(current, terrain, photo_rgb, scene, mask, C, sigma_m)
             if scanned is not current:
                 current = _refit_skyline(scanned, terrain, sky, tol_px, fov, scene=scene)
@@ -869,6 +879,16 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
                      float(np.linalg.norm(current.center - C)))
             joint = (current, both)
             auto = None
+        if not relief and sigma_m >= POSITION_SCAN_MIN_SIGMA_M:
+            scan = _adopt_position_scan(current, terrain if dem is None else dem,
+                                        photo_rgb, drape_path, mask, C, sigma_m)
+            if scan is not None:
+                # from here on the scanned position is the prior (the GCPs, far ones,
+                # may move it only as the position test lets them)
+                current, C, sigma_m = scan.camera, scan.camera.center, POSITION_SCAN_SIGMA_M
+                if joint is not None:
+                    joint = (_refit_skyline(current, terrain, sky, tol_px, fov, scene=scene,
+                                            gcps=joint[1]), joint[1])
     moved = False  # whether the kept calibration frees the position (the test let it)
     for k in range(CALIBRATION_ROUNDS_MAX):
         auto = auto_gcps(current, terrain, photo_rgb, scene=scene, drape_path=drape_path,
@@ -911,7 +931,42 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
                                    terrain, sky, tol_px, fov, scene=scene,
                                    gcps=joint_table)
         joint = (joint_cam, joint_table)
-    return result, table, joint
+    return result, table, joint, scan
+
+
+def _adopt_position_scan(cam: Camera, terrain: Terrain, photo_rgb, drape_path, mask, C,
+                         sigma_m: float):
+    """The position scan (:func:`glmono.register_position.scan_position`) about ``cam``
+    when it moves the camera by :data:`POSITION_SCAN_MIN_MOVE_M` or more (within
+    PROBE_SIGMAS of the prior ``C``) and the near view's dissimilarity (1 - correlation)
+    falls to 1 / :data:`POSITION_SCAN_GAIN` of the start's or less; otherwise None.
+    ``terrain`` is the DEM as given, not cleared round the prior (:func:`clear_around`):
+    holes next to the camera would show in the synthetic near view, not in the photo.
+
+    On scenes whose near ground shows no fine texture the SIFT matches all lie far away
+    and leave the position where the prior put it: with it 5 m off, the terrain near
+    the camera was 140-220 px out (bench_register.py --offset 5)."""
+    from .gl.passes import Scene
+    from .register_position import scan_position
+
+    t = time.perf_counter()
+    scene = Scene.create(terrain, origin=C)
+    try:
+        scan = scan_position(cam, terrain, photo_rgb, sigma_m=sigma_m, scene=scene,
+                             drape_path=drape_path, mask=mask,
+                             settled_m=POSITION_SCAN_MIN_MOVE_M, start=C)
+    finally:
+        scene.release()
+    if scan is None:
+        return None
+    seconds = time.perf_counter() - t
+    off = float(np.linalg.norm(scan.camera.center - C))
+    adopt = (off >= POSITION_SCAN_MIN_MOVE_M and off <= PROBE_SIGMAS * sigma_m
+             and scan.dissimilarity_ratio >= POSITION_SCAN_GAIN)
+    log.info("position scan (%.1f s): %s the camera %.2f m away (near view dissimilarity "
+             "%.1f times lower)", seconds, "moves" if adopt else "would move",
+             scan.moved_m, scan.dissimilarity_ratio)
+    return scan if adopt else None
 
 
 def _scan_height(cam: Camera, terrain: Terrain, photo_rgb, scene, mask, C,

@@ -97,6 +97,14 @@ def test_register_position_off_by_5_m(scene):
     # 12 px at 1600x1200 for terrain farther than 300 m (a position 5 m off moves the
     # nearby ground by far more than that: see the README)
     assert np.median(far) < 12.0 * SIZE[0] / 1600, np.median(far)
+    # the near ground is one flat colour here (no SIFT matches near the camera): the
+    # position scan (glmono.register_position) brings the camera back from how the near
+    # view lines up (measured 8.9 px median over all terrain, the position 0.75 m off;
+    # without the scan 68.7 px, 5 m off). Not yet the issue's 6 px here.
+    err = terrain_point_errors(cam, scene.truth, scene.terrain, step=10)
+    assert np.median(err) < 12.0, np.median(err)
+    assert np.linalg.norm(cam.center - scene.truth.center) < 1.0
+    assert cam.calibration["position_scan"] is not None
 
 
 def test_register_an_old_print_with_an_orthophoto_keeps_the_given_position(scene):
@@ -493,3 +501,31 @@ def test_the_dem_is_read_as_for_every_other_command(scene, tmp_path, caplog):
                   "--position", f"{x}", f"{y}", "--memory-limit", "0",
                   "-o", str(out))
     assert res.exit_code == 1 and "--memory-limit" in res.output, res.output
+
+
+def test_reoriented_camera_keeps_the_far_field():
+    """glmono.register_position.reoriented: the camera moved 5 m whose rotation is
+    refitted to far points (Wahba's problem) puts points 5 km away within 5 m / 5 km x f
+    (0.8 px here) of where the unmoved camera puts them, returns the same angles when not
+    moved, and a known rotation from exact directions."""
+    from glmono.register_position import reoriented
+
+    cam = Camera(image_size=(800, 600), position=(1000.0, 2000.0, 500.0), pan=30.0,
+                 tilt=-3.0, roll=1.0, f=700.0, k1=-0.05)
+    rng = np.random.default_rng(3)
+    uv = rng.uniform([0, 0], [800, 300], (200, 2))
+    xyz = cam.center + 5000.0 * cam.rays(uv)  # apparent space: to true heights
+    xyz[:, 2] += cam.curvature_coefficient * np.sum((xyz[:, :2] - cam.center[:2]) ** 2, 1)
+    same = reoriented(cam, cam.center, uv, xyz)
+    assert abs(same.pan - cam.pan) < 1e-9 and abs(same.tilt - cam.tilt) < 1e-9
+    assert abs(same.roll - cam.roll) < 1e-9
+    moved = reoriented(cam, cam.center + [3.0, -4.0, 0.0], uv, xyz)
+    r = np.linalg.norm(moved.project(xyz) - uv, axis=1)
+    assert np.max(r) < 5.0 / 5000.0 * cam.f
+    assert np.allclose(moved.center, cam.center + [3.0, -4.0, 0.0])
+    # exact directions from the new position: the rotation that sees them there
+    truth = cam.replace(position=(1003.0, 1996.0, 500.0), pan=31.0, tilt=-2.0, roll=0.0)
+    exact = reoriented(cam.replace(pan=31.0, tilt=-2.0, roll=0.0), truth.center,
+                       truth.project(xyz), xyz)
+    assert abs(exact.pan - 31.0) < 1e-6 and abs(exact.tilt + 2.0) < 1e-6
+    assert abs(exact.roll) < 1e-6
