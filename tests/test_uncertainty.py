@@ -180,13 +180,24 @@ def perturbed_inputs(camera, uv, names, sigma, pixel_sigma, dem_sigma, draws, se
 
 
 def monte_carlo(camera, terrain, uv, names, sigma, pixel_sigma, dem_sigma, draws, seed):
-    """(draws, n, 3) ground points of perturbed cameras / pixels / DEM shifts."""
-    out = np.empty((draws, len(uv), 3))
-    with Scene.create(terrain, origin=camera.center) as scene:
-        for k, (cam_k, uv_k, dz) in enumerate(perturbed_inputs(
-                camera, uv, names, sigma, pixel_sigma, dem_sigma, draws, seed)):
-            out[k] = pixel_to_world(cam_k, terrain, uv_k, scene=scene)[:, :3]
-            out[k, :, 2] += dz
+    """(draws, n, 3) ground points of perturbed cameras / pixels / DEM shifts: the exact
+    intersections, every draw's rays cast at once by glmono's RayCaster (the same hit as
+    pixel_to_world's view pass + refine, test_raycast.py; one view pass per draw cost
+    ~0.25 s on the Finse DSM); NaN where a ray leaves the frame or meets no terrain."""
+    from glmono.gl.raycast import RayCaster, camera_rays
+
+    origins, dirs, dzs = [], [], []
+    for cam_k, uv_k, dz in perturbed_inputs(camera, uv, names, sigma, pixel_sigma,
+                                            dem_sigma, draws, seed):
+        o, d = camera_rays(cam_k, uv_k)
+        origins.append(o)
+        dirs.append(d)
+        dzs.append(dz)
+    with Scene.create(terrain, origin=camera.center) as scene, RayCaster(scene) as caster:
+        hits = caster.cast(np.concatenate(origins), np.concatenate(dirs),
+                           camera.curvature_coefficient, scene.clearance(camera))
+    out = hits[:, :3].reshape(draws, len(uv), 3)
+    out[..., 2] += np.asarray(dzs)[:, None]
     return out
 
 
