@@ -62,24 +62,36 @@ def land_cover(terrain: Terrain, cell: float, seed: int = 11):
     rng = np.random.default_rng(seed)
     noise = gaussian_filter(rng.standard_normal(z.shape), 2.0)
     noise /= noise.std()
-    rgb = np.empty(z.shape + (3,))
     forest = np.array([40, 80, 40.0])
     meadow = np.array([120, 160, 70.0])
     scree = np.array([140, 130, 120.0])
     snow = np.array([240, 242, 250.0])
-    t = np.clip((z - 1050) / 250, 0, 1)[..., None]
-    rgb[:] = forest * (1 - t) + meadow * t
-    t2 = np.clip((z - 1400) / 150, 0, 1)[..., None]
-    rgb = rgb * (1 - t2) + scree * t2
-    t3 = np.clip((z - 1580 + 30 * noise) / 40, 0, 1)[..., None]
-    rgb = rgb * (1 - t3) + snow * t3
+    brown = np.array([150, 110, 70.0]) * 0.6
+    # the blends' weights by height, shared by the three colour channels
+    weights = [(w, 1 - w) for w in (np.clip((z - 1050) / 250, 0.0, 1.0),
+                                    np.clip((z - 1400) / 150, 0.0, 1.0),
+                                    np.clip((z - 1580 + 30 * noise) / 40, 0.0, 1.0))]
     # field patches: a checker of 120 m blocks, some ploughed brown
-    yy, xx = np.mgrid[0:z.shape[0], 0:z.shape[1]] * cell
-    fields = ((xx // 120 + yy // 120) % 3 == 0) & (z < 1200)
-    rgb[fields] = rgb[fields] * 0.4 + np.array([150, 110, 70.0]) * 0.6
-    rgb *= (0.75 + 0.35 * shade)[..., None]
-    rgb += 12 * noise[..., None]
-    return np.clip(rgb, 0, 255).astype(np.uint8), terrain.x0, terrain.y0, cell
+    # (block numbers are whole: summed and taken modulo 3 as integers, exactly)
+    by = (np.arange(z.shape[0]) * cell // 120).astype(np.int64)
+    bx = (np.arange(z.shape[1]) * cell // 120).astype(np.int64)
+    fields = ((by[:, None] + bx[None, :]) % 3 == 0) & (z < 1200)
+    light = 0.75 + 0.35 * shade
+    grain = 12 * noise
+    rgb = np.empty(z.shape + (3,), np.uint8)
+    tmp = np.empty_like(z)
+    for c in range(3):
+        # one channel at a time (2-D arrays, in place): forest -> meadow -> scree -> snow
+        ch = np.multiply(forest[c], weights[0][1])
+        ch += np.multiply(meadow[c], weights[0][0], out=tmp)
+        for (w, w1), top in zip(weights[1:], (scree, snow), strict=True):
+            ch *= w1
+            ch += np.multiply(top[c], w, out=tmp)
+        ch[fields] = ch[fields] * 0.4 + brown[c]
+        ch *= light
+        ch += grain
+        rgb[..., c] = np.clip(ch, 0.0, 255.0, out=ch)  # float bounds: 20x faster than int
+    return rgb, terrain.x0, terrain.y0, cell
 
 
 @dataclass
@@ -190,13 +202,13 @@ def render_photo(lut, truth: Camera, terrain: Terrain, texture, haze_m: float = 
     img = sky(H, W)
     hit = lut.hit & np.all(np.isfinite(colours), axis=-1)
     dist = np.linalg.norm(lut.xyz - truth.center, axis=-1)
-    haze = np.clip(dist / haze_m, 0, 0.6)[..., None]
+    haze = np.clip(dist / haze_m, 0.0, 0.6)[..., None]
     shaded = colours * (0.85 + 0.15 * sample_grid(hillshade(terrain), terrain.x0, terrain.y0,
                                                    terrain.dx, terrain.dy, lut.x,
                                                    lut.y))[..., None]
     blend = shaded * (1 - haze) + np.array([200, 215, 235.0]) * haze
     img[hit] = blend[hit]
-    return np.clip(img, 0, 255).astype(np.uint8)
+    return np.clip(img, 0.0, 255.0).astype(np.uint8)  # float bounds: numpy's fast clip
 
 
 def _grow(mask: np.ndarray, n: int) -> np.ndarray:
