@@ -23,6 +23,7 @@ Conventions (see DESIGN.md):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -43,12 +44,19 @@ PARAMETER_NAMES = ("x", "y", "z", "pan", "tilt", "roll", "f", "cx", "cy",
 DISTORTION_NAMES = ("k1", "k2", "k3", "p1", "p2")
 
 
+def _cross3(a, b) -> np.ndarray:
+    """a × b of two 3-vectors, numpy.cross's formula (the same float64 result) without
+    its axis handling, which cost ~90 % of rotation_from_angles."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
 def rotation_from_angles(pan: float, tilt: float, roll: float) -> np.ndarray:
     """World→camera rotation R (3, 3) from pan, tilt, roll in degrees (DESIGN.md)."""
     a, b, g = np.radians([pan, tilt, roll])
     d = np.array([math.sin(a) * math.cos(b), math.cos(a) * math.cos(b), math.sin(b)])
     h = np.array([math.cos(a), -math.sin(a), 0.0])
-    up = np.cross(h, d)
+    up = _cross3(h, d)
     cam_x = math.cos(g) * h - math.sin(g) * up
     cam_y = -(math.sin(g) * h + math.cos(g) * up)
     return np.vstack([cam_x, cam_y, d])
@@ -71,11 +79,12 @@ def angles_from_rotation(R: np.ndarray) -> tuple[float, float, float]:
         pan = math.degrees(math.atan2(up[0], up[1]))
     a = math.radians(pan)
     h = np.array([math.cos(a), -math.sin(a), 0.0])
-    up = np.cross(h, d)
+    up = _cross3(h, d)
     roll = math.degrees(math.atan2(-float(R[0] @ up), float(R[0] @ h)))
     return pan % 360.0, tilt, roll
 
 
+@functools.lru_cache(maxsize=256)
 def fold_radius(k1: float, k2: float, k3: float) -> float:
     """Undistorted radius where the radial distortion r·s(r) stops growing (inf if never).
 
