@@ -94,6 +94,10 @@ def ray_cast_frame(camera: Camera, terrain, texture, cloud=None, ss: int = 2,
         out.reshape(H, W, 3)
 
 
+#: points per cv2.projectPoints call in warp_frame
+PROJECT_CHUNK = 65536
+
+
 def warp_frame(image: np.ndarray, ref: Camera, frame: Camera) -> np.ndarray:
     """The reference photo as the turned ``frame`` camera sees it (same centre and lens):
     float (H, W, bands), bilinear (cv2.remap), 0 where the frame sees beyond the photo."""
@@ -105,7 +109,11 @@ def warp_frame(image: np.ndarray, ref: Camera, frame: Camera) -> np.ndarray:
     d_frame = _cv_rays(frame, uv)
     d_ref = d_frame @ relative_rotation(ref, frame)  # Qᵀ applied to row vectors
     dist = np.array([ref.k1, ref.k2, ref.p1, ref.p2, ref.k3])
-    src, _ = cv2.projectPoints(d_ref.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), ref.K, dist)
+    # in chunks: OpenCV 5's projectPoints on a whole frame's 2 M points took 5.4 s, in
+    # 65,536-point chunks 1.1 s, the same values bit for bit
+    src = np.concatenate([cv2.projectPoints(d_ref[i:i + PROJECT_CHUNK].reshape(-1, 1, 3),
+                                            np.zeros(3), np.zeros(3), ref.K, dist)[0]
+                          for i in range(0, len(d_ref), PROJECT_CHUNK)])
     src = src.reshape(H, W, 2).astype(np.float32)
     img = image.astype(np.float32)
     out = cv2.remap(img, src[..., 0], src[..., 1], cv2.INTER_LINEAR,
