@@ -29,12 +29,16 @@ def write_scan(path):
 
     profile = dict(driver="GTiff", width=W, height=H, count=1, dtype="uint8", tiled=True,
                    blockxsize=256, blockysize=256)
-    x = np.arange(W, dtype=np.uint32)
+    x9 = np.arange(W, dtype=np.uint32)[None, :] // 9
     with rasterio.open(path, "w", **profile) as dst:
         for r0 in range(0, H, 2048):
-            rows = np.arange(r0, min(H, r0 + 2048), dtype=np.uint32)[:, None]
-            block = ((x[None] // 9 + rows // 7) * 37 % 251).astype(np.uint8)
-            dst.write(block[None], window=Window(0, r0, W, len(rows)))
+            # pixel (row, x) = ((x // 9 + row // 7) * 37) % 251: the rows of one row // 7
+            # are equal, so each distinct row is computed once and repeated
+            bands, which = np.unique(np.arange(r0, min(H, r0 + 2048)) // 7,
+                                     return_inverse=True)
+            rows = ((x9 + bands[:, None].astype(np.uint32)) * 37 % 251).astype(np.uint8)
+            block = rows[which]
+            dst.write(block[None], window=Window(0, r0, W, len(block)))
 
 
 @pytest.mark.slow
