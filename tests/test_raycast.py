@@ -4,6 +4,7 @@ against a brute-force float64 intersection with every triangle of the mesh."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scenes import hills, hills_camera
 
 from glmono.gl.passes import Scene, ViewPass
@@ -99,3 +100,42 @@ def test_pixel_centres_agree_with_the_lut():
         ref = brute_force(terrain, np.broadcast_to(cam.center, (bad.size, 3)),
                           cam.rays(uv[bad]), cam.curvature_coefficient)
         np.testing.assert_allclose(got[bad, :3], ref[:, :3], atol=1e-6)
+
+
+@pytest.mark.finse
+@pytest.mark.xfail(strict=True, reason="known limitation (README, Not supported yet): under "
+                   "the Finse camera's strong distortion (k1 -0.35, k2 0.12) the straight "
+                   "rasterised edges of large near triangles sag by many pixels, beyond the "
+                   "refine's 1-pixel neighbourhood and 3 x 3 cells: 94 of the ~34,500 pixel "
+                   "centres on terrain (0.27 %) take the terrain behind (up to 90 m "
+                   "farther) or none")
+def test_finse_lut_agrees_with_the_ray_caster(finse_camera):
+    """On the real Finse camera and DSM the LUT's route (view pass + refine) and the ray
+    caster agree at every 7th pixel centre, but for at most 0.02 % of them; where they
+    differ, the ray caster's hit is the true first hit (brute force over every triangle,
+    1 mm), so a failure here is the LUT's."""
+    from conftest import FINSE_CRS, FINSE_DSM
+
+    from glmono.dem import load_dem
+    from glmono.frustum import camera_view_bounds
+
+    cam = finse_camera
+    dem = load_dem(FINSE_DSM, dem_crs=FINSE_CRS)
+    terrain = dem.window(camera_view_bounds(cam, dem.bounds))
+    W, H = cam.image_size
+    uv = np.stack(np.meshgrid(np.arange(2, W, 7), np.arange(2, H, 7)), -1)
+    uv = uv.reshape(-1, 2).astype(float)
+    with Scene.create(terrain, origin=cam.center) as scene, ViewPass(scene) as vp, \
+            RayCaster(scene) as rc:
+        lut = vp.lookup_points(cam, uv)
+        got = rc.cast(*camera_rays(cam, uv), cam.curvature_coefficient,
+                      scene.clearance(cam))
+    differ = np.isnan(lut[:, 0]) != np.isnan(got[:, 0])
+    both = np.isfinite(lut[:, 0]) & np.isfinite(got[:, 0])
+    differ[both] |= np.linalg.norm(lut[both, :3] - got[both, :3], axis=1) > 0.01
+    bad = np.flatnonzero(differ)[:4]
+    if bad.size:  # the ray caster is right where they differ
+        ref = brute_force(terrain, np.broadcast_to(cam.center, (bad.size, 3)),
+                          cam.rays(uv[bad]), cam.curvature_coefficient)
+        np.testing.assert_allclose(got[bad, :3], ref[:, :3], atol=1e-3)
+    assert differ.sum() <= 2e-4 * len(uv), f"{differ.sum()} of {len(uv)} pixels differ"
