@@ -823,9 +823,13 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
         "timings_s": timings,
     })
     final = result.camera.replace(calibration=record)
+    # the jackknife refits under the prior the calibration had: the scanned position's
+    # once the position scan was adopted (see _calibrate_from_matches)
+    prior = (*map(float, C), float(position_sigma)) if scan is None else \
+        (*map(float, scan.camera.center), POSITION_SCAN_SIGMA_M)
     result = registration_sigma(_with_camera(result, final),
-                                0 if gcps is None else len(gcps),
-                                prior=(*map(float, C), float(position_sigma)), terrain=terrain)
+                                0 if gcps is None else len(gcps), prior=prior,
+                                terrain=terrain)
     return Registration(result=result, skyline=sky, dem_skyline_uv=dem_uv,
                         heading_pan=pans, heading_score=curve, ambiguity=ambiguity,
                         runner_up_pan=runner_pan, skyline_rmse_px=sky_rmse,
