@@ -22,16 +22,9 @@ dvec3 mesh_vertex(ivec2 cr, dvec3 C, double curv) {
     return dvec3(xy, d2 < mesh_clearance * mesh_clearance ? MESH_NAN : h - curv * d2);
 }
 
-// Moller-Trumbore in double of the ray C + t dir with triangle `half_` of the block of
-// centres (col, row) .. (col + 1, row + 1) (half 0: (r,c), (r+1,c), (r+1,c+1); half 1:
-// (r,c), (r+1,c+1), (r,c+1)); true (and best_t = t) when it hits at 0 < t < best_t.
-bool mesh_hit(ivec2 rc, int half_, dvec3 C, dvec3 dir, double curv, inout double best_t) {
-    if (rc.x < 0 || rc.y < 0 || rc.x >= grid_cols - 1 || rc.y >= grid_rows - 1) return false;
-    dvec3 a = mesh_vertex(rc, C, curv);
-    dvec3 b = half_ == 0 ? mesh_vertex(rc + ivec2(0, 1), C, curv)
-                         : mesh_vertex(rc + ivec2(1, 1), C, curv);
-    dvec3 c = half_ == 0 ? mesh_vertex(rc + ivec2(1, 1), C, curv)
-                         : mesh_vertex(rc + ivec2(1, 0), C, curv);
+// Moller-Trumbore in double of the ray C + t dir with the triangle of apparent vertices
+// a, b, c; true (and best_t = t) when it hits at 0 < t < best_t (false at a NaN vertex).
+bool triangle_hit(dvec3 a, dvec3 b, dvec3 c, dvec3 C, dvec3 dir, inout double best_t) {
     if (isnan(a.z) || isnan(b.z) || isnan(c.z)) return false;
     dvec3 e1 = b - a, e2 = c - a;
     dvec3 p = cross(dir, e2);
@@ -49,4 +42,39 @@ bool mesh_hit(ivec2 rc, int half_, dvec3 C, dvec3 dir, double curv, inout double
     if (t <= 0.0LF || t >= best_t) return false;
     best_t = t;
     return true;
+}
+
+bool mesh_outside(ivec2 rc) {
+    return rc.x < 0 || rc.y < 0 || rc.x >= grid_cols - 1 || rc.y >= grid_rows - 1;
+}
+
+// triangle_hit with triangle `half_` of the block of centres (col, row) .. (col + 1,
+// row + 1) (half 0: (r,c), (r+1,c), (r+1,c+1); half 1: (r,c), (r+1,c+1), (r,c+1)).
+bool mesh_hit(ivec2 rc, int half_, dvec3 C, dvec3 dir, double curv, inout double best_t) {
+    if (mesh_outside(rc)) return false;
+    dvec3 a = mesh_vertex(rc, C, curv);
+    dvec3 b = half_ == 0 ? mesh_vertex(rc + ivec2(0, 1), C, curv)
+                         : mesh_vertex(rc + ivec2(1, 1), C, curv);
+    dvec3 c = half_ == 0 ? mesh_vertex(rc + ivec2(1, 1), C, curv)
+                         : mesh_vertex(rc + ivec2(1, 0), C, curv);
+    return triangle_hit(a, b, c, C, dir, best_t);
+}
+
+// mesh_hit with both halves of cell rc (half 0 first, as two calls would), each vertex
+// fetched once; nothing where the ray, whose lowest apparent height over the cell is
+// zlo, passes above its four vertices by more than `margin`
+// metres (a triangle lies within its vertices' heights: no hit is skipped).
+bool mesh_cell_hit(ivec2 rc, dvec3 C, dvec3 dir, double curv, double zlo, double margin,
+                    inout double best_t) {
+    if (mesh_outside(rc)) return false;
+    dvec3 v00 = mesh_vertex(rc, C, curv);
+    dvec3 v10 = mesh_vertex(rc + ivec2(0, 1), C, curv);
+    dvec3 v11 = mesh_vertex(rc + ivec2(1, 1), C, curv);
+    dvec3 v01 = mesh_vertex(rc + ivec2(1, 0), C, curv);
+    const double LOW = -1.0e300LF;
+    double top = max(max(isnan(v00.z) ? LOW : v00.z, isnan(v10.z) ? LOW : v10.z),
+                     max(isnan(v11.z) ? LOW : v11.z, isnan(v01.z) ? LOW : v01.z));
+    if (zlo > top + margin) return false;
+    bool found = triangle_hit(v00, v10, v11, C, dir, best_t);
+    return triangle_hit(v00, v11, v01, C, dir, best_t) || found;
 }

@@ -2,10 +2,16 @@
 // cameras at once (the Monte Carlo of glmono/uncertainty.py): a 2-D walk over the DEM's
 // cells along the ray's horizontal track, testing the two triangles of each cell
 // (mesh_f64.glsl); blocks of 2^block_shift cells a side whose highest vertex lies below
-// the ray over the whole block are skipped. The first cell with a hit holds the nearest
+// the ray over the whole block are skipped, and so are the triangles of a cell whose four
+// vertices lie below it (mesh_cell_hit; 18 % less time on the Finse LUT's edge recast,
+// the same bits). The first cell with a hit holds the nearest
 // hit: the horizontal position moves monotonically with t and each triangle lies in
 // its cell. Output per ray: world x, y, z (TRUE height), t; NaN where nothing is hit.
+// With pixel_rays the rays are photo positions of the dcam_ camera instead, cast as
+// refine.glsl casts them (the same double-precision ray, t = depth z_cam): where both
+// reach the same triangle they return the same bits.
 
+#include "camera_f64.glsl"
 #include "mesh_f64.glsl"
 
 layout(local_size_x = 64) in;
@@ -15,9 +21,11 @@ uniform int block_shift;       // log2 of the block side in cells
 uniform double curv;           // curvature coefficient c (z' = z - c D^2)
 uniform dvec3 world_origin;
 uniform int ray_count;
+uniform bool pixel_rays;       // rays hold photo positions (u, v) of the dcam_ camera
 
 layout(std430, binding = 0) buffer Out { dvec4 result[]; };
-// per ray two dvec4: origin (xyz relative to the scene origin), direction (xyz)
+// per ray two dvec4: origin (xyz relative to the scene origin), direction (xyz); with
+// pixel_rays the first holds the photo position (xy) and the second is unused
 layout(std430, binding = 1) readonly buffer Rays { dvec4 rays[]; };
 
 const double NAN64 = packDouble2x32(uvec2(0u, 0x7FF80000u));
@@ -35,6 +43,10 @@ void main() {
     if (i >= ray_count) return;
     dvec3 C = rays[2 * i].xyz, dir = rays[2 * i + 1].xyz;
     result[i] = dvec4(NAN64);
+    if (pixel_rays) {
+        if (isnan(C.x) || !dcam_ray(C.xy, dir)) return;
+        C = dcam_C;
+    }
     if (isnan(C.x) || isnan(dir.x)) return;
     // the track in fractional cell coordinates: f(t) = f0 + t fd; cells [0, cols-1)
     dvec2 f0 = (C.xy - dgrid_origin) / dgrid_step;
@@ -50,6 +62,7 @@ void main() {
             t1 = min(t1, max(ta, tb));
         }
     }
+    double margin = 1.0e-3LF + 1.0e-8LF * abs(dir.z) / max(max(abs(fd.x), abs(fd.y)), 1.0e-300LF);
     double unit = double(1 << block_shift);
     ivec2 nblocks = textureSize(block_max, 0);
     double best = BIG;
@@ -72,8 +85,10 @@ void main() {
             t = max(t_blk, tn);
             continue;
         }
-        found = mesh_hit(cell, 0, C, dir, curv, best);
-        found = mesh_hit(cell, 1, C, dir, curv, best) || found;
+        // the ray's lowest point over the cell, and how far a hit that mesh_hit accepts
+        // (1e-9 of an edge past it) may lie below that: the cell is skipped above both
+        double z_cell = min(C.z + t * dir.z, C.z + min(t_cell, t1) * dir.z);
+        found = mesh_cell_hit(cell, C, dir, curv, z_cell, margin, best);
         t = max(t_cell, tn);
     }
     if (!found) return;

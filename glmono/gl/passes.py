@@ -102,6 +102,30 @@ def large_triangle_px(camera: Camera) -> float:
     return math.sqrt(8 * EDGE_SAG_PX / kappa) if kappa > 0 else math.inf
 
 
+def depth_jumps(depth: np.ndarray) -> np.ndarray:
+    """(h, w) bool: the pixels of a depth image (h, w; NaN = no terrain) with a
+    4-neighbour across a depth jump: depths differing by more than EDGE_JUMP of the
+    nearer, or one of the two without terrain.
+
+    Compared as |ln d_a - ln d_b| > ln(1 + EDGE_JUMP) in float32 (the same test up to
+    1e-7 of the threshold), with ln = +inf where there is no terrain: inf - finite is a
+    jump, inf - inf (NaN) is none.
+    """
+    fin = np.isfinite(depth)
+    log_d = np.full(depth.shape, np.inf, np.float32)
+    np.log(depth, out=log_d, where=fin)
+    limit = np.float32(math.log1p(EDGE_JUMP))
+    out = np.zeros(depth.shape, bool)
+    for a, b in (((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
+                 ((slice(1, None), slice(None)), (slice(None, -1), slice(None)))):
+        with np.errstate(invalid="ignore"):
+            diff = log_d[a] - log_d[b]
+            jump = np.abs(diff, out=diff) > limit
+        out[a] |= jump
+        out[b] |= jump
+    return out
+
+
 @dataclass
 class Scene(GLResources):
     """A terrain uploaded to the GL context, relative to a local origin.
@@ -410,21 +434,25 @@ class ViewPass(GLResources):
         next to one (4-neighbours, depth differing by more than EDGE_JUMP of the nearer)
         is cast again by the ray caster (glmono.gl.raycast, exact first hits, brute force
         tested); where that changed the hit, its neighbours are cast too, until nothing
-        changes (the band between the two edges is filled from its border).
+        changes (the band between the two edges is filled from its border). The cast is
+        the refine's own ray (RayCaster.cast_pixels): where both reach the same triangle
+        they agree to the bit.
+
+        Every jump pixel is cast, whatever the lens's sag there: a seed rule from a
+        bound on the sag (the straight edge of a cell vs its curved image, from the
+        distortion's second derivative) was measured and not kept (17 Dec). On Finse
+        the far silhouettes' cells sag 0.002-0.009 px, and the recast still fixes
+        sub-pixel slivers there that the rasteriser missed: seeding only cells that
+        may sag > 0.01 px cast 101 k instead of 137 k pixels but left 24 more pixels
+        wrong; > 0.002 px, 135 k and 1 more; and the same slivers (float32
+        rasterisation, not the lens) leave 37 pixels of the undistorted Finse camera
+        wrong, which casts nothing (7 with the recast).
 
         block : (h, w, 4) float64 x, y, z, depth of photo pixels (u0.., v0..). Returns
         how many pixels changed.
         """
         d = block[..., 3]
-        fin = np.isfinite(d)
-        seed = np.zeros(d.shape, bool)
-        for a, b in (((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
-                     ((slice(1, None), slice(None)), (slice(None, -1), slice(None)))):
-            with np.errstate(invalid="ignore"):
-                jump = (fin[a] != fin[b]) | (np.abs(d[a] - d[b])
-                                             > EDGE_JUMP * np.fmin(d[a], d[b]))
-            seed[a] |= jump
-            seed[b] |= jump
+        seed = depth_jumps(d)
         h, w = d.shape
         done = np.zeros(d.shape, bool)
         rr, cc = np.nonzero(seed)
@@ -490,13 +518,7 @@ class ViewPass(GLResources):
 
     def _cast_points(self, camera: Camera, uv: np.ndarray) -> np.ndarray:
         """:meth:`lookup_points` by the ray caster: (n, 4) world x, y, z, depth z_cam."""
-        from .raycast import camera_rays
-
-        origins, dirs = camera_rays(camera, uv)
-        hit = self.caster.cast(origins, dirs, camera.curvature_coefficient,
-                               self.scene.clearance(camera))
-        hit[:, 3] *= dirs @ camera.R[2]  # ray parameter -> depth z_cam
-        return hit
+        return self.caster.cast_pixels(camera, uv)
 
     def _bind_tile(self, ids, view) -> None:
         """Bind the ids of view tile ``view`` (rendered with VIEW_MARGIN) for refine."""
