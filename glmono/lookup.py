@@ -81,26 +81,34 @@ class Lut:
 
 
 def compute_lut(camera: Camera, terrain: Terrain, *, progress=None, scene=None,
-                lut_tile: int | None = None) -> Lut:
+                lut_tile: int | None = None, exact_edges: bool = True) -> Lut:
     """The exact per-pixel LUT of ``camera`` over ``terrain`` (see :class:`Lut`).
 
     progress : a glmono.progress.Progress in photo pixels (total W * H), or None.
     scene : an existing :class:`glmono.gl.passes.Scene` of this terrain (reused).
     lut_tile : block side (photo pixels) the view pass refines at once (passes.LUT_TILE
     when None); the result does not depend on it.
+    exact_edges : False for a LUT that only scores a camera: under distortion the pixels
+    next to silhouettes are then left as the view pass found them (see
+    :meth:`glmono.gl.passes.ViewPass.lookup_blocks`: a few pixels may see the terrain
+    behind, or none); an exact LUT the scene keeps serves it too.
     """
     from .gl.passes import LUT_TILE, ViewPass, scene_for
 
     kept = None if scene is None else scene.luts
-    key = None if kept is None else (id(terrain), camera.replace(calibration=None))
-    if kept is not None and key in kept:
-        return kept[key]
+    key = None if kept is None else (id(terrain), camera.replace(calibration=None),
+                                     exact_edges)
+    if kept is not None:
+        for k in (key, key[:2] + (True,)):
+            if k in kept:
+                return kept[k]
     W, H = camera.image_size
     out = np.empty((H, W, 4), dtype=np.float64)
     with scene_for(terrain, camera.center, scene) as scene:
         clearance = scene.clearance(camera)
         with ViewPass(scene) as vp:
-            vp.lookup(camera, out, progress=progress, lut_tile=lut_tile or LUT_TILE)
+            vp.lookup(camera, out, progress=progress, lut_tile=lut_tile or LUT_TILE,
+                      exact_edges=exact_edges)
     if not camera.is_one_to_one():
         log.warning("the camera's distortion folds inside the frame: pixels past the fold "
                     "have no ray and are NaN")

@@ -555,6 +555,41 @@ def relief_sigma_px(camera: Camera, terrain: Terrain, xyz: np.ndarray) -> np.nda
     return np.hypot(RELIEF_SIGMA_PX, cell_px)
 
 
+def _sift(grey: np.ndarray, usable: np.ndarray | None):
+    """SIFT keypoints and descriptors of a grey image (contrast equalised by CLAHE) over
+    its ``usable`` (bool) pixels (all when None)."""
+    import cv2
+
+    sift = cv2.SIFT_create(nfeatures=SIFT_FEATURES)
+    clahe = cv2.createCLAHE(clipLimit=2.0, tileGridSize=(8, 8))
+    m = None if usable is None else usable.astype(np.uint8) * 255
+    return sift.detectAndCompute(clahe.apply(grey), m)
+
+
+#: the photo's SIFT features by a digest of the photo and its mask (see _photo_sift)
+_PHOTO_SIFT: dict = {}
+
+
+def _photo_sift(photo_rgb: np.ndarray, mask: np.ndarray | None):
+    """:func:`_sift` of the photo outside ``mask``, kept for the last photo and mask
+    (registration matches the same photo with the synthetic views of up to ten cameras;
+    keyed by a BLAKE2 digest of their pixels, so an edited photo is detected anew)."""
+    import hashlib
+
+    grey = _grey(photo_rgb)
+    h = hashlib.blake2b(np.ascontiguousarray(grey).data, digest_size=16)
+    h.update(repr(grey.shape).encode())
+    if mask is not None:
+        h.update(np.packbits(np.asarray(mask, bool)).data)
+    key = (h.hexdigest(), mask is None, SIFT_FEATURES)
+    found = _PHOTO_SIFT.get(key)
+    if found is None:
+        found = _sift(grey, None if mask is None else ~np.asarray(mask, bool))
+        _PHOTO_SIFT.clear()
+        _PHOTO_SIFT[key] = found
+    return found
+
+
 def _sift_pairs(photo_rgb, lut, terrain, drape_path, mask, near_edges, width):
     """(photo px (n, 2), synthetic px (n, 2)) of the SIFT matches between the photo and
     the synthetic view (hillshade or the drape) that pass the ratio test and lie within
@@ -566,13 +601,8 @@ def _sift_pairs(photo_rgb, lut, terrain, drape_path, mask, near_edges, width):
     drape = read_drape(drape_path, lut, terrain.crs_wkt()) if drape_path else None
     synth = synthetic_view(lut, terrain, drape=drape, edges=False)
     ok_syn = lut.hit & ~near_edges
-    sift = cv2.SIFT_create(nfeatures=SIFT_FEATURES)
-    g_photo, g_syn = _grey(photo_rgb), _grey(synth)
-    clahe = cv2.createCLAHE(clipLimit=2.0, tileGridSize=(8, 8))
-    g_photo, g_syn = clahe.apply(g_photo), clahe.apply(g_syn)
-    m_photo = None if mask is None else (~mask).astype(np.uint8) * 255
-    kp1, d1 = sift.detectAndCompute(g_photo, m_photo)
-    kp2, d2 = sift.detectAndCompute(g_syn, ok_syn.astype(np.uint8) * 255)
+    kp1, d1 = _photo_sift(photo_rgb, mask)
+    kp2, d2 = _sift(_grey(synth), ok_syn)
     if d1 is None or d2 is None or len(kp1) < 8 or len(kp2) < 8:
         return None
     matches = cv2.BFMatcher(cv2.NORM_L2).knnMatch(d1, d2, k=2)

@@ -49,6 +49,12 @@ RANSAC_PX = 12.0
 MIN_MATCHES = 8
 #: the better sign must have this many times the other sign's consistent matches
 SIGN_RATIO = 2.0
+#: relief_support renders the relief at the matching scale (a LUT of a camera scaled
+#: down by this) without the view pass's exact recast of silhouettes: it only counts
+#: matches (Finse height scan, 9 heights: the same best height within a 0.5 m step,
+#: counts within ~5 % of the full-resolution exact LUT's, at a third of the CPU time)
+SUPPORT_LUT_SCALE = SCALE
+SUPPORT_EXACT_EDGES = False
 
 
 @dataclass(frozen=True)
@@ -129,17 +135,23 @@ def _patch_matches(photo: np.ndarray, view: np.ndarray, usable: np.ndarray, patc
 
 def relief_matches(photo_grey: np.ndarray, lut: Lut, terrain: Terrain,
                    mask: np.ndarray | None = None, patch_px: int = PATCH_PX,
-                   search_px: int = SEARCH_PX, scale: int = SCALE) -> ReliefMatches | None:
+                   search_px: int = SEARCH_PX, scale: int = SCALE,
+                   lut_scale: int = 1) -> ReliefMatches | None:
     """Matches of the DEM's relief rendered through ``lut`` with the photo.
 
-    photo_grey : (H, W) grey photo (any range). lut : the LUT of the camera to correct
-    (the photo's size). mask : (H, W) bool photo pixels to ignore (a frame, a caption,
-    people). Returns the RANSAC inliers of the better
-    sign, or None when neither sign gives :data:`MIN_MATCHES` consistent matches.
+    photo_grey : (H, W) grey photo (any range). lut : the LUT of the camera to correct,
+    the photo's size, or the size of the photo scaled down by ``lut_scale`` (the LUT of
+    glmono.register_position.scaled_camera(camera, lut_scale); ``scale`` must be a
+    multiple of it). mask : (H, W) bool photo pixels to ignore (a frame, a caption,
+    people). Returns the RANSAC inliers of the better sign (photo pixels of the full
+    photo), or None when neither sign gives :data:`MIN_MATCHES` consistent matches.
     """
     import cv2
 
-    H, W = lut.hit.shape
+    H, W = np.shape(photo_grey)[:2]
+    s = max(1, int(scale))
+    if lut_scale < 1 or s % lut_scale:
+        raise ValueError(f"the matching scale {s} is not a multiple of lut_scale {lut_scale}")
     view = relief_view(lut, terrain)
     usable = lut.hit & np.isfinite(view)
     fill = float(np.nanmean(view[usable])) if usable.any() else 0.0
@@ -149,10 +161,9 @@ def relief_matches(photo_grey: np.ndarray, lut: Lut, terrain: Terrain,
         # masked photo pixels take the mean: they correlate with nothing
         photo = np.where(mask, float(photo[~mask].mean()) if (~mask).any() else 0.0,
                          photo).astype(np.float32)
-    s = max(1, int(scale))
     ps = _downscale(photo, s)
-    vs = _downscale(view, s)
-    us = _downscale(usable.astype(np.float32), s) > 0.999
+    vs = _downscale(view, s // lut_scale)
+    us = _downscale(usable.astype(np.float32), s // lut_scale) > 0.999
     patch = max(8, patch_px // s)
     search = max(2, search_px // s)
     best = None
@@ -200,9 +211,14 @@ def relief_support(photo_grey: np.ndarray, camera, terrain: Terrain, *, scene=No
     ground where the photo shows it.
     """
     from .lookup import compute_lut
+    from .register_position import scaled_camera
 
-    rel = relief_matches(photo_grey, compute_lut(camera, terrain, scene=scene), terrain,
-                         mask=mask)
+    if SUPPORT_LUT_SCALE == 1 and SUPPORT_EXACT_EDGES:
+        lut = compute_lut(camera, terrain, scene=scene)
+    else:
+        lut = compute_lut(scaled_camera(camera, SUPPORT_LUT_SCALE), terrain, scene=scene,
+                          exact_edges=SUPPORT_EXACT_EDGES)
+    rel = relief_matches(photo_grey, lut, terrain, mask=mask, lut_scale=SUPPORT_LUT_SCALE)
     return 0 if rel is None else len(rel.score)
 
 

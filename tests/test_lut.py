@@ -134,6 +134,29 @@ def test_a_scene_that_keeps_luts_returns_the_same_read_only_lut_per_camera():
             lookup.KEPT_LUT_BYTES = saved
 
 
+def test_a_scoring_lut_differs_from_the_exact_one_only_at_silhouettes():
+    """compute_lut(exact_edges=False), register's LUT for counting relief matches: the
+    view pass and refine without the edge recast (ViewPass.recast_edges). Under this
+    distortion it differs from the exact LUT in a few pixels (measured 5 of 47,000), all
+    within 1 px of a depth jump of the exact LUT; a kept exact LUT serves it."""
+    from glmono.gl.passes import Scene
+
+    terrain = hills(200, 200, 5.0)
+    cam = hills_camera()
+    exact = compute_lut(cam, terrain).data
+    rough = compute_lut(cam, terrain, exact_edges=False).data
+    differ = np.isnan(exact[..., 0]) != np.isnan(rough[..., 0])
+    both = np.isfinite(exact[..., 0]) & np.isfinite(rough[..., 0])
+    differ[both] |= np.abs(exact[both, :3] - rough[both, :3]).max(axis=1) > 1e-6
+    assert 1 <= differ.sum() <= 50, differ.sum()
+    assert not (differ & ~depth_edges(exact[..., 3])).any()
+    with Scene.create(terrain, origin=cam.center) as scene:
+        scene.luts = {}
+        kept = compute_lut(cam, terrain, scene=scene)
+        assert compute_lut(cam, terrain, scene=scene, exact_edges=False) is kept
+        assert len(scene.luts) == 1
+
+
 def test_camera_just_above_a_surface_sees_the_ground_under_it():
     # a camera 1.5 m above a flat roof, looking steeply down with a wide lens: the cells
     # right under the camera must be there (no near-plane hole), exact.

@@ -371,24 +371,25 @@ class ViewPass(GLResources):
             release_framebuffer(fbo)
 
     def lookup(self, camera: Camera, out: np.ndarray, *, progress=None,
-               lut_tile: int = LUT_TILE) -> None:
+               lut_tile: int = LUT_TILE, exact_edges: bool = True) -> None:
         """Exact world XYZ and depth of every photo pixel into ``out``.
 
         out : (H, W, 4) float64 C-contiguous, filled with x, y, z (TRUE height), depth
         (z_cam in metres) in WORLD coordinates; NaN where the pixel sees no terrain.
         progress : glmono.progress.Progress in photo pixels (total W * H), or None.
         lut_tile : largest block side refined at once (the result does not depend on it).
+        exact_edges : as :meth:`lookup_blocks`.
         """
         W, H = camera.image_size
         if out.shape != (H, W, 4) or out.dtype != np.float64:
             raise InputError("out must be (H, W, 4) float64")
         for u0, v0, block in self.lookup_blocks(camera, lut_tile=lut_tile, progress=progress,
-                                                 out=out):
+                                                 out=out, exact_edges=exact_edges):
             if not np.shares_memory(block, out):
                 out[v0:v0 + block.shape[0], u0:u0 + block.shape[1]] = block
 
     def lookup_blocks(self, camera: Camera, *, lut_tile: int = LUT_TILE, progress=None,
-                      out: np.ndarray | None = None):
+                      out: np.ndarray | None = None, exact_edges: bool = True):
         """:meth:`lookup` block by block, for outputs larger than memory: yields
         (u0, v0, block) with block (h, w, 4) float64 world x, y, z, depth of photo pixels
         u0 .. u0 + w - 1, v0 .. v0 + h - 1 (a fresh array each time). Each view tile
@@ -397,14 +398,16 @@ class ViewPass(GLResources):
         (aligned with 256-pixel TIFF blocks); ``lut_tile`` changes the blocks, not the
         result. progress : a glmono.progress.Progress in photo pixels (total W * H).
         out : an (H, W, 4) float64 array; blocks spanning whole rows are read straight into
-        it (the block yielded is then a view of it)."""
+        it (the block yielded is then a view of it). exact_edges : False skips
+        :meth:`recast_edges` (under distortion the pixels within a few of a silhouette may
+        then see the terrain behind it, or none): for views that only score a camera."""
         W, H = camera.image_size
         scene, cs = self.scene, self.refine
         scene.set_camera_uniforms(cs, camera)
         scene.set_grid_uniforms(cs)
         cs["point_count"].value = 0
         report(progress, 0, W * H)
-        edges = camera.has_distortion
+        edges = exact_edges and camera.has_distortion
         for view in view_tiles(W, H):
             ids, depth = self.render_ids(camera, *view, margin=VIEW_MARGIN)
             try:
