@@ -863,6 +863,7 @@ class _Ground:
     def __init__(self, terrain):
         self.terrain = terrain
         self._window = None  # (Terrain or None, x, y, reach) around the last camera
+        self._surface: dict = {}  # surface() of the last (x, y) asked for
 
     def _grid(self, x: float, y: float):
         """A Terrain grid holding (x, y) (a cached window of a DemSampler), or None."""
@@ -885,13 +886,20 @@ class _Ground:
         return w[0]
 
     def surface(self, C) -> float:
-        """The surface height (m) at C's (x, y); NaN off the DEM."""
+        """The surface height (m) at C's (x, y); NaN off the DEM. The last one is kept
+        (a fit with the position held, or the numerical Jacobian's steps in the other
+        parameters, ask for it at the same place every time)."""
         x, y = float(C[0]), float(C[1])
+        if (x, y) in self._surface:
+            return self._surface[(x, y)]
         grid = self._grid(x, y)
         if grid is None and self._window is not None:  # a DEM with no data there
-            return math.nan
-        src = grid if grid is not None else self.terrain
-        return float(np.asarray(src.height_at(np.array([x]), np.array([y])), float)[0])
+            s = math.nan
+        else:
+            src = grid if grid is not None else self.terrain
+            s = float(np.asarray(src.height_at(np.array([x]), np.array([y])), float)[0])
+        self._surface = {(x, y): s}
+        return s
 
     def at(self, C) -> tuple[float, float]:
         """(surface, sigma_s) in metres at C; (NaN, NaN) off the DEM."""

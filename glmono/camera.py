@@ -62,6 +62,26 @@ def rotation_from_angles(pan: float, tilt: float, roll: float) -> np.ndarray:
     return np.vstack([cam_x, cam_y, d])
 
 
+@functools.lru_cache(maxsize=1024)
+def _kept_rotation(pan: float, tilt: float, roll: float) -> np.ndarray:
+    """:func:`rotation_from_angles`, read-only, kept for the last 1024 orientations (a
+    least-squares fit asks for it at every evaluation, its numerical Jacobian mostly
+    with the orientation unchanged)."""
+    R = rotation_from_angles(pan, tilt, roll)
+    R.setflags(write=False)
+    return R
+
+
+@functools.lru_cache(maxsize=1024)
+def _frame_radius(W: int, H: int, cx: float, cy: float, f: float, fy: float) -> float:
+    """:meth:`Camera.frame_radius` of a frame W x H with these intrinsics (kept)."""
+    us = np.array([-0.5, W - 0.5])
+    vs = np.array([-0.5, H - 0.5])
+    xd = (us - cx) / f
+    yd = (vs - cy) / fy
+    return float(np.max(np.hypot(*np.meshgrid(xd, yd))))
+
+
 def angles_from_rotation(R: np.ndarray) -> tuple[float, float, float]:
     """Inverse of :func:`rotation_from_angles`: (pan, tilt, roll) in degrees.
 
@@ -195,7 +215,7 @@ class Camera:
     @property
     def R(self) -> np.ndarray:
         """World→camera rotation, shape (3, 3); rows are camera x, y, z in world axes."""
-        return rotation_from_angles(self.pan, self.tilt, self.roll)
+        return _kept_rotation(float(self.pan), float(self.tilt), float(self.roll)).copy()
 
     @property
     def K(self) -> np.ndarray:
@@ -314,11 +334,8 @@ class Camera:
     def frame_radius(self) -> float:
         """Largest distorted normalized radius of the image frame (its farthest corner)."""
         W, H = self.image_size
-        us = np.array([-0.5, W - 0.5])
-        vs = np.array([-0.5, H - 0.5])
-        xd = (us - self.cx) / self.f
-        yd = (vs - self.cy) / self.focal_y
-        return float(np.max(np.hypot(*np.meshgrid(xd, yd))))
+        return _frame_radius(W, H, float(self.cx), float(self.cy), float(self.f),
+                             self.focal_y)
 
     def is_one_to_one(self) -> bool:
         """True when every pixel of the frame has a ray (the distortion does not fold)."""

@@ -108,13 +108,19 @@ def _downscale(a: np.ndarray, s: int) -> np.ndarray:
 
 def _patch_matches(photo: np.ndarray, view: np.ndarray, usable: np.ndarray, patch: int,
                    search: int):
-    """Best NCC position of each usable patch of ``view`` in ``photo`` (same scale):
-    (centres (n, 2) in the view, positions (n, 2) in the photo, scores (n,))."""
+    """Best NCC position of each usable patch of ``view`` in ``photo`` (same scale), for
+    the view and for its negative: {sign: (centres (n, 2) in the view, positions (n, 2)
+    in the photo, scores (n,))} for sign +1 and -1.
+
+    One correlation map serves both signs: the normalised cross correlation of the
+    negated patch is the map negated (exactly, in floating point too), so the negative's
+    best match is the map's minimum (OpenCV's minMaxLoc finds both, the first of ties
+    each, as it would on the negated map)."""
     import cv2
 
     H, W = view.shape
     hp = patch // 2
-    centres, found, scores = [], [], []
+    centres, found, scores = [], {1: [], -1: []}, {1: [], -1: []}
     for v in range(hp, H - hp, hp):
         for u in range(hp, W - hp, hp):
             if usable[v - hp:v + hp, u - hp:u + hp].mean() < MIN_TERRAIN:
@@ -125,12 +131,14 @@ def _patch_matches(photo: np.ndarray, view: np.ndarray, usable: np.ndarray, patc
             v0, v1 = max(0, v - hp - search), min(H, v + hp + search)
             u0, u1 = max(0, u - hp - search), min(W, u + hp + search)
             res = cv2.matchTemplate(photo[v0:v1, u0:u1], tpl, cv2.TM_CCOEFF_NORMED)
-            _, best, _, loc = cv2.minMaxLoc(res)
+            worst, best, lo, loc = cv2.minMaxLoc(res)
             centres.append((u, v))
-            found.append((u0 + loc[0] + hp, v0 + loc[1] + hp))
-            scores.append(best)
-    return (np.array(centres, float).reshape(-1, 2), np.array(found, float).reshape(-1, 2),
-            np.array(scores, float))
+            for sign, at, score in ((1, loc, best), (-1, lo, -worst)):
+                found[sign].append((u0 + at[0] + hp, v0 + at[1] + hp))
+                scores[sign].append(score)
+    c = np.array(centres, float).reshape(-1, 2)
+    return {sign: (c, np.array(found[sign], float).reshape(-1, 2),
+                   np.array(scores[sign], float)) for sign in (1, -1)}
 
 
 def relief_matches(photo_grey: np.ndarray, lut: Lut, terrain: Terrain,
@@ -168,8 +176,9 @@ def relief_matches(photo_grey: np.ndarray, lut: Lut, terrain: Terrain,
     search = max(2, search_px // s)
     best = None
     count = {1: 0, -1: 0}
+    both = _patch_matches(ps, vs, us, patch, search)
     for sign in (1, -1):
-        c, p, sc = _patch_matches(ps, sign * vs, us, patch, search)
+        c, p, sc = both[sign]
         if len(c) < MIN_MATCHES:
             continue
         view_uv = (c + 0.5) * s - 0.5
