@@ -79,7 +79,13 @@ def depth_edges(lut: Lut, rel: float = 0.03) -> np.ndarray:
     d = np.where(lut.hit, lut.depth, np.nan)
     edges = np.zeros(d.shape, dtype=bool)
     for axis in (0, 1):
-        step = np.abs(np.diff(d, axis=axis))
+        lo = [slice(None), slice(None)]
+        hi = [slice(None), slice(None)]
+        lo[axis] = slice(0, -1)
+        hi[axis] = slice(1, None)
+        lo, hi = tuple(lo), tuple(hi)
+        a, b = d[lo], d[hi]  # each pixel and its next neighbour along the axis
+        step = np.abs(b - a)
         pad = [(0, 0), (0, 0)]
         pad[axis] = (1, 1)
         padded = np.pad(step, pad, constant_values=0.0)
@@ -88,19 +94,11 @@ def depth_edges(lut: Lut, rel: float = 0.03) -> np.ndarray:
         before = padded[tuple(sl)]
         sl[axis] = slice(2, None)
         after = padded[tuple(sl)]
-        near = np.fmin(np.take(d, range(d.shape[axis] - 1), axis=axis),
-                       np.take(d, range(1, d.shape[axis]), axis=axis))
         with np.errstate(invalid="ignore"):
-            jump = (step > rel * near) & (step > 4 * np.fmax(before, after))
-        jump |= np.isnan(step) & ~(np.isnan(np.take(d, range(d.shape[axis] - 1), axis=axis))
-                                   & np.isnan(np.take(d, range(1, d.shape[axis]),
-                                                      axis=axis)))
-        lo = [slice(None), slice(None)]
-        hi = [slice(None), slice(None)]
-        lo[axis] = slice(0, -1)
-        hi[axis] = slice(1, None)
-        edges[tuple(lo)] |= jump
-        edges[tuple(hi)] |= jump
+            jump = (step > rel * np.fmin(a, b)) & (step > 4 * np.fmax(before, after))
+        jump |= np.isnan(step) & ~(np.isnan(a) & np.isnan(b))
+        edges[lo] |= jump
+        edges[hi] |= jump
     return edges & lut.hit
 
 
