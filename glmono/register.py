@@ -485,9 +485,10 @@ def _grey(img: np.ndarray) -> np.ndarray:
 
 
 def auto_gcps(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *, scene=None,
-              drape_path=None, mask=None, max_gcps: int = MAX_GCPS) -> GcpTable | None:
+              drape_path=None, mask=None, max_gcps: int = MAX_GCPS,
+              sift: bool = True) -> GcpTable | None:
     """Automatic GCPs: SIFT matches between the photo and the synthetic view at
-    ``camera`` or, when SIFT finds too few (snow on a hillshade),
+    ``camera`` or, when SIFT finds too few (snow on a hillshade) or ``sift`` is False,
     :func:`glmono.register_match.relief_matches`; the synthetic pixels turned into world
     points by the exact lookup."""
     require_camera(camera, "auto_gcps(camera, terrain, photo_rgb, *, scene, ...)")
@@ -498,14 +499,16 @@ def auto_gcps(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *, scene=
     from .render import depth_edges
 
     lut = compute_lut(camera, terrain, scene=scene)
-    near_edges = binary_dilation(depth_edges(lut), iterations=EDGE_MARGIN_PX)
 
     def world_of(view_uv):
         xyz = pixel_to_world(camera, terrain, view_uv, scene=scene)[:, :3]
         return xyz, np.all(np.isfinite(xyz), axis=1)
 
-    pairs = _sift_pairs(photo_rgb, lut, terrain, drape_path, mask, near_edges,
-                        camera.width)
+    pairs = None
+    if sift:
+        near_edges = binary_dilation(depth_edges(lut), iterations=EDGE_MARGIN_PX)
+        pairs = _sift_pairs(photo_rgb, lut, terrain, drape_path, mask, near_edges,
+                            camera.width)
     sigma, source = 1.0, "automatic GCPs"
     if pairs is not None:
         # the matches one camera with this lens agrees with (near ones with parallax too)
@@ -912,9 +915,22 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
     """
     result, table, joint, scan = None, None, None, None
     current = cam
+    sift = [True]
+
+    def auto_gcps_at(camera: Camera) -> GcpTable | None:
+        # once SIFT has found too few matches and the relief matches stood in, the later
+        # rounds go straight to relief matching: what fails SIFT is the photo's look
+        # against the synthetic view (snow on a hillshade), which a camera nearer the
+        # truth hardly changes (its matches must lie within SEARCH_WINDOW of each other
+        # already; on the Finse webcam it found no 8 pairs at any of 9 cameras)
+        auto = auto_gcps(camera, terrain, photo_rgb, scene=scene, drape_path=drape_path,
+                         mask=mask, sift=sift[0])
+        if auto is not None and auto.source == RELIEF_SOURCE:
+            sift[0] = False
+        return auto
+
     if sky is not None:
-        auto = auto_gcps(current, terrain, photo_rgb, scene=scene, drape_path=drape_path,
-                         mask=mask)
+        auto = auto_gcps_at(current)
         relief = auto is not None and auto.source == RELIEF_SOURCE
         if relief and sigma_m >= HEIGHT_SCAN_MIN_SIGMA_M:
             scanned = _scan_height(current, terrain, photo_rgb, scene, mask, C, sigma_m)
@@ -924,8 +940,7 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
         n_last = 0
         for _ in range(MATCH_ROUNDS):
             if auto is None:
-                auto = auto_gcps(current, terrain, photo_rgb, scene=scene,
-                                 drape_path=drape_path, mask=mask)
+                auto = auto_gcps_at(current)
             both = _merge(auto, gcps)
             if both is None or both.n_used < 6 or both.n_used <= n_last:
                 break
@@ -959,8 +974,7 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
     moved = False  # whether the kept calibration frees the position (the test let it)
     held_support: dict = {}  # the relief support at the prior (see _relief_prefers)
     for k in range(CALIBRATION_ROUNDS_MAX):
-        auto = auto_gcps(current, terrain, photo_rgb, scene=scene, drape_path=drape_path,
-                         mask=mask)
+        auto = auto_gcps_at(current)
         both = _merge(auto, gcps)
         if both is None or both.n_used < 6:
             break
