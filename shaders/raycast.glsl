@@ -7,11 +7,7 @@
 // the same bits). The first cell with a hit holds the nearest
 // hit: the horizontal position moves monotonically with t and each triangle lies in
 // its cell. Output per ray: world x, y, z (TRUE height), t; NaN where nothing is hit.
-// With pixel_rays the rays are photo positions of the dcam_ camera instead, cast as
-// refine.glsl casts them (the same double-precision ray, t = depth z_cam): where both
-// reach the same triangle they return the same bits.
 
-#include "camera_f64.glsl"
 #include "mesh_f64.glsl"
 
 layout(local_size_x = 64) in;
@@ -21,11 +17,9 @@ uniform int block_shift;       // log2 of the block side in cells
 uniform double curv;           // curvature coefficient c (z' = z - c D^2)
 uniform dvec3 world_origin;
 uniform int ray_count;
-uniform bool pixel_rays;       // rays hold photo positions (u, v) of the dcam_ camera
 
 layout(std430, binding = 0) buffer Out { dvec4 result[]; };
-// per ray two dvec4: origin (xyz relative to the scene origin), direction (xyz); with
-// pixel_rays the first holds the photo position (xy) and the second is unused
+// per ray two dvec4: origin (xyz relative to the scene origin), direction (xyz)
 layout(std430, binding = 1) readonly buffer Rays { dvec4 rays[]; };
 
 const double NAN64 = packDouble2x32(uvec2(0u, 0x7FF80000u));
@@ -43,10 +37,6 @@ void main() {
     if (i >= ray_count) return;
     dvec3 C = rays[2 * i].xyz, dir = rays[2 * i + 1].xyz;
     result[i] = dvec4(NAN64);
-    if (pixel_rays) {
-        if (isnan(C.x) || !dcam_ray(C.xy, dir)) return;
-        C = dcam_C;
-    }
     if (isnan(C.x) || isnan(dir.x)) return;
     // the track in fractional cell coordinates: f(t) = f0 + t fd; cells [0, cols-1)
     dvec2 f0 = (C.xy - dgrid_origin) / dgrid_step;
@@ -62,7 +52,8 @@ void main() {
             t1 = min(t1, max(ta, tb));
         }
     }
-    double margin = 1.0e-3LF + 1.0e-8LF * abs(dir.z) / max(max(abs(fd.x), abs(fd.y)), 1.0e-300LF);
+    double margin = 1.0e-3LF
+        + 1.0e-8LF * abs(dir.z) / max(max(abs(fd.x), abs(fd.y)), 1.0e-300LF);
     double unit = double(1 << block_shift);
     ivec2 nblocks = textureSize(block_max, 0);
     double best = BIG;

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scenes import hills, hills_camera
 
-from glmono.gl.passes import EDGE_JUMP, Scene, ViewPass, depth_jumps
+from glmono.gl.passes import EDGE_JUMP, Scene, depth_jumps
 from glmono.gl.raycast import RayCaster, block_maxima, camera_rays
 from glmono.lookup import compute_lut
 
@@ -102,45 +102,15 @@ def test_pixel_centres_agree_with_the_lut():
         np.testing.assert_allclose(got[bad, :3], ref[:, :3], atol=1e-6)
 
 
-def test_cast_pixels_casts_the_refine_ray():
-    """RayCaster.cast_pixels (the ray of a photo position computed in the shader, as the
-    refine pass does) agrees with cast() of Camera.rays (numpy's undistortion) within
-    1e-6 m, returns depth z_cam, NaN outside the frame, and at pixel centres gives the
-    LUT's own bits wherever the view pass refined to the same triangle (the edge
-    recast's comparison is then exact)."""
-    terrain = hills(200, 200, 5.0)
-    cam = hills_camera()  # radial and tangential distortion
-    W, H = cam.image_size
-    uv = np.stack(np.meshgrid(np.arange(W), np.arange(H)), -1).reshape(-1, 2).astype(float)
-    rng = np.random.default_rng(5)
-    extra = np.concatenate([rng.uniform([-0.5, -0.5], [W - 0.5, H - 0.5], (500, 2)),
-                            [[-0.6, 10.0], [W - 0.4, 10.0], [5.0, H], [np.nan, 3.0]]])
-    lut = compute_lut(cam, terrain).data.reshape(-1, 4)
-    with Scene.create(terrain, origin=cam.center) as scene, ViewPass(scene) as vp:
-        px = vp.caster.cast_pixels(cam, np.concatenate([uv, extra]))
-        o, d = camera_rays(cam, np.concatenate([uv, extra]))
-        ref = vp.caster.cast(o, d, cam.curvature_coefficient, scene.clearance(cam))
-    ref[:, 3] *= d @ cam.R[2]  # ray parameter -> depth
-    assert np.isnan(px[-4:]).all()
-    np.testing.assert_array_equal(np.isnan(px[:, 0]), np.isnan(ref[:, 0]))
-    hit = np.isfinite(ref[:, 0])
-    assert hit.sum() > 40000
-    assert np.abs(px[hit] - ref[hit]).max() < 1e-6  # metres (x, y, z and depth)
-    cen = px[:len(uv)]
-    same = (cen == lut) | (np.isnan(cen) & np.isnan(lut))
-    assert same.all(axis=1).mean() > 0.9999, (~same.all(axis=1)).sum()
-
-
 def test_depth_jumps_marks_both_pixels_of_every_jump():
     """ViewPass.recast_edges' seeds: both pixels of each 4-neighbour pair whose depths
     differ by more than EDGE_JUMP of the nearer, or of which one has no terrain (none
-    where both have none), as the float64 definition gives it away from the threshold."""
+    where both have none)."""
     rng = np.random.default_rng(3)
     d = 100 * np.exp(rng.normal(0, 0.004, (60, 70)))
     d[rng.random(d.shape) < 0.03] = np.nan
     d[20:30, 20:30] = np.nan
     ref = np.zeros(d.shape, bool)
-    near = np.zeros(d.shape, bool)  # pairs within 1e-5 of the threshold
     for a, b in (((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
                  ((slice(1, None), slice(None)), (slice(None, -1), slice(None)))):
         fa, fb = np.isfinite(d[a]), np.isfinite(d[b])
@@ -149,13 +119,10 @@ def test_depth_jumps_marks_both_pixels_of_every_jump():
         jump = (fa != fb) | (rel > EDGE_JUMP)
         ref[a] |= jump
         ref[b] |= jump
-        close = np.abs(rel - EDGE_JUMP) < 1e-5
-        near[a] |= close
-        near[b] |= close
     got = depth_jumps(d)
     assert 0.2 < ref.mean() < 0.8
     assert not got[20:30, 20:30][2:-2, 2:-2].any()
-    np.testing.assert_array_equal(got[~near], ref[~near])
+    np.testing.assert_array_equal(got, ref)
 
 
 @pytest.mark.finse

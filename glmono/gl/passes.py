@@ -105,22 +105,16 @@ def large_triangle_px(camera: Camera) -> float:
 def depth_jumps(depth: np.ndarray) -> np.ndarray:
     """(h, w) bool: the pixels of a depth image (h, w; NaN = no terrain) with a
     4-neighbour across a depth jump: depths differing by more than EDGE_JUMP of the
-    nearer, or one of the two without terrain.
-
-    Compared as |ln d_a - ln d_b| > ln(1 + EDGE_JUMP) in float32 (the same test up to
-    1e-7 of the threshold), with ln = +inf where there is no terrain: inf - finite is a
-    jump, inf - inf (NaN) is none.
-    """
-    fin = np.isfinite(depth)
-    log_d = np.full(depth.shape, np.inf, np.float32)
-    np.log(depth, out=log_d, where=fin)
-    limit = np.float32(math.log1p(EDGE_JUMP))
-    out = np.zeros(depth.shape, bool)
+    nearer, or one of the two without terrain (none where both have none)."""
+    d = np.ascontiguousarray(depth)
+    fin = np.isfinite(d)
+    out = np.zeros(d.shape, bool)
     for a, b in (((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
                  ((slice(1, None), slice(None)), (slice(None, -1), slice(None)))):
-        with np.errstate(invalid="ignore"):
-            diff = log_d[a] - log_d[b]
-            jump = np.abs(diff, out=diff) > limit
+        da, db = d[a], d[b]
+        with np.errstate(invalid="ignore"):  # NaN (no terrain) compares as a jump
+            jump = ~(np.abs(da - db) <= EDGE_JUMP * np.fmin(da, db))
+        jump &= fin[a] | fin[b]
         out[a] |= jump
         out[b] |= jump
     return out
@@ -437,9 +431,7 @@ class ViewPass(GLResources):
         next to one (4-neighbours, depth differing by more than EDGE_JUMP of the nearer)
         is cast again by the ray caster (glmono.gl.raycast, exact first hits, brute force
         tested); where that changed the hit, its neighbours are cast too, until nothing
-        changes (the band between the two edges is filled from its border). The cast is
-        the refine's own ray (RayCaster.cast_pixels): where both reach the same triangle
-        they agree to the bit.
+        changes (the band between the two edges is filled from its border).
 
         Every jump pixel is cast, whatever the lens's sag there: a seed rule from a
         bound on the sag (the straight edge of a cell vs its curved image, from the
@@ -521,7 +513,13 @@ class ViewPass(GLResources):
 
     def _cast_points(self, camera: Camera, uv: np.ndarray) -> np.ndarray:
         """:meth:`lookup_points` by the ray caster: (n, 4) world x, y, z, depth z_cam."""
-        return self.caster.cast_pixels(camera, uv)
+        from .raycast import camera_rays
+
+        origins, dirs = camera_rays(camera, uv)
+        hit = self.caster.cast(origins, dirs, camera.curvature_coefficient,
+                               self.scene.clearance(camera))
+        hit[:, 3] *= dirs @ camera.R[2]  # ray parameter -> depth z_cam
+        return hit
 
     def _bind_tile(self, ids, view) -> None:
         """Bind the ids of view tile ``view`` (rendered with VIEW_MARGIN) for refine."""

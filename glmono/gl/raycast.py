@@ -69,39 +69,17 @@ class RayCaster(GLResources):
         """
         o = np.asarray(origins, dtype=float).reshape(-1, 3) - self.scene.origin
         d = np.asarray(directions, dtype=float).reshape(-1, 3)
-        packed = np.zeros((len(o), 2, 4))
-        packed[:, 0, :3], packed[:, 1, :3] = o, d
-        prog = self.prog
-        prog["pixel_rays"].value = False
-        prog["curv"].value = float(curvature)
-        prog["mesh_clearance"].value = float(clearance)
-        return self._run(packed)
-
-    def cast_pixels(self, camera, uv) -> np.ndarray:
-        """First hits of the rays of photo positions ``uv`` (n, 2) of ``camera``, cast as
-        shaders/refine.glsl casts them (the ray computed in the shader in double
-        precision, the camera's clearance): where the view pass refines to the same
-        triangle, the same bits. Returns (n, 4) float64 world x, y, z (TRUE height),
-        depth z_cam; NaN rows where the ray meets no triangle, past the fold of the
-        distortion or outside the frame."""
-        uv = np.asarray(uv, dtype=float).reshape(-1, 2)
-        packed = np.zeros((len(uv), 2, 4))
-        packed[:, 0, :2] = np.where(camera.in_frame(uv)[:, None], uv, np.nan)
-        prog = self.prog
-        self.scene.set_camera_uniforms(prog, camera)  # dcam_*, mesh_clearance
-        prog["pixel_rays"].value = True
-        prog["curv"].value = camera.curvature_coefficient
-        return self._run(packed)
-
-    def _run(self, packed: np.ndarray) -> np.ndarray:
-        """Dispatch the rays of ``packed`` (n, 2, 4) with the uniforms set; (n, 4)."""
-        n = len(packed)
+        n = len(o)
         out = np.full((n, 4), np.nan)
         if n == 0:
             return out
+        packed = np.zeros((n, 2, 4))
+        packed[:, 0, :3], packed[:, 1, :3] = o, d
         ctx, prog, scene = self.ctx, self.prog, self.scene
         scene.set_grid_uniforms(prog)
         prog["world_origin"].value = tuple(float(x) for x in scene.origin)
+        prog["curv"].value = float(curvature)
+        prog["mesh_clearance"].value = float(clearance)
         prog["block_shift"].value = BLOCK_SHIFT
         scene.heights.use(0)
         self.blocks.use(1)
