@@ -1,8 +1,9 @@
 """Success rate and accuracy of glmono register over random synthetic scenes.
 
 Each scene (tests/register_scenes.py): a ridged fractal terrain with land cover, haze and
-a sky gradient; a camera 3 m above a summit with a random heading, tilt in -8..4°, roll
-in ±3°, horizontal field of view 35–75° and mild barrel distortion (k1 in -0.08..-0.02).
+a sky gradient; a camera 3 m (--height) above a 250 m summit (--knoll) with a random
+heading, tilt in -8..4°, roll in ±3°, horizontal field of view 35–75° and mild barrel
+distortion (k1 in -0.08..-0.02).
 Registered with the true position (σ 10 m) and, with --offset, with the position that
 many metres off (horizontally, in a random direction). With --foreground M the ground
 within M metres of the camera gets a fine texture (grass, rocks: what a photo of real
@@ -16,6 +17,7 @@ refusal counts as not registered (never as wrong).
 
     python benchmarks/bench_register.py --scenes 4 --size 800 600
     python benchmarks/bench_register.py --scenes 3 --offset 5 --foreground 200
+    python benchmarks/bench_register.py --scenes 3 --seed 420 --knoll 0 --height 10
 """
 
 from __future__ import annotations
@@ -51,19 +53,30 @@ def main(argv=None) -> None:
     ap.add_argument("--foreground", type=float, default=0.0,
                     help="fine ground texture within this many metres of the camera")
     ap.add_argument("--seed", type=int, default=100)
+    ap.add_argument("--knoll", type=float, default=250.0,
+                    help="height (m) of the rounded summit the camera stands on (0: the "
+                         "valley floor, the ring of mountains all round)")
+    ap.add_argument("--height", type=float, default=3.0,
+                    help="camera height above the ground (m)")
+    ap.add_argument("--no-ortho", action="store_true",
+                    help="give register no orthophoto (its synthetic view is the DEM's "
+                         "hillshade, as for `glmono register` without --ortho)")
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     W, H = args.size
     bound = (12.0 if args.offset else 1.5) * W / 1600
     print(f"{platform.node()} {platform.machine()}, {renderer_name()}; photos {W}x{H}; "
           f"position offset {args.offset} m (sigma 10 m); foreground "
-          f"{args.foreground} m; bound {bound:.2f} px")
+          f"{args.foreground} m; knoll {args.knoll} m, camera {args.height} m above "
+          f"the ground; {'no orthophoto' if args.no_ortho else 'orthophoto given'}; "
+          f"bound {bound:.2f} px")
     ok = 0
     for k in range(args.scenes):
         p = random_scene_parameters(rng)
         with tempfile.TemporaryDirectory() as tmp:
             sc = make_register_scene(Path(tmp), image_size=(W, H),
-                                     foreground_m=args.foreground, **p)
+                                     foreground_m=args.foreground, knoll=args.knoll,
+                                     height=args.height, **p)
             a = rng.uniform(0, 2 * np.pi)
             C = np.array(sc.truth.position) + args.offset * np.array([np.cos(a), np.sin(a),
                                                                        0.0])
@@ -73,7 +86,8 @@ def main(argv=None) -> None:
             t = time.perf_counter()
             try:
                 reg = register_photo(rgb, sc.terrain, C, position_sigma=10.0,
-                                     drape_path=sc.drape, crs=sc.truth.crs)
+                                     drape_path=None if args.no_ortho else sc.drape,
+                                     crs=sc.truth.crs)
             except RegistrationError as exc:
                 print(f"scene {k}: {p} refused in {time.perf_counter() - t:.1f} s: {exc}")
                 continue
@@ -84,9 +98,11 @@ def main(argv=None) -> None:
             good = np.median(err) < bound
             ok += good
             moved = np.linalg.norm(reg.result.camera.center - sc.truth.center)
+            gcps = 0 if reg.auto_gcps is None else reg.auto_gcps.n_used
             print(f"scene {k}: {p}: median {np.median(err):.2f} px (beyond 300 m "
                   f"{np.median(far):.2f} px), position {moved:.2f} m off, ambiguity "
-                  f"{reg.ambiguity:.2f}, {dt:.1f} s {'ok' if good else 'OFF'}")
+                  f"{reg.ambiguity:.2f}, {gcps} automatic GCPs, {dt:.1f} s "
+                  f"{'ok' if good else 'OFF'}")
     print(f"registered within {bound:.2f} px: {ok} of {args.scenes}")
 
 

@@ -12,7 +12,9 @@ Stages (each measured in ``Registration.timings``):
    solved per heading (median elevation offset) around a coarse grid. The best few
    headings are refined by least squares on the same angles. The heading score curve is
    the best S for each heading; the **ambiguity** is the best S at least
-   :data:`AMBIGUITY_SEPARATION_DEG` away from the chosen heading over the chosen S.
+   :data:`AMBIGUITY_SEPARATION_DEG` away from the chosen heading over the chosen S;
+   above :data:`AMBIGUITY_SKYLINE_ONLY` it is measured again after the skyline fit
+   (stage 4) of the chosen heading and of the best runner-ups (:func:`_second_look`).
 4. **Skyline fit**: the DEM's silhouette is rendered at the candidate camera, its points
    (3-D) are fitted to the photo's skyline by robust least squares on pan, tilt, roll,
    f, k1 and the position (a weighted prior of ``position_sigma``), twice.
@@ -800,15 +802,19 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
             j = int(np.flatnonzero(far)[np.argmax(curve[far])])
             runner_s, runner_pan = float(max(curve[j], 0.0)), float(pans[j])
         ambiguity = float(max(runner_s, 0.0) / best_s) if best_s > 0 else 1.0
+        cam = Camera(image_size=size, position=tuple(C), pan=best_pan, tilt=best_p[1],
+                     roll=best_p[2], f=best_p[3], k1=best_p[4], curvature=curvature,
+                     refraction=refraction, crs=crs)
+        cam = _refit_skyline(cam, terrain, sky, fine_tol, fov, scene=scene)
+        if ambiguity > AMBIGUITY_SKYLINE_ONLY and runner:
+            best_s, runner_s, runner_pan = _second_look(cam, refined, terrain, sky,
+                                                        fine_tol, fov, scene=scene)
+            ambiguity = float(runner_s / best_s) if best_s > 0 else 1.0
         if ambiguity > AMBIGUITY_LIMIT:
             raise RegistrationError(
                 f"two headings fit the skyline about equally well (pan {best_pan:.1f}° and "
                 f"{runner_pan:.1f}°, scores {best_s:.2f} and {runner_s:.2f}); give two GCPs, "
                 "or mask the part of the photo that misleads", input="gcps")
-        cam = Camera(image_size=size, position=tuple(C), pan=best_pan, tilt=best_p[1],
-                     roll=best_p[2], f=best_p[3], k1=best_p[4], curvature=curvature,
-                     refraction=refraction, crs=crs)
-        cam = _refit_skyline(cam, terrain, sky, fine_tol, fov, scene=scene)
         sky_rmse, sky_match, _ = skyline_agreement(cam, terrain, sky, scene=scene,
                                                    tol_px=fine_tol)
         tick("skyline fit")
@@ -893,6 +899,65 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                         runner_up_pan=runner_pan, skyline_rmse_px=sky_rmse,
                         skyline_match=sky_match, auto_gcps=table, timings=timings,
                         print_mask=printed)
+
+
+def skyline_score(camera: Camera, terrain: Terrain, sky: Skyline, tol_px: float, *,
+                  scene=None) -> float:
+    """The truncated quadratic score S in [0, 1] (:func:`_score`, tolerance ``tol_px``)
+    of ``camera``'s DEM skyline (:func:`dem_skyline`, rendered) against the photo's over
+    the photo's trusted skyline columns; a column the DEM's skyline does not reach
+    (farther than one of its column steps from the nearest) counts as a miss."""
+    uv, _ = dem_skyline(camera, terrain, scene=scene)
+    u, v = sky.u[sky.valid], sky.v[sky.valid]
+    if len(uv) < 2 or not len(u):
+        return 0.0
+    order = np.argsort(uv[:, 0])
+    du, dv = uv[order, 0], uv[order, 1]
+    step = float(np.median(np.diff(du)))
+    j = np.clip(np.searchsorted(du, u), 1, len(du) - 1)
+    gap = np.minimum(np.abs(du[j] - u), np.abs(du[j - 1] - u))
+    row = np.where(gap <= step, np.interp(u, du, dv), np.nan)
+    return _score(v - row, tol_px)
+
+
+#: the runner-up headings (at most this many) that get a second look (:func:`_second_look`)
+SECOND_LOOK = 3
+
+
+def _second_look(cam: Camera, refined, terrain: Terrain, sky: Skyline, tol_px: float,
+                 fov, *, scene=None) -> tuple[float, float, float | None]:
+    """(best score, runner-up score, runner-up pan) of the chosen camera ``cam`` (fitted
+    to the DEM's skyline, :func:`_refit_skyline`) and of the best of the
+    :data:`SECOND_LOOK` best heading candidates of ``refined`` (:func:`_refine_candidates`)
+    at least AMBIGUITY_SEPARATION_DEG away from it (and half that from each other), each
+    fitted the same way from its candidate: the scores of :func:`skyline_score`, not of
+    the panorama's angles; a runner-up whose fit comes back to the chosen heading is no
+    runner-up. Used when the panorama's ambiguity is above AMBIGUITY_SKYLINE_ONLY: a
+    valley floor's near hills (bench_register.py --seed 420 --knoll 0, scene 2, no
+    orthophoto: ambiguity 0.70 from the panorama, refused as unconfirmed) are told
+    apart on the same fit the chosen camera gets (0.35: registered, 0.58 px median)."""
+
+    def apart(a, b, deg=AMBIGUITY_SEPARATION_DEG):
+        return abs(((a - b) + 180.0) % 360.0 - 180.0) >= deg
+
+    best = skyline_score(cam, terrain, sky, tol_px, scene=scene)
+    runner_s, runner_pan = 0.0, None
+    looks: list = []  # candidates half the separation apart: one look each
+    for _, p in refined[1:]:
+        if apart(p[0], cam.pan) and all(apart(p[0], q[0], AMBIGUITY_SEPARATION_DEG / 2)
+                                        for q in looks):
+            looks.append(p)
+    for p in looks[:SECOND_LOOK]:
+        c = cam.replace(pan=float(p[0] % 360.0), tilt=float(p[1]), roll=float(p[2]),
+                        f=float(p[3]), k1=float(p[4]))
+        c = _refit_skyline(c, terrain, sky, tol_px, fov, scene=scene)
+        s = skyline_score(c, terrain, sky, tol_px, scene=scene) if apart(c.pan, cam.pan) \
+            else 0.0
+        log.info("second look at heading %.1f°: skyline fit at pan %.2f, score %.3f "
+                 "(the chosen camera's %.3f)", p[0] % 360.0, c.pan % 360.0, s, best)
+        if s > runner_s:
+            runner_s, runner_pan = s, float(c.pan % 360.0)
+    return best, runner_s, runner_pan
 
 
 def _with_camera(result: CalibrationResult, camera: Camera) -> CalibrationResult:

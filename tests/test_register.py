@@ -557,3 +557,70 @@ def test_reoriented_camera_keeps_the_far_field():
                        truth.project(xyz), xyz)
     assert abs(exact.pan - 31.0) < 1e-6 and abs(exact.tilt + 2.0) < 1e-6
     assert abs(exact.roll) < 1e-6
+
+
+
+def _heading_candidates(sc):
+    """The photo's skyline and the refined heading candidates of register's search
+    (glmono.register._search, _refine_candidates) for a scene with the true position:
+    (register module, skyline, terrain cleared round the camera, candidates)."""
+    import importlib
+
+    from glmono.gl.passes import Scene
+    from glmono.panorama import render_panorama
+
+    reg = importlib.import_module("glmono.register")  # glmono.register is the function
+    C = sc.truth.center
+    sky = detect_skyline(_photo(sc.photo))
+    pts = sky.points()
+    pts = pts[np.linspace(0, len(pts) - 1, reg.SEARCH_POINTS).round().astype(int)]
+    terrain = reg.clear_around(sc.terrain, C)
+    scene = Scene.create(terrain, origin=C)
+    try:
+        pano = render_panorama(terrain, C, scene=scene)
+    finally:
+        scene.release()
+    fine = max(reg.FINE_TOL_PX, reg.FINE_TOL * SIZE[0])
+    pans, curve, extra = reg._search(pts, pano, SIZE, reg.FOV_RANGE_DEG)
+    return reg, sky, terrain, reg._refine_candidates(
+        pts, pano, SIZE, reg.FOV_RANGE_DEG, pans, curve, extra["params"], fine,
+        extra["k1_best"])
+
+
+#: scenes of seeds never used before whose panorama scores put a runner-up heading above
+#: the limit for a camera no automatic GCP confirms (bench_register.py): a 74° lens with
+#: k1 -0.0725 (--seed 400, scene 2; the panorama's candidates hold k1 at 0, -0.15 or
+#: -0.3: 0.81 at the true heading against 0.64 at pan 125°, refused as "two headings"
+#: even with --ortho), and a camera on a valley floor, no summit under it (--seed 420
+#: --knoll 0, scene 2: 0.70 for a runner-up 145° away; without an orthophoto SIFT finds
+#: no GCP and it was refused)
+SECOND_LOOK_SCENES = {
+    "wide-lens": dict(seed=110, pan=7.50, tilt=-6.84, roll=-1.01, hfov=74.36, k1=-0.0725),
+    "valley-floor": dict(seed=362, pan=256.74, tilt=-5.62, roll=-0.36, hfov=72.96,
+                         k1=-0.0448, knoll=0.0),
+}
+
+
+@pytest.mark.parametrize("name", SECOND_LOOK_SCENES)
+def test_second_look_tells_headings_apart_on_the_skyline_fit(name, tmp_path):
+    """Fitted to the DEM's skyline like the chosen camera (glmono.register._second_look),
+    the runner-ups score well under the limit against it (measured 0.56 and 0.35; the
+    full registrations then 0.10 and 0.58 px median, the latter without an orthophoto),
+    and the chosen camera lies within 0.05° and 0.5 % of the truth."""
+    sc = make_register_scene(tmp_path, image_size=SIZE, **SECOND_LOOK_SCENES[name])
+    t = sc.truth
+    reg, sky, terrain, refined = _heading_candidates(sc)
+    best_s, p = refined[0]
+    runner = max(s for s, q in refined[1:]
+                 if abs((q[0] - p[0] + 180) % 360 - 180) >= reg.AMBIGUITY_SEPARATION_DEG)
+    assert runner / best_s > reg.AMBIGUITY_SKYLINE_ONLY
+    fine = max(reg.FINE_TOL_PX, reg.FINE_TOL * SIZE[0])
+    cam = reg._refit_skyline(t.replace(pan=p[0], tilt=p[1], roll=p[2], f=p[3], k1=p[4]),
+                             terrain, sky, fine, reg.FOV_RANGE_DEG)
+    assert abs((cam.pan - t.pan + 180) % 360 - 180) < 0.05, cam.pan
+    assert abs(cam.tilt - t.tilt) < 0.05 and abs(cam.roll - t.roll) < 0.05
+    assert abs(cam.f / t.f - 1) < 0.005, cam.f
+    best, runner, runner_pan = reg._second_look(cam, refined, terrain, sky, fine,
+                                                reg.FOV_RANGE_DEG)
+    assert best > 0.95 and runner_pan is not None
+    assert runner / best < reg.AMBIGUITY_SKYLINE_ONLY, (runner, best, runner_pan)
