@@ -901,7 +901,7 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                         print_mask=printed)
 
 
-def skyline_score(camera: Camera, terrain: Terrain, sky: Skyline, tol_px: float, *,
+def skyline_score(camera: Camera, terrain: Terrain, sky: Skyline, *, tol_px: float,
                   scene=None) -> float:
     """The truncated quadratic score S in [0, 1] (:func:`_score`, tolerance ``tol_px``)
     of ``camera``'s DEM skyline (:func:`dem_skyline`, rendered) against the photo's over
@@ -940,7 +940,7 @@ def _second_look(cam: Camera, refined, terrain: Terrain, sky: Skyline, tol_px: f
     def apart(a, b, deg=AMBIGUITY_SEPARATION_DEG):
         return abs(((a - b) + 180.0) % 360.0 - 180.0) >= deg
 
-    best = skyline_score(cam, terrain, sky, tol_px, scene=scene)
+    best = skyline_score(cam, terrain, sky, tol_px=tol_px, scene=scene)
     runner_s, runner_pan = 0.0, None
     looks: list = []  # candidates half the separation apart: one look each
     for _, p in refined[1:]:
@@ -951,7 +951,7 @@ def _second_look(cam: Camera, refined, terrain: Terrain, sky: Skyline, tol_px: f
         c = cam.replace(pan=float(p[0] % 360.0), tilt=float(p[1]), roll=float(p[2]),
                         f=float(p[3]), k1=float(p[4]))
         c = _refit_skyline(c, terrain, sky, tol_px, fov, scene=scene)
-        s = skyline_score(c, terrain, sky, tol_px, scene=scene) if apart(c.pan, cam.pan) \
+        s = skyline_score(c, terrain, sky, tol_px=tol_px, scene=scene) if apart(c.pan, cam.pan) \
             else 0.0
         log.info("second look at heading %.1f°: skyline fit at pan %.2f, score %.3f "
                  "(the chosen camera's %.3f)", p[0] % 360.0, c.pan % 360.0, s, best)
