@@ -980,18 +980,19 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
     """
     result, table, joint, scan = None, None, None, None
     current = cam
-    sift = [True]
+    sift_first = True  # whether auto_gcps_at tries SIFT before relief matching
 
     def auto_gcps_at(camera: Camera) -> GcpTable | None:
+        nonlocal sift_first
         # once SIFT has found too few matches and the relief matches stood in, the later
         # rounds go straight to relief matching: what fails SIFT is the photo's look
         # against the synthetic view (snow on a hillshade), which a camera nearer the
         # truth hardly changes (its matches must lie within SEARCH_WINDOW of each other
         # already; on the Finse webcam it found no 8 pairs at any of 9 cameras)
         auto = auto_gcps(camera, terrain, photo_rgb, scene=scene, drape_path=drape_path,
-                         mask=mask, sift=sift[0])
+                         mask=mask, sift=sift_first)
         if auto is not None and auto.source == RELIEF_SOURCE:
-            sift[0] = False
+            sift_first = False
         return auto
 
     if sky is not None:
