@@ -142,6 +142,26 @@ class PrintMask:
         parts = [f"{k} ({', '.join(dict.fromkeys(s))})" for k, s in kinds.items()]
         return f"{', '.join(parts)}: {100 * self.fraction:.0f} % of the photo"
 
+    def picture_centre(self) -> tuple[float, float] | None:
+        """(u, v) px: the centre of the picture inside the frame and the caption strips
+        that cross the picture's whole width (the margins of a print), where its
+        principal point lies; None when there are none (text lines burnt into the
+        picture do not count). A print's margins are rarely even (a caption strip under
+        the picture), so the scan's own centre can lie tens of pixels off."""
+        H, W = self.mask.shape
+        inner = {side: 0.0 for side in ("top", "bottom", "left", "right")}
+        for b in self.bands:
+            wide = b.side in ("top", "bottom")
+            lo, hi = b.span
+            inside = (W - inner["left"] - inner["right"]) if wide else \
+                (H - inner["top"] - inner["bottom"])
+            if b.kind == "frame" or (b.kind == "caption" and hi - lo >= 0.9 * inside):
+                inner[b.side] = max(inner[b.side], float(b.depth[lo:hi].max()))
+        if not any(inner.values()):
+            return None
+        return ((inner["left"] + W - inner["right"] - 1) / 2.0,
+                (inner["top"] + H - inner["bottom"] - 1) / 2.0)
+
     def record(self) -> dict:
         """The JSON record of the camera's calibration block (``auto_mask``)."""
         return {"fraction": round(self.fraction, 4),

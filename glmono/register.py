@@ -764,7 +764,12 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
             "the photo's skyline is flat (no relief to fix the heading); give two GCPs, "
             "or calibrate it from hand-picked GCPs instead", input="gcps")
     pick = np.linspace(0, len(pts) - 1, min(SEARCH_POINTS, len(pts))).round().astype(int)
-    search_pts = pts[pick]
+    # the principal point: the centre of the picture inside a print's margins (which are
+    # rarely even), else the frame's; the search assumes the frame's centre, so it sees
+    # the skyline moved by the difference
+    pp = None if printed is None else printed.picture_centre()
+    pp = ((W - 1) / 2.0, (H - 1) / 2.0) if pp is None else pp
+    search_pts = pts[pick] + np.array([(W - 1) / 2.0 - pp[0], (H - 1) / 2.0 - pp[1]])
 
     dem = terrain
     terrain = clear_around(terrain, C)
@@ -803,8 +808,8 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
             runner_s, runner_pan = float(max(curve[j], 0.0)), float(pans[j])
         ambiguity = float(max(runner_s, 0.0) / best_s) if best_s > 0 else 1.0
         cam = Camera(image_size=size, position=tuple(C), pan=best_pan, tilt=best_p[1],
-                     roll=best_p[2], f=best_p[3], k1=best_p[4], curvature=curvature,
-                     refraction=refraction, crs=crs)
+                     roll=best_p[2], f=best_p[3], k1=best_p[4], cx=pp[0], cy=pp[1],
+                     curvature=curvature, refraction=refraction, crs=crs)
         cam = _refit_skyline(cam, terrain, sky, fine_tol, fov, scene=scene)
         if ambiguity > AMBIGUITY_SKYLINE_ONLY and runner:
             best_s, runner_s, runner_pan = _second_look(cam, refined, terrain, sky,
@@ -828,7 +833,8 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                 "range, or give GCPs", input="fov")
         result, table, joint, scan = _calibrate_from_matches(
             photo_rgb, cam, terrain, scene, drape_path, mask, gcps, C, position_sigma, crs,
-            curvature, refraction, sky=sky, tol_px=fine_tol, fov=fov, dem=dem)
+            curvature, refraction, sky=sky, tol_px=fine_tol, fov=fov, dem=dem,
+            principal=pp)
         tick("matching + calibration")
         if joint is not None:
             # the calibration sees the GCPs only, the joint fit the skyline too: where
@@ -968,7 +974,7 @@ def _with_camera(result: CalibrationResult, camera: Camera) -> CalibrationResult
 
 def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gcps, C,
                             sigma_m, crs, curvature, refraction, sky=None, tol_px=None,
-                            fov=FOV_RANGE_DEG, dem=None):
+                            fov=FOV_RANGE_DEG, dem=None, principal=None):
     """Automatic GCPs + calibration; (result or None, GCP table or None, (joint camera,
     its GCP table) or None).
 
@@ -976,7 +982,8 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
     (when the photo's skyline ``sky`` is given) by the joint fit of the skyline and the
     GCPs (:func:`_fit_skyline`: matches that cover part of the frame cannot fix the lens
     alone), then :data:`CALIBRATION_ROUNDS` (up to :data:`CALIBRATION_ROUNDS_MAX` while
-    the free position still moves) of matching + glmono.calibrate.
+    the free position still moves) of matching + glmono.calibrate. ``principal``: (cx,
+    cy) px where a held principal point starts (default the frame's centre).
     """
     result, table, joint, scan = None, None, None, None
     current = cam
@@ -998,11 +1005,16 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
     if sky is not None:
         auto = auto_gcps_at(current)
         relief = auto is not None and auto.source == RELIEF_SOURCE
-        if relief and sigma_m >= HEIGHT_SCAN_MIN_SIGMA_M:
+        # no matches at all: the near ground may match only nearer the true height too
+        # (the Finse webcam as a 1000 px sepia print: none at the measured height, 2.8 m
+        # under the surveyed camera; benchmarks/bench_register_degraded.py)
+        if (relief or auto is None) and sigma_m >= HEIGHT_SCAN_MIN_SIGMA_M:
             scanned = _scan_height(current, terrain, photo_rgb, scene, mask, C, sigma_m)
             if scanned is not current:
                 current = _refit_skyline(scanned, terrain, sky, tol_px, fov, scene=scene)
-                auto = None
+                auto = auto_gcps_at(current)
+                relief = auto is not None and auto.source == RELIEF_SOURCE
+                auto = None if relief else auto
         n_last = 0
         for _ in range(MATCH_ROUNDS):
             if auto is None:
@@ -1047,7 +1059,7 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
         try:
             res, free = _calibrate_position_if_supported(both, current, C, sigma_m,
                                                          terrain, crs, curvature,
-                                                         refraction)
+                                                         refraction, principal)
         except (CalibrationError, GcpError) as exc:
             log.info("calibration on the automatic GCPs failed: %s", exc)
             break
@@ -1202,17 +1214,19 @@ def _relief_prefers(free: Camera, held: Camera, terrain: Terrain, photo_rgb, sce
 
 
 def _calibrate_position_if_supported(gcps, start: Camera, C, sigma_m, terrain, crs,
-                                     curvature, refraction):
+                                     curvature, refraction, principal=None):
     """Calibrate with the position held at the prior, and with it free under the prior;
     the free one only when it lowers the weighted sum of squares by more than
     POSITION_TEST_CHI2 (3 degrees of freedom at 1 %) times its sigma0² (at least 1),
     i.e. when the GCPs really say where the camera is. Returns (the chosen result, the
     free one or None when the free fit failed)."""
     # the lens terms the selection may leave held start where a held term belongs (the
-    # principal point at the frame's centre; k2, k3, p1, p2 zero), not at a previous
+    # principal point at the frame's centre, or at ``principal`` (cx, cy): the centre of
+    # the picture inside a print's margins; k2, k3, p1, p2 zero), not at a previous
     # round's estimate: held there, they moved tilt and pan by many of their reported σ
     # (benchmarks/bench_register_sigma.py); k1 keeps the skyline fit's or the last round's
-    start = start.replace(cx=None, cy=None, k2=0.0, k3=0.0, p1=0.0, p2=0.0, fy=None)
+    cx, cy = (None, None) if principal is None else principal
+    start = start.replace(cx=cx, cy=cy, k2=0.0, k3=0.0, p1=0.0, p2=0.0, fy=None)
     common = dict(robust=True, terrain=terrain, curvature=curvature,
                   refraction=refraction, crs=crs, loo=False)
     held = _calibrate_or_simpler(gcps, start.image_size, fixed=("x", "y", "z"),

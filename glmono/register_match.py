@@ -38,13 +38,24 @@ log = logging.getLogger("glmono")
 
 #: the relief: DEM height minus the mean over this many cells (a square window)
 RELIEF_CELLS = 7
-#: patch side and search radius in photo pixels (full resolution), matching scale
+#: patch side and search radius in photo pixels (full resolution) of a photo at least
+#: REFERENCE_WIDTH px wide, and the matching scale (photo px per working px). A narrower
+#: photo (a scan of a small print, a downscaled copy) gets all three in proportion to
+#: its width (:func:`matching_px`, :func:`matching_scale`), so that it is matched as its
+#: full-size original: the Finse webcam downscaled to 1000 px matched 41 of 144 patches
+#: at the true camera with the full-size values, and from the skyline's camera 12
+#: against 11 of the other sign (chance: no automatic GCPs); patches and search in
+#: proportion at scale 2, 42 against 22 (still chance); in proportion at scale 1, 186
+#: of 633 at the true camera as at full size (167 of 633);
+#: benchmarks/bench_register_degraded.py
 PATCH_PX = 96
 SEARCH_PX = 96
 SCALE = 2
+REFERENCE_WIDTH = 1600
 #: a patch is matched only when this share of it sees terrain (no sky, no holes)
 MIN_TERRAIN = 0.95
-#: RANSAC threshold of the homography (photo pixels)
+#: RANSAC threshold of the homography (photo pixels; :func:`matching_px` of it below
+#: REFERENCE_WIDTH)
 RANSAC_PX = 12.0
 MIN_MATCHES = 8
 #: the better sign must have this many times the other sign's consistent matches
@@ -141,9 +152,21 @@ def _patch_matches(photo: np.ndarray, view: np.ndarray, usable: np.ndarray, patc
                    np.array(scores[sign], float)) for sign in (1, -1)}
 
 
+def matching_px(width: int, px: float) -> float:
+    """``px`` (PATCH_PX, SEARCH_PX, RANSAC_PX) for a photo ``width`` px wide: in
+    proportion to the width below REFERENCE_WIDTH, unchanged above it."""
+    return px * min(1.0, width / REFERENCE_WIDTH)
+
+
+def matching_scale(width: int) -> int:
+    """The matching scale (SCALE) for a photo ``width`` px wide: in proportion to the
+    width below REFERENCE_WIDTH (at least 1), unchanged above it."""
+    return max(1, int(round(SCALE * min(1.0, width / REFERENCE_WIDTH))))
+
+
 def relief_matches(photo_grey: np.ndarray, lut: Lut, terrain: Terrain,
-                   mask: np.ndarray | None = None, patch_px: int = PATCH_PX,
-                   search_px: int = SEARCH_PX, scale: int = SCALE,
+                   mask: np.ndarray | None = None, patch_px: int | None = None,
+                   search_px: int | None = None, scale: int | None = None,
                    lut_scale: int = 1) -> ReliefMatches | None:
     """Matches of the DEM's relief rendered through ``lut`` with the photo.
 
@@ -151,13 +174,18 @@ def relief_matches(photo_grey: np.ndarray, lut: Lut, terrain: Terrain,
     the photo's size, or the size of the photo scaled down by ``lut_scale`` (the LUT of
     glmono.register_position.scaled_camera(camera, lut_scale); ``scale`` must be a
     multiple of it). mask : (H, W) bool photo pixels to ignore (a frame, a caption,
-    people). Returns the RANSAC inliers of the better sign (photo pixels of the full
-    photo), or None when neither sign gives :data:`MIN_MATCHES` consistent matches.
+    people). patch_px, search_px : patch side and search radius (full-resolution photo
+    px; default :func:`matching_px` of PATCH_PX and SEARCH_PX). scale : photo px per
+    working px (default :func:`matching_scale`, at least ``lut_scale``). Returns the
+    RANSAC inliers of the better sign (photo pixels of the full photo), or None when
+    neither sign gives :data:`MIN_MATCHES` consistent matches.
     """
     import cv2
 
     H, W = np.shape(photo_grey)[:2]
-    s = max(1, int(scale))
+    patch_px = round(matching_px(W, PATCH_PX)) if patch_px is None else patch_px
+    search_px = round(matching_px(W, SEARCH_PX)) if search_px is None else search_px
+    s = max(matching_scale(W), lut_scale) if scale is None else max(1, int(scale))
     if lut_scale < 1 or s % lut_scale:
         raise ValueError(f"the matching scale {s} is not a multiple of lut_scale {lut_scale}")
     view = relief_view(lut, terrain)
@@ -190,7 +218,8 @@ def relief_matches(photo_grey: np.ndarray, lut: Lut, terrain: Terrain,
             view_uv, photo_uv, sc = view_uv[keep], photo_uv[keep], sc[keep]
         if len(sc) < MIN_MATCHES:
             continue
-        _, inl = cv2.findHomography(view_uv, photo_uv, cv2.RANSAC, RANSAC_PX,
+        _, inl = cv2.findHomography(view_uv, photo_uv, cv2.RANSAC,
+                                    matching_px(W, RANSAC_PX),
                                     maxIters=5000, confidence=0.999)
         if inl is None:
             continue
@@ -222,12 +251,13 @@ def relief_support(photo_grey: np.ndarray, camera, terrain: Terrain, *, scene=No
     from .lookup import compute_lut
     from .register_position import scaled_camera
 
-    if SUPPORT_LUT_SCALE == 1 and SUPPORT_EXACT_EDGES:
+    k = min(SUPPORT_LUT_SCALE, matching_scale(camera.width))
+    if k == 1 and SUPPORT_EXACT_EDGES:
         lut = compute_lut(camera, terrain, scene=scene)
     else:
-        lut = compute_lut(scaled_camera(camera, SUPPORT_LUT_SCALE), terrain, scene=scene,
+        lut = compute_lut(scaled_camera(camera, k), terrain, scene=scene,
                           exact_edges=SUPPORT_EXACT_EDGES)
-    rel = relief_matches(photo_grey, lut, terrain, mask=mask, lut_scale=SUPPORT_LUT_SCALE)
+    rel = relief_matches(photo_grey, lut, terrain, mask=mask, lut_scale=k)
     return 0 if rel is None else len(rel.score)
 
 
