@@ -143,19 +143,22 @@ class PrintMask:
         return f"{', '.join(parts)}: {100 * self.fraction:.0f} % of the photo"
 
     def picture_centre(self) -> tuple[float, float] | None:
-        """(u, v) px: the centre of the picture inside the frame and the caption strips
-        that cross the picture's whole width (the margins of a print), where its
-        principal point lies; None when there are none (text lines burnt into the
-        picture do not count). A print's margins are rarely even (a caption strip under
-        the picture), so the scan's own centre can lie tens of pixels off."""
+        """(u, v) px: the centre of the picture inside the print's margins, where its
+        principal point lies; None when it has none. The margins: the frames, and a
+        caption that is the outermost band on its side and crosses the picture's whole
+        width (the title printed on the margin's paper under the picture); a caption
+        strip inside a frame lies over the picture, and text lines burnt into it (a
+        timestamp) do not count either. A print's margins are rarely even (the title
+        under the picture), so the scan's own centre can lie tens of pixels off."""
         H, W = self.mask.shape
-        inner = {side: 0.0 for side in ("top", "bottom", "left", "right")}
+        inner = {side: 0.0 for side in SIDES}
         for b in self.bands:
             wide = b.side in ("top", "bottom")
             lo, hi = b.span
             inside = (W - inner["left"] - inner["right"]) if wide else \
                 (H - inner["top"] - inner["bottom"])
-            if b.kind == "frame" or (b.kind == "caption" and hi - lo >= 0.9 * inside):
+            margin = b.kind == "caption" and inner[b.side] == 0 and hi - lo >= 0.9 * inside
+            if b.kind == "frame" or margin:
                 inner[b.side] = max(inner[b.side], float(b.depth[lo:hi].max()))
         if not any(inner.values()):
             return None

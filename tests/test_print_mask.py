@@ -183,3 +183,30 @@ def test_people_against_the_sky_are_not_skyline(scene, photo):
     for a, b in people:  # none of their columns is kept
         assert not kept[(uv[:, 0] >= a) & (uv[:, 0] <= b)].any()
     assert kept.mean() > 0.6, kept.mean()
+
+
+def test_the_picture_centre_is_inside_the_margins_of_a_print(photo):
+    """The principal point register starts from (PrintMask.picture_centre): the photo
+    mounted on cream paper with uneven margins (24 px at the top and the sides, 70 px at
+    the bottom with the title printed in it, as on a photochrom) has its picture's
+    centre 23 px above the scan's; a caption strip printed over the picture inside an
+    even frame, a plain photo and a burnt-in timestamp leave the scan's centre
+    (measured within 0.05 px of each)."""
+    import cv2
+
+    H, W = photo.shape[:2]
+    top, side, bottom = 24, 24, 70
+    mounted = np.empty((H + top + bottom, W + 2 * side, 3), np.uint8)
+    mounted[:] = (236, 228, 206)
+    mounted[top:top + H, side:side + W] = photo
+    cv2.putText(mounted, "Grindelwald. The glacier", (side + 30, top + H + 45),
+                cv2.FONT_HERSHEY_SIMPLEX, 0.9, (50, 40, 30), 2, cv2.LINE_AA)
+    centre = detect_print_mask(mounted).picture_centre()
+    assert centre is not None
+    assert np.allclose(centre, (side + (W - 1) / 2, top + (H - 1) / 2), atol=0.5), centre
+    strip, _ = make_print(photo, strip=(30, 25, 20))
+    assert np.allclose(detect_print_mask(strip).picture_centre(),
+                       ((W - 1) / 2, (H - 1) / 2), atol=0.5)
+    assert detect_print_mask(photo).picture_centre() is None
+    stamped, _ = add_timestamp(photo)
+    assert detect_print_mask(stamped).picture_centre() is None

@@ -46,3 +46,44 @@ def test_relief_matches_from_a_half_resolution_scoring_lut_find_the_true_pixels(
             k, np.median(err), np.percentile(err, 90))
         counts.append(len(m.score))
     assert abs(counts[0] - counts[1]) <= 0.2 * counts[0], counts
+
+
+def test_a_half_size_photo_is_matched_as_its_full_size_original():
+    """The relief photo of the test above at 1600 x 1000 px and at half that size (the
+    true camera scaled down: a downscaled copy, a scan of a small print), each matched
+    at its camera turned 0.6° in pan and 0.3° in tilt. Patches, search window and
+    matching scale follow the photo's width below register_match.REFERENCE_WIDTH, so
+    the half-size photo is cut into about as many patches (measured 608 each; with the
+    full-size 96 px patches at scale 2, 135) and keeps about as many matches (535
+    each), which land where the true camera sees the matched points within the same
+    share of the frame (median 1.95 and 2.29 full-size px)."""
+    rows = cols = 240
+    cell = 25.0
+    z = alpine_heights(rows, cols, seed=3)
+    terrain = Terrain(z, 400000.0, 6706000.0, cell, cell, CRS.from_epsg(32632), "alpine")
+    c = (400000.0 + cols * cell / 2, 6706000.0 - rows * cell / 2)
+    ground = float(terrain.height_at(np.array([c[0]]), np.array([c[1]]))[0])
+    full = Camera(image_size=(1600, 1000), position=(c[0], c[1], ground + 30.0), pan=40.0,
+                  tilt=-4.0, roll=1.0, f=1250.0, k1=-0.12, crs="EPSG:32632")
+    found = {}
+    for k in (1, 2):
+        truth = scaled_camera(full, k)
+        rel = relief_view(compute_lut(truth, terrain, exact_edges=False), terrain)
+        lo, hi = np.nanpercentile(rel, [1, 99])
+        photo = np.clip(np.nan_to_num((rel - lo) / (hi - lo) * 255, nan=128.0), 0, 255)
+        cam = truth.replace(pan=truth.pan + 0.6, tilt=truth.tilt + 0.3)
+        lut = compute_lut(cam, terrain, exact_edges=False)
+        m = relief_matches(photo, lut, terrain)
+        assert m is not None, k
+        xyz = pixel_to_world(cam, terrain, m.view_uv)[:, :3]
+        ok = np.all(np.isfinite(xyz), axis=1)
+        err = np.linalg.norm(truth.project(xyz[ok]) - m.photo_uv[ok], axis=1) * k
+        found[k] = (m.n_patches, len(m.score), float(np.median(err)))
+        if k == 2:  # the full-size patch geometry on the half-size photo
+            fixed = relief_matches(photo, lut, terrain, patch_px=96, search_px=96, scale=2)
+            found["fixed"] = (0 if fixed is None else fixed.n_patches,)
+    (n1, m1, e1), (n2, m2, e2) = found[1], found[2]
+    assert abs(n2 - n1) <= 0.15 * n1 and found["fixed"][0] < 0.4 * n1, found
+    assert m1 >= 40 and abs(m2 - m1) <= 0.3 * m1, found
+    # errors in full-size pixels (the half-size photo's doubled): median within 3 px
+    assert e1 < 3.0 and e2 < 3.0, found
