@@ -14,11 +14,14 @@ case says otherwise: Z left out, so the camera stands ``--height-above-ground`` 
 over the DSM, which has the roof the webcam is on; or the default sigma 10 m). Per case:
 registered or the refusal's line, the RMS / median / max pixel distance of the 45
 surveyed GCPs (which register never sees) from where the registered camera projects
-them (their pixel coordinates carried through the frame offset and the scale), the
-ambiguity, the wall time. ``--calibrate`` also runs ``glmono calibrate`` on the 45 GCPs
-with each DEM (fit RMSE, leave-one-out RMSE, whether every fold returned a camera) and,
-with ``--peer``, the plain scipy pinhole + k1, k2 fit (tests/peer_calibration.py)
-leave-one-out on the same points.
+them (their pixel coordinates carried through the frame offset and the scale; the RMS
+also in the original photo's pixels, ``rms_full``), the ambiguity, the number of
+automatic GCPs, the camera position, the wall time. ``--calibrate`` also runs
+``glmono calibrate`` on the GCPs (the 42 use=1 fitted, 3 check points; default settings,
+no initial values) with each DEM, and with --robust on the 4 m DSM: fit RMSE,
+leave-one-out RMSE, whether every fold returned a camera, the outliers; ``--peer`` the
+plain scipy pinhole + k1, k2 fit (tests/peer_calibration.py, principal point at the
+centre) leave-one-out on the same 42 points.
 
     python benchmarks/bench_register_degraded.py [--cases original sepia ...] [-j 2]
         [--calibrate] [--peer] [--outdir /tmp/probe]
@@ -202,7 +205,9 @@ def register_case(case: Case, photos: dict, outdir: Path) -> dict:
     g = _gcps()
     d = np.hypot(*(cam.project(g.xyz) - (g.uv * scale + off)).T)
     cal = cam.calibration or {}
+    # also in the original photo's pixels (/ scale), to compare across sizes
     row.update(rms=float(np.sqrt(np.mean(d * d))), median=float(np.median(d)),
+               rms_full=float(np.sqrt(np.mean(d * d))) / scale,
                max=float(d.max()), ambiguity=cal.get("ambiguity"),
                n_auto=len(cal.get("auto_gcps") or []),
                mask=[b["kind"] for b in (cal.get("auto_mask") or {}).get("bands", [])],
