@@ -6,7 +6,8 @@ Builds, from ../shared/data/finse (never copied into the repository), in OUTDIR
 * photos: grey; sepia (grey, contrast 0.55, brown cast, grain sigma 6 grey levels,
   JPEG 75); a cream frame 4 % of the width around the photo with a dark caption strip
   and text under it (``cv2.putText``); downscaled to 1000 px wide (INTER_AREA); and the
-  combination sepia + frame + caption + downscaled ("photochrom");
+  combination sepia + frame + caption + downscaled ("photochrom"), also with two people
+  in the foreground rising above the skyline;
 * DEMs: the 4 m DSM averaged (rasterio ``Resampling.average``) to 10 m and 25 m cells;
 
 and runs ``glmono register`` on each case (the measured position, sigma 2 m, unless the
@@ -75,6 +76,7 @@ CASES = [
     Case("sigma10", sigma=None),
     Case("photochrom+dem25", "photochrom", dem=25),
     Case("photochrom+dem25+no-z+sigma10", "photochrom", dem=25, z=False, sigma=None),
+    Case("photochrom+people", "photochrom_people"),
 ]
 
 
@@ -128,6 +130,21 @@ def _small(rgb, width=1000):
     return cv2.resize(rgb, size, interpolation=cv2.INTER_AREA), s
 
 
+def _with_people(rgb):
+    """Two people in the foreground whose heads and shoulders rise above the skyline
+    (tests/register_scenes.add_people_against_the_sky over the photo's own detected
+    skyline, at 30 and 36 % of the width)."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from register_scenes import add_people_against_the_sky
+
+    from glmono.print_mask import detect_print_mask
+    from glmono.skyline import detect_skyline
+
+    out = rgb.copy()
+    add_people_against_the_sky(out, detect_skyline(rgb, detect_print_mask(rgb).mask).points())
+    return out
+
+
 def make_photo(kind: str, rgb: np.ndarray):
     """(image, scale, offset): GCP pixel (u, v) -> (u, v) * scale + offset.
 
@@ -139,6 +156,8 @@ def make_photo(kind: str, rgb: np.ndarray):
         return rgb, scale, off
     if kind == "grey":
         return _grey(rgb), scale, off
+    if kind == "photochrom_people":
+        rgb, kind = _with_people(rgb), "photochrom"
     img = _jpeg(_sepia(rgb, rng), 75) if kind in ("sepia", "photochrom") else rgb
     if kind in ("frame", "photochrom"):
         img, (bx, by) = _frame(img)
