@@ -7,7 +7,7 @@ Builds, from ../shared/data/finse (never copied into the repository), in OUTDIR
   JPEG 75); a cream frame 4 % of the width around the photo with a dark caption strip
   and text under it (``cv2.putText``); downscaled to 1000 px wide (INTER_AREA); and the
   combination sepia + frame + caption + downscaled ("photochrom"), also with two people
-  in the foreground rising above the skyline;
+  in the foreground rising above the skyline, and as a 3000 px wide scan (INTER_CUBIC);
 * DEMs: the 4 m DSM averaged (rasterio ``Resampling.average``) to 10 m and 25 m cells;
 
 and runs ``glmono register`` on each case (the measured position, sigma 2 m, unless the
@@ -77,6 +77,7 @@ CASES = [
     Case("photochrom+dem25", "photochrom", dem=25),
     Case("photochrom+dem25+no-z+sigma10", "photochrom", dem=25, z=False, sigma=None),
     Case("photochrom+people", "photochrom_people"),
+    Case("photochrom 3000px", "photochrom_large"),
 ]
 
 
@@ -127,7 +128,8 @@ def _small(rgb, width=1000):
 
     s = width / rgb.shape[1]
     size = (width, int(round(rgb.shape[0] * s)))
-    return cv2.resize(rgb, size, interpolation=cv2.INTER_AREA), s
+    how = cv2.INTER_AREA if s < 1 else cv2.INTER_CUBIC
+    return cv2.resize(rgb, size, interpolation=how), s
 
 
 def _with_people(rgb):
@@ -156,14 +158,17 @@ def make_photo(kind: str, rgb: np.ndarray):
         return rgb, scale, off
     if kind == "grey":
         return _grey(rgb), scale, off
+    width = 1000
     if kind == "photochrom_people":
         rgb, kind = _with_people(rgb), "photochrom"
+    if kind == "photochrom_large":  # a high-resolution scan of the print
+        kind, width = "photochrom", 3000
     img = _jpeg(_sepia(rgb, rng), 75) if kind in ("sepia", "photochrom") else rgb
     if kind in ("frame", "photochrom"):
         img, (bx, by) = _frame(img)
         off = np.array([bx, by], float)
     if kind in ("small", "photochrom"):
-        img, s = _small(img)
+        img, s = _small(img, width)
         scale, off = s, (off + 0.5) * s - 0.5
     if kind == "photochrom":
         img = _jpeg(img, 75)
