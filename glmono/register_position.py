@@ -55,6 +55,7 @@ class PositionScan:
     field). start_score, score : the correlation (in [-1, 1]) at the starting camera and
     at the best candidate. moved_m : distance (m) from the start.
     evaluations : synthetic views rendered. steps : the grid steps (m).
+    probe_scores : the scores at the ``probe`` positions given to :func:`scan_position`.
     """
 
     camera: Camera
@@ -63,6 +64,7 @@ class PositionScan:
     moved_m: float
     evaluations: int
     steps: tuple
+    probe_scores: tuple = ()
 
     @property
     def dissimilarity_ratio(self) -> float:
@@ -118,7 +120,7 @@ def _quadratic_peak(offsets: np.ndarray, scores: np.ndarray):
 def scan_position(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *,
                   sigma_m: float, scene=None, drape_path=None,
                   mask: np.ndarray | None = None,
-                  settled_m: float = 0.0, start=None) -> PositionScan | None:
+                  settled_m: float = 0.0, start=None, probe=None) -> PositionScan | None:
     """Scan the position about ``camera``'s (see the module docstring): at each grid
     step a horizontal 3 x 3 grid, then three heights.
 
@@ -128,7 +130,10 @@ def scan_position(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *,
     start : the position (x, y, z) to scan about (default ``camera``'s), the camera
     reoriented there to keep its far field. settled_m : when the coarsest level moves
     the camera less than this (m), the scan stops there (the start already fits the
-    near view). Returns None when too little near terrain is in view to score.
+    near view). probe : positions (n, 3) also scored, not searched (a benchmark's true
+    position: a miss that scores below it is the search's, one above it the score's);
+    their scores in :attr:`PositionScan.probe_scores`. Returns None when too little
+    near terrain is in view to score.
     """
     import cv2
 
@@ -196,6 +201,12 @@ def scan_position(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *,
             cache[key] = (similarity(cam), cam)
         return cache[key]
 
+    def offset_of(p) -> np.ndarray:
+        """The offset (dx, dy, dh) of the world position ``p`` (x, y, z)."""
+        p = np.asarray(p, dtype=float)
+        return np.array([p[0] - start[0], p[1] - start[1],
+                         p[2] - ground(p[0], p[1]) - above])
+
     start_score = at((0.0, 0.0, 0.0))[0]
     best = np.zeros(3)
     steps = tuple(s * sigma_m for s in STEPS_SIGMAS if s * sigma_m >= MIN_STEP_M)
@@ -214,9 +225,11 @@ def scan_position(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *,
         if step == steps[0] and np.linalg.norm(best) < settled_m:
             break
     score, cam = at(best)
+    evaluations = len(cache)
+    probe_scores = tuple(at(offset_of(p))[0] for p in (() if probe is None else probe))
     log.info("position scan: %d synthetic views; the near view correlates %.4f at "
-             "(%.2f, %.2f, %.2f) m from the start (%.4f there)", len(cache), score, *best,
+             "(%.2f, %.2f, %.2f) m from the start (%.4f there)", evaluations, score, *best,
              start_score)
     return PositionScan(camera=cam, start_score=start_score, score=score,
-                        moved_m=float(np.linalg.norm(best)), evaluations=len(cache),
-                        steps=steps)
+                        moved_m=float(np.linalg.norm(best)), evaluations=evaluations,
+                        steps=steps, probe_scores=probe_scores)
