@@ -1070,6 +1070,10 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
                                     mask, held_support)):
             res = free
         accepted = res is free
+        if free is not None:
+            log.info("calibration round %d: the free fit's position %s m from the prior "
+                     "(%s)", k + 1, np.round(free.camera.center - C, 2).tolist(),
+                     "kept" if accepted else "held at the prior")
         if k >= CALIBRATION_ROUNDS and not accepted:
             break  # an extra round only ever adds a position the GCPs moved
         # the next synthetic view is rendered where the GCPs put the camera when free
