@@ -93,6 +93,14 @@ CLEAR_MIN_M = 12.0
 CLEAR_BELOW_M = 0.5
 #: automatic GCPs
 MAX_GCPS = 150
+#: relief matches kept as automatic GCPs, as a multiple of ``max_gcps``: their patches
+#: overlap (:func:`glmono.register_match.independent_matches`), so all of them are kept
+#: up to about as many independent ones as ``max_gcps`` (on the Finse webcam 155-170
+#: consistent matches, ~40 independent; thinned to one per 117 px cell, ~40 of them,
+#: the registrations scattered 7.5-12.6 px RMS on the 45 surveyed GCPs under changes of
+#: the prior that should not matter, with all of them 5.9-7.7 px;
+#: benchmarks/bench_register_finse.py --perturb)
+RELIEF_GCPS_PER_MAX = 4
 SIFT_FEATURES = 6000
 RATIO_TEST = 0.8
 RANSAC_PX = 6.0
@@ -529,7 +537,7 @@ def auto_gcps(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *, scene=
         log.info("relief matching: %d consistent matches of %d patches (sign %+d)",
                  len(rel.score), rel.n_patches, rel.sign)
         # spread before the look-up (the relief matches are many)
-        keep = spread(rel.photo_uv, camera.image_size, max_gcps)
+        keep = spread(rel.photo_uv, camera.image_size, RELIEF_GCPS_PER_MAX * max_gcps)
         world, ok = world_of(rel.view_uv[keep])
         pairs = (rel.photo_uv[keep][ok], world[ok])
         sigma, source = relief_sigma_px(camera, terrain, world[ok]), RELIEF_SOURCE
@@ -899,7 +907,7 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
         (*map(float, scan.camera.center), POSITION_SCAN_SIGMA_M)
     result = registration_sigma(_with_camera(result, final),
                                 0 if gcps is None else len(gcps), prior=prior,
-                                terrain=terrain)
+                                terrain=terrain, effective=_independent_count(result))
     return Registration(result=result, skyline=sky, dem_skyline_uv=dem_uv,
                         heading_pan=pans, heading_score=curve, ambiguity=ambiguity,
                         runner_up_pan=runner_pan, skyline_rmse_px=sky_rmse,
@@ -1297,14 +1305,45 @@ def _sum_of_squares_gain(held: CalibrationResult, free: CalibrationResult,
 def _calibrate_or_simpler(gcps, size, fixed=(), **kwargs) -> CalibrationResult:
     """glmono.calibrate with its own choice of free parameters, or, when that fails (a
     distortion that folds inside the frame: automatic GCPs seldom reach the corners),
-    with :data:`FALLBACK_FREE` less ``fixed``."""
+    with :data:`FALLBACK_FREE` less ``fixed``.
+
+    Relief-matched GCPs overlap (about 4 to an independent one): the choice of free
+    parameters, a leave-one-out that takes every GCP as independent, is made on the
+    independent subset (:func:`glmono.register_match.independent_matches`), and all of
+    them are then fitted with it (chosen on all 165 of Finse's, it freed cx, cy, k1, k2,
+    k3 where the ~40 independent ones free k1, k2)."""
+    from .register_match import independent_matches
+
     try:
+        if gcps.source == RELIEF_SOURCE:
+            used = np.flatnonzero(gcps.use)
+            sub = np.zeros(len(gcps), bool)
+            sub[used[independent_matches(gcps.uv[used], size[0])]] = True
+            if sub.sum() < len(used):
+                chosen = calibrate(gcps.subset(sub), size, fixed=fixed, **kwargs)
+                return calibrate(gcps, size, free=chosen.free, fixed=fixed,
+                                 user_free=False, **kwargs)
         return calibrate(gcps, size, fixed=fixed, **kwargs)
     except CalibrationError as exc:
         log.info("calibration failed (%s): again with %s free", exc,
                  ", ".join(FALLBACK_FREE))
         return calibrate(gcps, size, free=FALLBACK_FREE, fixed=fixed, user_free=False,
                          **kwargs)
+
+
+def _independent_count(result: CalibrationResult) -> int | None:
+    """How many independent GCPs the σ floor may count (register_sigma's ``effective``):
+    for relief-matched GCPs those that share no patch pixels, at most
+    SIGMA_EFFECTIVE_COUNT; None (the default) for other GCPs."""
+    from .register_match import independent_matches
+    from .register_sigma import SIGMA_EFFECTIVE_COUNT
+
+    g = result.gcps
+    if g.source != RELIEF_SOURCE:
+        return None
+    used = np.asarray(g.use, bool) & ~np.asarray(result.outlier, bool)
+    n = len(independent_matches(g.uv[used], result.camera.width))
+    return max(1, min(SIGMA_EFFECTIVE_COUNT, n))
 
 
 def _merge(auto: GcpTable | None, user: GcpTable | None) -> GcpTable | None:

@@ -450,27 +450,30 @@ def test_finse_registration_against_the_surveyed_gcps(finse, finse_calibration):
     centre = np.array([[(cam.width - 1) / 2.0, (cam.height - 1) / 2.0]])
     az = [float(np.degrees(np.arctan2(*c.rays(centre)[0, :2]))) for c in (cam, ref)]
     assert abs((az[0] - az[1] + 180) % 360 - 180) < 1.0, az
-    # relief matching (snow lies in the hollows) gives the automatic GCPs: measured 39,
-    # 15 of them within 400 m of the camera (44 and 19 with the old view pass, whose near
+    # relief matching (snow lies in the hollows) gives the automatic GCPs: measured 165
+    # (every consistent relief match; 39 when they were thinned to one per 117 px cell,
+    # 15 of them within 400 m of the camera; 44 and 19 with the old view pass, whose near
     # ground was wrong under this distortion; 41 and 17 before the timestamp was masked;
     # before the height scan all were 550-1200 m away: the near ground matches only near
     # the right height)
     auto = reg.auto_gcps
-    assert auto is not None and len(auto) >= 35
+    assert auto is not None and len(auto) >= 120, None if auto is None else len(auto)
     near = np.hypot(*(auto.xyz[:, :2] - cam.center[:2]).T) < 400.0
     assert near.sum() >= 10, near.sum()
     # the height: the measured 1212.47 m is 2.8 m (1.4 sigma) under the camera calibrate
-    # fits to the 45 GCPs; register finds calibrate's height within 0.5 m (measured 0.36
-    # m, x 0.27 and y 0.20 m; 0.20 m with the old view pass, 0.08 m before the timestamp
-    # was masked; 0.5 m moves the nearest GCPs, 25-50 m away, by 15-30 px)
-    assert abs(cam.center[2] - ref.center[2]) < 0.5, (cam.center, ref.center)
-    # measured 7.6 px RMS (median 3.7, max 20; README; 8.0 px with the old view pass,
-    # 9.9 px before the timestamp was masked): the issue's target, 3 x calibrate's 3.6
-    # px, is met (41.1 px before the height scan; 40.9 px with the exact LUT before the
-    # relief GCPs' sigma grew near the camera and the relief support could free the
-    # position: register.relief_sigma_px, register._relief_prefers). The timestamp over
-    # the sky is found by itself (glmono.print_mask) and the heading is clear (measured
-    # ambiguity 0.48; 0.60 with the letters in)
+    # fits to the 45 GCPs; register finds calibrate's height within 0.3 m (measured 0.09
+    # m under it, 0.12 m from it horizontally; 0.07-0.18 m under it over the 10 perturbed
+    # priors of benchmarks/bench_register_finse.py --perturb; 0.36 m when the relief
+    # matches were thinned; 0.3 m moves the nearest GCPs, 25-50 m away, by 9-18 px)
+    assert abs(cam.center[2] - ref.center[2]) < 0.3, (cam.center, ref.center)
+    # measured 5.9 px RMS (median 3.2, max 21; 5.85-8.70 px over the 10 perturbed priors;
+    # with the relief matches thinned 7.6 px, 7.50-12.56 over the same 10; 8.0 px with
+    # the old view pass, 9.9 px before the timestamp was masked): the issue's target, 3 x
+    # calibrate's 3.6 px, is met (41.1 px before the height scan; 40.9 px with the exact
+    # LUT before the relief GCPs' sigma grew near the camera and the relief support
+    # could free the position: register.relief_sigma_px, register._relief_prefers). The
+    # timestamp over the sky is found by itself (glmono.print_mask) and the heading is
+    # clear (measured ambiguity 0.48; 0.60 with the letters in)
     assert [b["kind"] for b in cam.calibration["auto_mask"]["bands"]] == ["text"]
     assert reg.ambiguity < 0.55, reg.ambiguity
     assert rms < 10.8, rms
@@ -482,11 +485,17 @@ def test_finse_registration_against_the_surveyed_gcps(finse, finse_calibration):
     # principal point at the centre here (calibrate's is +33 +- 22 px from it, which
     # turns pan by 1.3°; with the old view pass register freed it, cx -29 +- 34 px, z
     # -1.9), and its σ holds the principal point's prior (register_sigma.held_priors)
-    sigma = reg.result.sigma
+    # calibrate's camera is itself an estimate (from the 45 surveyed GCPs, independent
+    # of the automatic ones): the difference of the two has the variance of both (its
+    # f: 5.3 px, pan 0.89°). With all relief matches as GCPs register's own σ of f is
+    # ~2 px and the runs come out 6.9-8.1 px from calibrate's f: 3.3-4.9 of register's
+    # σ alone, 1.2-1.5 of the difference's (benchmarks/bench_register_finse.py)
+    sigma, ref_sigma = reg.result.sigma, finse_calibration.sigma
     for name in ("x", "y", "z", "pan", "tilt", "roll", "f"):
         i = PARAMETER_NAMES.index(name)
         d = cam.to_vector()[i] - ref.to_vector()[i]
-        assert abs(d) < 3 * sigma[name], (name, d, sigma[name])
+        s = float(np.hypot(sigma[name], ref_sigma[name]))
+        assert abs(d) < 3 * s, (name, d, sigma[name], ref_sigma[name])
 
 
 def test_the_dem_is_read_as_for_every_other_command(scene, tmp_path, caplog):
