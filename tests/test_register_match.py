@@ -12,6 +12,17 @@ from glmono.register_position import scaled_camera
 from glmono.terrain import Terrain
 
 
+def _alpine_terrain():
+    """A 240 x 240 alpine DEM of 25 m cells (seed 3), its centre (x, y) and the ground
+    height there (m)."""
+    rows = cols = 240
+    cell = 25.0
+    z = alpine_heights(rows, cols, seed=3)
+    terrain = Terrain(z, 400000.0, 6706000.0, cell, cell, CRS.from_epsg(32632), "alpine")
+    c = (400000.0 + cols * cell / 2, 6706000.0 - rows * cell / 2)
+    return terrain, c, float(terrain.height_at(np.array([c[0]]), np.array([c[1]]))[0])
+
+
 def test_relief_matches_from_a_half_resolution_scoring_lut_find_the_true_pixels():
     """The photo is the relief seen by the true camera; the relief is matched at a
     camera turned 0.6° in pan and 0.3° in tilt. Through the exact full-resolution LUT
@@ -20,12 +31,7 @@ def test_relief_matches_from_a_half_resolution_scoring_lut_find_the_true_pixels(
     camera sees the matched point (median 2 px, 90 % within 6 px: measured 1.9 and 5.0 px
     full, 1.8 and 4.7 px scaled), and the two find about as many matches (measured 124
     each)."""
-    rows = cols = 240
-    cell = 25.0
-    z = alpine_heights(rows, cols, seed=3)
-    terrain = Terrain(z, 400000.0, 6706000.0, cell, cell, CRS.from_epsg(32632), "alpine")
-    c = (400000.0 + cols * cell / 2, 6706000.0 - rows * cell / 2)
-    ground = float(terrain.height_at(np.array([c[0]]), np.array([c[1]]))[0])
+    terrain, c, ground = _alpine_terrain()
     truth = Camera(image_size=(768, 512), position=(c[0], c[1], ground + 30.0), pan=40.0,
                    tilt=-4.0, roll=1.0, f=600.0, k1=-0.12, crs="EPSG:32632")
     rel = relief_view(compute_lut(truth, terrain), terrain)
@@ -57,12 +63,7 @@ def test_a_half_size_photo_is_matched_as_its_full_size_original():
     full-size 96 px patches at scale 2, 135) and keeps about as many matches (535
     each), which land where the true camera sees the matched points within the same
     share of the frame (median 1.95 and 2.29 full-size px)."""
-    rows = cols = 240
-    cell = 25.0
-    z = alpine_heights(rows, cols, seed=3)
-    terrain = Terrain(z, 400000.0, 6706000.0, cell, cell, CRS.from_epsg(32632), "alpine")
-    c = (400000.0 + cols * cell / 2, 6706000.0 - rows * cell / 2)
-    ground = float(terrain.height_at(np.array([c[0]]), np.array([c[1]]))[0])
+    terrain, c, ground = _alpine_terrain()
     full = Camera(image_size=(1600, 1000), position=(c[0], c[1], ground + 30.0), pan=40.0,
                   tilt=-4.0, roll=1.0, f=1250.0, k1=-0.12, crs="EPSG:32632")
     found = {}
