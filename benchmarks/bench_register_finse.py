@@ -8,7 +8,9 @@ With --perturb it does so for ten priors that differ by what should not matter (
 position moved by 1 mm or 1 cm in x or y, its sigma 2.001 or 1.999 m), each in its own
 process (at most --jobs at a time), and prints per run the GCP residuals, the camera's
 position minus the prior, whether calibrate's camera (from the 45 GCPs) lies within 3 of
-register's reported sigma in x, y, z, pan, tilt, roll and f (the Finse test's check), and
+the difference's sigma in x, y, z, pan, tilt, roll and f (register's and calibrate's in
+quadrature: the Finse test's check; the difference over register's own sigma is printed
+too), and
 what each calibration round decided (the position test's gain against its threshold,
 the relief support at the free position against the prior's); then the spread.
 
@@ -100,26 +102,31 @@ def run_one(name: str) -> dict:
     wall = time.perf_counter() - t
     cam = reg.result.camera
     err = np.hypot(*(cam.project(gcps.xyz) - gcps.uv).T)
-    ref = calibrate_from_files(GCPS, size=cam.image_size, dem=DSM, dem_crs=CRS, loo=False,
-                               ground_checks=False).result.camera
-    within = {}  # (register's - calibrate's) / register's sigma (None: held, no sigma)
+    ref_result = calibrate_from_files(GCPS, size=cam.image_size, dem=DSM, dem_crs=CRS,
+                                      loo=False, ground_checks=False).result
+    ref = ref_result.camera
+    # (register's - calibrate's) / register's sigma, and / the difference's sigma (both
+    # in quadrature: calibrate's camera is an estimate too), the Finse test's check;
+    # None: held, no sigma
+    within, combined = {}, {}
     for p in CHECKED:
         i = PARAMETER_NAMES.index(p)
         s = reg.result.sigma.get(p)
-        within[p] = None if not s else round(
-            float((cam.to_vector()[i] - ref.to_vector()[i]) / s), 2)
+        d = float(cam.to_vector()[i] - ref.to_vector()[i])
+        within[p] = None if not s else round(d / s, 2)
+        combined[p] = None if not s else round(d / float(np.hypot(s, ref_result.sigma[p])), 2)
     return {"name": name, "rms": float(np.sqrt(np.mean(err ** 2))),
             "median": float(np.median(err)), "max": float(err.max()),
             "d_prior": [float(v) for v in cam.center - prior],
             "d_calibrate": [float(v) for v in cam.center - ref.center],
             "sigma": [float(reg.result.sigma.get(p, 0.0)) for p in ("x", "y", "z")],
-            "z_sigmas": within, "free": list(reg.result.free),
+            "z_sigmas": within, "z_combined": combined, "free": list(reg.result.free),
             "auto": 0 if reg.auto_gcps is None else len(reg.auto_gcps),
             "rounds": handler.lines, "wall_s": wall}
 
 
 def _print(r: dict) -> None:
-    bad = [p for p, z in r["z_sigmas"].items() if z is None or abs(z) >= 3]
+    bad = [p for p, z in r["z_combined"].items() if z is None or abs(z) >= 3]
     print(f"{r['name']:>7}: RMS {r['rms']:6.2f} median {r['median']:5.2f} max "
           f"{r['max']:5.1f} px; from the prior x {r['d_prior'][0]:+.2f} y "
           f"{r['d_prior'][1]:+.2f} z {r['d_prior'][2]:+.2f} m; from calibrate's "
@@ -127,8 +134,10 @@ def _print(r: dict) -> None:
           f"{r['d_calibrate'][2]:+.2f} m; sigma x y z "
           f"{' '.join(f'{s:.2f}' for s in r['sigma'])}; "
           f"{'3-sigma check ok' if not bad else 'outside 3 sigma: ' + ','.join(bad)} ("
+          f"{' '.join(f'{p} {z:+.1f}' for p, z in r['z_combined'].items() if z is not None)}"
+          f" of the difference's sigma; of register's own: "
           f"{' '.join(f'{p} {z:+.1f}' for p, z in r['z_sigmas'].items() if z is not None)}"
-          f" sigma); "
+          f"); "
           f"{r['auto']} GCPs; {r['wall_s']:.0f} s", flush=True)
     print(f"         rounds: {'; '.join(r['rounds'])}", flush=True)
 

@@ -98,7 +98,7 @@ MAX_GCPS = 150
 #: up to about as many independent ones as ``max_gcps`` (on the Finse webcam 155-170
 #: consistent matches, ~40 independent; thinned to one per 117 px cell, ~40 of them,
 #: the registrations scattered 7.5-12.6 px RMS on the 45 surveyed GCPs under changes of
-#: the prior that should not matter, with all of them 5.9-7.7 px;
+#: the prior that should not matter, with all of them 5.85-8.70 px;
 #: benchmarks/bench_register_finse.py --perturb)
 RELIEF_GCPS_PER_MAX = 4
 SIFT_FEATURES = 6000

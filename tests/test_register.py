@@ -488,8 +488,9 @@ def test_finse_registration_against_the_surveyed_gcps(finse, finse_calibration):
     # calibrate's camera is itself an estimate (from the 45 surveyed GCPs, independent
     # of the automatic ones): the difference of the two has the variance of both (its
     # f: 5.3 px, pan 0.89°). With all relief matches as GCPs register's own σ of f is
-    # ~2 px and the runs come out 6.9-8.1 px from calibrate's f: 3.3-4.9 of register's
-    # σ alone, 1.2-1.5 of the difference's (benchmarks/bench_register_finse.py)
+    # ~2 px: over the 10 perturbed priors of benchmarks/bench_register_finse.py f is
+    # 1.0-4.8 of register's σ from calibrate's, at most 1.3 of the difference's; the
+    # largest of the difference's is x -2.6 (y -1 cm; -2.7 of register's own)
     sigma, ref_sigma = reg.result.sigma, finse_calibration.sigma
     for name in ("x", "y", "z", "pan", "tilt", "roll", "f"):
         i = PARAMETER_NAMES.index(name)
