@@ -1312,14 +1312,11 @@ def _calibrate_or_simpler(gcps, size, fixed=(), **kwargs) -> CalibrationResult:
     independent subset (:func:`glmono.register_match.independent_matches`), and all of
     them are then fitted with it (chosen on all 165 of Finse's, it freed cx, cy, k1, k2,
     k3 where the ~40 independent ones free k1, k2)."""
-    from .register_match import independent_matches
-
     try:
         if gcps.source == RELIEF_SOURCE:
-            used = np.flatnonzero(gcps.use)
-            sub = np.zeros(len(gcps), bool)
-            sub[used[independent_matches(gcps.uv[used], size[0])]] = True
-            if sub.sum() < len(used):
+            used = np.asarray(gcps.use, bool)
+            sub = _independent_rows(gcps, used, size[0])
+            if sub.sum() < used.sum():
                 chosen = calibrate(gcps.subset(sub), size, fixed=fixed, **kwargs)
                 return calibrate(gcps, size, free=chosen.free, fixed=fixed,
                                  user_free=False, **kwargs)
@@ -1331,18 +1328,29 @@ def _calibrate_or_simpler(gcps, size, fixed=(), **kwargs) -> CalibrationResult:
                          **kwargs)
 
 
+def _independent_rows(gcps: GcpTable, used: np.ndarray, width: int) -> np.ndarray:
+    """(n,) bool: the rows of ``used`` (bool (n,)) among relief-matched ``gcps`` of a
+    photo ``width`` px wide that share no patch pixels
+    (:func:`glmono.register_match.independent_matches`)."""
+    from .register_match import independent_matches
+
+    rows = np.flatnonzero(used)
+    out = np.zeros(len(gcps), bool)
+    out[rows[independent_matches(gcps.uv[rows], width)]] = True
+    return out
+
+
 def _independent_count(result: CalibrationResult) -> int | None:
     """How many independent GCPs the σ floor may count (register_sigma's ``effective``):
     for relief-matched GCPs those that share no patch pixels, at most
     SIGMA_EFFECTIVE_COUNT; None (the default) for other GCPs."""
-    from .register_match import independent_matches
     from .register_sigma import SIGMA_EFFECTIVE_COUNT
 
     g = result.gcps
     if g.source != RELIEF_SOURCE:
         return None
     used = np.asarray(g.use, bool) & ~np.asarray(result.outlier, bool)
-    n = len(independent_matches(g.uv[used], result.camera.width))
+    n = int(_independent_rows(g, used, result.camera.width).sum())
     return max(1, min(SIGMA_EFFECTIVE_COUNT, n))
 
 
