@@ -46,7 +46,7 @@ import numpy as np
 from . import initial as init
 from .camera import DEFAULT_REFRACTION, PARAMETER_NAMES, Camera, angles_from_rotation
 from .errors import CalibrationError, CameraError, GcpError
-from .gcps import GcpTable, check_geometry, check_in_frame, spread_ratio
+from .gcps import GcpTable, check_geometry, check_in_frame, independent_rows, spread_ratio
 
 POSE = ("x", "y", "z", "pan", "tilt", "roll")
 #: aliases accepted wherever parameter names are
@@ -351,7 +351,8 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
         raise GcpError(f"{gcps.source}: GCP(s) {', '.join(bad)} have no z (give a DEM)")
     start = _initial_values(initial)
     prior_idx = _prior_values(priors)
-    free_names = expand_names(free) if free is not None else default_free(gcps.n_used)
+    free_names = expand_names(free) if free is not None else \
+        default_free(int(np.count_nonzero(independent_rows(gcps))))
     fixed_names = expand_names(fixed)
     free_names = tuple(n for n in free_names if n not in fixed_names)
     check_geometry(gcps, len(free_names), len(prior_idx), free_names)
@@ -381,7 +382,12 @@ def calibrate(gcps: GcpTable, image_size, *, free=None, fixed=None,
         use &= ~outlier
     selection: list[dict] = []
     if free is None:
-        cam, selection = select_free(fitter, cam, use, fixed_names, min_gain_se)
+        # relief matches overlap (GcpTable.patch_px): the choice, a leave-one-out that
+        # takes each GCP as independent, sees one per patch cell; all are then fitted
+        # (chosen on all 165 of the Finse webcam's, it freed cx, cy, k1, k2, k3 where
+        # the ~40 independent ones free k1, k2)
+        cam, selection = select_free(fitter, cam, use & independent_rows(gcps, use),
+                                     fixed_names, min_gain_se)
     cam, _ = fitter.fit(cam, use, fitter.free)
     if not cam.is_one_to_one():
         raise CalibrationError(f"{gcps.source}: the fitted distortion folds inside the "
@@ -957,6 +963,19 @@ def _rms(r) -> float | None:
     return float(np.sqrt(np.mean(np.sum(r * r, axis=-1)))) if len(r) else None
 
 
+def overlap_factor(gcps: GcpTable, use) -> float:
+    """The factor (>= 1) on the covariance for relief matches that overlap
+    (``gcps.patch_px``): the used GCPs over the independent ones among them
+    (:func:`glmono.gcps.independent_rows`). m matches whose patches share their pixels
+    share their errors; least squares takes them as m measurements, whose information is
+    about that of one, so σ0² (JᵀJ)⁻¹ is m times too small (with σ0 from the residuals,
+    which the duplicates leave as they are). 1 for point measurements alone."""
+    use = np.asarray(use, bool)
+    n = int(np.count_nonzero(use))
+    k = int(np.count_nonzero(independent_rows(gcps, use)))
+    return n / k if k else 1.0
+
+
 def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo, selection=(),
             user_free=False, fixed=()) -> CalibrationResult:
     g = fitter.gcps
@@ -967,16 +986,21 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo, selection=(
     redundancy = J.shape[0] - len(free)
     ssr = float(rows @ rows)
     sigma0 = math.sqrt(ssr / redundancy) if redundancy > 0 else math.nan
+    overlap = overlap_factor(g, use)
+    # overlapping relief matches count as the independent ones among them: their
+    # sigma0 as sqrt(overlap) times larger (the covariances, and the Wald chi² of the
+    # held groups' model average, follow)
+    s0 = sigma0 * math.sqrt(overlap)
     try:
-        own = np.linalg.inv(J.T @ J) * sigma0 ** 2  # the free set's own covariance
-        names, cov = _covariance(fitter, cam, use, own, sigma0)
+        own = np.linalg.inv(J.T @ J) * s0 ** 2  # the free set's own covariance
+        names, cov = _covariance(fitter, cam, use, own, s0)
     except np.linalg.LinAlgError:
         own = cov = np.full((len(free), len(free)), np.nan)
         names = free
         warnings.append("the normal matrix is singular: some free parameters are not "
                         "determined by these GCPs (fix them)")
     if user_free and redundancy > 0:
-        warnings += _fixed_lens_warnings(fitter, cam, use, sigma0, fixed)
+        warnings += _fixed_lens_warnings(fitter, cam, use, s0, fixed)
     if redundancy <= 0:
         warnings.append(f"no redundancy ({J.shape[0]} observations for {len(free)} free "
                         "parameters): uncertainties cannot be estimated; add GCPs")
@@ -1035,6 +1059,8 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo, selection=(
         "covariance_params": list(names), "held": list(names[len(free):]),
         "warnings": warnings,
         "selection": list(selection), "terrain_prior": prior,
+        "independent_gcps": int(np.count_nonzero(independent_rows(g, use))),
+        "overlap_factor": overlap,
         "gcp_hull_px": hull.tolist(), "corner_error_px": [_finite(e) for e in corner_err],
     }
     if ground is not None:

@@ -30,7 +30,7 @@ import numpy as np
 from .errors import GcpError
 
 REQUIRED = ("id", "u", "v", "x", "y")
-OPTIONAL = ("z", "use", "sigma_px")
+OPTIONAL = ("z", "use", "sigma_px", "patch_px")
 
 #: column names of the Finse file (projimdem's GCP tables), recognised without a mapping
 FINSE_COLUMNS = {"name": "id", "x_img": "u", "y_img": "v", "x_world": "x",
@@ -51,6 +51,11 @@ class GcpTable:
     sigma_px : (n,) float64, standard deviation of the pixel measurement (px, > 0).
     source : file name (or a label) used in error messages.
     crs : CRS of xyz as a string, or None when unknown (taken to be the target CRS).
+    patch_px : (n,) float64 or None. 0 for a point measured on its own (hand-picked, a
+        SIFT keypoint); > 0 the side (px) of the photo patch a relief match was found
+        on (``glmono register``). Such patches overlap (they step by half their side),
+        so matches closer than a side share their errors: the calibration counts one
+        per cell of that side as independent (:func:`independent_rows`). None = all 0.
     """
 
     ids: np.ndarray
@@ -60,6 +65,7 @@ class GcpTable:
     sigma_px: np.ndarray
     source: str = "GCPs"
     crs: str | None = None
+    patch_px: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -71,7 +77,13 @@ class GcpTable:
     def subset(self, mask) -> GcpTable:
         """The rows where ``mask`` (bool (n,) or indices) selects."""
         return replace(self, ids=self.ids[mask], uv=self.uv[mask], xyz=self.xyz[mask],
-                       use=self.use[mask], sigma_px=self.sigma_px[mask])
+                       use=self.use[mask], sigma_px=self.sigma_px[mask],
+                       patch_px=None if self.patch_px is None else self.patch_px[mask])
+
+    @property
+    def patches(self) -> np.ndarray:
+        """(n,) float64: ``patch_px`` with None read as all 0 (point measurements)."""
+        return np.zeros(len(self)) if self.patch_px is None else self.patch_px
 
     def with_use(self, use) -> GcpTable:
         """A copy with the ``use`` flags replaced (bool (n,))."""
@@ -79,8 +91,9 @@ class GcpTable:
 
     @classmethod
     def from_arrays(cls, uv, xyz, ids=None, use=None, sigma_px=None, source="GCPs",
-                    crs=None) -> GcpTable:
-        """Build a table from arrays (ids default to "1".."n", all used, sigma 1 px)."""
+                    crs=None, patch_px=None) -> GcpTable:
+        """Build a table from arrays (ids default to "1".."n", all used, sigma 1 px,
+        point measurements: ``patch_px`` 0)."""
         uv = np.asarray(uv, dtype=float).reshape(-1, 2)
         xyz = np.asarray(xyz, dtype=float).reshape(-1, 3)
         n = len(uv)
@@ -90,8 +103,11 @@ class GcpTable:
                        [str(i) for i in ids])
         use = np.ones(n, bool) if use is None else np.asarray(use, dtype=bool)
         sigma = np.ones(n) if sigma_px is None else np.asarray(sigma_px, dtype=float)
+        patch = None if patch_px is None else np.asarray(patch_px, dtype=float).reshape(n)
+        if patch is not None and not patch.any():
+            patch = None
         table = cls(ids=ids, uv=uv, xyz=xyz, use=use.copy(), sigma_px=sigma.copy(),
-                    source=source, crs=crs)
+                    source=source, crs=crs, patch_px=None if patch is None else patch.copy())
         check_table(table)
         return table
 
@@ -120,10 +136,10 @@ def parse_column_mapping(text: str | None) -> dict[str, str]:
 def read_gcps(path: str | os.PathLike, columns: str | dict | None = None) -> GcpTable:
     """Read a GCP table from CSV or GeoJSON (by extension: .json/.geojson = GeoJSON).
 
-    ``columns`` maps file column names to the fields id, u, v, x, y, z, use, sigma_px
-    (a dict or the ``"a=b,c=d"`` text of ``--columns``). Without it, the Finse naming is
-    recognised automatically. The table is checked (:func:`check_table`); heights may
-    still be NaN (see :func:`fill_heights`).
+    ``columns`` maps file column names to the fields id, u, v, x, y, z, use, sigma_px,
+    patch_px (see :class:`GcpTable`; a dict or the ``"a=b,c=d"`` text of ``--columns``).
+    Without it, the Finse naming is recognised automatically. The table is checked
+    (:func:`check_table`); heights may still be NaN (see :func:`fill_heights`).
     """
     name = os.fspath(path)
     mapping = parse_column_mapping(columns) if isinstance(columns, str) or columns is None \
@@ -215,7 +231,7 @@ def _table_from_rows(name, header, rows, mapping) -> GcpTable:
                            f"{text!r} is not a finite number")
         return value
 
-    ids, uv, xyz, use, sigma = [], [], [], [], []
+    ids, uv, xyz, use, sigma, patch = [], [], [], [], [], []
     for where, row in rows:
         ident = cell(row, "id")
         if not ident:
@@ -230,7 +246,9 @@ def _table_from_rows(name, header, rows, mapping) -> GcpTable:
                            f"must be 1 or 0, got {cell(row, 'use')!r}")
         use.append(flag == 1.0)
         sigma.append(number(where, row, "sigma_px", default=1.0))
-    return GcpTable.from_arrays(uv, xyz, ids=ids, use=use, sigma_px=sigma, source=name)
+        patch.append(number(where, row, "patch_px", default=0.0))
+    return GcpTable.from_arrays(uv, xyz, ids=ids, use=use, sigma_px=sigma, source=name,
+                                patch_px=patch)
 
 
 # ---------------------------------------------------------------------- checks
@@ -244,6 +262,30 @@ def check_table(table: GcpTable) -> None:
     if bad.any():
         raise GcpError(f"{table.source}: sigma_px must be positive, see GCP(s) "
                        f"{', '.join(table.ids[bad])}")
+    bad = ~(np.isfinite(table.patches) & (table.patches >= 0))
+    if bad.any():
+        raise GcpError(f"{table.source}: patch_px must be 0 (a point) or a patch side in "
+                       f"pixels, see GCP(s) {', '.join(table.ids[bad])}")
+
+
+def independent_rows(table: GcpTable, rows: np.ndarray | None = None) -> np.ndarray:
+    """(n,) bool: of the rows ``rows`` (bool (n,); default the used ones), those a choice
+    that counts GCPs as independent (a leave-one-out, a covariance's count) should see:
+    every point measurement (``patch_px`` 0) and, of the relief matches, one per cell of
+    their patch's side (the first in the table's order; the cells are laid from the
+    frame's origin, u and v // side). Relief patches step by half their side
+    (glmono.register_match), so each photo pixel lies in about 4 of them and n matches
+    carry the information of about n / 4 independent ones."""
+    rows = np.asarray(table.use if rows is None else rows, bool)
+    side = table.patches
+    out = rows & (side <= 0)
+    seen: set = set()
+    for i in np.flatnonzero(rows & (side > 0)):
+        cell = (side[i], int(table.uv[i, 0] // side[i]), int(table.uv[i, 1] // side[i]))
+        if cell not in seen:
+            seen.add(cell)
+            out[i] = True
+    return out
 
 
 def check_in_frame(table: GcpTable, image_size) -> None:

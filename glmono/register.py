@@ -47,7 +47,7 @@ from .api import require_camera, require_path
 from .calibrate import CalibrationResult, calibrate
 from .camera import DEFAULT_REFRACTION, Camera, rotation_from_angles
 from .errors import CalibrationError, GcpError, RegistrationError
-from .gcps import GcpTable
+from .gcps import GcpTable, independent_rows
 from .panorama import Panorama, render_panorama
 from .print_mask import PrintMask, detect_print_mask
 from .progress import report
@@ -94,7 +94,7 @@ CLEAR_BELOW_M = 0.5
 #: automatic GCPs
 MAX_GCPS = 150
 #: relief matches kept as automatic GCPs, as a multiple of ``max_gcps``: their patches
-#: overlap (:func:`glmono.register_match.independent_matches`), so all of them are kept
+#: overlap (GcpTable.patch_px, :func:`glmono.gcps.independent_rows`), so all of them are kept
 #: up to about as many independent ones as ``max_gcps`` (on the Finse webcam 155-170
 #: consistent matches, ~40 independent; thinned to one per 117 px cell, ~40 of them,
 #: the registrations scattered 7.5-12.6 px RMS on the 45 surveyed GCPs under changes of
@@ -505,7 +505,7 @@ def auto_gcps(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *, scene=
     from scipy.ndimage import binary_dilation
 
     from .lookup import compute_lut, pixel_to_world
-    from .register_match import relief_matches, spread
+    from .register_match import PATCH_PX, matching_px, relief_matches, spread
     from .render import depth_edges
 
     lut = compute_lut(camera, terrain, scene=scene)
@@ -546,8 +546,9 @@ def auto_gcps(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *, scene=
         return None
     ids = [f"auto{i + 1:03d}" for i in range(len(p1))]
     sigma_px = np.broadcast_to(np.asarray(sigma, float), (len(p1),)).copy()
+    patch = matching_px(camera.width, PATCH_PX) if source == RELIEF_SOURCE else 0.0
     return GcpTable.from_arrays(p1, world, ids=ids, sigma_px=sigma_px, source=source,
-                                crs=camera.crs)
+                                crs=camera.crs, patch_px=np.full(len(p1), float(patch)))
 
 
 def relief_sigma_px(camera: Camera, terrain: Terrain, xyz: np.ndarray) -> np.ndarray:
@@ -1303,23 +1304,11 @@ def _sum_of_squares_gain(held: CalibrationResult, free: CalibrationResult,
 
 
 def _calibrate_or_simpler(gcps, size, fixed=(), **kwargs) -> CalibrationResult:
-    """glmono.calibrate with its own choice of free parameters, or, when that fails (a
-    distortion that folds inside the frame: automatic GCPs seldom reach the corners),
-    with :data:`FALLBACK_FREE` less ``fixed``.
-
-    Relief-matched GCPs overlap (about 4 to an independent one): the choice of free
-    parameters, a leave-one-out that takes every GCP as independent, is made on the
-    independent subset (:func:`glmono.register_match.independent_matches`), and all of
-    them are then fitted with it (chosen on all 165 of Finse's, it freed cx, cy, k1, k2,
-    k3 where the ~40 independent ones free k1, k2)."""
+    """glmono.calibrate with its own choice of free parameters (made on the independent
+    relief matches, GcpTable.patch_px), or, when that fails (a distortion that folds
+    inside the frame: automatic GCPs seldom reach the corners), with
+    :data:`FALLBACK_FREE` less ``fixed``."""
     try:
-        if gcps.source == RELIEF_SOURCE:
-            used = np.asarray(gcps.use, bool)
-            sub = _independent_rows(gcps, used, size[0])
-            if sub.sum() < used.sum():
-                chosen = calibrate(gcps.subset(sub), size, fixed=fixed, **kwargs)
-                return calibrate(gcps, size, free=chosen.free, fixed=fixed,
-                                 user_free=False, **kwargs)
         return calibrate(gcps, size, fixed=fixed, **kwargs)
     except CalibrationError as exc:
         log.info("calibration failed (%s): again with %s free", exc,
@@ -1328,29 +1317,19 @@ def _calibrate_or_simpler(gcps, size, fixed=(), **kwargs) -> CalibrationResult:
                          **kwargs)
 
 
-def _independent_rows(gcps: GcpTable, used: np.ndarray, width: int) -> np.ndarray:
-    """(n,) bool: the rows of ``used`` (bool (n,)) among relief-matched ``gcps`` of a
-    photo ``width`` px wide that share no patch pixels
-    (:func:`glmono.register_match.independent_matches`)."""
-    from .register_match import independent_matches
-
-    rows = np.flatnonzero(used)
-    out = np.zeros(len(gcps), bool)
-    out[rows[independent_matches(gcps.uv[rows], width)]] = True
-    return out
-
-
 def _independent_count(result: CalibrationResult) -> int | None:
     """How many independent GCPs the σ floor may count (register_sigma's ``effective``):
-    for relief-matched GCPs those that share no patch pixels, at most
-    SIGMA_EFFECTIVE_COUNT; None (the default) for other GCPs."""
+    of the used relief matches, those that share no patch pixels
+    (:func:`glmono.gcps.independent_rows`), at most SIGMA_EFFECTIVE_COUNT; None (the
+    default) when there are none."""
     from .register_sigma import SIGMA_EFFECTIVE_COUNT
 
     g = result.gcps
-    if g.source != RELIEF_SOURCE:
+    patch = g.patches > 0
+    used = np.asarray(g.use, bool) & ~np.asarray(result.outlier, bool) & patch
+    if not used.any():
         return None
-    used = np.asarray(g.use, bool) & ~np.asarray(result.outlier, bool)
-    n = int(_independent_rows(g, used, result.camera.width).sum())
+    n = int(independent_rows(g, used).sum())
     return max(1, min(SIGMA_EFFECTIVE_COUNT, n))
 
 
@@ -1363,7 +1342,8 @@ def _merge(auto: GcpTable | None, user: GcpTable | None) -> GcpTable | None:
                     uv=np.vstack([user.uv, auto.uv]), xyz=np.vstack([user.xyz, auto.xyz]),
                     use=np.concatenate([user.use, auto.use]),
                     sigma_px=np.concatenate([user.sigma_px, auto.sigma_px]),
-                    source="automatic and given GCPs", crs=auto.crs)
+                    source="automatic and given GCPs", crs=auto.crs,
+                    patch_px=np.concatenate([user.patches, auto.patches]))
 
 
 def _skyline_only_result(cam: Camera, table: GcpTable | None,
@@ -1416,7 +1396,8 @@ def register(photo, terrain: Terrain, position, **kwargs) -> CalibrationResult:
 
 def write_gcps_csv(path, result: CalibrationResult, *, overwrite: bool = True) -> None:
     """The GCPs of a registration as a CSV that ``glmono calibrate`` reads
-    (id,u,v,x,y,z,use,residual_px; use = 0 for outliers), written atomically."""
+    (id,u,v,x,y,z,use,sigma_px,patch_px,residual_px; use = 0 for outliers; patch_px the
+    side of a relief match's patch, 0 for a point), written atomically."""
     import csv
 
     from .io import atomic_path
@@ -1426,9 +1407,10 @@ def write_gcps_csv(path, result: CalibrationResult, *, overwrite: bool = True) -
     res = np.hypot(*result.residuals_px.T) if len(g) else np.zeros(0)
     with atomic_path(path, overwrite) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["id", "u", "v", "x", "y", "z", "use", "residual_px"])
+        w.writerow(["id", "u", "v", "x", "y", "z", "use", "sigma_px", "patch_px",
+                    "residual_px"])
         for i in range(len(g)):
             use = int(bool(g.use[i]) and not bool(result.outlier[i]))
             w.writerow([g.ids[i], f"{g.uv[i, 0]:.3f}", f"{g.uv[i, 1]:.3f}",
                         f"{g.xyz[i, 0]:.3f}", f"{g.xyz[i, 1]:.3f}", f"{g.xyz[i, 2]:.3f}",
-                        use, f"{res[i]:.3f}"])
+                        use, f"{g.sigma_px[i]:.4g}", f"{g.patches[i]:g}", f"{res[i]:.3f}"])

@@ -276,13 +276,3 @@ def one_per_cell(photo_uv: np.ndarray, cell: float) -> np.ndarray:
     key = (photo_uv[:, 0] // cell).astype(int) * 100000 + (photo_uv[:, 1] // cell).astype(int)
     _, first = np.unique(key, return_index=True)
     return np.sort(first)
-
-
-def independent_matches(photo_uv: np.ndarray, width: int) -> np.ndarray:
-    """Indices of relief matches (n, 2 photo px of a photo ``width`` px wide) that share
-    no photo pixels, roughly: one per cell of a patch's side. :func:`_patch_matches`
-    steps its patches by half their side, so each photo pixel lies in about 4 of them
-    and n matches carry the information of about n / 4 independent ones; this subset is
-    what a choice that counts GCPs as independent (the lens terms' leave-one-out, the σ
-    floor) should see."""
-    return one_per_cell(photo_uv, matching_px(width, PATCH_PX))

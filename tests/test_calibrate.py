@@ -749,3 +749,40 @@ def test_photochrom_stand_ins_over_more_seeds_give_a_camera_in_every_fold():
                            for a in (mine, peers))
     assert len(mine) == 55 and np.all(np.isfinite(mine))
     assert pooled <= pooled_peer, (pooled, pooled_peer)
+
+
+def test_overlapping_relief_matches_count_as_the_independent_ones():
+    """Each GCP measured 4 times within one relief patch (GcpTable.patch_px): the same
+    camera as from the single measurements, and σ those of the singles up to σ0's own
+    change, sqrt(4 (2n - p) / (8n - p)) (σ0 from 4x the residuals over 8n - p degrees of
+    freedom against 2n - p), not half of them as for 4n independent GCPs; the default
+    lens selection sees the singles and frees what it frees for them."""
+    from dataclasses import replace
+
+    cam = true_camera(cx=959.5, cy=539.5, k2=0.0, k3=0.0, p1=0.0, p2=0.0)
+    single = scene(cam, 20, np.random.default_rng(7), noise_px=0.5)
+    rep = np.repeat(np.arange(20), 4)
+    from glmono.gcps import independent_rows
+
+    dup = GcpTable.from_arrays(single.uv[rep], single.xyz[rep],
+                               ids=[f"{i}_{k}" for k, i in enumerate(rep)],
+                               sigma_px=single.sigma_px[rep], patch_px=np.full(80, 8.0))
+    assert independent_rows(dup).sum() == 20  # no two of the 20 share an 8 px cell
+    free = ("x", "y", "z", "pan", "tilt", "roll", "f", "k1")
+    a = calibrate(single, cam.image_size, free=free, loo=False)
+    b = calibrate(dup, cam.image_size, free=free, loo=False)
+    naive = calibrate(replace(dup, patch_px=None), cam.image_size, free=free, loo=False)
+    n, p = 20, len(free)
+    ratio = math.sqrt(4 * (2 * n - p) / (8 * n - p))
+    np.testing.assert_allclose(b.camera.to_vector(), a.camera.to_vector(), rtol=1e-7,
+                               atol=1e-7)
+    for name in free:
+        assert b.sigma[name] / a.sigma[name] == pytest.approx(ratio, rel=1e-4), name
+        assert naive.sigma[name] / a.sigma[name] == pytest.approx(ratio / 2, rel=1e-4)
+    assert b.camera.calibration["independent_gcps"] == 20
+    assert b.camera.calibration["overlap_factor"] == pytest.approx(4.0)
+    chosen_single = calibrate(single, cam.image_size, loo=False)
+    chosen_dup = calibrate(dup, cam.image_size, loo=False)
+    assert chosen_dup.free == chosen_single.free
+    np.testing.assert_allclose(chosen_dup.camera.to_vector(), chosen_single.camera.to_vector(),
+                               rtol=1e-6, atol=1e-6)

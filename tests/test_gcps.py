@@ -67,6 +67,7 @@ def test_geojson_points(tmp_path):
     ("id,u,v,x,y,z\na,1,2,3,4,5\na,2,3,4,5,6\n", ["duplicate", "a"]),
     ("id,u,v,x,y,z,use\na,1,2,3,4,5,2\n", ["use must be 1 or 0"]),
     ("id,u,v,x,y,z,sigma_px\na,1,2,3,4,5,-1\n", ["sigma_px must be positive"]),
+    ("id,u,v,x,y,z,patch_px\na,1,2,3,4,5,-8\n", ["patch_px must be 0", "a"]),
 ])
 def test_bad_tables_name_the_file_and_the_problem(tmp_path, text, words):
     p = write(tmp_path, text)
@@ -132,3 +133,22 @@ def test_heights_from_a_dem():
     with pytest.raises(GcpError, match="give a DEM") as err:
         fill_heights(t, None)
     assert err.value.input == "dem"
+
+
+def test_relief_matches_count_one_per_patch_cell(tmp_path):
+    """Relief matches (patch_px > 0) share their patch's pixels within a cell of its side:
+    one per cell counts; point measurements (patch_px 0) always count."""
+    from glmono.gcps import independent_rows
+
+    uv = [[10, 10], [50, 40], [70, 10], [130, 10], [10, 200], [20, 20]]
+    xyz = np.arange(18, dtype=float).reshape(6, 3)
+    t = GcpTable.from_arrays(uv, xyz, patch_px=[64, 64, 64, 64, 0, 0])
+    # 64 px cells: rows 0 and 1 share cell (0, 0); 2 is in (1, 0), 3 in (2, 0)
+    assert list(independent_rows(t)) == [True, False, True, True, True, True]
+    unused = t.with_use([False, True, True, True, True, True])
+    assert list(independent_rows(unused)) == [False, True, True, True, True, True]
+    assert GcpTable.from_arrays(uv, xyz, patch_px=np.zeros(6)).patch_px is None
+    assert list(independent_rows(GcpTable.from_arrays(uv, xyz))) == [True] * 6
+    p = write(tmp_path, "id,u,v,x,y,z,patch_px\na,1,2,3,4,5,48\nb,9,2,3,4,6,\n")
+    np.testing.assert_array_equal(read_gcps(p).patches, [48.0, 0.0])
+    np.testing.assert_array_equal(read_gcps(p).subset([1, 0]).patches, [0.0, 48.0])

@@ -185,6 +185,33 @@ def test_gcp_import_export(client, project):
     assert len(client.get("/api/gcps").json()) == 3  # a rejected import changes nothing
 
 
+def test_relief_matches_keep_their_patch_through_the_table(client, project):
+    """GCPs with a patch_px (glmono register's relief matches) keep it in the table and
+    its export; one moved by hand is a point again; Calibrate counts one per patch
+    cell (each of the demo's GCPs twice at its pixel, 8 px patches: as many independent
+    ones as the demo fits, one more once a copy is moved)."""
+    lines = client.get("/api/gcps/export").text.strip().splitlines()
+    rows = lines[1:]
+    n = sum(r.endswith(",1") for r in rows)  # the used ones (use is the last column)
+    twice = ([lines[0] + ",patch_px"] + [r + ",8" for r in rows]
+             + ["b" + r + ",8" for r in rows])
+    r = client.post("/api/gcps/import", files={"file": ("relief.csv", "\n".join(twice),
+                                                        "text/csv")})
+    assert r.json()["imported"] == 60
+    exported = client.get("/api/gcps/export").text.splitlines()
+    assert exported[0].endswith(",patch_px") and exported[1].endswith(",8")
+    done = client.post("/api/calibrate", json={})
+    assert done.status_code == 200, done.text
+    record = client.get("/api/camera").json()["calibration"]
+    assert 20 <= n < 30 and record["independent_gcps"] == n
+    assert record["overlap_factor"] == 2.0
+    first = next(g for g in client.get("/api/gcps").json()[30:] if g["use"])
+    moved = client.put(f"/api/gcps/{first['id']}", json={"u": first["u"] + 0.5}).json()
+    assert moved["patch_px"] == 0.0
+    client.post("/api/calibrate", json={})
+    assert client.get("/api/camera").json()["calibration"]["independent_gcps"] == n + 1
+
+
 # ---------------------------------------------------------------------- calibration
 def test_calibration_with_too_few_points(client):
     for gid in [g["id"] for g in client.get("/api/gcps").json()][2:]:

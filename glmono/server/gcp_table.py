@@ -36,7 +36,8 @@ class GcpTable:
             rows.append({"id": str(table.ids[i]), "u": float(table.uv[i, 0]),
                          "v": float(table.uv[i, 1]), "x": float(table.xyz[i, 0]),
                          "y": float(table.xyz[i, 1]), "z": z if math.isfinite(z) else None,
-                         "use": bool(table.use[i]), "sigma_px": float(table.sigma_px[i])})
+                         "use": bool(table.use[i]), "sigma_px": float(table.sigma_px[i]),
+                         "patch_px": float(table.patches[i])})
         return rows
 
     def gcp_table(self, rows=None):
@@ -47,21 +48,26 @@ class GcpTable:
             [[r["u"], r["v"]] for r in rows],
             [[r["x"], r["y"], np.nan if r.get("z") is None else r["z"]] for r in rows],
             ids=[r["id"] for r in rows], use=[r["use"] for r in rows],
-            sigma_px=[r.get("sigma_px", 1.0) for r in rows], source="GCPs")
+            sigma_px=[r.get("sigma_px", 1.0) for r in rows], source="GCPs",
+            patch_px=[r.get("patch_px") or 0.0 for r in rows])
 
     def gcp_csv(self, rows=None) -> str:
         import io
 
         rows = self.gcps if rows is None else rows
         sigma = any(abs(r.get("sigma_px", 1.0) - 1.0) > 1e-12 for r in rows)
+        # the side of a relief match's patch (glmono register's automatic GCPs)
+        patch = any(r.get("patch_px") for r in rows)
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["id", "u", "v", "x", "y", "z", "use"] + (["sigma_px"] if sigma else []))
+        w.writerow(["id", "u", "v", "x", "y", "z", "use"] + (["sigma_px"] if sigma else [])
+                   + (["patch_px"] if patch else []))
         for r in rows:
             w.writerow([r["id"], f"{r['u']:.3f}", f"{r['v']:.3f}", f"{r['x']:.3f}",
                         f"{r['y']:.3f}", "" if r["z"] is None else f"{r['z']:.3f}",
-                        int(bool(r["use"]))] + ([f"{r.get('sigma_px', 1.0):g}"] if sigma
-                                                else []))
+                        int(bool(r["use"]))]
+                       + ([f"{r.get('sigma_px', 1.0):g}"] if sigma else [])
+                       + ([f"{r.get('patch_px') or 0.0:g}"] if patch else []))
         return buf.getvalue()
 
     def save_gcps(self) -> None:
@@ -84,6 +90,7 @@ class GcpTable:
             raise GcpError(f"GCP name {row['id']!r} is already used")
         row["use"] = bool(row.get("use", True))
         row["sigma_px"] = float(row.get("sigma_px") or 1.0)
+        row["patch_px"] = float(row.get("patch_px") or 0.0)
         table = self.gcp_table([row])
         if self.photo_path is not None:
             check_in_frame(table, self.photo_size)
@@ -118,8 +125,11 @@ class GcpTable:
             idx = self._gcp_index(gid)
             row = dict(self.gcps[idx])
             moved_xy = any(k in changes and changes[k] != row[k] for k in ("x", "y"))
+            moved_uv = any(k in changes and changes[k] != row[k] for k in ("u", "v"))
             row.update({k: v for k, v in changes.items()
                         if k in ("id", "u", "v", "x", "y", "z", "use", "sigma_px")})
+            if moved_uv or moved_xy:
+                row["patch_px"] = 0.0  # placed by hand: a point, no longer a relief match
             if moved_xy and "z" not in changes:
                 row["z"] = None  # moved on the map: height from the DEM again
             row = self._check_gcp(row, self.gcps[:idx] + self.gcps[idx + 1:])
