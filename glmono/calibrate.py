@@ -1352,8 +1352,17 @@ def _polygon_area(p) -> float:
 
 def _leave_one_out(fitter: _Fitter, cam: Camera, use) -> np.ndarray | None:
     """(n, 2) each used GCP's residual (px) when the camera is fitted without it, NaN
-    for the others; None when one GCP fewer cannot hold the free set."""
+    for the others; None when one GCP fewer cannot hold the free set. A relief match
+    (``patch_px`` > 0) is left out with every match whose patch overlaps its own (less
+    than a side apart in u and v): they share its errors, and with them in, the
+    held-out match is partly fitted (each GCP measured 4 times in one patch:
+    tests/test_calibrate.py). On the Finse webcam's 162 matches it moves the
+    leave-one-out from 3.04 to 3.16 px (their fit 2.92 px); the 45 surveyed GCPs are
+    6.1 px off: an error the matches share over whole ranges of distance (the
+    synthetic view's) is beyond any leave-one-out of them."""
     idx = np.nonzero(use)[0]
+    side = fitter.gcps.patches
+    uv = fitter.gcps.uv
     try:
         check_geometry(fitter.gcps.subset(np.setdiff1d(idx, idx[:1])), len(fitter.free),
                        len(fitter.prior_idx))
@@ -1364,6 +1373,8 @@ def _leave_one_out(fitter: _Fitter, cam: Camera, use) -> np.ndarray | None:
     for i in idx:
         sub = use.copy()
         sub[i] = False
+        if side[i] > 0:
+            sub &= ~((side > 0) & np.all(np.abs(uv - uv[i]) < side[i], axis=1))
         c, _ = fitter.fit(cam, sub, fitter.free, max_nfev=200)
         out[i] = c.project(g.xyz[i:i + 1])[0] - g.uv[i]
     return out

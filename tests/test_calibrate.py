@@ -755,7 +755,8 @@ def test_overlapping_relief_matches_count_as_the_independent_ones():
     """Each GCP measured 4 times within one relief patch (GcpTable.patch_px): the same
     camera as from the single measurements, and σ those of the singles up to σ0's own
     change, sqrt(4 (2n - p) / (8n - p)) (σ0 from 4x the residuals over 8n - p degrees of
-    freedom against 2n - p), not half of them as for 4n independent GCPs; the default
+    freedom against 2n - p), not half of them as for 4n independent GCPs; the
+    leave-one-out leaves out a GCP's copies with it (the singles' figure); the default
     lens selection sees the singles and frees what it frees for them."""
     from dataclasses import replace
 
@@ -769,9 +770,9 @@ def test_overlapping_relief_matches_count_as_the_independent_ones():
                                sigma_px=single.sigma_px[rep], patch_px=np.full(80, 8.0))
     assert independent_rows(dup).sum() == 20  # no two of the 20 share an 8 px cell
     free = ("x", "y", "z", "pan", "tilt", "roll", "f", "k1")
-    a = calibrate(single, cam.image_size, free=free, loo=False)
-    b = calibrate(dup, cam.image_size, free=free, loo=False)
-    naive = calibrate(replace(dup, patch_px=None), cam.image_size, free=free, loo=False)
+    a = calibrate(single, cam.image_size, free=free)
+    b = calibrate(dup, cam.image_size, free=free)
+    naive = calibrate(replace(dup, patch_px=None), cam.image_size, free=free)
     n, p = 20, len(free)
     ratio = math.sqrt(4 * (2 * n - p) / (8 * n - p))
     np.testing.assert_allclose(b.camera.to_vector(), a.camera.to_vector(), rtol=1e-7,
@@ -779,6 +780,9 @@ def test_overlapping_relief_matches_count_as_the_independent_ones():
     for name in free:
         assert b.sigma[name] / a.sigma[name] == pytest.approx(ratio, rel=1e-4), name
         assert naive.sigma[name] / a.sigma[name] == pytest.approx(ratio / 2, rel=1e-4)
+    # each left out with the copies in its patch: the singles' leave-one-out
+    assert b.loo_rmse_px == pytest.approx(a.loo_rmse_px, rel=1e-5)
+    assert naive.loo_rmse_px < 0.9 * a.loo_rmse_px  # the copies fit the held-out one (0.87)
     assert b.camera.calibration["independent_gcps"] == 20
     assert b.camera.calibration["overlap_factor"] == pytest.approx(4.0)
     chosen_single = calibrate(single, cam.image_size, loo=False)
