@@ -8,6 +8,8 @@ Builds, from ../shared/data/finse (never copied into the repository), in OUTDIR
   and text under it (``cv2.putText``); downscaled to 1000 px wide (INTER_AREA); and the
   combination sepia + frame + caption + downscaled ("photochrom"), also with two people
   in the foreground rising above the skyline, and as a 3000 px wide scan (INTER_CUBIC);
+  a trimmed print (the left 28 % and the top 10 % cut off: the principal point far from
+  the picture's centre), alone and as a photochrom;
 * DEMs: the 4 m DSM averaged (rasterio ``Resampling.average``) to 10 m and 25 m cells;
 
 and runs ``glmono register`` on each case (the measured position, sigma 2 m, unless the
@@ -15,7 +17,8 @@ case says otherwise: Z left out, so the camera stands ``--height-above-ground`` 
 over the DSM, which has the roof the webcam is on; or the default sigma 10 m). Per case:
 registered or the refusal's line, the RMS / median / max pixel distance of the 45
 surveyed GCPs (which register never sees) from where the registered camera projects
-them (their pixel coordinates carried through the frame offset and the scale; the RMS
+them (their pixel coordinates carried through the frame offset and the scale, those
+left in the frame; the RMS
 also in the original photo's pixels, ``rms_full``), the ambiguity, the number of
 automatic GCPs, the camera position, the wall time. ``--calibrate`` also runs
 ``glmono calibrate`` on the GCPs (the 42 use=1 fitted, 3 check points; default settings,
@@ -78,6 +81,8 @@ CASES = [
     Case("photochrom+dem25+no-z+sigma10", "photochrom", dem=25, z=False, sigma=None),
     Case("photochrom+people", "photochrom_people"),
     Case("photochrom 3000px", "photochrom_large"),
+    Case("crop", "crop"),
+    Case("crop+photochrom", "crop_photochrom"),
 ]
 
 
@@ -123,6 +128,15 @@ def _frame(rgb, border_frac=0.04, caption_frac=0.07):
     return out[:y0 + strip + b // 2], (b, b)
 
 
+def _crop(rgb, left=0.28, top=0.10):
+    """A trimmed print: the left ``left`` and the top ``top`` of the frame cut off, so
+    the lens's principal point lies far from the picture's centre (here 269 px left
+    and 54 px above it). Returns the crop and the (column, row) offset of its corner."""
+    H, W = rgb.shape[:2]
+    x0, y0 = int(round(left * W)), int(round(top * H))
+    return rgb[y0:, x0:].copy(), (x0, y0)
+
+
 def _small(rgb, width=1000):
     import cv2
 
@@ -159,6 +173,12 @@ def make_photo(kind: str, rgb: np.ndarray):
     if kind == "grey":
         return _grey(rgb), scale, off
     width = 1000
+    if kind in ("crop", "crop_photochrom"):
+        rgb, (x0, y0) = _crop(rgb)
+        off = np.array([-x0, -y0], float)
+        if kind == "crop":
+            return rgb, scale, off
+        kind = "photochrom"
     if kind == "photochrom_people":
         rgb, kind = _with_people(rgb), "photochrom"
     if kind == "photochrom_large":  # a high-resolution scan of the print
@@ -166,7 +186,7 @@ def make_photo(kind: str, rgb: np.ndarray):
     img = _jpeg(_sepia(rgb, rng), 75) if kind in ("sepia", "photochrom") else rgb
     if kind in ("frame", "photochrom"):
         img, (bx, by) = _frame(img)
-        off = np.array([bx, by], float)
+        off = off + np.array([bx, by], float)
     if kind in ("small", "photochrom"):
         img, s = _small(img, width)
         scale, off = s, (off + 0.5) * s - 0.5
@@ -227,13 +247,15 @@ def register_case(case: Case, photos: dict, outdir: Path) -> dict:
         return row
     cam = Camera.load(out)
     g = _gcps()
-    d = np.hypot(*(cam.project(g.xyz) - (g.uv * scale + off)).T)
+    uv = g.uv * scale + off
+    inside = np.all((uv >= -0.5) & (uv <= np.array(cam.image_size) - 0.5), axis=1)
+    d = np.hypot(*(cam.project(g.xyz[inside]) - uv[inside]).T)  # the GCPs in the frame
     cal = cam.calibration or {}
     # also in the original photo's pixels (/ scale), to compare across sizes
     row.update(rms=float(np.sqrt(np.mean(d * d))), median=float(np.median(d)),
                rms_full=float(np.sqrt(np.mean(d * d))) / scale,
                max=float(d.max()), ambiguity=cal.get("ambiguity"),
-               n_auto=len(cal.get("auto_gcps") or []),
+               n_auto=len(cal.get("auto_gcps") or []), n_gcps=int(inside.sum()),
                mask=[b["kind"] for b in (cal.get("auto_mask") or {}).get("bands", [])],
                centre=[round(float(c), 2) for c in cam.center],
                scale=scale)
