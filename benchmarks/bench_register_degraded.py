@@ -9,7 +9,8 @@ Builds, from ../shared/data/finse (never copied into the repository), in OUTDIR
   combination sepia + frame + caption + downscaled ("photochrom"), also with two people
   in the foreground rising above the skyline, and as a 3000 px wide scan (INTER_CUBIC);
   a trimmed print (the left 28 % and the top 10 % cut off: the principal point far from
-  the picture's centre), alone and as a photochrom;
+  the picture's centre) and aerial haze (visibility 6 km, through the lookup of the
+  camera calibrated from the 45 GCPs), each alone and as a photochrom;
 * DEMs: the 4 m DSM averaged (rasterio ``Resampling.average``) to 10 m and 25 m cells;
 
 and runs ``glmono register`` on each case (the measured position, sigma 2 m, unless the
@@ -81,6 +82,8 @@ CASES = [
     Case("photochrom+dem25+no-z+sigma10", "photochrom", dem=25, z=False, sigma=None),
     Case("photochrom+people", "photochrom_people"),
     Case("photochrom 3000px", "photochrom_large"),
+    Case("haze", "haze"),
+    Case("haze+photochrom", "haze_photochrom"),
     Case("crop", "crop"),
     Case("crop+photochrom", "crop_photochrom"),
 ]
@@ -128,6 +131,24 @@ def _frame(rgb, border_frac=0.04, caption_frac=0.07):
     return out[:y0 + strip + b // 2], (b, b)
 
 
+def _haze(rgb, visibility_m=6000.0, colour=(206, 212, 220)):
+    """Aerial haze: each terrain pixel blended towards ``colour`` by 1 - exp(-3 d / V),
+    d its distance (m) through the exact lookup of the camera that glmono calibrate
+    fits to the 45 GCPs, V the meteorological visibility (5 % contrast left at V: the
+    far range at 5-8 km keeps 5-15 % of its contrast, the near ground ~90 %); the sky
+    as it is."""
+    from glmono.dem import load_dem
+    from glmono.lookup import compute_lut
+    from glmono.workflow import calibrate_from_files
+
+    cam = calibrate_from_files(GCPS, size=(1920, 1080), columns=COLUMNS, loo=False,
+                               ground_checks=False).result.camera
+    depth = compute_lut(cam, load_dem(DSM, dem_crs="EPSG:32632")).data[..., 3]
+    a = np.where(np.isfinite(depth), 1.0 - np.exp(-3.0 * np.nan_to_num(depth) /
+                                                  visibility_m), 0.0)[..., None]
+    return (rgb * (1.0 - a) + np.array(colour, float) * a).round().astype(np.uint8)
+
+
 def _crop(rgb, left=0.28, top=0.10):
     """A trimmed print: the left ``left`` and the top ``top`` of the frame cut off, so
     the lens's principal point lies far from the picture's centre (here 269 px left
@@ -173,6 +194,11 @@ def make_photo(kind: str, rgb: np.ndarray):
     if kind == "grey":
         return _grey(rgb), scale, off
     width = 1000
+    if kind in ("haze", "haze_photochrom"):
+        rgb = _haze(rgb)
+        if kind == "haze":
+            return rgb, scale, off
+        kind = "photochrom"
     if kind in ("crop", "crop_photochrom"):
         rgb, (x0, y0) = _crop(rgb)
         off = np.array([-x0, -y0], float)
