@@ -9,7 +9,10 @@ the width), k2 N(0, 0.03 or k1² when larger); ``--held-at-defaults`` puts them 
 centre and 0, where a σ conditional on them is the right one); with ``--noise DN`` every photo also
 gets Gaussian pixel noise of that standard deviation (a different realisation per draw),
 and ``--repeat K`` registers K noise realisations of each scene (the spread of one scene's
-cameras: precision only, no scene-to-scene bias).
+cameras: precision only, no scene-to-scene bias). ``--dem-factor K`` renders the photo from
+the scene's 25 m terrain and gives register that terrain averaged over K x K cells (a DEM
+coarser than the terrain the photo shows); ``--save DIR`` pickles each registration's
+result with its scene's truth and terrains (to re-evaluate a σ without registering again).
 
 For every free parameter of every registered draw: z = (found − true) / reported σ (the
 σ as written: glmono.register_sigma, the distance-band jackknife with its floor plus the
@@ -83,6 +86,16 @@ def summary(zs: list[dict]) -> dict:
     return out
 
 
+def _save(path: Path, result, scene) -> None:
+    """Pickle a registration's result with its scene's truth and terrains."""
+    import pickle
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "wb") as fh:
+        pickle.dump({"result": result, "truth": scene.truth, "terrain": scene.terrain,
+                     "dem_terrain": scene.dem_terrain}, fh)
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--draws", type=int, default=12, help="scenes")
@@ -92,6 +105,9 @@ def main(argv=None) -> None:
     ap.add_argument("--seed", type=int, default=300)
     ap.add_argument("--held-at-defaults", action="store_true",
                     help="true principal point at the centre and k2 0")
+    ap.add_argument("--dem-factor", type=int, default=1,
+                    help="register gets the terrain averaged over K x K cells")
+    ap.add_argument("--save", type=Path, help="pickle each registration into this folder")
     args = ap.parse_args(argv)
     from PIL import Image
 
@@ -110,7 +126,8 @@ def main(argv=None) -> None:
             s = held_priors(W, (), p["k1"])
             p.update(principal_offset=(pp[0] * s["cx"], pp[1] * s["cy"]), k2=pp[2] * s["k2"])
         with tempfile.TemporaryDirectory() as tmp:
-            sc = make_register_scene(Path(tmp), image_size=(W, H), **p)
+            sc = make_register_scene(Path(tmp), image_size=(W, H),
+                                     dem_factor=args.dem_factor, **p)
             clean = np.asarray(Image.open(sc.photo).convert("RGB"), dtype=float)
             for _ in range(args.repeat):
                 rgb = clean + rng.normal(0.0, args.noise, clean.shape) if args.noise \
@@ -118,7 +135,7 @@ def main(argv=None) -> None:
                 rgb = np.clip(np.round(rgb), 0, 255).astype(np.uint8)
                 t0 = time.perf_counter()
                 try:
-                    reg = register_photo(rgb, sc.terrain, sc.truth.position,
+                    reg = register_photo(rgb, sc.dem_terrain, sc.truth.position,
                                          position_sigma=10.0, fov=(30, 90),
                                          drape_path=sc.texture, crs=sc.truth.crs)
                 except RegistrationError as exc:
@@ -129,13 +146,17 @@ def main(argv=None) -> None:
                 cam = reg.result.camera
                 med = float(np.median(terrain_point_errors(cam, sc.truth, sc.terrain,
                                                            step=20)))
+                if args.save:
+                    _save(args.save / f"draw_{args.seed}_{args.dem_factor}_{k}.pkl",
+                          reg.result, sc)
                 if med > 10 * bound:
                     off += 1
                     print(f"scene {k}: off by {med:.1f} px median (not counted)")
                     continue
                 res = reg.result
                 z = z_scores(cam, sc.truth, res.sigma, res.free)
-                kw = dict(prior=(*sc.truth.position, 10.0), terrain=sc.terrain, consider={})
+                kw = dict(prior=(*sc.truth.position, 10.0), terrain=sc.dem_terrain,
+                          consider={})
                 cond = registration_sigma(res, **kw)
                 raw = registration_sigma(res, blocks=0, effective=10 ** 9, **kw)
                 zs.append(z)

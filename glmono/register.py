@@ -906,9 +906,10 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
     # once the position scan was adopted (see _calibrate_from_matches)
     prior = (*map(float, C), float(position_sigma)) if scan is None else \
         (*map(float, scan.camera.center), POSITION_SCAN_SIGMA_M)
-    result = registration_sigma(_with_camera(result, final),
-                                0 if gcps is None else len(gcps), prior=prior,
-                                terrain=terrain, effective=_independent_count(result))
+    n_given = 0 if gcps is None else len(gcps)
+    result = registration_sigma(_with_camera(result, final), n_given, prior=prior,
+                                terrain=terrain, effective=_independent_count(result),
+                                ground_sigma=_ground_sigma(result, terrain, n_given))
     return Registration(result=result, skyline=sky, dem_skyline_uv=dem_uv,
                         heading_pan=pans, heading_score=curve, ambiguity=ambiguity,
                         runner_up_pan=runner_pan, skyline_rmse_px=sky_rmse,
@@ -1331,6 +1332,25 @@ def _independent_count(result: CalibrationResult) -> int | None:
         return None
     n = int(independent_rows(g, used).sum())
     return max(1, min(SIGMA_EFFECTIVE_COUNT, n))
+
+
+def _ground_sigma(result: CalibrationResult, terrain: Terrain,
+                  n_given: int) -> np.ndarray | None:
+    """(n, 3) σ (m; east, north, up) of the world points of the GCPs of ``result``
+    from the DEM (register_sigma.dem_ground_sigma): the automatic GCPs' were looked up
+    on it, the first ``n_given`` (hand-picked) were given and have none. Up only: the
+    horizontal share of a relief match (RELIEF_CELL_SIGMA of a cell) stays in its
+    sigma_px (on the Finse webcam, as a correlated error too, it made σ x of the 4 m
+    DSM's registration 0.6 -> 0.9-1.7 m against a 0.01 m error, and hardly moved σ z
+    on the 10 m DEM; docs/MEASUREMENTS.md)."""
+    from .register_sigma import dem_ground_sigma
+
+    cov = np.asarray(result.covariance, float)
+    if not len(result.gcps) or not cov.size or not np.isfinite(cov).all():
+        return None  # no covariance (the skyline alone): registration_sigma leaves it
+    out = dem_ground_sigma(terrain, result.gcps.xyz)
+    out[:n_given] = 0.0
+    return out
 
 
 def _merge(auto: GcpTable | None, user: GcpTable | None) -> GcpTable | None:

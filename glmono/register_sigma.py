@@ -73,6 +73,15 @@ MIN_BLOCKS = 5
 #: calibrated from 45 surveyed GCPs, sits 33 px (1.7 %) right of the centre of its
 #: 1920 px frame and 9 px (0.5 %) below it; real cameras' within a few % of the frame
 PRINCIPAL_POINT_PRIOR_FRACTION = 0.015
+#: the length ℓ (in cells of the DEM) of the correlation of its errors at two automatic
+#: GCPs (see :func:`dem_covariance`): √2 / π, so that the errors' spectrum peaks at a
+#: wavelength of two cells, the shortest the grid holds (what it leaves out is shorter)
+DEM_CORRELATION_CELLS = math.sqrt(2.0) / math.pi
+#: the range of the ratio q of a DEM's error from one halving of its cell to the next
+#: that :func:`dem_height_sigma` takes: q = 2^-H, the Hurst exponent H from 1/2
+#: (Brownian relief, rough at every scale) to 2 (smooth: a quadratic surface's error
+#: falls with the square of the cell)
+DEM_Q_MIN, DEM_Q_MAX = 0.25, math.sqrt(0.5)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,6 +94,9 @@ class SigmaCorrection:
     blocks : the most distance bands of the jackknife (0: none, the floor alone).
     jackknife_sigma : {name: σ} of the free parameters from the jackknife.
     held : {name: σ} the held terms' prior σ, propagated (consider covariance).
+    dem_sigma : {name: σ} of the free parameters from the DEM's errors at the automatic
+        GCPs (:func:`dem_covariance`; empty when not given).
+    prior : whether a position prior's own error is in the covariance.
     """
 
     names: tuple[str, ...]
@@ -93,6 +105,8 @@ class SigmaCorrection:
     blocks: int
     jackknife_sigma: dict
     held: dict = dataclasses.field(default_factory=dict)
+    dem_sigma: dict = dataclasses.field(default_factory=dict)
+    prior: bool = False
 
     def note(self, n_auto: int) -> str:
         """The ``sigma_note`` of the camera's record."""
@@ -108,9 +122,14 @@ class SigmaCorrection:
         held = ", ".join(f"{n} {s:.3g}" for n, s in self.held.items())
         consider = (f"; plus the errors of the held terms (sigma {held}) propagated to "
                     "the free ones (consider covariance)") if held else ""
+        dem = ("; plus the DEM's height errors at the automatic GCPs (estimated from "
+               "how its relief grows with scale, correlated over "
+               f"{DEM_CORRELATION_CELLS:.2f} cell) propagated to the free ones") \
+            if self.dem_sigma else ""
+        prior = "; plus the position prior's own error" if self.prior else ""
         return (f"sigma and covariance: {how}; factors on the calibration's own sigma "
-                f"(conditional on the held terms): {free}{consider}; conditional on "
-                "whatever else is held fixed")
+                f"(conditional on the held terms and the position prior): {free}"
+                f"{prior}{consider}{dem}; conditional on whatever else is held fixed")
 
 
 def spatial_blocks(points: np.ndarray, k: int) -> list[np.ndarray]:
@@ -186,16 +205,22 @@ def consider_covariance(j_free: np.ndarray, j_held: np.ndarray,
 
 def registration_sigma(result: CalibrationResult, n_given: int = 0, *, prior=None,
                        terrain=None, effective: int | None = None,
-                       blocks: int | None = None, consider=None) -> CalibrationResult:
+                       blocks: int | None = None, consider=None,
+                       ground_sigma=None, correlation_m: float | None = None
+                       ) -> CalibrationResult:
     """``result`` (the final calibration of a registration; its first ``n_given`` GCPs
     hand-picked, the others automatic) with the σ and covariance of the module
     docstring, in the result and in the camera's record (``sigma_inflation``: the largest
     factor on σ; ``sigma_factors``: each one; ``sigma_held_prior``: the held terms'
-    σ; ``sigma_note``: how they were made). ``prior`` (x, y, z, σ) is the position
-    prior of the calibration when its position is free, ``terrain`` its DEM; ``blocks``
-    0 gives the floor alone; ``consider`` {name: σ} the held terms considered (default
-    :func:`held_priors`; {} none). Unchanged without a covariance (a camera from the
-    skyline alone)."""
+    σ; ``sigma_dem``: the DEM's part of each free parameter's σ; ``sigma_note``: how
+    they were made). ``prior`` (x, y, z, σ) is the position prior of the calibration
+    when its position is free, ``terrain`` its DEM; ``blocks`` 0 gives the floor alone;
+    ``consider`` {name: σ} the held terms considered (default :func:`held_priors`; {}
+    none); ``ground_sigma`` (n, 3) the σ (m; east, north, up) of each GCP's world point
+    from the DEM (:func:`dem_ground_sigma`; rows of ``result.gcps``, 0 for hand-picked
+    ones), correlated over ``correlation_m`` (default :data:`DEM_CORRELATION_CELLS`
+    cells of ``terrain``): :func:`dem_covariance`, added; None: none. Unchanged without
+    a covariance (a camera from the skyline alone)."""
     effective = SIGMA_EFFECTIVE_COUNT if effective is None else effective
     blocks = JACKKNIFE_BLOCKS if blocks is None else blocks
     cov_ma = np.asarray(result.covariance, dtype=float)
@@ -214,14 +239,23 @@ def registration_sigma(result: CalibrationResult, n_given: int = 0, *, prior=Non
     priors = None
     if prior is not None and {"x", "y", "z"} & set(free):
         priors = {"position": tuple(map(float, prior))}
-    # the free parameters' own covariance, conditional on the held terms (the
-    # calibration's model average of them is replaced by the consider covariance)
+    # the free parameters' covariance, conditional on the held terms (the calibration's
+    # model average of them is replaced by the consider covariance), of the estimate the
+    # calibration made: its GCP rows weighted by their sigma_px, whose errors are σ0
+    # times that, and its prior rows (the position prior, a terrain prior), whose
+    # errors are their stated σ: N Jᵀ diag(σ0², 1) J N, N = (JᵀJ)⁻¹ (σ0² N would scale
+    # the prior's σ by σ0 too: on the Finse webcam with a 10 m DEM σ0 is 0.2, and the
+    # prior's 2 m, which pulls the height by a quarter of its error, counted as 0.4 m)
     J = jacobian(result.gcps.with_use(used), cam, names, priors=priors, terrain=terrain)
     jf = J[:, :len(free)]
+    rows = 2 * int(used.sum())
     try:
-        cov = np.linalg.inv(jf.T @ jf) * result.sigma0 ** 2
+        N = np.linalg.inv(jf.T @ jf)
     except np.linalg.LinAlgError:
         return result
+    jg, jp = jf[:rows], jf[rows:]
+    cov = N @ jg.T @ jg @ N * result.sigma0 ** 2
+    cov_prior = N @ jp.T @ jp @ N
     factors = np.full(len(free), floor)
     jack: dict = {}
     k = min(blocks, n_auto // MIN_BLOCK_GCPS)
@@ -238,12 +272,23 @@ def registration_sigma(result: CalibrationResult, n_given: int = 0, *, prior=Non
         for i, n in enumerate(free):
             if raw[i] > 0:
                 factors[i] = max(floor, jack[n] / raw[i])
+    cov_dem = None
+    if ground_sigma is not None and terrain is not None:
+        L = (DEM_CORRELATION_CELLS * max(terrain.dx, terrain.dy) if correlation_m is None
+             else float(correlation_m))
+        g = result.gcps
+        cov_dem = dem_covariance(cam, g.xyz[used], g.sigma_px[used],
+                                 np.asarray(ground_sigma, float)[used], N @ jg.T, L)
+    dem_sigma = {} if cov_dem is None else {
+        n: float(s) for n, s in zip(free, np.sqrt(np.abs(np.diag(cov_dem))), strict=True)}
     corr = SigmaCorrection(names=free, factors=factors, floor=floor,
                            blocks=k if cov_j is not None else 0, jackknife_sigma=jack,
-                           held=held)
+                           held=held, dem_sigma=dem_sigma, prior=len(jp) > 0)
     log.info("sigma: %s", corr.note(n_auto))
     scaled = np.zeros((len(names), len(names)))
-    scaled[:len(free), :len(free)] = cov * np.outer(factors, factors)
+    scaled[:len(free), :len(free)] = cov * np.outer(factors, factors) + cov_prior
+    if cov_dem is not None:
+        scaled[:len(free), :len(free)] += cov_dem
     if held:
         scaled += consider_covariance(jf, J[:, len(free):], np.diag(np.square(
             list(held.values()))))
@@ -257,10 +302,137 @@ def registration_sigma(result: CalibrationResult, n_given: int = 0, *, prior=Non
     record["sigma_inflation"] = float(np.max(factors))
     record["sigma_factors"] = {n: float(f) for n, f in zip(free, factors, strict=True)}
     record["sigma_held_prior"] = dict(held)
+    record["sigma_dem"] = dict(dem_sigma)
     record["sigma_jackknife_blocks"] = corr.blocks
     record["sigma_note"] = corr.note(n_auto)
     return dataclasses.replace(result, covariance=scaled, sigma=sigma, held=tuple(held),
                                camera=cam.replace(calibration=record))
+
+
+def dem_covariance(camera, xyz: np.ndarray, sigma_px: np.ndarray, ground_sigma: np.ndarray,
+                   gain: np.ndarray, correlation_m: float) -> np.ndarray:
+    """(k, k) the covariance of k fitted parameters from errors of the GCPs' world
+    points (a DEM's, which the residuals hardly show: neighbouring GCPs share them, and
+    the fit follows a shared error where it can). ``xyz`` (n, 3) the GCPs' world points
+    seen by ``camera``, ``sigma_px`` (n,) their weights' σ, ``ground_sigma`` (n, 3) the
+    σ (m) of each point's east, north and up error, each component correlated between
+    two points at a horizontal distance r (m) as R = (1 − ρ²/2) exp(−ρ²/2), ρ = r /
+    ``correlation_m`` (ℓ), and independent of the other components. R is the 2-D
+    "Mexican hat", whose integral over the plane is zero: an error of no power at
+    wavelengths much longer than ℓ, as of a DEM averaged from finer heights, whose mean
+    over each cell is right (its spectrum is ∝ k²ℓ⁴ exp(−k²ℓ²/2), peaked at the
+    wavelength π ℓ √2); ``gain`` (k, 2n) the linear map from the
+    weighted GCP rows (u, v per GCP, residual / sigma_px) to the parameters
+    ((JᵀJ)⁻¹Jᵀ of the fit, its GCP columns). An error e_i of point i moves its row by
+    P_i e_i / sigma_px_i, P_i = ∂(u, v)/∂(x, y, z) (px/m, central differences at 10⁻³
+    of its distance), and the parameters by −gain of that: Σ = Σ_c A_c R A_cᵀ over the
+    components c, A_c[:, i] = gain_i P_i[:, c] σ_ic / sigma_px_i, R_ij the correlation."""
+    X = np.asarray(xyz, float)
+    s = np.asarray(ground_sigma, float)
+    k = gain.shape[0]
+    if not len(X) or not np.any(s > 0):
+        return np.zeros((k, k))
+    h = 1e-3 * np.linalg.norm(X - camera.center, axis=1)
+    r = np.hypot(*(X[:, None, :2] - X[None, :, :2]).T)
+    u = np.square(r / max(correlation_m, 1e-9)) / 2.0
+    R = (1.0 - u) * np.exp(-u)
+    out = np.zeros((k, k))
+    w = 1.0 / np.asarray(sigma_px, float)
+    for c in range(3):
+        if not np.any(s[:, c] > 0):
+            continue
+        d = np.zeros_like(X)
+        d[:, c] = h
+        P = (camera.project(X + d) - camera.project(X - d)) / (2.0 * h)[:, None]
+        P = np.where(np.isfinite(P), P, 0.0)
+        A = (gain[:, 0::2] * P[:, 0] + gain[:, 1::2] * P[:, 1]) * (w * s[:, c])
+        out += A @ R @ A.T
+    return out
+
+
+def dem_height_sigma(terrain, x, y) -> np.ndarray:
+    """σ (m) of the height error of ``terrain``'s surface at world (x, y) (arrays of
+    one shape; the same shape out), from the DEM itself, by how its relief grows with
+    scale. e₁ = the DEM minus its own mean over 2 x 2 blocks (interpolated back), the
+    error a DEM of twice the cell size makes against this one; e₂ the same of that
+    coarser DEM against the one of four times the cell size (interpolated back). For
+    self-affine relief of Hurst exponent H each halving of the cell leaves q = 2^-H of
+    the error of the one above, and this DEM's error against the ground, the sum of all
+    the halvings below it (independent), is e₁'s times q / √(1 − q²) (1 for Brownian
+    relief, H = ½; 0.26 for H = 2, a smooth summit). Both are taken locally: e₁'s RMS
+    over 5 x 5 cells about the point, q the ratio of that to e₂'s over 5 x 5 of its
+    cells, clipped to [:data:`DEM_Q_MIN`, :data:`DEM_Q_MAX`]. Measured on the synthetic
+    alpine terrains of tests/register_scenes.py (25 m cells) averaged to 50 and 100 m:
+    1.1-1.3 times the RMS of the true error over the grid, 1.2-2 times at the points a
+    camera sees (tests/test_register_sigma.py)."""
+    from scipy.ndimage import map_coordinates
+
+    z = np.asarray(terrain.heights, float)
+    if min(z.shape) < 8:
+        return np.zeros(np.shape(x))
+    e1 = z - _coarser_back(z)
+    half = _block_mean2(z)
+    e2 = half - _coarser_back(half)
+    local1 = _local_rms(e1)
+    with np.errstate(all="ignore"):
+        q = np.clip(np.nan_to_num(local1 / _back(_local_rms(e2), z.shape), nan=DEM_Q_MAX),
+                    DEM_Q_MIN, DEM_Q_MAX)
+    sigma = local1 * q / np.sqrt(1.0 - q * q)
+    fc = (np.asarray(x, float) - terrain.x0) / terrain.dx - 0.5
+    fr = (terrain.y0 - np.asarray(y, float)) / terrain.dy - 0.5
+    out = map_coordinates(sigma, [np.ravel(fr), np.ravel(fc)], order=1, mode="nearest")
+    return out.reshape(np.shape(x))
+
+
+def _block_mean2(z: np.ndarray) -> np.ndarray:
+    """(rows // 2, cols // 2) the mean of ``z`` over 2 x 2 blocks (NaN ignored)."""
+    rows, cols = (n // 2 * 2 for n in z.shape)
+    with np.errstate(all="ignore"):
+        return np.nanmean(z[:rows, :cols].reshape(rows // 2, 2, cols // 2, 2), axis=(1, 3))
+
+
+def _coarser_back(z: np.ndarray) -> np.ndarray:
+    """``z``'s 2 x 2 block mean interpolated (bilinear) back at ``z``'s cell centres."""
+    return _back(_block_mean2(z), z.shape)
+
+
+def _back(half: np.ndarray, shape) -> np.ndarray:
+    """A grid of cells twice as large, ``half``, interpolated (bilinear; NaN as its
+    mean) at the cell centres of a grid of ``shape`` with the same top-left corner."""
+    from scipy.ndimage import map_coordinates
+
+    ok = np.isfinite(half)
+    half = np.where(ok, half, np.nanmean(half) if ok.any() else 0.0)
+    rr, cc = np.mgrid[0:shape[0], 0:shape[1]].astype(float)
+    return map_coordinates(half, [(rr + 0.5) / 2 - 0.5, (cc + 0.5) / 2 - 0.5], order=1,
+                           mode="nearest")
+
+
+def _local_rms(e: np.ndarray, size: int = 5) -> np.ndarray:
+    """The RMS of ``e`` over ``size`` x ``size`` cells about each cell (NaN left out)."""
+    from scipy.ndimage import uniform_filter
+
+    e2 = np.square(e)
+    ok = np.isfinite(e2)
+    return np.sqrt(uniform_filter(np.where(ok, e2, 0.0), size) / np.maximum(
+        uniform_filter(ok.astype(float), size), 1e-12))
+
+
+def dem_ground_sigma(terrain, xyz: np.ndarray, horizontal_cells=0.0) -> np.ndarray:
+    """(n, 3) σ (m; east, north, up) of the world points ``xyz`` (n, 3) that a lookup
+    through ``terrain`` gave automatic GCPs: up, the DEM's height error there
+    (:func:`dem_height_sigma`); east and north, ``horizontal_cells`` (scalar or (n,))
+    of a cell (where a match placed the photo's pattern on the DEM's relief, which is
+    smooth below its cell: glmono.register.RELIEF_CELL_SIGMA for relief matches; 0 where
+    the pattern is an orthophoto's, placed by the orthophoto)."""
+    X = np.asarray(xyz, float)
+    out = np.zeros((len(X), 3))
+    if not len(X):
+        return out
+    out[:, 2] = dem_height_sigma(terrain, X[:, 0], X[:, 1])
+    hc = np.broadcast_to(np.asarray(horizontal_cells, float), (len(X),))
+    out[:, 0] = out[:, 1] = hc * max(terrain.dx, terrain.dy)
+    return out
 
 
 def _block_jackknife(result: CalibrationResult, used, n_given, k, prior, terrain):

@@ -35,6 +35,9 @@ class RegisterScene:
     truth: Camera
     terrain: Terrain
     drape: object = None
+    #: the DEM register is given (dem.tif): ``terrain`` itself, or with ``dem_factor``
+    #: its average over blocks of that many cells (a DEM coarser than what the photo shows)
+    dem_terrain: Terrain | None = None
 
 
 def alpine_heights(rows: int, cols: int, seed: int, symmetric: bool = False,
@@ -68,7 +71,7 @@ def make_register_scene(folder: Path, seed: int = 1, image_size=(1600, 1200), pa
                         tilt=-2.0, roll=1.5, hfov=60.0, k1=-0.05, height=3.0,
                         symmetric=False, knoll=250.0, rows=360, cols=360,
                         cell=25.0, foreground_m: float = 0.0, principal_offset=(0.0, 0.0),
-                        k2=0.0) -> RegisterScene:
+                        k2=0.0, dem_factor: int = 1) -> RegisterScene:
     """Write dem.tif, landcover.tif and photo.png into ``folder``; the true camera
     (``principal_offset`` (px) its principal point from the frame's centre, ``k1``, ``k2``
     its radial distortion).
@@ -76,7 +79,11 @@ def make_register_scene(folder: Path, seed: int = 1, image_size=(1600, 1200), pa
     ``foreground_m`` > 0: the ground within that many metres of the camera gets the fine
     texture of :func:`foreground_texture` (foreground.tif, drawn over the land cover):
     what a photo of real ground shows and a 6 m land cover does not (grass, rocks), and
-    what a position error must be corrected from."""
+    what a position error must be corrected from.
+
+    ``dem_factor`` > 1: the photo shows the terrain of ``cell`` m cells, and dem.tif
+    (``dem_terrain``) holds its mean over blocks of ``dem_factor`` x ``dem_factor`` cells
+    (:func:`block_mean`): a DEM coarser than the terrain the photo shows."""
     import rasterio
     from PIL import Image
 
@@ -86,8 +93,9 @@ def make_register_scene(folder: Path, seed: int = 1, image_size=(1600, 1200), pa
     crs = CRS.from_epsg(EPSG)
     heights = alpine_heights(rows, cols, seed, symmetric, knoll)
     terrain = Terrain(heights, ORIGIN[0], ORIGIN[1], cell, cell, crs, "alpine DEM")
+    given = terrain if dem_factor == 1 else block_mean(terrain, dem_factor)
     dem = folder / "dem.tif"
-    _write_raster(dem, heights[None].astype("float32"), terrain.transform, crs)
+    _write_raster(dem, given.heights[None].astype("float32"), given.transform, crs)
     rgb, x0, y0, tcell = land_cover(terrain, cell / 4)
     texture = folder / "landcover.tif"
     _write_raster(texture, np.moveaxis(rgb, -1, 0),
@@ -113,7 +121,17 @@ def make_register_scene(folder: Path, seed: int = 1, image_size=(1600, 1200), pa
     lut = compute_lut(truth, terrain)
     photo = folder / "photo.png"
     Image.fromarray(render_photo(lut, truth, terrain, drape, haze_m=9000.0)).save(photo)
-    return RegisterScene(folder, dem, texture, photo, truth, terrain, drape)
+    return RegisterScene(folder, dem, texture, photo, truth, terrain, drape, given)
+
+
+def block_mean(terrain: Terrain, k: int) -> Terrain:
+    """``terrain`` averaged over blocks of ``k`` x ``k`` cells (cells k times as large,
+    the same top-left corner; rows and columns past the last whole block dropped), as a
+    DEM resampled by averaging (rasterio's ``Resampling.average``) is."""
+    rows, cols = (n // k * k for n in terrain.shape)
+    h = terrain.heights[:rows, :cols].reshape(rows // k, k, cols // k, k).mean(axis=(1, 3))
+    return Terrain(h, terrain.x0, terrain.y0, terrain.dx * k, terrain.dy * k, terrain.crs,
+                   f"{terrain.source} averaged over {k} x {k} cells")
 
 
 def foreground_texture(rgb, x0, y0, cell, centre, half_m, fine=0.1, seed=1):

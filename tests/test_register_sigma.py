@@ -156,3 +156,78 @@ def test_consider_covariance_of_a_linear_model():
     S = np.linalg.solve(A.T @ A, A.T @ B)
     assert np.allclose(c[:3, :3], S @ sh @ S.T) and np.allclose(c[:3, 3:], -S @ sh)
     assert np.allclose(c[3:, 3:], sh)
+
+
+def _coarse_dem_draw(seed: int, factor: int, knoll: float):
+    """One draw of :func:`test_sigma_holds_the_errors_of_a_coarse_dem`: (z with the DEM's
+    term, z without it, the DEM term's σ and the true error of the GCPs' heights)."""
+    from register_scenes import ORIGIN, alpine_heights, block_mean
+
+    from glmono.lookup import pixel_to_world
+    from glmono.register_sigma import dem_ground_sigma
+    from glmono.terrain import Terrain
+
+    rng = np.random.default_rng(seed)
+    rows, cell = 200, 25.0
+    fine = Terrain(alpine_heights(rows, rows, seed, knoll=knoll), ORIGIN[0], ORIGIN[1],
+                   cell, cell, "EPSG:32632", "the terrain the photo shows")
+    dem = block_mean(fine, factor)
+    x, y = ORIGIN[0] + rows / 2 * cell, ORIGIN[1] - rows / 2 * cell
+    ground = float(fine.height_at(np.array([x]), np.array([y]))[0])
+    truth = Camera(image_size=SIZE, position=(x, y, ground + 3.0), pan=rng.uniform(0, 360),
+                   tilt=-3.0, roll=1.0, f=400 / np.tan(np.radians(30)), crs="EPSG:32632")
+    uu, vv = np.meshgrid(np.linspace(20, 780, 16), np.linspace(20, 590, 20))
+    uv = np.column_stack([uu.ravel(), vv.ravel()]) + rng.uniform(-15, 15, (320, 2))
+    uv = np.clip(uv, 2.0, np.array(SIZE) - 3.0)
+    seen = pixel_to_world(truth, fine, uv)[:, :3]
+    seen = seen[np.all(np.isfinite(seen), axis=1)]
+    z_dem = dem.height_at(seen[:, 0], seen[:, 1])
+    seen, z_dem = seen[np.isfinite(z_dem)], z_dem[np.isfinite(z_dem)]
+    looked_up = np.column_stack([seen[:, :2], z_dem])
+    obs = truth.project(seen) + rng.normal(0.0, 0.5, (len(seen), 2))
+    table = GcpTable.from_arrays(obs, looked_up, sigma_px=np.ones(len(seen)))
+    prior = (*(np.asarray(truth.position) + rng.normal(0.0, 5.0, 3)), 5.0)
+    res = calibrate(table, SIZE, free=FREE, initial=truth, loo=False,
+                    priors={"position": prior}, terrain=dem)
+    idx = [PARAMETER_NAMES.index(n) for n in FREE]
+    d = res.camera.to_vector()[idx] - truth.to_vector()[idx]
+    gs = dem_ground_sigma(dem, looked_up)
+    kw = dict(prior=prior, terrain=dem, consider={}, blocks=0)
+    with_dem = registration_sigma(res, ground_sigma=gs, **kw)
+    without = registration_sigma(res, **kw)
+    return (d / np.array([with_dem.sigma[n] for n in FREE]),
+            d / np.array([without.sigma[n] for n in FREE]), gs[:, 2], z_dem - seen[:, 2])
+
+
+def test_sigma_holds_the_errors_of_a_coarse_dem():
+    """Monte Carlo over terrains: the photo shows the 25 m alpine terrain of
+    tests/register_scenes.py (a camera 3 m over the valley floor or over a rounded
+    summit, every heading, 800 x 600, f 693 px), the calibration is given that terrain
+    averaged over 2 x 2 or 4 x 4 cells (50, 100 m): each GCP is the photo pixel of a
+    point the camera sees (0.5 px noise) and the point at its x, y on the coarse DEM
+    (as a match on an orthophoto draped on it is), 5-20 m of error at the near ground,
+    shared by neighbouring points; the position free under a 5 m prior drawn about the
+    truth. Without the DEM's term the σ is far too small (the residuals see the DEM's
+    errors, not that they do not average out): measured RMS of (found − true) / σ 36
+    pooled. With it (register_sigma.dem_ground_sigma, dem_covariance) the RMS is under
+    1.3 pooled and for the height, and not under 0.3 pooled; measured pooled 0.67 (x
+    0.59, y 0.48, z 1.07, pan 0.36, tilt 0.73, roll 0.52, f 0.68): the σ errs on the
+    large side, as the DEM's estimated height error is 1.1-2.2 times the true one at
+    the points seen (it takes relief below the cell that the synthetic terrain, smooth
+    below its 25 m, does not have). The
+    jackknife is left out (``blocks=0``; it is checked above)."""
+    z_dem, z_old, ratios = [], [], []
+    for k in range(12):
+        a, b, model, true = _coarse_dem_draw(300 + k, (2, 4)[k % 2], (0.0, 250.0)[k // 6])
+        z_dem.append(a)
+        z_old.append(b)
+        ratios.append(np.sqrt(np.mean(model ** 2) / np.mean(true ** 2)))
+    rms_dem = np.sqrt(np.mean(np.square(z_dem), axis=0))
+    pooled_dem = float(np.sqrt(np.mean(np.square(z_dem))))
+    pooled_old = float(np.sqrt(np.mean(np.square(z_old))))
+    print("DEM term", rms_dem.round(2), pooled_dem, "without", pooled_old,
+          "model / true height error", np.round(ratios, 2))
+    assert pooled_old > 5.0, pooled_old
+    assert 0.3 < pooled_dem < 1.3, rms_dem
+    assert rms_dem[FREE.index("z")] < 1.3 and rms_dem.max() < 2.0, rms_dem
+    assert all(0.8 < r < 2.5 for r in ratios), ratios
