@@ -42,9 +42,26 @@ the data's part; they follow the free ones in the covariance. This replaces the
 calibration's model average over the held lens groups, which is taken with each match
 independent and which, on synthetic scenes whose held terms are exactly at their
 defaults, gave σ 1.4-5 times too large (pan, k1; benchmarks/bench_register_sigma.py).
+Two more parts are added, neither scaled by the jackknife's factors:
+
+* **The position prior's own error.** The calibration weights its GCP rows by their
+  sigma_px and the prior's by its stated σ; σ0² (JᵀJ)⁻¹ scales both by the GCPs' σ0.
+  The covariance of that estimate is N Jᵀ diag(σ0², 1) J N, N = (JᵀJ)⁻¹: the prior's
+  rows at their stated σ. On the Finse webcam with the DSM averaged to 10 m, σ0 is 0.2
+  (the relief matches' sigma_px hold half a cell of the DEM as error), the prior's 2 m
+  pulls the height by a quarter of the prior's error (0.7 of the 1.5 m), and σ0 scaled
+  that to a 0.4 m σ.
+* **The DEM's height error at the automatic GCPs** (their world points were looked
+  up on it; the residuals hardly show its error, which neighbouring GCPs share):
+  estimated from the DEM itself by how its relief grows with scale
+  (:func:`dem_height_sigma`), correlated between GCPs as a "Mexican hat" over
+  :data:`DEM_CORRELATION_CELLS` cells (an averaged DEM's mean over a cell is right)
+  and propagated through the fit (:func:`dem_covariance`).
+
 The σ stays conditional on whatever else is held (the position when the χ² test holds
-it, k3 and the tangential terms, the DEM). The figures measured with it are in the
-README ("What σ means").
+it, k3 and the tangential terms, the DEM's horizontal errors, a shift of the DEM as a
+whole). The figures measured with it are in the README ("What σ means") and
+docs/MEASUREMENTS.md.
 """
 
 from __future__ import annotations
@@ -386,8 +403,11 @@ def dem_height_sigma(terrain, x, y) -> np.ndarray:
 
 def _block_mean2(z: np.ndarray) -> np.ndarray:
     """(rows // 2, cols // 2) the mean of ``z`` over 2 x 2 blocks (NaN ignored)."""
+    import warnings
+
     rows, cols = (n // 2 * 2 for n in z.shape)
-    with np.errstate(all="ignore"):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a block all NaN stays NaN
         return np.nanmean(z[:rows, :cols].reshape(rows // 2, 2, cols // 2, 2), axis=(1, 3))
 
 
@@ -414,8 +434,9 @@ def _local_rms(e: np.ndarray, size: int = 5) -> np.ndarray:
 
     e2 = np.square(e)
     ok = np.isfinite(e2)
-    return np.sqrt(uniform_filter(np.where(ok, e2, 0.0), size) / np.maximum(
-        uniform_filter(ok.astype(float), size), 1e-12))
+    mean = uniform_filter(np.where(ok, e2, 0.0), size) / np.maximum(
+        uniform_filter(ok.astype(float), size), 1e-12)
+    return np.sqrt(np.maximum(mean, 0.0))  # the filter's rounding can dip below 0
 
 
 def dem_ground_sigma(terrain, xyz: np.ndarray, horizontal_cells=0.0) -> np.ndarray:
