@@ -384,7 +384,19 @@ def dem_height_sigma(terrain, x, y) -> np.ndarray:
     camera sees (tests/test_register_sigma.py)."""
     from scipy.ndimage import map_coordinates
 
-    z = np.asarray(terrain.heights, float)
+    fc = (np.asarray(x, float) - terrain.x0) / terrain.dx - 0.5
+    fr = (terrain.y0 - np.asarray(y, float)) / terrain.dy - 0.5
+    # the window of the grid about the points (8 cells round them, even offsets so that
+    # its 2 x 2 and 4 x 4 blocks are the whole grid's)
+    rows, cols = terrain.shape
+    ok = np.isfinite(fr) & np.isfinite(fc)
+    if not ok.any():
+        return np.zeros(np.shape(x))
+    r0 = max(0, int(np.floor(np.nanmin(fr[ok]))) - 8) // 4 * 4
+    c0 = max(0, int(np.floor(np.nanmin(fc[ok]))) - 8) // 4 * 4
+    r1 = min(rows, int(np.ceil(np.nanmax(fr[ok]))) + 9)
+    c1 = min(cols, int(np.ceil(np.nanmax(fc[ok]))) + 9)
+    z = np.asarray(terrain.heights[r0:r1, c0:c1], float)
     if min(z.shape) < 8:
         return np.zeros(np.shape(x))
     e1 = z - _coarser_back(z)
@@ -395,9 +407,8 @@ def dem_height_sigma(terrain, x, y) -> np.ndarray:
         q = np.clip(np.nan_to_num(local1 / _back(_local_rms(e2), z.shape), nan=DEM_Q_MAX),
                     DEM_Q_MIN, DEM_Q_MAX)
     sigma = local1 * q / np.sqrt(1.0 - q * q)
-    fc = (np.asarray(x, float) - terrain.x0) / terrain.dx - 0.5
-    fr = (terrain.y0 - np.asarray(y, float)) / terrain.dy - 0.5
-    out = map_coordinates(sigma, [np.ravel(fr), np.ravel(fc)], order=1, mode="nearest")
+    out = map_coordinates(sigma, [np.ravel(fr) - r0, np.ravel(fc) - c0], order=1,
+                          mode="nearest")
     return out.reshape(np.shape(x))
 
 
@@ -417,15 +428,27 @@ def _coarser_back(z: np.ndarray) -> np.ndarray:
 
 
 def _back(half: np.ndarray, shape) -> np.ndarray:
-    """A grid of cells twice as large, ``half``, interpolated (bilinear; NaN as its
-    mean) at the cell centres of a grid of ``shape`` with the same top-left corner."""
+    """A grid of cells twice as large, ``half``, interpolated (bilinear) at the cell
+    centres of a grid of ``shape`` with the same top-left corner; NaN where a coarse
+    cell about the centre is NaN or the centre lies outside the coarse centres."""
     from scipy.ndimage import map_coordinates
 
     ok = np.isfinite(half)
     half = np.where(ok, half, np.nanmean(half) if ok.any() else 0.0)
     rr, cc = np.mgrid[0:shape[0], 0:shape[1]].astype(float)
-    return map_coordinates(half, [(rr + 0.5) / 2 - 0.5, (cc + 0.5) / 2 - 0.5], order=1,
-                           mode="nearest")
+    fr, fc = (rr + 0.5) / 2 - 0.5, (cc + 0.5) / 2 - 0.5
+    out = map_coordinates(half, [fr, fc], order=1, mode="nearest")
+    # the outermost cells lie past the coarse grid's centres: no interpolation, NaN
+    past = (fr < 0) | (fc < 0) | (fr > half.shape[0] - 1) | (fc > half.shape[1] - 1)
+    return np.where(past | ~_back_ok(ok, fr, fc), np.nan, out)
+
+
+def _back_ok(ok: np.ndarray, fr: np.ndarray, fc: np.ndarray) -> np.ndarray:
+    """Whether all four coarse cells about each (fr, fc) hold heights."""
+    r = np.clip(np.floor(fr).astype(int), 0, ok.shape[0] - 1)
+    c = np.clip(np.floor(fc).astype(int), 0, ok.shape[1] - 1)
+    r1, c1 = np.minimum(r + 1, ok.shape[0] - 1), np.minimum(c + 1, ok.shape[1] - 1)
+    return ok[r, c] & ok[r1, c] & ok[r, c1] & ok[r1, c1]
 
 
 def _local_rms(e: np.ndarray, size: int = 5) -> np.ndarray:

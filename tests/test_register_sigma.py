@@ -231,3 +231,26 @@ def test_sigma_holds_the_errors_of_a_coarse_dem():
     assert 0.3 < pooled_dem < 1.3, rms_dem
     assert rms_dem[FREE.index("z")] < 1.3 and rms_dem.max() < 2.0, rms_dem
     assert all(0.8 < r < 2.5 for r in ratios), ratios
+
+
+def test_the_dem_height_error_of_a_plane_is_nil_and_grows_with_the_relief():
+    """register_sigma.dem_height_sigma: a plane is kept exactly by any averaging of its
+    cells (σ 0 to rounding); relief k times as high has k times the σ (the estimate
+    is linear in the heights' deviations from a plane, q a ratio of them)."""
+    from register_scenes import ORIGIN, alpine_heights
+
+    from glmono.register_sigma import dem_height_sigma
+    from glmono.terrain import Terrain
+
+    yy, xx = np.mgrid[0:64, 0:64]
+    plane = Terrain(900.0 + 3.0 * xx - 2.0 * yy, ORIGIN[0], ORIGIN[1], 10.0, 10.0,
+                    "EPSG:32632", "a plane")
+    rng = np.random.default_rng(7)
+    x = ORIGIN[0] + rng.uniform(20, 620, 200)
+    y = ORIGIN[1] - rng.uniform(20, 620, 200)
+    assert np.max(dem_height_sigma(plane, x, y)) < 1e-9
+    h = alpine_heights(64, 64, 3)
+    one = dem_height_sigma(Terrain(h, ORIGIN[0], ORIGIN[1], 10.0, 10.0, None, ""), x, y)
+    tilted = plane.heights + 2.5 * h
+    two = dem_height_sigma(Terrain(tilted, ORIGIN[0], ORIGIN[1], 10.0, 10.0, None, ""), x, y)
+    assert np.all(one > 0) and np.allclose(two, 2.5 * one, rtol=1e-9)
