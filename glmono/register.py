@@ -156,6 +156,12 @@ POSITION_SCAN_MIN_SIGMA_M = 1.0
 POSITION_SCAN_MIN_MOVE_M = 1.0
 POSITION_SCAN_GAIN = 2.0
 POSITION_SCAN_SIGMA_M = 2.0
+#: the position scan runs only where the DEM's own surface at the prior is uncertain
+#: (glmono.ground.GroundAtCamera.uncertainty: half the relief of the 3 x 3 cells round
+#: it) by at most this (m): twice the scan's sigma; the near view it renders on a
+#: coarser DEM is not the ground the photo shows (a sharp summit on a 25 m DEM, 14 m:
+#: benchmarks/bench_register_summit.py)
+POSITION_SCAN_MAX_GROUND_M = 2.0 * POSITION_SCAN_SIGMA_M
 #: the parameters calibrated when glmono.calibrate's own choice fails
 FALLBACK_FREE = ("x", "y", "z", "pan", "tilt", "roll", "f", "k1")
 
@@ -1041,7 +1047,8 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
                      float(np.linalg.norm(current.center - C)))
             joint = (current, both)
             auto = None
-        if not relief and sigma_m >= POSITION_SCAN_MIN_SIGMA_M:
+        if (not relief and sigma_m >= POSITION_SCAN_MIN_SIGMA_M
+                and _near_ground_resolved(terrain if dem is None else dem, C)):
             # the scan starts at the prior with the rotation and lens the skyline and
             # the GCPs give there (the position held): far matches leave the joint fit's
             # height free along with the tilt (seed 300 draw 5: 5.1 m lower, tilt
@@ -1112,6 +1119,24 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
                                    gcps=joint_table)
         joint = (joint_cam, joint_table)
     return result, table, joint, scan
+
+
+def _near_ground_resolved(dem: Terrain, C) -> bool:
+    """Whether the DEM knows its surface at the prior ``C`` well enough for the position
+    scan's near view (:data:`POSITION_SCAN_MAX_GROUND_M`): a summit or a ridge crest
+    on a coarse DEM spans tens of metres within the cells round the camera, and the
+    scan, which finds where the near ground rendered on the DEM looks as in the photo,
+    then moves the camera to wherever that smoothed ground happens to fit (9 m off a
+    true position on the summit stand-in's 25 m DEM), and its result became a 2 m
+    prior the GCPs could no longer move."""
+    from .ground import ground_at_camera
+
+    u = ground_at_camera(dem, C).uncertainty
+    if not (u <= POSITION_SCAN_MAX_GROUND_M):
+        log.info("no position scan: the DEM's surface at the position is uncertain by "
+                 "%.1f m (more than %.1f m)", u, POSITION_SCAN_MAX_GROUND_M)
+        return False
+    return True
 
 
 def _adopt_position_scan(cam: Camera, terrain: Terrain, photo_rgb, drape_path, mask, C,

@@ -338,3 +338,112 @@ def _blend(out: np.ndarray, alpha: np.ndarray, colour) -> None:
     (H, W) uint8 (0..255, an anti-aliased text mask)."""
     a = alpha[..., None].astype(np.float32) / 255.0
     out[:] = np.round(out * (1.0 - a) + np.asarray(colour, np.float32) * a).astype(np.uint8)
+
+
+@dataclass
+class SummitScene:
+    """What make_summit_scene wrote: the photo rendered from the fine ``world`` at the
+    true camera, and the coarse DEMs (``dems``: cell (m) -> path, ``coarse``: cell ->
+    Terrain) register is given; ``drape`` the land cover that coloured the photo."""
+
+    folder: Path
+    photo: Path
+    truth: Camera
+    world: Terrain
+    dems: dict
+    coarse: dict
+    drape: Path
+    ridge_azimuth: float
+
+
+def summit_heights(seed: int, rows: int = 240, cols: int = 240, cell: float = 25.0,
+                   fine: float = 5.0, ridge_m: float = 60.0, ridge_half=(300.0, 60.0),
+                   azimuth: float = 0.0, relief_m=(1.5, 3.0, 6.0)) -> np.ndarray:
+    """A fine "world" (rows x cell / fine, cols x cell / fine) heights, metres: the
+    ridged fractal of :func:`alpine_heights` (with its 250 m knoll) at ``cell`` m,
+    interpolated (cubic) to ``fine`` m cells, plus fine relief (Gaussian noise of about
+    10, 30 and 100 m wavelength, standard deviations ``relief_m``) and a sharp ridge at
+    the centre: ``ridge_m`` high, ``ridge_half`` (along, across) m half-sizes, its crest
+    along ``azimuth`` (deg clockwise from north) with a kink (a crest, not a rounded
+    top) whose flanks fall at atan(ridge_m / across) (45° by default)."""
+    from scipy.ndimage import gaussian_filter, zoom
+
+    k = cell / fine
+    z = zoom(alpine_heights(rows, cols, seed, knoll=250.0), k, order=3)
+    n_r, n_c = z.shape
+    rng = np.random.default_rng(seed + 1000)
+    for sigma_m, amp in zip((2.0 * fine, 6.0 * fine, 20.0 * fine), relief_m, strict=True):
+        g = gaussian_filter(rng.standard_normal(z.shape), sigma_m / fine, mode="wrap")
+        z += amp * g / (g.std() + 1e-12)
+    yy, xx = np.mgrid[0:n_r, 0:n_c]
+    east = (xx + 0.5 - n_c / 2) * fine
+    north = (n_r / 2 - yy - 0.5) * fine
+    a = np.radians(azimuth)
+    along = east * np.sin(a) + north * np.cos(a)
+    across = east * np.cos(a) - north * np.sin(a)
+    z += ridge_m * np.clip(1.0 - np.hypot(along / ridge_half[0], across / ridge_half[1]),
+                           0.0, None)
+    return z
+
+
+def block_mean(heights: np.ndarray, k: int) -> np.ndarray:
+    """``heights`` (rows, cols) averaged over blocks of k x k cells (rows, cols divisible
+    by k): the DEM a national mapping agency makes of the same ground at k times the
+    cell."""
+    r, c = heights.shape
+    return heights.reshape(r // k, k, c // k, k).mean(axis=(1, 3))
+
+
+def make_summit_scene(folder: Path, seed: int = 1, image_size=(1200, 900), pan=None,
+                      tilt=-4.0, roll=1.0, hfov=55.0, k1=-0.04, height=2.0,
+                      ahead_m: float = 10.0, fine: float = 5.0, dem_cells=(25.0, 10.0),
+                      rows: int = 240, cols: int = 240,
+                      principal_offset=(0.0, 0.0)) -> SummitScene:
+    """A photo from a sharp summit of a world finer than the DEMs a user has.
+
+    The world (:func:`summit_heights`, ``fine`` m cells, 6 km square by default) has its
+    ridge crest along a heading drawn by ``seed``; the camera stands ``height`` m above
+    the crest ``ahead_m`` m beyond its highest point, looking on along it (``pan``, default
+    the ridge's heading ± up to 30°) so that the crest falls away in the foreground. The
+    photo (photo.png) is rendered from the world with its land cover (landcover.tif,
+    fine / 2 m cells), haze and sky; the DEMs (dem25.tif, dem10.tif, ...) are the world
+    averaged to each of ``dem_cells`` (m, multiples of ``fine``). ``principal_offset``
+    (px): the true principal point from the frame's centre (a print's picture inside
+    uneven margins has its own centre)."""
+    import rasterio
+    from PIL import Image
+
+    from glmono.lookup import compute_lut
+
+    folder.mkdir(parents=True, exist_ok=True)
+    crs = CRS.from_epsg(EPSG)
+    rng = np.random.default_rng(seed + 2000)
+    azimuth = float(rng.uniform(0, 360))
+    heights = summit_heights(seed, rows, cols, fine=fine, azimuth=azimuth)
+    world = Terrain(heights, ORIGIN[0], ORIGIN[1], fine, fine, crs, "world (fine)")
+    rgb, x0, y0, tcell = land_cover(world, fine / 2)
+    drape = folder / "landcover.tif"
+    _write_raster(drape, np.moveaxis(rgb, -1, 0),
+                  rasterio.transform.from_origin(x0, y0, tcell, tcell), crs)
+    dems, coarse = {}, {}
+    for c in dem_cells:
+        h = block_mean(heights, int(round(c / fine)))
+        coarse[c] = Terrain(h, ORIGIN[0], ORIGIN[1], c, c, crs, f"DEM {c:g} m")
+        dems[c] = folder / f"dem{c:g}.tif"
+        _write_raster(dems[c], h[None].astype("float32"), coarse[c].transform, crs)
+    a = np.radians(azimuth)
+    cx = ORIGIN[0] + heights.shape[1] * fine / 2 + ahead_m * np.sin(a)
+    cy = ORIGIN[1] - heights.shape[0] * fine / 2 + ahead_m * np.cos(a)
+    ground = float(world.height_at(np.array([cx]), np.array([cy]))[0])
+    if pan is None:
+        pan = azimuth + float(rng.uniform(-30, 30))
+    W, H = image_size
+    f = (W / 2.0) / np.tan(np.radians(hfov) / 2.0)
+    truth = Camera(image_size=(W, H), position=(cx, cy, ground + height), pan=pan % 360.0,
+                   tilt=tilt, roll=roll, f=float(f), k1=k1, crs=f"EPSG:{EPSG}",
+                   cx=(W - 1) / 2.0 + principal_offset[0],
+                   cy=(H - 1) / 2.0 + principal_offset[1])
+    lut = compute_lut(truth, world)
+    photo = folder / "photo.png"
+    Image.fromarray(render_photo(lut, truth, world, drape, haze_m=9000.0)).save(photo)
+    return SummitScene(folder, photo, truth, world, dems, coarse, drape, azimuth)

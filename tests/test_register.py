@@ -634,3 +634,38 @@ def test_second_look_tells_headings_apart_on_the_skyline_fit(name, tmp_path):
                                                 reg.FOV_RANGE_DEG)
     assert best > 0.95 and runner_pan is not None
     assert runner / best < reg.AMBIGUITY_SKYLINE_ONLY, (runner, best, runner_pan)
+
+
+@pytest.mark.slow
+def test_register_from_a_sharp_summit_keeps_a_true_position_on_a_coarse_dem(tmp_path):
+    """A photo from a sharp summit of a world finer than the DEM
+    (register_scenes.make_summit_scene: a 5 m world, a ridge with 45° flanks, the camera
+    2 m above its crest; the photo rendered from the world, its land cover given as the
+    orthophoto; benchmarks/bench_register_summit.py), registered on the world averaged
+    to 25 m cells with the true position (sigma 10 m). The DEM's surface at the camera
+    is uncertain by more than POSITION_SCAN_MAX_GROUND_M there (its summit lies metres
+    under the true one), so the position scan, which moved the camera 8.5 m off the true
+    position to where the DEM's smoothed near ground looked like the photo's and held it
+    there under a 2 m prior, must not run: the camera stays within 1 m of the truth, and
+    the world's terrain beyond 500 m (the near ground of the world and of the DEM differ)
+    lands within the issue's bound for an imperfect position (12 px at 1600 px wide, 6 px
+    here; measured 1.8 px) of where the true camera puts it."""
+    from register_scenes import make_summit_scene
+
+    from glmono.ground import ground_at_camera
+    from glmono.register import POSITION_SCAN_MAX_GROUND_M
+    from glmono.workflow import register_from_files
+
+    sc = make_summit_scene(tmp_path, image_size=SIZE, rows=160, cols=160,
+                           dem_cells=(25.0,))
+    truth = sc.truth
+    start = ground_at_camera(sc.coarse[25.0], truth.position)
+    assert start.uncertainty > POSITION_SCAN_MAX_GROUND_M
+    assert truth.position[2] - start.surface > 4.0  # the DEM's summit is under the camera
+    reg, _ = register_from_files(sc.photo, sc.dems[25.0], position=list(truth.position),
+                                 position_sigma=10.0, ortho=sc.drape)
+    cam = reg.result.camera
+    assert reg.auto_gcps is not None and reg.auto_gcps.n_used >= 30
+    assert np.linalg.norm(cam.center - truth.center) < 1.0, cam.center - truth.center
+    far = terrain_point_errors(cam, truth, sc.world, step=10, min_distance=500.0)
+    assert np.median(far) < 12.0 * SIZE[0] / 1600, np.median(far)
