@@ -386,14 +386,6 @@ def summit_heights(seed: int, rows: int = 240, cols: int = 240, cell: float = 25
     return z
 
 
-def block_mean(heights: np.ndarray, k: int) -> np.ndarray:
-    """``heights`` (rows, cols) averaged over blocks of k x k cells (rows, cols divisible
-    by k): the DEM a national mapping agency makes of the same ground at k times the
-    cell."""
-    r, c = heights.shape
-    return heights.reshape(r // k, k, c // k, k).mean(axis=(1, 3))
-
-
 def make_summit_scene(folder: Path, seed: int = 1, image_size=(1200, 900), pan=None,
                       tilt=-4.0, roll=1.0, hfov=55.0, k1=-0.04, height=2.0,
                       ahead_m: float = 10.0, fine: float = 5.0, dem_cells=(25.0, 10.0),
@@ -427,10 +419,10 @@ def make_summit_scene(folder: Path, seed: int = 1, image_size=(1200, 900), pan=N
                   rasterio.transform.from_origin(x0, y0, tcell, tcell), crs)
     dems, coarse = {}, {}
     for c in dem_cells:
-        h = block_mean(heights, int(round(c / fine)))
-        coarse[c] = Terrain(h, ORIGIN[0], ORIGIN[1], c, c, crs, f"DEM {c:g} m")
+        coarse[c] = block_mean(world, int(round(c / fine)))
         dems[c] = folder / f"dem{c:g}.tif"
-        _write_raster(dems[c], h[None].astype("float32"), coarse[c].transform, crs)
+        _write_raster(dems[c], coarse[c].heights[None].astype("float32"),
+                      coarse[c].transform, crs)
     a = np.radians(azimuth)
     cx = ORIGIN[0] + heights.shape[1] * fine / 2 + ahead_m * np.sin(a)
     cy = ORIGIN[1] - heights.shape[0] * fine / 2 + ahead_m * np.cos(a)
