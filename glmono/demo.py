@@ -5,8 +5,8 @@ ridge) in UTM 32N coordinates, a textured land-cover map draped on it, a camera 
 parameters (including lens distortion) the solver is not told, a "photo" rendered by
 glmono's own renderer, GCPs picked from it with pixel noise, and polygons drawn on the
 photo. :func:`run_workflow` then runs the commands (calibrate, render, lut, ortho,
-viewshed, monoplot, area, error) exactly as a user would from the shell and reports each
-result against the known truth.
+viewshed, monoplot, area, error, register) exactly as a user would from the shell and
+reports each result against the known truth.
 """
 
 from __future__ import annotations
@@ -350,6 +350,7 @@ def run_workflow(scene: DemoScene, run_command, echo=print) -> dict:
     echo(f"area: planimetric and surface areas per class in areas.csv "
          f"({timings['area']:.1f} s)")
     _error_step(scene, step, report, timings, echo)
+    _register_step(scene, step, report, timings, echo, true_lut)
     summary_figure(f / "summary.png", scene.photo, f / "overlay.png", f / "ortho.tif",
                    f / "drawn_on_map.gpkg", drawn=scene.drawn)
     echo("summary: photo, alignment check and ortho side by side in summary.png")
@@ -433,6 +434,59 @@ def _error_step(scene, step, report, timings, echo) -> None:
     echo(f"error: per-pixel 1-sigma ground error map error.tif: median "
          f"{np.median(band[ok]):.2f} m, 90th pct {np.percentile(band[ok], 90):.2f} m "
          f"({timings['error']:.1f} s)")
+
+
+def _register_step(scene, step, report, timings, echo, true_lut) -> None:
+    """8) the camera from the position alone: ``glmono register`` given where the camera
+    stands (to 0.1 m, σ 10 m) and the land cover as the orthophoto, no GCPs; scored by
+    where it puts the terrain the true camera sees (every 10th pixel of the true
+    camera's lookup ``true_lut``), against the true camera and the GCP calibration."""
+    import logging
+
+    f = scene.folder
+    truth = scene.truth
+    position = [f"{v:.1f}" for v in truth.center]
+    # its warnings (correlations, the GCPs' hull) are in camera_registered.json; the
+    # demo prints one line a step, as calibrate's does with -q
+    quiet = _DropWarnings()
+    logging.getLogger("glmono").addFilter(quiet)
+    try:
+        step("register", ["register", scene.photo, "--dem", scene.dem, "--position",
+                          *position, "--ortho", scene.texture, "--report",
+                          f / "register.png", "-o", f / "camera_registered.json"])
+    finally:
+        logging.getLogger("glmono").removeFilter(quiet)
+    found = Camera.load(f / "camera_registered.json")
+    calibrated = Camera.load(f / "camera.json")
+    vv, uu = np.nonzero(true_lut.hit)
+    pick = slice(None, None, 10)
+    xyz = true_lut.xyz[vv[pick], uu[pick]]
+    uv = np.column_stack([uu[pick], vv[pick]]).astype(float)
+    off = np.hypot(*(found.project(xyz) - uv).T)
+    off_gcps = np.hypot(*(calibrated.project(xyz) - uv).T)
+    record = found.calibration or {}
+    report["register"] = {"terrain_px_median": float(np.median(off)),
+                          "terrain_px_p90": float(np.percentile(off, 90)),
+                          "calibrated_terrain_px_median": float(np.median(off_gcps)),
+                          "position_error_m": float(np.linalg.norm(found.center
+                                                                   - truth.center)),
+                          "auto_gcps": len(record.get("auto_gcps") or []),
+                          "ambiguity": record.get("ambiguity")}
+    echo(f"register: the camera from its position alone (no GCPs) puts the terrain "
+         f"{np.median(off):.2f} px (median; 90th pct {np.percentile(off, 90):.2f} px) from "
+         f"where the true camera does (the GCP calibration: {np.median(off_gcps):.2f} px); "
+         f"{report['register']['auto_gcps']} automatic GCPs; register.png "
+         f"({timings['register']:.1f} s)")
+
+
+class _DropWarnings:
+    """A logging filter that lets no warning through (see _register_step)."""
+
+    @staticmethod
+    def filter(record) -> bool:
+        import logging
+
+        return record.levelno < logging.WARNING or record.levelno >= logging.ERROR
 
 
 def _count_rows(path: Path) -> int:

@@ -36,6 +36,14 @@ log = logging.getLogger("glmono")
 NEAR_M = 300.0
 #: the near terrain must fill at least this share of the frame for a scan
 MIN_NEAR_SHARE = 0.05
+#: and lie at most this far (m, its median) from the camera: there a metre of position
+#: turns it by 0.57°; farther, what the photo and the synthetic view differ in besides
+#: the position (shading, haze, the lens terms the skyline fit holds) moves the
+#: correlation's peak by more than the position does. The demo scene (glmono demo: the
+#: near view 223-300 m away, principal point 6 px off the centre, k2 0.03), given its
+#: true position, was scanned 2.5 m off it (0.55 px median over the terrain, pan 1.8°
+#: off; 0.13 px without the scan); the register tests' scenes have theirs 12-30 m away.
+NEAR_MEDIAN_MAX_M = 100.0
 #: the synthetic views are rendered at about this width (px)
 SCAN_WIDTH = 400
 #: grid steps: these multiples of the position sigma, those of at least MIN_STEP_M (m)
@@ -133,7 +141,8 @@ def scan_position(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *,
     near view). probe : positions (n, 3) also scored, not searched (a benchmark's true
     position: a miss that scores below it is the search's, one above it the score's);
     their scores in :attr:`PositionScan.probe_scores`. Returns None when too little
-    near terrain is in view to score.
+    near terrain is in view to score (under :data:`MIN_NEAR_SHARE` of the frame, or
+    its median farther than :data:`NEAR_MEDIAN_MAX_M`).
     """
     import cv2
 
@@ -167,6 +176,11 @@ def scan_position(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *,
                                 interpolation=cv2.INTER_NEAREST) > 0
         region &= ~small_mask
     if region.mean() < MIN_NEAR_SHARE:
+        return None
+    near_median = float(np.median(dist[region]))
+    log.info("position scan: near view %.1f %% of the frame, median %.0f m away",
+             100 * region.mean(), near_median)
+    if near_median > NEAR_MEDIAN_MAX_M:
         return None
 
     def similarity(cam: Camera) -> float:

@@ -48,3 +48,9 @@ def test_demo_camera_within_reported_uncertainty(demo_dir):
     assert report["viewshed"]["agreement_with_truth"] > 0.98
     assert report["monoplot"]["area_rel_error_max"] < 0.02
     assert np.isfinite(report["lut"]["ground_error_median_m"])
+    # the camera from its position alone: the bound (1.5 px median at 1600 x 1200)
+    # at the demo's 1200 px width
+    assert report["register"]["terrain_px_median"] < 1.5 * 1200 / 1600
+    assert report["register"]["auto_gcps"] >= 30
+    assert (demo_dir / "register.png").stat().st_size > 0
+    assert Camera.load(demo_dir / "camera_registered.json").calibration["method"] == "register"

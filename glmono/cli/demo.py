@@ -18,8 +18,9 @@ def command(outdir, verbose, quiet):
     The scene: fractal terrain in UTM 32N, a land-cover texture, a camera with lens
     distortion that the solver is not told, a photo rendered from it, GCPs with 0.5 px
     noise and polygons drawn on the photo. The workflow: calibrate from the GCPs alone,
-    render the alignment check, LUT, ortho, viewshed, monoplot, area and error map;
-    each step is reported against the known truth. All outputs open in QGIS.
+    render the alignment check, LUT, ortho, viewshed, monoplot, area and error map, then
+    the camera again from its position alone (register, no GCPs); each step is
+    reported against the known truth. All outputs open in QGIS.
     """
     import json
     from pathlib import Path
