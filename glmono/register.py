@@ -1391,6 +1391,15 @@ def _merge(auto: GcpTable | None, user: GcpTable | None) -> GcpTable | None:
                     patch_px=np.concatenate([user.patches, auto.patches]))
 
 
+#: what a camera without a covariance can be expected to do, and what helps (in no
+#: front end's words: the warning reaches the CLI, the web app and batch alike)
+SKYLINE_ONLY_ADVICE = (": the skyline fixes the heading and the far terrain, not the lens or "
+                       "the near ground (on the Finse webcam with a 25 m DEM: 45 px RMS at "
+                       "surveyed points 25 m-2 km away, against 6 px with its 4 m DSM); "
+                       "check the report picture, and add 2-3 hand-picked GCPs, a finer "
+                       "DEM or an orthophoto of the area")
+
+
 def _skyline_only_result(cam: Camera, table: GcpTable | None,
                          joint: bool = False) -> CalibrationResult:
     """A CalibrationResult for a camera fitted to the skyline alone (no usable GCPs), or,
@@ -1405,11 +1414,11 @@ def _skyline_only_result(cam: Camera, table: GcpTable | None,
         rmse = float(np.sqrt(np.mean(used ** 2))) if len(used) else math.nan
         warning = ("the camera is the joint fit of the skyline and the automatic GCPs "
                    "(glmono.calibrate on the GCPs alone fitted the skyline worse); its "
-                   "uncertainty is not estimated")
+                   "uncertainty is not estimated" + SKYLINE_ONLY_ADVICE)
     else:
         rmse = math.nan
         warning = ("no automatic GCPs usable: the camera is fitted to the skyline alone; "
-                   "its uncertainty is not estimated")
+                   "its uncertainty is not estimated" + SKYLINE_ONLY_ADVICE)
     record = {"rmse_px": None if math.isnan(rmse) else rmse, "free": list(free),
               "sigma": {}, "covariance": None, "covariance_params": list(free),
               "start": "skyline", "warnings": [warning]}
