@@ -52,5 +52,8 @@ def test_demo_camera_within_reported_uncertainty(demo_dir):
     # at the demo's 1200 px width
     assert report["register"]["terrain_px_median"] < 1.5 * 1200 / 1600
     assert report["register"]["auto_gcps"] >= 30
+    # given to 0.1 m, the position stays (the position scan, whose near view lies 223 m
+    # and more away here, had moved it 2.5 m: glmono.register_position.NEAR_MEDIAN_MAX_M)
+    assert report["register"]["position_error_m"] < 0.5
     assert (demo_dir / "register.png").stat().st_size > 0
     assert Camera.load(demo_dir / "camera_registered.json").calibration["method"] == "register"
