@@ -52,6 +52,10 @@ def residual_table(result: CalibrationResult, on_dem=None) -> str:
     if result.outlier.any():
         lines.append("outliers (not fitted): " + ", ".join(g.ids[result.outlier]))
     cal = result.camera.calibration or {}
+    if (cal.get("overlap_factor") or 1.0) > 1.0:
+        lines.append(f"relief matches share their patches: the {g.n_used} GCPs count as "
+                     f"{cal['independent_gcps']} independent ones in the lens choice and "
+                     f"the sigmas (x{cal['overlap_factor']:.2f} on the covariance)")
     for step in cal.get("selection") or []:
         verb = "freed" if step["freed"] else "kept fixed"
         lines.append(f"lens terms {step['group']}: {verb} ({step['reason']})")

@@ -785,6 +785,10 @@ def test_overlapping_relief_matches_count_as_the_independent_ones():
     assert naive.loo_rmse_px < 0.9 * a.loo_rmse_px  # the copies fit the held-out one (0.87)
     assert b.camera.calibration["independent_gcps"] == 20
     assert b.camera.calibration["overlap_factor"] == pytest.approx(4.0)
+    from glmono.report import residual_table
+
+    assert "the 80 GCPs count as 20 independent ones" in residual_table(b)
+    assert "independent ones" not in residual_table(a)
     chosen_single = calibrate(single, cam.image_size, loo=False)
     chosen_dup = calibrate(dup, cam.image_size, loo=False)
     assert chosen_dup.free == chosen_single.free
