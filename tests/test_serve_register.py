@@ -361,6 +361,45 @@ def test_calibrate_frees_the_kept_position_when_the_gcps_say_where_it_is(tmp_pat
     assert np.linalg.norm(cam.center - truth.center) < 1.0, cam.center - truth.center
 
 
+@pytest.mark.finse
+@pytest.mark.slow
+def test_calibrate_after_find_camera_keeps_the_camera_on_finse(finse, tmp_path):
+    """On the Finse webcam (the measured position, σ 2 m) Find camera moves the camera
+    2.7 m up from the measured position (its relief matches' height scan and GCPs): a
+    Calibrate of the same table right after keeps the position there, not at the prior
+    (held at the prior it put the 45 surveyed GCPs 40.8 px off, RMS), and chooses the
+    same lens terms on the relief matches' independent subset, so the 45 surveyed GCPs,
+    which neither sees, land as Find camera's camera puts them."""
+    from conftest import FINSE_CRS, FINSE_DSM, FINSE_GCPS, FINSE_PHOTO
+
+    folder = tmp_path / "finse"
+    folder.mkdir()
+    shutil.copy(FINSE_PHOTO, folder / "photo.jpg")
+    shutil.copy(FINSE_DSM, folder / "dem.tif")
+    surveyed = read_gcps(FINSE_GCPS)
+
+    def rms(cam):
+        return float(np.sqrt(np.mean(np.sum((cam.project(surveyed.xyz) - surveyed.uv) ** 2,
+                                            axis=1))))
+
+    with app_client(folder, dem_crs=FINSE_CRS) as c:
+        out = find_camera(c, {"x": 419169.2, "y": 6718421.3, "z": 1212.47,
+                              "position_sigma": 2}, timeout_s=900)
+        assert out["state"] == "done", out
+        found = Camera.from_dict(out["camera"])
+        r = c.post("/api/calibrate", json={})
+        assert r.status_code == 200, r.text
+        again = Camera.from_dict(r.json()["camera"])
+    assert found.center[2] - 1212.47 > 1.5  # Find camera moved it up
+    assert np.linalg.norm(again.center - found.center) < 1e-6
+    record = again.calibration
+    assert record["overlap_factor"] > 2 and record["independent_gcps"] < 100
+    assert [n for n in record["free"] if n in ("cx", "cy", "k3", "p1", "p2")] == \
+        [n for n in found.calibration["free"] if n in ("cx", "cy", "k3", "p1", "p2")]
+    assert rms(found) < 10.8  # the issue's 3 x calibrate's 3.6 px
+    assert abs(rms(again) - rms(found)) < 0.5, (rms(again), rms(found))
+
+
 def httpx_client(url: str, token: str):
     """An httpx client of a live server with the token in the header, as a script."""
     import httpx

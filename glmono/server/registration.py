@@ -10,10 +10,11 @@ glmono.progress convention) and may cancel it. One job at a time.
 
 The automatic GCPs go into the project's GCP table (gcps.csv) beside the hand-picked ones,
 so that the user can inspect, edit or switch them off and press Calibrate; project.json
-lists their names under ``auto_gcps`` and the position prior of the run under
-``register_position`` ([x, y, z, σ]), and the next Find camera replaces them (the
-hand-picked ones are fitted with them). A Calibrate of a table that still fits automatic
-GCPs keeps that prior as the registration does (:meth:`Registering.position_kept`). A
+lists their names under ``auto_gcps`` and where the run put the camera, with its
+position prior's σ, under ``register_position`` ([x, y, z, σ]), and the next Find camera
+replaces them (the hand-picked ones are fitted with them). A Calibrate of a table that
+still fits automatic GCPs keeps that position as the registration does
+(:meth:`Registering.position_kept`). A
 mask (pixels to ignore, as ``glmono register --mask``) is a file of the project
 (``register_mask`` in project.json) used by every Find camera until removed. A refusal
 (:class:`glmono.errors.RegistrationError`) changes nothing.
@@ -325,13 +326,18 @@ class Registering:
             mine = {r["id"] for r in picked}
             found = [r for r in found if r["id"] not in mine]
             self.config["auto_gcps"] = [r["id"] for r in found]
-            self.config["register_position"] = [
-                float(v) for v in cam.calibration["position_prior"]]
+            # Calibrate keeps the position where Find camera put it (under the prior's
+            # σ), not at the prior: the registration may have moved it (its height scan,
+            # the GCPs; on the Finse webcam 2.7 m up from the measured position), and
+            # held at the prior the same GCPs gave 40.8 px on the 45 surveyed ones
+            # against Find camera's 5.9 px
+            prior = [float(v) for v in cam.calibration["position_prior"]]
+            self.config["register_position"] = [*map(float, cam.position), prior[3]]
             self.save_config()
             self.use_camera(cam, summary, gcps=picked + found)
             self.last_registration = {
                 "position": [float(v) for v in cam.position],
-                "position_prior": self.config["register_position"],
+                "position_prior": prior,
                 "skyline_rmse_px": _finite(reg.skyline_rmse_px),
                 "skyline_match": _finite(reg.skyline_match),
                 "ambiguity": _finite(reg.ambiguity),
@@ -386,8 +392,8 @@ class Registering:
 
     # ------------------------------------------------------------------ Calibrate
     def position_kept(self) -> list[float] | None:
-        """Find camera's position prior [x, y, z, σ] while the GCP table still fits
-        automatic GCPs (None otherwise)."""
+        """Where Find camera put the camera, with its position prior's σ, [x, y, z, σ],
+        while the GCP table still fits automatic GCPs (None otherwise)."""
         prior = self.config.get("register_position")
         auto = set(self.config.get("auto_gcps") or [])
         if not prior or not any(r["use"] and r["id"] in auto for r in self.gcps):
