@@ -81,7 +81,8 @@ class Lut:
 
 
 def compute_lut(camera: Camera, terrain: Terrain, *, progress=None, scene=None,
-                lut_tile: int | None = None, exact_edges: bool = True) -> Lut:
+                lut_tile: int | None = None, exact_edges: bool = True,
+                warn_fold: bool = True) -> Lut:
     """The exact per-pixel LUT of ``camera`` over ``terrain`` (see :class:`Lut`).
 
     progress : a glmono.progress.Progress in photo pixels (total W * H), or None.
@@ -92,6 +93,9 @@ def compute_lut(camera: Camera, terrain: Terrain, *, progress=None, scene=None,
     next to silhouettes are then left as the view pass found them (see
     :meth:`glmono.gl.passes.ViewPass.lookup_blocks`: a few pixels may see the terrain
     behind, or none); an exact LUT the scene keeps serves it too.
+    warn_fold : log a warning when the camera's distortion folds inside the frame (its
+    pixels past the fold are NaN); False for the LUTs of a search's trial cameras
+    (glmono.register), which are no product.
     """
     from .gl.passes import LUT_TILE, ViewPass, scene_for
 
@@ -109,7 +113,7 @@ def compute_lut(camera: Camera, terrain: Terrain, *, progress=None, scene=None,
         with ViewPass(scene) as vp:
             vp.lookup(camera, out, progress=progress, lut_tile=lut_tile or LUT_TILE,
                       exact_edges=exact_edges)
-    if not camera.is_one_to_one():
+    if warn_fold and not camera.is_one_to_one():
         log.warning("the camera's distortion folds inside the frame: pixels past the fold "
                     "have no ray and are NaN")
     lut = Lut(out, terrain.crs_wkt(), clearance, float(max(terrain.dx, terrain.dy)))

@@ -364,7 +364,7 @@ def dem_skyline(camera: Camera, terrain: Terrain, *, scene=None, max_width: int 
 
     k = max(1, int(math.ceil(camera.width / max_width)))
     small = scaled_camera(camera, k)
-    lut = compute_lut(small, terrain, scene=scene)
+    lut = compute_lut(small, terrain, scene=scene, warn_fold=False)
     hit = lut.hit
     cols = np.flatnonzero(hit.any(axis=0))
     top = np.argmax(hit[:, cols], axis=0)
@@ -514,7 +514,7 @@ def auto_gcps(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *, scene=
     from .register_match import PATCH_PX, matching_px, relief_matches, spread
     from .render import depth_edges
 
-    lut = compute_lut(camera, terrain, scene=scene)
+    lut = compute_lut(camera, terrain, scene=scene, warn_fold=False)
 
     def world_of(view_uv):
         xyz = pixel_to_world(camera, terrain, view_uv, scene=scene)[:, :3]

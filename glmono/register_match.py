@@ -253,9 +253,9 @@ def relief_support(photo_grey: np.ndarray, camera, terrain: Terrain, *, scene=No
 
     k = min(SUPPORT_LUT_SCALE, matching_scale(camera.width))
     if k == 1 and SUPPORT_EXACT_EDGES:
-        lut = compute_lut(camera, terrain, scene=scene)
+        lut = compute_lut(camera, terrain, scene=scene, warn_fold=False)
     else:
-        lut = compute_lut(scaled_camera(camera, k), terrain, scene=scene,
+        lut = compute_lut(scaled_camera(camera, k), terrain, scene=scene, warn_fold=False,
                           exact_edges=SUPPORT_EXACT_EDGES)
     rel = relief_matches(photo_grey, lut, terrain, mask=mask, lut_scale=k)
     return 0 if rel is None else len(rel.score)

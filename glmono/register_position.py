@@ -153,7 +153,7 @@ def scan_position(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *,
     k = max(1.0, camera.width / SCAN_WIDTH)
     small0 = scaled_camera(camera, k)
     w, h = small0.image_size
-    lut0 = compute_lut(small0, terrain, scene=scene)
+    lut0 = compute_lut(small0, terrain, scene=scene, warn_fold=False)
     dist = np.linalg.norm(lut0.xyz - camera.center, axis=-1)
     vv, uu = np.nonzero(lut0.hit & (dist >= NEAR_M))
     if len(uu) < 50:
@@ -164,7 +164,7 @@ def scan_position(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *,
     start = camera.center if start is None else np.asarray(start, dtype=float)
     if not np.array_equal(start, camera.center):
         camera = reoriented(camera, start, far_uv, far_xyz)
-        lut0 = compute_lut(scaled_camera(camera, k), terrain, scene=scene)
+        lut0 = compute_lut(scaled_camera(camera, k), terrain, scene=scene, warn_fold=False)
         dist = np.linalg.norm(lut0.xyz - start, axis=-1)
     # the near terrain the camera at the start sees
     region = lut0.hit & (dist < NEAR_M)
@@ -186,7 +186,7 @@ def scan_position(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *,
     def similarity(cam: Camera) -> float:
         """The correlation of ``cam``'s synthetic view with the photo over the near
         terrain that both see."""
-        lut = compute_lut(scaled_camera(cam, k), terrain, scene=scene)
+        lut = compute_lut(scaled_camera(cam, k), terrain, scene=scene, warn_fold=False)
         drape = read_drape(drape_path, lut, terrain.crs_wkt()) if drape_path else None
         syn = _grey(synthetic_view(lut, terrain, drape=drape, edges=False))
         m = region & lut.hit

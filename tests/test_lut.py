@@ -228,3 +228,34 @@ def test_lut_files_round_trip(tmp_path, ext):
     if ext == ".npz":
         np.testing.assert_array_equal(back.depth, lut.depth)
     assert not list(tmp_path.glob(".*tmp*"))
+
+
+def test_a_folding_lens_is_warned_about_unless_the_lut_is_a_search_trial():
+    """A camera whose distortion folds inside the frame (k1 -0.6 at f 330 px: the model
+    reaches at most a radius of 0.50, the corners lie at 0.76) has NaN pixels past the
+    fold, and compute_lut says
+    so; a search's trial LUT (glmono.register) says nothing (warn_fold=False): on the
+    Finse webcam the registration's trial cameras at the fold limit had printed it
+    twice although the camera found does not fold."""
+    import logging
+
+    terrain = grid(250, 300, 4.0, lambda x, y: 100.0 + 0.0 * x)
+    cam = plane_camera(k1=-0.6, k2=0.0, p1=0.0, p2=0.0)
+    assert not cam.is_one_to_one()
+    seen: list[str] = []
+    handler = logging.Handler()
+    handler.emit = lambda record: seen.append(record.getMessage())
+    log = logging.getLogger("glmono")
+    log.addHandler(handler)
+    try:
+        lut = compute_lut(cam, terrain)
+        assert sum("folds inside the frame" in m for m in seen) == 1
+        assert np.isnan(lut.data[0, 0]).all()  # the corner lies past the fold
+        seen.clear()
+        compute_lut(cam, terrain, warn_fold=False)
+        one_to_one = cam.replace(k1=-0.1)
+        assert one_to_one.is_one_to_one()
+        compute_lut(one_to_one, terrain)  # nothing to say
+        assert not any("folds" in m for m in seen), seen
+    finally:
+        log.removeHandler(handler)
