@@ -826,8 +826,15 @@ class _Fitter:
             if redundancy < 4 or n - 1 < max(3, (len(self.free) + 1) / 2):
                 break
             sigma0 = math.sqrt(cost / redundancy)
+            # beside relief matches (GcpTable.patch_px) sigma0 is theirs: a point measured
+            # by hand is judged at no less than its own sigma_px (on the Finse webcam,
+            # sigma0 0.25 of the matches' pessimistic sigma_px flagged a surveyed GCP 1.9 px
+            # off as an outlier, 7.5 of that: the point a user adds where the
+            # registration is off would be dropped for being off)
+            relief = g.patches > 0
+            scale = np.where(relief, sigma0, max(sigma0, 1.0)) if relief.any() else sigma0
             r = np.linalg.norm((cam.project(g.xyz) - g.uv) / g.sigma_px[:, None], axis=1)
-            r = np.where(inl, r / sigma0, -np.inf)
+            r = np.where(inl, r / scale, -np.inf)
             worst = int(np.argmax(r))
             if r[worst] <= math.sqrt(2.0 * math.log(n / OUTLIER_ALPHA)):
                 break

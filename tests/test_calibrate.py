@@ -794,3 +794,28 @@ def test_overlapping_relief_matches_count_as_the_independent_ones():
     assert chosen_dup.free == chosen_single.free
     np.testing.assert_allclose(chosen_dup.camera.to_vector(), chosen_single.camera.to_vector(),
                                rtol=1e-6, atol=1e-6)
+
+
+def test_a_point_beside_relief_matches_is_judged_at_its_own_sigma():
+    """The robust step's sigma0 beside relief matches is theirs: 60 matches whose
+    nominal sigma_px (4 px) is pessimistic (their noise 0.3 px: sigma0 0.08-0.16) and 3
+    points measured by hand (sigma_px 1). A hand point 1.9 px off is 1.9 of its own
+    sigma, under the flagging threshold sqrt(2 ln(63 / 0.05)) = 3.78, and stays; judged
+    at the matches' sigma0 it was 12-24 and flagged. One 9 px off is flagged still."""
+    cam = true_camera(cx=959.5, cy=539.5, k2=0.0, k3=0.0, p1=0.0, p2=0.0)
+    rng = np.random.default_rng(11)
+    relief = scene(cam, 60, rng, noise_px=0.3)
+    hand = scene(cam, 3, rng)
+    uv = hand.uv.copy()
+    for shift in (np.array([0.0, 1.9]), np.array([0.0, 9.0])):
+        uv[0] = hand.uv[0] + shift
+        table = GcpTable.from_arrays(
+            np.vstack([uv, relief.uv]), np.vstack([hand.xyz, relief.xyz]),
+            ids=[f"h{i}" for i in range(3)] + [f"auto{i}" for i in range(60)],
+            sigma_px=np.r_[np.ones(3), np.full(60, 4.0)],
+            patch_px=np.r_[np.zeros(3), np.full(60, 8.0)])
+        result = calibrate(table, cam.image_size, robust=True, loo=False,
+                           free=("x", "y", "z", "pan", "tilt", "roll", "f", "k1"))
+        assert result.sigma0 < 0.25  # 1.9 px is then over 7.6 of it
+        assert bool(result.outlier[0]) == (shift[1] > 5), shift
+        assert not result.outlier[1:3].any()
