@@ -970,19 +970,6 @@ def _rms(r) -> float | None:
     return float(np.sqrt(np.mean(np.sum(r * r, axis=-1)))) if len(r) else None
 
 
-def overlap_factor(gcps: GcpTable, use) -> float:
-    """The factor (>= 1) on the covariance for relief matches that overlap
-    (``gcps.patch_px``): the used GCPs over the independent ones among them
-    (:func:`glmono.gcps.independent_rows`). m matches whose patches share their pixels
-    share their errors; least squares takes them as m measurements, whose information is
-    about that of one, so σ0² (JᵀJ)⁻¹ is m times too small (with σ0 from the residuals,
-    which the duplicates leave as they are). 1 for point measurements alone."""
-    use = np.asarray(use, bool)
-    n = int(np.count_nonzero(use))
-    k = int(np.count_nonzero(independent_rows(gcps, use)))
-    return n / k if k else 1.0
-
-
 def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo, selection=(),
             user_free=False, fixed=()) -> CalibrationResult:
     g = fitter.gcps
@@ -993,10 +980,14 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo, selection=(
     redundancy = J.shape[0] - len(free)
     ssr = float(rows @ rows)
     sigma0 = math.sqrt(ssr / redundancy) if redundancy > 0 else math.nan
-    overlap = overlap_factor(g, use)
-    # overlapping relief matches count as the independent ones among them: their
-    # sigma0 as sqrt(overlap) times larger (the covariances, and the Wald chi² of the
-    # held groups' model average, follow)
+    # relief matches whose patches share their pixels (GcpTable.patch_px) share their
+    # errors: m of them carry about the information of one, which least squares takes
+    # as m, so σ0² (JᵀJ)⁻¹ is m times too small (σ0 from the residuals, which the
+    # duplicates leave as they are). They count as the independent ones among them:
+    # σ0 sqrt(overlap) (the covariances, and the Wald chi² of the held groups' model
+    # average, follow); overlap 1 for point measurements alone
+    independent = int(np.count_nonzero(independent_rows(g, use)))
+    overlap = np.count_nonzero(use) / independent if independent else 1.0
     s0 = sigma0 * math.sqrt(overlap)
     try:
         own = np.linalg.inv(J.T @ J) * s0 ** 2  # the free set's own covariance
@@ -1066,8 +1057,7 @@ def _result(fitter: _Fitter, cam: Camera, use, outlier, method, loo, selection=(
         "covariance_params": list(names), "held": list(names[len(free):]),
         "warnings": warnings,
         "selection": list(selection), "terrain_prior": prior,
-        "independent_gcps": int(np.count_nonzero(independent_rows(g, use))),
-        "overlap_factor": overlap,
+        "independent_gcps": independent, "overlap_factor": overlap,
         "gcp_hull_px": hull.tolist(), "corner_error_px": [_finite(e) for e in corner_err],
     }
     if ground is not None:

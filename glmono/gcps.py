@@ -272,20 +272,25 @@ def independent_rows(table: GcpTable, rows: np.ndarray | None = None) -> np.ndar
     """(n,) bool: of the rows ``rows`` (bool (n,); default the used ones), those a choice
     that counts GCPs as independent (a leave-one-out, a covariance's count) should see:
     every point measurement (``patch_px`` 0) and, of the relief matches, one per cell of
-    their patch's side (the first in the table's order; the cells are laid from the
-    frame's origin, u and v // side). Relief patches step by half their side
-    (glmono.register_match), so each photo pixel lies in about 4 of them and n matches
-    carry the information of about n / 4 independent ones."""
+    their patch's side (:func:`one_per_cell`: the first in the table's order). Relief
+    patches step by half their side (glmono.register_match), so each photo pixel lies in
+    about 4 of them and n matches carry the information of about n / 4 independent
+    ones."""
     rows = np.asarray(table.use if rows is None else rows, bool)
     side = table.patches
     out = rows & (side <= 0)
-    seen: set = set()
-    for i in np.flatnonzero(rows & (side > 0)):
-        cell = (side[i], int(table.uv[i, 0] // side[i]), int(table.uv[i, 1] // side[i]))
-        if cell not in seen:
-            seen.add(cell)
-            out[i] = True
+    for s in np.unique(side[rows & (side > 0)]):
+        idx = np.flatnonzero(rows & (side == s))
+        out[idx[one_per_cell(table.uv[idx], s)]] = True
     return out
+
+
+def one_per_cell(photo_uv: np.ndarray, cell: float) -> np.ndarray:
+    """Indices (sorted) of the first of the points (n, 2) in each square cell of side
+    ``cell`` px of a grid from the frame's corner."""
+    key = (photo_uv[:, 0] // cell).astype(int) * 100000 + (photo_uv[:, 1] // cell).astype(int)
+    _, first = np.unique(key, return_index=True)
+    return np.sort(first)
 
 
 def check_in_frame(table: GcpTable, image_size) -> None:

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .gcps import one_per_cell
 from .lookup import Lut
 from .terrain import Terrain
 
@@ -268,11 +269,3 @@ def spread(photo_uv: np.ndarray, size, count: int) -> np.ndarray:
     if len(photo_uv) <= count:
         return np.arange(len(photo_uv))
     return one_per_cell(photo_uv, max(8, int(math.sqrt(W * H / count))))
-
-
-def one_per_cell(photo_uv: np.ndarray, cell: float) -> np.ndarray:
-    """Indices (sorted) of the first of the points (n, 2) in each square cell of side
-    ``cell`` px of a grid from the frame's corner."""
-    key = (photo_uv[:, 0] // cell).astype(int) * 100000 + (photo_uv[:, 1] // cell).astype(int)
-    _, first = np.unique(key, return_index=True)
-    return np.sort(first)
