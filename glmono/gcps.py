@@ -149,22 +149,43 @@ def read_gcps(path: str | os.PathLike, columns: str | dict | None = None) -> Gcp
     if os.path.getsize(name) == 0:
         raise GcpError(f"{name}: the GCP file is empty (0 bytes)")
     try:
+        decimal_comma = False
         if name.lower().endswith((".json", ".geojson")):
             header, rows = _geojson_rows(name)
         else:
-            with open(name, newline="", encoding="utf-8-sig") as fh:
-                sample = fh.read(4096)
-                fh.seek(0)
-                try:
-                    dialect = csv.Sniffer().sniff(sample, delimiters=",;\t")
-                except csv.Error:
-                    dialect = csv.excel
-                reader = csv.reader(fh, dialect)
-                header = [h.strip() for h in next(reader, [])]
-                rows = [(i + 2, r) for i, r in enumerate(reader) if any(c.strip() for c in r)]
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            lines = _text_lines(name)
+            skip = 0  # comment lines above the header
+            while skip < len(lines) and lines[skip].lstrip().startswith("#"):
+                skip += 1
+            lines = lines[skip:]
+            try:
+                dialect = csv.Sniffer().sniff("".join(lines[:50])[:4096], delimiters=",;\t")
+            except csv.Error:
+                dialect = csv.excel
+            reader = csv.reader(lines, dialect)
+            header = [h.strip() for h in next(reader, [])]
+            rows = [(i + 2 + skip, r) for i, r in enumerate(reader)
+                    if any(c.strip() for c in r)]
+            decimal_comma = dialect.delimiter != ","
+    except (OSError, UnicodeError, json.JSONDecodeError) as exc:
         raise GcpError(f"{name}: cannot read GCP file ({exc})") from None
-    return _table_from_rows(name, header, rows, mapping)
+    return _table_from_rows(name, header, rows, mapping, decimal_comma)
+
+
+def _text_lines(name: str) -> list[str]:
+    """The lines of a text file (line ends kept) as spreadsheets write them: UTF-8 (with or
+    without a byte-order mark), UTF-16 with its mark ("Unicode text"), else the Windows
+    code page 1252 (a Latin-1 superset: the numbers are ASCII in every one of them)."""
+    with open(name, "rb") as fh:
+        raw = fh.read()
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        text = raw.decode("utf-16")
+    else:
+        try:
+            text = raw.decode("utf-8-sig")
+        except UnicodeDecodeError:
+            text = raw.decode("cp1252", errors="replace")
+    return text.splitlines(keepends=True)
 
 
 def _geojson_rows(name: str):
@@ -190,14 +211,20 @@ def _geojson_rows(name: str):
     return header, rows
 
 
-def _table_from_rows(name, header, rows, mapping) -> GcpTable:
+def _table_from_rows(name, header, rows, mapping, decimal_comma: bool = False) -> GcpTable:
+    """The GcpTable of a file's header and (where, cells) rows; ``decimal_comma``: the
+    cells are not comma-separated, so a number may have a decimal comma (12,5: the CSV
+    of a spreadsheet in a locale that writes one, with ';' between cells)."""
     if not mapping and set(FINSE_COLUMNS) <= set(header):
         mapping = dict(FINSE_COLUMNS)
     unknown = [c for c in mapping if c not in header]
     if unknown:
         raise GcpError(f"{name}: mapped column(s) {', '.join(unknown)} not in the header "
                        f"({', '.join(header)})")
-    field_of = {h: mapping.get(h, h) for h in header}
+    fields = REQUIRED + OPTIONAL
+    # an unmapped name is matched without regard to case (ID, U, V, X, Y, Z)
+    field_of = {h: mapping.get(h, h if h in fields or h.lower() not in fields
+                               else h.lower()) for h in header}
     index = {}
     for i, h in enumerate(header):
         fld = field_of[h]
@@ -221,6 +248,8 @@ def _table_from_rows(name, header, rows, mapping) -> GcpTable:
         text = cell(row, fld)
         if text == "" and default is not None:
             return default
+        if decimal_comma and text.count(",") == 1 and "." not in text:
+            text = text.replace(",", ".")
         try:
             value = float(text)
         except ValueError:
@@ -342,6 +371,49 @@ def check_geometry(table: GcpTable, n_free: int, n_prior: int = 0,
                        "add points off that line")
 
 
+def check_world_crs(table: GcpTable, crs=None, bounds=None) -> None:
+    """The GCPs' world coordinates fit the world they are used in (GcpError otherwise,
+    input "gcp_crs"): not degrees where ``crs`` is in metres (longitude/latitude given
+    without their CRS), and with ``bounds`` (left, bottom, right, top; the DEM's) not
+    all farther from them than the bounds' own diagonal (a CRS mix-up: a camera beside
+    a clipped DEM still has GCPs on or near it)."""
+    from pyproj import CRS
+
+    x, y = table.xyz[:, 0], table.xyz[:, 1]
+    try:
+        projected = crs is not None and not CRS.from_user_input(crs).is_geographic
+    except Exception:
+        projected = False
+    if projected and np.all(np.abs(x) <= 180) and np.all(np.abs(y) <= 90) \
+            and max(np.ptp(x), np.ptp(y)) < 5:
+        raise GcpError(f"{table.source}: the GCPs' x, y ({x.min():g}..{x.max():g}, "
+                       f"{y.min():g}..{y.max():g}) look like longitude and latitude in "
+                       f"degrees, but the world CRS {crs} is in metres: give the GCPs' "
+                       "CRS (e.g. EPSG:4326)", input="gcp_crs")
+    if bounds is None:
+        return
+    left, bottom, right, top = bounds
+    gap = np.hypot(np.maximum.reduce([left - x, np.zeros_like(x), x - right]),
+                   np.maximum.reduce([bottom - y, np.zeros_like(y), y - top]))
+    if gap.min() > np.hypot(right - left, top - bottom):
+        raise GcpError(f"{table.source}: the GCPs lie {gap.min() / 1000:,.1f} km or more "
+                       f"from the DEM ({left:.0f}..{right:.0f}, {bottom:.0f}..{top:.0f}"
+                       f"{f' in {crs}' if crs else ''}): check the GCPs' CRS",
+                       input="gcp_crs")
+
+
+def _swapped_lonlat(lon, lat, area) -> bool:
+    """Points given as (lon, lat) that lie outside a CRS's area of use (pyproj AreaOfUse,
+    degrees; 1° of slack, 10° in longitude) while (lat, lon) lie inside it."""
+    def inside(a, b):
+        west, east = area.west - 10.0, area.east + 10.0
+        ok_lon = (a >= west) & (a <= east) if area.west <= area.east else \
+            (a >= west) | (a <= east)  # across the antimeridian
+        return ok_lon & (b >= area.south - 1.0) & (b <= area.north + 1.0)
+
+    return bool(not inside(lon, lat).all() and inside(lat, lon).all())
+
+
 # ---------------------------------------------------------------------- CRS and heights
 def transform_gcps(table: GcpTable, src_crs, dst_crs) -> GcpTable:
     """World coordinates from ``src_crs`` to ``dst_crs`` (pyproj, one Transformer).
@@ -358,6 +430,12 @@ def transform_gcps(table: GcpTable, src_crs, dst_crs) -> GcpTable:
         raise GcpError(f"{table.source}: unknown CRS ({exc})") from None
     if src == dst:
         return replace(table, crs=dst.to_string())
+    if src.is_geographic and dst.area_of_use is not None \
+            and _swapped_lonlat(table.xyz[:, 0], table.xyz[:, 1], dst.area_of_use):
+        raise GcpError(f"{table.source}: the GCPs' x, y read as longitude, latitude lie "
+                       f"outside the area of {dst_crs}, and as latitude, longitude inside "
+                       "it: x must be the longitude (east), y the latitude (north)",
+                       input="gcp_crs")
     transformer = Transformer.from_crs(src, dst, always_xy=True)
     x, y = transformer.transform(table.xyz[:, 0], table.xyz[:, 1])
     xyz = np.column_stack([x, y, table.xyz[:, 2]])

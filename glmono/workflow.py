@@ -222,7 +222,7 @@ def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
     min_gain_se : the lens selection's least margin (glmono.calibrate.calibrate).
     """
     from .calibrate import calibrate, camera_values
-    from .gcps import GcpTable, fill_heights, read_gcps, transform_gcps
+    from .gcps import GcpTable, check_world_crs, fill_heights, read_gcps, transform_gcps
 
     W, H = image_size(photo=photo, size=size, camera=init)
     if terrain is None and dem is not None:
@@ -238,6 +238,7 @@ def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
             raise InputError(f"{table.source}: the GCPs' CRS needs a target CRS (a DEM or "
                              "the camera's CRS)", input="crs")
         table = transform_gcps(table, gcp_crs, target)
+    check_world_crs(table, target, getattr(terrain, "bounds", None))
     table = fill_heights(table, terrain)
     if use_all:
         table = table.with_use(np.ones(len(table), bool))
@@ -359,10 +360,16 @@ def register_position(photo, dem, *, position=None, position_crs=None,
             raise InputError(f"not a CRS: {position_crs!r}", input="position_crs") from None
         x, y = Transformer.from_crs(src, dem_crs_obj, always_xy=True).transform(x, y)
     left, bottom, right, top = bounds
-    if not (left <= x <= right and bottom <= y <= top):
+    # a camera may stand off the DEM (on a moraine beside a DEM clipped to its glacier)
+    # when its height is given and the DEM is near; farther than the DEM's own size is
+    # a CRS mix-up
+    gap = math.hypot(max(left - x, 0.0, x - right), max(bottom - y, 0.0, y - top))
+    if gap > 0 and (len(values) < 3 or gap > math.hypot(right - left, top - bottom)):
+        near = len(values) < 3 and gap <= math.hypot(right - left, top - bottom)
         raise InputError(f"the position {x:.2f} {y:.2f} is outside the DEM {dem} "
-                         f"({left:.0f}..{right:.0f}, {bottom:.0f}..{top:.0f}); check its "
-                         "CRS and the DEM's", input="position")
+                         f"({left:.0f}..{right:.0f}, {bottom:.0f}..{top:.0f}); "
+                         + ("give Z (the DEM has no height there)" if near else
+                            "check its CRS and the DEM's"), input="position")
     if max_distance is not None and not (max_distance > 0):
         raise InputError(f"the maximum distance must be positive, got {max_distance}",
                          input="max_distance")

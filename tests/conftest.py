@@ -93,22 +93,25 @@ def assert_clean_failure(result, out_path=None, *words):
         assert not list(out_path.parent.glob(f".{out_path.stem}.tmp-*"))
 
 
-def write_dem(path, terrain, crs=True, nodata=None):
-    """``terrain`` as a float32 GeoTIFF in UTM 32N (the synthetic scenes' CRS; no CRS
-    with crs=False)."""
+def write_dem(path, terrain, crs=True, nodata=None, dtype="float32"):
+    """``terrain`` as a GeoTIFF in UTM 32N (the synthetic scenes' CRS; no CRS with
+    crs=False, another with crs="EPSG:3413"); NaN cells as ``nodata`` when given."""
+    import numpy as np
     import rasterio
     from pyproj import CRS
     from rasterio.transform import from_origin
 
     rows, cols = terrain.shape
-    profile = dict(driver="GTiff", width=cols, height=rows, count=1, dtype="float32",
+    profile = dict(driver="GTiff", width=cols, height=rows, count=1, dtype=dtype,
                    transform=from_origin(terrain.x0, terrain.y0, terrain.dx, terrain.dy))
     if crs:
-        profile["crs"] = CRS.from_epsg(32632).to_wkt()
+        profile["crs"] = CRS.from_user_input(32632 if crs is True else crs).to_wkt()
+    heights = terrain.heights
     if nodata is not None:
         profile["nodata"] = nodata
+        heights = np.where(np.isfinite(heights), heights, nodata)
     with rasterio.open(path, "w", **profile) as dst:
-        dst.write(terrain.heights.astype("float32"), 1)
+        dst.write(heights.astype(dtype), 1)
 
 
 def copy_without_crs(src, dst) -> Path:

@@ -16,7 +16,8 @@ log = logging.getLogger("glmono")
 
 #: the CLI's words for the library's inputs (GlmonoError.input): its flags
 FLAGS = {
-    "dem_crs": "--dem-crs", "crs": "--crs", "dem": "--dem", "max_distance": "--max-distance",
+    "dem_crs": "--dem-crs", "crs": "--crs", "gcp_crs": "--gcp-crs", "dem": "--dem",
+    "max_distance": "--max-distance",
     "res": "--res", "bounds": "--bounds", "resampling": "--resampling",
     "memory_limit": "--memory-limit", "stride": "--stride", "pixel_sigma": "--pixel-sigma",
     "dem_sigma": "--dem-sigma", "draws": "--draws", "components": "--components",
