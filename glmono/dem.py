@@ -272,6 +272,9 @@ SUSPECT_EDGE_SHARE = 0.25
 #: height range outside it, is probably missing data
 SUSPECT_GAP_SHARE = 0.5
 SUSPECT_MIN_CELLS = 10
+#: ... and at least this far (metres) from them: the sea at 0 beside a window of a coast
+#: at 40-44 m (a calving front's GCPs) is plausible
+SUSPECT_MIN_GAP_M = 100.0
 _suspects_warned: set = set()
 
 
@@ -282,7 +285,8 @@ def suspect_nodata(heights: np.ndarray) -> tuple[float, int, float, float] | Non
     The candidate is the commonest value of the grid's edge cells (where the missing
     data around a survey or a map sheet lies); it is suspect when it fills at least
     SUSPECT_EDGE_SHARE of the edges and SUSPECT_MIN_CELLS cells, and lies outside the
-    range of the other heights by more than SUSPECT_GAP_SHARE of that range (6,891 cells
+    range of the other heights by more than SUSPECT_GAP_SHARE of that range and
+    SUSPECT_MIN_GAP_M (6,891 cells
     of exactly 0 around terrain of 2,000-4,150 m: yes; a lake at 1,200 m or the sea at 0
     next to a coast: no).
     """
@@ -305,7 +309,7 @@ def suspect_nodata(heights: np.ndarray) -> tuple[float, int, float, float] | Non
         return None
     lo, hi = float(rest.min()), float(rest.max())
     gap = max(lo - value, value - hi)
-    if hi > lo and gap > SUSPECT_GAP_SHARE * (hi - lo):
+    if hi > lo and gap > max(SUSPECT_GAP_SHARE * (hi - lo), SUSPECT_MIN_GAP_M):
         return value, n, lo, hi
     return None
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import math
 import os
 from dataclasses import dataclass, replace
@@ -28,6 +29,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .errors import GcpError
+
+log = logging.getLogger("glmono")
 
 REQUIRED = ("id", "u", "v", "x", "y")
 OPTIONAL = ("z", "use", "sigma_px", "patch_px")
@@ -467,4 +470,37 @@ def fill_heights(table: GcpTable, terrain) -> GcpTable:
                        "DEM (or in a hole)")
     xyz = table.xyz.copy()
     xyz[missing, 2] = z
+    _warn_bends(table.ids[missing], xyz[missing], terrain, table.source)
     return replace(table, xyz=xyz)
+
+
+#: fill_heights warns when the DEM's surface bends by more than this (metres) within a
+#: cell of a GCP whose height it gives (a cliff, a calving front, a sharp ridge)
+BEND_WARN_M = 10.0
+
+
+def _warn_bends(ids, xyz, terrain, source) -> None:
+    """One warning naming the GCPs whose DEM height sits where the surface bends sharply:
+    the largest second difference of the heights one cell either side (in x or y), the
+    change of slope across two cells, which is of the order of how far the triangulated
+    surface can be from the real ground there (0 on any plane; a waterline GCP 5 m
+    inside a 40 m glacier front on a 20 m grid: 20 m, its height then 30 m too high).
+    Needs the DEM's cell size (a Terrain or DemSampler); NaN neighbours are skipped."""
+    if hasattr(terrain, "cell_size"):
+        step = max(terrain.cell_size)
+    elif hasattr(terrain, "dx") and hasattr(terrain, "dy"):
+        step = max(terrain.dx, terrain.dy)
+    else:
+        return
+    x, y, z = xyz.T
+    h = [np.asarray(terrain.height_at(x + dx, y + dy), float)
+         for dx, dy in ((step, 0), (-step, 0), (0, step), (0, -step))]
+    with np.errstate(invalid="ignore"):
+        bend = np.fmax(np.abs(h[0] + h[1] - 2 * z), np.abs(h[2] + h[3] - 2 * z))
+    sharp = np.flatnonzero(bend > BEND_WARN_M)
+    if sharp.size:
+        names = ", ".join(f"{ids[i]} ({bend[i]:.0f} m)" for i in sharp)
+        log.warning("%s: GCP(s) %s take their height from the DEM where its surface bends "
+                    "sharply within a cell (a cliff, front or ridge): their heights are "
+                    "uncertain by about that much; give their z where it is known",
+                    source, names)

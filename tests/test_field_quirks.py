@@ -268,3 +268,34 @@ def test_gcp_tables_as_spreadsheets_write_them(tmp_path, variant):
 def _write(path, data: bytes):
     path.write_bytes(data)
     return path
+
+
+def test_sea_at_zero_beside_a_calving_front(tmp_path, caplog):
+    """A tidewater DEM whose sea is 0 m (real heights, no nodata): a window of the
+    front (sea beside ice at 15-65 m) is not flagged as suspect nodata (the old code
+    told the user to declare 0 as nodata there); GCPs without z take their heights, and
+    those on the waterline, between a sea cell and a front cell, are named in one
+    warning (their DEM height is tens of metres off), those inland are not."""
+    import glmono.dem as dem_mod
+    from glmono.dem import DemSampler, suspect_nodata
+    from glmono.gcps import GcpTable, fill_heights
+
+    t = fjord()
+    sea0 = Terrain(np.nan_to_num(t.heights, nan=0.0), X0, Y0, CELL, CELL, t.crs, "sea0")
+    path = tmp_path / "sea0.tif"
+    write_dem(path, sea0, crs="EPSG:3413")
+    window = sea0.window((X0 + 800.0, Y0 - 1700.0, X0 + 1200.0, Y0 - 1300.0))
+    assert suspect_nodata(window.heights) is None
+    x = np.array([X0 + 995.0, X0 + 995.0, X0 + 500.0, X0 + 300.0])
+    y = Y0 - np.array([1200.0, 628.0, 1500.0, 900.0])
+    table = GcpTable.from_arrays(np.full((4, 2), 10.0), np.column_stack([x, y, np.full(4,
+                                 np.nan)]), ids=["w1", "w2", "in1", "in2"], source="g")
+    dem_mod._suspects_warned.clear()
+    with caplog.at_level(logging.WARNING, logger="glmono"):
+        filled = fill_heights(table, DemSampler(path))
+    np.testing.assert_allclose(filled.xyz[2:, 2], sea0.height_at(x[2:], y[2:]), atol=1e-3)
+    text = " ".join(r.getMessage() for r in caplog.records)
+    assert "declares no nodata" not in text
+    bends = [r.getMessage() for r in caplog.records if "bends sharply" in r.getMessage()]
+    assert len(bends) == 1 and "w1 (" in bends[0] and "w2 (" in bends[0]
+    assert "in1" not in bends[0] and "in2" not in bends[0]
