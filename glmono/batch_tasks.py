@@ -285,7 +285,7 @@ def reorient_fields(camera_path) -> dict:
 
 def _register(job: Job, path: Path) -> None:
     """What ``glmono register PHOTO --dem DEM --position X Y [Z]`` does, with the job's
-    dem_crs, position_crs, position_sigma, mask (white = ignore), auto_mask (default
+    dem_crs, dem_nodata, position_crs, position_sigma, mask (white = ignore), auto_mask (default
     true), max_distance and no_curvature."""
     from .workflow import register_from_files, save_registration
 
@@ -293,7 +293,8 @@ def _register(job: Job, path: Path) -> None:
         job.get("photo"), job.get("dem"), position=job.get("position"),
         position_crs=job.get("position_crs"),
         position_sigma=job.get("position_sigma") or 10.0, dem_crs=job.get("dem_crs"),
-        mask=job.get("mask"), auto_mask=job.get("auto_mask", True),
+        dem_nodata=job.get("dem_nodata"), mask=job.get("mask"),
+        auto_mask=job.get("auto_mask", True),
         max_distance=job.get("max_distance"), curvature=not job.get("no_curvature"))
     save_registration(path, reg, photo=job.get("photo"), overwrite=True)
 

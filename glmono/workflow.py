@@ -450,14 +450,15 @@ def exif_position(photo):
 def register_from_files(photo, dem, *, position=None, position_crs=None,
                         from_exif: bool = False, position_sigma: float = 10.0,
                         height_above_ground: float = 1.7, fov=(15.0, 110.0), gcps=None,
-                        columns=None, ortho=None, mask=None, auto_mask: bool = True,
+                        gcp_crs=None, columns=None, ortho=None, mask=None, auto_mask: bool = True,
                         curvature: bool = True, dem_crs=None, dem_nodata=None, max_distance=None,
                         memory_limit: int | None = DEFAULT_MEMORY_LIMIT, progress=None):
     """Read the photo, the DEM around the position (:func:`register_position`: through
     :func:`open_terrain`, ``memory_limit`` bytes), the mask and any GCPs (a file, with
-    ``columns``, or a GcpTable), then :func:`glmono.register.register_photo` (which
-    also leaves out a printed frame and caption it finds, unless ``auto_mask`` is False): the
-    registration of every front end. Returns (the :class:`glmono.register.Registration`,
+    ``columns``, or a GcpTable; in ``gcp_crs``, default the DEM's), then
+    :func:`glmono.register.register_photo` (which also leaves out a printed frame and
+    caption it finds, unless ``auto_mask`` is False): the registration of every front
+    end. Returns (the :class:`glmono.register.Registration`,
     the photo as (H, W, 3) uint8)."""
     from .photo import read_photo
     from .register import register_photo
@@ -475,9 +476,12 @@ def register_from_files(photo, dem, *, position=None, position_crs=None,
                                      memory_limit=memory_limit)
     table = None
     if gcps is not None:
-        from .gcps import GcpTable, fill_heights, read_gcps
+        from .gcps import GcpTable, check_world_crs, fill_heights, read_gcps, transform_gcps
 
         table = gcps if isinstance(gcps, GcpTable) else read_gcps(gcps, columns)
+        if gcp_crs is not None:
+            table = transform_gcps(table, gcp_crs, terrain.crs)
+        check_world_crs(table, terrain.crs.to_string(), terrain.bounds)
         table = fill_heights(table, terrain)
     with open_bar(progress, "register", "stage") as prog:
         reg = register_photo(rgb, terrain, xyz, position_sigma=position_sigma, fov=fov,

@@ -299,3 +299,21 @@ def test_sea_at_zero_beside_a_calving_front(tmp_path, caplog):
     bends = [r.getMessage() for r in caplog.records if "bends sharply" in r.getMessage()]
     assert len(bends) == 1 and "w1 (" in bends[0] and "w2 (" in bends[0]
     assert "in1" not in bends[0] and "in2" not in bends[0]
+
+
+def test_register_gcps_in_another_crs(polar, tmp_path):
+    """register --gcps takes --gcp-crs (GCPs in lon/lat beside a 3413 DEM), and GCPs
+    in degrees without it get the one error naming the GCPs' CRS. (The flat grey photo
+    then has no sky: refused, which shows the GCPs were read and transformed.)"""
+    from PIL import Image
+
+    tmp, truth, dem = polar
+    photo = tmp_path / "grey.png"
+    Image.fromarray(np.full((480, 640, 3), 128, np.uint8)).save(photo)
+    out = tmp_path / "reg.json"
+    pos = [f"{v:.3f}" for v in truth.position]
+    base = ("register", photo, "--dem", dem, "--position=" + " ".join(pos), "-o", out)
+    r = run_cli(*base, "--gcps", tmp / "gcps_ll.csv")
+    assert_clean_failure(r, out, "--gcp-crs", "longitude and latitude")
+    r = run_cli(*base, "--gcps", tmp / "gcps_ll.csv", "--gcp-crs", "EPSG:4326")
+    assert r.exit_code != 0 and "longitude" not in r.output and "Traceback" not in r.output

@@ -59,6 +59,8 @@ def _is_number(text: str) -> bool:
               metavar="MIN MAX", help="Horizontal field-of-view search range (degrees).")
 @click.option("--gcps", "gcps_path", type=click.Path(dir_okay=False), default=None,
               help="Hand-picked GCPs (CSV/GeoJSON) fitted with the automatic ones.")
+@click.option("--gcp-crs", default=None,
+              help="CRS of the --gcps world coordinates (default: the DEM's).")
 @click.option("--columns", default=None, help="GCP column mapping, e.g. name=id,x_img=u.")
 @click.option("--ortho", "ortho_path", type=click.Path(dir_okay=False), default=None,
               help="Any georeferenced image: colours the synthetic view that is matched "
@@ -78,7 +80,8 @@ def _is_number(text: str) -> bool:
 @verbosity
 @handle_errors
 def command(photo_path, dem_path, dem_crs, dem_nodata, position_text, position_sigma,
-            position_crs, position_from_exif, height_above_ground, fov, gcps_path, columns,
+            position_crs, position_from_exif, height_above_ground, fov, gcps_path, gcp_crs,
+            columns,
             ortho_path, mask_path, no_auto_mask, no_curvature, max_distance, report_path,
             memory_limit, output, overwrite, verbose, quiet):
     """Find the camera of PHOTO from the DEM and a rough position, with no GCPs.
@@ -115,7 +118,7 @@ def command(photo_path, dem_path, dem_crs, dem_nodata, position_text, position_s
     reg, rgb = register_from_files(
         photo_path, dem_path, position=position, position_crs=position_crs,
         from_exif=position_from_exif, position_sigma=position_sigma,
-        height_above_ground=height_above_ground, fov=fov, gcps=gcps_path,
+        height_above_ground=height_above_ground, fov=fov, gcps=gcps_path, gcp_crs=gcp_crs,
         columns=columns, ortho=ortho_path, mask=mask_path, auto_mask=not no_auto_mask,
         curvature=not no_curvature, dem_crs=dem_crs, dem_nodata=dem_nodata,
         max_distance=max_distance, memory_limit=budget,

@@ -227,6 +227,8 @@ COMMANDS: tuple[Command, ...] = (
                    "(degrees; default 15 110).", optional=True, count=2, advanced=True),
              Param("--gcps", "file", "Hand-picked GCPs fitted with the automatic ones.",
                    optional=True, ext=GCP_FILE),
+             Param("--gcp-crs", "crs", "CRS of the GCP world coordinates (default: the "
+                   "DEM's).", optional=True, advanced=True),
              Param("--columns", "string", "GCP column mapping, e.g. name=id,x_img=u.",
                    optional=True, advanced=True),
              Param("--ortho", "raster", "A georeferenced image that colours the synthetic "
