@@ -317,3 +317,41 @@ def test_register_gcps_in_another_crs(polar, tmp_path):
     assert_clean_failure(r, out, "--gcp-crs", "longitude and latitude")
     r = run_cli(*base, "--gcps", tmp / "gcps_ll.csv", "--gcp-crs", "EPSG:4326")
     assert r.exit_code != 0 and "longitude" not in r.output and "Traceback" not in r.output
+
+
+def test_auto_gcps_of_a_large_frame_are_matched_reduced(tmp_path):
+    """A frame wider than register.MATCH_MAX_WIDTH is matched reduced by an integer
+    factor: a photo that is a 960 x 720 one with every pixel doubled (1920 x 1440 with
+    the limit lowered to 1000 px) gives exactly that photo's automatic GCPs, in its own
+    pixels (u = 2 u' + 0.5), the same world points, sigma_px doubled."""
+    import importlib
+
+    from register_scenes import make_register_scene
+
+    reg = importlib.import_module("glmono.register")
+    from PIL import Image
+
+    from glmono.dem import load_dem
+    from glmono.register_position import scaled_camera
+
+    sc = make_register_scene(tmp_path, seed=2, image_size=(960, 720))
+    small = np.asarray(Image.open(sc.photo).convert("RGB"))
+    big = small.repeat(2, axis=0).repeat(2, axis=1)
+    truth = sc.truth
+    big_cam = truth.replace(image_size=(1920, 1440), f=2 * truth.f, cx=2 * truth.cx + 0.5,
+                            cy=2 * truth.cy + 0.5)
+    np.testing.assert_allclose(scaled_camera(big_cam, 2).to_vector(), truth.to_vector())
+    terrain = load_dem(sc.dem)
+    ref = reg.auto_gcps(truth, terrain, small, drape_path=sc.texture)
+    old = reg.MATCH_MAX_WIDTH
+    try:
+        reg.MATCH_MAX_WIDTH = 1000
+        got = reg.auto_gcps(big_cam, terrain, big, drape_path=sc.texture)
+    finally:
+        reg.MATCH_MAX_WIDTH = old
+    assert ref is not None and len(ref) >= 20
+    np.testing.assert_allclose(got.uv, 2 * ref.uv + 0.5)
+    np.testing.assert_allclose(got.xyz, ref.xyz)
+    np.testing.assert_allclose(got.sigma_px, 2 * ref.sigma_px)
+    # and the GCPs sit where the big frame's true camera sees them (to ~2 px of it)
+    assert np.median(np.linalg.norm(big_cam.project(got.xyz) - got.uv, axis=1)) < 4.0
