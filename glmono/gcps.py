@@ -35,6 +35,9 @@ log = logging.getLogger("glmono")
 REQUIRED = ("id", "u", "v", "x", "y")
 OPTIONAL = ("z", "use", "sigma_px", "patch_px")
 
+#: words a ``use`` cell may hold besides 1 / 0 (as spreadsheets write booleans)
+USE_WORDS = {"true": 1.0, "false": 0.0, "yes": 1.0, "no": 0.0}
+
 #: column names of the Finse file (projimdem's GCP tables), recognised without a mapping
 FINSE_COLUMNS = {"name": "id", "x_img": "u", "y_img": "v", "x_world": "x",
                  "y_world": "y", "z_world": "z", "lstsq_IO": "use"}
@@ -272,7 +275,9 @@ def _table_from_rows(name, header, rows, mapping, decimal_comma: bool = False) -
         uv.append([number(where, row, "u"), number(where, row, "v")])
         xyz.append([number(where, row, "x"), number(where, row, "y"),
                     number(where, row, "z", default=math.nan)])
-        flag = number(where, row, "use", default=1.0)
+        word = cell(row, "use").lower()  # a spreadsheet's TRUE / FALSE too
+        flag = USE_WORDS[word] if word in USE_WORDS else number(where, row, "use",
+                                                                default=1.0)
         if flag not in (0.0, 1.0):
             raise GcpError(f"{name}: row {where}, column '{header[index['use']]}': use "
                            f"must be 1 or 0, got {cell(row, 'use')!r}")

@@ -65,6 +65,9 @@ def residual_table(result: CalibrationResult, on_dem=None) -> str:
         lines.append(f"terrain: camera {abs(prior['under_m']):.1f} m {where} the DEM's "
                      f"surface (uncertain there by {prior['sigma_m']:.1f} m); the terrain "
                      f"prior {'acts' if prior['active'] else 'does not act'}")
+    elif prior:
+        lines.append("terrain: the camera stands off the DEM (beside it, or over a hole in "
+                     "it); the terrain prior does not apply")
     cam = result.camera
     values = dict(zip(("x", "y", "z"), cam.position, strict=True))
     values.update(pan=cam.pan, tilt=cam.tilt, roll=cam.roll, f=cam.f, cx=cam.cx, cy=cam.cy,

@@ -150,6 +150,7 @@ def test_cli_calibrate_and_ortho_in_a_polar_crs(polar, tmp_path):
     r = run_cli("calibrate", tmp / "gcps_ll.csv", "--gcp-crs", "EPSG:4326", "--dem", dem,
                 "--image-size", *truth.image_size, "--no-loo", "-q", "-o", cam_path)
     assert r.exit_code == 0, r.output
+    assert "terrain: the camera stands off the DEM" in r.output
     cam = Camera.load(cam_path)
     np.testing.assert_allclose(cam.position, truth.position, atol=0.05)
     photo = tmp_path / "photo.png"
@@ -230,14 +231,15 @@ PLAIN = "id,u,v,x,y,z\ng1,584.5,802.25,500827.5,8694178.125,229.75\ng2,12,30,500
 
 
 @pytest.mark.parametrize("variant", ["semicolon_decimal_comma", "bom_crlf_extra", "utf16",
-                                     "cp1252", "upper_case", "comment", "tab"])
+                                     "cp1252", "upper_case", "comment", "tab",
+                                     "use_words"])
 def test_gcp_tables_as_spreadsheets_write_them(tmp_path, variant):
     """The same two GCPs written as spreadsheets and field loggers do: ';' between cells
     with decimal commas (a European locale), a UTF-8 byte-order mark with CRLF line ends
     and extra columns (a note holding a comma), UTF-16 ("Unicode text"), Windows
     code page 1252 (an id with 'ø'), upper-case names, a comment line above the header,
-    tabs. Each reads as the plain table (ids aside). The old code refused all but the
-    BOM/CRLF/extra-column and tab files."""
+    tabs, TRUE/False in the use column. Each reads as the plain table (ids aside). The
+    old code refused all but the BOM/CRLF/extra-column and tab files."""
     from glmono.gcps import read_gcps
 
     ref = read_gcps(_write(tmp_path / "plain.csv", PLAIN.encode()))
@@ -259,10 +261,14 @@ def test_gcp_tables_as_spreadsheets_write_them(tmp_path, variant):
         text = "# GCPs of the fjord camera, EPSG:32633\n" + PLAIN
     elif variant == "tab":
         text = PLAIN.replace(",", "\t")
+    elif variant == "use_words":
+        text = PLAIN.replace("z\n", "z,use\n").replace(",229.75\n", ",229.75,TRUE\n") \
+            .replace(",0\n", ",0,False\n")
     t = read_gcps(_write(tmp_path / f"{variant}.csv", text.encode(enc)))
     np.testing.assert_array_equal(t.uv, ref.uv)
     np.testing.assert_array_equal(t.xyz, ref.xyz)
     assert t.ids[0] == "g1" and (variant != "cp1252" or t.ids[1] == "Bødalen")
+    assert list(t.use) == ([True, False] if variant == "use_words" else [True, True])
 
 
 def _write(path, data: bytes):
