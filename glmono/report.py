@@ -81,9 +81,44 @@ def residual_table(result: CalibrationResult, on_dem=None) -> str:
         if name == "fy" and sig is None and cam.fy is None:
             tail = " (= f: square pixels)"
         lines.append(f"  {name:<4} {value:16.6f}{tail} {UNITS[name]}")
+    offset = true_north_offset(cam)
+    if offset is not None and abs(offset) >= TRUE_NORTH_NOTE_DEG:
+        lines.append(f"pan is from grid north of {cam.crs}; from true north the view's "
+                     f"azimuth is {(cam.pan + offset) % 360:.3f} deg (the meridian "
+                     f"convergence here: {offset:+.3f} deg)")
     for w in result.warnings:
         lines.append(f"warning: {w}")
     return "\n".join(lines)
+
+
+#: residual_table names the view's true-north azimuth when grid and true north differ by
+#: at least this much (degrees): polar stereographic CRSs, UTM far from its meridian
+TRUE_NORTH_NOTE_DEG = 0.5
+
+
+def true_north_offset(camera) -> float | None:
+    """Degrees to add to ``camera.pan`` (from grid north, DESIGN.md) for the view's
+    azimuth from true north at the camera (the meridian convergence: -5.4 at 50.4 W in
+    EPSG:3413, +24.5 at 24.5 E in EPSG:3996); None without a projected CRS."""
+    from pyproj import CRS, Transformer
+
+    try:
+        crs = CRS.from_user_input(camera.crs)
+        if crs.is_geographic:
+            return None
+        geo = crs.geodetic_crs
+        to_geo = Transformer.from_crs(crs, geo, always_xy=True)
+        from_geo = Transformer.from_crs(geo, crs, always_xy=True)
+        x, y = (float(v) for v in camera.position[:2])
+        lon, lat = to_geo.transform(x, y)
+        x2, y2 = from_geo.transform(lon, lat + (1e-4 if lat < 89.9 else -1e-4))
+    except Exception:  # no CRS, or one pyproj cannot place the camera in
+        return None
+    if not all(math.isfinite(v) for v in (x2, y2)):
+        return None
+    north = math.degrees(math.atan2(x2 - x, y2 - y)) if lat < 89.9 else \
+        math.degrees(math.atan2(x - x2, y - y2))
+    return -north
 
 
 def gcp_ground_checks(result: CalibrationResult, terrain) -> tuple[np.ndarray, np.ndarray]:

@@ -108,9 +108,16 @@ def test_polar_dem_beside_the_camera_and_lonlat_gcps(polar):
     assert cam.calibration["terrain_prior"]["on_dem"] is False
     # grid north of EPSG:3413 is true north turned by the meridian convergence, the
     # longitude's distance from -45 deg: ~ -5.4 deg here, so a true-north pan would fail
-    lon, _ = Transformer.from_crs("EPSG:3413", "EPSG:4326", always_xy=True).transform(
+    from pyproj import Proj
+
+    from glmono.report import true_north_offset
+
+    lon, lat = Transformer.from_crs("EPSG:3413", "EPSG:4326", always_xy=True).transform(
         *truth.position[:2])
     assert abs(lon + 45.0) > 4.0
+    # the table's true-north azimuth: pan + the convergence pyproj's factors give
+    gamma = Proj("EPSG:3413").get_factors(lon, lat).meridian_convergence
+    assert abs(true_north_offset(cam) - gamma) < 1e-3 and abs(gamma + 5.3) < 0.3
 
 
 def test_gcp_crs_mixups_are_one_clear_error(polar):
@@ -151,6 +158,7 @@ def test_cli_calibrate_and_ortho_in_a_polar_crs(polar, tmp_path):
                 "--image-size", *truth.image_size, "--no-loo", "-q", "-o", cam_path)
     assert r.exit_code == 0, r.output
     assert "terrain: the camera stands off the DEM" in r.output
+    assert "pan is from grid north of EPSG:3413; from true north" in r.output
     cam = Camera.load(cam_path)
     np.testing.assert_allclose(cam.position, truth.position, atol=0.05)
     photo = tmp_path / "photo.png"
