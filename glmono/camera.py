@@ -495,6 +495,11 @@ class Camera:
         """Read a camera.json document; raises CameraError naming what is wrong."""
         if not isinstance(doc, dict):
             raise CameraError(f"{source}: not a JSON object")
+        if doc.get("type") in ("FeatureCollection", "Feature") or not (
+                {"glmono_camera", "image_size", "opencv", "position"} & set(doc)):
+            what = "a GeoJSON file" if "type" in doc else "a JSON file without camera keys"
+            raise CameraError(f"{source}: not a camera file ({what}; a camera.json has "
+                              "glmono_camera, image_size, position, ...)")
         version = doc.get("glmono_camera", 1)
         if version != 1:
             raise CameraError(f"{source}: unsupported glmono_camera version {version!r}")

@@ -369,3 +369,20 @@ def test_auto_gcps_of_a_large_frame_are_matched_reduced(tmp_path):
     np.testing.assert_allclose(got.sigma_px, 2 * ref.sigma_px)
     # and the GCPs sit where the big frame's true camera sees them (to ~2 px of it)
     assert np.median(np.linalg.norm(big_cam.project(got.xyz) - got.uv, axis=1)) < 4.0
+
+
+def test_a_vector_file_given_as_the_camera_is_named(polar, tmp_path):
+    """monoplot's arguments swapped (the GeoJSON where the camera goes): one line saying
+    it is not a camera file (the old code: "missing key 'image_size'")."""
+    import json
+
+    tmp, truth, dem = polar
+    cam = tmp_path / "cam.json"
+    truth.save(cam)
+    line = tmp_path / "line.geojson"
+    line.write_text(json.dumps({"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {}, "geometry": {
+            "type": "LineString", "coordinates": [[100, 250], [500, 250]]}}]}))
+    out = tmp_path / "m.gpkg"
+    r = run_cli("monoplot", line, cam, "--dem", dem, "-o", out)
+    assert_clean_failure(r, out, "not a camera file", "GeoJSON")
