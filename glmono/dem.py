@@ -123,8 +123,7 @@ def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
                 text = str(cause).splitlines()[0]
             raise DemError(f"{name}: cannot read the DEM: the file is damaged or truncated "
                            f"({text})") from None
-        heights = _heights(data, nodata, name if src.nodata is None and nodata is None
-                           else None)
+        heights = _heights(data, nodata, name)
         wt = src.window_transform(window)
         if not np.isfinite(heights).any():
             raise DemError(f"{name}: the DEM holds no valid heights (all nodata)")
@@ -228,29 +227,27 @@ def check_max_distance(max_distance) -> None:
                          f"{max_distance}", input="max_distance")
 
 
-#: void codes that are never heights: in a file that declares no nodata value (and none
-#: given) cells holding one of these, or a magnitude of at least VOID_MAGNITUDE (a float32
-#: fill such as -3.4e38), are missing data
+#: void codes that are never heights: cells holding one of these, or a magnitude of at
+#: least VOID_MAGNITUDE (a float32 fill such as -3.4e38), are missing data, whether or not
+#: the file declares them (a file that declares none; a mosaic that declares -9999 and
+#: holds -32768 from another source)
 VOID_CODES = (-9999.0, -32767.0, -32768.0, -99999.0)
 VOID_MAGNITUDE = 1e30
 
 
 def _heights(data: np.ma.MaskedArray, nodata: float | None,
-             undeclared: str | None = None) -> np.ndarray:
-    """float64 heights of a masked read, NaN for masked, non-finite and ``nodata``.
-
-    undeclared : the file's name when it declares no nodata value and none is given:
-    then the :data:`VOID_CODES` become NaN too, with a warning once per file and value.
-    """
+             name: str | None = None) -> np.ndarray:
+    """float64 heights of a masked read, NaN for masked, non-finite and ``nodata``, and
+    for the :data:`VOID_CODES` not masked already (with a warning once per file
+    ``name`` and value)."""
     z = np.ma.filled(data.astype(np.float64), np.nan)
     bad = ~np.isfinite(z)
     if nodata is not None:
         bad |= z == float(nodata)
-    if undeclared is not None:
-        void = np.isin(z, VOID_CODES) | (np.abs(z) >= VOID_MAGNITUDE)
-        if void.any():
-            _warn_void(z[void], undeclared)
-            bad |= void
+    void = ~bad & (np.isin(z, VOID_CODES) | (np.abs(z) >= VOID_MAGNITUDE))
+    if void.any():
+        _warn_void(z[void], name or "the DEM")
+        bad |= void
     z[bad] = np.nan
     return z
 
@@ -262,8 +259,8 @@ def _warn_void(values: np.ndarray, name: str) -> None:
         key = (name, float(value), "void")
         if key not in _suspects_warned:
             _suspects_warned.add(key)
-            log.warning("%s: cells of %g taken as missing data (a common void code; the "
-                        "file declares no nodata value)", name, value)
+            log.warning("%s: cells of %g taken as missing data (a common void code, "
+                        "not declared as the file's nodata)", name, value)
 
 
 #: suspect_nodata: a value held by at least this share of the window's edge cells...
@@ -341,8 +338,7 @@ def _read_chunks(src, window, rows: int, overlap: int = 0, nodata: float | None 
             text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise DemError(f"{src.name}: cannot read the DEM: the file is damaged or "
                            f"truncated ({text})") from None
-        yield r, _heights(data, nodata, src.name if src.nodata is None and nodata is None
-                          else None)
+        yield r, _heights(data, nodata, src.name)
 
 
 class DemSampler:

@@ -179,7 +179,8 @@ def test_cli_calibrate_and_ortho_in_a_polar_crs(polar, tmp_path):
 def test_undeclared_void_codes_are_missing_data(tmp_path, caplog, code, dtype):
     """A DEM whose sea is -9999 (or -32768 in an int16 file) with no nodata declared: the
     same holes as the declared file, in every reader (whole, window sampler, level of
-    detail), with one warning naming the value. On the old code the sea was a pit 9,999 m
+    detail), with one warning naming the value; so too another void code in a file that
+    declares one. On the old code the sea was a pit 9,999 m
     deep: the LUT of a shore camera saw it in 60 % of the pixels instead of 5 %."""
     import glmono.dem as dem_mod
     from glmono.dem import DemSampler, load_dem
@@ -201,6 +202,13 @@ def test_undeclared_void_codes_are_missing_data(tmp_path, caplog, code, dtype):
     assert np.isnan(DemSampler(bare).height_at(*sea)).all()
     np.testing.assert_array_equal(load_dem(bare, lod_factor=2).heights,
                                   load_dem(declared, lod_factor=2).heights)
+    # a mosaic that declares one void code and holds another in part of the sea
+    mixed = terrain.heights.copy()
+    mixed[:40][np.isnan(mixed[:40])] = -32768.0 if code != -32768.0 else -9999.0
+    path = tmp_path / "mixed.tif"
+    write_dem(path, Terrain(mixed, X0, Y0, CELL, CELL, terrain.crs, "m"), crs="EPSG:3413",
+              nodata=code, dtype=dtype)
+    np.testing.assert_array_equal(load_dem(path).heights, a.heights)
 
 
 def _write_bare(path, terrain, code, dtype):
