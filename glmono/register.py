@@ -501,24 +501,20 @@ def _grey(img: np.ndarray) -> np.ndarray:
     return np.clip(a, 0, 255).astype(np.uint8)
 
 
-#: auto_gcps matches a photo at most this many pixels wide: a wider one (a 6000 x 4000
-#: time-lapse frame) is matched reduced by the smallest integer factor that fits, since
-#: the LUT, the synthetic view and SIFT grow with its area (at 6000 x 4500: 34 s a LUT,
-#: 24 s and 6.4 GB for the photo's SIFT, each matching round; about 4 s at 2000 x 1500)
-MATCH_MAX_WIDTH = 2400
-
-
 def auto_gcps(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *, scene=None,
               drape_path=None, mask=None, max_gcps: int = MAX_GCPS,
               sift: bool = True) -> GcpTable | None:
     """Automatic GCPs: SIFT matches between the photo and the synthetic view at
     ``camera`` or, when SIFT finds too few (snow on a hillshade) or ``sift`` is False,
     :func:`glmono.register_match.relief_matches`; the synthetic pixels turned into world
-    points by the exact lookup. A photo wider than :data:`MATCH_MAX_WIDTH` is matched
-    reduced by an integer factor k (block means); the GCPs come back in its own pixels,
-    their sigma_px (and patch side) k times the reduced one's."""
+    points by the exact lookup. A photo wider than
+    :data:`glmono.register_match.MATCH_MAX_WIDTH` is matched reduced by an integer factor
+    k (block means); the GCPs come back in its own pixels, their sigma_px (and patch
+    side) k times the reduced one's."""
     require_camera(camera, "auto_gcps(camera, terrain, photo_rgb, *, scene, ...)")
-    k = -(-camera.width // MATCH_MAX_WIDTH)
+    from .register_match import reduction
+
+    k = reduction(camera.width)
     if k > 1:
         return _reduced_auto_gcps(camera, terrain, photo_rgb, k, scene=scene,
                                   drape_path=drape_path, mask=mask, max_gcps=max_gcps,
@@ -575,21 +571,13 @@ def auto_gcps(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, *, scene=
 def _reduced_auto_gcps(camera: Camera, terrain: Terrain, photo_rgb: np.ndarray, k: int,
                        *, mask=None, **kw) -> GcpTable | None:
     """:func:`auto_gcps` of the photo reduced by the integer factor ``k`` (the block
-    means of k x k pixels; the last W % k columns and H % k rows left out), mapped back
-    to the photo's pixels (centres kept: u = (u_k + 0.5) k - 0.5)."""
+    means of k x k pixels, :func:`glmono.register_match.reduced`), mapped back to the
+    photo's pixels (centres kept: u = (u_k + 0.5) k - 0.5)."""
+    from .register_match import reduced
     from .register_position import scaled_camera
 
-    small_cam = scaled_camera(camera, k)
-    w, h = small_cam.image_size
-    img = np.asarray(photo_rgb)[:h * k, :w * k]
-    small = img.reshape(h, k, w, k, -1).mean(axis=(1, 3)).round().astype(np.uint8)
-    if img.ndim == 2:
-        small = small[..., 0]
-    small_mask = None
-    if mask is not None:  # a block with any masked pixel is masked
-        small_mask = np.asarray(mask, bool)[:h * k, :w * k].reshape(h, k, w, k).any(
-            axis=(1, 3))
-    found = auto_gcps(small_cam, terrain, small, mask=small_mask, **kw)
+    small, small_mask = reduced(photo_rgb, mask, k)
+    found = auto_gcps(scaled_camera(camera, k), terrain, small, mask=small_mask, **kw)
     if found is None:
         return None
     return dataclasses.replace(found, uv=(found.uv + 0.5) * k - 0.5,

@@ -67,6 +67,12 @@ SIGN_RATIO = 2.0
 #: counts within ~5 % of the full-resolution exact LUT's, at a third of the CPU time)
 SUPPORT_LUT_SCALE = SCALE
 SUPPORT_EXACT_EDGES = False
+#: the registration matches a photo at most this many pixels wide: a wider one (a
+#: 6000 x 4000 time-lapse frame) is matched reduced by the smallest integer factor that
+#: fits (:func:`reduced`), since the LUT, the synthetic view and SIFT grow with its area
+#: (at 6000 x 4500: 34 s a LUT, 24 s and 6.4 GB for the photo's SIFT, each matching
+#: round; about 4 s at 2000 x 1500)
+MATCH_MAX_WIDTH = 2400
 
 
 @dataclass(frozen=True)
@@ -252,6 +258,11 @@ def relief_support(photo_grey: np.ndarray, camera, terrain: Terrain, *, scene=No
     from .lookup import compute_lut
     from .register_position import scaled_camera
 
+    r = reduction(camera.width)
+    if r > 1:  # the same scale for every height the scan tries
+        small, small_mask = reduced(photo_grey, mask, r)
+        return relief_support(small, scaled_camera(camera, r), terrain, scene=scene,
+                              mask=small_mask)
     k = min(SUPPORT_LUT_SCALE, matching_scale(camera.width))
     if k == 1 and SUPPORT_EXACT_EDGES:
         lut = compute_lut(camera, terrain, scene=scene, warn_fold=False)
@@ -260,6 +271,28 @@ def relief_support(photo_grey: np.ndarray, camera, terrain: Terrain, *, scene=No
                           exact_edges=SUPPORT_EXACT_EDGES)
     rel = relief_matches(photo_grey, lut, terrain, mask=mask, lut_scale=k)
     return 0 if rel is None else len(rel.score)
+
+
+def reduction(width: int, max_width: int | None = None) -> int:
+    """The integer factor a photo ``width`` px wide is matched reduced by (1: as it is;
+    see :data:`MATCH_MAX_WIDTH`)."""
+    return max(1, -(-int(width) // int(max_width or MATCH_MAX_WIDTH)))
+
+
+def reduced(photo: np.ndarray, mask: np.ndarray | None, k: int):
+    """(photo, mask) reduced by the integer factor ``k``: the means of k x k blocks
+    (uint8 photos stay uint8), a block masked where any of its pixels is; the last W % k
+    columns and H % k rows are left out, so a reduced pixel's centre u' is the photo's
+    (u' + 0.5) k - 0.5 (glmono.register_position.scaled_camera)."""
+    img = np.asarray(photo)
+    h, w = img.shape[0] // k, img.shape[1] // k
+    img = img[:h * k, :w * k]
+    small = img.reshape(h, k, w, k, *img.shape[2:]).mean(axis=(1, 3))
+    if img.dtype == np.uint8:
+        small = small.round().astype(np.uint8)
+    small_mask = None if mask is None else \
+        np.asarray(mask, bool)[:h * k, :w * k].reshape(h, k, w, k).any(axis=(1, 3))
+    return small, small_mask
 
 
 def spread(photo_uv: np.ndarray, size, count: int) -> np.ndarray:

@@ -342,7 +342,7 @@ def test_register_gcps_in_another_crs(polar, tmp_path):
 
 
 def test_auto_gcps_of_a_large_frame_are_matched_reduced(tmp_path):
-    """A frame wider than register.MATCH_MAX_WIDTH is matched reduced by an integer
+    """A frame wider than register_match.MATCH_MAX_WIDTH is matched reduced by an integer
     factor: a photo that is a 960 x 720 one with every pixel doubled (1920 x 1440 with
     the limit lowered to 1000 px) gives exactly that photo's automatic GCPs, in its own
     pixels (u = 2 u' + 0.5), the same world points, sigma_px doubled."""
@@ -365,12 +365,17 @@ def test_auto_gcps_of_a_large_frame_are_matched_reduced(tmp_path):
     np.testing.assert_allclose(scaled_camera(big_cam, 2).to_vector(), truth.to_vector())
     terrain = load_dem(sc.dem)
     ref = reg.auto_gcps(truth, terrain, small, drape_path=sc.texture)
-    old = reg.MATCH_MAX_WIDTH
+    import glmono.register_match as match
+
+    old = match.MATCH_MAX_WIDTH
     try:
-        reg.MATCH_MAX_WIDTH = 1000
+        match.MATCH_MAX_WIDTH = 1000
         got = reg.auto_gcps(big_cam, terrain, big, drape_path=sc.texture)
+        # the height scan's support: the same count as the photo's own
+        assert match.relief_support(big[..., 1], big_cam, terrain) == \
+            match.relief_support(small[..., 1], truth, terrain)
     finally:
-        reg.MATCH_MAX_WIDTH = old
+        match.MATCH_MAX_WIDTH = old
     assert ref is not None and len(ref) >= 20
     np.testing.assert_allclose(got.uv, 2 * ref.uv + 0.5)
     np.testing.assert_allclose(got.xyz, ref.xyz)
