@@ -135,10 +135,12 @@ def load_dem(path: str | os.PathLike, dem_crs=None, crs=None, bounds=None,
         from pyproj.aoi import AreaOfInterest
         from pyproj.database import query_utm_crs_info
 
-        lon0, lat0, lon1, lat1 = (terrain.bounds[0], terrain.bounds[1], terrain.bounds[2],
-                                  terrain.bounds[3])
+        # the zone of the DEM's centre (of a wide DEM's bounds pyproj lists every zone
+        # they touch, the westernmost first: 32N for Svalbard's 10-35 E, 34N at its centre)
+        lon = 0.5 * (terrain.bounds[0] + terrain.bounds[2])
+        lat = 0.5 * (terrain.bounds[1] + terrain.bounds[3])
         info = query_utm_crs_info(datum_name="WGS 84", area_of_interest=AreaOfInterest(
-            lon0, lat0, lon1, lat1))
+            lon, lat, lon, lat))
         if not info:
             raise DemError(f"{name}: cannot choose a UTM zone for this DEM; give the "
                            "world CRS", input="crs")

@@ -399,3 +399,30 @@ def test_a_vector_file_given_as_the_camera_is_named(polar, tmp_path):
     out = tmp_path / "m.gpkg"
     r = run_cli("monoplot", line, cam, "--dem", dem, "-o", out)
     assert_clean_failure(r, out, "not a camera file", "GeoJSON")
+
+
+def test_a_wide_geographic_dem_goes_to_its_centres_utm_zone(tmp_path, caplog):
+    """A DEM in EPSG:4326 over all Svalbard (10-35 E, 76-81 N): reprojected to the UTM
+    zone of its centre, 34N (the old code took the first zone pyproj lists for its
+    bounds, 32N, 13.5 deg of longitude from the centre), with the notice; a DemSampler
+    over it gives its bounds in that CRS (GCP checks compare them with metres)."""
+    import rasterio
+    from rasterio.transform import from_origin
+
+    from glmono.dem import DemSampler, load_dem
+
+    z = np.full((100, 125), 300.0, np.float32)
+    path = tmp_path / "svalbard4326.tif"
+    with rasterio.open(path, "w", driver="GTiff", width=125, height=100, count=1,
+                       dtype="float32", crs="EPSG:4326",
+                       transform=from_origin(10.0, 81.0, 0.2, 0.05)) as dst:
+        dst.write(z, 1)
+    with caplog.at_level(logging.WARNING, logger="glmono"):
+        t = load_dem(path)
+    assert t.crs.to_epsg() == 32634
+    assert any("UTM zone 34N" in r.getMessage() for r in caplog.records)
+    s = DemSampler(path)
+    assert s.crs.to_epsg() == 32634 and s.bounds == t.bounds
+    e, n = Transformer.from_crs("EPSG:4326", "EPSG:32634", always_xy=True).transform(22.5,
+                                                                                    78.5)
+    assert s.bounds[0] < e < s.bounds[2] and s.bounds[1] < n < s.bounds[3]
