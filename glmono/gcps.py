@@ -336,10 +336,18 @@ def check_in_frame(table: GcpTable, image_size) -> None:
     u, v = table.uv[:, 0], table.uv[:, 1]
     out = (u < -0.5) | (u > W - 0.5) | (v < -0.5) | (v > H - 0.5)
     if out.any():
+        shown = 5
         names = ", ".join(f"{i} ({a:g}, {b:g})" for i, a, b in
-                          zip(table.ids[out], u[out], v[out], strict=True))
+                          list(zip(table.ids[out], u[out], v[out], strict=True))[:shown])
+        if out.sum() > shown:
+            names += f" and {int(out.sum()) - shown} more"
+        hint, about = "", None
+        if out.mean() > 0.5:  # most of them: picked on a photo of another size?
+            hint = (f"; the pixels span u {u.min():g}..{u.max():g}, v {v.min():g}.."
+                    f"{v.max():g}: were they picked on a copy of the photo of another size?")
+            about = "image_size"
         raise GcpError(f"{table.source}: pixel position(s) outside the {W}x{H} image "
-                       f"frame: {names}")
+                       f"frame: {names}{hint}", input=about)
 
 
 def spread_ratio(points) -> float:

@@ -426,3 +426,20 @@ def test_a_wide_geographic_dem_goes_to_its_centres_utm_zone(tmp_path, caplog):
     e, n = Transformer.from_crs("EPSG:4326", "EPSG:32634", always_xy=True).transform(22.5,
                                                                                     78.5)
     assert s.bounds[0] < e < s.bounds[2] and s.bounds[1] < n < s.bounds[3]
+
+
+def test_gcps_picked_on_a_photo_of_another_size(tmp_path):
+    """GCPs picked on the full 6000 x 4000 frame, calibrated with the size of a 1500 x 1000
+    copy: one line that names a few of them, says how many more, and asks about the
+    photo's size (the old line listed all 30 and said nothing of the size)."""
+    rng = np.random.default_rng(3)
+    path = tmp_path / "g.csv"
+    uv = rng.uniform([0, 0], [6000, 4000], (30, 2))
+    xyz = np.column_stack([rng.uniform(0, 1000, (30, 2)) + [5e5, 8.7e6], rng.uniform(0, 300,
+                                                                                     30)])
+    write_csv(path, [f"p{i}" for i in range(30)], uv, xyz)
+    out = tmp_path / "c.json"
+    r = run_cli("calibrate", path, "--image-size", 1500, 1000, "-o", out)
+    assert_clean_failure(r, out, "outside the 1500x1000 image frame", " more",
+                         "another size", "--image-size")
+    assert r.output.count("(") < 12  # a few named, not all 30
