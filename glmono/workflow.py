@@ -202,7 +202,8 @@ class Calibrated:
 
 def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
                          dem_nodata: float | None = None,
-                         terrain=None, crs=None, gcp_crs=None, columns=None,
+                         terrain=None, crs=None, gcp_crs=None, position_crs=None,
+                         columns=None,
                          use_all: bool = False, init: Camera | None = None, initial=None,
                          priors=None, free=None, fixed=None, robust: bool = False,
                          curvature: bool = True, loo: bool = True,
@@ -217,6 +218,8 @@ def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
     ``terrain`` when already loaded. crs : the camera's world CRS (default: the DEM's,
     else init's). gcp_crs : the CRS of the GCPs' world coordinates (transformed).
     initial : {name: value} starting values over init's; priors : {name: (value, sigma)}.
+    position_crs : the CRS of initial["position"] and priors["position"] (x, y
+    transformed to the camera's CRS, z kept: a GNSS-surveyed camera in EPSG:4326).
     ground_checks : with a DEM, where each GCP's measured ray lands (needs GL).
     gcp_file : the name stamped in calibration.gcp_file (default: the GCP file's path).
     min_gain_se : the lens selection's least margin (glmono.calibrate.calibrate).
@@ -246,8 +249,11 @@ def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
     if init is not None:
         start.update(camera_values(init))  # square pixels stay square (no fixed fy)
     start.update(initial or {})
+    priors = dict(priors or {})
+    if position_crs is not None:
+        start, priors = _positions_to(target, position_crs, start, priors)
     result = calibrate(table, (W, H), free=free, fixed=fixed, initial=start,
-                       priors=priors or {}, robust=robust, terrain=terrain,
+                       priors=priors, robust=robust, terrain=terrain,
                        curvature=curvature, crs=target, loo=loo, min_gain_se=min_gain_se)
     source = str(gcps) if gcp_file is None and not isinstance(gcps, GcpTable) else gcp_file
     record = dict(result.camera.calibration, gcp_file=str(source or table.source))
@@ -265,6 +271,32 @@ def calibrate_from_files(gcps, *, photo=None, size=None, dem=None, dem_crs=None,
         record["gcps"] = [dict(entry, landing_m=_json_num(land), ground_sigma_m=_json_num(s))
                           for entry, land, s in zip(record["gcps"], *ground, strict=True)]
     return Calibrated(result, result.camera.replace(calibration=record), ground)
+
+
+def _positions_to(target, position_crs, start: dict, priors: dict) -> tuple[dict, dict]:
+    """(start, priors) with their "position" x, y moved from ``position_crs`` to the
+    world CRS ``target`` (InputError, input "position_crs", without a target or for a CRS
+    pyproj does not know)."""
+    from pyproj import CRS, Transformer
+
+    if target is None:
+        raise InputError("a position in another CRS needs the world CRS (a DEM or the "
+                         "camera's CRS)", input="crs")
+    try:
+        transformer = Transformer.from_crs(CRS.from_user_input(position_crs),
+                                           CRS.from_user_input(target), always_xy=True)
+    except Exception:
+        raise InputError(f"not a CRS: {position_crs!r}", input="position_crs") from None
+    start, priors = dict(start), dict(priors)
+    for values in (start, priors):
+        if values.get("position") is not None:
+            p = [float(v) for v in values["position"]]
+            x, y = transformer.transform(p[0], p[1])
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise InputError(f"the position {p[0]:g} {p[1]:g} cannot be transformed "
+                                 f"from {position_crs} to {target}", input="position_crs")
+            values["position"] = (x, y, *p[2:])
+    return start, priors
 
 
 def save_camera(path, camera: Camera, *, overwrite: bool = False) -> None:

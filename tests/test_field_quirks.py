@@ -443,3 +443,24 @@ def test_gcps_picked_on_a_photo_of_another_size(tmp_path):
     assert_clean_failure(r, out, "outside the 1500x1000 image frame", " more",
                          "another size", "--image-size")
     assert r.output.count("(") < 12  # a few named, not all 30
+
+
+def test_calibrate_a_surveyed_position_in_lonlat(polar, tmp_path):
+    """A camera position surveyed by GNSS in EPSG:4326: --prior-position LON LAT Z SIGMA
+    with --position-crs. A tight prior 20 m east of the truth holds the camera there (so
+    the prior was moved into EPSG:3413, not read as metres), the orientation refitted."""
+    tmp, truth, dem = polar
+    x, y, z = truth.position
+    lon, lat = Transformer.from_crs("EPSG:3413", "EPSG:4326", always_xy=True).transform(
+        x + 20.0, y)
+    out = tmp_path / "cam.json"
+    r = run_cli("calibrate", tmp / "gcps_3413.csv", "--dem", dem, "--image-size",
+                *truth.image_size, "--prior-position", f"{lon:.10f}", f"{lat:.10f}", z,
+                0.01, "--position-crs", "EPSG:4326", "--no-loo", "-q", "-o", out)
+    assert r.exit_code == 0, r.output
+    cam = Camera.load(out)
+    np.testing.assert_allclose(cam.position, (x + 20.0, y, z), atol=0.05)
+    r = run_cli("calibrate", tmp / "gcps_3413.csv", "--dem", dem, "--image-size",
+                *truth.image_size, "--prior-position", 1, 2, 3, 1, "--position-crs",
+                "nonsense", "-o", tmp_path / "bad.json")
+    assert_clean_failure(r, tmp_path / "bad.json", "--position-crs")

@@ -23,6 +23,9 @@ from .options import dem_nodata_option, handle_errors, output_options, verbosity
 @click.option("--crs", default=None,
               help="World CRS of the camera (default: the DEM's, else the GCPs').")
 @click.option("--gcp-crs", default=None, help="CRS of the GCP world coordinates.")
+@click.option("--position-crs", default=None,
+              help="CRS of --position and --prior-position (e.g. EPSG:4326 for a GNSS "
+                   "survey: X = longitude, Y = latitude; Z kept).")
 @click.option("--columns", default=None, metavar="MAPPING",
               help="Column names, e.g. 'name=id,x_img=u,y_img=v,x_world=x,y_world=y,"
                    "z_world=z,lstsq_IO=use'.")
@@ -57,7 +60,8 @@ from .options import dem_nodata_option, handle_errors, output_options, verbosity
 @output_options
 @verbosity
 @handle_errors
-def command(gcps_path, photo, image_size, dem_path, dem_crs, dem_nodata, crs, gcp_crs, columns,
+def command(gcps_path, photo, image_size, dem_path, dem_crs, dem_nodata, crs, gcp_crs,
+            position_crs, columns,
             free_names, fix_names, position, pan, tilt, roll, focal, init_path,
             prior_position, prior_items, robust, use_all, no_curvature, no_loo,
             report_path, output, overwrite, verbose, quiet):
@@ -101,7 +105,8 @@ def command(gcps_path, photo, image_size, dem_path, dem_crs, dem_nodata, crs, gc
         gcps_path, photo=photo, size=image_size or None,
         init=Camera.load(init_path) if init_path else None, dem=dem_path, dem_crs=dem_crs,
         dem_nodata=dem_nodata,
-        crs=crs, gcp_crs=gcp_crs, columns=columns, use_all=use_all, initial=initial,
+        crs=crs, gcp_crs=gcp_crs, position_crs=position_crs, columns=columns,
+        use_all=use_all, initial=initial,
         priors=priors, free=free_names, fixed=fix_names, robust=robust,
         curvature=not no_curvature, loo=not no_loo)
     click.echo(residual_table(done.result, done.ground))

@@ -169,6 +169,9 @@ COMMANDS: tuple[Command, ...] = (
              Param("--crs", "crs", "World CRS of the camera (default: the DEM's, else the "
                    "GCPs').", optional=True),
              Param("--gcp-crs", "crs", "CRS of the GCP world coordinates.", optional=True),
+             Param("--position-crs", "crs", "CRS of the initial and prior position (e.g. "
+                   "EPSG:4326: X = longitude, Y = latitude).", optional=True,
+                   advanced=True),
              Param("--columns", "string", "Column names, e.g. name=id,x_img=u,y_img=v,"
                    "x_world=x,y_world=y,z_world=z,lstsq_IO=use", optional=True),
              Param("--free", "string", "Free parameters, comma separated (x,y,z,pan,tilt,"
