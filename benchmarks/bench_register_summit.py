@@ -13,10 +13,13 @@ border with a caption in its bottom margin; two people on the summit rising abov
 skyline), with no orthophoto (a photo of 1899 matches no orthophoto of today).
 
 Cases: "z": the true position and height (σ 10 m); "noz": Z left out (the coarse DEM's
-ground + 1.7 m, σ 10 m); "off": x, y 15 m off in a random direction, the true Z, σ 20 m.
+ground + 1.7 m, σ 10 m); "off": x, y 15 m off in a random direction, the true Z, σ 20 m;
+"draw": x, y, z drawn about the truth with σ 5 m, given with that σ (the error / σ
+columns then test the σ register reports).
 Score: the median pixel distance between where the found and the true camera put the
 world's terrain points beyond 500 m (the near ground of the world and the DEM differ, so
-the far field is judged), the pan/tilt/roll/f errors, the position error and the height
+the far field is judged), the pan/tilt/roll/f errors (and each over the σ register
+reports), the position error and the height
 σ register reports. A refusal is printed with its message.
 
     python benchmarks/bench_register_summit.py --seeds 1 2 --dems 25 10 --cases z noz off
@@ -48,8 +51,11 @@ from glmono.gl.context import renderer_name  # noqa: E402
 from glmono.register import dem_skyline  # noqa: E402
 from glmono.workflow import register_from_files  # noqa: E402
 
-CASES = ("z", "noz", "off")
+CASES = ("z", "noz", "off", "draw")
 OFFSET_M = 15.0
+#: the "draw" case: the position drawn about the truth, N(0, DRAW_SIGMA_M²) on each
+#: axis, given with that σ (what the reported σ must then cover)
+DRAW_SIGMA_M = 5.0
 FAR_M = 500.0
 
 
@@ -91,6 +97,9 @@ def run_case(sc, photo_path: Path, cell: float, case: str, rng, ortho) -> dict:
     elif case == "off":
         a = rng.uniform(0, 2 * np.pi)
         position, sigma = [x + OFFSET_M * np.cos(a), y + OFFSET_M * np.sin(a), z], 20.0
+    elif case == "draw":
+        position = list(np.array([x, y, z]) + rng.normal(0.0, DRAW_SIGMA_M, 3))
+        sigma = DRAW_SIGMA_M
     else:
         position = [x, y, z]
     t = time.perf_counter()
@@ -109,6 +118,9 @@ def run_case(sc, photo_path: Path, cell: float, case: str, rng, ortho) -> dict:
                 roll=cam.roll - truth.roll, f=cam.f - truth.f,
                 dxy=float(np.hypot(*(cam.center[:2] - truth.center[:2]))),
                 dz=float(cam.center[2] - truth.center[2]), sz=s.get("z"),
+                zs=[e / s[n] if s.get(n) else np.nan for n, e in (
+                    ("pan", angle_error(cam.pan, truth.pan)), ("tilt", cam.tilt - truth.tilt),
+                    ("roll", cam.roll - truth.roll), ("f", cam.f - truth.f))],
                 gcps=0 if reg.auto_gcps is None else int(reg.auto_gcps.n_used),
                 amb=reg.ambiguity, seconds=time.perf_counter() - t)
 
@@ -132,7 +144,7 @@ def main(argv=None) -> None:
           f"{'ortho' if args.ortho else 'no ortho'}; world 5 m; far field > {FAR_M:g} m")
     print(f"{'seed':>4} {'DEM':>4} {'case':>4} | {'far px':>7} {'all px':>7} | "
           f"{'pan':>6} {'tilt':>6} {'roll':>6} {'f px':>6} | {'dxy m':>6} {'dz m':>6} "
-          f"{'σz m':>5} | {'GCPs':>4} {'amb':>4} {'s':>5}")
+          f"{'σz m':>5} | {'GCPs':>4} {'amb':>4} {'s':>5} | error/σ pan tilt roll f")
     for seed in args.seeds:
         rng = np.random.default_rng(seed + 99)
         with tempfile.TemporaryDirectory() as tmp:
@@ -165,7 +177,8 @@ def main(argv=None) -> None:
                     print(f"{head} {r['far']:7.2f} {r['all']:7.2f} | {r['pan']:+6.2f} "
                           f"{r['tilt']:+6.2f} {r['roll']:+6.2f} {r['f']:+6.1f} | "
                           f"{r['dxy']:6.2f} {r['dz']:+6.2f} {sz:>5} | {r['gcps']:4d} "
-                          f"{r['amb']:4.2f} {r['seconds']:5.0f}", flush=True)
+                          f"{r['amb']:4.2f} {r['seconds']:5.0f} | "
+                          + " ".join(f"{z:+5.2f}" for z in r["zs"]), flush=True)
 
 
 if __name__ == "__main__":

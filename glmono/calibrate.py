@@ -108,6 +108,17 @@ FOLD_MARGIN = 0.01
 BEHIND_RESIDUAL = 1e3
 
 
+def fold_penalty(cam: Camera) -> float:
+    """The penalty row (sigma units) that keeps ``cam``'s distortion one-to-one over its
+    frame: 0 while the radial function's maximum r·s(r) (at the fold radius) lies beyond
+    the frame's farthest corner by FOLD_MARGIN, else FOLD_WEIGHT times the gap."""
+    rf = cam.fold_radius
+    if not math.isfinite(rf):
+        return 0.0
+    reach = rf * (1.0 + rf * rf * (cam.k1 + rf * rf * (cam.k2 + rf * rf * cam.k3)))
+    return FOLD_WEIGHT * max((1.0 + FOLD_MARGIN) * cam.frame_radius() - reach, 0.0)
+
+
 @dataclass(frozen=True)
 class CalibrationResult:
     """Outcome of :func:`calibrate`.
@@ -247,12 +258,7 @@ class _Problem:
     def fold_row(self, cam: Camera) -> np.ndarray:
         if not self.constrain_fold:
             return np.zeros(0)
-        rf = cam.fold_radius
-        if not math.isfinite(rf):
-            return np.zeros(1)
-        reach = rf * (1.0 + rf * rf * (cam.k1 + rf * rf * (cam.k2 + rf * rf * cam.k3)))
-        gap = (1.0 + FOLD_MARGIN) * cam.frame_radius() - reach
-        return np.array([FOLD_WEIGHT * max(gap, 0.0)])
+        return np.array([fold_penalty(cam)])
 
     def ground_row(self, cam: Camera) -> np.ndarray:
         if self.ground is None:

@@ -45,14 +45,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .api import require_camera, require_path
-from .calibrate import CalibrationResult, calibrate
+from .calibrate import CalibrationResult, calibrate, fold_penalty
 from .camera import DEFAULT_REFRACTION, Camera, rotation_from_angles
 from .errors import CalibrationError, GcpError, RegistrationError
 from .gcps import GcpTable, independent_rows
 from .panorama import Panorama, render_panorama
 from .print_mask import PrintMask, detect_print_mask
 from .progress import report
-from .register_sigma import registration_sigma
+from .register_sigma import registration_sigma, skyline_sigma
 from .skyline import Skyline, detect_skyline
 from .terrain import Terrain
 
@@ -396,15 +396,27 @@ def _skyline_residuals(camera: Camera, xyz, sky: Skyline) -> np.ndarray:
 #: the skyline fit frees the orientation, f and k1; the position stays at the prior
 #: (the skyline alone hardly fixes it: the calibration on GCPs may move it)
 FIT_NAMES = ("pan", "tilt", "roll", "f", "k1")
+#: a camera that stays the skyline fit's alone (no GCPs confirm it) is refitted with k2
+#: following k1 as k1², the one-parameter division model's (Fitzgibbon 2001: 1 / (1 +
+#: λr²) = 1 − λr² + λ²r⁴ − ...), which never folds: with k2 held at 0 a strong barrel
+#: lens folded inside the frame or, kept one-to-one, bent f and k1 (the Finse webcam on a
+#: 25 m DEM: k1 −0.25 folding at the corners, f −32 px, or −0.23 and −45 px one-to-one;
+#: tied, k1 −0.340 and f −5 px against calibrate's −0.348 and 1442 px from the 45 GCPs,
+#: whose k2 is 0.119). The skyline camera that GCP matching starts from keeps k2 at 0,
+#: as the calibration after it does (the web app's Find camera on Finse freed another
+#: lens set with the tie there).
+SKYLINE_K2_TIED = True
 
 
 def _fit_skyline(camera: Camera, xyz, sky: Skyline, tol_px: float, fov,
                  gcps: GcpTable | None = None, position=None,
-                 position_sigma: float | None = None) -> Camera:
+                 position_sigma: float | None = None, k2_tied: bool = False) -> Camera:
     """Robust least squares of the DEM skyline points onto the photo's skyline (f held
     inside the ``fov`` range), with the automatic ``gcps`` (photo px, world points,
     sigma_px) as further observations when given; with ``position`` and
-    ``position_sigma`` the position is free under that prior (m)."""
+    ``position_sigma`` the position is free under that prior (m); ``k2_tied``: k2
+    follows k1 as k1² (SKYLINE_K2_TIED), else it stays as ``camera`` has it. The lens
+    is kept one-to-one over the frame (calibrate's fold penalty)."""
     from scipy.optimize import least_squares
 
     from .camera import PARAMETER_NAMES
@@ -421,9 +433,13 @@ def _fit_skyline(camera: Camera, xyz, sky: Skyline, tol_px: float, fov,
     scale = np.array([*([1.0] * len(names[:-len(FIT_NAMES)])), 0.05, 0.05, 0.05,
                       0.005 * camera.f, 0.01])
 
+    k1_at, k2_at = PARAMETER_NAMES.index("k1"), PARAMETER_NAMES.index("k2")
+
     def cam_of(p):
         v = v0.copy()
         v[idx] += p * scale
+        if k2_tied:
+            v[k2_at] = v[k1_at] ** 2  # see SKYLINE_K2_TIED
         return camera.with_vector(v)
 
     # the skyline's residuals are strongly correlated along it: weight them as
@@ -446,8 +462,10 @@ def _fit_skyline(camera: Camera, xyz, sky: Skyline, tol_px: float, fov,
         c = cam_of(p)
         uv = c.project(pts)
         r = uv[:, 1] - np.interp(uv[:, 0], su, sv)
+        # the lens one-to-one over the frame, as calibrate keeps it (a k1 of -0.25 with
+        # k2 held at 0 folded the Finse webcam's corners on a 25 m DEM)
         parts = [np.where(np.isfinite(r), r, 8.0 * tol_px) * w,
-                 [c.k1 / K1_PRIOR_SIGMA * SKYLINE_SIGMA_PX]]
+                 [c.k1 / K1_PRIOR_SIGMA * SKYLINE_SIGMA_PX, fold_penalty(c)]]
         if gcps is not None:
             g = (c.project(g_xyz) - g_uv) / g_sig
             parts.append(np.where(np.isfinite(g), g, 8.0 * tol_px).ravel())
@@ -910,6 +928,11 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                     f"another heading (pan {runner_pan:.1f}°) fits the skyline nearly as "
                     f"well (ambiguity {ambiguity:.2f}); give two GCPs, an orthophoto to "
                     "match, or mask what misleads", input="gcps")
+            if SKYLINE_K2_TIED:
+                cam = _refit_skyline(cam, terrain, sky, fine_tol, fov, scene=scene,
+                                     k2_tied=True)
+                sky_rmse, sky_match, _ = skyline_agreement(cam, terrain, sky, scene=scene,
+                                                           tol_px=fine_tol)
             result = _skyline_only_result(cam, table)
         _, _, dem_uv = skyline_agreement(result.camera, terrain, sky, scene=scene,
                                               tol_px=fine_tol)
@@ -943,6 +966,8 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
     result = registration_sigma(_with_camera(result, final), n_given, prior=prior,
                                 terrain=terrain, effective=_independent_count(result),
                                 ground_sigma=_ground_sigma(result, terrain, n_given))
+    if result.start_method == "skyline" and tuple(result.free) == FIT_NAMES:
+        result = _with_skyline_sigma(result, terrain, dem, sky, fine_tol, position_sigma)
     return Registration(result=result, skyline=sky, dem_skyline_uv=dem_uv,
                         heading_pan=pans, heading_score=curve, ambiguity=ambiguity,
                         runner_up_pan=runner_pan, skyline_rmse_px=sky_rmse,
@@ -1421,10 +1446,16 @@ def _merge(auto: GcpTable | None, user: GcpTable | None) -> GcpTable | None:
 #: what a camera without a covariance can be expected to do, and what helps (in no
 #: front end's words: the warning reaches the CLI, the web app and batch alike)
 SKYLINE_ONLY_ADVICE = (": the skyline fixes the heading and the far terrain, not the lens or "
-                       "the near ground (on the Finse webcam with a 25 m DEM: 45 px RMS at "
+                       "the near ground (on the Finse webcam with a 25 m DEM: 44 px RMS at "
                        "surveyed points 25 m-2 km away, against 6 px with its 4 m DSM); "
                        "check the report picture, and add 2-3 hand-picked GCPs, a finer "
                        "DEM or an orthophoto of the area")
+
+
+#: the skyline-only warning's clause on the uncertainty, without and with a sigma
+_NOT_ESTIMATED = "; its uncertainty is not estimated"
+_SKYLINE_SIGMA = ("; its sigma comes from the skyline's residuals, the position prior, the "
+                  "lens terms it holds and the DEM's silhouette (sigma_note)")
 
 
 def _skyline_only_result(cam: Camera, table: GcpTable | None,
@@ -1440,12 +1471,12 @@ def _skyline_only_result(cam: Camera, table: GcpTable | None,
         used = np.hypot(*res[empty.use].T)
         rmse = float(np.sqrt(np.mean(used ** 2))) if len(used) else math.nan
         warning = ("the camera is the joint fit of the skyline and the automatic GCPs "
-                   "(glmono.calibrate on the GCPs alone fitted the skyline worse); its "
-                   "uncertainty is not estimated" + SKYLINE_ONLY_ADVICE)
+                   "(glmono.calibrate on the GCPs alone fitted the skyline worse)"
+                   + _NOT_ESTIMATED + SKYLINE_ONLY_ADVICE)
     else:
         rmse = math.nan
-        warning = ("no automatic GCPs usable: the camera is fitted to the skyline alone; "
-                   "its uncertainty is not estimated" + SKYLINE_ONLY_ADVICE)
+        warning = ("no automatic GCPs usable: the camera is fitted to the skyline alone"
+                   + _NOT_ESTIMATED + SKYLINE_ONLY_ADVICE)
     record = {"rmse_px": None if math.isnan(rmse) else rmse, "free": list(free),
               "sigma": {}, "covariance": None, "covariance_params": list(free),
               "start": "skyline", "warnings": [warning]}
@@ -1457,6 +1488,35 @@ def _skyline_only_result(cam: Camera, table: GcpTable | None,
                              sigma={}, sigma0=math.nan, rmse_px=rmse,
                              check_rmse_px=None, loo_rmse_px=None, redundancy=0,
                              start_method="skyline", warnings=record["warnings"])
+
+
+def _with_skyline_sigma(result: CalibrationResult, terrain: Terrain, dem: Terrain,
+                        sky: Skyline, tol_px: float, position_sigma: float
+                        ) -> CalibrationResult:
+    """``result`` (a camera fitted to the skyline alone) with the covariance of
+    :func:`glmono.register_sigma.skyline_sigma` (the skyline points of ``terrain``, the
+    DEM's height errors of ``dem``); unchanged when too few skyline points fit."""
+    import dataclasses
+
+    cam = result.camera
+    _, xyz = dem_skyline(cam, terrain)
+    est = skyline_sigma(cam, xyz, sky, FIT_NAMES, position_sigma=position_sigma,
+                        tol_px=tol_px, effective_points=SKYLINE_EFFECTIVE_POINTS,
+                        priors={"k1": K1_PRIOR_SIGMA}, terrain=dem,
+                        k2_tied=SKYLINE_K2_TIED)
+    if est is None:
+        return result
+    log.info("sigma: %s", est.note())
+    sigma = est.sigma
+    warnings = [w.replace(_NOT_ESTIMATED, _SKYLINE_SIGMA) for w in result.warnings]
+    record = dict(cam.calibration or {})
+    record.update({"covariance": est.covariance.tolist(), "covariance_params":
+                   list(est.names), "held": list(est.held), "sigma": dict(sigma),
+                   "sigma_held_prior": dict(est.held), "sigma_parts": est.parts,
+                   "sigma_note": est.note(), "warnings": warnings})
+    return dataclasses.replace(result, covariance=est.covariance, sigma=sigma,
+                               held=tuple(est.held), warnings=warnings,
+                               camera=cam.replace(calibration=record))
 
 
 def register(photo, terrain: Terrain, position, **kwargs) -> CalibrationResult:

@@ -511,3 +511,188 @@ def _block_jackknife(result: CalibrationResult, used, n_given, k, prior, terrain
         sizes.append(len(block))
     return jackknife_covariance(theta, np.array(parts), np.array(sizes))
 
+
+
+# ---------------------------------------------------------------------- skyline alone
+#: steps of the skyline fit's numerical Jacobian, per parameter (degrees, px, m, ...)
+_SKYLINE_STEPS = {"x": 0.05, "y": 0.05, "z": 0.05, "pan": 1e-3, "tilt": 1e-3,
+                  "roll": 1e-3, "cx": 0.1, "cy": 0.1, "k1": 1e-4, "k2": 1e-4}
+
+
+@dataclasses.dataclass(frozen=True)
+class SkylineSigma:
+    """The covariance of a camera fitted to the skyline alone (:func:`skyline_sigma`).
+
+    names : the free then the held parameters of ``covariance`` (k + h, k + h).
+    parts : {part: {name: σ}} of the free parameters: "residuals" (the larger of the
+        jackknife's and the floor's), "position" (the prior's), "lens" (the held lens
+        terms'), "dem" (the DEM's silhouette heights).
+    held : {name: σ} the held terms' σ (the position's and the lens terms').
+    points : the skyline points used. blocks : the jackknife's column blocks.
+    """
+
+    names: tuple[str, ...]
+    covariance: np.ndarray
+    parts: dict
+    held: dict
+    points: int
+    blocks: int
+
+    @property
+    def sigma(self) -> dict:
+        return {n: float(s) for n, s in zip(self.names, np.sqrt(np.abs(np.diag(
+            self.covariance))), strict=True)}
+
+    def note(self) -> str:
+        held = ", ".join(f"{n} {s:.3g}" for n, s in self.held.items())
+        return (f"sigma and covariance of a camera fitted to the skyline alone: its "
+                f"{self.points} skyline points' residuals (the larger of a jackknife over "
+                f"{self.blocks} blocks of columns and the fit's own weighting), plus the "
+                f"errors of the held terms (sigma {held}) and of the DEM's silhouette "
+                "heights (estimated from how its relief grows with scale; a coarse DEM "
+                "flattens every crest alike, so besides a part correlated over "
+                f"{DEM_CORRELATION_CELLS:.2f} cell one fully shared by all the points) "
+                "propagated to the free ones; conditional on whatever else is held fixed")
+
+
+def skyline_sigma(camera, xyz: np.ndarray, sky, free, *, position_sigma: float,
+                  tol_px: float, effective_points: int, priors=None, terrain=None,
+                  blocks: int = JACKKNIFE_BLOCKS, consider=None,
+                  k2_tied: bool = False) -> SkylineSigma | None:
+    """The covariance of ``camera``'s ``free`` parameters fitted to the photo's skyline
+    ``sky`` (glmono.skyline.Skyline) through the DEM's silhouette points ``xyz`` (m, 3;
+    true heights) with the position held at a prior of ``position_sigma`` (m, each
+    axis), or None when too few points fit.
+
+    The rows are the points' residuals (photo row minus projected row, px) within
+    3 ``tol_px``; ``priors`` {name: σ} the fit's priors N(0, σ) on free parameters
+    (k1's); ``k2_tied``: the fit's k2 follows its k1 as k1² (a held k2 is then its
+    departure from that). Parts:
+
+    * **residuals**: the fit weights the skyline as at most ``effective_points``
+      independent points (its residuals are correlated along it), of the residuals' RMS:
+      the floor, σ² (JᵀJ)⁻¹ of those rows; a delete-a-group jackknife over ``blocks``
+      runs of neighbouring columns (linearised: leaving block b out moves the estimate
+      by (J₋ᵦᵀJ₋ᵦ)⁻¹ Jᵦᵀ rᵦ) sees what the residuals share over a run; the larger of the
+      two per parameter, the floor's correlations kept;
+    * **held terms** (consider covariance): the position (its prior's σ), and the lens
+      terms of :func:`held_priors` (``consider`` overrides);
+    * **the DEM's silhouette**: each point's height error σₕ (:func:`dem_height_sigma`
+      of ``terrain``), correlated as a Mexican hat over :data:`DEM_CORRELATION_CELLS`
+      cells, as at automatic GCPs, plus a part σₕσₕᵀ shared by all the points: a coarse
+      DEM's silhouette is not its cells' mean but their crests', and averaging lowers
+      every crest alike, which no mean-zero error holds.
+    """
+    from .camera import PARAMETER_NAMES
+
+    X = np.asarray(xyz, float)
+    free = tuple(free)
+    priors = dict(priors or {})
+    held = {n: float(position_sigma) for n in ("x", "y", "z")}
+    held.update(held_priors(camera.width, free, camera.k1) if consider is None
+                else dict(consider))
+    held = {n: s for n, s in held.items() if n not in free and s > 0}
+    names = free + tuple(held)
+    v0 = camera.to_vector()
+
+    def resid(cam, pts=X):
+        uv = cam.project(pts)
+        return uv[:, 1] - sky.row_at(uv[:, 0])
+
+    r = resid(camera)
+    use = np.isfinite(r) & (np.abs(r) < 3.0 * tol_px)
+    if use.sum() < max(10, 2 * len(free)):
+        return None
+    X, r = X[use], r[use]
+    cols = []
+    for n in names:
+        i = PARAMETER_NAMES.index(n)
+        h = _SKYLINE_STEPS.get(n, 1e-4 * max(abs(v0[i]), 1.0))
+        if n == "f":
+            h = 1e-3 * camera.f
+        vp, vm = v0.copy(), v0.copy()
+        vp[i] += h
+        vm[i] -= h
+        if k2_tied and n == "k1":
+            k2 = PARAMETER_NAMES.index("k2")
+            vp[k2], vm[k2] = vp[i] ** 2, vm[i] ** 2
+        cols.append((resid(camera.with_vector(vp), X) - resid(camera.with_vector(vm), X))
+                    / (2.0 * h))
+    J = np.column_stack(cols)
+    ok = np.all(np.isfinite(J), axis=1)
+    X, r, J = X[ok], r[ok], J[ok]
+    n = len(r)
+    if n < max(10, 2 * len(free)):
+        return None
+    s_r = max(float(np.sqrt(np.mean(r * r))), 0.1)
+    w = math.sqrt(min(1.0, effective_points / n)) / s_r
+    priors = {nm: s for nm, s in priors.items() if nm in free}
+    prior_rows = np.zeros((len(priors), len(names)))
+    for k, (nm, s) in enumerate(priors.items()):
+        prior_rows[k, names.index(nm)] = 1.0 / s
+    A = np.vstack([J * w, prior_rows])
+    jf, jh = A[:, :len(free)], A[:, len(free):]
+    try:
+        N = np.linalg.inv(jf.T @ jf)
+    except np.linalg.LinAlgError:
+        return None
+    floor = N @ jf[:n].T @ jf[:n] @ N
+    # the linearised delete-a-group jackknife over runs of neighbouring points: the
+    # Gauss-Newton step from the fitted camera without run b, less the one with all the
+    # rows (about 0 at the fit's solution, up to its robust loss)
+    a = np.concatenate([r * w, [v0[PARAMETER_NAMES.index(nm)] / s
+                                for nm, s in priors.items() if nm in free]])
+    step_all = -N @ (jf.T @ a)
+    uv = camera.project(X)
+    order = np.argsort(uv[:, 0], kind="stable")
+    runs = [b for b in np.array_split(order, min(blocks, n // 5)) if len(b)]
+    theta = np.zeros(len(free))
+    parts_ = []
+    for b in runs:
+        jb = jf[b]
+        try:
+            d = -np.linalg.solve(jf.T @ jf - jb.T @ jb, jf.T @ a - jb.T @ a[b])
+        except np.linalg.LinAlgError:
+            parts_ = []
+            break
+        parts_.append(d - step_all)
+    factors = np.ones(len(free))
+    if len(parts_) >= MIN_BLOCKS:
+        cov_j = jackknife_covariance(theta, np.array(parts_), np.array([len(b)
+                                                                         for b in runs]))
+        sj, sf = np.sqrt(np.abs(np.diag(cov_j))), np.sqrt(np.abs(np.diag(floor)))
+        factors = np.maximum(1.0, np.where(sf > 0, sj / np.where(sf > 0, sf, 1.0), 1.0))
+    cov_res = floor * np.outer(factors, factors)
+    cov = np.zeros((len(names), len(names)))
+    cov[:len(free), :len(free)] = cov_res
+    parts = {"residuals": np.sqrt(np.diag(cov_res))}
+    if held:
+        hl = list(held)
+        pos = [hl.index(c) for c in ("x", "y", "z") if c in held]
+        lens = [i for i in range(len(hl)) if i not in pos]
+        for label, sel in (("position", pos), ("lens", lens)):
+            if sel:
+                c = consider_covariance(jf, jh[:, sel], np.diag(np.square(
+                    [held[hl[i]] for i in sel])))
+                parts[label] = np.sqrt(np.diag(c[:len(free), :len(free)]))
+                idx = list(range(len(free))) + [len(free) + i for i in sel]
+                cov[np.ix_(idx, idx)] += c
+    if terrain is not None:
+        sh = np.nan_to_num(np.asarray(dem_height_sigma(terrain, X[:, 0], X[:, 1]), float))
+        if np.any(sh > 0):
+            # each point's row moves by ∂r/∂z σₕ (weighted), the estimate by −N jfᵀ that
+            dz = np.zeros_like(X)
+            hz = 1e-3 * np.linalg.norm(X - camera.center, axis=1)
+            dz[:, 2] = hz
+            P = (resid(camera, X + dz) - resid(camera, X - dz)) / (2.0 * hz)
+            G = N @ jf[:n].T * (np.nan_to_num(P) * w * sh)
+            L = DEM_CORRELATION_CELLS * max(terrain.dx, terrain.dy)
+            d2 = np.square(np.hypot(*(X[:, None, :2] - X[None, :, :2]).T) / L) / 2.0
+            R = (1.0 - d2) * np.exp(-d2) + 1.0
+            c = G @ R @ G.T
+            parts["dem"] = np.sqrt(np.diag(c))
+            cov[:len(free), :len(free)] += c
+    return SkylineSigma(names=names, covariance=cov,
+                        parts={k: {nm: float(s) for nm, s in zip(free, v, strict=True)}
+                               for k, v in parts.items()},
+                        held=held, points=n, blocks=len(parts_))

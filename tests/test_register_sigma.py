@@ -254,3 +254,72 @@ def test_the_dem_height_error_of_a_plane_is_nil_and_grows_with_the_relief():
     tilted = plane.heights + 2.5 * h
     two = dem_height_sigma(Terrain(tilted, ORIGIN[0], ORIGIN[1], 10.0, 10.0, None, ""), x, y)
     assert np.all(one > 0) and np.allclose(two, 2.5 * one, rtol=1e-9)
+
+
+def _skyline_draw(truth: Camera, rng, noise_px: float, correlation_cols: float):
+    """Silhouette points of a skyline 0.3-6 km away across the frame of ``truth``, and
+    the photo's skyline (glmono.skyline.Skyline) they make through ``truth``, with
+    noise of ``noise_px`` correlated over ``correlation_cols`` columns (a detection
+    follows the same edge for a while)."""
+    from scipy.ndimage import gaussian_filter1d
+
+    from glmono.skyline import Skyline
+
+    W, H = truth.image_size
+    cols = 640
+    scale = W / cols
+    u = (np.arange(cols) + 0.5) * scale - 0.5
+    x = u / W
+    v = H * (0.35 + 0.08 * np.sin(7.0 * x) + 0.05 * np.sin(23.0 * x + 1.0)
+             - 0.06 * np.exp(-((x - 0.6) / 0.07) ** 2))
+    distance = np.exp(np.interp(x, [0, 0.3, 0.55, 0.8, 1], np.log([3e3, 6e2, 3e2, 6e3,
+                                                                      1.2e3])))
+    xyz = np.vstack([points_at(truth, p[None], d)
+                     for p, d in zip(np.column_stack([u, v]), distance, strict=True)])
+    e = gaussian_filter1d(rng.normal(size=cols), correlation_cols)
+    seen = truth.project(xyz)[:, 1] + noise_px * e / e.std()
+    return xyz, Skyline(u=u, v=seen, image_size=truth.image_size, scale=scale)
+
+
+def test_skyline_only_sigma_holds_the_position_the_lens_and_the_detection():
+    """A camera fitted to the skyline alone (register's skyline fit, the position held
+    at its prior, the principal point at the frame's centre and k2 at k1²): over draws of
+    the prior's error (σ 10 m on each axis), of the true principal point and k2 (from the
+    held terms' priors) and of the detected skyline's correlated noise, the errors of
+    pan, tilt, roll, f and k1 over the σ that skyline_sigma reports have an RMS within
+    35 % of 1 (measured 0.86-1.11 over five seeds of the draws); with the position's
+    part or the lens terms' left out it is above 1 (1.72-2.17 and 1.18-1.73; both
+    left out, 20-30 for pan and tilt)."""
+    from glmono.register import FIT_NAMES, K1_PRIOR_SIGMA, SKYLINE_EFFECTIVE_POINTS
+    from glmono.register import _fit_skyline as fit_skyline
+    from glmono.register_sigma import skyline_sigma
+
+    rng = np.random.default_rng(7)
+    sigma_p = 10.0
+    base = Camera(image_size=SIZE, position=(1000.0, 2000.0, 1500.0), pan=40.0,
+                  tilt=-2.0, roll=1.0, f=700.0, k1=-0.05, crs="EPSG:32632")
+    held = held_priors(SIZE[0], FIT_NAMES, base.k1)
+    z = {"all": [], "no position": [], "no lens": []}
+    for _ in range(24):
+        truth = base.replace(cx=base.cx + rng.normal(0, held["cx"]),
+                             cy=base.cy + rng.normal(0, held["cy"]),
+                             k2=rng.normal(0, held["k2"]))
+        xyz, sky = _skyline_draw(truth, rng, noise_px=0.8, correlation_cols=6.0)
+        prior = truth.center + rng.normal(0, sigma_p, 3)
+        start = base.replace(position=tuple(prior), pan=base.pan + 0.3, tilt=base.tilt - 0.2)
+        fit = fit_skyline(start, xyz, sky, 4.0, (15.0, 110.0), k2_tied=True)
+        fit = fit_skyline(fit, xyz, sky, 4.0, (15.0, 110.0), k2_tied=True)
+        est = skyline_sigma(fit, xyz, sky, FIT_NAMES, position_sigma=sigma_p, tol_px=4.0,
+                            effective_points=SKYLINE_EFFECTIVE_POINTS,
+                            priors={"k1": K1_PRIOR_SIGMA}, k2_tied=True)
+        assert est is not None and set(est.held) == {"x", "y", "z", "cx", "cy", "k2"}
+        for n in FIT_NAMES:
+            i = PARAMETER_NAMES.index(n)
+            err = fit.to_vector()[i] - truth.to_vector()[i]
+            p = est.parts
+            z["all"].append(err / est.sigma[n])
+            z["no position"].append(err / np.hypot(p["residuals"][n], p["lens"][n]))
+            z["no lens"].append(err / np.hypot(p["residuals"][n], p["position"][n]))
+    rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in z.items()}
+    assert 0.65 < rms["all"] < 1.35, rms
+    assert rms["no position"] > 1.4 and rms["no lens"] > 1.1, rms
