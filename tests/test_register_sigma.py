@@ -323,3 +323,31 @@ def test_skyline_only_sigma_holds_the_position_the_lens_and_the_detection():
     rms = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in z.items()}
     assert 0.65 < rms["all"] < 1.35, rms
     assert rms["no position"] > 1.4 and rms["no lens"] > 1.1, rms
+
+
+def test_skyline_fit_of_a_strong_barrel_lens_stays_one_to_one():
+    """The Finse webcam's lens (1920 x 1080, f 1442 px, k1 -0.348, k2 0.119, calibrated
+    from its 45 surveyed GCPs) seen through an exact skyline: register's skyline fit
+    with k2 held at 0 keeps the lens one-to-one over the frame (k1 -0.24, f 1418 px;
+    without calibrate's fold penalty k1 -0.27 at f 1427 px, folding: k1 alone that strong
+    folds the corners: at k1 -0.25, k2 0 and f 1410 px, register's fit on the Finse
+    webcam with a 25 m DEM, they have no ray), and with k2 following k1
+    as k1² (the division model, as for a camera that stays the skyline's alone) it comes
+    back within 0.02 of the true k1 and 0.5 % of f."""
+    from glmono.register import _fit_skyline as fit_skyline
+
+    truth = Camera(image_size=(1920, 1080), position=(1000.0, 2000.0, 1500.0), pan=63.5,
+                   tilt=-7.5, roll=-0.7, f=1442.0, k1=-0.348, k2=0.119, crs="EPSG:32632")
+    assert not truth.replace(k1=-0.25, k2=0.0, f=1410.0).is_one_to_one()
+    xyz, sky = _skyline_draw(truth, np.random.default_rng(0), noise_px=0.3,
+                             correlation_cols=3.0)
+    start = truth.replace(k1=-0.15, k2=0.0, f=1400.0, pan=63.8, tilt=-7.3)
+    held = fit_skyline(fit_skyline(start, xyz, sky, 4.0, (15.0, 110.0)), xyz, sky, 4.0,
+                       (15.0, 110.0))
+    assert held.k2 == 0.0 and held.is_one_to_one()
+    tied = start
+    for _ in range(3):
+        tied = fit_skyline(tied, xyz, sky, 4.0, (15.0, 110.0), k2_tied=True)
+    assert tied.is_one_to_one() and tied.k2 == pytest.approx(tied.k1 ** 2)
+    assert abs(tied.k1 - truth.k1) < 0.02 and abs(tied.f / truth.f - 1) < 0.005, (
+        tied.k1, tied.f)
