@@ -40,7 +40,7 @@ import dataclasses
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -764,6 +764,167 @@ def clear_around(terrain: Terrain, position, radius: float | None = None) -> Ter
     return dataclasses.replace(terrain, heights=heights)
 
 
+@dataclass(frozen=True)
+class HeadingLook:
+    """The heading search's answer on one skyline (:func:`_heading`): the camera fitted
+    to the DEM's skyline, the ambiguity and its scores, the heading curve (pans, curve)
+    and the skyline it was found on."""
+
+    sky: Skyline
+    camera: Camera
+    ambiguity: float
+    best_s: float
+    runner_s: float
+    runner_pan: float | None
+    pans: np.ndarray
+    curve: np.ndarray
+    #: the refined candidates [(S, (pan, tilt, roll, f, k1)), ...] and the skyline
+    #: points searched (m, 2; photo px moved by the principal point's offset)
+    refined: list = field(default_factory=list)
+    search_pts: np.ndarray | None = None
+    #: (first, last) photo column of a stretch of the skyline left out as hidden (by a
+    #: cloud, see _without_hidden_stretch), or None
+    left_out: tuple | None = None
+
+
+def _heading(sky: Skyline, base: Camera, pano: Panorama, terrain: Terrain, fov,
+             fine_tol: float, *, scene=None, tick=None, fit: bool = True) -> HeadingLook:
+    """Search, refine and fit the heading of the photo's skyline ``sky`` (steps 3-4 of
+    the module docstring) for ``base`` (its size, position, principal point and
+    curvature; its angles and lens are found); ``tick(stage)`` after the search and the
+    refinement. ``fit`` False: the panorama's answer alone (:func:`_fit_look` not run:
+    the camera as the search refined it, the panorama's ambiguity)."""
+    tick = tick or (lambda name: None)
+    size = base.image_size
+    W, H = size
+    pts = sky.points()
+    pick = np.linspace(0, len(pts) - 1, min(SEARCH_POINTS, len(pts))).round().astype(int)
+    search_pts = pts[pick] + np.array([(W - 1) / 2.0 - base.cx, (H - 1) / 2.0 - base.cy])
+    pans, curve, extra = _search(search_pts, pano, size, fov)
+    tick("search")
+    refined = _refine_candidates(search_pts, pano, size, fov, pans, curve,
+                                 extra["params"], fine_tol, extra["k1_best"])
+    tick("refine headings")
+    if not refined:
+        raise RegistrationError("no heading fits the photo's skyline to the DEM; check "
+                                "the position and the field of view range, or give "
+                                "GCPs", input="fov")
+    for s_, p_ in refined:
+        log.debug("heading candidate: pan %.2f tilt %.2f roll %.2f f %.1f k1 %.3f: "
+                  "score %.3f", *p_, s_)
+    best_s, best_p = refined[0]
+    best_pan = best_p[0] % 360.0
+    runner = [(s, p[0] % 360.0) for s, p in refined[1:]
+              if abs(((p[0] - best_pan) + 180.0) % 360.0 - 180.0)
+              >= AMBIGUITY_SEPARATION_DEG]
+    far = np.abs(((pans - best_pan) + 180.0) % 360.0 - 180.0) >= AMBIGUITY_SEPARATION_DEG
+    runner_s, runner_pan = max(runner) if runner else (0.0, None)
+    if runner_pan is None and far.any():  # no refined candidate far away: the curve's
+        j = int(np.flatnonzero(far)[np.argmax(curve[far])])
+        runner_s, runner_pan = float(max(curve[j], 0.0)), float(pans[j])
+    ambiguity = float(max(runner_s, 0.0) / best_s) if best_s > 0 else 1.0
+    cam = base.replace(pan=float(best_pan), tilt=float(best_p[1]), roll=float(best_p[2]),
+                       f=float(best_p[3]), k1=float(best_p[4]))
+    look = HeadingLook(sky, cam, ambiguity, best_s, runner_s, runner_pan, pans, curve,
+                       refined, search_pts)
+    return _fit_look(look, terrain, fov, fine_tol, scene=scene) if fit else look
+
+
+def _fit_look(look: HeadingLook, terrain: Terrain, fov, fine_tol: float, *,
+              scene=None) -> HeadingLook:
+    """``look`` with its camera fitted to the DEM's skyline (:func:`_refit_skyline`) and,
+    when the panorama's ambiguity is above AMBIGUITY_SKYLINE_ONLY, the ambiguity
+    measured again on that fit (:func:`_second_look`)."""
+    cam = _refit_skyline(look.camera, terrain, look.sky, fine_tol, fov, scene=scene)
+    best_s, runner_s, runner_pan, ambiguity = look.best_s, look.runner_s, \
+        look.runner_pan, look.ambiguity
+    far = [p for _, p in look.refined[1:] if abs(((p[0] - look.camera.pan) + 180.0) % 360.0
+                                                  - 180.0) >= AMBIGUITY_SEPARATION_DEG]
+    if ambiguity > AMBIGUITY_SKYLINE_ONLY and far:
+        best_s, runner_s, runner_pan = _second_look(cam, look.refined, terrain, look.sky,
+                                                    fine_tol, fov, scene=scene)
+        ambiguity = float(runner_s / best_s) if best_s > 0 else 1.0
+    return replace(look, camera=cam, ambiguity=ambiguity, best_s=best_s,
+                   runner_s=runner_s, runner_pan=runner_pan)
+
+
+#: a stretch of the skyline that a cloud may hide (see _without_hidden_stretch): this
+#: share of the columns, tried at steps of half of it; the photo's skyline must lie
+#: lower than the DEM's (by more than the tolerance) over at least HIDDEN_SHARE of the
+#: stretch's trusted columns at the camera found without it
+HIDDEN_STRETCH = 0.25
+HIDDEN_SHARE = 0.5
+#: the stretches (least ambiguous first, within AMBIGUITY_LIMIT on the panorama) whose
+#: heading is fitted and measured again (on Finse with a cloud on its left peaks the
+#: panorama put a wrong heading first, 0.63 against 0.72; fitted, 0.63 against 0.53)
+HIDDEN_FITS = 3
+
+
+def _without_hidden_stretch(look: HeadingLook, sky: Skyline, base: Camera, pano, terrain,
+                            fov, fine_tol: float, *, scene=None) -> HeadingLook:
+    """The heading found with one stretch of the skyline left out, when that makes it
+    clear: a cloud that looks like the sky, sitting on a peak or lying across a ridge,
+    hides the skyline there, and the photo's "skyline" in those columns is a nearer
+    ridge's silhouette against the cloud, lower than the DEM's skyline. Each stretch of
+    HIDDEN_STRETCH of the columns (at steps of half that) is left out in turn and the
+    heading searched on the panorama without it; of the stretches where the photo's
+    skyline lies lower than the panorama's over HIDDEN_SHARE of the stretch's trusted
+    columns (what a cloud does; a wrong heading's misfits fall on both sides) and the
+    search's ambiguity is within AMBIGUITY_LIMIT, the HIDDEN_FITS least ambiguous are
+    fitted (:func:`_fit_look`), and the least ambiguous fit is kept when its ambiguity
+    is at most AMBIGUITY_SKYLINE_ONLY (stricter than the limit: several tries were
+    made) and the photo's skyline still lies lower than that camera's rendered DEM
+    skyline there. Otherwise ``look`` as it is (refused as ambiguous). Costs a search
+    and a refinement per stretch (7), a fit per kept one (at most HIDDEN_FITS). A
+    camera found so must be confirmed by automatic GCPs (see register_photo): on Finse
+    a wrong one fitted 99 % of the rest of the skyline (f 1094 px against 1383)."""
+    n = len(sky.u)
+    width = max(2, int(round(HIDDEN_STRETCH * n)))
+    W, H = base.image_size
+    shift = np.array([(W - 1) / 2.0 - base.cx, (H - 1) / 2.0 - base.cy])
+    tries = []
+    for a in range(0, n - width + 1, max(1, width // 2)):
+        inside = np.zeros(n, bool)
+        inside[a:a + width] = True
+        cols = np.flatnonzero(inside & sky.valid)
+        if len(cols) < 0.5 * width:
+            continue  # little trusted there: leaving it out changes nothing
+        part = replace(sky, v=np.where(inside, np.nan, sky.v))
+        if part.coverage < MIN_COVERAGE:
+            continue
+        try:
+            alt = _heading(part, base, pano, terrain, fov, fine_tol, scene=scene, fit=False)
+        except RegistrationError:
+            continue
+        p = alt.refined[0][1]
+        r = _angle_residuals(np.column_stack([sky.u[cols], sky.v[cols]]) + shift, pano,
+                             base.image_size, p)
+        hidden = float(np.mean(r > fine_tol))
+        log.info("skyline columns %d-%d left out: pan %.2f, ambiguity %.2f; the photo's "
+                 "skyline lies lower than the DEM's in %.0f %% of them", a, a + width - 1,
+                 p[0] % 360.0, alt.ambiguity, 100 * hidden)
+        if hidden >= HIDDEN_SHARE and alt.ambiguity <= AMBIGUITY_LIMIT:
+            tries.append((alt.ambiguity, a, alt, cols))
+    best = None
+    for _, a, alt, cols in sorted(tries, key=lambda t: t[0])[:HIDDEN_FITS]:
+        alt = _fit_look(alt, terrain, fov, fine_tol, scene=scene)
+        uv, _ = dem_skyline(alt.camera, terrain, scene=scene)
+        if len(uv) < 2 or alt.ambiguity > AMBIGUITY_SKYLINE_ONLY:
+            continue
+        order = np.argsort(uv[:, 0])
+        r = sky.v[cols] - np.interp(sky.u[cols], uv[order, 0], uv[order, 1])
+        if np.mean(r > fine_tol) >= HIDDEN_SHARE and (
+                best is None or alt.ambiguity < best.ambiguity):
+            u0, u1 = float(sky.u[a]), float(sky.u[min(a + width, n) - 1])
+            best = replace(alt, left_out=(u0, u1))
+    if best is None:
+        return look
+    log.info("a stretch of the skyline (photo columns %.0f-%.0f) lies lower than the "
+             "DEM's, as under a cloud: left out (ambiguity %.2f without it, %.2f with it)",
+             *best.left_out, best.ambiguity, look.ambiguity)
+    return best
+
+
 #: the stages of :func:`register_photo`, in order (its progress unit and timings keys)
 STAGES = ("skyline", "panorama", "search", "refine headings", "skyline fit",
           "matching + calibration", "check")
@@ -823,13 +984,11 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
         raise RegistrationError(
             "the photo's skyline is flat (no relief to fix the heading); give two GCPs, "
             "or calibrate it from hand-picked GCPs instead", input="gcps")
-    pick = np.linspace(0, len(pts) - 1, min(SEARCH_POINTS, len(pts))).round().astype(int)
     # the principal point: the centre of the picture inside a print's margins (which are
     # rarely even), else the frame's; the search assumes the frame's centre, so it sees
     # the skyline moved by the difference
     pp = None if printed is None else printed.picture_centre()
     pp = ((W - 1) / 2.0, (H - 1) / 2.0) if pp is None else pp
-    search_pts = pts[pick] + np.array([(W - 1) / 2.0 - pp[0], (H - 1) / 2.0 - pp[1]])
 
     dem = terrain
     terrain = clear_around(terrain, C)
@@ -844,37 +1003,20 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
         if not np.isfinite(pano.el).any():
             raise RegistrationError("the DEM shows no skyline from this position (is the "
                                     "position on the DEM, and its CRS right?)")
-        pans, curve, extra = _search(search_pts, pano, size, fov)
-        tick("search")
-        refined = _refine_candidates(search_pts, pano, size, fov, pans, curve,
-                                     extra["params"], fine_tol, extra["k1_best"])
-        tick("refine headings")
-        if not refined:
-            raise RegistrationError("no heading fits the photo's skyline to the DEM; check "
-                                    "the position and the field of view range, or give "
-                                    "GCPs", input="fov")
-        for s_, p_ in refined:
-            log.debug("heading candidate: pan %.2f tilt %.2f roll %.2f f %.1f k1 %.3f: "
-                      "score %.3f", *p_, s_)
-        best_s, best_p = refined[0]
-        best_pan = best_p[0] % 360.0
-        runner = [(s, p[0] % 360.0) for s, p in refined[1:]
-                  if abs(((p[0] - best_pan) + 180.0) % 360.0 - 180.0)
-                  >= AMBIGUITY_SEPARATION_DEG]
-        far = np.abs(((pans - best_pan) + 180.0) % 360.0 - 180.0) >= AMBIGUITY_SEPARATION_DEG
-        runner_s, runner_pan = max(runner) if runner else (0.0, None)
-        if runner_pan is None and far.any():  # no refined candidate far away: the curve's
-            j = int(np.flatnonzero(far)[np.argmax(curve[far])])
-            runner_s, runner_pan = float(max(curve[j], 0.0)), float(pans[j])
-        ambiguity = float(max(runner_s, 0.0) / best_s) if best_s > 0 else 1.0
-        cam = Camera(image_size=size, position=tuple(C), pan=best_pan, tilt=best_p[1],
-                     roll=best_p[2], f=best_p[3], k1=best_p[4], cx=pp[0], cy=pp[1],
-                     curvature=curvature, refraction=refraction, crs=crs)
-        cam = _refit_skyline(cam, terrain, sky, fine_tol, fov, scene=scene)
-        if ambiguity > AMBIGUITY_SKYLINE_ONLY and runner:
-            best_s, runner_s, runner_pan = _second_look(cam, refined, terrain, sky,
-                                                        fine_tol, fov, scene=scene)
-            ambiguity = float(runner_s / best_s) if best_s > 0 else 1.0
+        base = Camera(image_size=size, position=tuple(C), pan=0.0, tilt=0.0, roll=0.0,
+                      f=1.0, cx=pp[0], cy=pp[1], curvature=curvature,
+                      refraction=refraction, crs=crs)
+        look = _heading(sky, base, pano, terrain, fov, fine_tol, scene=scene, tick=tick)
+        if look.ambiguity > AMBIGUITY_LIMIT:
+            # a cloud on a peak (or a bank across a ridge) that looks like the sky puts
+            # a stretch of the skyline on a nearer ridge: the photo's skyline there is
+            # lower than the DEM's, and two headings may fit about equally well
+            look = _without_hidden_stretch(look, sky, base, pano, terrain, fov, fine_tol,
+                                           scene=scene)
+        sky, cam, ambiguity = look.sky, look.camera, look.ambiguity
+        best_s, best_pan, runner_s, runner_pan = look.best_s, cam.pan % 360.0, \
+            look.runner_s, look.runner_pan
+        pans, curve = look.pans, look.curve
         if ambiguity > AMBIGUITY_LIMIT:
             raise RegistrationError(
                 f"two headings fit the skyline about equally well (pan {best_pan:.1f}° and "
@@ -919,6 +1061,12 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                          "(RMS %.2f px, %.0f %% matched): keeping the skyline camera",
                          rmse2, 100 * match2)
                 result = None
+        if result is None and look.left_out is not None:
+            raise RegistrationError(
+                f"part of the skyline (columns {look.left_out[0]:.0f}-{look.left_out[1]:.0f})"
+                " lies lower than the DEM's, as under a cloud, and nothing in the photo's "
+                "texture confirms the camera found without it; mask the cloud, give two "
+                "GCPs, or an orthophoto to match", input="gcps")
         if result is None:
             # nothing in the photo's texture confirms the camera: the skyline alone must
             # single out the heading clearly
