@@ -461,7 +461,7 @@ def _fit_skyline(camera: Camera, xyz, sky: Skyline, tol_px: float, fov,
     def resid(p):
         c = cam_of(p)
         uv = c.project(pts)
-        r = uv[:, 1] - np.interp(uv[:, 0], su, sv)
+        r = _one_sided(uv[:, 1] - np.interp(uv[:, 0], su, sv), tol_px)
         # the lens one-to-one over the frame, as calibrate keeps it (a k1 of -0.25 with
         # k2 held at 0 folded the Finse webcam's corners on a 25 m DEM)
         parts = [np.where(np.isfinite(r), r, 8.0 * tol_px) * w,
@@ -484,6 +484,18 @@ def _fit_skyline(camera: Camera, xyz, sky: Skyline, tol_px: float, fov,
     return cam_of(sol.x)
 
 
+def _one_sided(r: np.ndarray, tol_px: float) -> np.ndarray:
+    """Skyline residuals r (px, DEM minus photo row) for the fit: where the photo's
+    skyline lies lower than the DEM's (r < 0), a cloud or haze may hide the terrain
+    above it (and the photo's "skyline" there is a nearer ridge against the cloud), so
+    such a residual is bounded at 2 tol_px (r / sqrt(1 + (r / 2 tol)²)) and stops
+    pulling once it is well off; where it lies higher (ground where the DEM has sky)
+    it counts in full. Clouds over a peak (the overcast synthetic scene of seed 947)
+    had pulled the skyline fit to k1 -0.59 (true -0.02)."""
+    neg = np.minimum(r, 0.0)
+    return np.where(r < 0, neg / np.sqrt(1.0 + (neg / (2.0 * tol_px)) ** 2), r)
+
+
 def _refit_skyline(camera: Camera, terrain: Terrain, sky: Skyline, tol_px: float, fov, *,
                    scene=None, **fit) -> Camera:
     """:func:`_fit_skyline` twice, each time on the DEM skyline of the camera it starts
@@ -498,7 +510,9 @@ def _refit_skyline(camera: Camera, terrain: Terrain, sky: Skyline, tol_px: float
 def skyline_agreement(camera: Camera, terrain: Terrain, sky: Skyline, *, scene=None,
                       tol_px: float = FINE_TOL_PX):
     """(rmse_px, match fraction, dem skyline uv) of ``camera``'s DEM skyline against the
-    photo's: residuals within 3 tol_px count as matched; the RMS is over those."""
+    photo's: residuals within 3 tol_px count as matched, the photo's skyline more than
+    that below the DEM's as hidden (left out of the fraction, unless they are half of
+    it); the RMS is over the matched ones."""
     uv, xyz = dem_skyline(camera, terrain, scene=scene)
     if not len(uv):
         return math.inf, 0.0, uv
@@ -506,6 +520,11 @@ def skyline_agreement(camera: Camera, terrain: Terrain, sky: Skyline, *, scene=N
     r = -r  # photo minus DEM
     known = np.isfinite(r)
     good = known & (np.abs(r) <= 3 * tol_px)
+    # the photo's skyline well below the DEM's: hidden (a cloud, haze; see
+    # _one_sided), neither matched nor missed, unless that is most of it
+    hidden = known & (r > 3 * tol_px)
+    if hidden.sum() < 0.5 * known.sum():
+        known &= ~hidden
     rmse = float(np.sqrt(np.mean(r[good] ** 2))) if good.any() else math.inf
     match = float(good.sum() / max(known.sum(), 1))
     return rmse, match, uv
@@ -1307,12 +1326,14 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
         result, table, current, moved = res, both, probe.camera, accepted
         if k + 1 >= CALIBRATION_ROUNDS and not (accepted and step >= POSITION_SETTLED_M):
             break
-    if (joint is not None and result is not None and not moved
+    if (joint is not None and not moved
             and np.linalg.norm(joint[0].center - C) > POSITION_SETTLED_M):
-        # the GCPs do not say where the camera is (the position test held it), so the
-        # joint fit may not move it either: refit it at the prior (a sepia print's
-        # matches let it move the height 3.5 m, 115 px off over the near ground, and
-        # it won on its skyline RMS)
+        # the GCPs do not say where the camera is (the position test held it, or no
+        # calibration ran to test it), so the joint fit may not move it either: refit
+        # it at the prior (a sepia print's matches let it move the height 3.5 m, 115 px
+        # off over the near ground, and it won on its skyline RMS; with a cloud bank
+        # over the middle distance 15 far SIFT matches moved it 2.8 m, the calibration
+        # rounds found none, and the near ground was 93 px off)
         joint_cam, joint_table = joint
         joint_cam = _refit_skyline(joint_cam.replace(position=tuple(map(float, C))),
                                    terrain, sky, tol_px, fov, scene=scene,

@@ -67,6 +67,15 @@ MIN_SKY_ROWS = 3
 #: or steeper (terrain's skyline is the upper envelope of continuous silhouettes: it
 #: rarely climbs at more than ~80°) and falls back as steeply within OBJECT_WIDTH of
 #: the columns
+#: a skyline point whose colour step takes more than SOFT_FACTOR times the photo's
+#: lower quartile of rows and more than SOFT_MIN_PX (photo px; measured over
+#: SOFT_REACH / 2 px either side) is a cloud's soft edge, not a silhouette (see
+#: _soft_edges): on the Finse webcam the silhouette's steps take 1.4 px (median; 99th
+#: percentile 3.3, largest 4.8), on the synthetic scenes 1-5 px; a cloud's top against
+#: an overcast sky (its edge fading over 3 % of the frame's height) 6-13 px
+SOFT_REACH = 16
+SOFT_FACTOR = 3.0
+SOFT_MIN_PX = 5.0
 OBJECT_RISE = MAX_STEP
 OBJECT_STEEP = 0.7
 OBJECT_WIDTH = 0.15
@@ -263,7 +272,44 @@ def detect_skyline(rgb: np.ndarray, mask: np.ndarray | None = None,
     u = (cols + 0.5) * sx - 0.5
     v = np.where(ok, v, np.nan)
     v = _refine_rows(img, u, v, sy)
+    v = np.where(_soft_edges(img, u, v), np.nan, v)
     return Skyline(u=u, v=_without_objects(v, sy), image_size=(W, H), scale=float(sx))
+
+
+def _edge_widths(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(n,) how many rows (photo px) each skyline point's colour step takes: the
+    colour difference between the rows SOFT_REACH/2-SOFT_REACH px above and below the
+    boundary (means over 3 columns) over the largest one-row step within SOFT_REACH/2
+    of it (central differences); NaN where not known. A silhouette against the sky is
+    a step of a pixel or two (the lens's blur); a cloud's edge against the sky fades
+    over many."""
+    H, W = img.shape[:2]
+    out = np.full(len(u), np.nan)
+    w = SOFT_REACH // 2
+    for i in np.flatnonzero(np.isfinite(v)):
+        c = int(np.clip(round(u[i]), 0, W - 1))
+        r = int(np.floor(v[i] + 0.5))  # the first row below the boundary
+        if r - 2 * w < 0 or r + 2 * w > H:
+            continue
+        prof = img[r - 2 * w:r + 2 * w, max(0, c - 1):c + 2].mean(axis=1)
+        step = np.linalg.norm(prof[:w].mean(axis=0) - prof[-w:].mean(axis=0))
+        grad = np.linalg.norm(prof[2:] - prof[:-2], axis=1) / 2.0  # rows 1 .. 4w-2
+        out[i] = step / max(float(grad[w - 1:3 * w - 1].max()), 1e-6)
+    return out
+
+
+def _soft_edges(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(n,) bool: skyline points whose colour step is soft (:func:`_edge_widths` more
+    than SOFT_FACTOR times the photo's lower quartile, which clouds over part of the
+    skyline hardly move, and more than SOFT_MIN_PX): the path ran
+    along the edge of a cloud against the sky (a cloud on a peak, its top taken for
+    the ridge) or along fog, not along a silhouette."""
+    width = _edge_widths(img, u, v)
+    known = np.isfinite(width)
+    if known.sum() < 10:
+        return np.zeros(len(u), bool)
+    limit = max(SOFT_FACTOR * float(np.percentile(width[known], 25)), SOFT_MIN_PX)
+    return known & (width > limit)
 
 
 def _without_objects(v: np.ndarray, sy: float) -> np.ndarray:
