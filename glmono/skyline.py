@@ -271,9 +271,10 @@ def detect_skyline(rgb: np.ndarray, mask: np.ndarray | None = None,
     v = (v_work + 0.5) * sy - 0.5
     u = (cols + 0.5) * sx - 0.5
     v = np.where(ok, v, np.nan)
-    v = _refine_rows(img, u, v, sy)
+    v = _without_objects(_refine_rows(img, u, v, sy), sy)
+    # (after the objects: a rise and a fall are found on the path as it is)
     v = np.where(_soft_edges(img, u, v), np.nan, v)
-    return Skyline(u=u, v=_without_objects(v, sy), image_size=(W, H), scale=float(sx))
+    return Skyline(u=u, v=v, image_size=(W, H), scale=float(sx))
 
 
 def _edge_widths(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
