@@ -7,7 +7,8 @@ given (--kinds; "none" = the photo as it is): cumulus above the skyline, a cloud
 ~20 % of the skyline's columns just in front of the peak it sits on, a low cloud bank
 across the flanks (the nearer ridges in front of it), an overcast grey sky, valley fog.
 The clouds are placed from the true camera's depth (Finse: the camera glmono calibrate
-fits to the 45 surveyed GCPs).
+fits to the 45 surveyed GCPs; its sky differs from the photo's by a few px along the
+skyline, so Finse's overcast leaves a seam of the original sky in places).
 
 Per case: the share of the skyline's columns the clouds hide, the detected skyline's
 coverage and the share of its trusted columns more than 3 px off the true DEM skyline
