@@ -1291,6 +1291,17 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
         auto = auto_gcps_at(current)
         both = _merge(auto, gcps)
         if both is None or both.n_used < 6:
+            if (k == 0 and gcps is None and joint is not None
+                    and joint[1].source == RELIEF_SOURCE):
+                # the joint fit's relief matches are not found again at its own camera:
+                # they matched by chance (a snowless photo, where both signs match a
+                # few; at a height scanned 10 m too high one sign won, 48 to 0 at the
+                # prior, and the joint fit kept the camera 0.23 m high: 15 px over the
+                # near ground of a synthetic scene given its true position), so the
+                # skyline camera stands
+                log.info("the joint fit's relief matches are not found again at its "
+                         "camera: left out as chance")
+                joint = None
             break
         try:
             res, free = _calibrate_position_if_supported(both, current, C, sigma_m,
