@@ -775,8 +775,6 @@ def clear_around(terrain: Terrain, position, radius: float | None = None) -> Ter
         & (terrain.heights > C[2] - CLEAR_BELOW_M)
     if not near.any():
         return terrain
-    import dataclasses
-
     log.info("%d DEM cells next to the camera reach its height: left out", int(near.sum()))
     heights = terrain.heights.copy()
     heights[near] = np.nan
@@ -1202,8 +1200,6 @@ def _second_look(cam: Camera, refined, terrain: Terrain, sky: Skyline, tol_px: f
 
 
 def _with_camera(result: CalibrationResult, camera: Camera) -> CalibrationResult:
-    import dataclasses
-
     return dataclasses.replace(result, camera=camera)
 
 
@@ -1676,8 +1672,6 @@ def _with_skyline_sigma(result: CalibrationResult, terrain: Terrain, dem: Terrai
     """``result`` (a camera fitted to the skyline alone) with the covariance of
     :func:`glmono.register_sigma.skyline_sigma` (the skyline points of ``terrain``, the
     DEM's height errors of ``dem``); unchanged when too few skyline points fit."""
-    import dataclasses
-
     cam = result.camera
     _, xyz = dem_skyline(cam, terrain)
     est = skyline_sigma(cam, xyz, sky, FIT_NAMES, position_sigma=position_sigma,
