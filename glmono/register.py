@@ -197,6 +197,12 @@ class Registration:
     print_mask: PrintMask | None = None
 
 
+def _apart(a, b, deg: float = AMBIGUITY_SEPARATION_DEG):
+    """Whether headings ``a`` and ``b`` (degrees; arrays broadcast) lie at least ``deg``
+    apart round the circle."""
+    return np.abs((np.subtract(a, b) + 180.0) % 360.0 - 180.0) >= deg
+
+
 # ---------------------------------------------------------------------- search
 def _photo_angles(norm: np.ndarray, tilt: float,
                   roll: float) -> tuple[np.ndarray, np.ndarray]:
@@ -347,7 +353,7 @@ def _candidates(pans, curve, count=10, separation=3.0) -> list[int]:
     for i in order:
         if curve[i] <= 0:
             break
-        if all(abs(((pans[i] - pans[j]) + 180.0) % 360.0 - 180.0) >= separation
+        if all(_apart(pans[i], pans[j], separation)
                for j in picked):
             picked.append(int(i))
         if len(picked) == count:
@@ -401,7 +407,7 @@ FIT_NAMES = ("pan", "tilt", "roll", "f", "k1")
 #: λr²) = 1 − λr² + λ²r⁴ − ...), which never folds: with k2 held at 0 a strong barrel
 #: lens folded inside the frame or, kept one-to-one, bent f and k1 (the Finse webcam on a
 #: 25 m DEM: k1 −0.25 folding at the corners, f −32 px, or −0.23 and −45 px one-to-one;
-#: tied, k1 −0.340 and f −5 px against calibrate's −0.348 and 1442 px from the 45 GCPs,
+#: tied, k1 −0.341 and f −9 px against calibrate's −0.348 and 1442 px from the 45 GCPs,
 #: whose k2 is 0.119). The skyline camera that GCP matching starts from keeps k2 at 0,
 #: as the calibration after it does (the web app's Find camera on Finse freed another
 #: lens set with the tie there).
@@ -831,10 +837,8 @@ def _heading(sky: Skyline, base: Camera, pano: Panorama, terrain: Terrain, fov,
                   "score %.3f", *p_, s_)
     best_s, best_p = refined[0]
     best_pan = best_p[0] % 360.0
-    runner = [(s, p[0] % 360.0) for s, p in refined[1:]
-              if abs(((p[0] - best_pan) + 180.0) % 360.0 - 180.0)
-              >= AMBIGUITY_SEPARATION_DEG]
-    far = np.abs(((pans - best_pan) + 180.0) % 360.0 - 180.0) >= AMBIGUITY_SEPARATION_DEG
+    runner = [(s, p[0] % 360.0) for s, p in refined[1:] if _apart(p[0], best_pan)]
+    far = _apart(pans, best_pan)
     runner_s, runner_pan = max(runner) if runner else (0.0, None)
     if runner_pan is None and far.any():  # no refined candidate far away: the curve's
         j = int(np.flatnonzero(far)[np.argmax(curve[far])])
@@ -855,8 +859,7 @@ def _fit_look(look: HeadingLook, terrain: Terrain, fov, fine_tol: float, *,
     cam = _refit_skyline(look.camera, terrain, look.sky, fine_tol, fov, scene=scene)
     best_s, runner_s, runner_pan, ambiguity = look.best_s, look.runner_s, \
         look.runner_pan, look.ambiguity
-    far = [p for _, p in look.refined[1:] if abs(((p[0] - look.camera.pan) + 180.0) % 360.0
-                                                  - 180.0) >= AMBIGUITY_SEPARATION_DEG]
+    far = [p for _, p in look.refined[1:] if _apart(p[0], look.camera.pan)]
     if ambiguity > AMBIGUITY_SKYLINE_ONLY and far:
         best_s, runner_s, runner_pan = _second_look(cam, look.refined, terrain, look.sky,
                                                     fine_tol, fov, scene=scene)
@@ -1099,8 +1102,9 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                 sky_rmse, sky_match, _ = skyline_agreement(cam, terrain, sky, scene=scene,
                                                            tol_px=fine_tol)
             result = _skyline_only_result(cam, table)
-        _, _, dem_uv = skyline_agreement(result.camera, terrain, sky, scene=scene,
-                                              tol_px=fine_tol)
+        # the DEM's skyline at the camera found (the report draws it; a camera from the
+        # skyline alone takes its σ from these points)
+        dem_uv, dem_xyz = dem_skyline(result.camera, terrain, scene=scene)
         tick("check")
     finally:
         scene.release()
@@ -1132,7 +1136,7 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                                 terrain=terrain, effective=_independent_count(result),
                                 ground_sigma=_ground_sigma(result, terrain, n_given))
     if result.start_method == "skyline" and tuple(result.free) == FIT_NAMES:
-        result = _with_skyline_sigma(result, terrain, dem, sky, fine_tol, position_sigma)
+        result = _with_skyline_sigma(result, dem_xyz, dem, sky, fine_tol, position_sigma)
     return Registration(result=result, skyline=sky, dem_skyline_uv=dem_uv,
                         heading_pan=pans, heading_score=curve, ambiguity=ambiguity,
                         runner_up_pan=runner_pan, skyline_rmse_px=sky_rmse,
@@ -1176,21 +1180,18 @@ def _second_look(cam: Camera, refined, terrain: Terrain, sky: Skyline, tol_px: f
     orthophoto: ambiguity 0.70 from the panorama, refused as unconfirmed) are told
     apart on the same fit the chosen camera gets (0.35: registered, 0.58 px median)."""
 
-    def apart(a, b, deg=AMBIGUITY_SEPARATION_DEG):
-        return abs(((a - b) + 180.0) % 360.0 - 180.0) >= deg
-
     best = skyline_score(cam, terrain, sky, tol_px=tol_px, scene=scene)
     runner_s, runner_pan = 0.0, None
     looks: list = []  # candidates half the separation apart: one look each
     for _, p in refined[1:]:
-        if apart(p[0], cam.pan) and all(apart(p[0], q[0], AMBIGUITY_SEPARATION_DEG / 2)
+        if _apart(p[0], cam.pan) and all(_apart(p[0], q[0], AMBIGUITY_SEPARATION_DEG / 2)
                                         for q in looks):
             looks.append(p)
     for p in looks[:SECOND_LOOK]:
         c = cam.replace(pan=float(p[0] % 360.0), tilt=float(p[1]), roll=float(p[2]),
                         f=float(p[3]), k1=float(p[4]))
         c = _refit_skyline(c, terrain, sky, tol_px, fov, scene=scene)
-        s = skyline_score(c, terrain, sky, tol_px=tol_px, scene=scene) if apart(c.pan, cam.pan) \
+        s = skyline_score(c, terrain, sky, tol_px=tol_px, scene=scene) if _apart(c.pan, cam.pan) \
             else 0.0
         log.info("second look at heading %.1f°: skyline fit at pan %.2f, score %.3f "
                  "(the chosen camera's %.3f)", p[0] % 360.0, c.pan % 360.0, s, best)
@@ -1622,7 +1623,7 @@ def _merge(auto: GcpTable | None, user: GcpTable | None) -> GcpTable | None:
 #: what a camera without a covariance can be expected to do, and what helps (in no
 #: front end's words: the warning reaches the CLI, the web app and batch alike)
 SKYLINE_ONLY_ADVICE = (": the skyline fixes the heading and the far terrain, not the lens or "
-                       "the near ground (on the Finse webcam with a 25 m DEM: 44 px RMS at "
+                       "the near ground (on the Finse webcam with a 25 m DEM: 45 px RMS at "
                        "surveyed points 25 m-2 km away, against 6 px with its 4 m DSM); "
                        "check the report picture, and add 2-3 hand-picked GCPs, a finer "
                        "DEM or an orthophoto of the area")
@@ -1666,14 +1667,14 @@ def _skyline_only_result(cam: Camera, table: GcpTable | None,
                              start_method="skyline", warnings=record["warnings"])
 
 
-def _with_skyline_sigma(result: CalibrationResult, terrain: Terrain, dem: Terrain,
+def _with_skyline_sigma(result: CalibrationResult, xyz: np.ndarray, dem: Terrain,
                         sky: Skyline, tol_px: float, position_sigma: float
                         ) -> CalibrationResult:
     """``result`` (a camera fitted to the skyline alone) with the covariance of
-    :func:`glmono.register_sigma.skyline_sigma` (the skyline points of ``terrain``, the
-    DEM's height errors of ``dem``); unchanged when too few skyline points fit."""
+    :func:`glmono.register_sigma.skyline_sigma` (``xyz`` (m, 3) the DEM skyline's points
+    at its camera, :func:`dem_skyline`; the DEM's height errors of ``dem``); unchanged
+    when too few skyline points fit."""
     cam = result.camera
-    _, xyz = dem_skyline(cam, terrain)
     est = skyline_sigma(cam, xyz, sky, FIT_NAMES, position_sigma=position_sigma,
                         tol_px=tol_px, effective_points=SKYLINE_EFFECTIVE_POINTS,
                         priors={"k1": K1_PRIOR_SIGMA}, terrain=dem,

@@ -350,9 +350,7 @@ def dem_covariance(camera, xyz: np.ndarray, sigma_px: np.ndarray, ground_sigma: 
     if not len(X) or not np.any(s > 0):
         return np.zeros((k, k))
     h = 1e-3 * np.linalg.norm(X - camera.center, axis=1)
-    r = np.hypot(*(X[:, None, :2] - X[None, :, :2]).T)
-    u = np.square(r / max(correlation_m, 1e-9)) / 2.0
-    R = (1.0 - u) * np.exp(-u)
+    R = mexican_hat(X, correlation_m)
     out = np.zeros((k, k))
     w = 1.0 / np.asarray(sigma_px, float)
     for c in range(3):
@@ -365,6 +363,16 @@ def dem_covariance(camera, xyz: np.ndarray, sigma_px: np.ndarray, ground_sigma: 
         A = (gain[:, 0::2] * P[:, 0] + gain[:, 1::2] * P[:, 1]) * (w * s[:, c])
         out += A @ R @ A.T
     return out
+
+
+def mexican_hat(xyz: np.ndarray, correlation_m: float) -> np.ndarray:
+    """(n, n) the correlation R = (1 − ρ²/2) exp(−ρ²/2), ρ = r / ``correlation_m``, of a
+    DEM's errors at the points ``xyz`` (n, 3) a horizontal distance r (m) apart (see
+    :func:`dem_covariance`)."""
+    X = np.asarray(xyz, float)
+    r = np.hypot(*(X[:, None, :2] - X[None, :, :2]).T)
+    u = np.square(r / max(correlation_m, 1e-9)) / 2.0
+    return (1.0 - u) * np.exp(-u)
 
 
 def dem_height_sigma(terrain, x, y) -> np.ndarray:
@@ -512,7 +520,6 @@ def _block_jackknife(result: CalibrationResult, used, n_given, k, prior, terrain
     return jackknife_covariance(theta, np.array(parts), np.array(sizes))
 
 
-
 # ---------------------------------------------------------------------- skyline alone
 #: steps of the skyline fit's numerical Jacobian, per parameter (degrees, px, m, ...)
 _SKYLINE_STEPS = {"x": 0.05, "y": 0.05, "z": 0.05, "pan": 1e-3, "tilt": 1e-3,
@@ -564,7 +571,7 @@ def skyline_sigma(camera, xyz: np.ndarray, sky, free, *, position_sigma: float,
     true heights) with the position held at a prior of ``position_sigma`` (m, each
     axis), or None when too few points fit.
 
-    The rows are the points' residuals (photo row minus projected row, px) within
+    The rows are the points' residuals (projected row minus photo row, px) within
     3 ``tol_px``; ``priors`` {name: σ} the fit's priors N(0, σ) on free parameters
     (k1's); ``k2_tied``: the fit's k2 follows its k1 as k1² (a held k2 is then its
     departure from that). Parts:
@@ -641,7 +648,7 @@ def skyline_sigma(camera, xyz: np.ndarray, sky, free, *, position_sigma: float,
     # Gauss-Newton step from the fitted camera without run b, less the one with all the
     # rows (about 0 at the fit's solution, up to its robust loss)
     a = np.concatenate([r * w, [v0[PARAMETER_NAMES.index(nm)] / s
-                                for nm, s in priors.items() if nm in free]])
+                                for nm, s in priors.items()]])
     step_all = -N @ (jf.T @ a)
     uv = camera.project(X)
     order = np.argsort(uv[:, 0], kind="stable")
@@ -686,9 +693,8 @@ def skyline_sigma(camera, xyz: np.ndarray, sky, free, *, position_sigma: float,
             dz[:, 2] = hz
             P = (resid(camera, X + dz) - resid(camera, X - dz)) / (2.0 * hz)
             G = N @ jf[:n].T * (np.nan_to_num(P) * w * sh)
-            L = DEM_CORRELATION_CELLS * max(terrain.dx, terrain.dy)
-            d2 = np.square(np.hypot(*(X[:, None, :2] - X[None, :, :2]).T) / L) / 2.0
-            R = (1.0 - d2) * np.exp(-d2) + 1.0
+            # the Mexican hat plus a part every point shares (see the docstring)
+            R = mexican_hat(X, DEM_CORRELATION_CELLS * max(terrain.dx, terrain.dy)) + 1.0
             c = G @ R @ G.T
             parts["dem"] = np.sqrt(np.diag(c))
             cov[:len(free), :len(free)] += c
