@@ -11,7 +11,8 @@ path y(u) (one row per column) that minimises
 
 found by dynamic programming over the columns. A column's skyline is trusted when the sky
 above it is smooth, different from the ground below and holds no edge nearly as strong
-as the boundary's own (see :class:`Skyline`); borders of
+as the boundary's own unless every such edge is soft, a cloud's (see
+:func:`_clouds_above`); borders of
 one flat colour (a photochrom's white frame), ``mask`` pixels (captions, people,
 timestamps) and the rows next to them are left out.
 
@@ -55,6 +56,7 @@ FRAME_STEP = 10.0
 #: a column is not trusted when the sky above its boundary holds an edge this strong
 #: against the boundary's own (both capped at the edge scale; see detect_skyline): on
 #: Finse and the synthetic scenes, columns on the true skyline reach 0.29 and 0.24
+#: (unless every such edge is soft, a cloud's: _clouds_above)
 EDGE_ABOVE_TRUST = 0.35
 #: largest row step between neighbouring columns of the path (working px)
 MAX_STEP = 12
@@ -260,13 +262,19 @@ def detect_skyline(rgb: np.ndarray, mask: np.ndarray | None = None,
     # a boundary with an edge above it in its "sky" a good part as strong as its own
     # passed a faint skyline over (snow in shade under a white sky, read as a grey
     # cloud: the Finse webcam's path ran 25-35 px low along the first rocks there)
-    ok &= max_above[path, cols] < EDGE_ABOVE_TRUST * np.minimum(contrast, 1.0)
+    # ...unless every such edge is soft: a cloud's in the sky (see _clouds_above)
+    strong = EDGE_ABOVE_TRUST * np.minimum(contrast, 1.0)
+    cloudy = ok & (max_above[path, cols] >= strong)
+    ok &= ~cloudy
     # the boundary must not run along masked pixels
     near = np.zeros_like(ok)
     for k in (-2, -1, 0, 1):
         near |= ignore[np.clip(path + k, 0, h - 1), cols]
     ok &= ~near
-    ok &= _sky_like_above(blur, path, ok, ignore)
+    sky_like = _sky_like_above(blur, path, ok, ignore)
+    ok &= sky_like
+    cloudy &= sky_like & ~near
+    ok |= cloudy & _clouds_above(img, g / g_scale, path, cloudy, strong, ok, sy)
     v_work = path - 0.5  # boundary between working rows path-1 and path
     v = (v_work + 0.5) * sy - 0.5
     u = (cols + 0.5) * sx - 0.5
@@ -299,6 +307,61 @@ def _edge_widths(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return out
 
 
+def _soft_limit(width: np.ndarray) -> float | None:
+    """The width (photo px) beyond which a colour step is soft: SOFT_FACTOR x the lower
+    quartile of the skyline's known step widths ``width`` (n,), at least SOFT_MIN_PX;
+    None when fewer than 10 are known."""
+    known = np.isfinite(width)
+    if known.sum() < 10:
+        return None
+    return max(SOFT_FACTOR * float(np.percentile(width[known], 25)), SOFT_MIN_PX)
+
+
+def _clouds_above(img: np.ndarray, edge: np.ndarray, path: np.ndarray,
+                  cloudy: np.ndarray, strong: np.ndarray, ok: np.ndarray,
+                  sy: float) -> np.ndarray:
+    """(w,) bool: the columns ``cloudy`` whose every strong edge in the "sky" above the
+    boundary is soft, a cloud's in the sky and not a faint ridge passed over.
+
+    edge : (h, w) edge value of each working row boundary over the edge scale; path
+    (w,) the boundary rows; strong (w,) how strong an edge above counts; ok (w,) the
+    columns trusted so far, whose skyline's step widths set what is soft
+    (:func:`_soft_limit`); sy photo px per working row. The strong edges are the local
+    maxima of ``edge`` along the column from EDGE_GAP rows above the boundary up; each
+    one's width is measured at full resolution (:func:`_edge_widths`). A silhouette is a
+    step of a pixel or two however faint (haze lowers its contrast, not its
+    sharpness; the Finse webcam's faint ridges over snow in shade 0.2-1.6 px); a cloud's
+    edge against the sky fades over many (the synthetic cumulus 6-13 px). Measured: on
+    the synthetic scenes' cumulus this gives back the columns the edge check took out,
+    on the true skyline (see docs/MEASUREMENTS.md, Clouds)."""
+    w = edge.shape[1]
+    sx = img.shape[1] / w
+    limit = _soft_limit(_edge_widths(img, (np.arange(w) + 0.5) * sx - 0.5,
+                                     np.where(ok, path * sy - 0.5, np.nan)))
+    out = np.zeros(w, bool)
+    if limit is None:
+        return out
+    cols, rows = [], []
+    for c in np.flatnonzero(cloudy):
+        col = edge[:max(path[c] - EDGE_GAP + 1, 0), c]
+        peak = (col >= strong[c]) & (col >= np.r_[0.0, col[:-1]]) & \
+            (col >= np.r_[col[1:], 0.0])
+        for y in np.flatnonzero(peak):
+            cols.append(c)
+            rows.append(y)
+    if not cols:
+        return out
+    cols, rows = np.asarray(cols), np.asarray(rows)
+    # (the photo's top row repeated above it: a cloud's edge near the frame's top is
+    # measured too; a cut-off edge comes out sharper than it is, so not trusted)
+    top = np.pad(img, ((SOFT_REACH, 0), (0, 0), (0, 0)), mode="edge")
+    width = _edge_widths(top, (cols + 0.5) * sx - 0.5, rows * sy - 0.5 + SOFT_REACH)
+    soft = np.isfinite(width) & (width > limit)
+    out[np.unique(cols)] = True
+    out[cols[~soft]] = False  # one sharp (or unmeasured) strong edge above: not trusted
+    return out
+
+
 def _soft_edges(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """(n,) bool: skyline points whose colour step is soft (:func:`_edge_widths` more
     than SOFT_FACTOR times the photo's lower quartile, which clouds over part of the
@@ -306,11 +369,10 @@ def _soft_edges(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     along the edge of a cloud against the sky (a cloud on a peak, its top taken for
     the ridge) or along fog, not along a silhouette."""
     width = _edge_widths(img, u, v)
-    known = np.isfinite(width)
-    if known.sum() < 10:
+    limit = _soft_limit(width)
+    if limit is None:
         return np.zeros(len(u), bool)
-    limit = max(SOFT_FACTOR * float(np.percentile(width[known], 25)), SOFT_MIN_PX)
-    return known & (width > limit)
+    return np.isfinite(width) & (width > limit)
 
 
 def _without_objects(v: np.ndarray, sy: float) -> np.ndarray:

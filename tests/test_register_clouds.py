@@ -1,6 +1,7 @@
 """glmono register with clouds in the photo (tests/cloud_scenes.py): a cloud sitting on a
-peak under an overcast sky, hiding about a fifth of the skyline, painted into a synthetic
-scene by the true camera's depth (benchmarks/bench_register_clouds.py, scene 1)."""
+peak under an overcast sky, hiding about a fifth of the skyline, and cumulus in the sky
+above it, painted into a synthetic scene by the true camera's depth
+(benchmarks/bench_register_clouds.py, scene 1)."""
 
 from __future__ import annotations
 
@@ -22,12 +23,18 @@ PARAMS = dict(pan=300.5933869807232, tilt=-0.8413516763853526, roll=-1.266820549
 
 
 @pytest.fixture(scope="module")
-def cloudy(tmp_path_factory):
+def clear(tmp_path_factory):
+    """The scene, its photo without clouds, the true camera's depth and DEM skyline."""
     sc = make_register_scene(tmp_path_factory.mktemp("clouds"), image_size=SIZE, **PARAMS)
     photo = np.asarray(Image.open(sc.photo).convert("RGB"))
     uv, _ = dem_skyline(sc.truth, sc.terrain)
-    out, covered = add_clouds(photo, depth_map(sc.truth, sc.terrain), uv, "overcast+peak",
-                              seed=101)
+    return sc, photo, depth_map(sc.truth, sc.terrain), uv
+
+
+@pytest.fixture(scope="module")
+def cloudy(clear):
+    sc, photo, depth, uv = clear
+    out, covered = add_clouds(photo, depth, uv, "overcast+peak", seed=101)
     return sc, out, covered, uv
 
 
@@ -48,6 +55,26 @@ def test_the_cloud_hides_part_of_the_skyline_and_is_not_taken_for_it(cloudy):
     # above the true skyline (the cloud's top, or ground where the DEM has sky): none;
     # below it (a hazy far ridge passed over for a nearer one): the fit allows for it
     assert np.max(-d[ok]) < 4.0, np.sort(-d[ok])[-5:]
+    assert np.median(np.abs(d[ok])) < 1.0
+
+
+def test_the_skyline_under_cumulus_is_trusted(clear):
+    """Three cumulus in the sky, over 57 % of the columns (seed 100): the edges of a cloud
+    above the skyline are soft (skyline._clouds_above), so they no longer take the
+    columns under it out of the trusted skyline; measured 35 % of those columns trusted
+    (0 % before: every one failed the edge-above check), 55 % of all (35 %), none more
+    than 3 px off the true DEM skyline."""
+    sc, photo, depth, uv = clear
+    out, covered = add_clouds(photo, depth, uv, "cumulus", seed=100)
+    c = np.clip(np.round(uv[:, 0]).astype(int), 0, SIZE[0] - 1)
+    under = covered.any(axis=0)[c]  # a cloud in the sky above the column
+    assert 0.4 < under.mean() < 0.7, under.mean()  # the stand-in is what it says
+    sky = detect_skyline(out)
+    d = sky.row_at(uv[:, 0]) - uv[:, 1]
+    ok = np.isfinite(d)
+    assert ok[under].mean() > 0.25, ok[under].mean()
+    assert ok.mean() > 0.45, ok.mean()
+    assert np.max(np.abs(d[ok])) < 4.0, np.sort(np.abs(d[ok]))[-5:]
     assert np.median(np.abs(d[ok])) < 1.0
 
 
