@@ -1334,14 +1334,25 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
         result, table, current, moved = res, both, probe.camera, accepted
         if k + 1 >= CALIBRATION_ROUNDS and not (accepted and step >= POSITION_SETTLED_M):
             break
+    if (moved and joint is not None
+            and np.linalg.norm(joint[0].center - result.camera.center) > sigma_m):
+        # the calibration freed the position, but somewhere else than the joint fit
+        # moved it: neither confirms the other (a cloud bank and cumulus, seed 200 of
+        # bench_register_clouds.py's scene 0: the free fit went 26 m off the prior, the
+        # joint fit 2.7 m down, and the joint fit won with the near ground 88 px off)
+        log.info("the calibration's free position lies %.1f m from the joint fit's: "
+                 "the joint fit is held at the prior", float(np.linalg.norm(
+                     joint[0].center - result.camera.center)))
+        moved = False
     if (joint is not None and not moved
             and np.linalg.norm(joint[0].center - C) > POSITION_SETTLED_M):
-        # the GCPs do not say where the camera is (the position test held it, or no
-        # calibration ran to test it), so the joint fit may not move it either: refit
-        # it at the prior (a sepia print's matches let it move the height 3.5 m, 115 px
-        # off over the near ground, and it won on its skyline RMS; with a cloud bank
-        # over the middle distance 15 far SIFT matches moved it 2.8 m, the calibration
-        # rounds found none, and the near ground was 93 px off)
+        # the GCPs do not say where the camera is (the position test held it, no
+        # calibration ran to test it, or the one that freed it put it elsewhere), so
+        # the joint fit may not move it either: refit it at the prior (a sepia print's
+        # matches let it move the height 3.5 m, 115 px off over the near ground, and it
+        # won on its skyline RMS; with a cloud bank over the middle distance 15 far
+        # SIFT matches moved it 2.8 m, the calibration rounds found none, and the near
+        # ground was 93 px off)
         joint_cam, joint_table = joint
         joint_cam = _refit_skyline(joint_cam.replace(position=tuple(map(float, C))),
                                    terrain, sky, tol_px, fov, scene=scene,
