@@ -150,6 +150,15 @@ HEIGHT_SCAN_REFINE = 2
 HEIGHT_SCAN_MIN_SIGMA_M = 0.5
 #: a scanned height replaces the prior's only with this many times its support
 HEIGHT_SCAN_GAIN = 1.2
+#: the least leave-one-out gain (standard errors) for which a calibration on automatic
+#: GCPs frees a lens group (glmono.calibrate's ``min_gain_se``; registration's rounds and
+#: the web app's Calibrate while its table holds them): they are dense matches whose
+#: errors are not independent. Without it a registration freed the principal point on a
+#: gain of 0.008 +- 0.009 (sigma units) where every GCP lay 1.6-3.5 km away and cy traded
+#: with tilt (8 px, 1.7 deg): the near ground 0.89 px median off at 400 x 300, 0.07 px
+#: with the margin (tests/test_register.py::test_the_position_scan_keeps_a_true_position;
+#: which way that tie fell depended on the machine's floating point)
+AUTO_GCP_MIN_GAIN_SE = 1.0
 #: the position scan (SIFT matches only, see _adopt_position_scan): not under this
 #: position sigma (m); adopted when it moves the camera this far (m) and lowers the near
 #: view's dissimilarity this many times; then the prior's sigma (m) about it
@@ -1301,9 +1310,9 @@ def _calibrate_from_matches(photo_rgb, cam, terrain, scene, drape_path, mask, gc
                 joint = None
             break
         try:
-            res, free = _calibrate_position_if_supported(both, current, C, sigma_m,
-                                                         terrain, crs, curvature,
-                                                         refraction, principal)
+            res, free = _calibrate_position_if_supported(
+                both, current, C, sigma_m, terrain, crs, curvature, refraction, principal,
+                min_gain_se=None if auto is None else AUTO_GCP_MIN_GAIN_SE)
         except (CalibrationError, GcpError) as exc:
             log.info("calibration on the automatic GCPs failed: %s", exc)
             break
@@ -1493,12 +1502,15 @@ def _relief_prefers(free: Camera, held: Camera, terrain: Terrain, photo_rgb, sce
 
 
 def _calibrate_position_if_supported(gcps, start: Camera, C, sigma_m, terrain, crs,
-                                     curvature, refraction, principal=None):
+                                     curvature, refraction, principal=None,
+                                     min_gain_se=None):
     """Calibrate with the position held at the prior, and with it free under the prior;
     the free one only when it lowers the weighted sum of squares by more than
     POSITION_TEST_CHI2 (3 degrees of freedom at 1 %) times its sigma0² (at least 1),
-    i.e. when the GCPs really say where the camera is. Returns (the chosen result, the
-    free one or None when the free fit failed)."""
+    i.e. when the GCPs really say where the camera is. ``min_gain_se``: the lens
+    selection's least margin (AUTO_GCP_MIN_GAIN_SE when automatic GCPs are among
+    ``gcps``). Returns (the chosen result, the free one or None when the free fit
+    failed)."""
     # the lens terms the selection may leave held start where a held term belongs (the
     # principal point at the frame's centre, or at ``principal`` (cx, cy): the centre of
     # the picture inside a print's margins; k2, k3, p1, p2 zero), not at a previous
@@ -1507,7 +1519,7 @@ def _calibrate_position_if_supported(gcps, start: Camera, C, sigma_m, terrain, c
     cx, cy = (None, None) if principal is None else principal
     start = start.replace(cx=cx, cy=cy, k2=0.0, k3=0.0, p1=0.0, p2=0.0, fy=None)
     common = dict(robust=True, terrain=terrain, curvature=curvature,
-                  refraction=refraction, crs=crs, loo=False)
+                  refraction=refraction, crs=crs, loo=False, min_gain_se=min_gain_se)
     held = _calibrate_or_simpler(gcps, start.image_size, fixed=("x", "y", "z"),
                                  initial=start.replace(position=tuple(C)), **common)
     try:

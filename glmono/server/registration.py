@@ -35,9 +35,6 @@ from ..errors import GlmonoError, InputError, worded
 log = logging.getLogger("glmono")
 
 #: defaults of the Find camera form (as ``glmono register``'s)
-#: the least leave-one-out gain (standard errors) for which Calibrate frees a lens group
-#: while the table fits automatic GCPs (see Registering.calibrate_keeping_position)
-AUTO_GCP_MIN_GAIN_SE = 1.0
 DEFAULTS = {"position_sigma": 10.0, "height_above_ground": 1.7, "fov": (15.0, 110.0)}
 #: the position σ (m) of "hold the position": as ``glmono register --position-sigma
 #: 0.01`` (the calibration then keeps the position where it is given; the joint skyline
@@ -413,7 +410,7 @@ class Registering:
         gain of 0.088 +- 0.106. Returns (the Calibrated, a one-line note on the
         position for the page)."""
         from ..errors import CalibrationError, GcpError
-        from ..register import position_supported
+        from ..register import AUTO_GCP_MIN_GAIN_SE, position_supported
         from ..workflow import calibrate_from_files
 
         x, y, z, sigma = prior
