@@ -1099,6 +1099,17 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
         if result is None:
             # nothing in the photo's texture confirms the camera: the skyline alone must
             # single out the heading clearly
+            best_s = skyline_score(cam, terrain, sky, tol_px=fine_tol, scene=scene)
+            rival = _near_rival(cam, best_s, look.refined, terrain, sky, fine_tol, fov,
+                                scene=scene)
+            if rival is not None:
+                raise RegistrationError(
+                    f"no automatic GCPs confirm the camera found from the skyline, and "
+                    f"the skyline does not fix its lens: a camera at pan "
+                    f"{rival[1].pan % 360.0:.1f}° (f {rival[1].f:.0f} px against "
+                    f"{cam.f:.0f}) fits it better (score {rival[0]:.2f} against "
+                    f"{best_s:.2f}); give two GCPs, an orthophoto to match, or mask "
+                    "what hides the skyline", input="gcps")
             if ambiguity > AMBIGUITY_SKYLINE_ONLY:
                 raise RegistrationError(
                     f"no automatic GCPs confirm the camera found from the skyline, and "
@@ -1207,6 +1218,41 @@ def _second_look(cam: Camera, refined, terrain: Terrain, sky: Skyline, tol_px: f
         if s > runner_s:
             runner_s, runner_pan = s, float(c.pan % 360.0)
     return best, runner_s, runner_pan
+
+
+#: a camera that stays the skyline fit's alone must fit the skyline better than every
+#: other heading candidate within AMBIGUITY_SEPARATION_DEG of it, fitted the same way,
+#: by more than this (S): see :func:`_near_rival`
+NEAR_RIVAL_MARGIN = 0.02
+
+
+def _near_rival(cam: Camera, best_s: float, refined, terrain: Terrain, sky: Skyline,
+                tol_px: float, fov, *, scene=None) -> tuple[float, Camera] | None:
+    """(score, camera) of the best skyline fit (:func:`_refit_skyline`, scored by
+    :func:`skyline_score`) from the heading candidates of ``refined``
+    (:func:`_refine_candidates`) less than AMBIGUITY_SEPARATION_DEG from the chosen
+    camera ``cam`` (score ``best_s``), when it beats ``best_s`` by more than
+    NEAR_RIVAL_MARGIN; else None. The ambiguity measures the runner-up only farther
+    than that, but heading and lens trade along a skyline: on Finse with a cloud over
+    its left peaks (the photo's skyline there a nearer ridge) the search put first a
+    candidate in the k1 -0.15 valley (pan 58.3°, f 1136 px, S 0.45: 150 px off on the
+    45 GCPs) while the one at 61.5° fitted to S 0.57; a search whose choice is not the
+    skyline's best fit has not singled out the camera. Costs a fit (two renders) per
+    near candidate."""
+    rival = None
+    for _, p in refined:
+        if _apart(p[0], cam.pan) or not _apart(p[0], cam.pan, CANDIDATE_SEPARATION / 2):
+            continue  # far (the ambiguity's), or the chosen candidate itself
+        c = cam.replace(pan=float(p[0] % 360.0), tilt=float(p[1]), roll=float(p[2]),
+                        f=float(p[3]), k1=float(p[4]))
+        c = _refit_skyline(c, terrain, sky, tol_px, fov, scene=scene)
+        s = skyline_score(c, terrain, sky, tol_px=tol_px, scene=scene)
+        log.info("near heading %.1f°: skyline fit at pan %.2f f %.1f k1 %.3f, score %.3f "
+                 "(the chosen camera's %.3f)", p[0] % 360.0, c.pan % 360.0, c.f, c.k1, s,
+                 best_s)
+        if s > best_s + NEAR_RIVAL_MARGIN and (rival is None or s > rival[0]):
+            rival = (s, c)
+    return rival
 
 
 def _with_camera(result: CalibrationResult, camera: Camera) -> CalibrationResult:

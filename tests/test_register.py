@@ -616,7 +616,8 @@ def test_second_look_tells_headings_apart_on_the_skyline_fit(name, tmp_path):
     """Fitted to the DEM's skyline like the chosen camera (glmono.register._second_look),
     the runner-ups score well under the limit against it (measured 0.56 and 0.35; the
     full registrations then 0.10 and 0.58 px median, the latter without an orthophoto),
-    and the chosen camera lies within 0.05° and 0.5 % of the truth."""
+    and the chosen camera lies within 0.05° and 0.5 % of the truth; it has no near
+    rival, a wrong one near it has the true camera for one."""
     sc = make_register_scene(tmp_path, image_size=SIZE, **SECOND_LOOK_SCENES[name])
     t = sc.truth
     reg, sky, terrain, refined = _heading_candidates(sc)
@@ -634,6 +635,16 @@ def test_second_look_tells_headings_apart_on_the_skyline_fit(name, tmp_path):
                                                 reg.FOV_RANGE_DEG)
     assert best > 0.95 and runner_pan is not None
     assert runner / best < reg.AMBIGUITY_SKYLINE_ONLY, (runner, best, runner_pan)
+    # no candidate near the true heading fits the skyline better than the true camera
+    # (glmono.register._near_rival), and one 4° off with a shorter lens (the search's
+    # choice on Finse with a cloud over its peaks) has the true camera for a rival
+    fov = reg.FOV_RANGE_DEG
+    assert reg._near_rival(cam, best, refined, terrain, sky, fine, fov) is None
+    wrong = cam.replace(pan=cam.pan - 4.0, f=0.9 * cam.f)
+    rival = reg._near_rival(wrong, reg.skyline_score(wrong, terrain, sky, tol_px=fine),
+                            refined, terrain, sky, fine, fov)
+    assert rival is not None and rival[0] > 0.95, rival
+    assert abs((rival[1].pan - t.pan + 180) % 360 - 180) < 0.05, rival[1].pan
 
 
 @pytest.mark.slow
