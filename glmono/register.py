@@ -30,8 +30,9 @@ Stages (each measured in ``Registration.timings``):
 A photo is refused (:class:`~glmono.errors.RegistrationError`, one line saying why and
 what to give) when it shows too little sky, when its skyline is too short or flat to fix
 a heading, when a second heading fits nearly as well (ambiguity above
-:data:`AMBIGUITY_LIMIT`), or when the best skyline fit leaves most of the skyline
-unmatched.
+:data:`AMBIGUITY_LIMIT`), when the best skyline fit leaves most of the skyline
+unmatched, or when no automatic GCP confirms the skyline camera and a heading candidate
+near it fits the skyline better (:func:`_near_rival`).
 """
 
 from __future__ import annotations
