@@ -854,11 +854,17 @@ def _heading(sky: Skyline, base: Camera, pano: Panorama, terrain: Terrain, fov,
         j = int(np.flatnonzero(far)[np.argmax(curve[far])])
         runner_s, runner_pan = float(max(curve[j], 0.0)), float(pans[j])
     ambiguity = float(max(runner_s, 0.0) / best_s) if best_s > 0 else 1.0
-    cam = base.replace(pan=float(best_pan), tilt=float(best_p[1]), roll=float(best_p[2]),
-                       f=float(best_p[3]), k1=float(best_p[4]))
+    cam = _candidate_camera(base, best_p)
     look = HeadingLook(sky, cam, ambiguity, best_s, runner_s, runner_pan, pans, curve,
                        refined, search_pts)
     return _fit_look(look, terrain, fov, fine_tol, scene=scene) if fit else look
+
+
+def _candidate_camera(cam: Camera, p) -> Camera:
+    """``cam`` at a heading candidate's parameters ``p`` (pan, tilt, roll in degrees,
+    f in px, k1: :func:`_refine_candidates`), the pan taken round to [0, 360)."""
+    return cam.replace(pan=float(p[0] % 360.0), tilt=float(p[1]), roll=float(p[2]),
+                       f=float(p[3]), k1=float(p[4]))
 
 
 def _fit_look(look: HeadingLook, terrain: Terrain, fov, fine_tol: float, *,
@@ -1100,8 +1106,8 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
         if result is None:
             # nothing in the photo's texture confirms the camera: the skyline alone must
             # single out the heading clearly
-            best_s = skyline_score(cam, terrain, sky, tol_px=fine_tol, scene=scene)
-            rival = _near_rival(cam, best_s, look.refined, terrain, sky, fine_tol, fov,
+            chosen_s = skyline_score(cam, terrain, sky, tol_px=fine_tol, scene=scene)
+            rival = _near_rival(cam, chosen_s, look.refined, terrain, sky, fine_tol, fov,
                                 scene=scene)
             if rival is not None:
                 raise RegistrationError(
@@ -1109,7 +1115,7 @@ def register_photo(photo_rgb: np.ndarray, terrain: Terrain, position, *,
                     f"the skyline does not fix its lens: a camera at pan "
                     f"{rival[1].pan % 360.0:.1f}° (f {rival[1].f:.0f} px against "
                     f"{cam.f:.0f}) fits it better (score {rival[0]:.2f} against "
-                    f"{best_s:.2f}); give two GCPs, an orthophoto to match, or mask "
+                    f"{chosen_s:.2f}); give two GCPs, an orthophoto to match, or mask "
                     "what hides the skyline", input="gcps")
             if ambiguity > AMBIGUITY_SKYLINE_ONLY:
                 raise RegistrationError(
@@ -1209,9 +1215,8 @@ def _second_look(cam: Camera, refined, terrain: Terrain, sky: Skyline, tol_px: f
                                         for q in looks):
             looks.append(p)
     for p in looks[:SECOND_LOOK]:
-        c = cam.replace(pan=float(p[0] % 360.0), tilt=float(p[1]), roll=float(p[2]),
-                        f=float(p[3]), k1=float(p[4]))
-        c = _refit_skyline(c, terrain, sky, tol_px, fov, scene=scene)
+        c = _refit_skyline(_candidate_camera(cam, p), terrain, sky, tol_px, fov,
+                           scene=scene)
         s = skyline_score(c, terrain, sky, tol_px=tol_px, scene=scene) if _apart(c.pan, cam.pan) \
             else 0.0
         log.info("second look at heading %.1f°: skyline fit at pan %.2f, score %.3f "
@@ -1244,9 +1249,8 @@ def _near_rival(cam: Camera, best_s: float, refined, terrain: Terrain, sky: Skyl
     for _, p in refined:
         if _apart(p[0], cam.pan) or not _apart(p[0], cam.pan, CANDIDATE_SEPARATION / 2):
             continue  # far (the ambiguity's), or the chosen candidate itself
-        c = cam.replace(pan=float(p[0] % 360.0), tilt=float(p[1]), roll=float(p[2]),
-                        f=float(p[3]), k1=float(p[4]))
-        c = _refit_skyline(c, terrain, sky, tol_px, fov, scene=scene)
+        c = _refit_skyline(_candidate_camera(cam, p), terrain, sky, tol_px, fov,
+                           scene=scene)
         s = skyline_score(c, terrain, sky, tol_px=tol_px, scene=scene)
         log.info("near heading %.1f°: skyline fit at pan %.2f f %.1f k1 %.3f, score %.3f "
                  "(the chosen camera's %.3f)", p[0] % 360.0, c.pan % 360.0, c.f, c.k1, s,

@@ -335,10 +335,12 @@ def _clouds_above(img: np.ndarray, edge: np.ndarray, path: np.ndarray,
     the synthetic scenes' cumulus this gives back the columns the edge check took out,
     on the true skyline (see docs/MEASUREMENTS.md, Clouds)."""
     w = edge.shape[1]
+    out = np.zeros(w, bool)
+    if not cloudy.any():
+        return out
     sx = img.shape[1] / w
     limit = _soft_limit(_edge_widths(img, (np.arange(w) + 0.5) * sx - 0.5,
                                      np.where(ok, path * sy - 0.5, np.nan)))
-    out = np.zeros(w, bool)
     if limit is None:
         return out
     cols, rows = [], []
